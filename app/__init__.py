@@ -1,0 +1,1 @@
+"""Indirect tire-pressure monitoring from ABS tooth timestamps."""

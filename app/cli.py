@@ -1,0 +1,91 @@
+"""Command line: ``python -m app <command>``.
+
+Until the web service exists, ``demo`` runs the offline chain on a simulated drive and prints
+what the dashboard will show: per wheel, data quality, tooth errors and the resonance track.
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from collections.abc import Sequence
+
+import numpy as np
+
+from app.pipeline import process_wheel
+from app.pipeline.simulate import (
+    TESTVEHICLE_1,
+    DriveScenario,
+    Leg,
+    WheelSetup,
+    simulate_drive,
+)
+
+
+def demo_scenario() -> DriveScenario:
+    """Ten minutes of mixed driving with a stop; the rear-left tire is at 70 % and FR deflates."""
+    return DriveScenario(
+        legs=[Leg(120, 60), Leg(150, 100), Leg(20, 0), Leg(150, 80), Leg(160, 120)],
+        wheels={
+            "FL": WheelSetup(),
+            "FR": WheelSetup(start_pressure=1.0, end_pressure=0.75),
+            "RL": WheelSetup(start_pressure=0.7),
+            "RR": WheelSetup(),
+        },
+        abs_spec=TESTVEHICLE_1,
+    )
+
+
+def run_demo(seed: int) -> int:
+    scenario = demo_scenario()
+    spec = scenario.abs_spec
+    started = time.perf_counter()
+    drive = simulate_drive(scenario, seed=seed)
+    print(
+        f"Simulated a {drive.speed_t_s[-1]:.0f} s drive in {time.perf_counter() - started:.1f} s "
+        f"(ABS: {spec.teeth} teeth, {spec.clock_period_s * 1e6:g} us clock, "
+        f"{spec.counter_bits}-bit counter)\n"
+    )
+    header = (
+        f"{'wheel':5} {'events':>9} {'valid':>6} {'tooth err':>10} {'f first':>8} "
+        f"{'f last':>8} {'f mean':>8} {'truth':>7} {'p end':>6}  dropped"
+    )
+    print(header)
+    print("-" * len(header))
+    for name, wheel in drive.wheels.items():
+        res = process_wheel(
+            wheel.counter,
+            teeth=spec.teeth,
+            clock_period_s=spec.clock_period_s,
+            counter_bits=spec.counter_bits,
+        )
+        rel_err = np.linalg.norm(res.tooth_errors_rad - wheel.tooth_errors_rad) / np.linalg.norm(
+            wheel.tooth_errors_rad
+        )
+        f = res.resonance_hz
+        reasons: dict[str, int] = {}
+        for d in res.timeline.dropped:
+            reasons[d.reason] = reasons.get(d.reason, 0) + 1
+        print(
+            f"{name:5} {res.n_events:9d} {res.valid_fraction:6.1%} {rel_err:10.2%} "
+            f"{np.mean(f[:15]):8.2f} {np.mean(f[-15:]):8.2f} {np.mean(f):8.2f} "
+            f"{np.mean(wheel.resonance_hz):7.2f} {wheel.pressure_fraction[-1]:6.0%}  "
+            + (", ".join(f"{k} x{v}" for k, v in sorted(reasons.items())) or "-")
+        )
+    print(
+        "\nf first/last: mean resonance (Hz) over the first/last 30 s of valid driving; truth: "
+        "mean true pole-angle frequency. A wheel at 70 % sits ~3 Hz below the others."
+    )
+    return 0
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m app", description=__doc__)
+    sub = parser.add_subparsers(dest="command", required=True)
+    demo = sub.add_parser("demo", help="run the pipeline on a simulated drive and print results")
+    demo.add_argument("--seed", type=int, default=7)
+    args = parser.parse_args(argv)
+    if args.command == "demo":
+        return run_demo(args.seed)
+    parser.error(f"unknown command {args.command}")
+    return 2

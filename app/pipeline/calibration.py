@@ -1,0 +1,381 @@
+"""Tooth (sensor) error estimation and the corrected wheel speed, thesis chapter 2.
+
+Conventions used throughout:
+
+* Interval ``k`` of a wheel is the time between input events ``k - 1`` and ``k``; its measured
+  angle is ``alpha + delta[(k + tooth_offset) % teeth]`` with ``alpha = 2*pi/teeth``. So
+  ``tooth_errors_rad[i]`` is the error of the interval that ends at an event whose index ``k``
+  satisfies ``(k + tooth_offset) % teeth == i`` (``tooth_offset`` is 0 unless tooth events went
+  missing, see `app.pipeline.events`).
+* Tooth errors sum to zero (eq. 2.39): the teeth of a ring always add up to one revolution.
+
+Two methods attenuate the errors. Auto-calibration (AC) estimates ``delta`` itself from the
+linear regression of eq. (2.57) and corrects the speed with eq. (2.59). The Fourier-series method
+(FS) of eqs. (2.62)-(2.65) instead removes only the error harmonics that fall into a band of
+interest at the current speed.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass, field
+
+import numpy as np
+import scipy.signal
+from numpy.typing import NDArray
+
+from app.pipeline import _validation as check
+from app.pipeline.events import Segment
+
+AC_METHODS = ("batch", "rls", "lms")
+
+
+@dataclass(frozen=True)
+class ToothErrorEstimate:
+    """Result of `estimate_tooth_errors`.
+
+    Attributes
+    ----------
+    tooth_errors_rad : ndarray, shape (teeth,)
+        Estimated ``delta_i``, radians; sums to zero.
+    samples_per_tooth : ndarray of int, shape (teeth,)
+        Revolutions that contributed to each tooth's estimate.
+    std_error_rad : ndarray, shape (teeth,)
+        Standard error of each (batch) estimate from the scatter of its measurements; NaN for the
+        recursive methods, whose effective memory is set by the forgetting factor instead.
+    history_rad : ndarray, shape (n_revolutions, teeth)
+        For the recursive methods, the estimate after each whole revolution (empty for batch).
+    """
+
+    tooth_errors_rad: NDArray[np.float64]
+    samples_per_tooth: NDArray[np.int64]
+    std_error_rad: NDArray[np.float64]
+    method: str
+    history_rad: NDArray[np.float64] = field(default_factory=lambda: np.empty((0, 0)))
+
+
+def revolution_speed_rad_s(
+    t_s: NDArray[np.float64], *, teeth: int, centred: bool = True
+) -> NDArray[np.float64]:
+    """Mean speed over one revolution around each interval, eq. (2.37).
+
+    Parameters
+    ----------
+    t_s : ndarray, shape (n_events,)
+        Event times of one valid segment, seconds.
+    teeth : int
+        Teeth on the ring, L.
+    centred : bool
+        True uses the revolution centred on the interval, which cancels a constant acceleration
+        (section 2.3.1). The thesis writes ``t[k + L/2] - t[k - L/2]``, centred on the *event*;
+        here the window is centred on the interval's midpoint ``k - 1/2`` exactly (for even L, the
+        mean of the two revolutions either side). False uses the last revolution,
+        ``t[k] - t[k - L]``, for time-critical use; its bias is ~10x larger (Figure 2.10).
+
+    Returns
+    -------
+    ndarray, shape (n_events - 1,)
+        Entry ``k - 1`` belongs to interval ``k``; NaN where the revolution leaves the data.
+    """
+    teeth = check.integer_at_least(teeth, "teeth", 2)
+    t_s = np.asarray(t_s, dtype=np.float64)
+    n = t_s.size
+    out = np.full(max(n - 1, 0), np.nan)
+    if n <= teeth + 1:
+        return out
+    two_pi = 2 * np.pi
+    rev = t_s[teeth:] - t_s[:-teeth]  # rev[j]: revolution from event j to j + L
+    if not centred:
+        # interval k uses j = k - L, k = L .. n-1  ->  out index k - 1 = L - 1 .. n - 2
+        out[teeth - 1 :] = two_pi / rev
+    elif teeth % 2:
+        h = (teeth + 1) // 2  # interval k uses j = k - h, for k = h .. n - 1 - (L - h)
+        out[h - 1 : h - 1 + rev.size] = two_pi / rev
+    else:
+        h = teeth // 2  # mean of j = k - h - 1 and j = k - h, for k = h + 1 .. n - 1 - h
+        speed = two_pi / rev
+        both = 0.5 * (speed[:-1] + speed[1:])
+        out[h : h + both.size] = both
+    return out
+
+
+def estimate_tooth_errors(
+    t_s: NDArray[np.float64],
+    *,
+    teeth: int,
+    segments: Sequence[Segment] | None = None,
+    method: str = "batch",
+    centred: bool = True,
+    forgetting: float = 0.995,
+    step: float = 0.005,
+) -> ToothErrorEstimate:
+    """Estimate the tooth errors by auto-calibration, eqs. (2.44) and (2.57).
+
+    Each interval gives a measurement ``y_k = alpha - omega0_k * dt_k = -delta + r_k`` (2.44),
+    where ``omega0_k`` is the revolution speed of eq. (2.37); the rest term ``r_k`` averages out
+    as the speed varies (2.51)-(2.55). The regression splits into one offset per tooth (2.40).
+
+    Parameters
+    ----------
+    t_s : ndarray, shape (n_events,)
+        Event times, seconds (typically `EventTimeline.t_s`).
+    teeth : int
+        Teeth on the ring, L >= 2.
+    segments : sequence of Segment, optional
+        Valid stretches; all of `t_s` as one segment when omitted. Their measurements pool.
+    method : {"batch", "rls", "lms"}
+        "batch" is the constrained least-squares solution over all data (Kay 1993, pp. 251-254):
+        ``delta_i = -mean_i(y) + mu / n_i`` with ``mu`` chosen so ``sum(delta) = 0``. "rls" is
+        recursive least squares with exponential forgetting, which for a per-tooth offset is an
+        exponentially weighted mean; "lms" is the least-mean-squares update of eq. (2.64)'s form,
+        ``theta <- theta + step * (-y - theta)``. The recursive estimates are projected onto
+        ``sum(delta) = 0`` after every revolution, the constrained-LS counterpart of (2.58).
+    centred : bool
+        Centred (default) or causal revolution, see `revolution_speed_rad_s`.
+    forgetting : float
+        RLS forgetting factor per revolution, in (0, 1]; memory ~ 1 / (1 - forgetting) revolutions.
+    step : float
+        LMS step size per revolution, in (0, 1).
+
+    Returns
+    -------
+    ToothErrorEstimate
+
+    Raises
+    ------
+    ValueError
+        For malformed arguments or fewer than one usable measurement per tooth.
+    """
+    teeth = check.integer_at_least(teeth, "teeth", 2)
+    method = check.choice(method, "method", AC_METHODS)
+    t_s = check.as_float_1d(t_s, "t_s", min_length=2)
+    if not 0 < forgetting <= 1:
+        raise ValueError(f"forgetting must lie in (0, 1], got {forgetting}")
+    check.in_open_interval(step, "step", 0.0, 1.0)
+    if segments is None:
+        segments = (Segment(start=0, stop=t_s.size, tooth_offset=0),)
+
+    alpha = 2 * np.pi / teeth
+    blocks: list[tuple[NDArray[np.float64], int]] = []
+    for seg in segments:
+        t = t_s[seg.start : seg.stop]
+        omega0 = revolution_speed_rad_s(t, teeth=teeth, centred=centred)
+        ok = np.flatnonzero(np.isfinite(omega0))
+        if ok.size == 0:
+            continue
+        lo, hi = int(ok[0]), int(ok[-1]) + 1
+        dt = np.diff(t[lo : hi + 1])
+        y = alpha - omega0[lo:hi] * dt  # eq. (2.44)
+        # Entry lo is interval (lo + 1) of the segment, which ends at input event start + lo + 1.
+        first_tooth = (seg.start + lo + 1 + seg.tooth_offset) % teeth
+        blocks.append((y, first_tooth))
+    if not blocks:
+        raise ValueError(
+            f"t_s has no full revolution of valid events to estimate {teeth} tooth errors from"
+        )
+    if method == "batch":
+        return _batch_estimate(blocks, teeth)
+    return _recursive_estimate(blocks, teeth, method=method, forgetting=forgetting, step=step)
+
+
+def _per_tooth_sums(
+    y: NDArray[np.float64], first_tooth: int, teeth: int
+) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.int64]]:
+    """Sum, sum of squares and count of `y` per tooth, without an index array per sample."""
+    n_full = y.size // teeth * teeth
+    full = y[:n_full].reshape(-1, teeth)
+    sums = full.sum(axis=0)
+    sumsq = np.einsum("ij,ij->j", full, full)
+    counts = np.full(teeth, full.shape[0], dtype=np.int64)
+    rest = y[n_full:]
+    sums[: rest.size] += rest
+    sumsq[: rest.size] += rest * rest
+    counts[: rest.size] += 1
+    # Column c holds tooth (first_tooth + c) % teeth; roll the columns into tooth order.
+    return np.roll(sums, first_tooth), np.roll(sumsq, first_tooth), np.roll(counts, first_tooth)
+
+
+def _batch_estimate(
+    blocks: list[tuple[NDArray[np.float64], int]], teeth: int
+) -> ToothErrorEstimate:
+    sums = np.zeros(teeth)
+    sumsq = np.zeros(teeth)
+    counts = np.zeros(teeth, dtype=np.int64)
+    for y, first_tooth in blocks:
+        s, s2, c = _per_tooth_sums(y, first_tooth, teeth)
+        sums += s
+        sumsq += s2
+        counts += c
+    if (counts == 0).any():
+        raise ValueError("t_s has too few valid events: some teeth have no measurement")
+    mean = sums / counts
+    inv_n = 1.0 / counts
+    mu = mean.sum() / inv_n.sum()
+    delta = -mean + mu * inv_n  # constrained LS, sum(delta) == 0 exactly
+    var = np.maximum(sumsq / counts - mean**2, 0.0) * counts / np.maximum(counts - 1, 1)
+    return ToothErrorEstimate(
+        tooth_errors_rad=delta,
+        samples_per_tooth=counts,
+        std_error_rad=np.sqrt(var / counts),
+        method="batch",
+    )
+
+
+def _recursive_estimate(
+    blocks: list[tuple[NDArray[np.float64], int]],
+    teeth: int,
+    *,
+    method: str,
+    forgetting: float,
+    step: float,
+) -> ToothErrorEstimate:
+    # Whole revolutions in tooth order; the partial first and last revolution of a segment are
+    # left out (at most two revolutions per segment) so every row updates every tooth once.
+    rows = []
+    for y, first_tooth in blocks:
+        skip = (-first_tooth) % teeth  # entries until the first interval of tooth 0
+        usable = (y.size - skip) // teeth * teeth
+        if usable > 0:
+            rows.append(y[skip : skip + usable].reshape(-1, teeth))
+    if not rows:
+        raise ValueError("t_s has too few valid events: no complete revolution in any segment")
+    measurements = -np.concatenate(rows, axis=0)  # each row: one measurement of delta per tooth
+    if method == "rls":
+        # Exponentially weighted mean: theta_n = sum(l^(n-j) m_j) / sum(l^(n-j)), which is what
+        # scalar RLS with forgetting l computes from a diffuse start.
+        num = scipy.signal.lfilter([1.0], [1.0, -forgetting], measurements, axis=0)
+        den = scipy.signal.lfilter([1.0], [1.0, -forgetting], np.ones(measurements.shape[0]))
+        history = num / den[:, None]
+    else:
+        history = scipy.signal.lfilter([step], [1.0, -(1.0 - step)], measurements, axis=0)
+    history -= history.mean(axis=1, keepdims=True)  # projection onto sum(delta) == 0
+    n_rev = measurements.shape[0]
+    return ToothErrorEstimate(
+        tooth_errors_rad=history[-1].copy(),
+        samples_per_tooth=np.full(teeth, n_rev, dtype=np.int64),
+        std_error_rad=np.full(teeth, np.nan),
+        method=method,
+        history_rad=history,
+    )
+
+
+def tooth_sequence(values: NDArray[np.float64], first_tooth: int, n: int) -> NDArray[np.float64]:
+    """``values[(first_tooth + j) % len(values)]`` for j = 0 .. n-1, by tiling (no index array)."""
+    teeth = values.size
+    reps = -(-(n + first_tooth) // teeth)
+    return np.tile(values, reps)[first_tooth : first_tooth + n]
+
+
+def corrected_speed_rad_s(
+    t_s: NDArray[np.float64],
+    tooth_errors_rad: NDArray[np.float64],
+    *,
+    first_tooth: int = 1,
+) -> NDArray[np.float64]:
+    """Wheel speed per interval corrected for tooth errors, eq. (2.59).
+
+    Parameters
+    ----------
+    t_s : ndarray, shape (n_events,)
+        Event times of one valid segment, seconds.
+    tooth_errors_rad : ndarray, shape (teeth,)
+        ``delta_i``; all zeros gives the uncorrected speed ``alpha / dt`` of eq. (2.15).
+    first_tooth : int
+        Tooth of the first interval (the one ending at event 1 of this array); 1 for a segment that
+        starts at input event 0 with no missing teeth.
+
+    Returns
+    -------
+    ndarray, shape (n_events - 1,)
+        ``(alpha + delta) / dt``, rad/s.
+    """
+    delta = check.as_float_1d(tooth_errors_rad, "tooth_errors_rad", min_length=2)
+    t_s = np.asarray(t_s, dtype=np.float64)
+    dt = np.diff(t_s)
+    if (dt <= 0).any():
+        raise ValueError("t_s must be strictly increasing within a segment")
+    angle = tooth_sequence(delta, first_tooth % delta.size, dt.size)
+    angle += 2 * np.pi / delta.size
+    angle /= dt
+    return angle
+
+
+@dataclass(frozen=True)
+class FourierSeriesCorrection:
+    """Result of `fourier_series_correction`.
+
+    ``harmonics`` are the orders m whose coefficients were estimated, ``cos_coef``/``sin_coef``
+    the a_m, b_m of eq. (2.62) for the series of ``-delta`` (radians), and ``speed_rad_s`` the
+    corrected speed per interval, eq. (2.65).
+    """
+
+    speed_rad_s: NDArray[np.float64]
+    harmonics: NDArray[np.int64]
+    cos_coef: NDArray[np.float64]
+    sin_coef: NDArray[np.float64]
+
+
+def fourier_series_correction(
+    t_s: NDArray[np.float64],
+    *,
+    teeth: int,
+    first_tooth: int = 1,
+    band_hz: tuple[float, float] = (30.0, 60.0),
+) -> FourierSeriesCorrection:
+    """Remove only the tooth-error harmonics that fall into `band_hz`, eqs. (2.60)-(2.65).
+
+    The harmonic set follows the speed: at interval k the order m is removed when
+    ``m * omega0_k / (2*pi)`` lies in the band (2.60). Coefficients are estimated by batch least
+    squares over the segment for every order that enters the band at some speed in it; they are
+    properties of the ring, so one set serves all speeds.
+
+    Parameters
+    ----------
+    t_s : ndarray, shape (n_events,)
+        Event times of one valid segment, seconds.
+    teeth : int
+    first_tooth : int
+        Tooth of the interval ending at event 1 of `t_s`.
+    band_hz : (float, float)
+        Band to clear of harmonics, Hz.
+
+    Returns
+    -------
+    FourierSeriesCorrection
+    """
+    teeth = check.integer_at_least(teeth, "teeth", 2)
+    t_s = check.as_float_1d(t_s, "t_s", min_length=teeth + 3)
+    low, high = band_hz
+    if not 0 < low < high:
+        raise ValueError(f"band_hz must satisfy 0 < low < high, got {band_hz!r}")
+    dt = np.diff(t_s)
+    if (dt <= 0).any():
+        raise ValueError("t_s must be strictly increasing within a segment")
+    alpha = 2 * np.pi / teeth
+    omega_c = alpha / dt  # eq. (2.15)
+    omega0 = revolution_speed_rad_s(t_s, teeth=teeth, centred=True)
+    ok = np.isfinite(omega0)
+    if not ok.any():
+        raise ValueError("t_s is shorter than a revolution plus one tooth")
+    # Edges without a full revolution take the nearest estimate, for choosing harmonics only.
+    idx = np.flatnonzero(ok)
+    omega_sel = np.interp(np.arange(omega0.size), idx, omega0[idx])
+    rev_hz = omega_sel / (2 * np.pi)
+    orders = np.arange(1, teeth // 2 + 1)
+    active = (orders[None, :] * rev_hz[:, None] >= low) & (
+        orders[None, :] * rev_hz[:, None] <= high
+    )
+    used = orders[active.any(axis=0)]
+    speed = omega_c.copy()
+    if used.size == 0:
+        return FourierSeriesCorrection(speed, used, np.zeros(0), np.zeros(0))
+    k = np.arange(1, t_s.size) + (first_tooth - 1)  # physical tooth numbering of each interval
+    phase = 2 * np.pi / teeth * np.outer(k, used)
+    regressors = np.concatenate([np.cos(phase), np.sin(phase)], axis=1) / dt[:, None]
+    y = omega_c - omega0  # eq. (2.61)
+    coef, *_ = np.linalg.lstsq(regressors[ok], y[ok], rcond=None)
+    contribution = regressors * coef[None, :]
+    mask = np.concatenate([active[:, used - 1], active[:, used - 1]], axis=1)
+    speed -= (contribution * mask).sum(axis=1)  # eq. (2.65), only the harmonics in the band
+    m = used.size
+    return FourierSeriesCorrection(speed, used.astype(np.int64), coef[:m], coef[m:])

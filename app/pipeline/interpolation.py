@@ -1,0 +1,236 @@
+"""From the event domain to a uniform time grid, thesis chapter 3.
+
+All methods are linear in the data, eq. (3.2): ``y(n T) = sum_i w(i, n) x(t_i)``, with weights
+that sum to one (3.3). The output grid is ``t = n / fs_hz`` on absolute time, so grids of different
+segments (and wheels) line up sample for sample.
+
+Each function takes the sample instants `t_s` (strictly increasing) and values `x` of one valid
+segment and returns a `UniformSignal`. Grid points the method cannot support (outside the data,
+or with no event in a kernel's reach) are NaN, never extrapolated.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import scipy.signal
+from numpy.typing import NDArray
+
+from app.pipeline import _validation as check
+
+METHODS = ("linear", "oversampled_linear", "kernel", "filter")
+
+
+@dataclass(frozen=True)
+class UniformSignal:
+    """Samples ``values[n]`` at times ``t0_s + n / fs_hz``."""
+
+    t0_s: float
+    fs_hz: float
+    values: NDArray[np.float64]
+
+    @property
+    def t_s(self) -> NDArray[np.float64]:
+        return self.t0_s + np.arange(self.values.size) / self.fs_hz
+
+
+def output_grid(t_first_s: float, t_last_s: float, fs_hz: float) -> tuple[int, int]:
+    """First grid index ``n0`` and count of grid points ``n / fs_hz`` inside [t_first, t_last]."""
+    n0 = int(np.ceil(t_first_s * fs_hz - 1e-9))
+    n1 = int(np.floor(t_last_s * fs_hz + 1e-9))
+    return n0, max(n1 - n0 + 1, 0)
+
+
+def _check_events(t_s: object, x: object) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    t = check.as_float_1d(t_s, "t_s", min_length=2)
+    v = check.as_float_1d(x, "x", min_length=2)
+    if t.shape != v.shape:
+        raise ValueError(f"t_s and x must have the same shape, got {t.shape} and {v.shape}")
+    if (np.diff(t) <= 0).any():
+        raise ValueError("t_s must be strictly increasing")
+    return t, v
+
+
+def interpolate_linear(
+    t_s: NDArray[np.float64], x: NDArray[np.float64], *, fs_hz: float
+) -> UniformSignal:
+    """Linear interpolation, eqs. (3.5)-(3.6).
+
+    Cheapest of all, but aliases everything above ``fs_hz / 2`` and, when events are denser than
+    the grid, ignores the samples between grid points (section 3.2).
+    """
+    t, v = _check_events(t_s, x)
+    fs_hz = check.positive(fs_hz, "fs_hz")
+    n0, n = output_grid(t[0], t[-1], fs_hz)
+    grid = (n0 + np.arange(n)) / fs_hz
+    return UniformSignal(n0 / fs_hz, fs_hz, np.interp(grid, t, v))
+
+
+def interpolate_oversampled_linear(
+    t_s: NDArray[np.float64],
+    x: NDArray[np.float64],
+    *,
+    fs_hz: float,
+    oversampling: int = 4,
+    filter_order: int = 4,
+) -> UniformSignal:
+    """Linear interpolation at ``oversampling * fs_hz``, low-pass, decimate (section 3.2).
+
+    The low-pass is a causal Butterworth with normalised cut-off ``1 / oversampling`` (that is,
+    ``fs_hz / 2``), as in the thesis; its group delay shows as the lag tau of Table 3.1.
+    """
+    t, v = _check_events(t_s, x)
+    fs_hz = check.positive(fs_hz, "fs_hz")
+    p = check.integer_at_least(oversampling, "oversampling", 2)
+    order = check.integer_at_least(filter_order, "filter_order", 1)
+    fine = interpolate_linear(t, v, fs_hz=p * fs_hz)
+    # Decimate on the coarse grid n / fs_hz: fine index j is on it when (n0_fine + j) % p == 0.
+    n0_fine = round(fine.t0_s * fine.fs_hz)
+    first = (-n0_fine) % p
+    sos = scipy.signal.butter(order, 1.0 / p, output="sos")
+    # Start the filter in steady state at the first value, so the output has no start transient.
+    zi = scipy.signal.sosfilt_zi(sos) * fine.values[0]
+    smooth, _ = scipy.signal.sosfilt(sos, fine.values, zi=zi)
+    coarse = smooth[first::p]
+    return UniformSignal((n0_fine + first) / fine.fs_hz, fs_hz, coarse)
+
+
+def epanechnikov(u: NDArray[np.float64]) -> NDArray[np.float64]:
+    """The Epanechnikov kernel of eq. (3.9) with d = 1: ``3/4 (1 - u^2)_+``."""
+    return 0.75 * np.clip(1.0 - u * u, 0.0, None)
+
+
+def interpolate_kernel(
+    t_s: NDArray[np.float64],
+    x: NDArray[np.float64],
+    *,
+    fs_hz: float,
+    half_width_s: float | None = None,
+) -> UniformSignal:
+    """Epanechnikov kernel interpolation, eqs. (3.7)-(3.10).
+
+    ``y(nT) = sum_i w(t_i - nT) x_i / sum_i w(t_i - nT)`` over the events within `half_width_s`
+    (d, default one output period as in Example 3.2 and section 5.3.2). The kernel is a low-pass
+    whose cut-off falls as d grows.
+
+    The sums are scattered event by event: each event reaches the at most ``ceil(2 d fs)`` grid
+    points within d of it (two for the default d), so the cost is O(events * 2 d fs) with one
+    `numpy.bincount` per neighbour, rather than a search per grid point.
+    """
+    t, v = _check_events(t_s, x)
+    fs_hz = check.positive(fs_hz, "fs_hz")
+    d = check.positive(half_width_s if half_width_s is not None else 1.0 / fs_hz, "half_width_s")
+    n0, n = output_grid(t[0], t[-1], fs_hz)
+    reach = d * fs_hz  # kernel half-width in output samples
+    pad = int(np.ceil(reach)) + 1
+    u = t * fs_hz - (n0 - pad)  # event position on the grid, shifted so indices are >= 0
+    # Event i reaches grid points m with t_i - d < m T <= t_i + d, eq. (3.8).
+    first = np.floor(u - reach).astype(np.int64) + 1
+    last = np.floor(u + reach).astype(np.int64)
+    size = n + 2 * pad + 1
+    num = np.zeros(size)
+    den = np.zeros(size)
+    for j in range(int((last - first).max()) + 1):
+        m = first + j
+        w = epanechnikov((u - m) / reach)
+        w[m > last] = 0.0
+        np.clip(m, 0, size - 1, out=m)
+        den += np.bincount(m, weights=w, minlength=size)
+        w *= v
+        num += np.bincount(m, weights=w, minlength=size)
+    num, den = num[pad : pad + n], den[pad : pad + n]
+    with np.errstate(invalid="ignore", divide="ignore"):
+        values = np.where(den > 0, num / den, np.nan)
+    return UniformSignal(n0 / fs_hz, fs_hz, values)
+
+
+def butterworth2_impulse(t_s: NDArray[np.float64], cutoff_hz: float) -> NDArray[np.float64]:
+    """Impulse response of a 2nd-order Butterworth low-pass, eq. (3.16) up to scale; 0 for t < 0."""
+    w0 = 2 * np.pi * cutoff_hz
+    a = w0 / np.sqrt(2.0)
+    tt = np.maximum(t_s, 0.0)
+    return np.where(t_s >= 0, np.exp(-a * tt) * np.sin(a * tt), 0.0)
+
+
+def interpolate_filter(
+    t_s: NDArray[np.float64],
+    x: NDArray[np.float64],
+    *,
+    fs_hz: float,
+    cutoff_hz: float = 55.0,
+    n_weights: int = 10,
+) -> UniformSignal:
+    """Causal filter-based interpolation, eq. (3.19).
+
+    ``y(nT) = sum_{i=k-M}^{k} h(nT - t_i) dt_i x_i / sum h(nT - t_i) dt_i`` where ``t_k`` is the
+    last event at or before nT and ``h`` the impulse response of a continuous 2nd-order
+    Butterworth low-pass (Example 3.1). Only past events are used (prediction), so the output lags.
+    """
+    t, v = _check_events(t_s, x)
+    fs_hz = check.positive(fs_hz, "fs_hz")
+    cutoff_hz = check.positive(cutoff_hz, "cutoff_hz")
+    m = check.integer_at_least(n_weights, "n_weights", 1)
+    dt = np.empty_like(t)
+    dt[1:] = np.diff(t)
+    dt[0] = dt[1]
+    # The first grid point needs M events of history.
+    n0, n = output_grid(t[min(m, t.size - 1)], t[-1], fs_hz)
+    grid = (n0 + np.arange(n)) / fs_hz
+    k = np.searchsorted(t, grid, side="right") - 1
+    num = np.zeros(n)
+    den = np.zeros(n)
+    for j in range(m + 1):
+        idx = np.maximum(k - j, 0)
+        w = butterworth2_impulse(grid - t[idx], cutoff_hz) * dt[idx]
+        num += w * v[idx]
+        den += w
+    with np.errstate(invalid="ignore", divide="ignore"):
+        values = np.where(den > 0, num / den, np.nan)
+    return UniformSignal(n0 / fs_hz, fs_hz, values)
+
+
+def interpolate(
+    t_s: NDArray[np.float64], x: NDArray[np.float64], *, fs_hz: float, method: str = "kernel"
+) -> UniformSignal:
+    """Dispatch to one of `METHODS` with its default settings."""
+    method = check.choice(method, "method", METHODS)
+    if method == "linear":
+        return interpolate_linear(t_s, x, fs_hz=fs_hz)
+    if method == "oversampled_linear":
+        return interpolate_oversampled_linear(t_s, x, fs_hz=fs_hz)
+    if method == "kernel":
+        return interpolate_kernel(t_s, x, fs_hz=fs_hz)
+    return interpolate_filter(t_s, x, fs_hz=fs_hz)
+
+
+def power_gain(method: str, freqs_hz: NDArray[np.float64], *, fs_hz: float) -> NDArray[np.float64]:
+    """Power response |H(f)|^2 of each method's built-in low-pass, with default settings.
+
+    The resonance fit divides it out, so a method's roll-off over the band does not tilt the
+    resonance peak (the Epanechnikov kernel alone loses 35 % of the power between 30 and 60 Hz,
+    which moves a fitted 45 Hz mode down by ~0.1 Hz). For event-based sums these are the
+    responses of the continuous weighting functions, which is what the sums approach when several
+    events fall within a weight's reach (> 200 events/s at 240 Hz).
+
+    * "linear": 1 (its two-point weights roll off at the event rate, far above the band).
+    * "oversampled_linear": the Butterworth decimation filter.
+    * "kernel": the Fourier transform of (3.9), ``3 (sin x - x cos x) / x^3``, ``x = 2 pi f d``.
+    * "filter": the continuous 2nd-order Butterworth of Example 3.1, ``1 / (1 + (f/fc)^4)``.
+    """
+    method = check.choice(method, "method", METHODS)
+    f = np.asarray(freqs_hz, dtype=np.float64)
+    fs_hz = check.positive(fs_hz, "fs_hz")
+    if method == "linear":
+        return np.ones_like(f)
+    if method == "oversampled_linear":
+        p = 4
+        sos = scipy.signal.butter(4, 1.0 / p, output="sos")
+        _, h = scipy.signal.sosfreqz(sos, worN=f, fs=p * fs_hz)
+        return np.asarray(np.abs(h) ** 2)
+    if method == "kernel":
+        x = 2 * np.pi * f / fs_hz
+        with np.errstate(invalid="ignore", divide="ignore"):
+            h = np.where(x > 1e-4, 3.0 * (np.sin(x) - x * np.cos(x)) / x**3, 1.0)
+        return np.asarray(h * h)
+    return np.asarray(1.0 / (1.0 + (f / 55.0) ** 4))

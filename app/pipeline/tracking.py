@@ -1,0 +1,165 @@
+"""A resonance track over a whole drive: an estimate every block of valid driving.
+
+Each valid segment's corrected wheel speed (uniform, `fs_hz`) is high-passed once, cut into
+blocks of `block_s` (2 s), and each block's periodogram kept on the resonance band. The estimate
+at a block averages the periodograms of the valid blocks within ``window_s`` around it (Bartlett's
+method; blocks may come from neighbouring segments across a short stop) and fits the `auto`
+resonance-plus-floor model to the average. Averaging K periodograms before fitting is the Whittle
+likelihood of the K blocks together, so the Fisher information, and with it each estimate's
+standard error, scales with K.
+
+This replaces the thesis' per-sample RLS (section 5.3.2), which needs ~30 s to settle and whose
+estimate is biased towards 45 Hz; that one remains available as `rls_ar2_track`.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from numpy.typing import NDArray
+
+from app.pipeline import _validation as check
+from app.pipeline.interpolation import UniformSignal
+from app.pipeline.resonance import DEFAULT_BAND_HZ, SHAPES, HighPass, fit_resonance_spectra
+
+
+@dataclass(frozen=True)
+class TrackConfig:
+    """Resolution of the resonance track.
+
+    Attributes
+    ----------
+    band_hz : (float, float)
+        Where the torsional resonance is looked for (Table 5.1: 40-50 Hz, with margin).
+    block_s : float
+        Spacing of the estimates, and the length of each periodogram, seconds.
+    window_s : float
+        Span of driving averaged into one estimate, seconds. Longer is steadier and slower to
+        follow a deflation.
+    shape : {"continuous", "discrete"}
+        Resonance shape fitted (see `fit_resonance_spectra`); a tire is a continuous mode.
+    """
+
+    band_hz: tuple[float, float] = DEFAULT_BAND_HZ
+    block_s: float = 2.0
+    window_s: float = 10.0
+    shape: str = "continuous"
+
+    def __post_init__(self) -> None:
+        check.positive(self.block_s, "block_s")
+        check.choice(self.shape, "shape", SHAPES)
+        if self.window_s < self.block_s:
+            raise ValueError(f"window_s must be >= block_s, got {self.window_s} < {self.block_s}")
+
+
+@dataclass(frozen=True)
+class ResonanceTrack:
+    """Estimates at block centres, seconds on the drive's time axis."""
+
+    t_s: NDArray[np.float64]
+    resonance_hz: NDArray[np.float64]
+    std_hz: NDArray[np.float64]
+    speed_rad_s: NDArray[np.float64]
+    n_blocks: NDArray[np.int64]
+
+    @classmethod
+    def empty(cls) -> ResonanceTrack:
+        z = np.zeros(0)
+        return cls(z, z, z, z, np.zeros(0, dtype=np.int64))
+
+
+def resonance_track(
+    signals: Sequence[UniformSignal],
+    *,
+    config: TrackConfig | None = None,
+    min_speed_rad_s: float = 0.0,
+    input_gain: Callable[[NDArray[np.float64]], NDArray[np.float64]] | None = None,
+) -> ResonanceTrack:
+    """Resonance estimates every `block_s` of valid driving, with standard errors.
+
+    Parameters
+    ----------
+    signals : sequence of UniformSignal
+        Corrected wheel speed of each valid segment, rad/s, all at the same rate, in time order.
+    config : TrackConfig, optional
+    min_speed_rad_s : float
+        Blocks whose mean speed is lower are skipped (too few tooth events per output sample).
+    input_gain : callable, optional
+        Power response of whatever produced `signals` (the interpolation), as a function of
+        frequency in Hz; divided out in the fit.
+
+    Returns
+    -------
+    ResonanceTrack
+    """
+    config = config or TrackConfig()
+    if not signals:
+        return ResonanceTrack.empty()
+    fs_hz = signals[0].fs_hz
+    if any(s.fs_hz != fs_hz for s in signals):
+        raise ValueError("signals must share one sample rate")
+    band = check.band(config.band_hz, fs_hz, "config.band_hz")
+    block = round(config.block_s * fs_hz)
+    freqs = np.fft.rfftfreq(block, 1.0 / fs_hz)
+    inside = np.flatnonzero((freqs >= band[0]) & (freqs <= band[1]))
+    if inside.size < 8:
+        raise ValueError("config.block_s is too short to resolve config.band_hz")
+    highpass = HighPass.for_band(band, fs_hz)
+
+    powers, centres, speeds = [], [], []
+    for sig in signals:
+        n_blocks = sig.values.size // block
+        if n_blocks == 0:
+            continue
+        x = sig.values[: n_blocks * block]
+        finite = np.isfinite(x)
+        if not finite.all():
+            # Isolated grid points without events in the kernel's reach; bridge them for the
+            # filter, and leave their blocks out below.
+            idx = np.flatnonzero(finite)
+            x = np.interp(np.arange(x.size), idx, x[idx])
+        block_ok = finite.reshape(n_blocks, block).all(axis=1)
+        speed = x.reshape(n_blocks, block).mean(axis=1)
+        filtered = highpass.apply(x - speed.mean()).reshape(n_blocks, block)
+        spectrum = np.fft.rfft(filtered, axis=1)[:, inside]
+        power = (spectrum.real**2 + spectrum.imag**2) / block
+        keep = block_ok & (speed >= min_speed_rad_s)
+        powers.append(power[keep])
+        centres.append((sig.t0_s + (np.arange(n_blocks) + 0.5) * config.block_s)[keep])
+        speeds.append(speed[keep])
+    if not powers or sum(p.shape[0] for p in powers) == 0:
+        return ResonanceTrack.empty()
+    power = np.concatenate(powers)
+    t = np.concatenate(centres)
+    speed = np.concatenate(speeds)
+
+    half = (config.window_s - config.block_s) / 2 + 1e-9
+    lo = np.searchsorted(t, t - half, side="left")
+    hi = np.searchsorted(t, t + half, side="right")
+    cumulative = np.vstack([np.zeros(power.shape[1]), np.cumsum(power, axis=0)])
+    count = hi - lo
+    mean_power = (cumulative[hi] - cumulative[lo]) / count[:, None]
+    cum_speed = np.concatenate(([0.0], np.cumsum(speed)))
+    window_speed = (cum_speed[hi] - cum_speed[lo]) / count
+
+    gain = highpass.power_gain(freqs[inside])
+    if input_gain is not None:
+        gain = gain * input_gain(freqs[inside])
+    fit = fit_resonance_spectra(
+        mean_power,
+        freqs[inside],
+        fs_hz=fs_hz,
+        gain=gain,
+        n_averaged=count.astype(np.float64),
+        shape=config.shape,
+    )
+    ok = fit.converged
+    return ResonanceTrack(
+        t_s=t[ok],
+        resonance_hz=fit.resonance_hz[ok],
+        std_hz=fit.std_hz[ok],
+        speed_rad_s=window_speed[ok],
+        n_blocks=count[ok].astype(np.int64),
+    )
