@@ -18,7 +18,7 @@ interest at the current speed.
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 import scipy.signal
@@ -45,12 +45,17 @@ class ToothErrorEstimate:
         recursive methods, whose effective memory is set by the forgetting factor instead.
     history_rad : ndarray, shape (n_revolutions, teeth)
         For the recursive methods, the estimate after each whole revolution (empty for batch).
+    tooth_offsets : tuple of int
+        Per input segment, the tooth offset the estimate used: the segment's own
+        ``tooth_offset`` unless its tooth-error pattern showed the numbering had slipped (see
+        `estimate_tooth_errors`). Correct each segment's speed with these.
     """
 
     tooth_errors_rad: NDArray[np.float64]
     samples_per_tooth: NDArray[np.int64]
     std_error_rad: NDArray[np.float64]
     method: str
+    tooth_offsets: tuple[int, ...] = ()
     history_rad: NDArray[np.float64] = field(default_factory=lambda: np.empty((0, 0)))
 
 
@@ -132,6 +137,11 @@ def estimate_tooth_errors(
         ``sum(delta) = 0`` after every revolution, the constrained-LS counterpart of (2.58).
     centred : bool
         Centred (default) or causal revolution, see `revolution_speed_rad_s`.
+        Segments are pooled by their tooth numbering. A stop with a wrapped counter or a lost
+        event can shift that numbering unseen, and pooling misaligned segments would smear every
+        tooth's estimate; so each further segment's own per-tooth means are compared with the
+        longest segment's at every circular shift, and a clearly better shift (correlation
+        > 0.6 and 0.2 above the counted one) replaces the counted offset.
     forgetting : float
         RLS forgetting factor per revolution, in (0, 1]; memory ~ 1 / (1 - forgetting) revolutions.
     step : float
@@ -157,7 +167,8 @@ def estimate_tooth_errors(
 
     alpha = 2 * np.pi / teeth
     blocks: list[tuple[NDArray[np.float64], int]] = []
-    for seg in segments:
+    block_segment: list[int] = []
+    for index, seg in enumerate(segments):
         t = t_s[seg.start : seg.stop]
         omega0 = revolution_speed_rad_s(t, teeth=teeth, centred=centred)
         ok = np.flatnonzero(np.isfinite(omega0))
@@ -169,13 +180,56 @@ def estimate_tooth_errors(
         # Entry lo is interval (lo + 1) of the segment, which ends at input event start + lo + 1.
         first_tooth = (seg.start + lo + 1 + seg.tooth_offset) % teeth
         blocks.append((y, first_tooth))
+        block_segment.append(index)
     if not blocks:
         raise ValueError(
             f"t_s has no full revolution of valid events to estimate {teeth} tooth errors from"
         )
+    shifts = _align_blocks(blocks, teeth)
+    blocks = [(y, (first + k) % teeth) for (y, first), k in zip(blocks, shifts, strict=True)]
+    offsets = [seg.tooth_offset for seg in segments]
+    for index, k in zip(block_segment, shifts, strict=True):
+        offsets[index] = (offsets[index] + k) % teeth
     if method == "batch":
-        return _batch_estimate(blocks, teeth)
-    return _recursive_estimate(blocks, teeth, method=method, forgetting=forgetting, step=step)
+        result = _batch_estimate(blocks, teeth)
+    else:
+        result = _recursive_estimate(
+            blocks, teeth, method=method, forgetting=forgetting, step=step
+        )
+    return replace(result, tooth_offsets=tuple(offsets))
+
+
+def _align_blocks(blocks: list[tuple[NDArray[np.float64], int]], teeth: int) -> list[int]:
+    """Circular shift to add to each block's tooth numbering so its error pattern matches."""
+    shifts = [0] * len(blocks)
+    if len(blocks) < 2:
+        return shifts
+    means = []
+    for y, first_tooth in blocks:
+        s, _, c = _per_tooth_sums(y, first_tooth, teeth)
+        means.append(np.where(c > 0, s / np.maximum(c, 1), 0.0) - s.sum() / max(c.sum(), 1))
+    sizes = [y.size for y, _ in blocks]
+    ref_index = int(np.argmax(sizes))
+    ref = means[ref_index]
+    ref_norm = np.linalg.norm(ref)
+    for i, m in enumerate(means):
+        # Ten revolutions are enough for the pattern to stand out of the noise.
+        if i == ref_index or sizes[i] < 10 * teeth or ref_norm == 0:
+            continue
+        norm = np.linalg.norm(m)
+        if norm == 0:
+            continue
+        # corr[k] compares tooth j + k of this block with tooth j of the reference.
+        corr = np.array([np.dot(np.roll(m, -k), ref) for k in range(teeth)]) / (norm * ref_norm)
+        best = int(np.argmax(corr))
+        if best != 0 and corr[best] > 0.6 and corr[best] - corr[0] > 0.2:
+            shifts[i] = -best % teeth
+    # Keep the numbering of the earliest well-observed segment, which the input's event index
+    # defines, and move the others (the reference included) to match it.
+    anchor = next(i for i, n in enumerate(sizes) if n >= 10 * teeth or i == ref_index)
+    aligned = {ref_index} | {i for i, n in enumerate(sizes) if n >= 10 * teeth}
+    base = shifts[anchor]
+    return [(k - base) % teeth if i in aligned else k for i, k in enumerate(shifts)]
 
 
 def _per_tooth_sums(

@@ -43,8 +43,13 @@ class SegmentationConfig:
         Tooth errors (< 1 % of the tooth angle) and torsional vibration (a few %) stay far below;
         no wheel decelerates by 30 % within one tooth (> 10^4 rad/s^2 at highway speed).
     missing_tooth_tolerance : float
-        An implausible interval within this relative distance of an integer multiple n >= 2 of its
-        neighbours is read as n - 1 missing tooth events, which shifts the tooth numbering.
+        An implausible interval, between two good ones, within this relative distance of n = 2 ..
+        ``max_missing_teeth + 1`` times its neighbours is read as n - 1 missing tooth events,
+        which shifts the tooth numbering. Tooth errors and vibration keep a true multiple within
+        ~3 %; a wrapped reading after a sudden stop can land there by chance, which is why the
+        tooth-error estimate re-checks every segment's numbering against the others.
+    max_missing_teeth : int
+        More consecutive lost events than this are not believed (the interval is implausible).
     min_segment_revolutions : float
         Shorter valid stretches are dropped: the centred revolution of eq. (2.37) needs a
         revolution of context on either side.
@@ -52,13 +57,15 @@ class SegmentationConfig:
 
     max_wrap_fraction: float = 0.5
     max_relative_change: float = 0.3
-    missing_tooth_tolerance: float = 0.15
+    missing_tooth_tolerance: float = 0.05
+    max_missing_teeth: int = 3
     min_segment_revolutions: float = 4.0
 
     def __post_init__(self) -> None:
         check.in_open_interval(self.max_wrap_fraction, "max_wrap_fraction", 0.0, 1.0)
         check.in_open_interval(self.max_relative_change, "max_relative_change", 0.0, 1.0)
         check.in_open_interval(self.missing_tooth_tolerance, "missing_tooth_tolerance", 0.0, 0.5)
+        check.integer_at_least(self.max_missing_teeth, "max_missing_teeth", 1)
         check.positive(self.min_segment_revolutions, "min_segment_revolutions")
 
 
@@ -329,7 +336,11 @@ def _implausible_intervals(
     reference = np.where(neighbours.min(axis=0) > 0, neighbours.min(axis=0), np.inf)
     ratio = x[idx] / reference
     whole = np.rint(ratio)
-    is_missing = (whole >= 2) & (np.abs(ratio - whole) <= config.missing_tooth_tolerance * whole)
+    is_missing = (
+        (whole >= 2)
+        & (whole <= config.max_missing_teeth + 1)
+        & (np.abs(ratio - whole) <= config.missing_tooth_tolerance * whole)
+    )
     code[idx] = np.where(is_missing, 3, 4)
     missing[idx[is_missing]] = (whole[is_missing] - 1).astype(np.int64)
     return code, missing

@@ -194,10 +194,10 @@ def _process_timeline(timeline: EventTimeline, *, teeth: int, config: WheelConfi
         timeline.t_s, teeth=teeth, segments=timeline.segments, method=config.tooth_error_method
     )
     uniform: list[UniformSignal] = []
-    for seg in timeline.segments:
+    for seg, offset in zip(timeline.segments, estimate.tooth_offsets, strict=True):
         t = timeline.t_s[seg.start : seg.stop]
         speed = corrected_speed_rad_s(
-            t, estimate.tooth_errors_rad, first_tooth=(seg.start + 1 + seg.tooth_offset) % teeth
+            t, estimate.tooth_errors_rad, first_tooth=(seg.start + 1 + offset) % teeth
         )
         # Each speed is the mean over its interval (2.27), so it belongs to the midpoint.
         midpoint = t[:-1] + 0.5 * np.diff(t)
