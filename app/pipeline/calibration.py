@@ -193,9 +193,7 @@ def estimate_tooth_errors(
     if method == "batch":
         result = _batch_estimate(blocks, teeth)
     else:
-        result = _recursive_estimate(
-            blocks, teeth, method=method, forgetting=forgetting, step=step
-        )
+        result = _recursive_estimate(blocks, teeth, method=method, forgetting=forgetting, step=step)
     return replace(result, tooth_offsets=tuple(offsets))
 
 

@@ -387,11 +387,13 @@ def fit_resonance_spectra(
         # Step halving, row by row: only rows whose loss did not improve are tried again.
         scale = np.ones(active.size)
         new = np.clip(cur + step, lower, upper)
+        new_loss = loss.copy()
         pending = np.arange(active.size)
         for _halving in range(10):
             t_model, _ = _model(new[pending], w, shape, with_derivatives=False)
             t_loss = _whittle_loss(obs[pending], t_model)
             worse = t_loss > loss[pending] + 1e-12 * np.abs(loss[pending])
+            new_loss[pending[~worse]] = t_loss[~worse]
             if not worse.any():
                 break
             pending = pending[worse]
@@ -402,10 +404,13 @@ def fit_resonance_spectra(
         else:
             new[pending] = cur[pending]  # no descent found: the fit has settled
         params[active] = new
-        moved = np.abs(new - cur)
-        # Settled when the pole angle moves < 1e-6 rad (4e-5 Hz at 240 Hz, far below any standard
-        # error) and the other parameters < 1e-5.
-        still = (moved[:, 0] > 1e-6) | (moved[:, 1:].max(axis=1) > 1e-5)
+        # Settled when the Newton decrement, the loss decrease the step promises, is below 1e-5
+        # (the loss rises by 1/2 per standard error, so what is left is < 0.005 of one), or when
+        # the loss stopped falling: a nuisance parameter pinned at its bound (a floor too low to
+        # measure under a strong resonance) keeps promising a decrease it cannot deliver.
+        # Parameter changes are a poor test: level and decay trade off along a flat valley.
+        decrement = np.einsum("nk,nk->n", score, step)
+        still = (decrement > 1e-5) & (loss - new_loss > 1e-9)
         active = active[still]
 
     settled = np.ones(n_spec, dtype=bool)
@@ -456,11 +461,22 @@ def _initial_guess(
     width = max(3, n_bins // 20) | 1
     kernel = np.ones(width) / width
     smooth = scipy.signal.fftconvolve(power, kernel[None, :], mode="same", axes=1)
+    # The floor from the band's two ends (a resonance well inside the band barely reaches them),
+    # log-linear in between like the model's; the peak is where the spectrum rises most above it.
+    tenth = max(n_bins // 10, 1)
+    low_end = np.maximum(smooth[:, :tenth].mean(axis=1), 1e-300)
+    high_end = np.maximum(smooth[:, -tenth:].mean(axis=1), 1e-300)
+    tilt = np.clip(0.5 * np.log(high_end / low_end), -10.0, 10.0)
+    floor = np.sqrt(low_end * high_end)
+    x = np.linspace(-1.0, 1.0, n_bins)
+    floor_line = floor[:, None] * np.exp(tilt[:, None] * x)
     edge = width // 2
-    peak = edge + np.argmax(smooth[:, edge : n_bins - edge], axis=1)
+    peak = edge + np.argmax((smooth / floor_line)[:, edge : n_bins - edge], axis=1)
     theta = w[peak]
-    floor = np.maximum(np.percentile(smooth, 20, axis=1), 1e-300)
-    height = np.maximum(smooth[np.arange(power.shape[0]), peak] - floor, floor * 0.1)
+    floor_at_peak = floor_line[np.arange(power.shape[0]), peak]
+    height = np.maximum(
+        smooth[np.arange(power.shape[0]), peak] - floor_at_peak, 0.1 * floor_at_peak
+    )
     # Tire torsional modes decay at roughly 10 1/s (pole radius 0.96 at 240 Hz, as M1/M2).
     decay = np.full_like(theta, 10.0 / fs_hz)
     # S such that the resonance part of the model reaches the observed height at its peak.
@@ -469,9 +485,7 @@ def _initial_guess(
         q_peak = (1 - r) ** 2 * (1.0 - 2 * r * np.cos(2 * theta) + r * r)
     else:
         q_peak = decay**2 * (decay**2 + 4 * theta**2)
-    return np.column_stack(
-        [theta, np.log(decay), np.log(height * q_peak), np.log(floor), np.zeros_like(theta)]
-    )
+    return np.column_stack([theta, np.log(decay), np.log(height * q_peak), np.log(floor), tilt])
 
 
 @dataclass(frozen=True)

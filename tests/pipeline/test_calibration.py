@@ -8,11 +8,10 @@ from app.pipeline.calibration import (
     fourier_series_correction,
     revolution_speed_rad_s,
 )
-from app.pipeline.events import Segment
+from app.pipeline.events import Segment, timeline_from_counter
 from app.pipeline.interpolation import interpolate_kernel
 from app.pipeline.resonance import periodogram
 from app.pipeline.simulate import DriveScenario, Leg, WheelSetup, simulate_drive
-from app.pipeline.events import timeline_from_counter
 from tests.pipeline.helpers import (
     event_times_constant_acceleration,
     event_times_constant_speed,
@@ -52,8 +51,13 @@ def test_exact_tooth_errors_at_constant_speed(method):
     delta = ring_errors(TEETH, seed=1)
     t = event_times_constant_speed(90.0, 400 * TEETH, delta)
     est = estimate_tooth_errors(t, teeth=TEETH, method=method, step=0.5)
-    assert_allclose(est.tooth_errors_rad, delta, rtol=0, atol=1e-10,
-                    err_msg=f"{method}: tooth errors at constant speed")
+    assert_allclose(
+        est.tooth_errors_rad,
+        delta,
+        rtol=0,
+        atol=1e-10,
+        err_msg=f"{method}: tooth errors at constant speed",
+    )
     assert abs(est.tooth_errors_rad.sum()) < 1e-15, "eq. (2.39): errors sum to zero"
 
 
@@ -92,10 +96,15 @@ def test_recursive_estimate_equals_an_rls_loop(forgetting):
     y = 2 * np.pi / TEETH - omega0[ok] * np.diff(t)[ok]
     first = (ok[0] + 1) % TEETH
     skip = (-first) % TEETH
-    rows = y[skip: skip + (y.size - skip) // TEETH * TEETH].reshape(-1, TEETH)
+    rows = y[skip : skip + (y.size - skip) // TEETH * TEETH].reshape(-1, TEETH)
     reference = rls_loop_reference(-rows, forgetting)
-    assert_allclose(est.tooth_errors_rad, reference, rtol=1e-6, atol=1e-12,
-                    err_msg="lfilter form of RLS equals the recursion")
+    assert_allclose(
+        est.tooth_errors_rad,
+        reference,
+        rtol=1e-6,
+        atol=1e-12,
+        err_msg="lfilter form of RLS equals the recursion",
+    )
     assert est.history_rad.shape == rows.shape
 
 
@@ -109,14 +118,16 @@ def test_lms_with_unit_step_keeps_only_the_last_revolution():
 
 
 def test_simulated_drive_tooth_errors_within_two_percent_after_two_minutes():
-    scenario = DriveScenario(legs=[Leg(40, 60), Leg(40, 100), Leg(40, 80)],
-                             wheels={"FL": WheelSetup()})
+    scenario = DriveScenario(
+        legs=[Leg(40, 60), Leg(40, 100), Leg(40, 80)], wheels={"FL": WheelSetup()}
+    )
     drive = simulate_drive(scenario, seed=11)
     wheel = drive.wheels["FL"]
     tl = timeline_from_counter(wheel.counter, teeth=TEETH, clock_period_s=0.4e-6)
     est = estimate_tooth_errors(tl.t_s, teeth=TEETH, segments=tl.segments)
     rel = np.linalg.norm(est.tooth_errors_rad - wheel.tooth_errors_rad) / np.linalg.norm(
-        wheel.tooth_errors_rad)
+        wheel.tooth_errors_rad
+    )
     assert rel < 0.02, f"tooth errors off by {rel:.2%} after 2 minutes"
     # The reported standard errors are honest: the errors are within ~4 sigma.
     z = (est.tooth_errors_rad - wheel.tooth_errors_rad) / est.std_error_rad
@@ -128,7 +139,7 @@ def test_misnumbered_segment_is_realigned_by_its_error_pattern():
     t1 = event_times_constant_speed(80.0, 100 * TEETH, delta)
     # The second stretch starts 7 teeth later than the count says (a stop hid 7 events).
     t_all = event_times_constant_speed(80.0, 210 * TEETH + 7, delta)
-    t2 = t_all[100 * TEETH + 7:] + 30.0
+    t2 = t_all[100 * TEETH + 7 :] + 30.0
     t = np.concatenate([t1, t2])
     segs = [Segment(0, t1.size, 0), Segment(t1.size, t.size, 0)]
     est = estimate_tooth_errors(t, teeth=TEETH, segments=segs)
@@ -177,7 +188,7 @@ def test_auto_calibration_attenuates_error_harmonics_by_30_db_on_a_drive():
     tl = timeline_from_counter(wheel.counter, teeth=TEETH, clock_period_s=0.4e-6)
     est = estimate_tooth_errors(tl.t_s, teeth=TEETH, segments=tl.segments)
     seg = tl.segments[0]
-    t = tl.t_s[seg.start: seg.stop]
+    t = tl.t_s[seg.start : seg.stop]
     mid = t[:-1] + 0.5 * np.diff(t)
     first = (seg.start + 1) % TEETH
     ideal = corrected_speed_rad_s(t, wheel.tooth_errors_rad, first_tooth=first)

@@ -54,10 +54,12 @@ def test_unwrapping_for_any_counter_width(bits):
     t = constant_speed_times(60.0, 3000)
     clock = (2 * np.pi / TEETH / 60.0) / ((1 << bits) * 0.1)  # a tooth takes 10 % of a wrap
     ticks = np.floor(t / clock).astype(np.int64)
-    tl = timeline_from_counter(ticks % (1 << bits), teeth=TEETH, clock_period_s=clock,
-                               counter_bits=bits)
-    assert_allclose(tl.t_s, (ticks - ticks[0]) * clock, atol=1e-12,
-                    err_msg=f"{bits}-bit counter unwrapping")
+    tl = timeline_from_counter(
+        ticks % (1 << bits), teeth=TEETH, clock_period_s=clock, counter_bits=bits
+    )
+    assert_allclose(
+        tl.t_s, (ticks - ticks[0]) * clock, atol=1e-12, err_msg=f"{bits}-bit counter unwrapping"
+    )
     assert len(tl.segments) == 1
 
 
@@ -84,8 +86,9 @@ def test_standstill_is_cut_out_as_below_minimum_speed():
 def test_slow_driving_below_twice_minimum_speed_is_dropped():
     slow = constant_speed_times(7.0, 300)  # 5 rad/s is the minimum; 7 is within a factor 2
     fast = constant_speed_times(60.0, 3000, t0=slow[-1] + 0.05)
-    tl = timeline_from_counter(counter_for(np.concatenate([slow, fast])), teeth=TEETH,
-                               clock_period_s=CLOCK_S)
+    tl = timeline_from_counter(
+        counter_for(np.concatenate([slow, fast])), teeth=TEETH, clock_period_s=CLOCK_S
+    )
     assert tl.dropped[0].reason == BELOW_MINIMUM_SPEED
     assert tl.segments[-1].stop == 3300
     assert all(s.start >= 299 for s in tl.segments)
@@ -135,9 +138,9 @@ def test_segments_and_dropped_partition_the_intervals():
     tl = timeline_from_counter(counter, teeth=TEETH, clock_period_s=CLOCK_S)
     covered = np.zeros(t.size - 1, dtype=int)  # interval j ends at event j + 1
     for s in tl.segments:
-        covered[s.start: s.stop - 1] += 1
+        covered[s.start : s.stop - 1] += 1
     for d in tl.dropped:
-        covered[d.first_event - 1: d.last_event] += 1
+        covered[d.first_event - 1 : d.last_event] += 1
     assert_array_equal(covered, 1, err_msg="every interval is in exactly one segment or stretch")
     assert (np.diff(tl.t_s) >= 0).all(), "times never go back"
 
