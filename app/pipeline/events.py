@@ -18,6 +18,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from app.pipeline import _validation as check
+from app.pipeline._kernels import interval_reasons
 
 # Reasons a stretch of tooth intervals is dropped, most severe first. Each is a stable string the
 # service stores and the dashboard shows.
@@ -250,21 +251,14 @@ def _segment(
     config: SegmentationConfig,
 ) -> tuple[tuple[Segment, ...], tuple[DroppedStretch, ...]]:
     """Flag bad intervals, then cut the events into runs of good ones."""
-    n_int = intervals.size
     # One reason code per interval: 0 good, then the module-level reasons in severity order.
-    reason = np.zeros(n_int, dtype=np.int8)
-    jump_reason, missing_teeth = _implausible_intervals(intervals, config)
-    reason[jump_reason > 0] = jump_reason[jump_reason > 0]
-    reason[intervals > max_interval] = 2
-    reason[intervals == 0] = 1
-    # Only an isolated multiple interval, between two good ones, is evidence of missing teeth.
-    # Next to a slow or ambiguous stretch a wrapped reading can look like any multiple; there the
-    # tooth count itself is still right (every event is a tooth) and must not be shifted.
-    isolated = np.zeros(n_int, dtype=bool)
-    if n_int >= 3:
-        isolated[1:-1] = (reason[:-2] == 0) & (reason[2:] == 0)
-    reason[(reason == 3) & ~isolated] = 4
-    missing_teeth[reason != 3] = 0
+    reason, missing_teeth = interval_reasons(
+        intervals.astype(np.float64, copy=False),
+        float(max_interval),
+        config.max_relative_change,
+        config.missing_tooth_tolerance,
+        config.max_missing_teeth,
+    )
     codes = (None, DUPLICATE_EVENT, BELOW_MINIMUM_SPEED, MISSING_TOOTH_EVENTS, IMPLAUSIBLE_JUMP)
 
     bad = reason > 0
@@ -305,42 +299,3 @@ def _segment(
         segments.append(Segment(start=start, stop=stop, tooth_offset=offset))
     dropped.sort(key=lambda d: d.first_event)
     return tuple(segments), tuple(dropped)
-
-
-def _implausible_intervals(
-    intervals: NDArray[Any], config: SegmentationConfig
-) -> tuple[NDArray[np.int8], NDArray[np.int64]]:
-    """Reason code 3 (missing teeth) or 4 (jump) for intervals unlike both neighbours.
-
-    Requiring disagreement with *both* neighbours pins the fault on the one odd interval instead
-    of also dropping the two good intervals around it.
-    """
-    n = intervals.size
-    code = np.zeros(n, dtype=np.int8)
-    missing = np.zeros(n, dtype=np.int64)
-    if n < 2:
-        return code, missing
-    x = intervals.astype(np.float64)
-    hi = 1.0 + config.max_relative_change
-    # off[j] is True where intervals j and j + 1 disagree.
-    off = (x[1:] > hi * x[:-1]) | (x[1:] * hi < x[:-1])
-    unlike = np.zeros(n, dtype=bool)
-    unlike[1:-1] = off[:-1] & off[1:]
-    unlike[0] = off[0]
-    unlike[-1] = off[-1]
-    idx = np.flatnonzero(unlike)
-    if idx.size == 0:
-        return code, missing
-    neighbours = np.stack([x[np.maximum(idx - 1, 0)], x[np.minimum(idx + 1, n - 1)]], axis=0)
-    # Use the neighbour that is itself plausible-sized: the smaller, which a wrap cannot inflate.
-    reference = np.where(neighbours.min(axis=0) > 0, neighbours.min(axis=0), np.inf)
-    ratio = x[idx] / reference
-    whole = np.rint(ratio)
-    is_missing = (
-        (whole >= 2)
-        & (whole <= config.max_missing_teeth + 1)
-        & (np.abs(ratio - whole) <= config.missing_tooth_tolerance * whole)
-    )
-    code[idx] = np.where(is_missing, 3, 4)
-    missing[idx[is_missing]] = (whole[is_missing] - 1).astype(np.int64)
-    return code, missing

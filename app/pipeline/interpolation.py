@@ -18,6 +18,7 @@ import scipy.signal
 from numpy.typing import NDArray
 
 from app.pipeline import _validation as check
+from app.pipeline._kernels import kernel_sums
 
 METHODS = ("linear", "oversampled_linear", "kernel", "filter")
 
@@ -114,32 +115,14 @@ def interpolate_kernel(
     (d, default one output period as in Example 3.2 and section 5.3.2). The kernel is a low-pass
     whose cut-off falls as d grows.
 
-    The sums are scattered event by event: each event reaches the at most ``ceil(2 d fs)`` grid
-    points within d of it (two for the default d), so the cost is O(events * 2 d fs) with one
-    `numpy.bincount` per neighbour, rather than a search per grid point.
+    Each event adds to the at most ``ceil(2 d fs)`` grid points within d of it (two for the
+    default d), in one compiled pass: O(events * 2 d fs), no search per grid point.
     """
     t, v = _check_events(t_s, x)
     fs_hz = check.positive(fs_hz, "fs_hz")
     d = check.positive(half_width_s if half_width_s is not None else 1.0 / fs_hz, "half_width_s")
     n0, n = output_grid(t[0], t[-1], fs_hz)
-    reach = d * fs_hz  # kernel half-width in output samples
-    pad = int(np.ceil(reach)) + 1
-    u = t * fs_hz - (n0 - pad)  # event position on the grid, shifted so indices are >= 0
-    # Event i reaches grid points m with t_i - d < m T <= t_i + d, eq. (3.8).
-    first = np.floor(u - reach).astype(np.int64) + 1
-    last = np.floor(u + reach).astype(np.int64)
-    size = n + 2 * pad + 1
-    num = np.zeros(size)
-    den = np.zeros(size)
-    for j in range(int((last - first).max()) + 1):
-        m = first + j
-        w = epanechnikov((u - m) / reach)
-        w[m > last] = 0.0
-        np.clip(m, 0, size - 1, out=m)
-        den += np.bincount(m, weights=w, minlength=size)
-        w *= v
-        num += np.bincount(m, weights=w, minlength=size)
-    num, den = num[pad : pad + n], den[pad : pad + n]
+    num, den = kernel_sums(t, v, fs_hz, d, n0, n)
     with np.errstate(invalid="ignore", divide="ignore"):
         values = np.where(den > 0, num / den, np.nan)
     return UniformSignal(n0 / fs_hz, fs_hz, values)

@@ -243,6 +243,22 @@ class SpectrumFit:
 SHAPES = ("discrete", "continuous")
 
 
+def _peak_denominator(
+    theta: NDArray[np.float64], decay: NDArray[np.float64], shape: str
+) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]:
+    """``Q(w = theta)`` and its log-derivatives in theta and u = log(decay)."""
+    if shape == "discrete":
+        r = np.exp(-decay)
+        far = 1.0 - 2.0 * r * np.cos(2.0 * theta) + r * r
+        q = (1.0 - r) ** 2 * far
+        dlog_dtheta = 4.0 * r * np.sin(2.0 * theta) / far
+        dlog_dr = -2.0 / (1.0 - r) + (2.0 * r - 2.0 * np.cos(2.0 * theta)) / far
+        return q, dlog_dtheta, dlog_dr * (-r * decay)
+    d2 = decay * decay
+    far = d2 + 4.0 * theta * theta
+    return d2 * far, 8.0 * theta / far, 2.0 + 2.0 * d2 / far
+
+
 def _model(
     params: NDArray[np.float64],
     w: NDArray[np.float64],
@@ -252,10 +268,13 @@ def _model(
 ) -> tuple[NDArray[np.float64], NDArray[np.float64] | None]:
     """Model power (without G) and d(log P)/d(params).
 
-    Params per row: (theta, log(sigma T), log S, log V, beta). theta = omega_d T is the pole angle
-    per sample and sigma the decay rate, so the poles are ``exp((-sigma +- i omega_d) T)``. The
-    floor is ``V exp(beta x)`` with ``x`` running from -1 to 1 across the band: flat for
-    beta = 0, tilted where the interpolation, quantization noise or a neighbouring mode shape it.
+    Params per row: (theta, log(sigma T), log H, log V, beta). theta = omega_d T is the pole angle
+    per sample and sigma the decay rate, so the poles are ``exp((-sigma +- i omega_d) T)``. H is
+    the resonance's height at ``w = theta``: parametrising by height rather than by the gain S
+    (``S = H Q(theta)``) keeps level and damping from trading off along a narrow valley, which
+    otherwise costs many halved steps. The floor is ``V exp(beta x)`` with ``x`` running from -1
+    to 1 across the band: flat for beta = 0, tilted where the interpolation, quantization noise or
+    a neighbouring mode shape it.
 
     shape "discrete": ``S / |A(e^{iw})|^2``, the AR(2) of eq. (4.1), written as ``Q1 Q2`` over
     the poles r e^{+-i theta}, ``r = exp(-sigma T)``.
@@ -267,7 +286,7 @@ def _model(
     """
     theta = params[:, 0:1]
     decay = np.exp(params[:, 1:2])  # sigma T
-    s = np.exp(params[:, 2:3])
+    height = np.exp(params[:, 2:3])
     x = np.linspace(-1.0, 1.0, w.size)
     floor = np.exp(params[:, 3:4] + params[:, 4:5] * x)
     if shape == "discrete":
@@ -280,7 +299,8 @@ def _model(
         q1 = d2 + (w - theta) ** 2
         q2 = d2 + (w + theta) ** 2
     q = q1 * q2
-    resonance = s / q
+    q_peak, dpeak_dtheta, dpeak_du = _peak_denominator(theta, decay, shape)
+    resonance = height * q_peak / q
     power = resonance + floor
     if not with_derivatives:
         return power, None
@@ -293,12 +313,20 @@ def _model(
         dq_du = (q1 + q2) * 2.0 * d2
     share = resonance / power
     deriv = np.empty((*power.shape, N_PARAMS))
-    deriv[..., 0] = -share * dq_dtheta / q
-    deriv[..., 1] = -share * dq_du / q
+    deriv[..., 0] = share * (dpeak_dtheta - dq_dtheta / q)
+    deriv[..., 1] = share * (dpeak_du - dq_du / q)
     deriv[..., 2] = share
     deriv[..., 3] = floor / power
     deriv[..., 4] = deriv[..., 3] * x
     return power, deriv
+
+
+def _inverse(matrices: NDArray[np.float64]) -> NDArray[np.float64]:
+    """Batched inverse; pinv where needed, so one degenerate fit cannot void the whole batch."""
+    try:
+        return np.linalg.inv(matrices)
+    except np.linalg.LinAlgError:
+        return np.linalg.pinv(matrices, hermitian=True)
 
 
 def _whittle_loss(power: NDArray[np.float64], model: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -373,6 +401,7 @@ def fit_resonance_spectra(
     lower = np.array([w[0], np.log(1e-4), -600.0, -600.0, -10.0])
     upper = np.array([w[-1], np.log(0.69), 600.0, 600.0, 10.0])  # radius 0.5 .. 0.9999
     active = np.arange(n_spec)
+    damping = np.full(n_spec, 1e-3)  # Levenberg-Marquardt, relative to the Fisher diagonal
     for _ in range(iterations):
         if active.size == 0:
             break
@@ -382,47 +411,43 @@ def fit_resonance_spectra(
         loss = _whittle_loss(obs, model)
         score = np.einsum("nm,nmk->nk", obs / model - 1.0, deriv)
         fisher = np.matmul(deriv.transpose(0, 2, 1), deriv)
-        fisher[:, range(N_PARAMS), range(N_PARAMS)] += 1e-9
-        step = np.linalg.solve(fisher, score[..., None])[..., 0]
-        # Step halving, row by row: only rows whose loss did not improve are tried again.
-        scale = np.ones(active.size)
-        new = np.clip(cur + step, lower, upper)
-        new_loss = loss.copy()
+        diagonal = fisher[:, range(N_PARAMS), range(N_PARAMS)] + 1e-12
+        new, new_loss = cur.copy(), loss.copy()
+        # Marquardt's damping instead of step halving: where a step fails, the next try leans
+        # towards the gradient and shrinks, which also tames directions the data barely
+        # determine (a floor far below a strong resonance).
         pending = np.arange(active.size)
-        for _halving in range(10):
-            t_model, _ = _model(new[pending], w, shape, with_derivatives=False)
+        for _attempt in range(8):
+            lam = damping[active[pending]]
+            system = fisher[pending].copy()
+            system[:, range(N_PARAMS), range(N_PARAMS)] += lam[:, None] * diagonal[pending]
+            step = np.linalg.solve(system, score[pending][..., None])[..., 0]
+            trial = np.minimum(np.maximum(cur[pending] + step, lower), upper)
+            t_model, _ = _model(trial, w, shape, with_derivatives=False)
             t_loss = _whittle_loss(obs[pending], t_model)
-            worse = t_loss > loss[pending] + 1e-12 * np.abs(loss[pending])
-            new_loss[pending[~worse]] = t_loss[~worse]
-            if not worse.any():
+            better = t_loss <= loss[pending]
+            done = pending[better]
+            new[done], new_loss[done] = trial[better], t_loss[better]
+            damping[active[done]] = np.maximum(damping[active[done]] / 3.0, 1e-7)
+            pending = pending[~better]
+            damping[active[pending]] *= 10.0
+            if pending.size == 0:
                 break
-            pending = pending[worse]
-            scale[pending] *= 0.5
-            new[pending] = np.clip(
-                cur[pending] + scale[pending, None] * step[pending], lower, upper
-            )
-        else:
-            new[pending] = cur[pending]  # no descent found: the fit has settled
         params[active] = new
-        # Settled when the Newton decrement, the loss decrease the step promises, is below 1e-5
-        # (the loss rises by 1/2 per standard error, so what is left is < 0.005 of one), or when
-        # the loss stopped falling: a nuisance parameter pinned at its bound (a floor too low to
-        # measure under a strong resonance) keeps promising a decrease it cannot deliver.
-        # Parameter changes are a poor test: level and decay trade off along a flat valley.
-        decrement = np.einsum("nk,nk->n", score, step)
-        still = (decrement > 1e-5) & (loss - new_loss > 1e-9)
+        # Settled once an iteration gains less than 1e-7 in the loss (which rises by 1/2 per
+        # standard error), or moves the pole angle by less than 1e-3 of its standard error. The
+        # second test ends fits whose nuisance parameters creep on without changing the answer:
+        # a floor far below a strong resonance can keep sinking towards zero for many steps.
+        # 1/sqrt(F_00) is a lower bound of the standard error: a stricter test, and free.
+        theta_sd = 1.0 / np.sqrt(diagonal[:, 0])
+        still = (loss - new_loss > 1e-7) & (np.abs(new[:, 0] - cur[:, 0]) > 1e-3 * theta_sd)
         active = active[still]
 
     settled = np.ones(n_spec, dtype=bool)
     settled[active] = False
     _, deriv = _model(params, w, shape)
     fisher = np.matmul(deriv.transpose(0, 2, 1), deriv) * k_avg[:, None, None]
-    # pinv, not inv, where needed: one degenerate fit (a floor driven to zero) must not void the
-    # whole batch.
-    try:
-        theta_var = np.linalg.inv(fisher)[:, 0, 0]
-    except np.linalg.LinAlgError:
-        theta_var = np.linalg.pinv(fisher, hermitian=True)[:, 0, 0]
+    theta_var = _inverse(fisher)[:, 0, 0]
     theta_lo, theta_hi = lower[0], upper[0]
     u_lo, u_hi = lower[1], upper[1]
     radius = np.exp(-np.exp(params[:, 1]))
@@ -441,7 +466,8 @@ def fit_resonance_spectra(
         resonance_hz=resonance,
         std_hz=std,
         pole_radius=radius,
-        resonance_level=np.exp(params[:, 2]),
+        resonance_level=np.exp(params[:, 2])
+        * _peak_denominator(params[:, 0], np.exp(params[:, 1]), shape)[0],
         floor_level=np.exp(params[:, 3]),
         floor_tilt=params[:, 4],
         converged=converged,
@@ -479,13 +505,7 @@ def _initial_guess(
     )
     # Tire torsional modes decay at roughly 10 1/s (pole radius 0.96 at 240 Hz, as M1/M2).
     decay = np.full_like(theta, 10.0 / fs_hz)
-    # S such that the resonance part of the model reaches the observed height at its peak.
-    if shape == "discrete":
-        r = np.exp(-decay)
-        q_peak = (1 - r) ** 2 * (1.0 - 2 * r * np.cos(2 * theta) + r * r)
-    else:
-        q_peak = decay**2 * (decay**2 + 4 * theta**2)
-    return np.column_stack([theta, np.log(decay), np.log(height * q_peak), np.log(floor), tilt])
+    return np.column_stack([theta, np.log(decay), np.log(height), np.log(floor), tilt])
 
 
 @dataclass(frozen=True)

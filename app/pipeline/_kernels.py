@@ -1,0 +1,101 @@
+"""Per-event loops compiled with numba: the passes over millions of tooth events that numpy can
+only express as many full-array temporaries.
+
+Each kernel is a plain loop, written so it can be read next to the equation it implements; the
+public functions that call them validate their arguments first (numba does not).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+from numpy.typing import NDArray
+
+
+@njit(cache=True, nogil=True)
+def kernel_sums(
+    t_s: NDArray[np.float64],
+    x: NDArray[np.float64],
+    fs_hz: float,
+    half_width_s: float,
+    first_index: int,
+    size: int,
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Numerator and denominator of eq. (3.10) on grid points ``first_index .. + size - 1``.
+
+    Event i adds ``w(t_i - m T) x_i`` and ``w(t_i - m T)`` to every grid point m with
+    ``t_i - d < m T <= t_i + d`` (eq. 3.8), ``w`` the Epanechnikov kernel (3.9) without its
+    ``1/d`` factor, which cancels in the ratio.
+    """
+    num = np.zeros(size)
+    den = np.zeros(size)
+    reach = half_width_s * fs_hz
+    for i in range(t_s.size):
+        u = t_s[i] * fs_hz - first_index
+        lo = int(np.floor(u - reach)) + 1
+        hi = int(np.floor(u + reach))
+        if lo < 0:
+            lo = 0
+        if hi > size - 1:
+            hi = size - 1
+        for m in range(lo, hi + 1):
+            z = (u - m) / reach
+            w = 0.75 * (1.0 - z * z)
+            if w > 0.0:
+                num[m] += w * x[i]
+                den[m] += w
+    return num, den
+
+
+@njit(cache=True, nogil=True)
+def interval_reasons(
+    intervals: NDArray[np.float64],
+    max_interval: float,
+    max_relative_change: float,
+    missing_tolerance: float,
+    max_missing: int,
+) -> tuple[NDArray[np.int8], NDArray[np.int64]]:
+    """Reason code per tooth interval and teeth found missing in it (see `events._segment`).
+
+    Codes: 0 good, 1 duplicate (zero length), 2 below the minimum speed (longer than
+    `max_interval`), 3 missing teeth (an isolated near-integer multiple of both neighbours),
+    4 implausible (unlike both neighbours). The lowest code wins.
+    """
+    n = intervals.size
+    code = np.zeros(n, dtype=np.int8)
+    missing = np.zeros(n, dtype=np.int64)
+    hi = 1.0 + max_relative_change
+    for j in range(n):
+        a = intervals[j]
+        if a == 0.0:
+            code[j] = 1
+            continue
+        if a > max_interval:
+            code[j] = 2
+            continue
+        # Unlike a neighbour: more than (1 + max_relative_change) apart in either direction.
+        unlike_prev = j == 0 or a > hi * intervals[j - 1] or a * hi < intervals[j - 1]
+        unlike_next = j == n - 1 or a > hi * intervals[j + 1] or a * hi < intervals[j + 1]
+        if n < 2 or not (unlike_prev and unlike_next):
+            continue
+        prev = intervals[j - 1] if j > 0 else intervals[j + 1]
+        nxt = intervals[j + 1] if j < n - 1 else intervals[j - 1]
+        # The smaller neighbour, which a wrap cannot have inflated.
+        ref = prev if prev < nxt else nxt
+        code[j] = 4
+        if ref > 0.0:
+            ratio = a / ref
+            whole = np.floor(ratio + 0.5)
+            if 2.0 <= whole <= max_missing + 1 and abs(ratio - whole) <= missing_tolerance * whole:
+                code[j] = 3
+                missing[j] = int(whole) - 1
+    # Only a multiple between two good intervals is believed to be lost teeth: next to a slow
+    # or ambiguous stretch a wrapped reading can look like any multiple, while every event there
+    # is still a tooth and the numbering must not move.
+    for j in range(n):
+        if code[j] == 3:
+            isolated = 0 < j < n - 1 and code[j - 1] == 0 and code[j + 1] == 0
+            if not isolated:
+                code[j] = 4
+                missing[j] = 0
+    return code, missing
