@@ -99,3 +99,84 @@ def interval_reasons(
                 code[j] = 4
                 missing[j] = 0
     return code, missing
+
+
+@njit(cache=True, nogil=True)
+def unwrap_counter(
+    counter: NDArray[np.integer], period: int, clock_period_s: float
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """Event times (eq. 2.13) and tooth intervals in ticks, from a wrapping counter.
+
+    Each difference is taken modulo the counter period (a power of two), the smallest interval
+    consistent with the counter (eq. 2.23 with n = 0). Times count from event 0.
+    """
+    n = counter.size
+    t_s = np.empty(n)
+    intervals = np.empty(max(n - 1, 0))
+    t_s[0] = 0.0
+    mask = period - 1
+    ticks = 0
+    for k in range(1, n):
+        d = (np.int64(counter[k]) - np.int64(counter[k - 1])) & mask
+        intervals[k - 1] = d
+        ticks += d
+        t_s[k] = ticks * clock_period_s
+    return t_s, intervals
+
+
+@njit(cache=True, nogil=True, inline="always")
+def revolution_speed_at(t_s: NDArray[np.float64], k: int, teeth: int, centred: bool) -> float:
+    """Mean speed over the revolution around interval k (events k-1 .. k), eq. (2.37); NaN where
+    the revolution leaves the data. See `calibration.revolution_speed_rad_s` for the windows."""
+    n = t_s.size
+    two_pi = 2.0 * np.pi
+    if not centred:
+        if k - teeth < 0:
+            return np.nan
+        return two_pi / (t_s[k] - t_s[k - teeth])
+    if teeth % 2 == 1:
+        j = k - (teeth + 1) // 2
+        if j < 0 or j + teeth > n - 1:
+            return np.nan
+        return two_pi / (t_s[j + teeth] - t_s[j])
+    h = teeth // 2
+    j = k - h - 1
+    if j < 0 or j + 1 + teeth > n - 1:
+        return np.nan
+    return 0.5 * (two_pi / (t_s[j + teeth] - t_s[j]) + two_pi / (t_s[j + 1 + teeth] - t_s[j + 1]))
+
+
+@njit(cache=True, nogil=True)
+def revolution_speeds(t_s: NDArray[np.float64], teeth: int, centred: bool) -> NDArray[np.float64]:
+    """`revolution_speed_at` for every interval; entry k - 1 belongs to interval k."""
+    out = np.empty(max(t_s.size - 1, 0))
+    for k in range(1, t_s.size):
+        out[k - 1] = revolution_speed_at(t_s, k, teeth, centred)
+    return out
+
+
+@njit(cache=True, nogil=True)
+def tooth_measurement_sums(
+    t_s: NDArray[np.float64], teeth: int, centred: bool, first_tooth: int
+) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.int64]]:
+    """Per-tooth sum, sum of squares and count of ``y_k = alpha - omega0_k dt_k`` (eq. 2.44).
+
+    Interval k of `t_s` (events k-1 .. k) belongs to tooth ``(first_tooth + k - 1) % teeth``;
+    intervals whose revolution leaves the data are skipped.
+    """
+    alpha = 2.0 * np.pi / teeth
+    sums = np.zeros(teeth)
+    sumsq = np.zeros(teeth)
+    counts = np.zeros(teeth, dtype=np.int64)
+    tooth = first_tooth % teeth
+    for k in range(1, t_s.size):
+        omega0 = revolution_speed_at(t_s, k, teeth, centred)
+        if omega0 == omega0:  # not NaN
+            y = alpha - omega0 * (t_s[k] - t_s[k - 1])
+            sums[tooth] += y
+            sumsq[tooth] += y * y
+            counts[tooth] += 1
+        tooth += 1
+        if tooth == teeth:
+            tooth = 0
+    return sums, sumsq, counts

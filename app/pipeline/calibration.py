@@ -25,6 +25,7 @@ import scipy.signal
 from numpy.typing import NDArray
 
 from app.pipeline import _validation as check
+from app.pipeline._kernels import revolution_speeds, tooth_measurement_sums
 from app.pipeline.events import Segment
 
 AC_METHODS = ("batch", "rls", "lms")
@@ -83,25 +84,7 @@ def revolution_speed_rad_s(
         Entry ``k - 1`` belongs to interval ``k``; NaN where the revolution leaves the data.
     """
     teeth = check.integer_at_least(teeth, "teeth", 2)
-    t_s = np.asarray(t_s, dtype=np.float64)
-    n = t_s.size
-    out = np.full(max(n - 1, 0), np.nan)
-    if n <= teeth + 1:
-        return out
-    two_pi = 2 * np.pi
-    rev = t_s[teeth:] - t_s[:-teeth]  # rev[j]: revolution from event j to j + L
-    if not centred:
-        # interval k uses j = k - L, k = L .. n-1  ->  out index k - 1 = L - 1 .. n - 2
-        out[teeth - 1 :] = two_pi / rev
-    elif teeth % 2:
-        h = (teeth + 1) // 2  # interval k uses j = k - h, for k = h .. n - 1 - (L - h)
-        out[h - 1 : h - 1 + rev.size] = two_pi / rev
-    else:
-        h = teeth // 2  # mean of j = k - h - 1 and j = k - h, for k = h + 1 .. n - 1 - h
-        speed = two_pi / rev
-        both = 0.5 * (speed[:-1] + speed[1:])
-        out[h : h + both.size] = both
-    return out
+    return np.asarray(revolution_speeds(np.asarray(t_s, dtype=np.float64), teeth, bool(centred)))
 
 
 def estimate_tooth_errors(
@@ -166,47 +149,64 @@ def estimate_tooth_errors(
         segments = (Segment(start=0, stop=t_s.size, tooth_offset=0),)
 
     alpha = 2 * np.pi / teeth
-    blocks: list[tuple[NDArray[np.float64], int]] = []
+    blocks: list[_Block] = []
     block_segment: list[int] = []
     for index, seg in enumerate(segments):
         t = t_s[seg.start : seg.stop]
-        omega0 = revolution_speed_rad_s(t, teeth=teeth, centred=centred)
-        ok = np.flatnonzero(np.isfinite(omega0))
-        if ok.size == 0:
+        # Interval 1 of the segment ends at input event start + 1.
+        first_tooth = (seg.start + 1 + seg.tooth_offset) % teeth
+        sums, sumsq, counts = tooth_measurement_sums(t, teeth, bool(centred), first_tooth)
+        if counts.sum() == 0:
             continue
-        lo, hi = int(ok[0]), int(ok[-1]) + 1
-        dt = np.diff(t[lo : hi + 1])
-        y = alpha - omega0[lo:hi] * dt  # eq. (2.44)
-        # Entry lo is interval (lo + 1) of the segment, which ends at input event start + lo + 1.
-        first_tooth = (seg.start + lo + 1 + seg.tooth_offset) % teeth
-        blocks.append((y, first_tooth))
+        y = np.empty(0)
+        if method != "batch":
+            omega0 = revolution_speeds(t, teeth, bool(centred))
+            ok = np.flatnonzero(np.isfinite(omega0))
+            lo, hi = int(ok[0]), int(ok[-1]) + 1
+            y = alpha - omega0[lo:hi] * np.diff(t[lo : hi + 1])  # eq. (2.44)
+            first_tooth = (first_tooth + lo) % teeth
+        blocks.append(_Block(sums, sumsq, counts, y, first_tooth))
         block_segment.append(index)
     if not blocks:
         raise ValueError(
             f"t_s has no full revolution of valid events to estimate {teeth} tooth errors from"
         )
     shifts = _align_blocks(blocks, teeth)
-    blocks = [(y, (first + k) % teeth) for (y, first), k in zip(blocks, shifts, strict=True)]
     offsets = [seg.tooth_offset for seg in segments]
     for index, k in zip(block_segment, shifts, strict=True):
         offsets[index] = (offsets[index] + k) % teeth
     if method == "batch":
-        result = _batch_estimate(blocks, teeth)
+        result = _batch_estimate(blocks, shifts, teeth)
     else:
-        result = _recursive_estimate(blocks, teeth, method=method, forgetting=forgetting, step=step)
+        shifted = [(b.y, (b.first_tooth + k) % teeth) for b, k in zip(blocks, shifts, strict=True)]
+        result = _recursive_estimate(
+            shifted, teeth, method=method, forgetting=forgetting, step=step
+        )
     return replace(result, tooth_offsets=tuple(offsets))
 
 
-def _align_blocks(blocks: list[tuple[NDArray[np.float64], int]], teeth: int) -> list[int]:
+@dataclass(frozen=True)
+class _Block:
+    """One segment's measurements: per-tooth sums in its counted numbering, and (for the
+    recursive methods) the measurements themselves with the tooth of the first."""
+
+    sums: NDArray[np.float64]
+    sumsq: NDArray[np.float64]
+    counts: NDArray[np.int64]
+    y: NDArray[np.float64]
+    first_tooth: int
+
+
+def _align_blocks(blocks: list[_Block], teeth: int) -> list[int]:
     """Circular shift to add to each block's tooth numbering so its error pattern matches."""
     shifts = [0] * len(blocks)
     if len(blocks) < 2:
         return shifts
     means = []
-    for y, first_tooth in blocks:
-        s, _, c = _per_tooth_sums(y, first_tooth, teeth)
-        means.append(np.where(c > 0, s / np.maximum(c, 1), 0.0) - s.sum() / max(c.sum(), 1))
-    sizes = [y.size for y, _ in blocks]
+    for b in blocks:
+        mean = np.where(b.counts > 0, b.sums / np.maximum(b.counts, 1), 0.0)
+        means.append(mean - b.sums.sum() / max(b.counts.sum(), 1))
+    sizes = [int(b.counts.sum()) for b in blocks]
     ref_index = int(np.argmax(sizes))
     ref = means[ref_index]
     ref_norm = np.linalg.norm(ref)
@@ -230,34 +230,15 @@ def _align_blocks(blocks: list[tuple[NDArray[np.float64], int]], teeth: int) -> 
     return [(k - base) % teeth if i in aligned else k for i, k in enumerate(shifts)]
 
 
-def _per_tooth_sums(
-    y: NDArray[np.float64], first_tooth: int, teeth: int
-) -> tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.int64]]:
-    """Sum, sum of squares and count of `y` per tooth, without an index array per sample."""
-    n_full = y.size // teeth * teeth
-    full = y[:n_full].reshape(-1, teeth)
-    sums = full.sum(axis=0)
-    sumsq = np.einsum("ij,ij->j", full, full)
-    counts = np.full(teeth, full.shape[0], dtype=np.int64)
-    rest = y[n_full:]
-    sums[: rest.size] += rest
-    sumsq[: rest.size] += rest * rest
-    counts[: rest.size] += 1
-    # Column c holds tooth (first_tooth + c) % teeth; roll the columns into tooth order.
-    return np.roll(sums, first_tooth), np.roll(sumsq, first_tooth), np.roll(counts, first_tooth)
-
-
-def _batch_estimate(
-    blocks: list[tuple[NDArray[np.float64], int]], teeth: int
-) -> ToothErrorEstimate:
+def _batch_estimate(blocks: list[_Block], shifts: list[int], teeth: int) -> ToothErrorEstimate:
     sums = np.zeros(teeth)
     sumsq = np.zeros(teeth)
     counts = np.zeros(teeth, dtype=np.int64)
-    for y, first_tooth in blocks:
-        s, s2, c = _per_tooth_sums(y, first_tooth, teeth)
-        sums += s
-        sumsq += s2
-        counts += c
+    for b, k in zip(blocks, shifts, strict=True):
+        # Counted tooth j is tooth (j + k) % teeth after alignment.
+        sums += np.roll(b.sums, k)
+        sumsq += np.roll(b.sumsq, k)
+        counts += np.roll(b.counts, k)
     if (counts == 0).any():
         raise ValueError("t_s has too few valid events: some teeth have no measurement")
     mean = sums / counts

@@ -18,7 +18,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from app.pipeline import _validation as check
-from app.pipeline._kernels import interval_reasons
+from app.pipeline._kernels import interval_reasons, unwrap_counter
 
 # Reasons a stretch of tooth intervals is dropped, most severe first. Each is a stable string the
 # service stores and the dashboard shows.
@@ -192,15 +192,7 @@ def timeline_from_counter(
             f"event {bad} has {int(counter[bad])}"
         )
 
-    # Subtracting into int64 avoids a full int64 copy of the input; the mask is the modulo
-    # for a power-of-two period and turns each wrap into the smallest consistent interval.
-    interval_ticks = np.subtract(counter[1:], counter[:-1], dtype=np.int64)
-    np.bitwise_and(interval_ticks, period - 1, out=interval_ticks)
-
-    t_s = np.empty(counter.size, dtype=np.float64)
-    t_s[0] = 0.0
-    np.cumsum(interval_ticks, out=t_s[1:])
-    t_s *= clock_period_s
+    t_s, interval_ticks = unwrap_counter(counter, period, clock_period_s)
     segments, dropped = _segment(
         interval_ticks,
         t_s,
@@ -253,7 +245,7 @@ def _segment(
     """Flag bad intervals, then cut the events into runs of good ones."""
     # One reason code per interval: 0 good, then the module-level reasons in severity order.
     reason, missing_teeth = interval_reasons(
-        intervals.astype(np.float64, copy=False),
+        intervals,
         float(max_interval),
         config.max_relative_change,
         config.missing_tooth_tolerance,

@@ -225,9 +225,64 @@ def forgetting_filter_check(realizations: int) -> list[str]:
         "",
         f"{realizations} successive M1 records: std {raw.std(ddof=1):.3f} Hz raw, "
         f"{settled.std(ddof=1):.4f} Hz filtered (after settling), a factor {ratio:.1f}; "
-        f"eq. (4.11) predicts {predicted:.1f}, the thesis measured ~9 (0.0051 Hz). "
+        f"eq. (4.11) predicts {predicted:.1f} and the thesis measured ~9 (its '0.0051 Hz' can "
+        "only be 0.051: 0.59 / 9 = 0.066). "
         f"Mean {settled.mean():.3f} Hz (truth 45.81).",
     ]
+
+
+def simulated_drives() -> list[str]:
+    """The product-level goals on simulated drives: tooth errors, harmonics, track bias."""
+    from app.pipeline.calibration import corrected_speed_rad_s
+    from app.pipeline.interpolation import interpolate_kernel
+    from app.pipeline.resonance import periodogram
+    from app.pipeline.simulate import DriveScenario, Leg, WheelSetup, simulate_drive
+    from app.pipeline.wheel import process_wheel
+
+    lines = [
+        "## Simulated drives - the chain end to end (`process_wheel`)",
+        "",
+        "Two-minute constant-speed drives, test vehicle 1 (48 teeth, 0.4 us, 16 bit), seeded. "
+        "Tooth error: |estimate - truth| / |truth| (2-norm). Harmonics: power of the periodic "
+        "speed error at the revolution harmonics up to 110 Hz, before / after correction. "
+        "Track bias and std: the 2-s estimates against the true pole-angle frequency.",
+        "",
+        "| speed km/h | true f Hz | tooth error | harmonics removed | estimates | track bias Hz "
+        "| track std Hz | mean reported std Hz |",
+        "|---:|---:|---:|---:|---:|---:|---:|---:|",
+    ]
+    for kmh in (40.0, 80.0, 130.0):
+        for f_true in (38.0, 44.0, 50.0):
+            scenario = DriveScenario(legs=[Leg(120.0, kmh)],
+                                     wheels={"FL": WheelSetup(nominal_resonance_hz=f_true)})
+            wheel = simulate_drive(scenario, seed=int(kmh + f_true)).wheels["FL"]
+            res = process_wheel(wheel.counter, teeth=48, clock_period_s=0.4e-6, counter_bits=16)
+            truth = wheel.resonance_at(res.resonance_t_s + wheel.event_t_s[0])
+            err = res.resonance_hz - truth
+            rel = np.linalg.norm(res.tooth_errors_rad - wheel.tooth_errors_rad) / np.linalg.norm(
+                wheel.tooth_errors_rad
+            )
+            seg = res.timeline.segments[0]
+            t = res.timeline.t_s[seg.start : seg.stop]
+            first = (seg.start + 1) % 48
+            ideal = corrected_speed_rad_s(t, wheel.tooth_errors_rad, first_tooth=first)
+            mid = t[:-1] + 0.5 * np.diff(t)
+            rev_hz = float(np.median(ideal)) / (2 * np.pi)
+            powers = []
+            for delta in (np.zeros(48), res.tooth_errors_rad):
+                error = corrected_speed_rad_s(t, delta, first_tooth=first) - ideal
+                f, p = periodogram(interpolate_kernel(mid, error, fs_hz=240.0).values, 240.0)
+                lines_mask = np.zeros(f.size, dtype=bool)
+                for m in range(1, int(110 / rev_hz) + 1):
+                    lines_mask |= np.abs(f - m * rev_hz) < 0.1
+                powers.append(p[lines_mask].sum())
+            removed_db = 10 * np.log10(powers[0] / powers[1])
+            lines.append(
+                f"| {kmh:g} | {f_true:g} | {rel:.2%} | {removed_db:.0f} dB "
+                f"| {err.size} | {err.mean():+.3f} | {err.std():.3f} "
+                f"| {res.resonance_std_hz.mean():.3f} |"
+            )
+    return lines
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -248,6 +303,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         tables_4(n, max(3, min(n, 300))),
         trend_over_noise(max(3, min(n, 200))),
         forgetting_filter_check(max(10, min(n, 500))),
+        simulated_drives(),
     ]
     report = "\n\n".join("\n".join(s) for s in sections)
     report += f"\n\nRun time: {time.perf_counter() - started:.0f} s.\n"

@@ -26,7 +26,7 @@ inverse Fisher information gives its standard error.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 import scipy.optimize
@@ -238,6 +238,7 @@ class SpectrumFit:
     floor_level: NDArray[np.float64]
     floor_tilt: NDArray[np.float64]
     converged: NDArray[np.bool_]
+    params: NDArray[np.float64] = field(default_factory=lambda: np.empty((0, 5)))
 
 
 SHAPES = ("discrete", "continuous")
@@ -342,6 +343,7 @@ def fit_resonance_spectra(
     n_averaged: NDArray[np.float64] | float = 1.0,
     shape: str = "discrete",
     iterations: int = 30,
+    start: NDArray[np.float64] | None = None,
 ) -> SpectrumFit:
     """Fit a resonance-plus-floor spectrum to many periodograms at once (Whittle likelihood).
 
@@ -363,6 +365,9 @@ def fit_resonance_spectra(
         Resonance shape: the AR(2) of eq. (4.1) ("discrete", exact for M1/M2 data), or a sampled
         continuous second-order mode, eq. (5.8) ("continuous", what a tire's torsional mode in a
         wheel-speed signal is). Both report the pole angle, eq. (4.15).
+    start : ndarray, shape (n_spectra, 5), optional
+        Starting parameters (`SpectrumFit.params` of a similar spectrum); by default they are
+        read off each spectrum.
     iterations : int
         Fisher-scoring iterations (each with step halving); 30 is ample from the start used.
 
@@ -397,7 +402,10 @@ def fit_resonance_spectra(
     k_avg = np.broadcast_to(np.asarray(n_averaged, dtype=np.float64), (n_spec,))
     scaled = p_obs / g  # fit the pre-filter-free spectrum; G only rescales each bin's mean
 
-    params = _initial_guess(scaled, w, fs_hz, shape)
+    if start is None:
+        params = _initial_guess(scaled, w, fs_hz, shape)
+    else:
+        params = np.array(start, dtype=np.float64, copy=True).reshape(n_spec, N_PARAMS)
     lower = np.array([w[0], np.log(1e-4), -600.0, -600.0, -10.0])
     upper = np.array([w[-1], np.log(0.69), 600.0, 600.0, 10.0])  # radius 0.5 .. 0.9999
     active = np.arange(n_spec)
@@ -434,13 +442,13 @@ def fit_resonance_spectra(
             if pending.size == 0:
                 break
         params[active] = new
-        # Settled once an iteration gains less than 1e-7 in the loss (which rises by 1/2 per
-        # standard error), or moves the pole angle by less than 1e-3 of its standard error. The
+        # Settled once an iteration gains less than 1e-6 in the loss (which rises by 1/2 per
+        # standard error), or moves the pole angle by less than 1 % of its standard error. The
         # second test ends fits whose nuisance parameters creep on without changing the answer:
         # a floor far below a strong resonance can keep sinking towards zero for many steps.
         # 1/sqrt(F_00) is a lower bound of the standard error: a stricter test, and free.
-        theta_sd = 1.0 / np.sqrt(diagonal[:, 0])
-        still = (loss - new_loss > 1e-7) & (np.abs(new[:, 0] - cur[:, 0]) > 1e-3 * theta_sd)
+        theta_sd = 1.0 / np.sqrt(diagonal[:, 0] * k_avg[active])
+        still = (loss - new_loss > 1e-6) & (np.abs(new[:, 0] - cur[:, 0]) > 1e-2 * theta_sd)
         active = active[still]
 
     settled = np.ones(n_spec, dtype=bool)
@@ -471,6 +479,7 @@ def fit_resonance_spectra(
         floor_level=np.exp(params[:, 3]),
         floor_tilt=params[:, 4],
         converged=converged,
+        params=params,
     )
     if scalar:
         return SpectrumFit(

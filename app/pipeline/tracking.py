@@ -22,7 +22,13 @@ from numpy.typing import NDArray
 
 from app.pipeline import _validation as check
 from app.pipeline.interpolation import UniformSignal
-from app.pipeline.resonance import DEFAULT_BAND_HZ, SHAPES, HighPass, fit_resonance_spectra
+from app.pipeline.resonance import (
+    DEFAULT_BAND_HZ,
+    SHAPES,
+    HighPass,
+    SpectrumFit,
+    fit_resonance_spectra,
+)
 
 
 @dataclass(frozen=True)
@@ -147,14 +153,7 @@ def resonance_track(
     gain = highpass.power_gain(freqs[inside])
     if input_gain is not None:
         gain = gain * input_gain(freqs[inside])
-    fit = fit_resonance_spectra(
-        mean_power,
-        freqs[inside],
-        fs_hz=fs_hz,
-        gain=gain,
-        n_averaged=count.astype(np.float64),
-        shape=config.shape,
-    )
+    fit = _fit_windows(mean_power, freqs[inside], fs_hz, gain, count, config)
     ok = fit.converged
     return ResonanceTrack(
         t_s=t[ok],
@@ -163,3 +162,44 @@ def resonance_track(
         speed_rad_s=window_speed[ok],
         n_blocks=count[ok].astype(np.int64),
     )
+
+
+def _fit_windows(
+    power: NDArray[np.float64],
+    freqs_hz: NDArray[np.float64],
+    fs_hz: float,
+    gain: NDArray[np.float64],
+    count: NDArray[np.int64],
+    config: TrackConfig,
+) -> SpectrumFit:
+    """Fit every window, most of them warm-started from a neighbour.
+
+    Windows overlap by all but one block, so a neighbour's solution is a far better start than
+    one read off the noisy spectrum: every `stride`-th window (no overlap between them) is fitted
+    cold, the rest start from the nearest of those. Any warm fit that fails is refitted cold.
+    """
+    n = power.shape[0]
+    stride = max(round(config.window_s / config.block_s), 1)
+    kwargs = dict(fs_hz=fs_hz, gain=gain, shape=config.shape)
+    anchors = np.arange(0, n, stride)
+    cold = fit_resonance_spectra(power[anchors], freqs_hz, n_averaged=count[anchors], **kwargs)
+    nearest = np.clip(np.rint(np.arange(n) / stride).astype(np.int64), 0, anchors.size - 1)
+    fallback = np.flatnonzero(~cold.converged)
+    start = cold.params[nearest]
+    if fallback.size:
+        # An anchor that failed is no start: use the closest anchor that converged, if any.
+        good = np.flatnonzero(cold.converged)
+        if good.size:
+            pick = good[np.abs(good[None, :] - nearest[:, None]).argmin(axis=1)]
+            start = cold.params[pick]
+    warm = fit_resonance_spectra(power, freqs_hz, n_averaged=count, start=start, **kwargs)
+    retry = np.flatnonzero(~warm.converged)
+    if retry.size == 0:
+        return warm
+    again = fit_resonance_spectra(power[retry], freqs_hz, n_averaged=count[retry], **kwargs)
+    fields = {}
+    for name in SpectrumFit.__dataclass_fields__:
+        merged = np.array(getattr(warm, name), copy=True)
+        merged[retry] = getattr(again, name)
+        fields[name] = merged
+    return SpectrumFit(**fields)

@@ -1,0 +1,27 @@
+"""The reproduction and benchmark commands run end to end (tiny sizes; real processes)."""
+
+import subprocess
+import sys
+
+
+def run(*args):
+    return subprocess.run([sys.executable, "-m", *args], capture_output=True, text=True,
+                          timeout=600, check=True).stdout
+
+
+def test_reproduce_prints_every_table(tmp_path):
+    out_file = tmp_path / "repro.md"
+    out = run("app.pipeline.reproduce", "--realizations", "3", "--output", str(out_file))
+    for heading in ("Table 3.1", "Tables 4.1-4.4", "Figures 4.5, 4.6, 4.8", "Figure 4.4",
+                    "Simulated drives"):
+        assert heading in out, heading
+    assert out_file.read_text() == out
+    table = [line for line in out.splitlines() if line.startswith("| ar2_downsampled | 4.4 | M1")]
+    assert table, out
+    mean_here = float(table[0].split("|")[5])
+    assert 44.8 < mean_here < 45.8, table[0]
+
+
+def test_bench_reports_rate_ratio_and_memory():
+    out = run("app.pipeline.bench", "--minutes", "1", "--loop-minutes", "0.3", "--repeats", "1")
+    assert "tooth events / s" in out and "Speed-up" in out and "bytes per event" in out, out
