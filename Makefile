@@ -14,6 +14,7 @@ $(STAMP): pyproject.toml
 
 run: $(STAMP)
 	$(PY) -m app demo
+	$(PY) -m app serve
 
 test: $(STAMP)
 	$(PY) -m ruff check app tests

@@ -1,7 +1,12 @@
 """Command line: ``python -m app <command>``.
 
-Until the web service exists, ``demo`` runs the offline chain on a simulated drive and prints
-what the dashboard will show: per wheel, data quality, tooth errors and the resonance track.
+* ``serve``: migrate, start the web server and (unless ``--no-worker``) an embedded worker.
+* ``worker``: a worker alone (run as many as you like, here or on other machines).
+* ``demo``: store the simulated demo fleet (idempotent); ``make run`` does this, then serves.
+* ``migrate``: bring the database to the newest schema.
+* ``simulate``: run the pipeline offline on a simulated drive and print the results.
+
+Every command reads its configuration from ``TPMS_*`` environment variables.
 """
 
 from __future__ import annotations
@@ -36,7 +41,7 @@ def demo_scenario() -> DriveScenario:
     )
 
 
-def run_demo(seed: int) -> int:
+def run_simulation(seed: int) -> int:
     scenario = demo_scenario()
     spec = scenario.abs_spec
     started = time.perf_counter()
@@ -79,13 +84,69 @@ def run_demo(seed: int) -> int:
     return 0
 
 
+def serve(host: str, port: int, with_worker: bool) -> int:
+    import subprocess
+    import sys
+
+    import uvicorn
+
+    from app.core import migrate
+    from app.core.config import Settings
+
+    migrate.upgrade(Settings())
+    worker = subprocess.Popen([sys.executable, "-m", "app", "worker"]) if with_worker else None
+    try:
+        uvicorn.run("app.main:create_app", factory=True, host=host, port=port, log_level="info")
+    finally:
+        if worker is not None:
+            worker.terminate()
+            try:
+                worker.wait(timeout=30)
+            except subprocess.TimeoutExpired:
+                worker.kill()
+    return 0
+
+
 def main(argv: Sequence[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m app", description=__doc__)
+    import logging
+
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(levelname)s %(message)s")
+    parser = argparse.ArgumentParser(
+        prog="python -m app",
+        description=__doc__,
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+    )
     sub = parser.add_subparsers(dest="command", required=True)
-    demo = sub.add_parser("demo", help="run the pipeline on a simulated drive and print results")
-    demo.add_argument("--seed", type=int, default=7)
+    p_serve = sub.add_parser("serve", help="web server (+ embedded worker)")
+    p_serve.add_argument("--host", default="127.0.0.1")
+    p_serve.add_argument("--port", type=int, default=8000)
+    p_serve.add_argument("--no-worker", action="store_true", help="do not start a worker")
+    sub.add_parser("worker", help="process queued drives")
+    sub.add_parser("demo", help="store the simulated demo fleet")
+    sub.add_parser("migrate", help="upgrade the database schema")
+    p_sim = sub.add_parser("simulate", help="run the pipeline offline on a simulated drive")
+    p_sim.add_argument("--seed", type=int, default=7)
     args = parser.parse_args(argv)
+
+    from app.core.config import Settings
+
+    if args.command == "serve":
+        return serve(args.host, args.port, not args.no_worker)
+    if args.command == "simulate":
+        return run_simulation(args.seed)
+    settings = Settings()
+    if args.command == "worker":
+        from app.worker.runner import run_worker
+
+        run_worker(settings)
+        return 0
+    from app.core import migrate
+
+    migrate.upgrade(settings)
     if args.command == "demo":
-        return run_demo(args.seed)
-    parser.error(f"unknown command {args.command}")
-    return 2
+        from app.demo import seed_demo
+        from app.worker.queue import JobQueue
+
+        ids = seed_demo(settings, JobQueue(settings).enqueue)
+        print(f"demo fleet stored: {len(ids)} drives (processed by the worker)")
+    return 0

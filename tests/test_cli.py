@@ -4,7 +4,7 @@ import sys
 
 def test_demo_prints_every_wheel_and_the_under_inflated_one_sits_low():
     out = subprocess.run(
-        [sys.executable, "-m", "app", "demo"],
+        [sys.executable, "-m", "app", "simulate"],
         capture_output=True,
         text=True,
         timeout=300,

@@ -1,0 +1,85 @@
+from __future__ import annotations
+
+from datetime import datetime
+from typing import Any
+
+from sqlalchemy import (
+    JSON,
+    BigInteger,
+    DateTime,
+    Float,
+    ForeignKey,
+    Integer,
+    LargeBinary,
+    String,
+    Text,
+    UniqueConstraint,
+)
+from sqlalchemy.orm import Mapped, mapped_column, relationship
+
+from app.core.db import Base, utcnow
+from app.vehicles.models import Vehicle
+
+STATUSES = ("queued", "processing", "done", "failed")
+
+
+class Drive(Base):
+    """One uploaded test drive. Its job state lives here too, so nothing depends on the queue
+    keeping a task: a worker claims the drive, refreshes `heartbeat_at`, and a drive whose
+    heartbeat went stale is queued again."""
+
+    __tablename__ = "drive"
+    __table_args__ = (UniqueConstraint("vehicle_id", "content_sha256"),)
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    vehicle_id: Mapped[int] = mapped_column(
+        ForeignKey("vehicle.id", ondelete="CASCADE"), index=True
+    )
+    label: Mapped[str | None] = mapped_column(String(500), nullable=True)
+    started_at: Mapped[datetime | None] = mapped_column(DateTime, nullable=True)
+    pressures_kpa: Mapped[dict[str, Any] | None] = mapped_column(JSON, nullable=True)
+    original_filename: Mapped[str] = mapped_column(String(500))
+    file_format: Mapped[str] = mapped_column(String(20))
+    file_size: Mapped[int] = mapped_column(BigInteger)
+    content_sha256: Mapped[str] = mapped_column(String(64))
+    status: Mapped[str] = mapped_column(String(20), default="queued", index=True)
+    error: Mapped[str | None] = mapped_column(Text, nullable=True)
+    pipeline_version: Mapped[str | None] = mapped_column(String(20), nullable=True)
+    duration_s: Mapped[float | None] = mapped_column(Float, nullable=True)
+    attempts: Mapped[int] = mapped_column(Integer, default=0)
+    heartbeat_at: Mapped[datetime | None] = mapped_column(DateTime, nullable=True)
+    queued_at: Mapped[datetime | None] = mapped_column(DateTime, nullable=True)
+    created_at: Mapped[datetime] = mapped_column(DateTime, default=utcnow)
+
+    vehicle: Mapped[Vehicle] = relationship(back_populates="drives", lazy="raise")
+    wheels: Mapped[list[DriveWheel]] = relationship(
+        back_populates="drive",
+        lazy="raise",
+        cascade="all, delete-orphan",
+        passive_deletes=True,
+        order_by="DriveWheel.wheel",
+    )
+
+
+class DriveWheel(Base):
+    """One wheel of a drive: its raw events (to reprocess any time) and, once processed, its
+    results. Arrays are stored as compressed .npz blobs."""
+
+    __tablename__ = "drive_wheel"
+    __table_args__ = (UniqueConstraint("drive_id", "wheel"),)
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    drive_id: Mapped[int] = mapped_column(ForeignKey("drive.id", ondelete="CASCADE"), index=True)
+    wheel: Mapped[str] = mapped_column(String(2))
+    events: Mapped[int] = mapped_column(Integer)
+    raw_kind: Mapped[str] = mapped_column(String(10))  # "counter" or "time_s"
+    # Deferred: listing drives must not load megabytes of events and results.
+    raw: Mapped[bytes] = mapped_column(LargeBinary, deferred=True)
+    valid_fraction: Mapped[float | None] = mapped_column(Float, nullable=True)
+    resonance_hz_mean: Mapped[float | None] = mapped_column(Float, nullable=True)
+    resonance_hz_std: Mapped[float | None] = mapped_column(Float, nullable=True)
+    dropped: Mapped[list[dict[str, Any]] | None] = mapped_column(JSON, nullable=True)
+    error: Mapped[str | None] = mapped_column(Text, nullable=True)
+    results: Mapped[bytes | None] = mapped_column(LargeBinary, nullable=True, deferred=True)
+
+    drive: Mapped[Drive] = relationship(back_populates="wheels", lazy="raise")

@@ -1,0 +1,77 @@
+"""Every drive query."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from datetime import datetime
+
+from sqlalchemy import delete, or_, select
+from sqlalchemy.orm import Session, selectinload
+
+from app.drives.models import Drive, DriveWheel
+
+
+def get(session: Session, drive_id: int, *, with_wheels: bool = False) -> Drive | None:
+    query = select(Drive).where(Drive.id == drive_id)
+    if with_wheels:
+        query = query.options(selectinload(Drive.wheels))
+    return session.scalars(query).first()
+
+
+def by_hash(session: Session, vehicle_id: int, sha256: str) -> Drive | None:
+    return session.scalars(
+        select(Drive).where(Drive.vehicle_id == vehicle_id, Drive.content_sha256 == sha256)
+    ).first()
+
+
+def list_drives(session: Session, vehicle_id: int | None) -> Sequence[Drive]:
+    query = select(Drive).options(selectinload(Drive.wheels)).order_by(Drive.id)
+    if vehicle_id is not None:
+        query = query.where(Drive.vehicle_id == vehicle_id)
+    return session.scalars(query).all()
+
+
+def wheels(session: Session, drive_id: int) -> Sequence[DriveWheel]:
+    return session.scalars(
+        select(DriveWheel).where(DriveWheel.drive_id == drive_id).order_by(DriveWheel.wheel)
+    ).all()
+
+
+def add(session: Session, drive: Drive, wheel_rows: list[DriveWheel]) -> Drive:
+    session.add(drive)
+    session.flush()
+    for row in wheel_rows:
+        row.drive_id = drive.id
+        session.add(row)
+    session.flush()
+    return drive
+
+
+def remove(session: Session, drive: Drive) -> None:
+    session.execute(delete(DriveWheel).where(DriveWheel.drive_id == drive.id))
+    session.delete(drive)
+    session.flush()
+
+
+def hash_in_use(session: Session, sha256: str) -> bool:
+    return (
+        session.scalars(select(Drive.id).where(Drive.content_sha256 == sha256)).first() is not None
+    )
+
+
+def hashes_for_vehicle(session: Session, vehicle_id: int) -> list[str]:
+    return list(session.scalars(select(Drive.content_sha256).where(Drive.vehicle_id == vehicle_id)))
+
+
+def stale_jobs(
+    session: Session, *, processing_before: datetime, queued_before: datetime
+) -> Sequence[Drive]:
+    """Drives a dead worker held, or whose queue message may have been lost."""
+    return session.scalars(
+        select(Drive).where(
+            or_(
+                (Drive.status == "processing") & (Drive.heartbeat_at < processing_before),
+                (Drive.status == "queued") & (Drive.queued_at < queued_before),
+            )
+        )
+    ).all()

@@ -1,0 +1,121 @@
+"""What the worker stores per wheel, and the views the API serves from it."""
+
+from __future__ import annotations
+
+import io
+from typing import Any
+
+import numpy as np
+import scipy.signal
+
+from app.pipeline import WheelResult
+
+
+def pack(result: WheelResult) -> bytes:
+    """Compressed arrays of one wheel's results, including the uniform corrected speed."""
+    starts = np.array([u.t0_s for u in result.uniform])
+    lengths = np.array([u.values.size for u in result.uniform], dtype=np.int64)
+    uniform = (
+        np.concatenate([u.values for u in result.uniform]).astype(np.float32)
+        if result.uniform
+        else np.zeros(0, np.float32)
+    )
+    buffer = io.BytesIO()
+    np.savez_compressed(
+        buffer,
+        tooth_errors_rad=result.tooth_errors_rad,
+        tooth_error_std_rad=result.tooth_error_std_rad,
+        resonance_t_s=result.resonance_t_s,
+        resonance_hz=result.resonance_hz,
+        resonance_std_hz=result.resonance_std_hz,
+        resonance_speed_rad_s=result.resonance_speed_rad_s,
+        speed_t_s=result.speed_t_s,
+        speed_rad_s=result.speed_rad_s,
+        uniform_t0_s=starts,
+        uniform_lengths=lengths,
+        uniform_fs_hz=np.array([result.uniform[0].fs_hz if result.uniform else 240.0]),
+        uniform_speed_rad_s=uniform,
+    )
+    return buffer.getvalue()
+
+
+def unpack(blob: bytes) -> dict[str, np.ndarray]:
+    with np.load(io.BytesIO(blob)) as data:
+        return {k: np.asarray(data[k]) for k in data.files}
+
+
+def summary(result: WheelResult) -> dict[str, Any]:
+    f = result.resonance_hz
+    return {
+        "valid_fraction": float(result.valid_fraction),
+        "resonance_hz_mean": float(np.mean(f)) if f.size else None,
+        "resonance_hz_std": float(np.std(f)) if f.size > 1 else None,
+        "dropped": [
+            {
+                "first_event": d.first_event,
+                "last_event": d.last_event,
+                "reason": d.reason,
+                "duration_s": round(d.duration_s, 6),
+            }
+            for d in result.timeline.dropped
+        ],
+    }
+
+
+def spectrogram(
+    arrays: dict[str, np.ndarray],
+    *,
+    t0_s: float | None,
+    t1_s: float | None,
+    max_columns: int,
+    max_hz: float = 120.0,
+) -> dict[str, Any]:
+    """Power of the corrected speed over time and frequency, pooled to at most `max_columns`.
+
+    Segments are transformed separately (2-s Hann windows, half overlap) so no window spans a
+    dropped stretch; columns are max-pooled in time, which keeps short events visible.
+    """
+    fs = float(arrays["uniform_fs_hz"][0])
+    values = arrays["uniform_speed_rad_s"].astype(np.float64)
+    columns_t, columns_p = [], []
+    freqs = np.zeros(0)
+    offset = 0
+    for t0, n in zip(arrays["uniform_t0_s"], arrays["uniform_lengths"], strict=True):
+        seg = values[offset : offset + int(n)]
+        offset += int(n)
+        if seg.size < int(2 * fs):
+            continue
+        freqs, times, power = scipy.signal.spectrogram(
+            seg - seg.mean(),
+            fs=fs,
+            window="hann",
+            nperseg=int(2 * fs),
+            noverlap=int(fs),
+            detrend="linear",
+            scaling="density",
+        )
+        times = times + float(t0)
+        keep = np.ones(times.size, dtype=bool)
+        if t0_s is not None:
+            keep &= times >= t0_s
+        if t1_s is not None:
+            keep &= times <= t1_s
+        columns_t.append(times[keep])
+        columns_p.append(power[:, keep])
+    if not columns_t or sum(c.size for c in columns_t) == 0:
+        return {"t_s": [], "f_hz": [], "power_db": []}
+    t = np.concatenate(columns_t)
+    p = np.concatenate(columns_p, axis=1)
+    band = freqs <= max_hz
+    p = p[band]
+    if t.size > max_columns:
+        group = int(np.ceil(t.size / max_columns))
+        n_groups = t.size // group
+        p = p[:, : n_groups * group].reshape(p.shape[0], n_groups, group).max(axis=2)
+        t = t[: n_groups * group].reshape(n_groups, group).mean(axis=1)
+    power_db = 10 * np.log10(np.maximum(p, 1e-30))
+    return {
+        "t_s": np.round(t, 3).tolist(),
+        "f_hz": np.round(freqs[band], 3).tolist(),
+        "power_db": np.round(power_db.T, 2).tolist(),  # one row per time column
+    }

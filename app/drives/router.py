@@ -1,0 +1,196 @@
+from __future__ import annotations
+
+from datetime import datetime
+from typing import Annotated, Any
+
+from fastapi import APIRouter, File, Form, Query, Response, UploadFile, status
+from fastapi.responses import FileResponse, JSONResponse
+
+from app.core.deps import Context
+from app.core.errors import BadInputError, TooLargeError
+from app.drives import results, service
+from app.drives.models import Drive
+from app.drives.schemas import DriveCreated, DriveRead, WheelSeries, WheelSummary
+
+router = APIRouter(tags=["drives"])
+
+
+def to_read(drive: Drive) -> DriveRead:
+    wheels = {
+        w.wheel: WheelSummary(
+            events=w.events,
+            valid_fraction=w.valid_fraction,
+            resonance_hz_mean=w.resonance_hz_mean,
+            resonance_hz_std=w.resonance_hz_std,
+            error=w.error,
+            dropped=w.dropped,
+        )
+        for w in drive.wheels
+    }
+    return DriveRead(
+        id=drive.id,
+        vehicle_id=drive.vehicle_id,
+        label=drive.label,
+        started_at=drive.started_at,
+        pressures_kpa=drive.pressures_kpa,
+        original_filename=drive.original_filename,
+        file_format=drive.file_format,
+        file_size=drive.file_size,
+        status=drive.status,
+        error=drive.error,
+        pipeline_version=drive.pipeline_version,
+        duration_s=drive.duration_s,
+        attempts=drive.attempts,
+        created_at=drive.created_at,
+        wheels=wheels,
+    )
+
+
+@router.post(
+    "/api/vehicles/{vehicle_id}/drives",
+    status_code=status.HTTP_202_ACCEPTED,
+    response_model=DriveCreated,
+    responses={200: {"model": DriveRead, "description": "These bytes were uploaded before"}},
+)
+def upload_drive(
+    vehicle_id: int,
+    ctx: Context,
+    file: Annotated[UploadFile, File(description="CSV, Parquet or MDF4 drive log")],
+    label: Annotated[str | None, Form(max_length=500)] = None,
+    started_at: Annotated[datetime | None, Form()] = None,
+    pressures_kpa: Annotated[str | None, Form(description='JSON, e.g. {"FL": 230}')] = None,
+) -> Any:
+    if file.size is not None and file.size > ctx.settings.max_upload_bytes:
+        raise TooLargeError(f"file is larger than the limit of {ctx.settings.max_upload_mb} MB")
+    pressures = service.parse_pressures(pressures_kpa)
+    drive, created = service.upload(
+        db=ctx.db,
+        settings=ctx.settings,
+        enqueue=ctx.queue.enqueue,
+        vehicle_id=vehicle_id,
+        source=file.file,
+        filename=file.filename or "upload",
+        label=label,
+        started_at=started_at,
+        pressures_kpa=pressures,
+    )
+    if not created:
+        existing = service.get(db=ctx.db, drive_id=drive.id)
+        return JSONResponse(to_read(existing).model_dump(mode="json"), status_code=200)
+    return DriveCreated(id=drive.id, status=drive.status)
+
+
+@router.get("/api/drives", response_model=list[DriveRead])
+def list_drives(ctx: Context, vehicle_id: int | None = None) -> list[DriveRead]:
+    return [to_read(d) for d in service.list_drives(db=ctx.db, vehicle_id=vehicle_id)]
+
+
+@router.get("/api/drives/{drive_id}", response_model=DriveRead)
+def get_drive(drive_id: int, ctx: Context) -> DriveRead:
+    return to_read(service.get(db=ctx.db, drive_id=drive_id))
+
+
+Window = Annotated[float | None, Query(description="start of the time window, s")]
+WindowEnd = Annotated[float | None, Query(description="end of the time window, s")]
+
+
+@router.get("/api/drives/{drive_id}/resonance", response_model=WheelSeries)
+def get_resonance(
+    drive_id: int,
+    ctx: Context,
+    t0_s: Window = None,
+    t1_s: WindowEnd = None,
+    max_points: Annotated[int, Query(ge=10, le=100_000)] = 5000,
+) -> WheelSeries:
+    arrays = service.wheel_arrays(db=ctx.db, drive_id=drive_id)
+    wheels = {}
+    for wheel, a in arrays.items():
+        series = service.decimate(
+            a["resonance_t_s"],
+            {
+                "f_hz": a["resonance_hz"],
+                "std_hz": a["resonance_std_hz"],
+                "speed_kmh": a["resonance_speed_rad_s"] * 3.6 * 0.31,
+            },
+            t0_s=t0_s,
+            t1_s=t1_s,
+            max_points=max_points,
+        )
+        wheels[wheel] = series
+    return WheelSeries(wheels=wheels)
+
+
+@router.get("/api/drives/{drive_id}/speed", response_model=WheelSeries)
+def get_speed(
+    drive_id: int,
+    ctx: Context,
+    t0_s: Window = None,
+    t1_s: WindowEnd = None,
+    max_points: Annotated[int, Query(ge=10, le=100_000)] = 4000,
+) -> WheelSeries:
+    arrays = service.wheel_arrays(db=ctx.db, drive_id=drive_id)
+    wheels = {
+        wheel: service.decimate(
+            a["speed_t_s"],
+            {"speed_rad_s": a["speed_rad_s"]},
+            t0_s=t0_s,
+            t1_s=t1_s,
+            max_points=max_points,
+        )
+        for wheel, a in arrays.items()
+    }
+    return WheelSeries(wheels=wheels)
+
+
+@router.get("/api/drives/{drive_id}/tooth_errors", response_model=WheelSeries)
+def get_tooth_errors(drive_id: int, ctx: Context) -> WheelSeries:
+    arrays = service.wheel_arrays(db=ctx.db, drive_id=drive_id)
+    return WheelSeries(
+        wheels={
+            wheel: {
+                "tooth_errors_rad": a["tooth_errors_rad"].tolist(),
+                "std_error_rad": a["tooth_error_std_rad"].tolist(),
+            }
+            for wheel, a in arrays.items()
+        }
+    )
+
+
+@router.get("/api/drives/{drive_id}/spectrogram")
+def get_spectrogram(
+    drive_id: int,
+    ctx: Context,
+    wheel: str = "FL",
+    t0_s: Window = None,
+    t1_s: WindowEnd = None,
+    max_columns: Annotated[int, Query(ge=10, le=5000)] = 1000,
+) -> dict[str, Any]:
+    if t0_s is not None and t1_s is not None and t1_s <= t0_s:
+        raise BadInputError("t1_s must be greater than t0_s")
+    arrays = service.wheel_arrays(db=ctx.db, drive_id=drive_id, wheel=wheel)
+    return {
+        "wheel": wheel,
+        **results.spectrogram(arrays[wheel], t0_s=t0_s, t1_s=t1_s, max_columns=max_columns),
+    }
+
+
+@router.get("/api/drives/{drive_id}/file")
+def get_file(drive_id: int, ctx: Context) -> FileResponse:
+    path, name = service.original_file(db=ctx.db, settings=ctx.settings, drive_id=drive_id)
+    return FileResponse(path, filename=name, media_type="application/octet-stream")
+
+
+@router.post(
+    "/api/drives/{drive_id}/reprocess",
+    status_code=status.HTTP_202_ACCEPTED,
+    response_model=DriveCreated,
+)
+def reprocess_drive(drive_id: int, ctx: Context) -> DriveCreated:
+    drive = service.reprocess(db=ctx.db, enqueue=ctx.queue.enqueue, drive_id=drive_id)
+    return DriveCreated(id=drive.id, status=drive.status)
+
+
+@router.delete("/api/drives/{drive_id}", status_code=status.HTTP_204_NO_CONTENT)
+def delete_drive(drive_id: int, ctx: Context) -> Response:
+    service.delete(db=ctx.db, settings=ctx.settings, drive_id=drive_id)
+    return Response(status_code=status.HTTP_204_NO_CONTENT)

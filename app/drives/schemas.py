@@ -1,0 +1,54 @@
+from __future__ import annotations
+
+from datetime import datetime
+from typing import Any
+
+from pydantic import BaseModel
+
+
+class DroppedStretch(BaseModel):
+    first_event: int
+    last_event: int
+    reason: str
+    duration_s: float
+
+
+class WheelSummary(BaseModel):
+    events: int
+    valid_fraction: float | None
+    resonance_hz_mean: float | None
+    resonance_hz_std: float | None
+    error: str | None = None
+    dropped: list[DroppedStretch] | None = None
+
+
+class DriveRead(BaseModel):
+    id: int
+    vehicle_id: int
+    label: str | None
+    started_at: datetime | None
+    pressures_kpa: dict[str, dict[str, float]] | None  # wheel -> {"before": kPa, "after": kPa}
+    original_filename: str
+    file_format: str
+    file_size: int
+    status: str
+    error: str | None
+    pipeline_version: str | None
+    duration_s: float | None
+    attempts: int
+    created_at: datetime
+    wheels: dict[str, WheelSummary]
+
+
+class DriveCreated(BaseModel):
+    id: int
+    status: str
+
+
+class Series(BaseModel):
+    t_s: list[float]
+    values: dict[str, list[float]]
+
+
+class WheelSeries(BaseModel):
+    wheels: dict[str, dict[str, Any]]

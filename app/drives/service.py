@@ -1,0 +1,232 @@
+"""Drive use cases: upload, read, reprocess, delete, and the result views.
+
+Services never commit (the `Database` session blocks do); every write goes through here so a
+role check can later sit in one place.
+"""
+
+from __future__ import annotations
+
+import json
+from collections.abc import Callable, Sequence
+from datetime import datetime
+from pathlib import Path
+from typing import Any, BinaryIO
+
+import numpy as np
+from sqlalchemy.exc import IntegrityError
+
+from app.core.config import Settings
+from app.core.db import Database, utcnow
+from app.core.errors import BadInputError, ConflictError, NotFoundError
+from app.drives import ingest, repository, results, storage
+from app.drives.models import Drive, DriveWheel
+from app.pipeline.events import SegmentationConfig
+from app.vehicles import service as vehicles
+
+Enqueue = Callable[[int], None]
+
+
+def parse_pressures(text: str | None) -> dict[str, Any] | None:
+    """``{"FL": 230, ...}`` or ``{"FL": {"before": 230, "after": 205}, ...}`` in kPa."""
+    if text is None or not text.strip():
+        return None
+    try:
+        value = json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise BadInputError(
+            f"pressures_kpa is not valid JSON: {exc.msg} at column {exc.colno}"
+        ) from None
+    if not isinstance(value, dict):
+        raise BadInputError("pressures_kpa must be a JSON object of wheel -> kPa")
+    out: dict[str, Any] = {}
+    for wheel, entry in value.items():
+        if wheel not in ingest.WHEELS:
+            raise BadInputError(f"pressures_kpa: unknown wheel {wheel!r} (expected FL, FR, RL, RR)")
+        parts = entry if isinstance(entry, dict) else {"before": entry}
+        for key, kpa in parts.items():
+            if key not in ("before", "after"):
+                raise BadInputError(f"pressures_kpa.{wheel}: unknown key {key!r} (before, after)")
+            if isinstance(kpa, bool) or not isinstance(kpa, int | float) or not 0 < kpa < 2000:
+                raise BadInputError(
+                    f"pressures_kpa.{wheel}.{key} must be a number of kPa in (0, 2000)"
+                )
+        out[wheel] = {k: float(v) for k, v in parts.items()}
+    return out
+
+
+def upload(
+    *,
+    db: Database,
+    settings: Settings,
+    enqueue: Enqueue,
+    vehicle_id: int,
+    source: BinaryIO,
+    filename: str,
+    label: str | None,
+    started_at: datetime | None,
+    pressures_kpa: dict[str, Any] | None,
+) -> tuple[Drive, bool]:
+    """Store an upload and queue it; returns (drive, created). The same bytes uploaded again for
+    the same vehicle return the existing drive. Bad input leaves nothing behind."""
+    with db.read_session() as session:
+        vehicle = vehicles.get(session=session, vehicle_id=vehicle_id)
+        teeth, bits = vehicle.teeth, vehicle.counter_bits
+    received = storage.receive(source, settings)
+    kept: Path | None = None
+    try:
+        with db.read_session() as session:
+            existing = repository.by_hash(session, vehicle_id, received.sha256)
+        if existing is not None:
+            storage.discard(received)
+            return existing, False
+        min_events = int(np.ceil(SegmentationConfig().min_segment_revolutions * teeth))
+        parsed = ingest.parse_drive_file(
+            received.temp_path, counter_bits=bits, min_events=min_events
+        )
+        rows = [
+            DriveWheel(
+                wheel=wheel,
+                events=int(values.size),
+                raw_kind=parsed.kind,
+                raw=ingest.to_npz(values, counter_bits=bits if parsed.kind == "counter" else None),
+            )
+            for wheel, values in sorted(parsed.wheels.items())
+        ]
+        kept = storage.keep(received, settings)
+        drive = Drive(
+            vehicle_id=vehicle_id,
+            label=label,
+            started_at=started_at,
+            pressures_kpa=pressures_kpa,
+            original_filename=Path(filename or "upload").name[:500],
+            file_format=parsed.file_format,
+            file_size=received.size,
+            content_sha256=received.sha256,
+            status="queued",
+            queued_at=utcnow(),
+        )
+        try:
+            with db.write_session() as session:
+                repository.add(session, drive, rows)
+        except IntegrityError:
+            # The same bytes arrived twice at once; the other request stored them.
+            with db.read_session() as session:
+                existing = repository.by_hash(session, vehicle_id, received.sha256)
+            if existing is None:
+                raise
+            return existing, False
+    except BaseException:
+        storage.discard(received)
+        if kept is not None:
+            _forget_file_if_unused(db, settings, received.sha256)
+        raise
+    enqueue(drive.id)  # after commit; a lost wake-up is re-sent by the reaper
+    return drive, True
+
+
+def _forget_file_if_unused(db: Database, settings: Settings, sha256: str) -> None:
+    with db.read_session() as session:
+        if repository.hash_in_use(session, sha256):
+            return
+    storage.final_path(settings, sha256).unlink(missing_ok=True)
+
+
+def get(*, db: Database, drive_id: int) -> Drive:
+    """The drive with its wheel rows, or NotFound."""
+    with db.read_session() as session:
+        drive = repository.get(session, drive_id, with_wheels=True)
+        if drive is None:
+            raise NotFoundError(f"drive {drive_id} does not exist")
+        return drive
+
+
+def list_drives(*, db: Database, vehicle_id: int | None) -> Sequence[Drive]:
+    """All drives, or one vehicle's, oldest first."""
+    with db.read_session() as session:
+        if vehicle_id is not None:
+            vehicles.get(session=session, vehicle_id=vehicle_id)
+        return repository.list_drives(session, vehicle_id)
+
+
+def reprocess(*, db: Database, enqueue: Enqueue, drive_id: int) -> Drive:
+    """Queue the drive again from its stored raw events (e.g. after a pipeline upgrade)."""
+    with db.write_session() as session:
+        drive = repository.get(session, drive_id)
+        if drive is None:
+            raise NotFoundError(f"drive {drive_id} does not exist")
+        drive.status = "queued"
+        drive.error = None
+        drive.attempts = 0
+        drive.queued_at = utcnow()
+    enqueue(drive_id)
+    return drive
+
+
+def delete(*, db: Database, settings: Settings, drive_id: int) -> None:
+    """Delete the drive and, if no other drive has the same bytes, its original file."""
+    with db.write_session() as session:
+        drive = repository.get(session, drive_id)
+        if drive is None:
+            raise NotFoundError(f"drive {drive_id} does not exist")
+        sha = drive.content_sha256
+        repository.remove(session, drive)
+    _forget_file_if_unused(db, settings, sha)
+
+
+def original_file(*, db: Database, settings: Settings, drive_id: int) -> tuple[Path, str]:
+    drive = get(db=db, drive_id=drive_id)
+    path = storage.final_path(settings, drive.content_sha256)
+    if not path.exists():
+        raise NotFoundError(f"the original file of drive {drive_id} is missing from storage")
+    return path, drive.original_filename
+
+
+def wheel_arrays(
+    *, db: Database, drive_id: int, wheel: str | None = None
+) -> dict[str, dict[str, np.ndarray]]:
+    """Unpacked results per wheel; ConflictError while the drive is not done."""
+    with db.read_session() as session:
+        drive = repository.get(session, drive_id)
+        if drive is None:
+            raise NotFoundError(f"drive {drive_id} does not exist")
+        if drive.status != "done":
+            detail = f"drive {drive_id} is {drive.status}; results exist once it is done"
+            if drive.status == "failed":
+                detail += f" (it failed: {drive.error})"
+            raise ConflictError(detail)
+        rows = repository.wheels(session, drive_id)
+        out = {r.wheel: results.unpack(r.results) for r in rows if r.results is not None}
+    if wheel is not None:
+        if wheel not in ingest.WHEELS:
+            raise BadInputError(f"wheel must be one of {', '.join(ingest.WHEELS)}, got {wheel!r}")
+        if wheel not in out:
+            raise NotFoundError(f"drive {drive_id} has no results for wheel {wheel}")
+        return {wheel: out[wheel]}
+    return out
+
+
+def decimate(
+    t: np.ndarray,
+    values: dict[str, np.ndarray],
+    *,
+    t0_s: float | None,
+    t1_s: float | None,
+    max_points: int,
+) -> dict[str, list[float]]:
+    """Restrict to [t0, t1] and average down to at most `max_points` points per series."""
+    keep = np.ones(t.size, dtype=bool)
+    if t0_s is not None:
+        keep &= t >= t0_s
+    if t1_s is not None:
+        keep &= t <= t1_s
+    t = t[keep]
+    series = {k: v[keep] for k, v in values.items()}
+    if t.size > max_points:
+        group = int(np.ceil(t.size / max_points))
+        n = t.size // group
+        t = t[: n * group].reshape(n, group).mean(axis=1)
+        series = {k: v[: n * group].reshape(n, group).mean(axis=1) for k, v in series.items()}
+    return {
+        "t_s": np.round(t, 4).tolist(),
+        **{k: np.round(v, 5).tolist() for k, v in series.items()},
+    }

@@ -1,0 +1,53 @@
+"""The FastAPI application factory."""
+
+from __future__ import annotations
+
+from collections.abc import AsyncIterator
+from contextlib import asynccontextmanager
+
+from fastapi import FastAPI, Request
+from fastapi.exceptions import RequestValidationError
+from fastapi.responses import JSONResponse
+
+from app.core.config import Settings
+from app.core.db import Database
+from app.core.deps import AppContext
+from app.core.errors import DomainError
+from app.drives.router import router as drives_router
+from app.pipeline import PIPELINE_VERSION
+from app.vehicles.router import router as vehicles_router
+from app.worker.queue import JobQueue
+
+
+def create_app(settings: Settings | None = None) -> FastAPI:
+    settings = settings or Settings()
+
+    @asynccontextmanager
+    async def lifespan(app: FastAPI) -> AsyncIterator[None]:
+        db = Database.from_settings(settings)
+        app.state.context = AppContext(settings=settings, db=db, queue=JobQueue(settings))
+        yield
+        db.dispose()
+
+    app = FastAPI(title="TPMS test drives", version=PIPELINE_VERSION, lifespan=lifespan)
+
+    @app.exception_handler(DomainError)
+    async def domain_error(_request: Request, exc: DomainError) -> JSONResponse:
+        return JSONResponse({"detail": exc.detail}, status_code=exc.status_code)
+
+    @app.exception_handler(RequestValidationError)
+    async def validation_error(_request: Request, exc: RequestValidationError) -> JSONResponse:
+        # One readable sentence per problem, naming the field, instead of pydantic's raw list.
+        problems = []
+        for err in exc.errors():
+            where = ".".join(str(p) for p in err.get("loc", ()) if p not in ("body", "query"))
+            problems.append(f"{where}: {err.get('msg')}" if where else str(err.get("msg")))
+        return JSONResponse({"detail": "; ".join(problems)}, status_code=422)
+
+    @app.get("/api/health", tags=["meta"])
+    def health() -> dict[str, str]:
+        return {"status": "ok", "pipeline_version": PIPELINE_VERSION}
+
+    app.include_router(vehicles_router)
+    app.include_router(drives_router)
+    return app

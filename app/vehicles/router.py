@@ -1,0 +1,44 @@
+from __future__ import annotations
+
+from fastapi import APIRouter, Response, status
+
+from app.core.deps import Context
+from app.drives import storage
+from app.vehicles import service
+from app.vehicles.schemas import VehicleCreate, VehicleRead, VehicleUpdate
+
+router = APIRouter(prefix="/api/vehicles", tags=["vehicles"])
+
+
+@router.post("", status_code=status.HTTP_201_CREATED, response_model=VehicleRead)
+def create_vehicle(data: VehicleCreate, ctx: Context) -> VehicleRead:
+    with ctx.db.write_session() as session:
+        return VehicleRead.model_validate(service.create(session=session, data=data))
+
+
+@router.get("", response_model=list[VehicleRead])
+def list_vehicles(ctx: Context) -> list[VehicleRead]:
+    with ctx.db.read_session() as session:
+        return [VehicleRead.model_validate(v) for v in service.list_all(session=session)]
+
+
+@router.get("/{vehicle_id}", response_model=VehicleRead)
+def get_vehicle(vehicle_id: int, ctx: Context) -> VehicleRead:
+    with ctx.db.read_session() as session:
+        return VehicleRead.model_validate(service.get(session=session, vehicle_id=vehicle_id))
+
+
+@router.patch("/{vehicle_id}", response_model=VehicleRead)
+def update_vehicle(vehicle_id: int, data: VehicleUpdate, ctx: Context) -> VehicleRead:
+    with ctx.db.write_session() as session:
+        vehicle = service.update(session=session, vehicle_id=vehicle_id, data=data)
+        return VehicleRead.model_validate(vehicle)
+
+
+@router.delete("/{vehicle_id}", status_code=status.HTTP_204_NO_CONTENT)
+def delete_vehicle(vehicle_id: int, ctx: Context) -> Response:
+    with ctx.db.write_session() as session:
+        orphaned = service.delete(session=session, vehicle_id=vehicle_id)
+    for sha in orphaned:  # after the commit, so a failed delete keeps its files
+        storage.final_path(ctx.settings, sha).unlink(missing_ok=True)
+    return Response(status_code=status.HTTP_204_NO_CONTENT)

@@ -1,0 +1,49 @@
+"""Vehicle use cases. Every write goes through here, so a role check can be added in one place."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+from sqlalchemy.orm import Session
+
+from app.core.errors import NotFoundError
+from app.vehicles import repository
+from app.vehicles.models import Vehicle
+from app.vehicles.schemas import VehicleCreate, VehicleUpdate
+
+
+def create(*, session: Session, data: VehicleCreate) -> Vehicle:
+    """Register a vehicle and its ABS specification."""
+    return repository.add(session, Vehicle(**data.model_dump()))
+
+
+def get(*, session: Session, vehicle_id: int) -> Vehicle:
+    """The vehicle, or NotFoundError."""
+    vehicle = repository.get(session, vehicle_id)
+    if vehicle is None:
+        raise NotFoundError(f"vehicle {vehicle_id} does not exist")
+    return vehicle
+
+
+def list_all(*, session: Session) -> Sequence[Vehicle]:
+    """All vehicles, oldest first."""
+    return repository.list_all(session)
+
+
+def update(*, session: Session, vehicle_id: int, data: VehicleUpdate) -> Vehicle:
+    """Change the given fields. ABS changes apply to drives processed afterwards (reprocess)."""
+    vehicle = get(session=session, vehicle_id=vehicle_id)
+    for key, value in data.model_dump(exclude_unset=True).items():
+        setattr(vehicle, key, value)
+    session.flush()
+    return vehicle
+
+
+def delete(*, session: Session, vehicle_id: int) -> list[str]:
+    """Delete the vehicle with its drives; returns the hashes of uploads no longer referenced."""
+    from app.drives import repository as drives
+
+    vehicle = get(session=session, vehicle_id=vehicle_id)
+    hashes = drives.hashes_for_vehicle(session, vehicle_id)
+    repository.delete(session, vehicle)
+    return [h for h in hashes if not drives.hash_in_use(session, h)]

@@ -1,0 +1,163 @@
+"""The worker's jobs: process a drive by id (idempotent), and re-queue jobs of dead workers."""
+
+from __future__ import annotations
+
+import logging
+import threading
+from dataclasses import dataclass
+from datetime import timedelta
+
+import numpy as np
+from sqlalchemy import update
+
+from app.core.config import Settings
+from app.core.db import Database, utcnow
+from app.drives import ingest, repository, results
+from app.drives.models import Drive
+from app.pipeline import PIPELINE_VERSION, process_wheel, process_wheel_times
+from app.vehicles.models import Vehicle
+
+log = logging.getLogger(__name__)
+MAX_ATTEMPTS = 3
+
+
+@dataclass(frozen=True)
+class Claim:
+    drive_id: int
+    attempt: int
+    teeth: int
+    clock_period_s: float
+    counter_bits: int
+
+
+def claim(db: Database, settings: Settings, drive_id: int) -> Claim | None:
+    """Take the drive if nobody live holds it; None when there is nothing to do."""
+    now = utcnow()
+    with db.write_session() as session:
+        drive = repository.get(session, drive_id)
+        if drive is None or drive.status in ("done", "failed"):
+            return None
+        fresh = timedelta(seconds=settings.stale_after_s)
+        if drive.status == "processing" and drive.heartbeat_at and now - drive.heartbeat_at < fresh:
+            return None  # a live worker has it (this is a duplicate wake-up)
+        vehicle = session.get(Vehicle, drive.vehicle_id)
+        assert vehicle is not None  # foreign key
+        drive.status = "processing"
+        drive.attempts += 1
+        drive.heartbeat_at = now
+        drive.error = None
+        return Claim(
+            drive.id, drive.attempts, vehicle.teeth, vehicle.clock_period_s, vehicle.counter_bits
+        )
+
+
+def _heartbeat(db: Database, claim_: Claim, every_s: float, stop: threading.Event) -> None:
+    while not stop.wait(every_s):
+        with db.write_session() as session:
+            session.execute(
+                update(Drive)
+                .where(
+                    Drive.id == claim_.drive_id,
+                    Drive.attempts == claim_.attempt,
+                    Drive.status == "processing",
+                )
+                .values(heartbeat_at=utcnow())
+            )
+
+
+def process_drive(db: Database, settings: Settings, drive_id: int) -> str:
+    """Run the pipeline on every wheel of a drive and store the results in one transaction."""
+    claimed = claim(db, settings, drive_id)
+    if claimed is None:
+        return "skipped"
+    stop = threading.Event()
+    beat = threading.Thread(
+        target=_heartbeat, args=(db, claimed, settings.heartbeat_s, stop), daemon=True
+    )
+    beat.start()
+    try:
+        outcome, error, per_wheel, duration = _compute(db, claimed)
+    except Exception as exc:  # anything unexpected still ends the job as failed, never stuck
+        log.exception("drive %s failed", drive_id)
+        outcome, error, per_wheel, duration = "failed", f"internal error: {exc}", {}, None
+    finally:
+        stop.set()
+        beat.join()
+    with db.write_session() as session:
+        drive = repository.get(session, drive_id, with_wheels=True)
+        if drive is None or drive.attempts != claimed.attempt or drive.status != "processing":
+            return "superseded"  # deleted, or reprocessed/requeued meanwhile
+        for row in drive.wheels:
+            values = per_wheel.get(row.wheel)
+            if values is None:
+                continue
+            for key, value in values.items():
+                setattr(row, key, value)
+        drive.status = outcome
+        drive.error = error
+        drive.duration_s = duration
+        drive.pipeline_version = PIPELINE_VERSION
+        drive.heartbeat_at = utcnow()
+    return outcome
+
+
+def _compute(db: Database, claimed: Claim) -> tuple[str, str | None, dict[str, dict], float | None]:
+    with db.read_session() as session:
+        rows = [(w.wheel, w.raw_kind, w.raw) for w in repository.wheels(session, claimed.drive_id)]
+    per_wheel: dict[str, dict] = {}
+    durations = []
+    failures = []
+    for wheel, kind, raw in rows:
+        events = ingest.from_npz(raw)
+        try:
+            if kind == "counter":
+                res = process_wheel(
+                    events.astype(np.int64, copy=False),
+                    teeth=claimed.teeth,
+                    clock_period_s=claimed.clock_period_s,
+                    counter_bits=claimed.counter_bits,
+                )
+            else:
+                res = process_wheel_times(events, teeth=claimed.teeth)
+        except ValueError as exc:
+            failures.append(f"{wheel}: {exc}")
+            per_wheel[wheel] = {
+                "error": str(exc),
+                "results": None,
+                "valid_fraction": 0.0,
+                "resonance_hz_mean": None,
+                "resonance_hz_std": None,
+                "dropped": None,
+            }
+            continue
+        durations.append(res.duration_s)
+        per_wheel[wheel] = {"error": None, "results": results.pack(res), **results.summary(res)}
+    if len(failures) == len(rows):
+        return "failed", "; ".join(failures), per_wheel, None
+    error = ("some wheels could not be processed: " + "; ".join(failures)) if failures else None
+    return "done", error, per_wheel, max(durations)
+
+
+def reap(db: Database, settings: Settings, enqueue) -> int:
+    """Queue again the drives whose worker died, or whose wake-up was lost; give up after
+    `MAX_ATTEMPTS` deaths. Returns how many drives were queued again."""
+    now = utcnow()
+    stale = timedelta(seconds=settings.stale_after_s)
+    requeue = []
+    with db.write_session() as session:
+        for drive in repository.stale_jobs(
+            session, processing_before=now - stale, queued_before=now - 5 * stale
+        ):
+            if drive.status == "processing" and drive.attempts >= MAX_ATTEMPTS:
+                drive.status = "failed"
+                drive.error = (
+                    f"gave up after {drive.attempts} attempts: the worker stopped "
+                    "responding each time (out of memory or killed?)"
+                )
+                continue
+            drive.status = "queued"
+            drive.queued_at = now
+            requeue.append(drive.id)
+    for drive_id in requeue:
+        enqueue(drive_id)
+    return len(requeue)
