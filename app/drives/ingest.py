@@ -44,14 +44,20 @@ class ParsedDrive:
 
 def detect_format(path: Path) -> str:
     with path.open("rb") as fh:
-        head = fh.read(8)
+        head = fh.read(4096)
     if not head:
         raise BadInputError("file is empty")
     if head.startswith(PARQUET_MAGIC):
         return "parquet"
     if head.startswith(MDF_MAGIC):
         return "mdf4"
-    if b"\x00" in head:
+    try:
+        # A multi-byte character cut at the end of the sample is fine; anything else is binary.
+        (head if len(head) < 4096 else head[:-4]).decode("utf-8")
+        is_text = b"\x00" not in head
+    except UnicodeDecodeError:
+        is_text = False
+    if not is_text:
         raise BadInputError(
             "file is not CSV, Parquet or MDF4 (binary content with no known header)"
         )

@@ -5,15 +5,21 @@ import sys
 
 
 def run(*args):
-    return subprocess.run([sys.executable, "-m", *args], capture_output=True, text=True,
-                          timeout=600, check=True).stdout
+    return subprocess.run(
+        [sys.executable, "-m", *args], capture_output=True, text=True, timeout=600, check=True
+    ).stdout
 
 
 def test_reproduce_prints_every_table(tmp_path):
     out_file = tmp_path / "repro.md"
     out = run("app.pipeline.reproduce", "--realizations", "3", "--output", str(out_file))
-    for heading in ("Table 3.1", "Tables 4.1-4.4", "Figures 4.5, 4.6, 4.8", "Figure 4.4",
-                    "Simulated drives"):
+    for heading in (
+        "Table 3.1",
+        "Tables 4.1-4.4",
+        "Figures 4.5, 4.6, 4.8",
+        "Figure 4.4",
+        "Simulated drives",
+    ):
         assert heading in out, heading
     assert out_file.read_text() == out
     table = [line for line in out.splitlines() if line.startswith("| ar2_downsampled | 4.4 | M1")]

@@ -1,0 +1,132 @@
+"""Real processes for the service tests: `python -m app serve` (and workers) on a free port,
+with a real SQLite file in a temporary data directory, talked to over real HTTP."""
+
+from __future__ import annotations
+
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from collections.abc import Iterator
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import httpx
+import pytest
+
+REPO = Path(__file__).resolve().parents[2]
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+@dataclass
+class Service:
+    data_dir: Path
+    env: dict[str, str]
+    port: int = 0
+    procs: list[subprocess.Popen] = field(default_factory=list)
+
+    @property
+    def url(self) -> str:
+        return f"http://127.0.0.1:{self.port}"
+
+    def client(self) -> httpx.Client:
+        return httpx.Client(base_url=self.url, timeout=60)
+
+    def start_server(self, *, worker: bool = True) -> None:
+        self.port = free_port()
+        args = [sys.executable, "-m", "app", "serve", "--port", str(self.port)]
+        if not worker:
+            args.append("--no-worker")
+        self.procs.append(self._spawn(args, "server"))
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline:
+            try:
+                if httpx.get(self.url + "/api/health", timeout=1).status_code == 200:
+                    return
+            except httpx.HTTPError:
+                time.sleep(0.1)
+        raise RuntimeError("server did not come up; see " + str(self.data_dir / "server.log"))
+
+    def start_worker(self) -> subprocess.Popen:
+        proc = self._spawn([sys.executable, "-m", "app", "worker"], "worker")
+        self.procs.append(proc)
+        return proc
+
+    def _spawn(self, args: list[str], name: str) -> subprocess.Popen:
+        with (self.data_dir / f"{name}.log").open("ab") as log:  # the child keeps its own copy
+            return subprocess.Popen(
+                args,
+                cwd=REPO,
+                env=self.env,
+                stdout=log,
+                stderr=subprocess.STDOUT,
+                start_new_session=True,
+            )
+
+    def stop(self) -> None:
+        for proc in reversed(self.procs):
+            if proc.poll() is None:
+                os.killpg(proc.pid, signal.SIGTERM)
+        for proc in self.procs:
+            try:
+                proc.wait(timeout=20)
+            except subprocess.TimeoutExpired:
+                os.killpg(proc.pid, signal.SIGKILL)
+                proc.wait()
+        self.procs.clear()
+
+
+def make_service(data_dir: Path, **env: str) -> Service:
+    data_dir.mkdir(parents=True, exist_ok=True)
+    full_env = (
+        os.environ
+        | {
+            "TPMS_DATA_DIR": str(data_dir),
+            "TPMS_HEARTBEAT_S": "0.5",
+            "TPMS_STALE_AFTER_S": "3",
+            "TPMS_ENV": "test",
+            "PYTHONUNBUFFERED": "1",
+        }
+        | env
+    )
+    return Service(data_dir=data_dir, env=full_env)
+
+
+@pytest.fixture(scope="session")
+def service(tmp_path_factory) -> Iterator[Service]:
+    """One server with an embedded worker for the whole session; tests make their own vehicles."""
+    svc = make_service(tmp_path_factory.mktemp("service"))
+    svc.start_server()
+    yield svc
+    svc.stop()
+
+
+@pytest.fixture
+def api(service: Service) -> Iterator[httpx.Client]:
+    with service.client() as client:
+        yield client
+
+
+@pytest.fixture
+def fresh_service(tmp_path) -> Iterator[Service]:
+    """A service of the test's own, started by the test (e.g. without a worker)."""
+    svc = make_service(tmp_path / "data")
+    yield svc
+    svc.stop()
+
+
+def wait_for(client: httpx.Client, drive_id: int, statuses=("done", "failed"), timeout=120.0):
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
+        body = client.get(f"/api/drives/{drive_id}").json()
+        if body["status"] in statuses:
+            return body
+        time.sleep(0.1)
+    raise AssertionError(f"drive {drive_id} still {body['status']} after {timeout} s")

@@ -1,0 +1,60 @@
+"""Drive logs in every accepted format, made from one simulated drive."""
+
+from __future__ import annotations
+
+import io
+
+import numpy as np
+import pyarrow as pa
+import pyarrow.parquet as pq
+
+from app.pipeline.simulate import DriveScenario, Leg, WheelSetup, simulate_drive
+
+V70 = {"name": "V70 test", "teeth": 48, "clock_period_s": 4e-7, "counter_bits": 16}
+
+
+def simulated(seconds: float = 30.0, seed: int = 1, wheels=("FL", "RR"), low_rr: bool = True):
+    setups = {w: WheelSetup() for w in wheels}
+    if low_rr and "RR" in setups:
+        setups["RR"] = WheelSetup(start_pressure=0.7)
+    return simulate_drive(DriveScenario(legs=[Leg(seconds, 80)], wheels=setups), seed=seed)
+
+
+def interleaved(drive, column: str):
+    names, values, times = [], [], []
+    for name, wheel in drive.wheels.items():
+        names.append(np.full(wheel.counter.size, name))
+        values.append(wheel.counter.astype(np.int64) if column == "counter" else wheel.event_t_s)
+        times.append(wheel.event_t_s)
+    order = np.argsort(np.concatenate(times), kind="stable")
+    return np.concatenate(names)[order], np.concatenate(values)[order]
+
+
+def csv_bytes(drive, column: str = "counter") -> bytes:
+    names, values = interleaved(drive, column)
+    fmt = "{},{}" if column == "counter" else "{},{:.9f}"
+    lines = [f"wheel,{column}"] + [fmt.format(n, v) for n, v in zip(names, values, strict=True)]
+    return ("\n".join(lines) + "\n").encode()
+
+
+def parquet_bytes(drive, column: str = "counter") -> bytes:
+    names, values = interleaved(drive, column)
+    buffer = io.BytesIO()
+    pq.write_table(pa.table({"wheel": names, column: values}), buffer)
+    return buffer.getvalue()
+
+
+def mdf_bytes(drive, tmp_path) -> bytes:
+    from asammdf import MDF, Signal
+
+    mdf = MDF(version="4.10")
+    for name, wheel in drive.wheels.items():
+        # One channel group per wheel, with that wheel's own event times as its master.
+        mdf.append(
+            [Signal(wheel.counter.astype(np.uint16), wheel.event_t_s, name=name)],
+            comment=f"wheel {name}",
+        )
+    path = tmp_path / "drive.mf4"
+    mdf.save(path, overwrite=True)
+    mdf.close()
+    return path.read_bytes()

@@ -1,0 +1,177 @@
+"""Every bad upload gets a clear 4xx naming what is wrong, and leaves nothing behind."""
+
+import io
+
+import numpy as np
+import pyarrow as pa
+import pyarrow.parquet as pq
+import pytest
+
+from tests.service.conftest import make_service, wait_for
+from tests.service.drive_files import V70, csv_bytes, simulated
+
+
+@pytest.fixture(scope="module")
+def good_csv():
+    return csv_bytes(simulated(seconds=10.0, seed=5))
+
+
+def parquet(table: dict) -> bytes:
+    buffer = io.BytesIO()
+    pq.write_table(pa.table(table), buffer)
+    return buffer.getvalue()
+
+
+def lines(*rows: str) -> bytes:
+    return ("\n".join(rows) + "\n").encode()
+
+
+def many(prefix: str, n: int = 400, start: int = 0) -> list[str]:
+    return [f"{prefix},{start + 3000 * i % 65536}" for i in range(n)]
+
+
+BAD = {
+    "empty": (b"", 422, "file is empty"),
+    "binary": (b"\x89PNG\r\n\x1a\n\x00\x00\x00", 422, "not CSV, Parquet or MDF4"),
+    "no wheel column": (lines("axle,counter", "FL,1"), 422, "needs a 'wheel' column"),
+    "no value column": (lines("wheel,speed", "FL,1"), 422, "exactly one of 'counter' or 'time_s'"),
+    "header only": (lines("wheel,counter"), 422, "header but no events"),
+    "unknown wheel": (
+        lines("wheel,counter", *many("FL", 10), "XX,5"),
+        422,
+        "line 12, column wheel: unknown wheel 'XX'",
+    ),
+    "not an integer": (
+        lines("wheel,counter", "FL,1", "FL,2.5"),
+        422,
+        "line 3, column counter: '2.5' is not an integer",
+    ),
+    "text counter": (
+        lines("wheel,counter", "FL,1", "FR,abc"),
+        422,
+        "line 3, column counter: 'abc' is not an integer",
+    ),
+    "missing field": (
+        lines("wheel,counter", "FL,1", "FR"),
+        422,
+        "line 3: expected 2 fields, got 1",
+    ),
+    "out of range": (
+        lines("wheel,counter", *many("FL", 300), "FL,70000"),
+        422,
+        "line 302, column counter: 70000 is outside [0, 2**16)",
+    ),
+    "negative": (
+        lines("wheel,counter", "FL,-4", *many("FL", 300)),
+        422,
+        "line 2, column counter: -4 is outside",
+    ),
+    "too few events": (
+        lines("wheel,counter", *many("FL", 50)),
+        422,
+        "wheel FL has 50 events; at least 192 are needed",
+    ),
+    "time goes back": (
+        lines("wheel,time_s", *[f"FL,{0.001 * i}" for i in range(300)], "FL,0.1"),
+        422,
+        "wheel FL, event 300: time_s goes back in time",
+    ),
+    "parquet float counter": (
+        parquet({"wheel": ["FL"] * 300, "counter": np.arange(300.0)}),
+        422,
+        "Parquet column counter must be an integer type",
+    ),
+    "parquet unknown wheel": (
+        parquet({"wheel": ["FL"] * 299 + ["front"], "counter": np.arange(300)}),
+        422,
+        "row 300, column wheel: unknown wheel 'front'",
+    ),
+    "corrupt parquet": (b"PAR1" + b"\x00" * 100, 422, "not a readable Parquet file"),
+    "corrupt mdf": (b"MDF     4.10    " + b"\x00" * 200, 422, "not a readable MDF4 file"),
+}
+
+
+def stored_files(service):
+    return sorted(str(p) for p in (service.data_dir / "uploads").rglob("*") if p.is_file())
+
+
+@pytest.mark.parametrize("case", sorted(BAD))
+def test_bad_upload_is_rejected_cleanly(api, service, case):
+    data, status, message = BAD[case]
+    vehicle = api.post("/api/vehicles", json=V70).json()
+    before = stored_files(service)
+    response = api.post(f"/api/vehicles/{vehicle['id']}/drives", files={"file": ("f.csv", data)})
+    assert response.status_code == status, response.text
+    assert message in response.json()["detail"], response.json()["detail"]
+    assert api.get("/api/drives", params={"vehicle_id": vehicle["id"]}).json() == []
+    assert stored_files(service) == before, "nothing left behind"
+
+
+@pytest.mark.parametrize(
+    ("pressures", "message"),
+    [
+        ("{not json", "pressures_kpa is not valid JSON"),
+        ('{"XX": 200}', "unknown wheel 'XX'"),
+        ('{"FL": -3}', "pressures_kpa.FL.before must be a number"),
+        ("[1, 2]", "must be a JSON object"),
+    ],
+)
+def test_bad_pressures(api, service, good_csv, pressures, message):
+    vehicle = api.post("/api/vehicles", json=V70).json()
+    before = stored_files(service)
+    response = api.post(
+        f"/api/vehicles/{vehicle['id']}/drives",
+        files={"file": ("f.csv", good_csv)},
+        data={"pressures_kpa": pressures},
+    )
+    assert response.status_code == 422 and message in response.json()["detail"], response.text
+    assert stored_files(service) == before
+
+
+def test_unknown_vehicle_and_missing_file(api, good_csv):
+    response = api.post("/api/vehicles/999999/drives", files={"file": ("f.csv", good_csv)})
+    assert (
+        response.status_code == 404 and response.json()["detail"] == "vehicle 999999 does not exist"
+    )
+    vehicle = api.post("/api/vehicles", json=V70).json()
+    response = api.post(f"/api/vehicles/{vehicle['id']}/drives", data={"label": "no file"})
+    assert response.status_code == 422 and "file" in response.json()["detail"]
+
+
+def test_counter_beyond_this_vehicles_bits(api):
+    vehicle = api.post("/api/vehicles", json=V70 | {"counter_bits": 12}).json()
+    data = lines("wheel,counter", *many("FL", 300))
+    response = api.post(f"/api/vehicles/{vehicle['id']}/drives", files={"file": ("f.csv", data)})
+    assert response.status_code == 422
+    assert "outside [0, 2**12) for this vehicle's 12-bit counter" in response.json()["detail"]
+
+
+def test_file_over_the_size_limit_is_413(tmp_path):
+    svc = make_service(tmp_path / "small", TPMS_MAX_UPLOAD_MB="1")
+    try:
+        svc.start_server(worker=False)
+        with svc.client() as api:
+            vehicle = api.post("/api/vehicles", json=V70).json()
+            big = lines("wheel,counter", *many("FL", 120_000))
+            assert len(big) > 1024 * 1024
+            response = api.post(
+                f"/api/vehicles/{vehicle['id']}/drives", files={"file": ("big.csv", big)}
+            )
+            assert response.status_code == 413, response.text
+            assert "larger than the limit of 1 MB" in response.json()["detail"]
+            assert stored_files(svc) == []
+    finally:
+        svc.stop()
+
+
+def test_drive_that_fails_in_the_worker_ends_failed_with_the_reason(api):
+    vehicle = api.post("/api/vehicles", json=V70).json()
+    # Valid to parse (integers in range, enough events) but every interval repeats the counter.
+    data = lines("wheel,counter", *["FL,1234"] * 400)
+    response = api.post(f"/api/vehicles/{vehicle['id']}/drives", files={"file": ("f.csv", data)})
+    assert response.status_code == 202
+    body = wait_for(api, response.json()["id"])
+    assert body["status"] == "failed"
+    assert "FL: counter has no valid stretch of driving" in body["error"]
+    assert "duplicate_event" in body["error"]
+    assert api.get(f"/api/drives/{body['id']}/resonance").status_code == 409

@@ -1,0 +1,147 @@
+import json
+
+import numpy as np
+import pytest
+
+from tests.service.conftest import wait_for
+from tests.service.drive_files import V70, csv_bytes, mdf_bytes, parquet_bytes, simulated
+
+
+@pytest.fixture(scope="module")
+def drive():
+    return simulated(seconds=30.0, seed=3)
+
+
+@pytest.fixture
+def vehicle(api):
+    return api.post("/api/vehicles", json=V70).json()
+
+
+def upload(api, vehicle_id, name, data, **form):
+    return api.post(f"/api/vehicles/{vehicle_id}/drives", files={"file": (name, data)}, data=form)
+
+
+@pytest.mark.parametrize(
+    ("fmt", "name"),
+    [
+        ("csv", "drive.csv"),
+        ("csv_time", "drive_t.csv"),
+        ("parquet", "drive.parquet"),
+        ("mdf4", "drive.mf4"),
+    ],
+)
+def test_every_format_is_processed_to_the_same_answer(api, vehicle, drive, tmp_path, fmt, name):
+    data = {
+        "csv": lambda: csv_bytes(drive),
+        "csv_time": lambda: csv_bytes(drive, "time_s"),
+        "parquet": lambda: parquet_bytes(drive),
+        "mdf4": lambda: mdf_bytes(drive, tmp_path),
+    }[fmt]()
+    response = upload(
+        api,
+        vehicle["id"],
+        name,
+        data,
+        label=f"format {fmt}",
+        pressures_kpa=json.dumps({"FL": 230, "RR": {"before": 161, "after": 160}}),
+    )
+    assert response.status_code == 202, response.text
+    assert response.json()["status"] == "queued"
+    body = wait_for(api, response.json()["id"])
+    assert body["status"] == "done", body
+    assert body["file_format"] == ("mdf4" if fmt == "mdf4" else fmt.split("_")[0])
+    assert body["pressures_kpa"] == {
+        "FL": {"before": 230.0},
+        "RR": {"before": 161.0, "after": 160.0},
+    }
+    assert set(body["wheels"]) == {"FL", "RR"}
+    for name_, wheel in drive.wheels.items():
+        summary = body["wheels"][name_]
+        assert summary["events"] == wheel.counter.size
+        assert summary["valid_fraction"] == pytest.approx(1.0, abs=0.01)
+        truth = float(np.mean(wheel.resonance_hz))
+        assert summary["resonance_hz_mean"] == pytest.approx(truth, abs=0.3), (fmt, name_)
+    assert body["duration_s"] == pytest.approx(30.0, abs=0.5)
+    assert body["pipeline_version"]
+
+
+def test_results_endpoints(api, vehicle, drive):
+    drive_id = upload(api, vehicle["id"], "r.csv", csv_bytes(drive)).json()["id"]
+    wait_for(api, drive_id)
+    resonance = api.get(f"/api/drives/{drive_id}/resonance").json()["wheels"]
+    assert set(resonance) == {"FL", "RR"}
+    fl = resonance["FL"]
+    assert len(fl["t_s"]) == len(fl["f_hz"]) == len(fl["std_hz"]) >= 12
+    assert np.mean(resonance["FL"]["f_hz"]) - np.mean(resonance["RR"]["f_hz"]) == pytest.approx(
+        3.0, abs=0.5
+    ), "the 70 % wheel sits 3 Hz low"
+    window = api.get(f"/api/drives/{drive_id}/resonance", params={"t0_s": 10, "t1_s": 20}).json()
+    assert all(10 <= t <= 20 for t in window["wheels"]["FL"]["t_s"])
+
+    speed = api.get(f"/api/drives/{drive_id}/speed", params={"max_points": 50}).json()["wheels"]
+    assert len(speed["FL"]["t_s"]) <= 50
+    assert np.mean(speed["FL"]["speed_rad_s"]) == pytest.approx(80 / 3.6 / 0.31, rel=0.01)
+
+    teeth = api.get(f"/api/drives/{drive_id}/tooth_errors").json()["wheels"]["FL"]
+    truth = drive.wheels["FL"].tooth_errors_rad
+    assert np.linalg.norm(np.array(teeth["tooth_errors_rad"]) - truth) < 0.05 * np.linalg.norm(
+        truth
+    )
+
+    spec = api.get(
+        f"/api/drives/{drive_id}/spectrogram", params={"wheel": "RR", "max_columns": 10}
+    ).json()
+    assert spec["wheel"] == "RR" and 0 < len(spec["t_s"]) <= 10
+    assert len(spec["power_db"]) == len(spec["t_s"]) and len(spec["power_db"][0]) == len(
+        spec["f_hz"]
+    )
+    assert max(spec["f_hz"]) <= 120.0
+
+
+def test_original_bytes_come_back_and_duplicates_are_not_stored_twice(api, vehicle, drive):
+    data = parquet_bytes(drive)
+    first = upload(api, vehicle["id"], "same.parquet", data)
+    assert first.status_code == 202
+    again = upload(api, vehicle["id"], "renamed.parquet", data)
+    assert again.status_code == 200, again.text
+    assert again.json()["id"] == first.json()["id"]
+    listed = api.get("/api/drives", params={"vehicle_id": vehicle["id"]}).json()
+    assert [d["id"] for d in listed] == [first.json()["id"]]
+    assert api.get(f"/api/drives/{first.json()['id']}/file").content == data
+
+
+def test_reprocess_and_delete(api, vehicle, service):
+    own = simulated(seconds=20.0, seed=9)  # bytes no other test uploads, so the file can go
+    drive_id = upload(api, vehicle["id"], "x.csv", csv_bytes(own, "time_s")).json()["id"]
+    assert wait_for(api, drive_id)["attempts"] == 1
+    response = api.post(f"/api/drives/{drive_id}/reprocess")
+    assert response.status_code == 202 and response.json()["status"] == "queued"
+    assert wait_for(api, drive_id)["status"] == "done"
+    files_before = sorted(p.name for p in (service.data_dir / "uploads").rglob("*") if p.is_file())
+    assert api.delete(f"/api/drives/{drive_id}").status_code == 204
+    assert api.get(f"/api/drives/{drive_id}").status_code == 404
+    files_after = sorted(p.name for p in (service.data_dir / "uploads").rglob("*") if p.is_file())
+    assert len(files_after) == len(files_before) - 1, "the original file went with the drive"
+
+
+@pytest.mark.parametrize(
+    ("method", "path"),
+    [
+        ("get", "/api/drives/999999"),
+        ("get", "/api/drives/999999/resonance"),
+        ("get", "/api/drives/999999/speed"),
+        ("get", "/api/drives/999999/spectrogram"),
+        ("get", "/api/drives/999999/file"),
+        ("get", "/api/drives/999999/tooth_errors"),
+        ("post", "/api/drives/999999/reprocess"),
+        ("delete", "/api/drives/999999"),
+    ],
+)
+def test_unknown_drive_is_404(api, method, path):
+    response = getattr(api, method)(path)
+    assert response.status_code == 404
+    assert response.json()["detail"] == "drive 999999 does not exist"
+
+
+def test_drive_list_of_unknown_vehicle_is_404(api):
+    assert api.get("/api/drives", params={"vehicle_id": 999999}).status_code == 404

@@ -1,0 +1,58 @@
+import pytest
+
+from tests.service.drive_files import V70
+
+
+def test_create_read_update_delete(api):
+    created = api.post(
+        "/api/vehicles", json=V70 | {"tire": "Conti 195/65 R15", "nominal_pressure_kpa": 220}
+    )
+    assert created.status_code == 201, created.text
+    vehicle = created.json()
+    assert vehicle["teeth"] == 48 and vehicle["counter_bits"] == 16 and vehicle["id"] > 0
+    assert api.get(f"/api/vehicles/{vehicle['id']}").json() == vehicle
+    assert vehicle["id"] in [v["id"] for v in api.get("/api/vehicles").json()]
+
+    patched = api.patch(f"/api/vehicles/{vehicle['id']}", json={"name": "V70 renamed"})
+    assert patched.status_code == 200 and patched.json()["name"] == "V70 renamed"
+    assert patched.json()["teeth"] == 48, "unset fields stay"
+
+    assert api.delete(f"/api/vehicles/{vehicle['id']}").status_code == 204
+    assert api.get(f"/api/vehicles/{vehicle['id']}").status_code == 404
+
+
+def test_counter_bits_defaults_to_16(api):
+    body = {k: v for k, v in V70.items() if k != "counter_bits"}
+    assert api.post("/api/vehicles", json=body).json()["counter_bits"] == 16
+
+
+@pytest.mark.parametrize("method", ["get", "patch", "delete"])
+def test_unknown_vehicle_is_404(api, method):
+    kwargs = {"json": {"name": "x"}} if method == "patch" else {}
+    response = getattr(api, method)("/api/vehicles/999999", **kwargs)
+    assert response.status_code == 404
+    assert response.json()["detail"] == "vehicle 999999 does not exist"
+
+
+@pytest.mark.parametrize(
+    ("body", "field"),
+    [
+        (V70 | {"teeth": 1}, "teeth"),
+        (V70 | {"clock_period_s": 0}, "clock_period_s"),
+        (V70 | {"counter_bits": 80}, "counter_bits"),
+        ({k: v for k, v in V70.items() if k != "name"}, "name"),
+        (V70 | {"colour": "red"}, "colour"),
+        (V70 | {"teeth": "many"}, "teeth"),
+    ],
+)
+def test_bad_vehicle_is_422_naming_the_field(api, body, field):
+    response = api.post("/api/vehicles", json=body)
+    assert response.status_code == 422, response.text
+    assert field in response.json()["detail"]
+
+
+def test_bad_patch_changes_nothing(api):
+    vehicle = api.post("/api/vehicles", json=V70).json()
+    response = api.patch(f"/api/vehicles/{vehicle['id']}", json={"teeth": 0})
+    assert response.status_code == 422
+    assert api.get(f"/api/vehicles/{vehicle['id']}").json()["teeth"] == 48

@@ -1,0 +1,68 @@
+"""The worker is a separate process: queued work survives without it, and kill -9 loses nothing."""
+
+import os
+import signal
+import time
+
+import pytest
+
+from tests.service.conftest import wait_for
+from tests.service.drive_files import V70, parquet_bytes, simulated
+
+
+def upload(api, vehicle_id, data, name="d.parquet"):
+    response = api.post(f"/api/vehicles/{vehicle_id}/drives", files={"file": (name, data)})
+    assert response.status_code == 202, response.text
+    return response.json()["id"]
+
+
+def test_drives_wait_in_the_queue_until_a_worker_starts(fresh_service):
+    fresh_service.start_server(worker=False)
+    with fresh_service.client() as api:
+        vehicle = api.post("/api/vehicles", json=V70).json()
+        drive_id = upload(api, vehicle["id"], parquet_bytes(simulated(seconds=15.0, seed=21)))
+        time.sleep(1.0)
+        assert api.get(f"/api/drives/{drive_id}").json()["status"] == "queued"
+        conflict = api.get(f"/api/drives/{drive_id}/resonance")
+        assert conflict.status_code == 409
+        assert "is queued; results exist once it is done" in conflict.json()["detail"]
+        fresh_service.start_worker()
+        assert wait_for(api, drive_id)["status"] == "done"
+
+
+def test_killed_worker_mid_drive_is_recovered_and_nothing_is_lost(fresh_service):
+    fresh_service.start_server(worker=False)
+    long_drive = simulated(seconds=1200.0, seed=22, wheels=("FL", "FR", "RL", "RR"))
+    short_drive = simulated(seconds=15.0, seed=23)
+    with fresh_service.client() as api:
+        vehicle = api.post("/api/vehicles", json=V70).json()
+        first = upload(api, vehicle["id"], parquet_bytes(long_drive), "long.parquet")
+        second = upload(api, vehicle["id"], parquet_bytes(short_drive), "short.parquet")
+        worker = fresh_service.start_worker()
+        deadline = time.monotonic() + 60
+        while api.get(f"/api/drives/{first}").json()["status"] != "processing":
+            assert time.monotonic() < deadline, "the worker never picked the drive up"
+            time.sleep(0.01)
+        os.killpg(worker.pid, signal.SIGKILL)  # mid-drive: no cleanup of any kind
+        worker.wait()
+        stuck = api.get(f"/api/drives/{first}").json()
+        assert stuck["status"] == "processing" and stuck["attempts"] == 1
+
+        fresh_service.start_worker()  # its reaper finds the stale heartbeat and queues again
+        done = wait_for(api, first, timeout=180)
+        assert done["status"] == "done", done
+        assert done["attempts"] == 2
+        assert set(done["wheels"]) == {"FL", "FR", "RL", "RR"}
+        assert all(w["resonance_hz_mean"] for w in done["wheels"].values())
+        assert wait_for(api, second)["status"] == "done"
+        drives = api.get("/api/drives", params={"vehicle_id": vehicle["id"]}).json()
+        assert sorted(d["id"] for d in drives) == sorted([first, second]), "none lost or doubled"
+
+
+@pytest.mark.parametrize("bad", ["ftp://queue", "redis"])
+def test_a_bad_queue_url_is_refused_at_start(fresh_service, bad):
+    fresh_service.env["TPMS_QUEUE_URL"] = bad
+    proc = fresh_service.start_worker()
+    assert proc.wait(timeout=60) != 0
+    log = (fresh_service.data_dir / "worker.log").read_text()
+    assert "TPMS_QUEUE_URL must be a redis:// URL" in log
