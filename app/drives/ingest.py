@@ -88,7 +88,7 @@ def parse_drive_file(path: Path, *, counter_bits: int, min_events: int) -> Parse
 def _read_csv(path: Path) -> pa.Table:
     with path.open("rb") as fh:
         header = fh.readline().decode("utf-8", errors="replace").strip().lstrip("\ufeff")
-    names = [c.strip() for c in header.split(",")]
+    names = [c.strip().strip('"') for c in header.split(",")]  # headers may be quoted
     if not header:
         raise BadInputError("file is empty")
     value_column = _value_column(names, "CSV header")
@@ -267,12 +267,13 @@ def _read_mdf(path: Path) -> dict[str, np.ndarray]:
 
 
 def to_npz(values: np.ndarray, *, counter_bits: int | None) -> bytes:
-    """Raw events as a compressed .npz, counters in the narrowest unsigned type that holds them."""
+    """Raw events as .npz, counters in the narrowest unsigned type that holds them (uncompressed:
+    counter values are close to random bits, so zlib gains little and costs seconds per hour)."""
     if counter_bits is not None:
         dtype = np.uint16 if counter_bits <= 16 else np.uint32 if counter_bits <= 32 else np.uint64
         values = values.astype(dtype)
     buffer = io.BytesIO()
-    np.savez_compressed(buffer, events=values)
+    np.savez(buffer, events=values)
     return buffer.getvalue()
 
 

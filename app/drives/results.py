@@ -21,7 +21,8 @@ def pack(result: WheelResult) -> bytes:
         else np.zeros(0, np.float32)
     )
     buffer = io.BytesIO()
-    np.savez_compressed(
+    # Uncompressed: float noise compresses poorly and zlib would cost ~0.3 s per wheel-hour.
+    np.savez(
         buffer,
         tooth_errors_rad=result.tooth_errors_rad,
         tooth_error_std_rad=result.tooth_error_std_rad,

@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import logging
+import os
 import threading
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from datetime import timedelta
 
@@ -107,18 +109,24 @@ def _compute(db: Database, claimed: Claim) -> tuple[str, str | None, dict[str, d
     per_wheel: dict[str, dict] = {}
     durations = []
     failures = []
-    for wheel, kind, raw in rows:
+
+    def one(kind: str, raw: bytes):
         events = ingest.from_npz(raw)
+        if kind == "counter":
+            return process_wheel(
+                events.astype(np.int64, copy=False),
+                teeth=claimed.teeth,
+                clock_period_s=claimed.clock_period_s,
+                counter_bits=claimed.counter_bits,
+            )
+        return process_wheel_times(events, teeth=claimed.teeth)
+
+    # Wheels are independent and the heavy kernels release the GIL: use both cores.
+    with ThreadPoolExecutor(max_workers=min(len(rows), os.cpu_count() or 1) or 1) as pool:
+        futures = {wheel: pool.submit(one, kind, raw) for wheel, kind, raw in rows}
+    for wheel, future in futures.items():
         try:
-            if kind == "counter":
-                res = process_wheel(
-                    events.astype(np.int64, copy=False),
-                    teeth=claimed.teeth,
-                    clock_period_s=claimed.clock_period_s,
-                    counter_bits=claimed.counter_bits,
-                )
-            else:
-                res = process_wheel_times(events, teeth=claimed.teeth)
+            res = future.result()
         except ValueError as exc:
             failures.append(f"{wheel}: {exc}")
             per_wheel[wheel] = {

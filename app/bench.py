@@ -1,0 +1,194 @@
+"""Benchmark of the service: a simulated 1-hour 4-wheel drive from upload to `done`.
+
+    python -m app.bench [--minutes 60] [--output docs/service-benchmark.md]
+
+Two measurements on the same CSV file (wheel,counter; what a logger writes):
+
+* its parts in one process - parse (pyarrow), store (compress raw events, one transaction),
+  pipeline (the worker's job: every wheel through `process_wheel`, results stored);
+* end to end through real processes - `python -m app serve` with its embedded worker on
+  127.0.0.1, HTTP upload, poll until `done`.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import signal
+import socket
+import subprocess
+import sys
+import tempfile
+import time
+from collections.abc import Sequence
+from pathlib import Path
+
+import httpx
+import numpy as np
+import pyarrow as pa
+import pyarrow.csv as pa_csv
+
+from app.core import migrate
+from app.core.config import Settings
+from app.core.db import Database
+from app.drives import ingest
+from app.drives import service as drives
+from app.pipeline.simulate import TESTVEHICLE_1, DriveScenario, WheelSetup, simulate_drive
+from app.vehicles import service as vehicles
+from app.vehicles.schemas import VehicleCreate
+from app.worker.tasks import process_drive
+
+WHEELS = ("FL", "FR", "RL", "RR")
+
+
+def write_drive_csv(path: Path, minutes: float) -> int:
+    scenario = DriveScenario(
+        duration_s=minutes * 60,
+        speed_range_kmh=(40.0, 130.0),
+        wheels={w: WheelSetup() for w in WHEELS},
+        abs_spec=TESTVEHICLE_1,
+    )
+    sim = simulate_drive(scenario, seed=2027)
+    names = np.concatenate(
+        [np.full(w.counter.size, i, np.int8) for i, w in enumerate(sim.wheels.values())]
+    )
+    counters = np.concatenate([w.counter.astype(np.int64) for w in sim.wheels.values()])
+    order = np.argsort(np.concatenate([w.event_t_s for w in sim.wheels.values()]), kind="stable")
+    wheel_col = pa.DictionaryArray.from_arrays(pa.array(names[order]), pa.array(list(WHEELS)))
+    table = pa.table({"wheel": wheel_col.cast(pa.string()), "counter": counters[order]})
+    pa_csv.write_csv(table, path, write_options=pa_csv.WriteOptions(quoting_style="none"))
+    return int(counters.size)
+
+
+def in_process_parts(csv_path: Path, data_dir: Path) -> dict[str, float]:
+    settings = Settings(data_dir=data_dir)
+    migrate.upgrade(settings)
+    db = Database.from_settings(settings)
+    with db.write_session() as session:
+        vehicle_id = vehicles.create(
+            session=session, data=VehicleCreate(name="bench", teeth=48, clock_period_s=0.4e-6)
+        ).id
+    started = time.perf_counter()
+    ingest.parse_drive_file(csv_path, counter_bits=16, min_events=192)
+    parse_s = time.perf_counter() - started
+    queued: list[int] = []
+    started = time.perf_counter()
+    with csv_path.open("rb") as fh:
+        drive, _ = drives.upload(
+            db=db,
+            settings=settings,
+            enqueue=queued.append,
+            vehicle_id=vehicle_id,
+            source=fh,
+            filename=csv_path.name,
+            label=None,
+            started_at=None,
+            pressures_kpa=None,
+        )
+    upload_s = time.perf_counter() - started
+    started = time.perf_counter()
+    outcome = process_drive(db, settings, drive.id)
+    pipeline_s = time.perf_counter() - started
+    db.dispose()
+    assert outcome == "done", outcome
+    # upload = receive + hash + parse + compress + one transaction; store is what is not parse.
+    return {"parse": parse_s, "store": upload_s - parse_s, "pipeline": pipeline_s}
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def end_to_end(csv_path: Path, data_dir: Path) -> float:
+    port = free_port()
+    data_dir.mkdir(parents=True, exist_ok=True)
+    env = os.environ | {"TPMS_DATA_DIR": str(data_dir)}
+    with (data_dir / "server.log").open("ab") as log:
+        server = subprocess.Popen(
+            [sys.executable, "-m", "app", "serve", "--port", str(port)],
+            env=env,
+            stdout=log,
+            stderr=subprocess.STDOUT,
+            start_new_session=True,
+        )
+    base = f"http://127.0.0.1:{port}"
+    try:
+        with httpx.Client(base_url=base, timeout=120) as client:
+            for _ in range(600):
+                try:
+                    if client.get("/api/health").status_code == 200:
+                        break
+                except httpx.HTTPError:
+                    time.sleep(0.1)
+            vehicle = client.post(
+                "/api/vehicles", json={"name": "bench", "teeth": 48, "clock_period_s": 4e-7}
+            ).json()
+            time.sleep(2.0)  # let the worker finish starting (migrations, imports)
+            started = time.perf_counter()
+            with csv_path.open("rb") as fh:
+                response = client.post(
+                    f"/api/vehicles/{vehicle['id']}/drives", files={"file": (csv_path.name, fh)}
+                )
+            response.raise_for_status()
+            drive_id = response.json()["id"]
+            while True:
+                status = client.get(f"/api/drives/{drive_id}").json()["status"]
+                if status in ("done", "failed"):
+                    break
+                time.sleep(0.02)
+            elapsed = time.perf_counter() - started
+            if status != "done":
+                raise RuntimeError(f"drive ended {status}")
+            return elapsed
+    finally:
+        os.killpg(server.pid, signal.SIGTERM)
+        server.wait(timeout=60)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m app.bench", description=__doc__)
+    parser.add_argument("--minutes", type=float, default=60.0)
+    parser.add_argument("--repeats", type=int, default=3)
+    parser.add_argument("--output")
+    args = parser.parse_args(argv)
+    with tempfile.TemporaryDirectory(prefix="tpms-bench-") as tmp:
+        root = Path(tmp)
+        csv_path = root / "drive.csv"
+        n_rows = write_drive_csv(csv_path, args.minutes)
+        size_mb = csv_path.stat().st_size / 2**20
+        parts = [in_process_parts(csv_path, root / f"parts{i}") for i in range(args.repeats)]
+        totals = [end_to_end(csv_path, root / f"e2e{i}") for i in range(args.repeats)]
+    median = {k: float(np.median([p[k] for p in parts])) for k in parts[0]}
+    report = "\n".join(
+        [
+            "# Benchmark: upload to done",
+            "",
+            f"Generated by `python -m app.bench --minutes {args.minutes:g}`. A simulated "
+            f"{args.minutes:g}-minute 4-wheel drive as CSV (wheel,counter): {n_rows:,} rows, "
+            f"{size_mb:.0f} MiB. Medians of {args.repeats} runs on this 2-core machine.",
+            "",
+            "| part (in one process) | median s |",
+            "|---|---:|",
+            f"| parse (pyarrow CSV, validation, split by wheel) | {median['parse']:.2f} |",
+            f"| store (stream to disk, hash, pack raw events, one transaction) | "
+            f"{median['store']:.2f} |",
+            f"| pipeline (worker job: 4 wheels, results stored) | {median['pipeline']:.2f} |",
+            f"| **sum** | **{sum(median.values()):.2f}** |",
+            "",
+            f"End to end over HTTP (server + embedded worker processes, upload -> `done`): "
+            f"**{float(np.median(totals)):.2f} s** median (runs: "
+            + ", ".join(f"{t:.2f}" for t in totals)
+            + ").",
+            "",
+        ]
+    )
+    sys.stdout.write(report)
+    if args.output:
+        Path(args.output).write_text(report, encoding="utf-8")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

@@ -1,0 +1,242 @@
+"""Concurrent uploads and readers against a real server on 127.0.0.1 (SQLite by default).
+
+    python -m app.loadtest [--uploaders 20] [--readers 50] [--seconds 120] [--output FILE]
+
+Starts `python -m app serve` (with its embedded worker) on a free loopback port in a temporary
+data directory, then for `--seconds` runs `--uploaders` threads uploading distinct simulated
+drives (every fifth upload repeats the previous bytes, which must come back deduplicated) and
+`--readers` threads reading drive lists, drive details and resonance tracks. Afterwards it
+waits for the queue to drain and checks that every accepted upload is exactly one drive, and
+that all are `done`.
+Traffic goes only to 127.0.0.1; every loop is bounded by the duration.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import random
+import signal
+import socket
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from collections import defaultdict
+from collections.abc import Sequence
+from pathlib import Path
+
+import httpx
+import numpy as np
+
+from app.pipeline.simulate import DriveScenario, Leg, WheelSetup, simulate_drive
+
+
+def drive_events(seed: int) -> tuple[np.ndarray, np.ndarray]:
+    """A short simulated 2-wheel drive: wheel names and counters in logging order."""
+    sim = simulate_drive(
+        DriveScenario(
+            legs=[Leg(12.0, 70.0 + seed % 40)], wheels={"FL": WheelSetup(), "RR": WheelSetup()}
+        ),
+        seed=seed,
+    )
+    names = np.concatenate([np.full(w.counter.size, n) for n, w in sim.wheels.items()])
+    counters = np.concatenate([w.counter.astype(np.int64) for w in sim.wheels.values()])
+    order = np.argsort(np.concatenate([w.event_t_s for w in sim.wheels.values()]), kind="stable")
+    return names[order], counters[order]
+
+
+def drive_csv(events: tuple[np.ndarray, np.ndarray], offset: int) -> bytes:
+    """The drive with its counter started `offset` ticks later: new bytes, the same physics."""
+    names, counters = events
+    shifted = (counters + offset) % 65536
+    rows = "\n".join(f"{n},{c}" for n, c in zip(names, shifted, strict=True))
+    return ("wheel,counter\n" + rows + "\n").encode()
+
+
+class Stats:
+    def __init__(self) -> None:
+        self.lock = threading.Lock()
+        self.latency: dict[str, list[float]] = defaultdict(list)
+        self.errors: list[str] = []
+        self.accepted: dict[int, int] = defaultdict(int)  # drive id -> times returned as new
+        self.deduped = 0
+
+    def record(self, op: str, seconds: float) -> None:
+        with self.lock:
+            self.latency[op].append(seconds)
+
+    def error(self, text: str) -> None:
+        with self.lock:
+            self.errors.append(text)
+
+
+def uploader(base: str, vehicle_id: int, events, index: int, stop: float, stats: Stats) -> None:
+    with httpx.Client(base_url=base, timeout=120) as client:
+        i = 0
+        data = b""
+        while time.monotonic() < stop:
+            # Every fifth upload repeats the previous bytes, which must come back deduplicated.
+            if i % 5 != 4 or not data:
+                data = drive_csv(events, offset=(1 + index * 100_003 + i * 7919) % 65536)
+            started = time.perf_counter()
+            try:
+                r = client.post(
+                    f"/api/vehicles/{vehicle_id}/drives", files={"file": (f"d{i}.csv", data)}
+                )
+            except httpx.HTTPError as exc:
+                stats.error(f"upload: {exc!r}")
+                continue
+            stats.record("upload", time.perf_counter() - started)
+            if r.status_code == 202:
+                with stats.lock:
+                    stats.accepted[r.json()["id"]] += 1
+            elif r.status_code == 200:
+                with stats.lock:
+                    stats.deduped += 1
+            else:
+                stats.error(f"upload -> {r.status_code}: {r.text[:200]}")
+            i += 1
+
+
+def reader(base: str, stop: float, stats: Stats, seed: int) -> None:
+    rng = random.Random(seed)
+    with httpx.Client(base_url=base, timeout=120) as client:
+        while time.monotonic() < stop:
+            started = time.perf_counter()
+            try:
+                r = client.get("/api/drives")
+                stats.record("list", time.perf_counter() - started)
+                if r.status_code != 200:
+                    stats.error(f"list -> {r.status_code}")
+                    continue
+                drives = r.json()
+                if not drives:
+                    time.sleep(0.05)
+                    continue
+                pick = rng.choice(drives)
+                started = time.perf_counter()
+                r = client.get(f"/api/drives/{pick['id']}")
+                stats.record("detail", time.perf_counter() - started)
+                if r.status_code != 200:
+                    stats.error(f"detail -> {r.status_code}")
+                if pick["status"] == "done":
+                    started = time.perf_counter()
+                    r = client.get(f"/api/drives/{pick['id']}/resonance")
+                    stats.record("resonance", time.perf_counter() - started)
+                    if r.status_code != 200:
+                        stats.error(f"resonance -> {r.status_code}: {r.text[:200]}")
+            except httpx.HTTPError as exc:
+                stats.error(f"read: {exc!r}")
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def run(uploaders: int, readers: int, seconds: float) -> str:
+    with tempfile.TemporaryDirectory(prefix="tpms-load-") as tmp:
+        data_dir = Path(tmp)
+        port = free_port()
+        base = f"http://127.0.0.1:{port}"
+        env = os.environ | {"TPMS_DATA_DIR": str(data_dir)}
+        with (data_dir / "server.log").open("ab") as log:
+            server = subprocess.Popen(
+                [sys.executable, "-m", "app", "serve", "--port", str(port)],
+                env=env,
+                stdout=log,
+                stderr=subprocess.STDOUT,
+                start_new_session=True,
+            )
+        try:
+            events = [drive_events(1000 + u) for u in range(uploaders)]
+            with httpx.Client(base_url=base, timeout=60) as client:
+                for _ in range(600):
+                    try:
+                        if client.get("/api/health").status_code == 200:
+                            break
+                    except httpx.HTTPError:
+                        time.sleep(0.1)
+                vehicle_id = client.post(
+                    "/api/vehicles", json={"name": "load", "teeth": 48, "clock_period_s": 4e-7}
+                ).json()["id"]
+            stats = Stats()
+            stop = time.monotonic() + seconds
+            threads = [
+                threading.Thread(
+                    target=uploader, args=(base, vehicle_id, events[u], u, stop, stats)
+                )
+                for u in range(uploaders)
+            ]
+            threads += [
+                threading.Thread(target=reader, args=(base, stop, stats, r)) for r in range(readers)
+            ]
+            for t in threads:
+                t.start()
+            for t in threads:
+                t.join()
+            drain_started = time.monotonic()
+            with httpx.Client(base_url=base, timeout=60) as client:
+                while time.monotonic() - drain_started < 600:
+                    drives = client.get("/api/drives").json()
+                    if all(d["status"] in ("done", "failed") for d in drives):
+                        break
+                    time.sleep(0.5)
+            drain_s = time.monotonic() - drain_started
+        finally:
+            os.killpg(server.pid, signal.SIGTERM)
+            server.wait(timeout=60)
+    ids = [d["id"] for d in drives]
+    duplicates = len(ids) - len(set(ids))
+    multi = [i for i, n in stats.accepted.items() if n > 1]
+    lost = sorted(set(stats.accepted) - set(ids))
+    not_done = [d["id"] for d in drives if d["status"] != "done"]
+    lines = [
+        "# Load test: concurrent uploads and readers on SQLite",
+        "",
+        f"Generated by `python -m app.loadtest --uploaders {uploaders} --readers {readers} "
+        f"--seconds {seconds:g}` against `python -m app serve` (embedded worker) on 127.0.0.1.",
+        "",
+        "| operation | requests | p50 ms | p99 ms |",
+        "|---|---:|---:|---:|",
+    ]
+    for op in ("upload", "list", "detail", "resonance"):
+        values = np.array(stats.latency.get(op, [np.nan])) * 1000
+        lines.append(
+            f"| {op} | {len(stats.latency.get(op, []))} | {np.percentile(values, 50):.0f} "
+            f"| {np.percentile(values, 99):.0f} |"
+        )
+    lines += [
+        "",
+        f"Errors: **{len(stats.errors)}**"
+        + (" (first: " + stats.errors[0] + ")" if stats.errors else "")
+        + ".",
+        f"Uploads accepted: {len(stats.accepted)}, deduplicated re-uploads: {stats.deduped}. "
+        f"Drives stored: {len(ids)}; duplicated: **{duplicates + len(multi)}**, lost: "
+        f"**{len(lost)}**, not done after draining: **{len(not_done)}** "
+        f"(queue drained in {drain_s:.0f} s after the load stopped).",
+        "",
+    ]
+    return "\n".join(lines)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m app.loadtest", description=__doc__)
+    parser.add_argument("--uploaders", type=int, default=20)
+    parser.add_argument("--readers", type=int, default=50)
+    parser.add_argument("--seconds", type=float, default=120.0)
+    parser.add_argument("--output")
+    args = parser.parse_args(argv)
+    report = run(args.uploaders, args.readers, args.seconds)
+    sys.stdout.write(report)
+    if args.output:
+        Path(args.output).write_text(report, encoding="utf-8")
+    ok = "Errors: **0**" in report and "duplicated: **0**" in report and "lost: **0**" in report
+    return 0 if ok else 1
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())

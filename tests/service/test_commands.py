@@ -1,0 +1,98 @@
+"""The service's own commands, end to end in real processes (small sizes)."""
+
+import subprocess
+import sys
+
+from tests.service.conftest import REPO, wait_for
+
+
+def test_demo_fleet_shows_the_under_inflated_wheel(fresh_service):
+    subprocess.run(
+        [sys.executable, "-m", "app", "demo"],
+        cwd=REPO,
+        env=fresh_service.env,
+        check=True,
+        capture_output=True,
+        timeout=600,
+    )
+    again = subprocess.run(
+        [sys.executable, "-m", "app", "demo"],
+        cwd=REPO,
+        env=fresh_service.env,
+        check=True,
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert "demo fleet stored" in again.stdout
+    fresh_service.start_server()
+    with fresh_service.client() as api:
+        vehicles = api.get("/api/vehicles").json()
+        assert len(vehicles) == 3, "running demo twice does not duplicate the fleet"
+        drives = api.get("/api/drives").json()
+        assert len(drives) == 7
+        for d in drives:
+            assert wait_for(api, d["id"], timeout=300)["status"] == "done"
+        low = next(d for d in api.get("/api/drives").json() if d["label"] == "RL at 70 %")
+        means = {w: s["resonance_hz_mean"] for w, s in low["wheels"].items()}
+        others = [means[w] for w in ("FL", "FR", "RR")]
+        assert max(others) - means["RL"] > 2.0 and min(others) - means["RL"] > 2.0, means
+        assert low["pressures_kpa"]["RL"] == {"before": 154.0, "after": 154.0}
+
+
+def test_service_benchmark_runs():
+    out = subprocess.run(
+        [sys.executable, "-m", "app.bench", "--minutes", "0.5", "--repeats", "1"],
+        cwd=REPO,
+        check=True,
+        capture_output=True,
+        text=True,
+        timeout=600,
+    ).stdout
+    assert "End to end over HTTP" in out and "| pipeline" in out, out
+
+
+def test_load_test_finds_no_errors_losses_or_duplicates():
+    proc = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "app.loadtest",
+            "--uploaders",
+            "4",
+            "--readers",
+            "8",
+            "--seconds",
+            "8",
+        ],
+        cwd=REPO,
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    assert "Errors: **0**" in proc.stdout and "lost: **0**" in proc.stdout
+    assert "deduplicated re-uploads: 0" not in proc.stdout, "re-uploads must exercise dedup"
+
+
+def test_migrations_are_idempotent_and_match_the_models(fresh_service):
+    for _ in range(2):
+        subprocess.run(
+            [sys.executable, "-m", "app", "migrate"],
+            cwd=REPO,
+            env=fresh_service.env,
+            check=True,
+            capture_output=True,
+            timeout=120,
+        )
+    assert (fresh_service.data_dir / "tpms.sqlite3").exists()
+    # alembic check fails if the models hold anything the migrations do not create.
+    check = subprocess.run(
+        [sys.executable, "-m", "alembic", "check"],
+        cwd=REPO,
+        env=fresh_service.env,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert check.returncode == 0, check.stdout + check.stderr
