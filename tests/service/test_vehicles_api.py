@@ -56,3 +56,33 @@ def test_bad_patch_changes_nothing(api):
     response = api.patch(f"/api/vehicles/{vehicle['id']}", json={"teeth": 0})
     assert response.status_code == 422
     assert api.get(f"/api/vehicles/{vehicle['id']}").json()["teeth"] == 48
+
+
+def test_deleting_a_vehicle_deletes_its_drives_and_their_files(api, service):
+    from tests.service.conftest import wait_for
+    from tests.service.drive_files import csv_bytes, simulated
+
+    vehicle = api.post("/api/vehicles", json=V70).json()
+    data = csv_bytes(simulated(seconds=12.0, seed=77))
+    drive_id = api.post(
+        f"/api/vehicles/{vehicle['id']}/drives", files={"file": ("v.csv", data)}
+    ).json()["id"]
+    wait_for(api, drive_id)
+    files = {p.name for p in (service.data_dir / "uploads").rglob("*") if p.is_file()}
+    assert api.delete(f"/api/vehicles/{vehicle['id']}").status_code == 204
+    assert api.get(f"/api/drives/{drive_id}").status_code == 404
+    left = {p.name for p in (service.data_dir / "uploads").rglob("*") if p.is_file()}
+    assert len(files - left) == 1, "its original upload is gone"
+
+
+def test_openapi_and_docs_are_served(api):
+    spec = api.get("/openapi.json").json()
+    for path in (
+        "/api/vehicles",
+        "/api/vehicles/{vehicle_id}/drives",
+        "/api/drives/{drive_id}",
+        "/api/drives/{drive_id}/resonance",
+        "/api/drives/{drive_id}/spectrogram",
+    ):
+        assert path in spec["paths"], path
+    assert api.get("/docs").status_code == 200
