@@ -7,13 +7,17 @@ from contextlib import asynccontextmanager
 
 from fastapi import FastAPI, Request
 from fastapi.exceptions import RequestValidationError
+from fastapi.middleware.gzip import GZipMiddleware
 from fastapi.responses import JSONResponse
+from fastapi.staticfiles import StaticFiles
 
 from app.core.config import Settings
 from app.core.db import Database
 from app.core.deps import AppContext
 from app.core.errors import DomainError
 from app.drives.router import router as drives_router
+from app.pages import STATIC_DIR
+from app.pages import router as pages_router
 from app.pipeline import PIPELINE_VERSION
 from app.vehicles.router import router as vehicles_router
 from app.worker.queue import JobQueue
@@ -50,4 +54,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
 
     app.include_router(vehicles_router)
     app.include_router(drives_router)
+    app.include_router(pages_router)
+    app.mount("/static", StaticFiles(directory=STATIC_DIR), name="static")
+    # JSON series and plotly.js shrink 3-5x; labs often sit behind slow links.
+    app.add_middleware(GZipMiddleware, minimum_size=1024)
     return app

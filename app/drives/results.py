@@ -9,10 +9,20 @@ import numpy as np
 import scipy.signal
 
 from app.pipeline import WheelResult
+from app.pipeline.spectra import uncorrected_signals, welch_spectrum
 
 
 def pack(result: WheelResult) -> bytes:
-    """Compressed arrays of one wheel's results, including the uniform corrected speed."""
+    """Arrays of one wheel's results, including the uniform corrected speed and the average
+    spectra of the raw and the corrected speed."""
+    corrected = welch_spectrum(list(result.uniform))
+    raw = welch_spectrum(
+        uncorrected_signals(
+            result.timeline,
+            teeth=result.teeth,
+            fs_hz=result.uniform[0].fs_hz if result.uniform else 240.0,
+        )
+    )
     starts = np.array([u.t0_s for u in result.uniform])
     lengths = np.array([u.values.size for u in result.uniform], dtype=np.int64)
     uniform = (
@@ -36,6 +46,9 @@ def pack(result: WheelResult) -> bytes:
         uniform_lengths=lengths,
         uniform_fs_hz=np.array([result.uniform[0].fs_hz if result.uniform else 240.0]),
         uniform_speed_rad_s=uniform,
+        spectrum_freqs_hz=corrected.freqs_hz,
+        spectrum_corrected_psd=corrected.psd,
+        spectrum_raw_psd=raw.psd,
     )
     return buffer.getvalue()
 

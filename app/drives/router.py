@@ -3,8 +3,9 @@ from __future__ import annotations
 from datetime import datetime
 from typing import Annotated, Any
 
+import numpy as np
 from fastapi import APIRouter, File, Form, Query, Response, UploadFile, status
-from fastapi.responses import FileResponse, JSONResponse
+from fastapi.responses import FileResponse, JSONResponse, PlainTextResponse
 
 from app.core.deps import Context
 from app.core.errors import BadInputError, TooLargeError
@@ -91,6 +92,27 @@ def get_drive(drive_id: int, ctx: Context) -> DriveRead:
 
 
 Window = Annotated[float | None, Query(description="start of the time window, s")]
+Format = Annotated[
+    str, Query(alias="format", pattern="^(json|csv)$", description="json, or csv to download")
+]
+
+
+def series_response(wheels: dict[str, dict[str, list[float]]], fmt: str, name: str) -> Any:
+    """JSON ``{"wheels": ...}``, or the same as CSV (one row per wheel and sample)."""
+    if fmt == "json":
+        return WheelSeries(wheels=wheels)
+    columns = sorted({k for series in wheels.values() for k in series if k != "t_s"})
+    lines = [",".join(["wheel", "t_s", *columns])]
+    for wheel, series in wheels.items():
+        for i, t in enumerate(series["t_s"]):
+            lines.append(",".join([wheel, repr(t), *(repr(series[c][i]) for c in columns)]))
+    return PlainTextResponse(
+        "\n".join(lines) + "\n",
+        media_type="text/csv",
+        headers={"Content-Disposition": f'attachment; filename="{name}.csv"'},
+    )
+
+
 WindowEnd = Annotated[float | None, Query(description="end of the time window, s")]
 
 
@@ -101,7 +123,8 @@ def get_resonance(
     t0_s: Window = None,
     t1_s: WindowEnd = None,
     max_points: Annotated[int, Query(ge=10, le=100_000)] = 5000,
-) -> WheelSeries:
+    fmt: Format = "json",
+) -> Any:
     arrays = service.wheel_arrays(db=ctx.db, drive_id=drive_id)
     wheels = {}
     for wheel, a in arrays.items():
@@ -110,14 +133,14 @@ def get_resonance(
             {
                 "f_hz": a["resonance_hz"],
                 "std_hz": a["resonance_std_hz"],
-                "speed_kmh": a["resonance_speed_rad_s"] * 3.6 * 0.31,
+                "speed_rad_s": a["resonance_speed_rad_s"],
             },
             t0_s=t0_s,
             t1_s=t1_s,
             max_points=max_points,
         )
         wheels[wheel] = series
-    return WheelSeries(wheels=wheels)
+    return series_response(wheels, fmt, f"drive-{drive_id}-resonance")
 
 
 @router.get("/api/drives/{drive_id}/speed", response_model=WheelSeries)
@@ -127,7 +150,8 @@ def get_speed(
     t0_s: Window = None,
     t1_s: WindowEnd = None,
     max_points: Annotated[int, Query(ge=10, le=100_000)] = 4000,
-) -> WheelSeries:
+    fmt: Format = "json",
+) -> Any:
     arrays = service.wheel_arrays(db=ctx.db, drive_id=drive_id)
     wheels = {
         wheel: service.decimate(
@@ -139,7 +163,7 @@ def get_speed(
         )
         for wheel, a in arrays.items()
     }
-    return WheelSeries(wheels=wheels)
+    return series_response(wheels, fmt, f"drive-{drive_id}-speed")
 
 
 @router.get("/api/drives/{drive_id}/tooth_errors", response_model=WheelSeries)
@@ -172,6 +196,25 @@ def get_spectrogram(
         "wheel": wheel,
         **results.spectrogram(arrays[wheel], t0_s=t0_s, t1_s=t1_s, max_columns=max_columns),
     }
+
+
+@router.get("/api/drives/{drive_id}/periodogram", response_model=WheelSeries)
+def get_periodogram(drive_id: int, ctx: Context) -> WheelSeries:
+    """Average spectra of the raw (2.15) and the corrected (2.59) speed, dB, 0-120 Hz."""
+    arrays = service.wheel_arrays(db=ctx.db, drive_id=drive_id)
+    wheels = {}
+    for wheel, a in arrays.items():
+        f = a["spectrum_freqs_hz"]
+        db = {
+            k: np.round(10 * np.log10(np.maximum(a[k], 1e-30)), 2).tolist()
+            for k in ("spectrum_raw_psd", "spectrum_corrected_psd")
+        }
+        wheels[wheel] = {
+            "f_hz": np.round(f, 3).tolist(),
+            "raw_db": db["spectrum_raw_psd"],
+            "corrected_db": db["spectrum_corrected_psd"],
+        }
+    return WheelSeries(wheels=wheels)
 
 
 @router.get("/api/drives/{drive_id}/file")

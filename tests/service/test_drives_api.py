@@ -145,3 +145,24 @@ def test_unknown_drive_is_404(api, method, path):
 
 def test_drive_list_of_unknown_vehicle_is_404(api):
     assert api.get("/api/drives", params={"vehicle_id": 999999}).status_code == 404
+
+
+def test_series_download_as_csv(api, vehicle):
+    own = simulated(seconds=15.0, seed=31)
+    drive_id = upload(api, vehicle["id"], "c.csv", csv_bytes(own)).json()["id"]
+    wait_for(api, drive_id)
+    as_json = api.get(f"/api/drives/{drive_id}/resonance").json()["wheels"]
+    assert set(as_json["FL"]) == {"t_s", "f_hz", "std_hz", "speed_rad_s"}
+    response = api.get(f"/api/drives/{drive_id}/resonance", params={"format": "csv"})
+    assert response.status_code == 200 and response.headers["content-type"].startswith("text/csv")
+    rows = response.text.strip().splitlines()
+    assert rows[0] == "wheel,t_s,f_hz,speed_rad_s,std_hz"
+    fl = [r.split(",") for r in rows[1:] if r.startswith("FL,")]
+    assert [float(r[2]) for r in fl] == as_json["FL"]["f_hz"], "CSV holds the same numbers"
+    speed = api.get(f"/api/drives/{drive_id}/speed", params={"format": "csv"}).text
+    assert speed.splitlines()[0] == "wheel,t_s,speed_rad_s"
+    assert api.get(f"/api/drives/{drive_id}/speed", params={"format": "xml"}).status_code == 422
+    periodogram = api.get(f"/api/drives/{drive_id}/periodogram").json()["wheels"]["FL"]
+    assert (
+        len(periodogram["f_hz"]) == len(periodogram["raw_db"]) == len(periodogram["corrected_db"])
+    )

@@ -1,0 +1,49 @@
+"""The browser app: one HTML shell for every page URL, its scripts, and plotly.js served locally
+(no CDN: labs are often offline). The pages talk only to the public REST API."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import plotly
+from fastapi import APIRouter
+from fastapi.responses import FileResponse
+
+STATIC_DIR = Path(__file__).resolve().parents[1] / "static"
+PLOTLY_JS = Path(plotly.__file__).parent / "package_data" / "plotly.min.js"
+
+router = APIRouter(include_in_schema=False)
+
+
+def shell() -> FileResponse:
+    return FileResponse(
+        STATIC_DIR / "index.html", media_type="text/html", headers={"Cache-Control": "no-cache"}
+    )
+
+
+@router.get("/")
+def fleet_page() -> FileResponse:
+    return shell()
+
+
+@router.get("/vehicles/{vehicle_id}")
+def vehicle_page(vehicle_id: int) -> FileResponse:
+    return shell()
+
+
+@router.get("/drives/{drive_id}")
+def drive_page(drive_id: int) -> FileResponse:
+    return shell()
+
+
+@router.get("/compare")
+def compare_page() -> FileResponse:
+    return shell()
+
+
+@router.get("/vendor/plotly.min.js")
+def plotly_js() -> FileResponse:
+    # Versioned by the installed package; a day of caching spares reloads the 4.8 MB.
+    return FileResponse(
+        PLOTLY_JS, media_type="text/javascript", headers={"Cache-Control": "public, max-age=86400"}
+    )

@@ -1,0 +1,63 @@
+import { api, el, plot, pressureState, setMain, WHEEL_COLORS, WHEELS } from "./util.js";
+
+export async function comparePage() {
+  document.title = "Compare · TPMS";
+  const [vehicles, drives] = await Promise.all([api("/api/vehicles"), api("/api/drives")]);
+  const vehicleById = new Map(vehicles.map((v) => [v.id, v]));
+  const done = drives.filter((d) => d.status === "done");
+  if (!done.length) {
+    setMain(el("h1", {}, "Fleet comparison"),
+      el("div", { class: "empty" }, "No processed drives yet: upload drives on a vehicle's page."));
+    return;
+  }
+  const group = el("select", { id: "group-by" }, [["vehicle", "vehicle"], ["tire", "tire"],
+    ["pressure", "pressure state"]].map(([v, t]) => el("option", { value: v }, t)));
+  const spread = el("div", { class: "plot", id: "plot-spread" });
+  const overlay = el("div", { class: "plot", id: "plot-overlay" });
+  const picker = el("select", { id: "drive-picker", multiple: true, size: 8 },
+    done.map((d) => el("option", { value: d.id },
+      `#${d.id} ${vehicleById.get(d.vehicle_id)?.name || ""} · ${d.label || ""}`)));
+  for (const option of [...picker.options].slice(0, 2)) option.selected = true;
+
+  function groupOf(d) {
+    const v = vehicleById.get(d.vehicle_id);
+    if (group.value === "tire") return v?.tire || "unknown tire";
+    if (group.value === "pressure") return pressureState(d, v);
+    return v?.name || `vehicle ${d.vehicle_id}`;
+  }
+
+  function drawSpread() {
+    const traces = WHEELS.map((w) => {
+      const rows = done.filter((d) => d.wheels[w]?.resonance_hz_mean != null);
+      return { type: "box", name: w, x: rows.map(groupOf), y: rows.map((d) => d.wheels[w].resonance_hz_mean),
+               boxpoints: "all", jitter: 0.4, pointpos: 0, marker: { color: WHEEL_COLORS[w] },
+               text: rows.map((d) => `drive ${d.id}: ${d.label || ""}`) };
+    });
+    plot(spread, traces, { title: { text: "Mean resonance per drive, by group and wheel" }, boxmode: "group",
+      xaxis: { title: { text: group.options[group.selectedIndex].text } },
+      yaxis: { title: { text: "resonance frequency (Hz)" } } });
+  }
+
+  async function drawOverlay() {
+    const ids = [...picker.selectedOptions].map((o) => Number(o.value));
+    const tracks = await Promise.all(ids.map((id) => api(`/api/drives/${id}/resonance?max_points=1500`)));
+    const traces = [];
+    tracks.forEach((track, i) => {
+      for (const [w, r] of Object.entries(track.wheels)) {
+        traces.push({ type: "scatter", mode: "lines", x: r.t_s, y: r.f_hz, name: `#${ids[i]} ${w}`,
+                      line: { color: WHEEL_COLORS[w], dash: ["solid", "dot", "dash", "dashdot"][i % 4] } });
+      }
+    });
+    await plot(overlay, traces, { title: { text: "Resonance tracks of the selected drives" },
+      xaxis: { title: { text: "time since drive start (s)" } }, yaxis: { title: { text: "resonance frequency (Hz)" } } });
+  }
+
+  group.addEventListener("change", drawSpread);
+  picker.addEventListener("change", drawOverlay);
+  setMain(el("h1", {}, "Fleet comparison"),
+    el("div", { class: "inline" }, el("label", {}, "Group by "), group), spread,
+    el("h2", {}, "Overlay"), el("p", { class: "muted" }, "Select two or more drives (Ctrl/⌘-click)."),
+    el("div", { class: "grid" }, picker, overlay));
+  drawSpread();
+  await drawOverlay();
+}

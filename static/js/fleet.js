@@ -1,0 +1,78 @@
+import { api, el, fmt, setMain, statusBadge, when, WHEELS } from "./util.js";
+
+export async function fleetPage() {
+  document.title = "Fleet · TPMS";
+  const [vehicles, drives] = await Promise.all([api("/api/vehicles"), api("/api/drives")]);
+  const byVehicle = new Map(vehicles.map((v) => [v.id, []]));
+  for (const d of drives) byVehicle.get(d.vehicle_id)?.push(d);
+
+  const rows = vehicles.map((v) => {
+    const own = byVehicle.get(v.id) || [];
+    const last = own[own.length - 1];
+    const lastDone = [...own].reverse().find((d) => d.status === "done");
+    const active = own.filter((d) => d.status === "queued" || d.status === "processing").length;
+    // Until calibration records exist, each wheel is compared with the vehicle's other wheels
+    // on the same drive: a tire > 1.5 Hz below their median stands out.
+    const means = lastDone ? WHEELS.map((w) => lastDone.wheels[w]?.resonance_hz_mean) : [];
+    const known = means.filter((m) => m != null).sort((a, b) => a - b);
+    const median = known.length ? known[Math.floor(known.length / 2)] : null;
+    const chips = lastDone ? WHEELS.filter((w) => lastDone.wheels[w]).map((w) => {
+      const m = lastDone.wheels[w].resonance_hz_mean;
+      const low = median !== null && m !== null && median - m > 1.5;
+      return el("span", { class: low ? "chip low" : "chip", title: low ? "well below the other wheels" : "" },
+        `${w} ${fmt(m)} Hz`);
+    }) : [el("span", { class: "muted" }, "no processed drive yet")];
+    return el("tr", { "data-vehicle": v.id },
+      el("td", {}, el("a", { href: `/vehicles/${v.id}` }, v.name)),
+      el("td", {}, `${v.teeth} teeth, ${fmt(v.clock_period_s * 1e6, 2)} µs, ${v.counter_bits} bit`),
+      el("td", {}, v.tire || "—"),
+      el("td", {}, String(own.length), active ? el("span", { class: "muted" }, ` (${active} processing)`) : ""),
+      el("td", {}, last ? [el("a", { href: `/drives/${last.id}` }, last.label || `drive ${last.id}`), " ",
+        statusBadge(last.status), el("div", { class: "muted" }, when(last.started_at || last.created_at))] : "—"),
+      el("td", {}, chips),
+    );
+  });
+
+  const table = vehicles.length
+    ? el("table", { id: "fleet" },
+        el("thead", {}, el("tr", {}, ...["Vehicle", "ABS", "Tire", "Drives", "Last drive",
+          "Resonance per wheel (last processed drive)"].map((h) => el("th", {}, h)))),
+        el("tbody", {}, rows))
+    : el("div", { class: "empty" }, "No vehicles yet. Add one below, then drop its drive logs on its page ",
+        "(or run ", el("code", {}, "python -m app demo"), " for a simulated fleet).");
+
+  setMain(el("h1", {}, "Fleet"), table,
+    el("p", { class: "muted" }, "Per-wheel state is compared with the other wheels of the same drive until ",
+      "calibration records exist; a red chip sits more than 1.5 Hz below them."),
+    addVehicleForm());
+}
+
+function addVehicleForm() {
+  const message = el("span", { class: "error" });
+  const field = (label, name, attrs) => el("label", {}, label, el("input", { name, ...attrs }));
+  const form = el("form", { class: "inline card", id: "add-vehicle" },
+    field("Name", "name", { required: true, maxlength: 200 }),
+    field("Teeth", "teeth", { type: "number", value: 48, min: 2, required: true }),
+    field("Clock period (µs)", "clock_us", { type: "number", value: 0.4, step: "any", min: 0, required: true }),
+    field("Counter bits", "counter_bits", { type: "number", value: 16, min: 2, max: 62 }),
+    field("Tire", "tire", { maxlength: 200 }),
+    field("Nominal pressure (kPa)", "nominal", { type: "number", step: "any", min: 0 }),
+    el("button", { type: "submit" }, "Add vehicle"), message);
+  form.addEventListener("submit", async (event) => {
+    event.preventDefault();
+    const f = new FormData(form);
+    const body = {
+      name: f.get("name"), teeth: Number(f.get("teeth")),
+      clock_period_s: Number(f.get("clock_us")) * 1e-6, counter_bits: Number(f.get("counter_bits") || 16),
+      tire: f.get("tire") || null, nominal_pressure_kpa: f.get("nominal") ? Number(f.get("nominal")) : null,
+    };
+    try {
+      const vehicle = await api("/api/vehicles", { method: "POST", headers: { "content-type": "application/json" },
+        body: JSON.stringify(body) });
+      window.location.href = `/vehicles/${vehicle.id}`;
+    } catch (error) {
+      message.textContent = error.message;
+    }
+  });
+  return el("div", {}, el("h2", {}, "Add a vehicle"), form);
+}
