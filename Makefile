@@ -4,7 +4,7 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: run test lint reproduce bench clean
+.PHONY: run test lint reproduce bench clean browser
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -16,9 +16,14 @@ run: $(STAMP)
 	$(PY) -m app demo
 	$(PY) -m app serve
 
-test: $(STAMP)
-	$(PY) -m ruff check app tests
+test: $(STAMP) browser
+	$(PY) -m ruff check app tests migrations
 	$(PY) -m pytest
+
+# The end-to-end tests drive Debian's Chromium (Playwright's own browser download cannot run here).
+browser:
+	@test -x /usr/bin/chromium || { apt-get update -qq && \
+		DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium >/dev/null; }
 
 reproduce: $(STAMP)
 	$(PY) -m app.pipeline.reproduce

@@ -54,8 +54,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
 
     app.include_router(vehicles_router)
     app.include_router(drives_router)
-    app.include_router(pages_router)
     app.mount("/static", StaticFiles(directory=STATIC_DIR), name="static")
+    app.include_router(pages_router)  # last: it ends with the catch-all "page not found"
     # JSON series and plotly.js shrink 3-5x; labs often sit behind slow links.
     app.add_middleware(GZipMiddleware, minimum_size=1024)
     return app

@@ -7,7 +7,7 @@ from pathlib import Path
 
 import plotly
 from fastapi import APIRouter
-from fastapi.responses import FileResponse
+from fastapi.responses import FileResponse, JSONResponse, Response
 
 STATIC_DIR = Path(__file__).resolve().parents[1] / "static"
 PLOTLY_JS = Path(plotly.__file__).parent / "package_data" / "plotly.min.js"
@@ -15,9 +15,12 @@ PLOTLY_JS = Path(plotly.__file__).parent / "package_data" / "plotly.min.js"
 router = APIRouter(include_in_schema=False)
 
 
-def shell() -> FileResponse:
+def shell(status_code: int = 200) -> FileResponse:
     return FileResponse(
-        STATIC_DIR / "index.html", media_type="text/html", headers={"Cache-Control": "no-cache"}
+        STATIC_DIR / "index.html",
+        status_code=status_code,
+        media_type="text/html",
+        headers={"Cache-Control": "no-cache"},
     )
 
 
@@ -47,3 +50,11 @@ def plotly_js() -> FileResponse:
     return FileResponse(
         PLOTLY_JS, media_type="text/javascript", headers={"Cache-Control": "public, max-age=86400"}
     )
+
+
+@router.get("/{path:path}")
+def unknown_page(path: str) -> Response:
+    # API clients get JSON; people get the app, which says the page does not exist.
+    if path.startswith("api/"):
+        return JSONResponse({"detail": "Not Found"}, status_code=404)
+    return shell(status_code=404)

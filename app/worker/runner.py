@@ -39,8 +39,9 @@ def run_worker(settings: Settings) -> None:
 
     thread = threading.Thread(target=reaper, name="reaper", daemon=True)
     thread.start()
+    # huey backs its polling off to 10 s when idle; an upload should not wait that long.
     consumer = queue.huey.create_consumer(
-        workers=settings.workers, worker_type="thread", periodic=False
+        workers=settings.workers, worker_type="thread", periodic=False, max_delay=0.5
     )
     try:
         consumer.run()

@@ -102,7 +102,9 @@ export async function drivePage(driveId) {
   // Zooming a time range refetches that range at full detail.
   for (const node of [nodes.speed, nodes.resonance]) {
     node.on("plotly_relayout", async (event) => {
-      const t0 = event["xaxis.range[0]"], t1 = event["xaxis.range[1]"];
+      // Drag-zoom reports range[0]/range[1]; Plotly.relayout(..., {"xaxis.range": [a, b]}) the pair.
+      const pair = event["xaxis.range"] || [];
+      const t0 = event["xaxis.range[0]"] ?? pair[0], t1 = event["xaxis.range[1]"] ?? pair[1];
       if (t0 !== undefined && t1 !== undefined) window_ = [t0, t1];
       else if (event["xaxis.autorange"]) window_ = null;
       else return;

@@ -71,7 +71,8 @@ export async function vehiclePage(vehicleId) {
         error_y: { type: "data", array: rows.map((d) => d.wheels[w].resonance_hz_std || 0), visible: true, thickness: 1 },
         marker: { symbol: symbols[w], size: 11,
                   color: rows.map((d) => d.pressures_kpa?.[w]?.before ?? null),
-                  colorscale: "RdYlGn", cmin: (vehicle.nominal_pressure_kpa || 200) * 0.6,
+                  // Low measured pressure red, nominal green.
+                  colorscale: [[0, "#d73027"], [0.5, "#fee08b"], [1, "#1a9850"]], cmin: (vehicle.nominal_pressure_kpa || 200) * 0.6,
                   cmax: (vehicle.nominal_pressure_kpa || 200) * 1.05,
                   colorbar: w === "FL" ? { title: { text: "measured kPa" } } : undefined,
                   showscale: w === "FL", line: { width: 1, color: "#333" } },

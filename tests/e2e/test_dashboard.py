@@ -1,0 +1,196 @@
+import numpy as np
+import pytest
+
+from tests.e2e.conftest import SCREENSHOTS, open_page, plot_data
+from tests.service.conftest import make_service
+from tests.service.drive_files import V70, csv_bytes, simulated
+
+
+def test_fleet_page_lists_vehicles_escaped_and_flags_the_low_wheel(fleet, page):
+    svc, ids = fleet
+    open_page(page, svc.url + "/")
+    rows = page.locator("#fleet tbody tr")
+    assert rows.count() == 2
+    name = page.locator(f"tr[data-vehicle='{ids['vehicle']}'] td a").first
+    assert name.inner_text() == "<img src=x onerror=alert(1)> V70", "user text shown as text"
+    assert page.locator("#fleet img").count() == 0, "and never as HTML"
+    # The last drive of the first vehicle is nominal; the V40's is too: no red chip.
+    assert page.locator("tr[data-vehicle] .chip").count() == 8
+    SCREENSHOTS.mkdir(parents=True, exist_ok=True)
+    page.screenshot(path=str(SCREENSHOTS / "fleet.png"), full_page=True)
+    assert page.console_errors == []
+
+
+def test_vehicle_page_plots_one_point_per_drive_and_wheel(fleet, page):
+    svc, ids = fleet
+    open_page(page, svc.url + f"/vehicles/{ids['vehicle']}")
+    page.wait_for_function("document.getElementById('vehicle-resonance').data")
+    traces = {t["name"]: t for t in plot_data(page, "vehicle-resonance")}
+    assert set(traces) == {"FL", "FR", "RL", "RR"}
+    with svc.client() as api:
+        drives = api.get("/api/drives", params={"vehicle_id": ids["vehicle"]}).json()
+    for wheel, trace in traces.items():
+        expected = [d["wheels"][wheel]["resonance_hz_mean"] for d in drives]
+        np.testing.assert_allclose(trace["y"], expected, err_msg=f"{wheel} means as the API says")
+    low = next(d for d in drives if d["label"].startswith("70 %"))
+    assert low["wheels"]["RR"]["resonance_hz_mean"] < low["wheels"]["FL"]["resonance_hz_mean"] - 2
+    assert page.locator("td", has_text="70 % RR <b>bold</b>").count() == 1
+    # Sorting and filtering.
+    page.fill("#label-filter", "nominal")
+    assert page.locator("#drives-table tbody tr").count() == 1
+    page.fill("#label-filter", "")
+    rows = page.locator("#drives-table tbody tr")
+    page.click("th[data-sort=id]")  # sorted by id already: a click reverses
+    assert int(rows.first.get_attribute("data-drive")) == max(d["id"] for d in drives)
+    page.click("th[data-sort=id]")
+    assert int(rows.first.get_attribute("data-drive")) == min(d["id"] for d in drives)
+    page.screenshot(path=str(SCREENSHOTS / "vehicle.png"), full_page=True)
+    assert page.console_errors == []
+
+
+def test_upload_through_the_page_until_done_and_a_rejected_file(fleet, page, tmp_path):
+    svc, ids = fleet
+    open_page(page, svc.url + f"/vehicles/{ids['other']}")
+    good = tmp_path / "fresh.csv"
+    good.write_bytes(csv_bytes(simulated(seconds=20.0, seed=44)))
+    bad = tmp_path / "broken.csv"
+    bad.write_bytes(b"wheel,counter\nFL,12\nXX,13\n")
+    page.set_input_files("#file-input", [str(good), str(bad)])
+    page.wait_for_selector("[data-file='fresh.csv'][data-state=done]", timeout=120_000)
+    page.wait_for_selector("[data-file='broken.csv'][data-state=rejected]", timeout=60_000)
+    reason = page.locator("[data-file='broken.csv'] .error").inner_text()
+    assert "line 3, column wheel: unknown wheel 'XX'" in reason
+    assert page.locator("[data-file='fresh.csv'] progress").get_attribute("value") == "100"
+    page.wait_for_selector("#drives-table tbody tr >> nth=1")
+    # The browser reports the rejected upload's 422 itself; nothing else may go wrong.
+    unexpected = [e for e in page.console_errors if "status of 422" not in e]
+    assert unexpected == [] and len(page.console_errors) == 1, page.console_errors
+
+
+def test_drive_page_plots_hold_the_api_data_and_zoom_refetches(fleet, page):
+    svc, ids = fleet
+    drive_id = ids["drives"][0]
+    sizes: list[int] = []
+    page.on(
+        "response",
+        lambda r: (
+            "/api/" in r.url and sizes.append(int(r.headers.get("content-length", len(r.body()))))
+        ),
+    )
+    open_page(page, svc.url + f"/drives/{drive_id}")
+    for node in (
+        "plot-speed",
+        "plot-resonance",
+        "plot-spectrogram",
+        "plot-periodogram",
+        "plot-teeth",
+    ):
+        page.wait_for_function(f"document.getElementById('{node}').data")
+    with svc.client() as api:
+        resonance = api.get(
+            f"/api/drives/{drive_id}/resonance", params={"max_points": 2000}
+        ).json()["wheels"]
+        teeth = api.get(f"/api/drives/{drive_id}/tooth_errors").json()["wheels"]["FL"]
+    lines = {t["name"]: t for t in plot_data(page, "plot-resonance")}
+    for wheel in ("FL", "FR", "RL", "RR"):
+        np.testing.assert_allclose(lines[wheel]["y"], resonance[wheel]["f_hz"], err_msg=wheel)
+        assert f"{wheel} ±1σ" in lines, "uncertainty band"  # noqa: RUF001
+    bars = plot_data(page, "plot-teeth")[0]
+    np.testing.assert_allclose(np.array(bars["y"]) / 1e3, teeth["tooth_errors_rad"], rtol=1e-9)
+    heat = plot_data(page, "plot-spectrogram")
+    assert (
+        heat[0]["type"] == "heatmap"
+        and heat[0]["z"] > 10
+        and heat[1]["name"] == "FL resonance track"
+    )
+    spectra = {t["name"] for t in plot_data(page, "plot-periodogram")}
+    assert spectra == {"raw speed (2.15)", "corrected speed (2.59)"}
+    assert sum(sizes) < 2 * 1024 * 1024, f"plot data {sum(sizes)} bytes"
+    page.screenshot(path=str(SCREENSHOTS / "drive.png"), full_page=True)
+
+    page.evaluate("Plotly.relayout('plot-resonance', {'xaxis.range': [10, 20]})")
+    page.wait_for_selector("body[data-zoomed=true]")
+    zoomed = {t["name"]: t for t in plot_data(page, "plot-resonance")}
+    assert zoomed["FL"]["x"] and all(10 <= x <= 20 for x in zoomed["FL"]["x"])
+    assert page.console_errors == [], page.console_errors
+
+
+def test_compare_page_groups_the_fleet_and_overlays_drives(fleet, page):
+    svc, _ = fleet
+    open_page(page, svc.url + "/compare")
+    page.wait_for_function("document.getElementById('plot-overlay').data")
+    boxes = {b["name"]: b for b in plot_data(page, "plot-spread")}
+    assert set(boxes) == {"FL", "FR", "RL", "RR"}
+    with svc.client() as api:
+        done = [d for d in api.get("/api/drives").json() if d["status"] == "done"]
+    for wheel, box in boxes.items():
+        expected = sorted(
+            d["wheels"][wheel]["resonance_hz_mean"] for d in done if wheel in d["wheels"]
+        )
+        assert sorted(box["y"]) == pytest.approx(expected), wheel
+    boxes = list(boxes.values())
+    assert {x for b in boxes for x in b["x"]} == {"<img src=x onerror=alert(1)> V70", "V40"}
+    page.select_option("#group-by", "pressure")
+    page.wait_for_timeout(300)
+    groups = {x for b in plot_data(page, "plot-spread") for x in b["x"]}
+    # A drive uploaded without measured pressures (the upload test's) is "unknown".
+    assert {"nominal", "under-inflated"} <= groups <= {"nominal", "under-inflated", "unknown"}
+    overlay = plot_data(page, "plot-overlay")
+    assert len(overlay) == 8, "two drives x four wheels"
+    page.screenshot(path=str(SCREENSHOTS / "compare.png"), full_page=True)
+    assert page.console_errors == []
+
+
+def test_empty_queued_and_failed_states_say_what_to_do(browser, tmp_path):
+    svc = make_service(tmp_path / "empty")
+    try:
+        svc.start_server(worker=False)
+        context = browser.new_context()
+        page = context.new_page()
+        open_page(page, svc.url + "/")
+        assert "No vehicles yet" in page.inner_text("main")
+        open_page(page, svc.url + "/compare")
+        assert "No processed drives yet" in page.inner_text("main")
+        with svc.client() as api:
+            vehicle = api.post("/api/vehicles", json=V70).json()
+            open_page(page, svc.url + f"/vehicles/{vehicle['id']}")
+            assert "No drives yet" in page.inner_text("main")
+            drive = api.post(
+                f"/api/vehicles/{vehicle['id']}/drives",
+                files={"file": ("q.csv", csv_bytes(simulated(seconds=10.0, seed=45)))},
+            ).json()
+            open_page(page, svc.url + f"/drives/{drive['id']}")
+            assert "is queued; the page updates when it is done" in page.inner_text("#drive-state")
+            failing = api.post(
+                f"/api/vehicles/{vehicle['id']}/drives",
+                files={"file": ("f.csv", b"wheel,counter\n" + b"FL,7\n" * 300)},
+            ).json()
+        svc.start_worker()
+        page.wait_for_selector("#plot-resonance", timeout=120_000)  # the queued one finishes
+        with svc.client() as api:
+            for _ in range(600):
+                if api.get(f"/api/drives/{failing['id']}").json()["status"] == "failed":
+                    break
+                page.wait_for_timeout(100)
+        open_page(page, svc.url + f"/drives/{failing['id']}")
+        text = page.inner_text("#drive-state")
+        assert "Processing failed" in text and "no valid stretch of driving" in text
+        open_page(page, svc.url + "/no/such/page")
+        assert "Page not found" in page.inner_text("main")
+        context.close()
+    finally:
+        svc.stop()
+
+
+@pytest.mark.parametrize(
+    "asset", ["/vendor/plotly.min.js", "/static/js/app.js", "/static/style.css"]
+)
+def test_assets_are_served_locally_and_compressed(fleet, asset):
+    import httpx
+
+    svc, _ = fleet
+    r = httpx.get(svc.url + asset, headers={"Accept-Encoding": "gzip"})
+    assert r.status_code == 200
+    if asset.endswith(".js") and "plotly" in asset:
+        assert r.headers["content-encoding"] == "gzip"
+        assert int(r.headers.get("content-length", 0)) < 1_600_000
