@@ -81,5 +81,7 @@ class DriveWheel(Base):
     dropped: Mapped[list[dict[str, Any]] | None] = mapped_column(JSON, nullable=True)
     error: Mapped[str | None] = mapped_column(Text, nullable=True)
     results: Mapped[bytes | None] = mapped_column(LargeBinary, nullable=True, deferred=True)
+    # The corrected speed at 240 Hz (~3.5 MB per wheel-hour), only read for spectrograms.
+    uniform: Mapped[bytes | None] = mapped_column(LargeBinary, nullable=True, deferred=True)
 
     drive: Mapped[Drive] = relationship(back_populates="wheels", lazy="raise")

@@ -6,7 +6,7 @@ from collections.abc import Sequence
 from datetime import datetime
 
 from sqlalchemy import delete, or_, select
-from sqlalchemy.orm import Session, selectinload
+from sqlalchemy.orm import Session, selectinload, undefer
 
 from app.drives.models import Drive, DriveWheel
 
@@ -31,10 +31,17 @@ def list_drives(session: Session, vehicle_id: int | None) -> Sequence[Drive]:
     return session.scalars(query).all()
 
 
-def wheels(session: Session, drive_id: int) -> Sequence[DriveWheel]:
-    return session.scalars(
-        select(DriveWheel).where(DriveWheel.drive_id == drive_id).order_by(DriveWheel.wheel)
-    ).all()
+def wheels(
+    session: Session, drive_id: int, *, wheel: str | None = None, with_uniform: bool = False
+) -> Sequence[DriveWheel]:
+    query = select(DriveWheel).where(DriveWheel.drive_id == drive_id).order_by(DriveWheel.wheel)
+    if wheel is not None:
+        query = query.where(DriveWheel.wheel == wheel)
+    # Load the blobs in the same query (they are deferred for listings).
+    query = query.options(undefer(DriveWheel.results))
+    if with_uniform:
+        query = query.options(undefer(DriveWheel.uniform))
+    return session.scalars(query).all()
 
 
 def add(session: Session, drive: Drive, wheel_rows: list[DriveWheel]) -> Drive:

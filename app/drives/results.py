@@ -9,31 +9,25 @@ import numpy as np
 import scipy.signal
 
 from app.pipeline import WheelResult
-from app.pipeline.spectra import uncorrected_signals, welch_spectrum
+from app.pipeline.spectra import first_seconds, uncorrected_signals, welch_spectrum
+
+SPECTRUM_SECONDS = 300.0
 
 
-def pack(result: WheelResult) -> bytes:
-    """Arrays of one wheel's results, including the uniform corrected speed and the average
-    spectra of the raw and the corrected speed."""
-    corrected = welch_spectrum(list(result.uniform))
+def pack(result: WheelResult) -> tuple[bytes, bytes]:
+    """One wheel's results as two .npz blobs: the small arrays every view needs (track, speed
+    profile, tooth errors, raw and corrected spectra), and the corrected speed at its uniform rate,
+    which only spectrograms read."""
+    # Spectra from the first 5 minutes of valid driving: 150 averaged 4-s windows show every
+    # tooth-error harmonic, and a long drive does not pay a second interpolation of all its events.
+    fs_hz = result.uniform[0].fs_hz if result.uniform else 240.0
+    corrected = welch_spectrum(first_seconds(list(result.uniform), SPECTRUM_SECONDS))
     raw = welch_spectrum(
         uncorrected_signals(
-            result.timeline,
-            teeth=result.teeth,
-            fs_hz=result.uniform[0].fs_hz if result.uniform else 240.0,
+            result.timeline, teeth=result.teeth, fs_hz=fs_hz, max_duration_s=SPECTRUM_SECONDS
         )
     )
-    starts = np.array([u.t0_s for u in result.uniform])
-    lengths = np.array([u.values.size for u in result.uniform], dtype=np.int64)
-    uniform = (
-        np.concatenate([u.values for u in result.uniform]).astype(np.float32)
-        if result.uniform
-        else np.zeros(0, np.float32)
-    )
-    buffer = io.BytesIO()
-    # Uncompressed: float noise compresses poorly and zlib would cost ~0.3 s per wheel-hour.
-    np.savez(
-        buffer,
+    small = _npz(
         tooth_errors_rad=result.tooth_errors_rad,
         tooth_error_std_rad=result.tooth_error_std_rad,
         resonance_t_s=result.resonance_t_s,
@@ -42,14 +36,27 @@ def pack(result: WheelResult) -> bytes:
         resonance_speed_rad_s=result.resonance_speed_rad_s,
         speed_t_s=result.speed_t_s,
         speed_rad_s=result.speed_rad_s,
-        uniform_t0_s=starts,
-        uniform_lengths=lengths,
-        uniform_fs_hz=np.array([result.uniform[0].fs_hz if result.uniform else 240.0]),
-        uniform_speed_rad_s=uniform,
         spectrum_freqs_hz=corrected.freqs_hz,
         spectrum_corrected_psd=corrected.psd,
         spectrum_raw_psd=raw.psd,
     )
+    uniform = _npz(
+        uniform_t0_s=np.array([u.t0_s for u in result.uniform]),
+        uniform_lengths=np.array([u.values.size for u in result.uniform], dtype=np.int64),
+        uniform_fs_hz=np.array([fs_hz]),
+        uniform_speed_rad_s=(
+            np.concatenate([u.values for u in result.uniform]).astype(np.float32)
+            if result.uniform
+            else np.zeros(0, np.float32)
+        ),
+    )
+    return small, uniform
+
+
+def _npz(**arrays: np.ndarray) -> bytes:
+    # Uncompressed: float noise compresses poorly and zlib would cost ~0.3 s per wheel-hour.
+    buffer = io.BytesIO()
+    np.savez(buffer, **arrays)
     return buffer.getvalue()
 
 
@@ -131,5 +138,5 @@ def spectrogram(
     return {
         "t_s": np.round(t, 3).tolist(),
         "f_hz": np.round(freqs[band], 3).tolist(),
-        "power_db": np.round(power_db.T, 2).tolist(),  # one row per time column
+        "power_db": np.round(power_db.T, 1).tolist(),  # one row per time column; 0.1 dB is plenty
     }

@@ -100,7 +100,7 @@ Format = Annotated[
 def series_response(wheels: dict[str, dict[str, list[float]]], fmt: str, name: str) -> Any:
     """JSON ``{"wheels": ...}``, or the same as CSV (one row per wheel and sample)."""
     if fmt == "json":
-        return WheelSeries(wheels=wheels)
+        return JSONResponse({"wheels": wheels})  # plain lists; no per-element validation
     columns = sorted({k for series in wheels.values() for k in series if k != "t_s"})
     lines = [",".join(["wheel", "t_s", *columns])]
     for wheel, series in wheels.items():
@@ -191,11 +191,13 @@ def get_spectrogram(
 ) -> dict[str, Any]:
     if t0_s is not None and t1_s is not None and t1_s <= t0_s:
         raise BadInputError("t1_s must be greater than t0_s")
-    arrays = service.wheel_arrays(db=ctx.db, drive_id=drive_id, wheel=wheel)
-    return {
+    arrays = service.wheel_arrays(db=ctx.db, drive_id=drive_id, wheel=wheel, uniform=True)
+    body = {
         "wheel": wheel,
         **results.spectrogram(arrays[wheel], t0_s=t0_s, t1_s=t1_s, max_columns=max_columns),
     }
+    # Up to ~10^6 numbers: serialise them directly, not through FastAPI's recursive encoder.
+    return JSONResponse(body)
 
 
 @router.get("/api/drives/{drive_id}/periodogram", response_model=WheelSeries)

@@ -182,9 +182,12 @@ def original_file(*, db: Database, settings: Settings, drive_id: int) -> tuple[P
 
 
 def wheel_arrays(
-    *, db: Database, drive_id: int, wheel: str | None = None
+    *, db: Database, drive_id: int, wheel: str | None = None, uniform: bool = False
 ) -> dict[str, dict[str, np.ndarray]]:
-    """Unpacked results per wheel; ConflictError while the drive is not done."""
+    """Unpacked results per wheel (one wheel if given; with its uniform corrected speed if
+    `uniform`); ConflictError while the drive is not done."""
+    if wheel is not None and wheel not in ingest.WHEELS:
+        raise BadInputError(f"wheel must be one of {', '.join(ingest.WHEELS)}, got {wheel!r}")
     with db.read_session() as session:
         drive = repository.get(session, drive_id)
         if drive is None:
@@ -194,14 +197,16 @@ def wheel_arrays(
             if drive.status == "failed":
                 detail += f" (it failed: {drive.error})"
             raise ConflictError(detail)
-        rows = repository.wheels(session, drive_id)
-        out = {r.wheel: results.unpack(r.results) for r in rows if r.results is not None}
-    if wheel is not None:
-        if wheel not in ingest.WHEELS:
-            raise BadInputError(f"wheel must be one of {', '.join(ingest.WHEELS)}, got {wheel!r}")
-        if wheel not in out:
-            raise NotFoundError(f"drive {drive_id} has no results for wheel {wheel}")
-        return {wheel: out[wheel]}
+        out = {}
+        for row in repository.wheels(session, drive_id, wheel=wheel, with_uniform=uniform):
+            if row.results is None:
+                continue
+            arrays = results.unpack(row.results)
+            if uniform and row.uniform is not None:
+                arrays |= results.unpack(row.uniform)
+            out[row.wheel] = arrays
+    if wheel is not None and wheel not in out:
+        raise NotFoundError(f"drive {drive_id} has no results for wheel {wheel}")
     return out
 
 

@@ -44,13 +44,39 @@ def welch_spectrum(signals: list[UniformSignal], *, segment_s: float = 4.0) -> S
 
 
 def uncorrected_signals(
-    timeline: EventTimeline, *, teeth: int, fs_hz: float, interpolation: str = "kernel"
+    timeline: EventTimeline,
+    *,
+    teeth: int,
+    fs_hz: float,
+    interpolation: str = "kernel",
+    max_duration_s: float | None = None,
 ) -> list[UniformSignal]:
-    """The speed of eq. (2.15), without tooth-error correction, on the same grid as the chain's."""
+    """The speed of eq. (2.15), without tooth-error correction, on the same grid as the chain's;
+    only the first `max_duration_s` of valid driving when given."""
     zeros = np.zeros(teeth)
     out = []
+    remaining = np.inf if max_duration_s is None else max_duration_s
     for seg in timeline.segments:
+        if remaining <= 0:
+            break
         t = timeline.t_s[seg.start : seg.stop]
+        t = t[: int(np.searchsorted(t, t[0] + remaining, side="right"))]
+        if t.size < 3:
+            continue
+        remaining -= t[-1] - t[0]
         speed = corrected_speed_rad_s(t, zeros)
         out.append(interpolate(t[:-1] + 0.5 * np.diff(t), speed, fs_hz=fs_hz, method=interpolation))
+    return out
+
+
+def first_seconds(signals: list[UniformSignal], seconds: float) -> list[UniformSignal]:
+    """The signals cut to their first `seconds` in total."""
+    out = []
+    remaining = seconds
+    for sig in signals:
+        if remaining <= 0:
+            break
+        n = min(sig.values.size, int(remaining * sig.fs_hz))
+        out.append(UniformSignal(sig.t0_s, sig.fs_hz, sig.values[:n]))
+        remaining -= n / sig.fs_hz
     return out

@@ -132,6 +132,7 @@ def _compute(db: Database, claimed: Claim) -> tuple[str, str | None, dict[str, d
             per_wheel[wheel] = {
                 "error": str(exc),
                 "results": None,
+                "uniform": None,
                 "valid_fraction": 0.0,
                 "resonance_hz_mean": None,
                 "resonance_hz_std": None,
@@ -139,7 +140,13 @@ def _compute(db: Database, claimed: Claim) -> tuple[str, str | None, dict[str, d
             }
             continue
         durations.append(res.duration_s)
-        per_wheel[wheel] = {"error": None, "results": results.pack(res), **results.summary(res)}
+        small, uniform = results.pack(res)
+        per_wheel[wheel] = {
+            "error": None,
+            "results": small,
+            "uniform": uniform,
+            **results.summary(res),
+        }
     if len(failures) == len(rows):
         return "failed", "; ".join(failures), per_wheel, None
     error = ("some wheels could not be processed: " + "; ".join(failures)) if failures else None

@@ -39,6 +39,10 @@ export async function drivePage(driveId) {
   let window_ = null;  // [t0, t1] after a zoom
   const query = () => (window_ ? `&t0_s=${window_[0]}&t1_s=${window_[1]}` : "");
 
+  // Per-drive data that zooming does not change, fetched once and at once with the rest.
+  const fixed = Promise.all([api(`/api/drives/${driveId}/periodogram`),
+                             api(`/api/drives/${driveId}/tooth_errors`)]);
+
   async function drawSeries() {
     const [speed, resonance] = await Promise.all([
       api(`/api/drives/${driveId}/speed?max_points=2000${query()}`),
@@ -46,7 +50,7 @@ export async function drivePage(driveId) {
     ]);
     const range = window_ ? { range: window_ } : {};
     await plot(nodes.speed, wheels.map((w) => ({
-      name: w, type: "scattergl", mode: "lines", x: speed.wheels[w].t_s, y: speed.wheels[w].speed_rad_s,
+      name: w, type: "scatter", mode: "lines", x: speed.wheels[w].t_s, y: speed.wheels[w].speed_rad_s,
       line: { color: WHEEL_COLORS[w], width: 1 } })),
       { title: { text: "Wheel speed" }, xaxis: { title: { text: "time (s)" }, ...range },
         yaxis: { title: { text: "speed (rad/s)" } } });
@@ -67,12 +71,11 @@ export async function drivePage(driveId) {
     return resonance;
   }
 
-  async function drawWheel(resonance) {
+  async function drawWheel(resonance, spectrogram) {
     const w = wheelSelect.value;
-    const [spec, periodogram, teeth] = await Promise.all([
-      api(`/api/drives/${driveId}/spectrogram?wheel=${w}&max_columns=600${query()}`),
-      api(`/api/drives/${driveId}/periodogram`),
-      api(`/api/drives/${driveId}/tooth_errors`),
+    const [spec, [periodogram, teeth]] = await Promise.all([
+      spectrogram || api(`/api/drives/${driveId}/spectrogram?wheel=${w}&max_columns=400${query()}`),
+      fixed,
     ]);
     const r = resonance.wheels[w];
     await plot(nodes.spectrogram, [
@@ -96,8 +99,10 @@ export async function drivePage(driveId) {
         yaxis: { title: { text: "tooth error (mrad)" } } });
   }
 
+  // Start every request before drawing anything: the spectrogram is the slowest.
+  const firstSpectrogram = api(`/api/drives/${driveId}/spectrogram?wheel=${wheelSelect.value}&max_columns=400`);
   let resonance = await drawSeries();
-  await drawWheel(resonance);
+  await drawWheel(resonance, firstSpectrogram);
   wheelSelect.addEventListener("change", () => drawWheel(resonance));
   // Zooming a time range refetches that range at full detail.
   for (const node of [nodes.speed, nodes.resonance]) {

@@ -47,7 +47,8 @@ export function when(iso) {
 }
 
 // Plotly with the defaults every plot here shares: titled axes with units, legend, PNG export.
-export function plot(node, traces, layout, extra = {}) {
+export async function plot(node, traces, layout, extra = {}) {
+  await window.plotlyReady;
   const base = {
     margin: { l: 60, r: 20, t: 40, b: 50 }, legend: { orientation: "h", y: -0.2 },
     hovermode: "closest",

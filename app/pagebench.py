@@ -1,0 +1,141 @@
+"""Benchmark of the drive page for a simulated 1-hour 4-wheel drive, in headless Chromium.
+
+    python -m app.pagebench [--minutes 60] [--repeats 5] [--output docs/dashboard-benchmark.md]
+
+Starts `python -m app serve` on 127.0.0.1, uploads the drive, waits until it is done, then opens
+its page in a fresh browser context each time (empty cache) and measures the time from the
+start of navigation until every plot holds its data, and the bytes transferred, split into the
+plot data (the API calls) and the page's code (HTML, scripts, plotly.js).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import signal
+import subprocess
+import sys
+import tempfile
+import time
+from collections.abc import Sequence
+from pathlib import Path
+
+import httpx
+import numpy as np
+from playwright.sync_api import sync_playwright
+
+from app.bench import free_port, write_drive_csv
+
+CHROMIUM = "/usr/bin/chromium"
+ARGS = [
+    "--headless=new",
+    "--no-sandbox",
+    "--disable-gpu",
+    "--disable-quic",
+    "--no-first-run",
+    "--disable-background-networking",
+    "--disable-component-update",
+    "--disable-sync",
+]
+PLOTS = ("plot-speed", "plot-resonance", "plot-spectrogram", "plot-periodogram", "plot-teeth")
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m app.pagebench", description=__doc__)
+    parser.add_argument("--minutes", type=float, default=60.0)
+    parser.add_argument("--repeats", type=int, default=5)
+    parser.add_argument("--output")
+    args = parser.parse_args(argv)
+    with tempfile.TemporaryDirectory(prefix="tpms-page-") as tmp:
+        root = Path(tmp)
+        csv_path = root / "drive.csv"
+        write_drive_csv(csv_path, args.minutes)
+        port = free_port()
+        base = f"http://127.0.0.1:{port}"
+        env = os.environ | {"TPMS_DATA_DIR": str(root / "data")}
+        server = subprocess.Popen(
+            [sys.executable, "-m", "app", "serve", "--port", str(port)],
+            env=env,
+            stdout=subprocess.DEVNULL,
+            stderr=subprocess.DEVNULL,
+            start_new_session=True,
+        )
+        try:
+            with httpx.Client(base_url=base, timeout=300) as client:
+                for _ in range(600):
+                    try:
+                        if client.get("/api/health").status_code == 200:
+                            break
+                    except httpx.HTTPError:
+                        time.sleep(0.1)
+                vehicle = client.post(
+                    "/api/vehicles", json={"name": "bench", "teeth": 48, "clock_period_s": 4e-7}
+                ).json()
+                with csv_path.open("rb") as fh:
+                    drive_id = client.post(
+                        f"/api/vehicles/{vehicle['id']}/drives", files={"file": ("drive.csv", fh)}
+                    ).json()["id"]
+                while client.get(f"/api/drives/{drive_id}").json()["status"] != "done":
+                    time.sleep(0.2)
+            renders, data_bytes, code_bytes = [], [], []
+            slowest: list[dict] = []
+            with sync_playwright() as p:
+                browser = p.chromium.launch(executable_path=CHROMIUM, args=ARGS)
+                for _ in range(args.repeats):
+                    context = browser.new_context(viewport={"width": 1400, "height": 1000})
+                    page = context.new_page()
+                    started = time.perf_counter()
+                    page.goto(f"{base}/drives/{drive_id}")
+                    for node in PLOTS:
+                        page.wait_for_function(
+                            f"document.getElementById('{node}') && "
+                            f"document.getElementById('{node}').data",
+                            timeout=60_000,
+                        )
+                    renders.append(time.perf_counter() - started)
+                    # Bytes on the wire as the browser counts them (compressed), per resource.
+                    entries = page.evaluate(
+                        "performance.getEntriesByType('resource').map(e => "
+                        "({name: e.name, size: e.transferSize, ms: e.duration}))"
+                        ".concat(performance.getEntriesByType('navigation').map(e => "
+                        "({name: e.name, size: e.transferSize, ms: e.duration})))"
+                    )
+                    data_bytes.append(sum(e["size"] for e in entries if "/api/" in e["name"]))
+                    code_bytes.append(sum(e["size"] for e in entries if "/api/" not in e["name"]))
+                    slowest = sorted(entries, key=lambda e: -e["ms"])[:8]
+                    context.close()
+                browser.close()
+        finally:
+            os.killpg(server.pid, signal.SIGTERM)
+            server.wait(timeout=60)
+    report = "\n".join(
+        [
+            "# Benchmark: the drive page",
+            "",
+            f"Generated by `python -m app.pagebench --minutes {args.minutes:g}`: a simulated "
+            f"{args.minutes:g}-minute 4-wheel drive, its page opened {args.repeats} times in "
+            "headless Chromium on this machine, each time with an empty cache.",
+            "",
+            "| measure | median | all runs |",
+            "|---|---:|---|",
+            f"| first full render (navigation -> all 5 plots hold data) | "
+            f"{np.median(renders):.2f} s | " + ", ".join(f"{r:.2f}" for r in renders) + " |",
+            f"| plot data transferred (API, gzip) | {np.median(data_bytes) / 2**20:.2f} MiB | "
+            + ", ".join(f"{b / 2**20:.2f}" for b in data_bytes)
+            + " |",
+            f"| page code transferred (HTML, JS incl. plotly.js, CSS; gzip) | "
+            f"{np.median(code_bytes) / 2**20:.2f} MiB | cached after the first visit |",
+            "",
+            "Slowest resources of the last run (ms): "
+            + ", ".join(f"{e['name'].split('/', 3)[-1]} {e['ms']:.0f}" for e in slowest),
+            "",
+        ]
+    )
+    sys.stdout.write(report)
+    if args.output:
+        Path(args.output).write_text(report, encoding="utf-8")
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
