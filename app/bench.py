@@ -13,10 +13,6 @@ Two measurements on the same CSV file (wheel,counter; what a logger writes):
 from __future__ import annotations
 
 import argparse
-import os
-import signal
-import socket
-import subprocess
 import sys
 import tempfile
 import time
@@ -33,6 +29,7 @@ from app.core.config import Settings
 from app.core.db import Database
 from app.drives import ingest
 from app.drives import service as drives
+from app.localserver import local_server
 from app.pipeline.simulate import TESTVEHICLE_1, DriveScenario, WheelSetup, simulate_drive
 from app.vehicles import service as vehicles
 from app.vehicles.schemas import VehicleCreate
@@ -95,56 +92,28 @@ def in_process_parts(csv_path: Path, data_dir: Path) -> dict[str, float]:
     return {"parse": parse_s, "store": upload_s - parse_s, "pipeline": pipeline_s}
 
 
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
 def end_to_end(csv_path: Path, data_dir: Path) -> float:
-    port = free_port()
-    data_dir.mkdir(parents=True, exist_ok=True)
-    env = os.environ | {"TPMS_DATA_DIR": str(data_dir)}
-    with (data_dir / "server.log").open("ab") as log:
-        server = subprocess.Popen(
-            [sys.executable, "-m", "app", "serve", "--port", str(port)],
-            env=env,
-            stdout=log,
-            stderr=subprocess.STDOUT,
-            start_new_session=True,
-        )
-    base = f"http://127.0.0.1:{port}"
-    try:
-        with httpx.Client(base_url=base, timeout=120) as client:
-            for _ in range(600):
-                try:
-                    if client.get("/api/health").status_code == 200:
-                        break
-                except httpx.HTTPError:
-                    time.sleep(0.1)
-            vehicle = client.post(
-                "/api/vehicles", json={"name": "bench", "teeth": 48, "clock_period_s": 4e-7}
-            ).json()
-            time.sleep(2.0)  # let the worker finish starting (migrations, imports)
-            started = time.perf_counter()
-            with csv_path.open("rb") as fh:
-                response = client.post(
-                    f"/api/vehicles/{vehicle['id']}/drives", files={"file": (csv_path.name, fh)}
-                )
-            response.raise_for_status()
-            drive_id = response.json()["id"]
-            while True:
-                status = client.get(f"/api/drives/{drive_id}").json()["status"]
-                if status in ("done", "failed"):
-                    break
-                time.sleep(0.02)
-            elapsed = time.perf_counter() - started
-            if status != "done":
-                raise RuntimeError(f"drive ended {status}")
-            return elapsed
-    finally:
-        os.killpg(server.pid, signal.SIGTERM)
-        server.wait(timeout=60)
+    with local_server(data_dir) as base, httpx.Client(base_url=base, timeout=120) as client:
+        vehicle = client.post(
+            "/api/vehicles", json={"name": "bench", "teeth": 48, "clock_period_s": 4e-7}
+        ).json()
+        time.sleep(2.0)  # let the worker finish starting (migrations, imports)
+        started = time.perf_counter()
+        with csv_path.open("rb") as fh:
+            response = client.post(
+                f"/api/vehicles/{vehicle['id']}/drives", files={"file": (csv_path.name, fh)}
+            )
+        response.raise_for_status()
+        drive_id = response.json()["id"]
+        while True:
+            status = client.get(f"/api/drives/{drive_id}").json()["status"]
+            if status in ("done", "failed"):
+                break
+            time.sleep(0.02)
+        elapsed = time.perf_counter() - started
+    if status != "done":
+        raise RuntimeError(f"drive ended {status}")
+    return elapsed
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -14,11 +14,7 @@ Traffic goes only to 127.0.0.1; every loop is bounded by the duration.
 from __future__ import annotations
 
 import argparse
-import os
 import random
-import signal
-import socket
-import subprocess
 import sys
 import tempfile
 import threading
@@ -30,6 +26,7 @@ from pathlib import Path
 import httpx
 import numpy as np
 
+from app.localserver import local_server
 from app.pipeline.simulate import DriveScenario, Leg, WheelSetup, simulate_drive
 
 
@@ -131,64 +128,34 @@ def reader(base: str, stop: float, stats: Stats, seed: int) -> None:
                 stats.error(f"read: {exc!r}")
 
 
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
-
-
 def run(uploaders: int, readers: int, seconds: float) -> str:
-    with tempfile.TemporaryDirectory(prefix="tpms-load-") as tmp:
-        data_dir = Path(tmp)
-        port = free_port()
-        base = f"http://127.0.0.1:{port}"
-        env = os.environ | {"TPMS_DATA_DIR": str(data_dir)}
-        with (data_dir / "server.log").open("ab") as log:
-            server = subprocess.Popen(
-                [sys.executable, "-m", "app", "serve", "--port", str(port)],
-                env=env,
-                stdout=log,
-                stderr=subprocess.STDOUT,
-                start_new_session=True,
-            )
-        try:
-            events = [drive_events(1000 + u) for u in range(uploaders)]
-            with httpx.Client(base_url=base, timeout=60) as client:
-                for _ in range(600):
-                    try:
-                        if client.get("/api/health").status_code == 200:
-                            break
-                    except httpx.HTTPError:
-                        time.sleep(0.1)
-                vehicle_id = client.post(
-                    "/api/vehicles", json={"name": "load", "teeth": 48, "clock_period_s": 4e-7}
-                ).json()["id"]
-            stats = Stats()
-            stop = time.monotonic() + seconds
-            threads = [
-                threading.Thread(
-                    target=uploader, args=(base, vehicle_id, events[u], u, stop, stats)
-                )
-                for u in range(uploaders)
-            ]
-            threads += [
-                threading.Thread(target=reader, args=(base, stop, stats, r)) for r in range(readers)
-            ]
-            for t in threads:
-                t.start()
-            for t in threads:
-                t.join()
-            drain_started = time.monotonic()
-            with httpx.Client(base_url=base, timeout=60) as client:
-                while time.monotonic() - drain_started < 600:
-                    drives = client.get("/api/drives").json()
-                    if all(d["status"] in ("done", "failed") for d in drives):
-                        break
-                    time.sleep(0.5)
-            drain_s = time.monotonic() - drain_started
-        finally:
-            os.killpg(server.pid, signal.SIGTERM)
-            server.wait(timeout=60)
+    events = [drive_events(1000 + u) for u in range(uploaders)]
+    with tempfile.TemporaryDirectory(prefix="tpms-load-") as tmp, local_server(Path(tmp)) as base:
+        with httpx.Client(base_url=base, timeout=60) as client:
+            vehicle_id = client.post(
+                "/api/vehicles", json={"name": "load", "teeth": 48, "clock_period_s": 4e-7}
+            ).json()["id"]
+        stats = Stats()
+        stop = time.monotonic() + seconds
+        threads = [
+            threading.Thread(target=uploader, args=(base, vehicle_id, events[u], u, stop, stats))
+            for u in range(uploaders)
+        ]
+        threads += [
+            threading.Thread(target=reader, args=(base, stop, stats, r)) for r in range(readers)
+        ]
+        for t in threads:
+            t.start()
+        for t in threads:
+            t.join()
+        drain_started = time.monotonic()
+        with httpx.Client(base_url=base, timeout=60) as client:
+            while time.monotonic() - drain_started < 600:
+                drives = client.get("/api/drives").json()
+                if all(d["status"] in ("done", "failed") for d in drives):
+                    break
+                time.sleep(0.5)
+        drain_s = time.monotonic() - drain_started
     ids = [d["id"] for d in drives]
     duplicates = len(ids) - len(set(ids))
     multi = [i for i, n in stats.accepted.items() if n > 1]

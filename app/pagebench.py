@@ -11,9 +11,6 @@ plot data (the API calls) and the page's code (HTML, scripts, plotly.js).
 from __future__ import annotations
 
 import argparse
-import os
-import signal
-import subprocess
 import sys
 import tempfile
 import time
@@ -24,19 +21,9 @@ import httpx
 import numpy as np
 from playwright.sync_api import sync_playwright
 
-from app.bench import free_port, write_drive_csv
+from app.bench import write_drive_csv
+from app.localserver import CHROMIUM, CHROMIUM_ARGS, local_server
 
-CHROMIUM = "/usr/bin/chromium"
-ARGS = [
-    "--headless=new",
-    "--no-sandbox",
-    "--disable-gpu",
-    "--disable-quic",
-    "--no-first-run",
-    "--disable-background-networking",
-    "--disable-component-update",
-    "--disable-sync",
-]
 PLOTS = ("plot-speed", "plot-resonance", "plot-spectrogram", "plot-periodogram", "plot-teeth")
 
 
@@ -50,37 +37,23 @@ def main(argv: Sequence[str] | None = None) -> int:
         root = Path(tmp)
         csv_path = root / "drive.csv"
         write_drive_csv(csv_path, args.minutes)
-        port = free_port()
-        base = f"http://127.0.0.1:{port}"
-        env = os.environ | {"TPMS_DATA_DIR": str(root / "data")}
-        server = subprocess.Popen(
-            [sys.executable, "-m", "app", "serve", "--port", str(port)],
-            env=env,
-            stdout=subprocess.DEVNULL,
-            stderr=subprocess.DEVNULL,
-            start_new_session=True,
-        )
-        try:
-            with httpx.Client(base_url=base, timeout=300) as client:
-                for _ in range(600):
-                    try:
-                        if client.get("/api/health").status_code == 200:
-                            break
-                    except httpx.HTTPError:
-                        time.sleep(0.1)
-                vehicle = client.post(
-                    "/api/vehicles", json={"name": "bench", "teeth": 48, "clock_period_s": 4e-7}
-                ).json()
-                with csv_path.open("rb") as fh:
-                    drive_id = client.post(
-                        f"/api/vehicles/{vehicle['id']}/drives", files={"file": ("drive.csv", fh)}
-                    ).json()["id"]
-                while client.get(f"/api/drives/{drive_id}").json()["status"] != "done":
-                    time.sleep(0.2)
+        with (
+            local_server(root / "data") as base,
+            httpx.Client(base_url=base, timeout=300) as client,
+        ):
+            vehicle = client.post(
+                "/api/vehicles", json={"name": "bench", "teeth": 48, "clock_period_s": 4e-7}
+            ).json()
+            with csv_path.open("rb") as fh:
+                drive_id = client.post(
+                    f"/api/vehicles/{vehicle['id']}/drives", files={"file": ("drive.csv", fh)}
+                ).json()["id"]
+            while client.get(f"/api/drives/{drive_id}").json()["status"] != "done":
+                time.sleep(0.2)
             renders, data_bytes, code_bytes = [], [], []
             slowest: list[dict] = []
             with sync_playwright() as p:
-                browser = p.chromium.launch(executable_path=CHROMIUM, args=ARGS)
+                browser = p.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
                 for _ in range(args.repeats):
                     context = browser.new_context(viewport={"width": 1400, "height": 1000})
                     page = context.new_page()
@@ -105,9 +78,6 @@ def main(argv: Sequence[str] | None = None) -> int:
                     slowest = sorted(entries, key=lambda e: -e["ms"])[:8]
                     context.close()
                 browser.close()
-        finally:
-            os.killpg(server.pid, signal.SIGTERM)
-            server.wait(timeout=60)
     report = "\n".join(
         [
             "# Benchmark: the drive page",
