@@ -13,7 +13,6 @@ Two measurements on the same CSV file (wheel,counter; what a logger writes):
 from __future__ import annotations
 
 import argparse
-import sys
 import tempfile
 import time
 from collections.abc import Sequence
@@ -30,6 +29,7 @@ from app.core.db import Database
 from app.drives import ingest
 from app.drives import service as drives
 from app.localserver import local_server
+from app.pipeline._report import emit
 from app.pipeline.simulate import TESTVEHICLE_1, DriveScenario, WheelSetup, simulate_drive
 from app.vehicles import service as vehicles
 from app.vehicles.schemas import VehicleCreate
@@ -153,9 +153,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             "",
         ]
     )
-    sys.stdout.write(report)
-    if args.output:
-        Path(args.output).write_text(report, encoding="utf-8")
+    emit(report, args.output)
     return 0
 
 

@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import argparse
 import random
-import sys
 import tempfile
 import threading
 import time
@@ -27,6 +26,7 @@ import httpx
 import numpy as np
 
 from app.localserver import local_server
+from app.pipeline._report import emit
 from app.pipeline.simulate import DriveScenario, Leg, WheelSetup, simulate_drive
 
 
@@ -198,9 +198,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--output")
     args = parser.parse_args(argv)
     report = run(args.uploaders, args.readers, args.seconds)
-    sys.stdout.write(report)
-    if args.output:
-        Path(args.output).write_text(report, encoding="utf-8")
+    emit(report, args.output)
     ok = "Errors: **0**" in report and "duplicated: **0**" in report and "lost: **0**" in report
     return 0 if ok else 1
 

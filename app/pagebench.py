@@ -11,7 +11,6 @@ plot data (the API calls) and the page's code (HTML, scripts, plotly.js).
 from __future__ import annotations
 
 import argparse
-import sys
 import tempfile
 import time
 from collections.abc import Sequence
@@ -23,6 +22,7 @@ from playwright.sync_api import sync_playwright
 
 from app.bench import write_drive_csv
 from app.localserver import CHROMIUM, CHROMIUM_ARGS, local_server
+from app.pipeline._report import emit
 
 PLOTS = ("plot-speed", "plot-resonance", "plot-spectrogram", "plot-periodogram", "plot-teeth")
 
@@ -101,9 +101,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             "",
         ]
     )
-    sys.stdout.write(report)
-    if args.output:
-        Path(args.output).write_text(report, encoding="utf-8")
+    emit(report, args.output)
     return 0
 
 

@@ -16,7 +16,6 @@ import argparse
 import os
 import platform
 import statistics
-import sys
 import time
 import tracemalloc
 from collections.abc import Sequence
@@ -24,6 +23,7 @@ from collections.abc import Sequence
 import numpy as np
 
 from app.pipeline import process_wheel
+from app.pipeline._report import emit
 from app.pipeline.interpolation import UniformSignal
 from app.pipeline.interpolation import power_gain as interpolation_power_gain
 from app.pipeline.simulate import TESTVEHICLE_1, DriveScenario, WheelSetup, simulate_drive
@@ -177,10 +177,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             "",
         ]
     )
-    sys.stdout.write(report)
-    if args.output:
-        with open(args.output, "w", encoding="utf-8") as fh:
-            fh.write(report)
+    emit(report, args.output)
     return 0
 
 

@@ -15,7 +15,6 @@ the truth. Columns headed "std" compare with it; "RMSE" here is about the true v
 from __future__ import annotations
 
 import argparse
-import sys
 import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -23,6 +22,7 @@ from dataclasses import dataclass
 import numpy as np
 import scipy.signal
 
+from app.pipeline._report import emit
 from app.pipeline.interpolation import METHODS as INTERPOLATION_METHODS
 from app.pipeline.interpolation import interpolate
 from app.pipeline.resonance import (
@@ -314,10 +314,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     ]
     report = "\n\n".join("\n".join(s) for s in sections)
     report += f"\n\nRun time: {time.perf_counter() - started:.0f} s.\n"
-    sys.stdout.write(report)
-    if args.output:
-        with open(args.output, "w", encoding="utf-8") as fh:
-            fh.write(report)
+    emit(report, args.output)
     return 0
 
 
