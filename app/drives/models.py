@@ -20,8 +20,6 @@ from sqlalchemy.orm import Mapped, mapped_column, relationship
 from app.core.db import Base, utcnow
 from app.vehicles.models import Vehicle
 
-STATUSES = ("queued", "processing", "done", "failed")
-
 
 class Drive(Base):
     """One uploaded test drive. Its job state lives here too, so nothing depends on the queue
@@ -42,6 +40,7 @@ class Drive(Base):
     file_format: Mapped[str] = mapped_column(String(20))
     file_size: Mapped[int] = mapped_column(BigInteger)
     content_sha256: Mapped[str] = mapped_column(String(64))
+    # queued -> processing -> done | failed
     status: Mapped[str] = mapped_column(String(20), default="queued", index=True)
     error: Mapped[str | None] = mapped_column(Text, nullable=True)
     pipeline_version: Mapped[str | None] = mapped_column(String(20), nullable=True)

@@ -45,10 +45,6 @@ class DriveCreated(BaseModel):
     status: str
 
 
-class Series(BaseModel):
-    t_s: list[float]
-    values: dict[str, list[float]]
-
 
 class WheelSeries(BaseModel):
     wheels: dict[str, dict[str, Any]]

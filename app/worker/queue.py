@@ -41,6 +41,3 @@ class JobQueue:
 
     def enqueue(self, drive_id: int) -> None:
         self._task(drive_id)
-
-    def pending(self) -> int:
-        return int(self.huey.pending_count())

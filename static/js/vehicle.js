@@ -1,4 +1,4 @@
-import { api, el, fmt, plot, pressureState, setMain, statusBadge, when, WHEELS } from "./util.js";
+import { api, el, fmt, plot, setMain, statusBadge, when, WHEELS } from "./util.js";
 import { uploadBox } from "./upload.js";
 
 export async function vehiclePage(vehicleId) {
@@ -109,4 +109,3 @@ function sortValue(d, key) {
   return d[key];
 }
 
-export { pressureState };
