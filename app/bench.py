@@ -31,11 +31,10 @@ from app.drives import service as drives
 from app.localserver import local_server
 from app.pipeline._report import emit
 from app.pipeline.simulate import TESTVEHICLE_1, DriveScenario, WheelSetup, simulate_drive
+from app.pipeline.vehicle import WHEELS
 from app.vehicles import service as vehicles
 from app.vehicles.schemas import VehicleCreate
 from app.worker.tasks import process_drive
-
-WHEELS = ("FL", "FR", "RL", "RR")
 
 
 def write_drive_csv(path: Path, minutes: float) -> int:
@@ -46,13 +45,8 @@ def write_drive_csv(path: Path, minutes: float) -> int:
         abs_spec=TESTVEHICLE_1,
     )
     sim = simulate_drive(scenario, seed=2027)
-    names = np.concatenate(
-        [np.full(w.counter.size, i, np.int8) for i, w in enumerate(sim.wheels.values())]
-    )
-    counters = np.concatenate([w.counter.astype(np.int64) for w in sim.wheels.values()])
-    order = np.argsort(np.concatenate([w.event_t_s for w in sim.wheels.values()]), kind="stable")
-    wheel_col = pa.DictionaryArray.from_arrays(pa.array(names[order]), pa.array(list(WHEELS)))
-    table = pa.table({"wheel": wheel_col.cast(pa.string()), "counter": counters[order]})
+    names, counters = sim.logging_order("counter")
+    table = pa.table({"wheel": names, "counter": counters})
     pa_csv.write_csv(table, path, write_options=pa_csv.WriteOptions(quoting_style="none"))
     return int(counters.size)
 

@@ -5,7 +5,6 @@ from __future__ import annotations
 import io
 from dataclasses import dataclass
 
-import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
@@ -98,16 +97,11 @@ def drive_parquet(vehicle: DemoVehicle, drive: DemoDrive, seed: int) -> bytes:
     sim = simulate_drive(
         DriveScenario(legs=drive.legs, wheels=wheels, abs_spec=vehicle.spec), seed=seed
     )
-    names, counters, times = [], [], []
-    for name, wheel in sim.wheels.items():
-        names.append(np.full(wheel.counter.size, name))
-        counters.append(wheel.counter.astype(np.int64))
-        times.append(wheel.event_t_s)
-    order = np.argsort(np.concatenate(times), kind="stable")
+    names, counters = sim.logging_order("counter")
     table = pa.table(
         {
-            "wheel": pa.array(np.concatenate(names)[order]).dictionary_encode(),
-            "counter": pa.array(np.concatenate(counters)[order], type=pa.int32()),
+            "wheel": pa.array(names).dictionary_encode(),
+            "counter": pa.array(counters, type=pa.int32()),
         }
     )
     buffer = io.BytesIO()

@@ -38,10 +38,7 @@ def drive_events(seed: int) -> tuple[np.ndarray, np.ndarray]:
         ),
         seed=seed,
     )
-    names = np.concatenate([np.full(w.counter.size, n) for n, w in sim.wheels.items()])
-    counters = np.concatenate([w.counter.astype(np.int64) for w in sim.wheels.values()])
-    order = np.argsort(np.concatenate([w.event_t_s for w in sim.wheels.values()]), kind="stable")
-    return names[order], counters[order]
+    return sim.logging_order("counter")
 
 
 def drive_csv(events: tuple[np.ndarray, np.ndarray], offset: int) -> bytes:

@@ -27,8 +27,8 @@ import pyarrow.parquet as pq
 from numpy.typing import NDArray
 
 from app.core.errors import BadInputError
+from app.pipeline.vehicle import WHEELS
 
-WHEELS = ("FL", "FR", "RL", "RR")
 PARQUET_MAGIC = b"PAR1"
 MDF_MAGIC = b"MDF     "
 

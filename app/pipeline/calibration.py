@@ -50,6 +50,11 @@ class ToothErrorEstimate:
         Per input segment, the tooth offset the estimate used: the segment's own
         ``tooth_offset`` unless its tooth-error pattern showed the numbering had slipped (see
         `estimate_tooth_errors`). Correct each segment's speed with these.
+    prior_shift : int or None
+        With a `ToothErrorPrior`: the circular shift that lined the prior's numbering up with
+        this drive's (``prior[(i + shift) % teeth]`` is tooth i here), or None when no prior was
+        given or its pattern could not be found in the data (then the estimate is the drive's
+        own).
     """
 
     tooth_errors_rad: NDArray[np.float64]
@@ -58,6 +63,50 @@ class ToothErrorEstimate:
     method: str
     tooth_offsets: tuple[int, ...] = ()
     history_rad: NDArray[np.float64] = field(default_factory=lambda: np.empty((0, 0)))
+    prior_shift: int | None = None
+
+
+@dataclass(frozen=True)
+class ToothErrorPrior:
+    """Tooth errors of the same ring learned before (a vehicle's calibration), in the numbering
+    of the drive they came from; `estimate_tooth_errors` finds the shift to this drive's.
+
+    Attributes
+    ----------
+    tooth_errors_rad, std_error_rad : ndarray, shape (teeth,)
+        The errors and their standard errors, radians.
+    floor_rad : float
+        Added in quadrature to `std_error_rad`: how much a ring's errors may have moved since
+        (temperature, a sensor re-fitted). It keeps a long drive's own data in charge.
+    """
+
+    tooth_errors_rad: NDArray[np.float64]
+    std_error_rad: NDArray[np.float64]
+    floor_rad: float = 5e-6
+
+    def __post_init__(self) -> None:
+        errors = check.as_float_1d(self.tooth_errors_rad, "prior.tooth_errors_rad", min_length=2)
+        std = check.as_float_1d(self.std_error_rad, "prior.std_error_rad", min_length=2)
+        if errors.shape != std.shape:
+            raise ValueError("prior.tooth_errors_rad and prior.std_error_rad differ in length")
+        if (std < 0).any() or self.floor_rad <= 0:
+            raise ValueError("prior standard errors must be >= 0 and floor_rad > 0")
+
+
+def circular_correlation(
+    pattern: NDArray[np.float64], reference: NDArray[np.float64]
+) -> NDArray[np.float64]:
+    """``corr[k]``: correlation of ``pattern[(i + k) % n]`` with ``reference[i]``, every k at once
+    (one FFT), so ``argmax`` is the shift that lines `pattern`'s numbering up with `reference`'s.
+    Zero where either pattern is flat."""
+    a = np.asarray(pattern, dtype=np.float64) - np.mean(pattern)
+    b = np.asarray(reference, dtype=np.float64) - np.mean(reference)
+    if a.shape != b.shape:
+        raise ValueError(f"pattern and reference differ in length: {a.size} and {b.size}")
+    norm = np.linalg.norm(a) * np.linalg.norm(b)
+    if norm == 0:
+        return np.zeros(a.size)
+    return np.fft.irfft(np.fft.rfft(a) * np.conj(np.fft.rfft(b)), n=a.size) / norm
 
 
 def revolution_speed_rad_s(
@@ -96,6 +145,7 @@ def estimate_tooth_errors(
     centred: bool = True,
     forgetting: float = 0.995,
     step: float = 0.005,
+    prior: ToothErrorPrior | None = None,
 ) -> ToothErrorEstimate:
     """Estimate the tooth errors by auto-calibration, eqs. (2.44) and (2.57).
 
@@ -129,6 +179,13 @@ def estimate_tooth_errors(
         RLS forgetting factor per revolution, in (0, 1]; memory ~ 1 / (1 - forgetting) revolutions.
     step : float
         LMS step size per revolution, in (0, 1).
+    prior : ToothErrorPrior, optional
+        The ring's errors from earlier drives ("batch" only). The drive's own per-tooth means
+        are lined up with it by circular correlation and each tooth's estimate becomes the
+        precision-weighted mean of the two, so a short drive inherits a long calibration's
+        accuracy while a long drive is still ruled by its own data. When the prior's pattern is
+        not clearly found in the data (correlation < 0.5, or < 0.2 above the next shift) it is
+        ignored and `ToothErrorEstimate.prior_shift` is None.
 
     Returns
     -------
@@ -147,6 +204,14 @@ def estimate_tooth_errors(
     check.in_open_interval(step, "step", 0.0, 1.0)
     if segments is None:
         segments = (Segment(start=0, stop=t_s.size, tooth_offset=0),)
+    if prior is not None:
+        if method != "batch":
+            raise ValueError("prior needs method='batch'")
+        if np.asarray(prior.tooth_errors_rad).size != teeth:
+            raise ValueError(
+                f"prior has {np.asarray(prior.tooth_errors_rad).size} tooth errors, "
+                f"but teeth is {teeth}"
+            )
 
     alpha = 2 * np.pi / teeth
     blocks: list[_Block] = []
@@ -177,6 +242,8 @@ def estimate_tooth_errors(
         offsets[index] = (offsets[index] + k) % teeth
     if method == "batch":
         result = _batch_estimate(blocks, shifts, teeth)
+        if prior is not None:
+            result = _combine_with_prior(result, prior)
     else:
         shifted = [(b.y, (b.first_tooth + k) % teeth) for b, k in zip(blocks, shifts, strict=True)]
         result = _recursive_estimate(
@@ -214,11 +281,9 @@ def _align_blocks(blocks: list[_Block], teeth: int) -> list[int]:
         # Ten revolutions are enough for the pattern to stand out of the noise.
         if i == ref_index or sizes[i] < 10 * teeth or ref_norm == 0:
             continue
-        norm = np.linalg.norm(m)
-        if norm == 0:
+        if np.linalg.norm(m) == 0:
             continue
-        # corr[k] compares tooth j + k of this block with tooth j of the reference.
-        corr = np.array([np.dot(np.roll(m, -k), ref) for k in range(teeth)]) / (norm * ref_norm)
+        corr = circular_correlation(m, ref)  # tooth j + k of this block vs tooth j of the ref
         best = int(np.argmax(corr))
         if best != 0 and corr[best] > 0.6 and corr[best] - corr[0] > 0.2:
             shifts[i] = -best % teeth
@@ -252,6 +317,69 @@ def _batch_estimate(blocks: list[_Block], shifts: list[int], teeth: int) -> Toot
         std_error_rad=np.sqrt(var / counts),
         method="batch",
     )
+
+
+def _combine_with_prior(own: ToothErrorEstimate, prior: ToothErrorPrior) -> ToothErrorEstimate:
+    """Precision-weighted mean of the drive's own estimate and the lined-up prior."""
+    corr = circular_correlation(np.asarray(prior.tooth_errors_rad), own.tooth_errors_rad)
+    order = np.argsort(corr)[::-1]
+    best, runner_up = float(corr[order[0]]), float(corr[order[1]])
+    # A ring's pattern is random, so the wrong shifts correlate near 0 +- 1/sqrt(teeth); the
+    # right one stands out unless the drive is too short to show its own pattern at all.
+    if best < 0.5 or best - runner_up < 0.2:
+        return own
+    shift = int(order[0])
+    prior_delta = np.roll(np.asarray(prior.tooth_errors_rad, dtype=np.float64), -shift)
+    prior_var = np.roll(np.asarray(prior.std_error_rad, dtype=np.float64), -shift) ** 2
+    prior_var = prior_var + prior.floor_rad**2
+    own_var = np.maximum(own.std_error_rad**2, 1e-30)
+    weight = (1.0 / own_var) / (1.0 / own_var + 1.0 / prior_var)
+    delta = weight * own.tooth_errors_rad + (1.0 - weight) * prior_delta
+    return replace(
+        own,
+        tooth_errors_rad=delta - delta.mean(),  # sum(delta) == 0 again (2.39)
+        std_error_rad=np.sqrt(1.0 / (1.0 / own_var + 1.0 / prior_var)),
+        prior_shift=shift,
+    )
+
+
+def pool_tooth_errors(
+    estimates: Sequence[tuple[NDArray[np.float64], NDArray[np.float64]]],
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """One ring's tooth errors from several drives, each ``(tooth_errors_rad, std_error_rad)``.
+
+    Drives number the teeth from wherever their log began, so each pattern is first lined up
+    with the most precise one by circular correlation; then each tooth is the precision-weighted
+    mean. The result is in the most precise drive's numbering.
+
+    Raises
+    ------
+    ValueError
+        If the patterns differ in length or one cannot be lined up with the reference
+        (correlation below 0.5): not the same ring, or a wrong tooth count.
+    """
+    if not estimates:
+        raise ValueError("estimates must hold at least one (tooth_errors_rad, std_error_rad)")
+    errors = [check.as_float_1d(e, "tooth_errors_rad", min_length=2) for e, _ in estimates]
+    stds = [check.as_float_1d(s, "std_error_rad", min_length=2) for _, s in estimates]
+    if len({e.size for e in errors} | {s.size for s in stds}) != 1:
+        raise ValueError("every tooth-error estimate must have the same number of teeth")
+    ref = int(np.argmin([np.nanmean(s**2) for s in stds]))
+    num = np.zeros(errors[0].size)
+    den = np.zeros(errors[0].size)
+    for index, (e, s) in enumerate(zip(errors, stds, strict=True)):
+        corr = circular_correlation(e, errors[ref])
+        shift = int(np.argmax(corr))
+        if index != ref and corr[shift] < 0.5:
+            raise ValueError(
+                f"estimate {index} does not match the tooth-error pattern of estimate {ref} "
+                f"(best correlation {corr[shift]:.2f})"
+            )
+        var = np.maximum(np.nan_to_num(np.roll(s, -shift) ** 2, nan=1.0), 1e-30)
+        num += np.roll(e, -shift) / var
+        den += 1.0 / var
+    delta = num / den
+    return delta - delta.mean(), np.sqrt(1.0 / den)
 
 
 def _recursive_estimate(

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass, field
+from typing import Any
 
 import numpy as np
 import scipy.signal
@@ -19,7 +20,11 @@ from numpy.typing import NDArray
 
 from app.pipeline import _validation as check
 
-WHEELS = ("FL", "FR", "RL", "RR")
+# Scenarios name their ABS spec and wheels with these, so they are re-exported from here too.
+from app.pipeline.vehicle import TESTVEHICLE_1 as TESTVEHICLE_1
+from app.pipeline.vehicle import TESTVEHICLE_2 as TESTVEHICLE_2
+from app.pipeline.vehicle import WHEELS as WHEELS
+from app.pipeline.vehicle import AbsSpec as AbsSpec
 
 
 @dataclass(frozen=True)
@@ -107,19 +112,6 @@ def simulate_interpolation_signal(
 
 
 @dataclass(frozen=True)
-class AbsSpec:
-    """ABS sensor of Table 5.2: teeth, counter clock period and counter width."""
-
-    teeth: int = 48
-    clock_period_s: float = 0.4e-6
-    counter_bits: int = 16
-
-
-TESTVEHICLE_1 = AbsSpec(teeth=48, clock_period_s=0.4e-6, counter_bits=16)  # Volvo V70
-TESTVEHICLE_2 = AbsSpec(teeth=43, clock_period_s=1.66e-6, counter_bits=16)  # Volvo V40
-
-
-@dataclass(frozen=True)
 class Leg:
     """Drive at `speed_kmh` for `duration_s` (reached with the scenario's acceleration)."""
 
@@ -129,15 +121,96 @@ class Leg:
 
 @dataclass(frozen=True)
 class WheelSetup:
-    """One wheel: pressure (fraction of nominal) at the start and end, tire resonance at nominal."""
+    """One wheel: pressure (fraction of nominal) at the start and end, tire resonance at nominal.
+
+    The pressure moves linearly from `start_pressure` to `end_pressure` between the times of
+    `change_s` (seconds into the drive; the whole drive when None), so a puncture is a short
+    change and a slow leak a long one. `radius_offset` is the tire's own rolling-radius deviation
+    at nominal pressure (relative; tires of one size differ by a few 0.1 %), a property of the
+    vehicle that a calibration learns. `ring_seed` makes the ABS ring's tooth errors a property
+    of the wheel rather than of the drive: drives with the same ring seed share one ring, each
+    log beginning at a random tooth of it, as real logs do.
+    """
 
     start_pressure: float = 1.0
     end_pressure: float | None = None
     nominal_resonance_hz: float = 45.0
+    change_s: tuple[float, float] | None = None
+    radius_offset: float = 0.0
+    ring_seed: int | None = None
 
     @property
     def final_pressure(self) -> float:
         return self.start_pressure if self.end_pressure is None else self.end_pressure
+
+    def pressure_at(self, t_s: NDArray[np.float64]) -> NDArray[np.float64]:
+        """Pressure fraction at times `t_s` of a drive that ends at ``t_s[-1]``."""
+        t_end = float(t_s[-1]) if t_s.size else 0.0
+        a, b = self.change_s if self.change_s is not None else (0.0, t_end)
+        # A change of zero length is a step (a puncture).
+        frac = (t_s >= a).astype(np.float64) if b <= a else np.clip((t_s - a) / (b - a), 0, 1)
+        return self.start_pressure + (self.final_pressure - self.start_pressure) * frac
+
+
+@dataclass(frozen=True)
+class Nuisances:
+    """What real roads and cars add to a drive; all off by default, `realistic()` turns them on.
+
+    Attributes
+    ----------
+    resonance_drift_hz : float
+        Offset of every tire's resonance on this day (temperature, tire wear, load): the
+        "another day" drift, common to all four wheels.
+    excitation_change_s : (float, float), optional
+        The road surface changes after a random span in this range, seconds; each surface scales
+        the road excitation (torsional and vertical) by a log-normal factor.
+    excitation_log_sd : float
+        Standard deviation of the log of that factor.
+    engine_order_rad_s : float
+        Amplitude of the engine's 2nd order (4-cylinder firing) in the driven wheels' speed; its
+        frequency is 2 x rpm / 60 with rpm from the speed and a five-speed gearbox, so it crosses
+        the resonance band at 45-60 km/h in top gear (Table 5.1: engine 10-100 Hz).
+    driven_axle : {"front", "rear"}
+    imbalance_rad_s : float
+        Speed ripple at the wheel's rotation frequency at 80 km/h from an imbalanced wheel; it
+        grows with the square of the speed (centrifugal force) and, being periodic in the wheel
+        angle, looks like a speed-dependent tooth error (thesis section 6.2).
+    curvature_rms_per_m : float
+        RMS road curvature. In a curve the outer wheels turn faster by ``track_width / 2 R``,
+        which the wheel-radius comparison (5.2) cancels by comparing the two axles.
+    track_width_m : float
+    traction_slip_per_m_s2 : float
+        Longitudinal slip of the driven wheels per m/s^2 of traction (acceleration plus driving
+        resistance): both driven wheels turn faster together.
+    radius_jitter : float
+        Standard deviation of each wheel's relative rolling-radius change from drive to drive
+        (load, tire temperature), on top of `WheelSetup.radius_offset`.
+    """
+
+    resonance_drift_hz: float = 0.0
+    excitation_change_s: tuple[float, float] | None = None
+    excitation_log_sd: float = 0.5
+    engine_order_rad_s: float = 0.0
+    driven_axle: str = "front"
+    imbalance_rad_s: float = 0.0
+    curvature_rms_per_m: float = 0.0
+    track_width_m: float = 1.55
+    traction_slip_per_m_s2: float = 0.0
+    radius_jitter: float = 0.0
+
+    @classmethod
+    def realistic(cls, *, resonance_drift_hz: float = 0.0, driven_axle: str = "front") -> Nuisances:
+        """Levels chosen so each nuisance is visible in the data without dominating it."""
+        return cls(
+            resonance_drift_hz=resonance_drift_hz,
+            excitation_change_s=(60.0, 120.0),
+            engine_order_rad_s=0.004,
+            driven_axle=driven_axle,
+            imbalance_rad_s=0.007,
+            curvature_rms_per_m=1 / 800,
+            traction_slip_per_m_s2=0.002,
+            radius_jitter=1e-4,
+        )
 
 
 @dataclass(frozen=True)
@@ -177,6 +250,8 @@ class DriveScenario:
     acceleration_m_s2 : float
         Magnitude of accelerations between legs.
     wheel_radius_m : float
+    nuisances : Nuisances
+        Road, drivetrain and day-to-day effects (none by default).
     sim_rate_hz : float
         Grid on which the continuous wheel speed is simulated (piecewise constant between points).
     """
@@ -196,6 +271,7 @@ class DriveScenario:
     missing_tooth_rate: float = 0.0
     acceleration_m_s2: float = 1.5
     wheel_radius_m: float = 0.31
+    nuisances: Nuisances = field(default_factory=Nuisances)
     sim_rate_hz: float = 2400.0
 
 
@@ -236,6 +312,23 @@ class SimulatedDrive:
     wheels: dict[str, SimulatedWheel]
     speed_t_s: NDArray[np.float64]
     speed_kmh: NDArray[np.float64]
+
+    def logging_order(self, column: str = "counter") -> tuple[NDArray[np.str_], NDArray[Any]]:
+        """Every wheel's tooth events as a logger writes them: one row per event, in time order,
+        wheels interleaved. Returns the wheel name of each row and its `column`: "counter" (raw
+        ABS counter, int64) or "time_s" (event time, s)."""
+        if column not in ("counter", "time_s"):
+            raise ValueError(f"column must be counter or time_s, got {column!r}")
+        names = np.concatenate([np.full(w.counter.size, n) for n, w in self.wheels.items()])
+        values = np.concatenate(
+            [
+                w.counter.astype(np.int64) if column == "counter" else w.event_t_s
+                for w in self.wheels.values()
+            ]
+        )
+        times = np.concatenate([w.event_t_s for w in self.wheels.values()])
+        order = np.argsort(times, kind="stable")
+        return names[order], values[order]
 
 
 def speed_profile_kmh(
@@ -307,6 +400,103 @@ def _time_varying_resonance(
     return out
 
 
+@dataclass(frozen=True)
+class _RoadEffects:
+    """The parts of `Nuisances` that every wheel of the car shares: the road surface, curves,
+    traction and the engine speed, on the simulation grid."""
+
+    excitation: NDArray[np.float64]
+    curvature_per_m: NDArray[np.float64]
+    slip: NDArray[np.float64]
+    engine_hz: NDArray[np.float64]
+
+    @classmethod
+    def simulate(
+        cls,
+        t: NDArray[np.float64],
+        speed_kmh: NDArray[np.float64],
+        nuisances: Nuisances,
+        rng: np.random.Generator,
+    ) -> _RoadEffects:
+        n = t.size
+        fs = 1.0 / (t[1] - t[0]) if n > 1 else 1.0
+        excitation = np.ones(n)
+        if nuisances.excitation_change_s is not None:
+            low, high = nuisances.excitation_change_s
+            edges = [0.0]
+            while edges[-1] < t[-1]:
+                edges.append(edges[-1] + float(rng.uniform(low, high)))
+            levels = np.exp(nuisances.excitation_log_sd * rng.standard_normal(len(edges)))
+            levels /= np.exp(nuisances.excitation_log_sd**2 / 2)  # mean level 1
+            step = levels[np.searchsorted(edges, t, side="right") - 1]
+            # A new surface takes a couple of seconds to reach all four wheels.
+            excitation = _smooth(step, fs, 2.0)
+        curvature = np.zeros(n)
+        if nuisances.curvature_rms_per_m > 0:
+            # Curves last ~15 s: AR(1) on a coarse 1 Hz grid, interpolated.
+            coarse_t = np.arange(0.0, t[-1] + 2.0, 1.0)
+            a = np.exp(-1.0 / 15.0)
+            e = rng.standard_normal(coarse_t.size) * np.sqrt(1 - a * a)
+            k = scipy.signal.lfilter([1.0], [1.0, -a], e, zi=[rng.standard_normal() * a])[0]
+            curvature = np.interp(t, coarse_t, k * nuisances.curvature_rms_per_m)
+        slip = np.zeros(n)
+        if nuisances.traction_slip_per_m_s2 > 0:
+            v = speed_kmh / 3.6
+            accel = np.gradient(_smooth(v, fs, 0.5), 1.0 / fs) if n > 1 else np.zeros(n)
+            resistance = 6e-4 * v * v  # rolling and air resistance, ~0.3 m/s^2 at 80 km/h
+            slip = nuisances.traction_slip_per_m_s2 * (accel + resistance) * (v > 0.5)
+        # rpm per km/h of a five-speed gearbox; the highest gear that keeps >= 1300 rpm.
+        ratios = np.array([110.0, 62.0, 42.0, 32.0, 26.0])
+        rpm_all = speed_kmh[:, None] * ratios[None, :]
+        usable = rpm_all >= 1300.0
+        gear = np.where(usable.any(axis=1), 4 - np.argmax(usable[:, ::-1], axis=1), 0)
+        rpm = np.maximum(rpm_all[np.arange(n), gear], 800.0)  # idle when (nearly) stopped
+        return cls(excitation, curvature, slip, 2.0 * rpm / 60.0)
+
+    def speed_factor(self, wheel: str, nuisances: Nuisances) -> NDArray[np.float64] | float:
+        """Multiplier of a wheel's speed from curves (left/right) and traction slip (driven)."""
+        factor: NDArray[np.float64] | float = 1.0
+        if nuisances.curvature_rms_per_m > 0:
+            side = -1.0 if wheel.endswith("L") else 1.0  # positive curvature: a left turn
+            factor = 1.0 + side * self.curvature_per_m * nuisances.track_width_m / 2
+        if nuisances.traction_slip_per_m_s2 > 0 and _driven(wheel, nuisances):
+            factor = factor * (1.0 + self.slip)
+        return factor
+
+    def drivetrain_ripple(
+        self,
+        wheel: str,
+        omega0: NDArray[np.float64],
+        nuisances: Nuisances,
+        rng: np.random.Generator,
+        fs: float,
+    ) -> NDArray[np.float64]:
+        """Engine order on driven wheels plus wheel imbalance, rad/s."""
+        ripple = np.zeros(omega0.size)
+        if nuisances.engine_order_rad_s > 0 and _driven(wheel, nuisances):
+            phase = 2 * np.pi * np.cumsum(self.engine_hz) / fs + rng.uniform(0, 2 * np.pi)
+            ripple += nuisances.engine_order_rad_s * np.sin(phase) * (omega0 > 0.5)
+        if nuisances.imbalance_rad_s > 0:
+            amplitude = nuisances.imbalance_rad_s * float(rng.uniform(0.3, 1.0))
+            wheel_angle = np.cumsum(omega0) / fs + rng.uniform(0, 2 * np.pi)
+            ripple += amplitude * (omega0 / (80 / 3.6 / 0.31)) ** 2 * np.sin(wheel_angle)
+        return ripple
+
+
+def _driven(wheel: str, nuisances: Nuisances) -> bool:
+    return wheel.startswith("F") == (nuisances.driven_axle == "front")
+
+
+def _smooth(x: NDArray[np.float64], fs: float, seconds: float) -> NDArray[np.float64]:
+    """Moving average over `seconds` (edges held)."""
+    width = max(int(seconds * fs), 1)
+    if width == 1 or x.size < 2:
+        return x
+    padded = np.concatenate((np.full(width // 2, x[0]), x, np.full(width - width // 2 - 1, x[-1])))
+    c = np.concatenate(([0.0], np.cumsum(padded)))
+    return (c[width:] - c[:-width]) / width
+
+
 def simulate_drive(scenario: DriveScenario | None = None, *, seed: int = 0) -> SimulatedDrive:
     """Simulate a drive: speed profile, wheel vibrations, tooth events, ABS counters, truth.
 
@@ -324,27 +514,40 @@ def simulate_drive(scenario: DriveScenario | None = None, *, seed: int = 0) -> S
     for name in scenario.wheels:
         if name not in WHEELS:
             raise ValueError(f"unknown wheel {name!r}; wheels are {', '.join(WHEELS)}")
+    nuisances = scenario.nuisances
+    if nuisances.driven_axle not in ("front", "rear"):
+        raise ValueError(
+            f"nuisances.driven_axle must be front or rear, got {nuisances.driven_axle!r}"
+        )
     spec = scenario.abs_spec
     rng = np.random.default_rng(seed)
     t, speed_kmh = speed_profile_kmh(scenario, rng)
     fs = scenario.sim_rate_hz
     v = speed_kmh / 3.6
-    excitation = speed_kmh / 80.0  # road excitation grows with speed, zero at standstill
+    # Nuisances draw from streams of their own, so a scenario without them keeps its bytes.
+    road = _RoadEffects.simulate(t, speed_kmh, nuisances, np.random.default_rng([seed, 999]))
+    excitation = speed_kmh / 80.0 * road.excitation  # grows with speed, zero at standstill
     alpha = 2 * np.pi / spec.teeth
     truth_step = max(int(fs / 10), 1)
     wheels: dict[str, SimulatedWheel] = {}
     for index, (name, setup) in enumerate(scenario.wheels.items()):
         wheel_rng = np.random.default_rng([seed, index])
-        frac = t / t[-1] if t[-1] > 0 else np.zeros_like(t)
-        pressure = setup.start_pressure + (setup.final_pressure - setup.start_pressure) * frac
+        nuisance_rng = np.random.default_rng([seed, 1000 + index])
+        pressure = setup.pressure_at(t)
         f_res = (
             setup.nominal_resonance_hz
+            + nuisances.resonance_drift_hz
             + scenario.hz_per_pressure_fraction * (pressure - 1.0)
             + scenario.hz_per_kmh * (speed_kmh - 80.0)
         )
         # A softer tire also rolls on a slightly smaller radius (the wheel-radius effect, 5.1).
-        radius = scenario.wheel_radius_m * (1.0 - 0.01 * (1.0 - pressure))
-        omega0 = v / radius
+        jitter = nuisances.radius_jitter * float(nuisance_rng.standard_normal())
+        radius = (
+            scenario.wheel_radius_m
+            * (1.0 + setup.radius_offset + jitter)
+            * (1.0 - 0.01 * (1.0 - pressure))
+        )
+        omega0 = v / radius * road.speed_factor(name, nuisances)
         torsional = (
             scenario.resonance_rms_rad_s
             * excitation
@@ -355,11 +558,19 @@ def simulate_drive(scenario: DriveScenario | None = None, *, seed: int = 0) -> S
         )
         omega = omega0 - omega0 / radius * vertical * excitation + torsional
         omega += scenario.noise_rms_rad_s * excitation * wheel_rng.standard_normal(t.size)
+        omega += road.drivetrain_ripple(name, omega0, nuisances, nuisance_rng, fs)
         np.maximum(omega, 0.0, out=omega)  # a wheel does not turn backwards on its own
         angle = np.empty(t.size + 1)
         angle[0] = 0.0
         np.cumsum(omega / fs, out=angle[1:])
         delta = _tooth_errors(spec.teeth, scenario.tooth_error_rms_fraction, wheel_rng)
+        if setup.ring_seed is not None:
+            ring = _tooth_errors(
+                spec.teeth,
+                scenario.tooth_error_rms_fraction,
+                np.random.default_rng([setup.ring_seed, 77]),
+            )
+            delta = np.roll(ring, -int(nuisance_rng.integers(spec.teeth)))
         start_angle = float(wheel_rng.uniform(0, alpha))
         n_events = int((angle[-1] - start_angle) / alpha * 0.999)
         k = np.arange(n_events)

@@ -46,15 +46,25 @@ class TrackConfig:
         follow a deflation.
     shape : {"continuous", "discrete"}
         Resonance shape fitted (see `fit_resonance_spectra`); a tire is a continuous mode.
+    min_bandwidth_hz : float
+        Narrower fitted peaks are lines, not a tire, and are left out of the track. A tire's
+        torsional mode is heavily damped (pole radius ~0.96 at 240 Hz, section 5.2: a half-power
+        width of ~3 Hz); a tooth-error harmonic at steady speed, or an engine order, is as narrow
+        as the 2-s periodogram lets it be (fitted widths of 0.01-0.3 Hz). A ring declared with
+        the wrong tooth count leaves its harmonics in the corrected speed, and without this
+        check they read as a steady, plausible resonance.
     """
 
     band_hz: tuple[float, float] = DEFAULT_BAND_HZ
     block_s: float = 2.0
     window_s: float = 10.0
     shape: str = "continuous"
+    min_bandwidth_hz: float = 1.0
 
     def __post_init__(self) -> None:
         check.positive(self.block_s, "block_s")
+        if self.min_bandwidth_hz < 0:
+            raise ValueError(f"min_bandwidth_hz must be >= 0, got {self.min_bandwidth_hz}")
         check.choice(self.shape, "shape", SHAPES)
         if self.window_s < self.block_s:
             raise ValueError(f"window_s must be >= block_s, got {self.window_s} < {self.block_s}")
@@ -62,18 +72,25 @@ class TrackConfig:
 
 @dataclass(frozen=True)
 class ResonanceTrack:
-    """Estimates at block centres, seconds on the drive's time axis."""
+    """Estimates at block centres, seconds on the drive's time axis.
+
+    `bandwidth_hz` is each fitted peak's half-power width (decay rate / pi); `n_lines` counts
+    the windows whose fit converged on a peak narrower than `TrackConfig.min_bandwidth_hz`,
+    which are not in the track.
+    """
 
     t_s: NDArray[np.float64]
     resonance_hz: NDArray[np.float64]
     std_hz: NDArray[np.float64]
     speed_rad_s: NDArray[np.float64]
     n_blocks: NDArray[np.int64]
+    bandwidth_hz: NDArray[np.float64]
+    n_lines: int = 0
 
     @classmethod
     def empty(cls) -> ResonanceTrack:
         z = np.zeros(0)
-        return cls(z, z, z, z, np.zeros(0, dtype=np.int64))
+        return cls(z, z, z, z, np.zeros(0, dtype=np.int64), z)
 
 
 def resonance_track(
@@ -154,13 +171,17 @@ def resonance_track(
     if input_gain is not None:
         gain = gain * input_gain(freqs[inside])
     fit = _fit_windows(mean_power, freqs[inside], fs_hz, gain, count, config)
-    ok = fit.converged
+    bandwidth = -np.log(fit.pole_radius) * fs_hz / np.pi
+    line = fit.converged & (bandwidth < config.min_bandwidth_hz)
+    ok = fit.converged & ~line
     return ResonanceTrack(
         t_s=t[ok],
         resonance_hz=fit.resonance_hz[ok],
         std_hz=fit.std_hz[ok],
         speed_rad_s=window_speed[ok],
         n_blocks=count[ok].astype(np.int64),
+        bandwidth_hz=bandwidth[ok],
+        n_lines=int(line.sum()),
     )
 
 

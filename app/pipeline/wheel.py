@@ -11,7 +11,12 @@ import numpy as np
 from numpy.typing import NDArray
 
 from app.pipeline import _validation as check
-from app.pipeline.calibration import AC_METHODS, corrected_speed_rad_s, estimate_tooth_errors
+from app.pipeline.calibration import (
+    AC_METHODS,
+    ToothErrorPrior,
+    corrected_speed_rad_s,
+    estimate_tooth_errors,
+)
 from app.pipeline.events import (
     EventTimeline,
     SegmentationConfig,
@@ -24,7 +29,7 @@ from app.pipeline.interpolation import power_gain as interpolation_power_gain
 from app.pipeline.tracking import ResonanceTrack, TrackConfig, resonance_track
 
 # Bumped whenever a change can alter any stored result, so the service knows what to reprocess.
-PIPELINE_VERSION = "1.0.0"
+PIPELINE_VERSION = "1.1.0"
 
 
 @dataclass(frozen=True)
@@ -75,6 +80,14 @@ class WheelResult:
         Estimated tooth errors (convention in `app.pipeline.calibration`) and standard errors.
     resonance_t_s, resonance_hz, resonance_std_hz, resonance_speed_rad_s : ndarray
         The track: time, estimate, standard error, and mean wheel speed of each estimate.
+    resonance_bandwidth_hz : ndarray
+        Half-power width of each estimate's fitted peak.
+    n_line_estimates : int
+        Windows whose fitted peak was a narrow line (a tooth harmonic, an engine order) rather
+        than a tire, and so are not in the track (`TrackConfig.min_bandwidth_hz`).
+    tooth_error_prior_shift : int or None
+        Where a `ToothErrorPrior` was given and found in the data, the shift that lined it up
+        (see `ToothErrorEstimate.prior_shift`); None otherwise.
     speed_t_s, speed_rad_s : ndarray
         Corrected wheel speed averaged to `speed_profile_hz`, valid segments only.
     uniform : tuple of UniformSignal
@@ -90,6 +103,9 @@ class WheelResult:
     resonance_hz: NDArray[np.float64]
     resonance_std_hz: NDArray[np.float64]
     resonance_speed_rad_s: NDArray[np.float64]
+    resonance_bandwidth_hz: NDArray[np.float64]
+    n_line_estimates: int
+    tooth_error_prior_shift: int | None
     speed_t_s: NDArray[np.float64]
     speed_rad_s: NDArray[np.float64]
     uniform: tuple[UniformSignal, ...]
@@ -116,6 +132,7 @@ def process_wheel(
     clock_period_s: float = 0.4e-6,
     counter_bits: int = 16,
     config: WheelConfig | None = None,
+    tooth_error_prior: ToothErrorPrior | None = None,
 ) -> WheelResult:
     """Run the whole chain on one wheel's raw ABS counter values.
 
@@ -130,6 +147,9 @@ def process_wheel(
     counter_bits : int
         Counter width (16).
     config : WheelConfig, optional
+    tooth_error_prior : ToothErrorPrior, optional
+        This ring's tooth errors from a calibration; the estimate starts from them, so a short
+        drive is corrected as well as a long one (see `estimate_tooth_errors`).
 
     Returns
     -------
@@ -160,11 +180,15 @@ def process_wheel(
         counter_bits=counter_bits,
         config=config.segmentation,
     )
-    return _process_timeline(timeline, teeth=teeth, config=config)
+    return _process_timeline(timeline, teeth=teeth, config=config, prior=tooth_error_prior)
 
 
 def process_wheel_times(
-    time_s: Any, *, teeth: int = 48, config: WheelConfig | None = None
+    time_s: Any,
+    *,
+    teeth: int = 48,
+    config: WheelConfig | None = None,
+    tooth_error_prior: ToothErrorPrior | None = None,
 ) -> WheelResult:
     """`process_wheel` for loggers that record tooth-event times in seconds instead of counters."""
     config = config or WheelConfig()
@@ -172,7 +196,7 @@ def process_wheel_times(
     times = check.as_float_1d(time_s, "time_s", min_length=2)
     _require_events(times.size, teeth, config)
     timeline = timeline_from_times(times, teeth=teeth, config=config.segmentation)
-    return _process_timeline(timeline, teeth=teeth, config=config)
+    return _process_timeline(timeline, teeth=teeth, config=config, prior=tooth_error_prior)
 
 
 def _require_events(n_events: int, teeth: int, config: WheelConfig) -> None:
@@ -184,14 +208,24 @@ def _require_events(n_events: int, teeth: int, config: WheelConfig) -> None:
         )
 
 
-def _process_timeline(timeline: EventTimeline, *, teeth: int, config: WheelConfig) -> WheelResult:
+def _process_timeline(
+    timeline: EventTimeline,
+    *,
+    teeth: int,
+    config: WheelConfig,
+    prior: ToothErrorPrior | None,
+) -> WheelResult:
     if not timeline.segments:
         reasons = sorted({d.reason for d in timeline.dropped})
         raise ValueError(
             "counter has no valid stretch of driving to process; dropped for: " + ", ".join(reasons)
         )
     estimate = estimate_tooth_errors(
-        timeline.t_s, teeth=teeth, segments=timeline.segments, method=config.tooth_error_method
+        timeline.t_s,
+        teeth=teeth,
+        segments=timeline.segments,
+        method=config.tooth_error_method,
+        prior=prior,
     )
     uniform: list[UniformSignal] = []
     for seg, offset in zip(timeline.segments, estimate.tooth_offsets, strict=True):
@@ -221,6 +255,9 @@ def _process_timeline(timeline: EventTimeline, *, teeth: int, config: WheelConfi
         resonance_hz=track.resonance_hz,
         resonance_std_hz=track.std_hz,
         resonance_speed_rad_s=track.speed_rad_s,
+        resonance_bandwidth_hz=track.bandwidth_hz,
+        n_line_estimates=track.n_lines,
+        tooth_error_prior_shift=estimate.prior_shift,
         speed_t_s=speed_t,
         speed_rad_s=speed_v,
         uniform=tuple(uniform),

@@ -3,15 +3,18 @@ import pytest
 from numpy.testing import assert_allclose
 
 from app.pipeline.calibration import (
+    ToothErrorPrior,
+    circular_correlation,
     corrected_speed_rad_s,
     estimate_tooth_errors,
     fourier_series_correction,
+    pool_tooth_errors,
     revolution_speed_rad_s,
 )
 from app.pipeline.events import Segment, timeline_from_counter
 from app.pipeline.interpolation import interpolate_kernel
 from app.pipeline.resonance import periodogram
-from app.pipeline.simulate import DriveScenario, Leg, WheelSetup, simulate_drive
+from app.pipeline.simulate import DriveScenario, Leg, Nuisances, WheelSetup, simulate_drive
 from tests.pipeline.helpers import (
     event_times_constant_acceleration,
     event_times_constant_speed,
@@ -233,3 +236,112 @@ def test_bad_times():
         estimate_tooth_errors(np.linspace(0, 1, TEETH), teeth=TEETH)
     with pytest.raises(ValueError, match="strictly increasing"):
         corrected_speed_rad_s(np.array([0.0, 1.0, 1.0]), np.zeros(TEETH))
+
+
+def test_circular_correlation_finds_the_shift():
+    ref = ring_errors(TEETH, seed=4)
+    for k in (0, 1, 17, 47):
+        corr = circular_correlation(np.roll(ref, k), ref)
+        # np.roll(ref, k)[i + k] == ref[i]: the shift that lines it up is k
+        assert int(np.argmax(corr)) == k
+        assert corr.max() == pytest.approx(1.0, abs=1e-12)
+    assert not circular_correlation(np.zeros(TEETH), ref).any(), "a flat pattern matches nothing"
+    with pytest.raises(ValueError, match="differ in length"):
+        circular_correlation(ref[:-1], ref)
+
+
+def ring_drive(seconds, seed, speed_kmh=130.0, resonance_hz=38.0, legs=None):
+    """One wheel on ring 5, the log starting at a random tooth of it."""
+    setup = WheelSetup(ring_seed=5, nominal_resonance_hz=resonance_hz)
+    scenario = DriveScenario(legs=legs or [Leg(seconds, speed_kmh)], wheels={"FL": setup})
+    wheel = simulate_drive(scenario, seed=seed).wheels["FL"]
+    timeline = timeline_from_counter(
+        wheel.counter.astype(np.int64), teeth=TEETH, clock_period_s=0.4e-6
+    )
+    return wheel, timeline
+
+
+def relative_error(estimate, truth):
+    return np.linalg.norm(estimate - truth) / np.linalg.norm(truth)
+
+
+def test_a_prior_makes_a_short_drive_as_good_as_a_long_one():
+    # The thesis' worst case (section 2.3.1): constant 130 km/h with a 38 Hz resonance, whose
+    # harmonics fold near DC per tooth, so a short drive's own estimate stays biased.
+    long_wheel, long_tl = ring_drive(0, 1, legs=[Leg(100, 60), Leg(100, 100), Leg(100, 80)])
+    calibration = estimate_tooth_errors(long_tl.t_s, teeth=TEETH, segments=long_tl.segments)
+    long_error = relative_error(calibration.tooth_errors_rad, long_wheel.tooth_errors_rad)
+    prior = ToothErrorPrior(calibration.tooth_errors_rad, calibration.std_error_rad)
+    wheel, tl = ring_drive(15.0, 4)
+    own = estimate_tooth_errors(tl.t_s, teeth=TEETH, segments=tl.segments)
+    helped = estimate_tooth_errors(tl.t_s, teeth=TEETH, segments=tl.segments, prior=prior)
+    own_error = relative_error(own.tooth_errors_rad, wheel.tooth_errors_rad)
+    helped_error = relative_error(helped.tooth_errors_rad, wheel.tooth_errors_rad)
+    assert own.prior_shift is None and helped.prior_shift is not None
+    assert helped_error < 0.5 * own_error, (own_error, helped_error)
+    assert helped_error < 2 * long_error + 0.005, "about as good as the long calibration drive"
+    assert abs(helped.tooth_errors_rad.sum()) < 1e-15, "sum(delta) == 0 (2.39) still holds"
+    assert (helped.std_error_rad < own.std_error_rad).all()
+
+
+def test_a_long_drive_overrules_a_prior_that_is_wrong():
+    wheel, tl = ring_drive(120.0, 6, speed_kmh=80.0, resonance_hz=45.0)
+    own = estimate_tooth_errors(tl.t_s, teeth=TEETH, segments=tl.segments)
+    # The right pattern with a 20 % error on every tooth: the prior is found and used, but the
+    # drive's own two minutes carry more weight than a prior wrong beyond its stated accuracy.
+    skewed = ToothErrorPrior(
+        np.roll(wheel.tooth_errors_rad, 3) * 1.2, np.full(TEETH, 1e-7), floor_rad=1e-5
+    )
+    mixed = estimate_tooth_errors(tl.t_s, teeth=TEETH, segments=tl.segments, prior=skewed)
+    assert mixed.prior_shift == 3, "np.roll(truth, 3) lines up with a shift of 3"
+    assert relative_error(mixed.tooth_errors_rad, wheel.tooth_errors_rad) < 0.1
+    unrelated = ToothErrorPrior(ring_errors(TEETH, seed=99), np.full(TEETH, 1e-6))
+    ignored = estimate_tooth_errors(tl.t_s, teeth=TEETH, segments=tl.segments, prior=unrelated)
+    assert ignored.prior_shift is None, "another ring's pattern is not found, so not used"
+    assert_allclose(ignored.tooth_errors_rad, own.tooth_errors_rad, err_msg="own estimate kept")
+
+
+def test_prior_bad_arguments():
+    t = event_times_constant_speed(80.0, 20 * TEETH, ring_errors(TEETH))
+    good = ToothErrorPrior(ring_errors(TEETH), np.full(TEETH, 1e-6))
+    with pytest.raises(ValueError, match="but teeth is 43"):
+        estimate_tooth_errors(t, teeth=43, prior=good)
+    with pytest.raises(ValueError, match="prior needs method='batch'"):
+        estimate_tooth_errors(t, teeth=TEETH, method="rls", prior=good)
+    with pytest.raises(ValueError, match="differ in length"):
+        ToothErrorPrior(np.zeros(TEETH), np.zeros(TEETH - 1))
+    with pytest.raises(ValueError, match="prior standard errors"):
+        ToothErrorPrior(np.zeros(TEETH), np.full(TEETH, -1.0))
+
+
+def test_pooling_lines_drives_up_and_weights_them():
+    truth = ring_errors(TEETH, seed=7)
+    rng = np.random.default_rng(3)
+    noisy = [
+        (np.roll(truth, k) + rng.normal(0, s, TEETH), np.full(TEETH, s))
+        for k, s in ((0, 1e-6), (5, 4e-6), (30, 4e-6))
+    ]
+    pooled, std = pool_tooth_errors(noisy)
+    assert relative_error(pooled, truth) < 0.01, "in the most precise drive's numbering"
+    assert_allclose(std, 1 / np.sqrt(1 / 1e-6**2 + 2 / 4e-6**2), rtol=1e-9)
+    assert abs(pooled.sum()) < 1e-15
+    with pytest.raises(ValueError, match="does not match"):
+        pool_tooth_errors([noisy[0], (ring_errors(TEETH, seed=8), np.full(TEETH, 1e-6))])
+    with pytest.raises(ValueError, match="same number of teeth"):
+        pool_tooth_errors([noisy[0], (np.zeros(43), np.ones(43))])
+    with pytest.raises(ValueError, match="at least one"):
+        pool_tooth_errors([])
+
+
+def test_realistic_nuisances_leave_the_tooth_errors_readable():
+    scenario = DriveScenario(
+        legs=[Leg(120, 70), Leg(120, 110)],
+        wheels={"FL": WheelSetup(ring_seed=2)},
+        nuisances=Nuisances.realistic(),
+    )
+    wheel = simulate_drive(scenario, seed=3).wheels["FL"]
+    tl = timeline_from_counter(wheel.counter.astype(np.int64), teeth=TEETH, clock_period_s=0.4e-6)
+    est = estimate_tooth_errors(tl.t_s, teeth=TEETH, segments=tl.segments)
+    # Imbalance is a once-per-revolution ripple that grows with speed: it biases the estimate a
+    # little (thesis section 6.2), but the ring's pattern dominates.
+    assert relative_error(est.tooth_errors_rad, wheel.tooth_errors_rad) < 0.1

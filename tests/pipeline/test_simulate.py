@@ -2,12 +2,14 @@ import numpy as np
 import pytest
 from numpy.testing import assert_array_equal
 
+from app.pipeline.calibration import circular_correlation
 from app.pipeline.simulate import (
     M1,
     M2,
     TESTVEHICLE_2,
     DriveScenario,
     Leg,
+    Nuisances,
     WheelSetup,
     simulate_ar_model,
     simulate_drive,
@@ -95,3 +97,62 @@ def test_bad_scenarios():
         simulate_drive(DriveScenario(legs=[Leg(10, 50), Leg(-1, 50)]))
     with pytest.raises(ValueError, match="lambda_v must be >= 0"):
         simulate_ar_model(M1, n_samples=10, lambda_v=-1.0)
+
+
+def test_nuisances_off_by_default_change_nothing():
+    base = short_scenario()
+    explicit = short_scenario(nuisances=Nuisances())
+    assert_array_equal(
+        simulate_drive(base, seed=5).wheels["FL"].counter,
+        simulate_drive(explicit, seed=5).wheels["FL"].counter,
+    )
+
+
+def test_the_day_drift_moves_every_true_resonance_alike():
+    calm = simulate_drive(short_scenario(), seed=5)
+    drifted = simulate_drive(short_scenario(nuisances=Nuisances(resonance_drift_hz=-0.3)), seed=5)
+    for wheel in calm.wheels:
+        diff = drifted.wheels[wheel].resonance_hz - calm.wheels[wheel].resonance_hz
+        np.testing.assert_allclose(diff, -0.3, atol=1e-12, err_msg="exactly the drift")
+
+
+def test_realistic_nuisances_are_deterministic_and_keep_the_invariants():
+    scenario = short_scenario(nuisances=Nuisances.realistic(), wheels={"FL": WheelSetup()})
+    a = simulate_drive(scenario, seed=7).wheels["FL"]
+    b = simulate_drive(scenario, seed=7).wheels["FL"]
+    assert_array_equal(a.counter, b.counter)
+    assert (np.diff(a.event_t_s) > 0).all()
+    with pytest.raises(ValueError, match="driven_axle"):
+        simulate_drive(short_scenario(nuisances=Nuisances(driven_axle="middle")), seed=1)
+
+
+def test_pressure_changes_when_and_as_fast_as_asked():
+    t = np.linspace(0, 100, 1001)
+    step = WheelSetup(start_pressure=1.0, end_pressure=0.8, change_s=(30.0, 30.0))
+    assert step.pressure_at(t)[t < 30].max() == 1.0 and step.pressure_at(t)[t >= 30].max() == 0.8
+    ramp = WheelSetup(start_pressure=1.0, end_pressure=0.6, change_s=(20.0, 60.0))
+    np.testing.assert_allclose(ramp.pressure_at(np.array([0.0, 40.0, 99.0])), [1.0, 0.8, 0.6])
+    whole = WheelSetup(start_pressure=1.0, end_pressure=0.5)
+    np.testing.assert_allclose(whole.pressure_at(t)[[0, 500, 1000]], [1.0, 0.75, 0.5])
+
+
+def test_a_ring_seed_is_one_ring_seen_from_different_teeth():
+    wheel = {"FL": WheelSetup(ring_seed=3)}
+    a = simulate_drive(short_scenario(wheels=wheel), seed=1).wheels["FL"].tooth_errors_rad
+    b = simulate_drive(short_scenario(wheels=wheel), seed=2).wheels["FL"].tooth_errors_rad
+    corr = circular_correlation(a, b)
+    assert corr.max() == pytest.approx(1.0, abs=1e-12), "the same ring, rotated"
+    assert not np.array_equal(a, b), "each log starts at a random tooth"
+
+
+def test_logging_order_interleaves_the_wheels_by_time():
+    drive = simulate_drive(short_scenario(), seed=4)
+    names, times = drive.logging_order("time_s")
+    assert names.size == sum(w.counter.size for w in drive.wheels.values())
+    assert (np.diff(times) >= 0).all()
+    for wheel, w in drive.wheels.items():
+        assert_array_equal(times[names == wheel], w.event_t_s)
+    names, counters = drive.logging_order("counter")
+    assert_array_equal(counters[names == "RR"], drive.wheels["RR"].counter.astype(np.int64))
+    with pytest.raises(ValueError, match="column"):
+        drive.logging_order("speed")

@@ -69,3 +69,24 @@ def test_empty_and_bad_input():
         resonance_track([short, UniformSignal(0.0, 120.0, np.ones(100))])
     with pytest.raises(ValueError, match="block_s is too short"):
         resonance_track([short], config=TrackConfig(block_s=0.1, window_s=1.0))
+
+
+def test_narrow_lines_are_not_a_resonance():
+    # A steady line in the band (a tooth harmonic at constant speed, an engine order) fits as a
+    # peak of almost no width; a tire's mode is ~3 Hz wide (decay 10/s). Only the tire counts.
+    t = np.arange(int(60 * FS)) / FS
+    rng = np.random.default_rng(8)
+    line = 80.0 + 0.05 * np.sin(2 * np.pi * 34.2 * t) + 0.02 * rng.standard_normal(t.size)
+    track = resonance_track([UniformSignal(0.0, FS, line)])
+    assert track.t_s.size == 0 and track.n_lines > 20, (track.t_s.size, track.n_lines)
+    tire = resonance_track([UniformSignal(0.0, FS, continuous_mode(45.0, 60.0, seed=9))])
+    assert track.n_lines > 0 and tire.n_lines == 0 and tire.t_s.size >= 25
+    np.testing.assert_allclose(
+        tire.bandwidth_hz, 10.0 / np.pi, rtol=0.5, err_msg="width = decay / pi for a 10/s mode"
+    )
+    everything = resonance_track(
+        [UniformSignal(0.0, FS, line)], config=TrackConfig(min_bandwidth_hz=0.0)
+    )
+    assert everything.t_s.size > 20, "with the check off the line is (wrongly) a resonance"
+    with pytest.raises(ValueError, match="min_bandwidth_hz"):
+        TrackConfig(min_bandwidth_hz=-1.0)

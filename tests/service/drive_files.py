@@ -21,13 +21,7 @@ def simulated(seconds: float = 30.0, seed: int = 1, wheels=("FL", "RR"), low_rr:
 
 
 def interleaved(drive, column: str):
-    names, values, times = [], [], []
-    for name, wheel in drive.wheels.items():
-        names.append(np.full(wheel.counter.size, name))
-        values.append(wheel.counter.astype(np.int64) if column == "counter" else wheel.event_t_s)
-        times.append(wheel.event_t_s)
-    order = np.argsort(np.concatenate(times), kind="stable")
-    return np.concatenate(names)[order], np.concatenate(values)[order]
+    return drive.logging_order(column)
 
 
 def csv_bytes(drive, column: str = "counter") -> bytes:
