@@ -11,6 +11,7 @@ from fastapi.middleware.gzip import GZipMiddleware
 from fastapi.responses import JSONResponse
 from fastapi.staticfiles import StaticFiles
 
+from app.calibrations.router import router as calibrations_router
 from app.core.config import Settings
 from app.core.db import Database
 from app.core.deps import AppContext
@@ -54,6 +55,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
 
     app.include_router(vehicles_router)
     app.include_router(drives_router)
+    app.include_router(calibrations_router)
     app.mount("/static", StaticFiles(directory=STATIC_DIR), name="static")
     app.include_router(pages_router)  # last: it ends with the catch-all "page not found"
     # JSON series and plotly.js shrink 3-5x; labs often sit behind slow links.

@@ -5,6 +5,7 @@ from __future__ import annotations
 from alembic import context
 from sqlalchemy import create_engine
 
+import app.calibrations.models
 import app.drives.models
 import app.vehicles.models  # noqa: F401
 from app.core.config import Settings

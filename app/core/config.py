@@ -29,6 +29,9 @@ class Settings(BaseSettings):
         older than `stale_after_s` belongs to a dead worker and is queued again.
     workers : int
         Worker threads per worker process.
+    calibration_min_driving_s, calibration_min_speed_kmh : float
+        A calibration drive needs this much driving with resonance estimates above this speed
+        on every wheel (`app.pipeline.detection.CalibrationConfig`).
     """
 
     model_config = SettingsConfigDict(env_prefix="TPMS_", extra="ignore")
@@ -41,10 +44,12 @@ class Settings(BaseSettings):
     heartbeat_s: float = 2.0
     stale_after_s: float = 30.0
     workers: int = 1
+    calibration_min_driving_s: float = 120.0
+    calibration_min_speed_kmh: float = 30.0
 
-    @field_validator("max_upload_mb")
+    @field_validator("max_upload_mb", "calibration_min_driving_s", "calibration_min_speed_kmh")
     @classmethod
-    def _positive(cls, value: int) -> int:
+    def _positive(cls, value: float) -> float:
         if value <= 0:
             raise ValueError("must be positive")
         return value

@@ -17,6 +17,7 @@ from sqlalchemy import (
 )
 from sqlalchemy.orm import Mapped, mapped_column, relationship
 
+from app.calibrations import models as _calibrations  # noqa: F401  (the table a drive refers to)
 from app.core.db import Base, utcnow
 from app.vehicles.models import Vehicle
 
@@ -27,7 +28,10 @@ class Drive(Base):
     heartbeat went stale is queued again."""
 
     __tablename__ = "drive"
-    __table_args__ = (UniqueConstraint("vehicle_id", "content_sha256"),)
+    __table_args__ = (
+        UniqueConstraint("vehicle_id", "content_sha256"),
+        {"sqlite_autoincrement": True},  # ids are never reused (calibrations name their drives)
+    )
 
     id: Mapped[int] = mapped_column(Integer, primary_key=True)
     vehicle_id: Mapped[int] = mapped_column(
@@ -45,6 +49,12 @@ class Drive(Base):
     error: Mapped[str | None] = mapped_column(Text, nullable=True)
     pipeline_version: Mapped[str | None] = mapped_column(String(20), nullable=True)
     duration_s: Mapped[float | None] = mapped_column(Float, nullable=True)
+    # Plain sentences for the user, e.g. that the declared ABS spec does not fit the data.
+    warnings: Mapped[list[str] | None] = mapped_column(JSON, nullable=True)
+    # The calibration whose tooth errors the last processing started from, if any.
+    tooth_error_calibration_id: Mapped[int | None] = mapped_column(
+        ForeignKey("calibration.id", ondelete="SET NULL"), nullable=True
+    )
     attempts: Mapped[int] = mapped_column(Integer, default=0)
     heartbeat_at: Mapped[datetime | None] = mapped_column(DateTime, nullable=True)
     queued_at: Mapped[datetime | None] = mapped_column(DateTime, nullable=True)
@@ -62,25 +72,30 @@ class Drive(Base):
 
 class DriveWheel(Base):
     """One wheel of a drive: its raw events (to reprocess any time) and, once processed, its
-    results. Arrays are stored as compressed .npz blobs."""
+    results. Arrays are stored as .npz blobs (uncompressed: float noise barely compresses)."""
 
     __tablename__ = "drive_wheel"
-    __table_args__ = (UniqueConstraint("drive_id", "wheel"),)
+    __table_args__ = (UniqueConstraint("drive_id", "wheel"), {"sqlite_autoincrement": True})
 
     id: Mapped[int] = mapped_column(Integer, primary_key=True)
     drive_id: Mapped[int] = mapped_column(ForeignKey("drive.id", ondelete="CASCADE"), index=True)
     wheel: Mapped[str] = mapped_column(String(2))
     events: Mapped[int] = mapped_column(Integer)
     raw_kind: Mapped[str] = mapped_column(String(10))  # "counter" or "time_s"
-    # Deferred: listing drives must not load megabytes of events and results.
-    raw: Mapped[bytes] = mapped_column(LargeBinary, deferred=True)
     valid_fraction: Mapped[float | None] = mapped_column(Float, nullable=True)
     resonance_hz_mean: Mapped[float | None] = mapped_column(Float, nullable=True)
     resonance_hz_std: Mapped[float | None] = mapped_column(Float, nullable=True)
     dropped: Mapped[list[dict[str, Any]] | None] = mapped_column(JSON, nullable=True)
     error: Mapped[str | None] = mapped_column(Text, nullable=True)
+    # The tooth count the data itself shows (app.pipeline.speccheck), and the windows whose
+    # fitted peak was a narrow line rather than a tire.
+    pattern_teeth: Mapped[int | None] = mapped_column(Integer, nullable=True)
+    line_estimates: Mapped[int | None] = mapped_column(Integer, nullable=True)
+    # The blobs come last, in this order (migration 0003): SQLite walks every blob stored before
+    # a column it reads. All are deferred: listing drives must not load megabytes.
     results: Mapped[bytes | None] = mapped_column(LargeBinary, nullable=True, deferred=True)
     # The corrected speed at 240 Hz (~3.5 MB per wheel-hour), only read for spectrograms.
     uniform: Mapped[bytes | None] = mapped_column(LargeBinary, nullable=True, deferred=True)
+    raw: Mapped[bytes] = mapped_column(LargeBinary, deferred=True)
 
     drive: Mapped[Drive] = relationship(back_populates="wheels", lazy="raise")

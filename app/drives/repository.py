@@ -18,6 +18,30 @@ def get(session: Session, drive_id: int, *, with_wheels: bool = False) -> Drive 
     return session.scalars(query).first()
 
 
+def get_many(session: Session, drive_ids: Sequence[int]) -> dict[int, Drive]:
+    """The drives that exist among `drive_ids`, by id, with their wheel rows."""
+    query = select(Drive).where(Drive.id.in_(list(drive_ids))).options(selectinload(Drive.wheels))
+    return {d.id: d for d in session.scalars(query)}
+
+
+def results_for(session: Session, drive_ids: Sequence[int]) -> dict[int, dict[str, bytes]]:
+    """The small results blob of every processed wheel of these drives, one query."""
+    rows = session.execute(
+        select(DriveWheel.drive_id, DriveWheel.wheel, DriveWheel.results)
+        .where(DriveWheel.drive_id.in_(list(drive_ids)), DriveWheel.results.is_not(None))
+        .order_by(DriveWheel.drive_id, DriveWheel.wheel)
+    )
+    out: dict[int, dict[str, bytes]] = {}
+    for drive_id, wheel, blob in rows:
+        out.setdefault(drive_id, {})[wheel] = blob
+    return out
+
+
+def wheel_names(session: Session, drive_id: int) -> list[str]:
+    query = select(DriveWheel.wheel).where(DriveWheel.drive_id == drive_id)
+    return list(session.scalars(query.order_by(DriveWheel.wheel)))
+
+
 def by_hash(session: Session, vehicle_id: int, sha256: str) -> Drive | None:
     return session.scalars(
         select(Drive).where(Drive.vehicle_id == vehicle_id, Drive.content_sha256 == sha256)

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import io
+from collections.abc import Sequence
 from typing import Any
 
 import numpy as np
@@ -34,6 +35,7 @@ def pack(result: WheelResult) -> tuple[bytes, bytes]:
         resonance_hz=result.resonance_hz,
         resonance_std_hz=result.resonance_std_hz,
         resonance_speed_rad_s=result.resonance_speed_rad_s,
+        resonance_bandwidth_hz=result.resonance_bandwidth_hz,
         speed_t_s=result.speed_t_s,
         speed_rad_s=result.speed_rad_s,
         spectrum_freqs_hz=corrected.freqs_hz,
@@ -60,9 +62,11 @@ def _npz(**arrays: np.ndarray) -> bytes:
     return buffer.getvalue()
 
 
-def unpack(blob: bytes) -> dict[str, np.ndarray]:
+def unpack(blob: bytes, keys: Sequence[str] | None = None) -> dict[str, np.ndarray]:
+    """The arrays of a blob; only `keys` (those present) when given, each read lazily."""
     with np.load(io.BytesIO(blob)) as data:
-        return {k: np.asarray(data[k]) for k in data.files}
+        names = data.files if keys is None else [k for k in keys if k in data.files]
+        return {k: np.asarray(data[k]) for k in names}
 
 
 def summary(result: WheelResult) -> dict[str, Any]:
@@ -71,6 +75,7 @@ def summary(result: WheelResult) -> dict[str, Any]:
         "valid_fraction": float(result.valid_fraction),
         "resonance_hz_mean": float(np.mean(f)) if f.size else None,
         "resonance_hz_std": float(np.std(f)) if f.size > 1 else None,
+        "line_estimates": int(result.n_line_estimates),
         "dropped": [
             {
                 "first_event": d.first_event,

@@ -12,6 +12,7 @@ from app.core.errors import BadInputError, TooLargeError
 from app.drives import results, service
 from app.drives.models import Drive
 from app.drives.schemas import DriveCreated, DriveRead, WheelSeries, WheelSummary
+from app.pipeline.vehicle import speed_kmh
 
 router = APIRouter(tags=["drives"])
 
@@ -25,6 +26,8 @@ def to_read(drive: Drive) -> DriveRead:
             resonance_hz_std=w.resonance_hz_std,
             error=w.error,
             dropped=w.dropped,
+            pattern_teeth=w.pattern_teeth,
+            line_estimates=w.line_estimates,
         )
         for w in drive.wheels
     }
@@ -41,6 +44,8 @@ def to_read(drive: Drive) -> DriveRead:
         error=drive.error,
         pipeline_version=drive.pipeline_version,
         duration_s=drive.duration_s,
+        warnings=drive.warnings or [],
+        tooth_error_calibration_id=drive.tooth_error_calibration_id,
         attempts=drive.attempts,
         created_at=drive.created_at,
         wheels=wheels,
@@ -126,6 +131,7 @@ def get_resonance(
     fmt: Format = "json",
 ) -> Any:
     arrays = service.wheel_arrays(db=ctx.db, drive_id=drive_id)
+    radius_m = service.rolling_radius_m(db=ctx.db, drive_id=drive_id)
     wheels = {}
     for wheel, a in arrays.items():
         series = service.decimate(
@@ -134,6 +140,7 @@ def get_resonance(
                 "f_hz": a["resonance_hz"],
                 "std_hz": a["resonance_std_hz"],
                 "speed_rad_s": a["resonance_speed_rad_s"],
+                "speed_kmh": speed_kmh(a["resonance_speed_rad_s"], radius_m),
             },
             t0_s=t0_s,
             t1_s=t1_s,
@@ -153,10 +160,11 @@ def get_speed(
     fmt: Format = "json",
 ) -> Any:
     arrays = service.wheel_arrays(db=ctx.db, drive_id=drive_id)
+    radius_m = service.rolling_radius_m(db=ctx.db, drive_id=drive_id)
     wheels = {
         wheel: service.decimate(
             a["speed_t_s"],
-            {"speed_rad_s": a["speed_rad_s"]},
+            {"speed_rad_s": a["speed_rad_s"], "speed_kmh": speed_kmh(a["speed_rad_s"], radius_m)},
             t0_s=t0_s,
             t1_s=t1_s,
             max_points=max_points,

@@ -3,7 +3,7 @@ from __future__ import annotations
 from datetime import datetime
 from typing import Any
 
-from pydantic import BaseModel
+from pydantic import BaseModel, Field
 
 
 class DroppedStretch(BaseModel):
@@ -20,6 +20,12 @@ class WheelSummary(BaseModel):
     resonance_hz_std: float | None
     error: str | None = None
     dropped: list[DroppedStretch] | None = None
+    pattern_teeth: int | None = Field(
+        default=None, description="tooth count the data shows (the error pattern's period)"
+    )
+    line_estimates: int | None = Field(
+        default=None, description="windows whose peak was a narrow line, not a tire (left out)"
+    )
 
 
 class DriveRead(BaseModel):
@@ -35,6 +41,10 @@ class DriveRead(BaseModel):
     error: str | None
     pipeline_version: str | None
     duration_s: float | None
+    warnings: list[str] = Field(default_factory=list)
+    tooth_error_calibration_id: int | None = Field(
+        default=None, description="calibration whose tooth errors the processing started from"
+    )
     attempts: int
     created_at: datetime
     wheels: dict[str, WheelSummary]

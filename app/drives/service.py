@@ -210,6 +210,31 @@ def wheel_arrays(
     return out
 
 
+def rolling_radius_m(*, db: Database, drive_id: int) -> float:
+    """The rolling radius the drive's speeds are shown in km/h with (its vehicle's)."""
+    with db.read_session() as session:
+        drive = repository.get(session, drive_id)
+        if drive is None:
+            raise NotFoundError(f"drive {drive_id} does not exist")
+        vehicle = vehicles.get(session=session, vehicle_id=drive.vehicle_id)
+        return vehicle.effective_rolling_radius()[0]
+
+
+def result_arrays(
+    *, db: Database, drive_ids: Sequence[int], keys: Sequence[str] | None = None
+) -> dict[int, dict[str, dict]]:
+    """Unpacked small results (track, speed profile, tooth errors; only `keys` if given) per
+    drive and wheel."""
+    with db.read_session() as session:
+        blobs = repository.results_for(session, drive_ids)
+    return {d: {w: results.unpack(b, keys) for w, b in per.items()} for d, per in blobs.items()}
+
+
+def wheel_names(*, db: Database, drive_id: int) -> list[str]:
+    with db.read_session() as session:
+        return repository.wheel_names(session, drive_id)
+
+
 def decimate(
     t: np.ndarray,
     values: dict[str, np.ndarray],

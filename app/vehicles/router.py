@@ -13,26 +13,26 @@ router = APIRouter(prefix="/api/vehicles", tags=["vehicles"])
 @router.post("", status_code=status.HTTP_201_CREATED, response_model=VehicleRead)
 def create_vehicle(data: VehicleCreate, ctx: Context) -> VehicleRead:
     with ctx.db.write_session() as session:
-        return VehicleRead.model_validate(service.create(session=session, data=data))
+        return VehicleRead.of(service.create(session=session, data=data))
 
 
 @router.get("", response_model=list[VehicleRead])
 def list_vehicles(ctx: Context) -> list[VehicleRead]:
     with ctx.db.read_session() as session:
-        return [VehicleRead.model_validate(v) for v in service.list_all(session=session)]
+        return [VehicleRead.of(v) for v in service.list_all(session=session)]
 
 
 @router.get("/{vehicle_id}", response_model=VehicleRead)
 def get_vehicle(vehicle_id: int, ctx: Context) -> VehicleRead:
     with ctx.db.read_session() as session:
-        return VehicleRead.model_validate(service.get(session=session, vehicle_id=vehicle_id))
+        return VehicleRead.of(service.get(session=session, vehicle_id=vehicle_id))
 
 
 @router.patch("/{vehicle_id}", response_model=VehicleRead)
 def update_vehicle(vehicle_id: int, data: VehicleUpdate, ctx: Context) -> VehicleRead:
     with ctx.db.write_session() as session:
         vehicle = service.update(session=session, vehicle_id=vehicle_id, data=data)
-        return VehicleRead.model_validate(vehicle)
+        return VehicleRead.of(vehicle)
 
 
 @router.delete("/{vehicle_id}", status_code=status.HTTP_204_NO_CONTENT)

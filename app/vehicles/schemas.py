@@ -4,6 +4,8 @@ from datetime import datetime
 
 from pydantic import BaseModel, ConfigDict, Field
 
+from app.vehicles.models import Vehicle
+
 
 class VehicleCreate(BaseModel):
     model_config = ConfigDict(extra="forbid")
@@ -14,6 +16,12 @@ class VehicleCreate(BaseModel):
     counter_bits: int = Field(default=16, ge=2, le=62)
     tire: str | None = Field(default=None, max_length=200)
     nominal_pressure_kpa: float | None = Field(default=None, gt=0, le=2000)
+    rolling_radius_m: float | None = Field(
+        default=None,
+        gt=0.1,
+        le=1.0,
+        description="Dynamic rolling radius, m; omitted: from the tire size, else 0.31 m",
+    )
 
 
 class VehicleUpdate(BaseModel):
@@ -25,11 +33,10 @@ class VehicleUpdate(BaseModel):
     counter_bits: int | None = Field(default=None, ge=2, le=62)
     tire: str | None = Field(default=None, max_length=200)
     nominal_pressure_kpa: float | None = Field(default=None, gt=0, le=2000)
+    rolling_radius_m: float | None = Field(default=None, gt=0.1, le=1.0)
 
 
 class VehicleRead(BaseModel):
-    model_config = ConfigDict(from_attributes=True)
-
     id: int
     name: str
     teeth: int
@@ -37,4 +44,24 @@ class VehicleRead(BaseModel):
     counter_bits: int
     tire: str | None
     nominal_pressure_kpa: float | None
+    rolling_radius_m: float | None = Field(description="As set; None when not set")
+    effective_rolling_radius_m: float = Field(description="What speeds in km/h are computed with")
+    rolling_radius_source: str = Field(description='"set", "tire size" or "default"')
     created_at: datetime
+
+    @classmethod
+    def of(cls, vehicle: Vehicle) -> VehicleRead:
+        radius, source = vehicle.effective_rolling_radius()
+        return cls(
+            id=vehicle.id,
+            name=vehicle.name,
+            teeth=vehicle.teeth,
+            clock_period_s=vehicle.clock_period_s,
+            counter_bits=vehicle.counter_bits,
+            tire=vehicle.tire,
+            nominal_pressure_kpa=vehicle.nominal_pressure_kpa,
+            rolling_radius_m=vehicle.rolling_radius_m,
+            effective_rolling_radius_m=radius,
+            rolling_radius_source=source,
+            created_at=vehicle.created_at,
+        )

@@ -6,17 +6,27 @@ import logging
 import os
 import threading
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from datetime import timedelta
 
 import numpy as np
-from sqlalchemy import update
+from sqlalchemy import select, update
 
+from app.calibrations import repository as calibrations
 from app.core.config import Settings
 from app.core.db import Database, utcnow
 from app.drives import ingest, repository, results
 from app.drives.models import Drive
-from app.pipeline import PIPELINE_VERSION, process_wheel, process_wheel_times
+from app.pipeline import (
+    PIPELINE_VERSION,
+    WheelConfig,
+    WheelResult,
+    process_wheel,
+    process_wheel_times,
+)
+from app.pipeline.calibration import ToothErrorPrior
+from app.pipeline.speccheck import KNOWN_SPECS, SpecCheck, check_drive_spec
+from app.pipeline.vehicle import AbsSpec, speed_kmh
 from app.vehicles.models import Vehicle
 
 log = logging.getLogger(__name__)
@@ -25,11 +35,22 @@ MAX_ATTEMPTS = 3
 
 @dataclass(frozen=True)
 class Claim:
+    """What a worker took: the drive, the vehicle's spec and what to start from.
+
+    `priors` are the active calibration's tooth errors per wheel (when it was learned with the
+    same tooth count); `candidates` the specs to try when the declared one does not fit: Table
+    5.2's and the lab's other vehicles'.
+    """
+
     drive_id: int
     attempt: int
     teeth: int
     clock_period_s: float
     counter_bits: int
+    rolling_radius_m: float = 0.31
+    calibration_id: int | None = None
+    priors: dict[str, ToothErrorPrior] = field(default_factory=dict)
+    candidates: dict[str, AbsSpec] = field(default_factory=dict)
 
 
 def claim(db: Database, settings: Settings, drive_id: int) -> Claim | None:
@@ -48,8 +69,32 @@ def claim(db: Database, settings: Settings, drive_id: int) -> Claim | None:
         drive.attempts += 1
         drive.heartbeat_at = now
         drive.error = None
+        calibration_id = calibrations.active_id(session, vehicle.id)
+        record = calibrations.get(session, calibration_id) if calibration_id else None
+        priors = {}
+        if record is not None and record.teeth == vehicle.teeth:
+            priors = {
+                wheel: ToothErrorPrior(
+                    np.asarray(t["tooth_errors_rad"]), np.asarray(t["std_error_rad"])
+                )
+                for wheel, t in record.tooth_errors.items()
+            }
+        candidates = dict(KNOWN_SPECS)
+        for other in session.scalars(select(Vehicle).where(Vehicle.id != vehicle.id)):
+            candidates.setdefault(
+                f"like {other.name}",
+                AbsSpec(other.teeth, other.clock_period_s, other.counter_bits),
+            )
         return Claim(
-            drive.id, drive.attempts, vehicle.teeth, vehicle.clock_period_s, vehicle.counter_bits
+            drive.id,
+            drive.attempts,
+            vehicle.teeth,
+            vehicle.clock_period_s,
+            vehicle.counter_bits,
+            rolling_radius_m=vehicle.effective_rolling_radius()[0],
+            calibration_id=record.id if priors else None,
+            priors=priors,
+            candidates=candidates,
         )
 
 
@@ -78,10 +123,11 @@ def process_drive(db: Database, settings: Settings, drive_id: int) -> str:
     )
     beat.start()
     try:
-        outcome, error, per_wheel, duration = _compute(db, claimed)
+        outcome, error, per_wheel, duration, warnings = _compute(db, claimed)
     except Exception as exc:  # anything unexpected still ends the job as failed, never stuck
         log.exception("drive %s failed", drive_id)
         outcome, error, per_wheel, duration = "failed", f"internal error: {exc}", {}, None
+        warnings = []
     finally:
         stop.set()
         beat.join()
@@ -98,32 +144,41 @@ def process_drive(db: Database, settings: Settings, drive_id: int) -> str:
         drive.status = outcome
         drive.error = error
         drive.duration_s = duration
+        drive.warnings = warnings or None
+        drive.tooth_error_calibration_id = claimed.calibration_id if outcome == "done" else None
         drive.pipeline_version = PIPELINE_VERSION
         drive.heartbeat_at = utcnow()
     return outcome
 
 
-def _compute(db: Database, claimed: Claim) -> tuple[str, str | None, dict[str, dict], float | None]:
+def _compute(
+    db: Database, claimed: Claim
+) -> tuple[str, str | None, dict[str, dict], float | None, list[str]]:
     with db.read_session() as session:
         rows = [(w.wheel, w.raw_kind, w.raw) for w in repository.wheels(session, claimed.drive_id)]
     per_wheel: dict[str, dict] = {}
     durations = []
     failures = []
+    counters: dict[str, np.ndarray] = {}
 
-    def one(kind: str, raw: bytes):
+    def one(wheel: str, kind: str, raw: bytes):
         events = ingest.from_npz(raw)
+        prior = claimed.priors.get(wheel)
         if kind == "counter":
+            counters[wheel] = events.astype(np.int64, copy=False)
             return process_wheel(
-                events.astype(np.int64, copy=False),
+                counters[wheel],
                 teeth=claimed.teeth,
                 clock_period_s=claimed.clock_period_s,
                 counter_bits=claimed.counter_bits,
+                tooth_error_prior=prior,
             )
-        return process_wheel_times(events, teeth=claimed.teeth)
+        return process_wheel_times(events, teeth=claimed.teeth, tooth_error_prior=prior)
 
     # Wheels are independent and the heavy kernels release the GIL: use both cores.
     with ThreadPoolExecutor(max_workers=min(len(rows), os.cpu_count() or 1) or 1) as pool:
-        futures = {wheel: pool.submit(one, kind, raw) for wheel, kind, raw in rows}
+        futures = {wheel: pool.submit(one, wheel, kind, raw) for wheel, kind, raw in rows}
+    processed = {}
     for wheel, future in futures.items():
         try:
             res = future.result()
@@ -137,8 +192,11 @@ def _compute(db: Database, claimed: Claim) -> tuple[str, str | None, dict[str, d
                 "resonance_hz_mean": None,
                 "resonance_hz_std": None,
                 "dropped": None,
+                "pattern_teeth": None,
+                "line_estimates": None,
             }
             continue
+        processed[wheel] = res
         durations.append(res.duration_s)
         small, uniform = results.pack(res)
         per_wheel[wheel] = {
@@ -148,9 +206,36 @@ def _compute(db: Database, claimed: Claim) -> tuple[str, str | None, dict[str, d
             **results.summary(res),
         }
     if len(failures) == len(rows):
-        return "failed", "; ".join(failures), per_wheel, None
+        return "failed", "; ".join(failures), per_wheel, None, []
+    check = _check_spec(claimed, processed, counters)
+    for wheel, teeth in check.pattern_teeth.items():
+        per_wheel[wheel]["pattern_teeth"] = teeth
     error = ("some wheels could not be processed: " + "; ".join(failures)) if failures else None
-    return "done", error, per_wheel, max(durations)
+    return "done", error, per_wheel, max(durations), list(check.warnings)
+
+
+def _check_spec(
+    claimed: Claim, processed: dict[str, WheelResult], counters: dict[str, np.ndarray]
+) -> SpecCheck:
+    """Does the declared ABS spec fit what the wheels show?"""
+    block_s = WheelConfig().track.block_s
+    return check_drive_spec(
+        {w: r.timeline for w, r in processed.items()},
+        declared=AbsSpec(claimed.teeth, claimed.clock_period_s, claimed.counter_bits),
+        estimate_fraction={
+            w: min(r.resonance_hz.size / max(r.timeline.valid_duration_s / block_s, 1.0), 1.0)
+            for w, r in processed.items()
+        },
+        median_speed_kmh={
+            w: float(np.median(speed_kmh(r.speed_rad_s, claimed.rolling_radius_m)))
+            if r.speed_rad_s.size
+            else float("nan")
+            for w, r in processed.items()
+        },
+        rolling_radius_m=claimed.rolling_radius_m,
+        counters={w: c for w, c in counters.items() if w in processed} or None,
+        candidates=claimed.candidates,
+    )
 
 
 def reap(db: Database, settings: Settings, enqueue) -> int:

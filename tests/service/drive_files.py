@@ -52,3 +52,23 @@ def mdf_bytes(drive, tmp_path) -> bytes:
     mdf.save(path, overwrite=True)
     mdf.close()
     return path.read_bytes()
+
+
+def scenario_parquet(vehicle, scenario, seed: int) -> bytes:
+    """A drive of `app.pipeline.scenarios` on a simulated vehicle, as a logger's Parquet."""
+    from app.pipeline.scenarios import drive_scenario
+
+    return parquet_bytes(simulate_drive(drive_scenario(vehicle, scenario, seed), seed=seed))
+
+
+def vehicle_body(vehicle, **extra) -> dict:
+    """The API's vehicle record for a simulated vehicle."""
+    spec = vehicle.spec
+    return {
+        "name": vehicle.name,
+        "teeth": spec.teeth,
+        "clock_period_s": spec.clock_period_s,
+        "counter_bits": spec.counter_bits,
+        "rolling_radius_m": vehicle.wheel_radius_m,
+        "nominal_pressure_kpa": 220,
+    } | extra

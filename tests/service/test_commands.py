@@ -1,5 +1,6 @@
 """The service's own commands, end to end in real processes (small sizes)."""
 
+import sqlite3
 import subprocess
 import sys
 
@@ -96,3 +97,56 @@ def test_migrations_are_idempotent_and_match_the_models(fresh_service):
         timeout=120,
     )
     assert check.returncode == 0, check.stdout + check.stderr
+
+
+def test_upgrading_a_database_with_drives_keeps_them_and_never_reuses_ids(fresh_service):
+    env = fresh_service.env
+
+    def alembic(*args):
+        subprocess.run(
+            [sys.executable, "-m", "alembic", *args],
+            cwd=REPO,
+            env=env,
+            check=True,
+            capture_output=True,
+            timeout=120,
+        )
+
+    fresh_service.data_dir.mkdir(parents=True, exist_ok=True)
+    alembic("upgrade", "0002")
+    path = fresh_service.data_dir / "tpms.sqlite3"
+    with sqlite3.connect(path) as db:
+        db.execute(
+            "INSERT INTO vehicle (id, name, teeth, clock_period_s, counter_bits, created_at) "
+            "VALUES (1, 'a', 48, 4e-7, 16, '2026-12-01'), (2, 'b', 48, 4e-7, 16, '2026-12-01')"
+        )
+        db.execute(
+            "INSERT INTO drive (id, vehicle_id, original_filename, file_format, file_size, "
+            "content_sha256, status, attempts, created_at) "
+            "VALUES (5, 2, 'x.csv', 'csv', 1, 'ab', 'done', 1, '2026-12-01')"
+        )
+        db.execute(
+            "INSERT INTO drive_wheel (drive_id, wheel, events, raw_kind, raw, valid_fraction) "
+            "VALUES (5, 'FL', 3, 'counter', x'00ff', 0.5)"
+        )
+        db.execute("DELETE FROM vehicle WHERE id = 2")  # the highest id, gone before upgrading
+        db.execute("PRAGMA foreign_keys=OFF")
+    alembic("upgrade", "head")
+    with sqlite3.connect(path) as db:
+        db.execute("PRAGMA foreign_keys=ON")
+        assert db.execute("SELECT id, name FROM vehicle").fetchall() == [(1, "a")]
+        row = db.execute("SELECT drive_id, wheel, raw, valid_fraction FROM drive_wheel").fetchone()
+        assert row == (5, "FL", b"\x00\xff", 0.5), "rows and blobs survive the rebuild"
+        columns = [r[1] for r in db.execute("PRAGMA table_info(drive_wheel)")]
+        assert columns[-3:] == ["results", "uniform", "raw"], "blobs last (SQLite reads in order)"
+        db.execute(
+            "INSERT INTO vehicle (name, teeth, clock_period_s, counter_bits, created_at) "
+            "VALUES ('c', 48, 4e-7, 16, '2026-12-02')"
+        )
+        db.execute("DELETE FROM vehicle WHERE name = 'c'")
+        db.execute(
+            "INSERT INTO vehicle (name, teeth, clock_period_s, counter_bits, created_at) "
+            "VALUES ('d', 48, 4e-7, 16, '2026-12-02')"
+        )
+        ids = [r[0] for r in db.execute("SELECT id FROM vehicle ORDER BY id")]
+        assert ids[-1] == 3, f"a deleted id is never handed out again: {ids}"

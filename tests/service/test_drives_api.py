@@ -152,15 +152,22 @@ def test_series_download_as_csv(api, vehicle):
     drive_id = upload(api, vehicle["id"], "c.csv", csv_bytes(own)).json()["id"]
     wait_for(api, drive_id)
     as_json = api.get(f"/api/drives/{drive_id}/resonance").json()["wheels"]
-    assert set(as_json["FL"]) == {"t_s", "f_hz", "std_hz", "speed_rad_s"}
+    assert set(as_json["FL"]) == {"t_s", "f_hz", "std_hz", "speed_rad_s", "speed_kmh"}
+    radius_m = api.get(f"/api/vehicles/{vehicle['id']}").json()["effective_rolling_radius_m"]
+    np.testing.assert_allclose(
+        as_json["FL"]["speed_kmh"],
+        np.asarray(as_json["FL"]["speed_rad_s"]) * radius_m * 3.6,
+        rtol=1e-4,
+        err_msg="km/h is rad/s times the vehicle's rolling radius",
+    )
     response = api.get(f"/api/drives/{drive_id}/resonance", params={"format": "csv"})
     assert response.status_code == 200 and response.headers["content-type"].startswith("text/csv")
     rows = response.text.strip().splitlines()
-    assert rows[0] == "wheel,t_s,f_hz,speed_rad_s,std_hz"
+    assert rows[0] == "wheel,t_s,f_hz,speed_kmh,speed_rad_s,std_hz"
     fl = [r.split(",") for r in rows[1:] if r.startswith("FL,")]
     assert [float(r[2]) for r in fl] == as_json["FL"]["f_hz"], "CSV holds the same numbers"
     speed = api.get(f"/api/drives/{drive_id}/speed", params={"format": "csv"}).text
-    assert speed.splitlines()[0] == "wheel,t_s,speed_rad_s"
+    assert speed.splitlines()[0] == "wheel,t_s,speed_kmh,speed_rad_s"
     assert api.get(f"/api/drives/{drive_id}/speed", params={"format": "xml"}).status_code == 422
     periodogram = api.get(f"/api/drives/{drive_id}/periodogram").json()["wheels"]["FL"]
     assert (

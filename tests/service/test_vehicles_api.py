@@ -86,3 +86,27 @@ def test_openapi_and_docs_are_served(api):
     ):
         assert path in spec["paths"], path
     assert api.get("/docs").status_code == 200
+
+
+def test_ids_are_never_reused(api):
+    first = api.post("/api/vehicles", json=V70 | {"name": "id probe"}).json()
+    assert api.delete(f"/api/vehicles/{first['id']}").status_code == 204
+    second = api.post("/api/vehicles", json=V70 | {"name": "id probe 2"}).json()
+    assert second["id"] > first["id"], "a deleted vehicle's id is not handed out again"
+
+
+def test_rolling_radius_from_the_record_the_tire_or_a_default(api):
+    plain = api.post("/api/vehicles", json=V70).json()
+    assert plain["rolling_radius_m"] is None
+    assert (
+        plain["effective_rolling_radius_m"] == 0.31 and plain["rolling_radius_source"] == "default"
+    )
+    sized = api.post("/api/vehicles", json=V70 | {"tire": "Conti 195/65 R15"}).json()
+    assert sized["effective_rolling_radius_m"] == 0.308
+    assert sized["rolling_radius_source"] == "tire size"
+    patched = api.patch(f"/api/vehicles/{sized['id']}", json={"rolling_radius_m": 0.3}).json()
+    assert (
+        patched["effective_rolling_radius_m"] == 0.3 and patched["rolling_radius_source"] == "set"
+    )
+    bad = api.patch(f"/api/vehicles/{sized['id']}", json={"rolling_radius_m": 0})
+    assert bad.status_code == 422 and "rolling_radius_m" in bad.json()["detail"]

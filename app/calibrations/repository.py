@@ -1,0 +1,46 @@
+"""Every calibration query."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+
+from sqlalchemy import select
+from sqlalchemy.orm import Session
+
+from app.calibrations.models import Calibration, CalibrationActivation
+
+
+def get(session: Session, calibration_id: int) -> Calibration | None:
+    return session.get(Calibration, calibration_id)
+
+
+def list_for_vehicle(session: Session, vehicle_id: int) -> Sequence[Calibration]:
+    """Newest first."""
+    return session.scalars(
+        select(Calibration)
+        .where(Calibration.vehicle_id == vehicle_id)
+        .order_by(Calibration.id.desc())
+    ).all()
+
+
+def active_id(session: Session, vehicle_id: int) -> int | None:
+    """The calibration of the vehicle's latest activation."""
+    return session.scalars(
+        select(CalibrationActivation.calibration_id)
+        .where(CalibrationActivation.vehicle_id == vehicle_id)
+        .order_by(CalibrationActivation.id.desc())
+        .limit(1)
+    ).first()
+
+
+def add(session: Session, calibration: Calibration) -> Calibration:
+    session.add(calibration)
+    session.flush()
+    return calibration
+
+
+def activate(session: Session, calibration: Calibration) -> None:
+    session.add(
+        CalibrationActivation(vehicle_id=calibration.vehicle_id, calibration_id=calibration.id)
+    )
+    session.flush()

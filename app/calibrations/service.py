@@ -1,0 +1,245 @@
+"""Calibration use cases: learn a record from drives, list and show records, activate one.
+
+Services never commit (the `Database` session blocks do); every write goes through here so a
+role check can later sit in one place. Records are immutable: activating one appends an
+activation row.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from typing import Any
+
+import numpy as np
+
+from app.calibrations import repository
+from app.calibrations.models import Calibration
+from app.calibrations.schemas import CalibrationCreate, CalibrationRead, CalibrationWheel
+from app.core.config import Settings
+from app.core.db import Database
+from app.core.errors import BadInputError, ConflictError, NotFoundError
+from app.drives import repository as drives_repository
+from app.drives import service as drives
+from app.drives.models import Drive
+from app.pipeline import PIPELINE_VERSION
+from app.pipeline.calibration import pool_tooth_errors
+from app.pipeline.detection import (
+    CalibrationConfig,
+    CalibrationError,
+    DriveTracks,
+    Nominal,
+    WheelTrack,
+    learn_nominal,
+)
+from app.vehicles import service as vehicles
+from app.vehicles.models import Vehicle
+
+# Measured pressures further than this from the vehicle's nominal are not a calibration drive.
+PRESSURE_TOLERANCE = 0.05
+
+
+# What the detector reads of a wheel's stored results.
+TRACK_KEYS = (
+    "resonance_t_s",
+    "resonance_hz",
+    "resonance_std_hz",
+    "resonance_speed_rad_s",
+    "speed_t_s",
+    "speed_rad_s",
+)
+
+
+def tracks_of(arrays: dict[str, dict[str, np.ndarray]]) -> DriveTracks:
+    """A drive's stored per-wheel results as the detector reads them."""
+    return {
+        wheel: WheelTrack(
+            t_s=a["resonance_t_s"],
+            resonance_hz=a["resonance_hz"],
+            std_hz=a["resonance_std_hz"],
+            speed_rad_s=a["resonance_speed_rad_s"],
+            profile_t_s=a["speed_t_s"],
+            profile_speed_rad_s=a["speed_rad_s"],
+        )
+        for wheel, a in arrays.items()
+    }
+
+
+def create(
+    *, db: Database, settings: Settings, vehicle_id: int, data: CalibrationCreate
+) -> CalibrationRead:
+    """Learn a calibration from done nominal drives of the vehicle; it becomes the active one."""
+    if len(set(data.drive_ids)) != len(data.drive_ids):
+        raise BadInputError("drive_ids: each drive may be named only once")
+    with db.read_session() as session:
+        vehicle = vehicles.get(session=session, vehicle_id=vehicle_id)
+        found = drives_repository.get_many(session, data.drive_ids)
+    chosen = [_usable_drive(found.get(i), i, vehicle) for i in data.drive_ids]
+    arrays = drives.result_arrays(
+        db=db,
+        drive_ids=data.drive_ids,
+        keys=(*TRACK_KEYS, "tooth_errors_rad", "tooth_error_std_rad"),
+    )
+    for drive in chosen:
+        if not arrays.get(drive.id):
+            raise BadInputError(f"drive {drive.id} has no processed wheel to calibrate from")
+    radius_m, _ = vehicle.effective_rolling_radius()
+    names = [f"drive {d.id}" for d in chosen]
+    try:
+        nominal = learn_nominal(
+            [tracks_of(arrays[d.id]) for d in chosen],
+            names=names,
+            rolling_radius_m=radius_m,
+            config=CalibrationConfig(
+                min_speed_kmh=settings.calibration_min_speed_kmh,
+                min_driving_s=settings.calibration_min_driving_s,
+            ),
+        )
+    except CalibrationError as exc:
+        raise BadInputError(str(exc)) from None
+    tooth_errors = {}
+    for wheel in nominal.wheels:
+        estimates = [
+            (arrays[d.id][wheel]["tooth_errors_rad"], arrays[d.id][wheel]["tooth_error_std_rad"])
+            for d in chosen
+            if wheel in arrays[d.id]
+        ]
+        try:
+            errors, std = pool_tooth_errors(estimates)
+        except ValueError as exc:
+            raise BadInputError(
+                f"{wheel}: the drives' tooth-error patterns do not match ({exc}); were they all "
+                "taken with this vehicle's ABS ring?"
+            ) from None
+        tooth_errors[wheel] = {
+            "tooth_errors_rad": [float(x) for x in errors],
+            "std_error_rad": [float(x) for x in std],
+        }
+    record = Calibration(
+        vehicle_id=vehicle_id,
+        note=data.note,
+        drive_ids=list(data.drive_ids),
+        sources=[_source(d) for d in chosen],
+        teeth=vehicle.teeth,
+        clock_period_s=vehicle.clock_period_s,
+        rolling_radius_m=radius_m,
+        pipeline_version=PIPELINE_VERSION,
+        nominal=nominal.to_dict(),
+        tooth_errors=tooth_errors,
+    )
+    with db.write_session() as session:
+        repository.add(session, record)
+        repository.activate(session, record)
+    return to_read(record, active_id=record.id)
+
+
+def _usable_drive(drive: Drive | None, drive_id: int, vehicle: Vehicle) -> Drive:
+    """The drive, or the reason it cannot calibrate this vehicle."""
+    if drive is None:
+        raise BadInputError(f"drive {drive_id} does not exist")
+    if drive.vehicle_id != vehicle.id:
+        raise BadInputError(
+            f"drive {drive_id} belongs to vehicle {drive.vehicle_id}, not to vehicle {vehicle.id}"
+        )
+    if drive.status != "done":
+        raise ConflictError(
+            f"drive {drive_id} is {drive.status}; only done drives can calibrate a vehicle"
+        )
+    if drive.warnings:
+        raise BadInputError(f"drive {drive_id} cannot calibrate: {drive.warnings[0]}")
+    nominal_kpa = vehicle.nominal_pressure_kpa
+    for wheel, measured in sorted((drive.pressures_kpa or {}).items()):
+        for when, kpa in sorted(measured.items(), key=lambda kv: kv[0] != "before"):
+            if nominal_kpa and abs(kpa / nominal_kpa - 1.0) > PRESSURE_TOLERANCE:
+                raise BadInputError(
+                    f"drive {drive_id}: {wheel} was measured at {kpa:g} kPa ({when}), "
+                    f"{100 * kpa / nominal_kpa:.0f} % of the nominal {nominal_kpa:g} kPa; "
+                    "calibrate only from drives at nominal pressure"
+                )
+    return drive
+
+
+def _source(drive: Drive) -> dict[str, Any]:
+    return {
+        "drive_id": drive.id,
+        "label": drive.label,
+        "started_at": drive.started_at.isoformat() if drive.started_at else None,
+        "created_at": drive.created_at.isoformat(),
+        "duration_s": drive.duration_s,
+        "original_filename": drive.original_filename,
+    }
+
+
+def to_read(record: Calibration, *, active_id: int | None) -> CalibrationRead:
+    nominal = Nominal.from_dict(record.nominal)
+    wheels = {}
+    for wheel, n in nominal.wheels.items():
+        teeth = record.tooth_errors.get(wheel, {})
+        wheels[wheel] = CalibrationWheel(
+            resonance_hz=n.resonance_hz,
+            resonance_hz_std=n.resonance_hz_std,
+            resonance_hz_se=n.resonance_hz_se,
+            speed_slope_hz_per_kmh=n.speed_slope_hz_per_kmh,
+            speed_slope_se=n.speed_slope_se,
+            reference_speed_kmh=n.reference_speed_kmh,
+            speed_range_kmh=n.speed_range_kmh,
+            noise_scale=n.noise_scale,
+            driving_s=n.driving_s,
+            n_estimates=n.n_estimates,
+            tooth_errors_rad=teeth.get("tooth_errors_rad", []),
+            tooth_error_std_rad=teeth.get("std_error_rad", []),
+        )
+    radius = record.nominal.get("radius")
+    return CalibrationRead(
+        id=record.id,
+        vehicle_id=record.vehicle_id,
+        active=record.id == active_id,
+        created_at=record.created_at,
+        drive_ids=record.drive_ids,
+        note=record.note,
+        sources=record.sources,
+        teeth=record.teeth,
+        clock_period_s=record.clock_period_s,
+        rolling_radius_m=record.rolling_radius_m,
+        pipeline_version=record.pipeline_version,
+        wheels=wheels,
+        wheel_radius=radius,
+    )
+
+
+def list_for_vehicle(*, db: Database, vehicle_id: int) -> Sequence[CalibrationRead]:
+    """The vehicle's calibration history, newest first, the active one marked."""
+    with db.read_session() as session:
+        vehicles.get(session=session, vehicle_id=vehicle_id)
+        active = repository.active_id(session, vehicle_id)
+        records = repository.list_for_vehicle(session, vehicle_id)
+    return [to_read(r, active_id=active) for r in records]
+
+
+def get(*, db: Database, calibration_id: int) -> CalibrationRead:
+    with db.read_session() as session:
+        record = _get(session, calibration_id)
+        active = repository.active_id(session, record.vehicle_id)
+    return to_read(record, active_id=active)
+
+
+def activate(*, db: Database, calibration_id: int) -> CalibrationRead:
+    """Make this record the vehicle's active calibration (a roll-back, or forward again)."""
+    with db.write_session() as session:
+        record = _get(session, calibration_id)
+        if repository.active_id(session, record.vehicle_id) != record.id:
+            repository.activate(session, record)
+    return to_read(record, active_id=record.id)
+
+
+def active(*, db: Database, vehicle_id: int) -> Calibration | None:
+    """The vehicle's active calibration record, if it has one."""
+    with db.read_session() as session:
+        calibration_id = repository.active_id(session, vehicle_id)
+        return None if calibration_id is None else repository.get(session, calibration_id)
+
+
+def _get(session: Any, calibration_id: int) -> Calibration:
+    record = repository.get(session, calibration_id)
+    if record is None:
+        raise NotFoundError(f"calibration {calibration_id} does not exist")
+    return record
