@@ -148,5 +148,5 @@ def main(argv: Sequence[str] | None = None) -> int:
         from app.worker.queue import JobQueue
 
         ids = seed_demo(settings, JobQueue(settings).enqueue)
-        print(f"demo fleet stored: {len(ids)} drives (processed by the worker)")
+        print(f"demo fleet stored: {len(ids)} drives, processed and calibrated")
     return 0

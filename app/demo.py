@@ -1,103 +1,118 @@
-"""The simulated demo fleet, stored through the same service as real uploads."""
+"""The simulated demo fleet, stored through the same services as real uploads.
+
+Three calibrated vehicles and one that is not: each calibrated one has a 5-minute nominal
+calibration drive and later drives on other days (one at -0.3 Hz of drift), some with a soft tire
+- one tire at 80 %, a slow deflation, all four tires at 80 % (which only the calibration can
+see). The drives are processed here, in this process, so the calibrations can be learned before
+the server starts; `make run` is ready to browse at once.
+"""
 
 from __future__ import annotations
 
 import io
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
+from datetime import datetime
 
 import pyarrow as pa
 import pyarrow.parquet as pq
 
+from app.calibrations import repository as calibration_repo
+from app.calibrations import service as calibrations
+from app.calibrations.schemas import CalibrationCreate
 from app.core.config import Settings
 from app.core.db import Database
 from app.drives import service as drives
-from app.pipeline.simulate import (
-    TESTVEHICLE_1,
-    TESTVEHICLE_2,
-    AbsSpec,
-    DriveScenario,
-    Leg,
-    WheelSetup,
-    simulate_drive,
-)
+from app.pipeline.scenarios import CALIBRATION, VEHICLES, Scenario, SimVehicle, drive_scenario
+from app.pipeline.simulate import Leg, simulate_drive
+from app.pipeline.vehicle import WHEELS
 from app.vehicles import repository as vehicle_repo
 from app.vehicles import service as vehicles
 from app.vehicles.schemas import VehicleCreate
+from app.worker.tasks import process_drive
 
 
 @dataclass(frozen=True)
 class DemoDrive:
     label: str
-    legs: tuple[Leg, ...]
-    pressures: dict[str, tuple[float, float]]  # wheel -> (start, end) fraction of nominal
+    scenario: Scenario
+    started_at: datetime
+    calibrate: bool = False
+    legs: tuple[Leg, ...] = ()  # fixed legs instead of the scenario's random ones
 
 
 @dataclass(frozen=True)
 class DemoVehicle:
     name: str
-    spec: AbsSpec
+    sim: SimVehicle
     tire: str
     nominal_kpa: float
-    nominal_hz: float
     drives: tuple[DemoDrive, ...]
 
 
-NOMINAL = {w: (1.0, 1.0) for w in ("FL", "FR", "RL", "RR")}
+def day(d: int, hour: int = 9) -> datetime:
+    return datetime(2026, 12, d, hour, 0)
+
+
 CITY = (Leg(60, 50), Leg(90, 70), Leg(25, 0), Leg(120, 60))
-HIGHWAY = (Leg(60, 90), Leg(180, 110), Leg(60, 100))
+V70, V40 = VEHICLES
+FOUR = dict.fromkeys(WHEELS, 0.2)
 
 FLEET = (
     DemoVehicle(
         "Volvo V70 #1",
-        TESTVEHICLE_1,
+        V70,
         "Conti Premium Contact 195/65 R15",
         220.0,
-        45.0,
         (
-            DemoDrive("nominal, highway", HIGHWAY, NOMINAL),
-            DemoDrive("RL at 70 %", HIGHWAY, NOMINAL | {"RL": (0.7, 0.7)}),
-            DemoDrive("nominal, city with a stop", CITY, NOMINAL),
+            DemoDrive("calibration, nominal", CALIBRATION, day(1), calibrate=True),
+            DemoDrive("nominal, highway", Scenario("highway", speed_range_kmh=(90, 120)), day(2)),
+            DemoDrive(
+                "nominal, city with a stop", Scenario("city", drift_hz=-0.3), day(3), legs=CITY
+            ),
+            DemoDrive("RL at 80 %", Scenario("RL", {"RL": 0.2}), day(4)),
         ),
     ),
     DemoVehicle(
         "Volvo V40 #2",
-        TESTVEHICLE_2,
+        replace(V40, name="Volvo V40 #2"),
         "Pirelli P6000 205/55 R15",
         230.0,
-        47.0,
         (
-            DemoDrive("nominal", (Leg(120, 75), Leg(120, 85)), NOMINAL),
+            DemoDrive("calibration, nominal", CALIBRATION, day(1), calibrate=True),
+            DemoDrive("nominal, another day", Scenario("day", drift_hz=0.3), day(5)),
             DemoDrive(
-                "slow deflation FR 100 -> 60 %", (Leg(300, 75),), NOMINAL | {"FR": (1.0, 0.6)}
+                "slow deflation FR 100 -> 60 %",
+                Scenario("leak", {"FR": 0.4}, duration_s=420.0, loss_s=(60.0, 420.0)),
+                day(6),
             ),
         ),
     ),
     DemoVehicle(
         "Volvo V70 #3",
-        TESTVEHICLE_1,
+        replace(V70, nominal_hz={w: f - 0.5 for w, f in V70.nominal_hz.items()}),
         "Conti Premium Contact 195/65 R15",
         220.0,
-        44.5,
         (
-            DemoDrive("nominal", HIGHWAY, NOMINAL),
-            DemoDrive(
-                "FL and FR at 75 %", HIGHWAY, NOMINAL | {"FL": (0.75, 0.75), "FR": (0.75, 0.75)}
-            ),
+            DemoDrive("calibration, nominal", CALIBRATION, day(2), calibrate=True),
+            DemoDrive("all four at 80 %", Scenario("four", FOUR), day(7)),
         ),
+    ),
+    DemoVehicle(
+        "Volvo V40 #4 (not calibrated)",
+        replace(V40, ring_seeds={w: s + 10 for w, s in V40.ring_seeds.items()}),
+        "Pirelli P6000 205/55 R15",
+        230.0,
+        (DemoDrive("FL at 75 %", Scenario("FL", {"FL": 0.25}), day(8)),),
     ),
 )
 
 
 def drive_parquet(vehicle: DemoVehicle, drive: DemoDrive, seed: int) -> bytes:
     """The drive as a logger would write it: rows by time, wheels interleaved."""
-    wheels = {
-        w: WheelSetup(start_pressure=a, end_pressure=b, nominal_resonance_hz=vehicle.nominal_hz)
-        for w, (a, b) in drive.pressures.items()
-    }
-    sim = simulate_drive(
-        DriveScenario(legs=drive.legs, wheels=wheels, abs_spec=vehicle.spec), seed=seed
-    )
-    names, counters = sim.logging_order("counter")
+    scenario = drive_scenario(vehicle.sim, drive.scenario, seed)
+    if drive.legs:
+        scenario = replace(scenario, legs=drive.legs)
+    names, counters = simulate_drive(scenario, seed=seed).logging_order("counter")
     table = pa.table(
         {
             "wheel": pa.array(names).dictionary_encode(),
@@ -110,47 +125,73 @@ def drive_parquet(vehicle: DemoVehicle, drive: DemoDrive, seed: int) -> bytes:
 
 
 def seed_demo(settings: Settings, enqueue) -> list[int]:
-    """Create the fleet (idempotent: existing vehicles and identical drives are kept)."""
+    """Create, process and calibrate the fleet (idempotent: existing vehicles, identical drives
+    and existing calibrations are kept)."""
     db = Database.from_settings(settings)
     drive_ids = []
     try:
         for v_index, vehicle in enumerate(FLEET):
-            with db.write_session() as session:
-                existing = {v.name: v.id for v in vehicle_repo.list_all(session)}
-                vehicle_id = existing.get(vehicle.name)
-                if vehicle_id is None:
-                    vehicle_id = vehicles.create(
-                        session=session,
-                        data=VehicleCreate(
-                            name=vehicle.name,
-                            teeth=vehicle.spec.teeth,
-                            clock_period_s=vehicle.spec.clock_period_s,
-                            counter_bits=vehicle.spec.counter_bits,
-                            tire=vehicle.tire,
-                            nominal_pressure_kpa=vehicle.nominal_kpa,
-                        ),
-                    ).id
+            vehicle_id = _vehicle(db, vehicle)
+            learn_from = []
             for d_index, drive in enumerate(vehicle.drives):
-                data = drive_parquet(vehicle, drive, seed=100 * v_index + d_index)
-                pressures = {
-                    w: {
-                        "before": round(vehicle.nominal_kpa * a),
-                        "after": round(vehicle.nominal_kpa * b),
-                    }
-                    for w, (a, b) in drive.pressures.items()
-                }
+                pressures = _measured_kpa(vehicle, drive.scenario)
                 row, _ = drives.upload(
                     db=db,
                     settings=settings,
                     enqueue=enqueue,
                     vehicle_id=vehicle_id,
-                    source=io.BytesIO(data),
+                    source=io.BytesIO(drive_parquet(vehicle, drive, seed=100 * v_index + d_index)),
                     filename=f"demo-{v_index + 1}-{d_index + 1}.parquet",
                     label=drive.label,
-                    started_at=None,
+                    started_at=drive.started_at,
                     pressures_kpa=pressures,
                 )
+                process_drive(db, settings, row.id)  # here, so calibrations can follow
                 drive_ids.append(row.id)
+                if drive.calibrate:
+                    learn_from.append(row.id)
+            with db.read_session() as session:
+                calibrated = calibration_repo.active_id(session, vehicle_id) is not None
+            if learn_from and not calibrated:
+                calibrations.create(
+                    db=db,
+                    settings=settings,
+                    vehicle_id=vehicle_id,
+                    data=CalibrationCreate(drive_ids=learn_from, note="demo: 5 min at nominal"),
+                )
     finally:
         db.dispose()
     return drive_ids
+
+
+def _measured_kpa(vehicle: DemoVehicle, scenario: Scenario) -> dict[str, dict[str, float]]:
+    """What the test engineer's gauge read before and after the drive."""
+    out = {}
+    for wheel in WHEELS:
+        lost = scenario.losses.get(wheel, 0.0)
+        before = 1.0 if scenario.loss_s else 1.0 - lost  # a leak starts during the drive
+        out[wheel] = {
+            "before": round(vehicle.nominal_kpa * before),
+            "after": round(vehicle.nominal_kpa * (1.0 - lost)),
+        }
+    return out
+
+
+def _vehicle(db: Database, vehicle: DemoVehicle) -> int:
+    with db.write_session() as session:
+        existing = {v.name: v.id for v in vehicle_repo.list_all(session)}
+        if vehicle.name in existing:
+            return existing[vehicle.name]
+        spec = vehicle.sim.spec
+        return vehicles.create(
+            session=session,
+            data=VehicleCreate(
+                name=vehicle.name,
+                teeth=spec.teeth,
+                clock_period_s=spec.clock_period_s,
+                counter_bits=spec.counter_bits,
+                tire=vehicle.tire,
+                nominal_pressure_kpa=vehicle.nominal_kpa,
+                rolling_radius_m=vehicle.sim.wheel_radius_m,
+            ),
+        ).id

@@ -4,41 +4,41 @@ import sqlite3
 import subprocess
 import sys
 
-from tests.service.conftest import REPO, wait_for
+from tests.service.conftest import REPO
 
 
-def test_demo_fleet_shows_the_under_inflated_wheel(fresh_service):
-    subprocess.run(
-        [sys.executable, "-m", "app", "demo"],
-        cwd=REPO,
-        env=fresh_service.env,
-        check=True,
-        capture_output=True,
-        timeout=600,
-    )
-    again = subprocess.run(
-        [sys.executable, "-m", "app", "demo"],
-        cwd=REPO,
-        env=fresh_service.env,
-        check=True,
-        capture_output=True,
-        text=True,
-        timeout=600,
-    )
-    assert "demo fleet stored" in again.stdout
+def test_demo_fleet_is_calibrated_and_warns_where_a_tire_is_soft(fresh_service):
+    for _ in range(2):
+        again = subprocess.run(
+            [sys.executable, "-m", "app", "demo"],
+            cwd=REPO,
+            env=fresh_service.env,
+            check=True,
+            capture_output=True,
+            text=True,
+            timeout=600,
+        )
+    assert "demo fleet stored: 10 drives, processed and calibrated" in again.stdout
     fresh_service.start_server()
     with fresh_service.client() as api:
-        vehicles = api.get("/api/vehicles").json()
-        assert len(vehicles) == 3, "running demo twice does not duplicate the fleet"
-        drives = api.get("/api/drives").json()
-        assert len(drives) == 7
-        for d in drives:
-            assert wait_for(api, d["id"], timeout=300)["status"] == "done"
-        low = next(d for d in api.get("/api/drives").json() if d["label"] == "RL at 70 %")
-        means = {w: s["resonance_hz_mean"] for w, s in low["wheels"].items()}
-        others = [means[w] for w in ("FL", "FR", "RR")]
-        assert max(others) - means["RL"] > 2.0 and min(others) - means["RL"] > 2.0, means
-        assert low["pressures_kpa"]["RL"] == {"before": 154.0, "after": 154.0}
+        vehicles = {v["name"]: v for v in api.get("/api/vehicles").json()}
+        assert len(vehicles) == 4, "running demo twice does not duplicate the fleet"
+        drives = {d["label"]: d for d in api.get("/api/drives").json()}
+        assert len(api.get("/api/drives").json()) == 10
+        assert {d["status"] for d in drives.values()} == {"done"}, "processed by the demo itself"
+        assert all(not d["warnings"] for d in drives.values())
+        low = drives["RL at 80 %"]
+        assert low["pressures_kpa"]["RL"] == {"before": 176.0, "after": 176.0}
+        verdict = api.get(f"/api/drives/{low['id']}/assessment").json()
+        assert {w for w, v in verdict["wheels"].items() if v["status"] == "warning"} == {"RL"}
+        one = api.get(f"/api/vehicles/{vehicles['Volvo V70 #1']['id']}/calibrations").json()
+        assert len(one) == 1, "running demo twice does not calibrate twice"
+        four = api.get(f"/api/vehicles/{vehicles['Volvo V70 #3']['id']}/status").json()
+        assert {v["status"] for v in four["wheels"].values()} == {"warning"}
+        leak = api.get(f"/api/vehicles/{vehicles['Volvo V40 #2']['id']}/status").json()
+        assert {w for w, v in leak["wheels"].items() if v["status"] == "warning"} == {"FR"}
+        none = api.get(f"/api/vehicles/{vehicles['Volvo V40 #4 (not calibrated)']['id']}/status")
+        assert none.json()["status"] == "uncalibrated"
 
 
 def test_service_benchmark_runs():
