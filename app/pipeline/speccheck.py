@@ -306,8 +306,8 @@ def check_drive_spec(
         if suggested is not None and suggested.spec.clock_period_s != declared.clock_period_s:
             warnings.append(
                 f"The declared clock of {declared.clock_period_s * 1e6:g} µs gives {why}; "
-                f"with {suggested.spec.clock_period_s * 1e6:g} µs the tire resonance appears "
-                f"at {suggested.median_speed_kmh:.0f} km/h."
+                f"with {suggested.spec.clock_period_s * 1e6:g} µs the tire's resonance appears, "
+                f"at a median speed of {suggested.median_speed_kmh:.0f} km/h."
             )
         elif implausible:
             warnings.append(

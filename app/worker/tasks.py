@@ -79,12 +79,15 @@ def claim(db: Database, settings: Settings, drive_id: int) -> Claim | None:
                 )
                 for wheel, t in record.tooth_errors.items()
             }
-        candidates = dict(KNOWN_SPECS)
+        # The lab's own vehicles first: "like Volvo V70 #1" says what to do (upload it there).
+        candidates: dict[str, AbsSpec] = {}
         for other in session.scalars(select(Vehicle).where(Vehicle.id != vehicle.id)):
-            candidates.setdefault(
-                f"like {other.name}",
-                AbsSpec(other.teeth, other.clock_period_s, other.counter_bits),
-            )
+            spec = AbsSpec(other.teeth, other.clock_period_s, other.counter_bits)
+            if spec not in candidates.values():
+                candidates[f"like {other.name}"] = spec
+        for label, spec in KNOWN_SPECS.items():
+            if spec not in candidates.values():
+                candidates[label] = spec
         return Claim(
             drive.id,
             drive.attempts,

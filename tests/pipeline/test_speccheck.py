@@ -69,7 +69,7 @@ def test_wrong_teeth_and_clock_are_named_with_the_spec_that_fits():
     assert all(r.resonance_hz.size == 0 for r in results.values())
     text = " ".join(verdict.warnings)
     assert "repeats every 48 tooth events, not every 43" in text
-    assert "with 0.4 µs the tire resonance appears at 80 km/h" in text
+    assert "with 0.4 µs the tire's resonance appears, at a median speed of 80 km/h" in text
     assert verdict.suggested is not None and verdict.suggested.spec == TESTVEHICLE_1
 
 

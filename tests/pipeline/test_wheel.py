@@ -126,3 +126,20 @@ def test_bad_config():
         WheelConfig(interpolation="cubic")
     with pytest.raises(ValueError, match="tooth_error_method must be one of"):
         WheelConfig(tooth_error_method="kalman")
+
+
+def test_a_calibrated_ring_is_the_start_of_a_later_drive():
+    from app.pipeline.calibration import ToothErrorPrior
+
+    ring = {"FL": WheelSetup(ring_seed=9)}
+    first = simulate_drive(DriveScenario(legs=[Leg(120, 70), Leg(120, 100)], wheels=ring), seed=1)
+    calibrated = run(first.wheels["FL"], TESTVEHICLE_1)
+    prior = ToothErrorPrior(calibrated.tooth_errors_rad, calibrated.tooth_error_std_rad)
+    later = simulate_drive(DriveScenario(legs=[Leg(20, 90)], wheels=ring), seed=2).wheels["FL"]
+    own = process_wheel(later.counter, teeth=48)
+    helped = process_wheel(later.counter, teeth=48, tooth_error_prior=prior)
+    assert own.tooth_error_prior_shift is None and helped.tooth_error_prior_shift is not None
+    err = [np.linalg.norm(r.tooth_errors_rad - later.tooth_errors_rad) for r in (own, helped)]
+    assert err[1] < err[0], f"the prior helps a 20 s drive: {err}"
+    with pytest.raises(ValueError, match="but teeth is 43"):
+        process_wheel(later.counter, teeth=43, tooth_error_prior=prior)

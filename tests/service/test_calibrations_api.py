@@ -239,7 +239,7 @@ def test_a_wrong_tooth_count_is_named_and_not_judged(api):
     drive = wait_for(api, drive_id)
     assert drive["status"] == "done"
     assert any("the ring has 48 teeth, not the 43 declared" in w for w in drive["warnings"])
-    assert any("48 teeth, 0.4 µs clock" in w for w in drive["warnings"]), drive["warnings"]
+    assert any("48 teeth, 0.4 µs clock (like " in w for w in drive["warnings"]), drive["warnings"]
     assert {w["pattern_teeth"] for w in drive["wheels"].values()} == {48}
     refused = calibrate(api, wrong["id"], [drive_id])
     assert refused.status_code == 422 and "cannot calibrate" in refused.json()["detail"]
