@@ -12,6 +12,19 @@ export async function comparePage() {
   }
   const group = el("select", { id: "group-by" }, [["vehicle", "vehicle"], ["tire", "tire"],
     ["pressure", "pressure state"]].map(([v, t]) => el("option", { value: v }, t)));
+  const metric = el("select", { id: "metric" }, [["deviation", "deviation from calibration"],
+    ["resonance", "mean resonance"]].map(([v, t]) => el("option", { value: v }, t)));
+  // Each drive judged against its vehicle's active calibration, one request per vehicle.
+  const verdicts = new Map();
+  await Promise.all(vehicles.map(async (v) => {
+    for (const [id, a] of Object.entries(await api(`/api/vehicles/${v.id}/assessments`))) {
+      verdicts.set(Number(id), a);
+    }
+  }));
+  const deviation = (d, w) => {
+    const a = verdicts.get(d.id);
+    return a && a.wheels[w] && a.status !== "uncalibrated" ? a.wheels[w].deviation_hz : null;
+  };
   const spread = el("div", { class: "plot", id: "plot-spread" });
   const overlay = el("div", { class: "plot", id: "plot-overlay" });
   const picker = el("select", { id: "drive-picker", multiple: true, size: 8 },
@@ -27,15 +40,24 @@ export async function comparePage() {
   }
 
   function drawSpread() {
+    const byDeviation = metric.value === "deviation";
+    const value = (d, w) => (byDeviation ? deviation(d, w) : d.wheels[w]?.resonance_hz_mean);
     const traces = WHEELS.map((w) => {
-      const rows = done.filter((d) => d.wheels[w]?.resonance_hz_mean != null);
-      return { type: "box", name: w, x: rows.map(groupOf), y: rows.map((d) => d.wheels[w].resonance_hz_mean),
+      const rows = done.filter((d) => d.wheels[w] && value(d, w) != null);
+      return { type: "box", name: w, x: rows.map(groupOf), y: rows.map((d) => value(d, w)),
                boxpoints: "all", jitter: 0.4, pointpos: 0, marker: { color: WHEEL_COLORS[w] },
                text: rows.map((d) => `drive ${d.id}: ${d.label || ""}`) };
     });
-    plot(spread, traces, { title: { text: "Mean resonance per drive, by group and wheel" }, boxmode: "group",
+    const skipped = byDeviation ? done.filter((d) => verdicts.get(d.id)?.status === "uncalibrated").length : 0;
+    spreadNote.textContent = byDeviation
+      ? "Deviation of each wheel's resonance from its vehicle's active calibration (recent driving of each drive): " +
+        "below about -0.6 Hz a tire has lost pressure, and a vehicle with all four tires low stands out as a whole." +
+        (skipped ? ` ${skipped} drive(s) of vehicles without a calibration are not shown.` : "")
+      : "Mean resonance of each wheel over each drive; vehicles and tires differ by a few Hz at nominal pressure.";
+    plot(spread, traces, { title: { text: byDeviation ? "Deviation from calibration per drive, by group and wheel"
+      : "Mean resonance per drive, by group and wheel" }, boxmode: "group",
       xaxis: { title: { text: group.options[group.selectedIndex].text } },
-      yaxis: { title: { text: "resonance frequency (Hz)" } } });
+      yaxis: { title: { text: byDeviation ? "deviation from calibration (Hz)" : "resonance frequency (Hz)" } } });
   }
 
   async function drawOverlay() {
@@ -52,10 +74,13 @@ export async function comparePage() {
       xaxis: { title: { text: "time since drive start (s)" } }, yaxis: { title: { text: "resonance frequency (Hz)" } } });
   }
 
+  const spreadNote = el("p", { class: "muted", id: "spread-note" });
   group.addEventListener("change", drawSpread);
+  metric.addEventListener("change", drawSpread);
   picker.addEventListener("change", drawOverlay);
   setMain(el("h1", {}, "Fleet comparison"),
-    el("div", { class: "inline" }, el("label", {}, "Group by "), group), spread,
+    el("div", { class: "inline" }, el("label", {}, "Show ", metric), " ", el("label", {}, " grouped by ", group)),
+    spread, spreadNote,
     el("h2", {}, "Overlay"), el("p", { class: "muted" }, "Select two or more drives (Ctrl/⌘-click)."),
     el("div", { class: "grid" }, picker, overlay));
   drawSpread();

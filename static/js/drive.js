@@ -1,4 +1,5 @@
 import { api, el, fmt, plot, setMain, statusBadge, when, WHEEL_COLORS, WHEELS } from "./util.js";
+import { summary, verdictTable } from "./pressure.js";
 
 export async function drivePage(driveId) {
   const drive = await api(`/api/drives/${driveId}`);
@@ -26,11 +27,12 @@ export async function drivePage(driveId) {
     if (drive.status !== "failed") setTimeout(() => drivePage(driveId), 1500);
     return;
   }
+  const assessment = await api(`/api/drives/${driveId}/assessment`);
   const wheels = WHEELS.filter((w) => drive.wheels[w]);
   const wheelSelect = el("select", { id: "wheel-select" }, wheels.map((w) => el("option", { value: w }, w)));
   const nodes = Object.fromEntries(["speed", "resonance", "spectrogram", "periodogram", "teeth"].map(
     (name) => [name, el("div", { class: "plot", id: `plot-${name}` })]));
-  setMain(...header,
+  setMain(...header, ...specWarnings(drive), pressureCard(assessment, vehicle.id),
     el("div", { class: "grid" }, nodes.speed, nodes.resonance),
     el("div", { class: "inline" }, el("label", {}, "Wheel for the plots below: "), wheelSelect),
     el("div", { class: "grid" }, nodes.spectrogram, nodes.periodogram),
@@ -50,11 +52,13 @@ export async function drivePage(driveId) {
     ]);
     const range = window_ ? { range: window_ } : {};
     await plot(nodes.speed, wheels.map((w) => ({
-      name: w, type: "scatter", mode: "lines", x: speed.wheels[w].t_s, y: speed.wheels[w].speed_rad_s,
+      name: w, type: "scatter", mode: "lines", x: speed.wheels[w].t_s, y: speed.wheels[w].speed_kmh,
+      customdata: speed.wheels[w].speed_rad_s,
+      hovertemplate: `${w} %{y:.1f} km/h (%{customdata:.2f} rad/s)<extra></extra>`,
       line: { color: WHEEL_COLORS[w], width: 1 } })),
       { title: { text: "Wheel speed" }, xaxis: { title: { text: "time (s)" }, ...range },
-        yaxis: { title: { text: "speed (rad/s)" } } });
-    const traces = [];
+        yaxis: { title: { text: "speed (km/h)" } } });
+    const traces = referenceTraces(resonance, assessment, wheels);
     for (const w of wheels) {
       const r = resonance.wheels[w];
       const upper = r.f_hz.map((f, i) => f + r.std_hz[i]);
@@ -67,7 +71,8 @@ export async function drivePage(driveId) {
                     line: { color: WHEEL_COLORS[w] }, marker: { size: 3 } });
     }
     await plot(nodes.resonance, traces, { title: { text: "Resonance over time (Fig. 5.7 / 5.10)" },
-      xaxis: { title: { text: "time (s)" }, ...range }, yaxis: { title: { text: "resonance frequency (Hz)" } } });
+      xaxis: { title: { text: "time (s)" }, ...range }, yaxis: { title: { text: "resonance frequency (Hz)" } },
+      ...warningMarks(assessment, wheels.some((w) => resonance.wheels[w].t_s.length)) });
     return resonance;
   }
 
@@ -142,4 +147,60 @@ function quality(drive, wheels) {
       "Dropped stretches", ""].map((h) => el("th", {}, h)))), el("tbody", {}, rows)),
     el("p", { class: "muted" }, "Valid: share of the drive in trustworthy segments. Dropped stretches are ",
       "cut out (below the counter's minimum speed, implausible jumps, lost teeth) and never processed."));
+}
+
+// The calibrated nominal of each wheel at the speed of each estimate, with its spread: the band a
+// healthy tire's track stays in.
+function referenceTraces(resonance, assessment, wheels) {
+  const traces = [];
+  for (const w of wheels) {
+    const verdict = assessment.wheels[w];
+    const ref = verdict && verdict.indicators && verdict.indicators.resonance;
+    const r = resonance.wheels[w];
+    if (!ref || ref.calibrated_hz === null || !r) continue;
+    const expected = r.speed_kmh.map((v) => ref.calibrated_hz + ref.speed_slope_hz_per_kmh * (v - ref.reference_speed_kmh));
+    const spread = ref.calibrated_std_hz || 0;
+    traces.push({ x: r.t_s, y: expected.map((f) => f + spread), mode: "lines", line: { width: 0 }, showlegend: false,
+                  hoverinfo: "skip", type: "scatter", legendgroup: `cal-${w}` });
+    traces.push({ x: r.t_s, y: expected.map((f) => f - spread), mode: "lines", fill: "tonexty", type: "scatter",
+                  fillcolor: WHEEL_COLORS[w] + "14", line: { width: 1, dash: "dot", color: WHEEL_COLORS[w] },
+                  name: `${w} calibrated`, legendgroup: `cal-${w}`, hoverinfo: "skip" });
+  }
+  return traces;
+}
+
+// A vertical line where each wheel's warning started; a word where there is nothing to draw.
+function warningMarks(assessment, anyEstimates) {
+  const shapes = [], annotations = [];
+  if (!anyEstimates) {
+    annotations.push({ xref: "paper", yref: "paper", x: 0.5, y: 0.5, showarrow: false,
+      text: "no resonance estimates (too slow, too short, or see the warnings above)" });
+  }
+  for (const [w, v] of Object.entries(assessment.wheels)) {
+    if (v.status !== "warning" || v.warning_at_s === null) continue;
+    shapes.push({ type: "line", xref: "x", yref: "paper", x0: v.warning_at_s, x1: v.warning_at_s, y0: 0, y1: 1,
+                  line: { color: WHEEL_COLORS[w], width: 2, dash: "dash" } });
+    annotations.push({ x: v.warning_at_s, xref: "x", yref: "paper", y: 1, yanchor: "bottom", showarrow: false,
+                       text: `${w} low`, font: { color: WHEEL_COLORS[w] } });
+  }
+  return { shapes, annotations };
+}
+
+function pressureCard(assessment, vehicleId) {
+  const parts = [el("b", {}, assessment.status === "uncalibrated" ? "Tire pressure"
+    : `Tire pressure vs calibration #${assessment.calibration_id}`),
+    el("p", { class: `summary state-${assessment.status}`, id: "drive-summary" },
+      summary(assessment, { vehicleId }))];
+  if (assessment.status !== "uncalibrated") {
+    parts.push(verdictTable(assessment));
+    for (const text of assessment.notes || []) parts.push(el("p", { class: "muted" }, text));
+  }
+  return el("div", { class: "card", id: "assessment" }, ...parts);
+}
+
+function specWarnings(drive) {
+  if (!drive.warnings || !drive.warnings.length) return [];
+  return [el("div", { class: "card warning", id: "drive-warnings", role: "alert" },
+    el("b", {}, "The declared ABS spec does not fit this drive"),
+    el("ul", {}, drive.warnings.map((w) => el("li", {}, w))))];
 }

@@ -1,8 +1,11 @@
 import { api, el, fmt, setMain, statusBadge, when, WHEELS } from "./util.js";
+import { wheelChips } from "./pressure.js";
 
 export async function fleetPage() {
   document.title = "Fleet · TPMS";
   const [vehicles, drives] = await Promise.all([api("/api/vehicles"), api("/api/drives")]);
+  const statuses = new Map(await Promise.all(vehicles.map(async (v) =>
+    [v.id, await api(`/api/vehicles/${v.id}/status`)])));
   const byVehicle = new Map(vehicles.map((v) => [v.id, []]));
   for (const d of drives) byVehicle.get(d.vehicle_id)?.push(d);
 
@@ -11,17 +14,11 @@ export async function fleetPage() {
     const last = own[own.length - 1];
     const lastDone = [...own].reverse().find((d) => d.status === "done");
     const active = own.filter((d) => d.status === "queued" || d.status === "processing").length;
-    // Until calibration records exist, each wheel is compared with the vehicle's other wheels
-    // on the same drive: a tire > 1.5 Hz below their median stands out.
-    const means = lastDone ? WHEELS.map((w) => lastDone.wheels[w]?.resonance_hz_mean) : [];
-    const known = means.filter((m) => m != null).sort((a, b) => a - b);
-    const median = known.length ? known[Math.floor(known.length / 2)] : null;
-    const chips = lastDone ? WHEELS.filter((w) => lastDone.wheels[w]).map((w) => {
-      const m = lastDone.wheels[w].resonance_hz_mean;
-      const low = median !== null && m !== null && median - m > 1.5;
-      return el("span", { class: low ? "chip low" : "chip", title: low ? "well below the other wheels" : "" },
-        `${w} ${fmt(m)} Hz`);
-    }) : [el("span", { class: "muted" }, "no processed drive yet")];
+    const status = statuses.get(v.id);
+    const chips = status.status !== "uncalibrated"
+      ? [...wheelChips(status), el("div", { class: "muted" }, `vs calibration #${status.calibration_id}, `,
+          `${status.drive_ids.length} drive(s) since`)]
+      : relativeChips(lastDone);
     return el("tr", { "data-vehicle": v.id },
       el("td", {}, el("a", { href: `/vehicles/${v.id}` }, v.name)),
       el("td", {}, `${v.teeth} teeth, ${fmt(v.clock_period_s * 1e6, 2)} µs, ${v.counter_bits} bit`),
@@ -36,14 +33,16 @@ export async function fleetPage() {
   const table = vehicles.length
     ? el("table", { id: "fleet" },
         el("thead", {}, el("tr", {}, ...["Vehicle", "ABS", "Tire", "Drives", "Last drive",
-          "Resonance per wheel (last processed drive)"].map((h) => el("th", {}, h)))),
+          "Tire pressure now"].map((h) => el("th", { scope: "col" }, h)))),
         el("tbody", {}, rows))
     : el("div", { class: "empty" }, "No vehicles yet. Add one below, then drop its drive logs on its page ",
         "(or run ", el("code", {}, "python -m app demo"), " for a simulated fleet).");
 
   setMain(el("h1", {}, "Fleet"), table,
-    el("p", { class: "muted" }, "Per-wheel state is compared with the other wheels of the same drive until ",
-      "calibration records exist; a red chip sits more than 1.5 Hz below them."),
+    el("p", { class: "muted" }, "Tire pressure now: each wheel judged against the vehicle's active calibration, over ",
+      "all drives since it (deviation in Hz of resonance; low means pressure lost). A vehicle without a calibration ",
+      "can only be compared wheel against wheel on its last drive: a red chip sits more than 1.5 Hz below the ",
+      "others, and a loss in all four tires cannot show there."),
     addVehicleForm());
 }
 
@@ -57,6 +56,8 @@ function addVehicleForm() {
     field("Counter bits", "counter_bits", { type: "number", value: 16, min: 2, max: 62 }),
     field("Tire", "tire", { maxlength: 200 }),
     field("Nominal pressure (kPa)", "nominal", { type: "number", step: "any", min: 0 }),
+    field("Rolling radius (mm, optional)", "radius_mm", { type: "number", step: "any", min: 100, max: 1000,
+      placeholder: "from the tire size" }),
     el("button", { type: "submit" }, "Add vehicle"), message);
   form.addEventListener("submit", async (event) => {
     event.preventDefault();
@@ -65,6 +66,7 @@ function addVehicleForm() {
       name: f.get("name"), teeth: Number(f.get("teeth")),
       clock_period_s: Number(f.get("clock_us")) * 1e-6, counter_bits: Number(f.get("counter_bits") || 16),
       tire: f.get("tire") || null, nominal_pressure_kpa: f.get("nominal") ? Number(f.get("nominal")) : null,
+      rolling_radius_m: f.get("radius_mm") ? Number(f.get("radius_mm")) / 1000 : null,
     };
     try {
       const vehicle = await api("/api/vehicles", { method: "POST", headers: { "content-type": "application/json" },
@@ -75,4 +77,21 @@ function addVehicleForm() {
     }
   });
   return el("div", {}, el("h2", {}, "Add a vehicle"), form);
+}
+
+// Without a calibration the only reference is the other wheels of the same drive: a tire > 1.5 Hz
+// below their median stands out (an equal loss on all four cannot).
+function relativeChips(lastDone) {
+  if (!lastDone) return [el("span", { class: "muted" }, "no processed drive yet")];
+  const means = WHEELS.map((w) => lastDone.wheels[w]?.resonance_hz_mean);
+  const known = means.filter((m) => m != null).sort((a, b) => a - b);
+  const median = known.length ? known[Math.floor(known.length / 2)] : null;
+  const chips = WHEELS.filter((w) => lastDone.wheels[w]).map((w) => {
+    const m = lastDone.wheels[w].resonance_hz_mean;
+    const low = median !== null && m !== null && median - m > 1.5;
+    return el("span", { class: low ? "chip low" : "chip", title: low ? "well below the other wheels" : "",
+                        "data-wheel": w, "data-state": low ? "relative-low" : "relative" },
+      `${w} ${fmt(m)} Hz${low ? " (low?)" : ""}`);
+  });
+  return [...chips, el("div", { class: "muted" }, "not calibrated: wheels vs each other, last drive")];
 }

@@ -1,4 +1,5 @@
 import { api, el, fmt, plot, setMain, statusBadge, when, WHEELS } from "./util.js";
+import { summary, verdictTable, wheelChip } from "./pressure.js";
 import { uploadBox } from "./upload.js";
 
 export async function vehiclePage(vehicleId) {
@@ -6,16 +7,105 @@ export async function vehiclePage(vehicleId) {
   document.title = `${vehicle.name} · TPMS`;
   const tableHolder = el("div", { id: "drives-table" });
   const plotNode = el("div", { class: "plot", id: "vehicle-resonance" });
+  const statusCard = el("div", { class: "card", id: "vehicle-status" }, el("b", {}, "Tire pressure"),
+    el("p", { class: "muted" }, "Loading…"));
+  const calibrationCard = el("div", { class: "card", id: "calibrations" });
   const filter = el("input", { placeholder: "filter by label", id: "label-filter" });
   const from = el("input", { type: "date", id: "date-from" });
   const to = el("input", { type: "date", id: "date-to" });
+  const note = el("input", { id: "calibration-note", placeholder: "note, e.g. new summer tires",
+                             maxlength: 2000, "aria-label": "calibration note" });
+  const calibrateButton = el("button", { type: "button", id: "calibrate", disabled: true },
+    "Calibrate from selected drives");
+  const calibrateMessage = el("span", { id: "calibrate-message", role: "status" });
+  const selected = new Set();
   let drives = [];
+  let assessments = {};
   let sort = { key: "id", dir: 1 };
 
   async function reload() {
-    drives = await api(`/api/drives?vehicle_id=${vehicleId}`);
+    [drives, assessments] = await Promise.all([
+      api(`/api/drives?vehicle_id=${vehicleId}`),
+      api(`/api/vehicles/${vehicleId}/assessments`),
+    ]);
     render();
+    await Promise.all([renderStatus(), renderCalibrations()]);
   }
+
+  async function renderStatus() {
+    const status = await api(`/api/vehicles/${vehicleId}/status`);
+    const parts = [el("b", {}, "Tire pressure since the calibration"),
+      el("p", { class: `summary state-${status.status}`, id: "vehicle-summary" }, summary(status, { cumulative: true }))];
+    if (status.status !== "uncalibrated") {
+      parts.push(verdictTable(status, { driveLinks: true }),
+        el("p", { class: "muted" }, `Judged as one drive: ${status.drive_ids.length} drive(s) recorded after `,
+          `the calibration's drives, in time order (${fmt(status.driving_s / 60, 0)} min of driving)`,
+          status.pending_drive_ids.length ? `; ${status.pending_drive_ids.length} still processing` : "", "."));
+    }
+    for (const text of status.notes || []) parts.push(el("p", { class: "muted" }, text));
+    statusCard.replaceChildren(...parts);
+  }
+
+  async function renderCalibrations() {
+    const history = await api(`/api/vehicles/${vehicleId}/calibrations`);
+    const heading = el("b", {}, "Calibrations");
+    if (!history.length) {
+      calibrationCard.replaceChildren(heading, el("p", { class: "muted" },
+        "None yet. A calibration learns each tire's resonance at nominal pressure from drives you ",
+        "choose, like the driver's calibrate button of an indirect TPMS (thesis section 5.3.4)."));
+      return;
+    }
+    const rows = history.map((c) => el("tr", { "data-calibration": c.id, class: c.active ? "active" : "" },
+      el("td", {}, `#${c.id}`),
+      el("td", {}, when(c.created_at)),
+      el("td", {}, c.sources.map((s) => el("div", {}, el("a", { href: `/drives/${s.drive_id}` }, `drive ${s.drive_id}`),
+        ` ${s.label || ""} (${when(s.started_at || s.created_at)})`))),
+      el("td", {}, c.note || "—"),
+      el("td", {}, WHEELS.filter((w) => c.wheels[w]).map((w) => el("div", { class: "nowrap" },
+        `${w} ${fmt(c.wheels[w].resonance_hz)} ± ${fmt(c.wheels[w].resonance_hz_std)} Hz`))),
+      el("td", {}, (() => {
+        const slope = Object.values(c.wheels)[0]?.speed_slope_hz_per_kmh;
+        const ref = Object.values(c.wheels)[0]?.reference_speed_kmh;
+        return slope ? `${fmt(slope * 100, 2)} Hz per 100 km/h around ${fmt(ref, 0)} km/h` : "none shown by the data";
+      })()),
+      el("td", {}, c.active ? el("span", { class: "status done" }, "active")
+        : el("button", { type: "button", class: "secondary", "data-activate": c.id,
+                         onclick: () => activate(c.id) }, "Activate"))));
+    calibrationCard.replaceChildren(heading,
+      el("div", { class: "scroll" }, el("table", { id: "calibration-history" },
+        el("thead", {}, el("tr", {}, ["Record", "Made", "Learned from", "Note", "Nominal resonance ± spread",
+          "Speed dependence", ""].map((h) => el("th", { scope: "col" }, h)))),
+        el("tbody", {}, rows))),
+      el("p", { class: "muted" }, "Records never change. Activating an older one rolls back to it; every drive is ",
+        "judged again against the active record at once, without reprocessing."));
+  }
+
+  async function activate(calibrationId) {
+    await api(`/api/calibrations/${calibrationId}/activate`, { method: "POST" });
+    calibrateMessage.className = "";
+    calibrateMessage.textContent = `Calibration #${calibrationId} is active again.`;
+    await reload();
+  }
+
+  async function calibrate() {
+    calibrateMessage.className = "";
+    calibrateMessage.textContent = "Learning…";
+    try {
+      const record = await api(`/api/vehicles/${vehicleId}/calibrations`, {
+        method: "POST", headers: { "content-type": "application/json" },
+        body: JSON.stringify({ drive_ids: [...selected], note: note.value.trim() || null }),
+      });
+      calibrateMessage.textContent = `Calibration #${record.id} learned from ${record.drive_ids.length} drive(s) and active.`;
+      selected.clear();
+      note.value = "";
+      await reload();
+    } catch (error) {
+      calibrateMessage.className = "error";
+      calibrateMessage.setAttribute("role", "alert");
+      calibrateMessage.textContent = `Not calibrated: ${error.message}`;
+    }
+  }
+  calibrateButton.addEventListener("click", calibrate);
 
   function visible() {
     const text = filter.value.trim().toLowerCase();
@@ -24,6 +114,12 @@ export async function vehiclePage(vehicleId) {
       return (!text || (d.label || "").toLowerCase().includes(text))
         && (!from.value || day >= from.value) && (!to.value || day <= to.value);
     });
+  }
+
+  function updateButton() {
+    calibrateButton.disabled = selected.size === 0;
+    calibrateButton.textContent = selected.size
+      ? `Calibrate from ${selected.size} selected drive${selected.size > 1 ? "s" : ""}` : "Calibrate from selected drives";
   }
 
   function render() {
@@ -35,23 +131,39 @@ export async function vehiclePage(vehicleId) {
       tableHolder.replaceChildren(el("div", { class: "empty" },
         "No drives yet: drop drive logs on the box above."));
     } else {
-      const header = [["id", "Drive"], ["date", "Date"], ["label", "Label"], ["status", "Status"],
-        ["duration", "Duration (s)"]].map(([key, title]) => el("th", { class: "sortable", "data-sort": key,
-          onclick: () => { sort = { key, dir: sort.key === key ? -sort.dir : 1 }; render(); } }, title));
-      header.push(el("th", {}, "Mean resonance per wheel (Hz)"), el("th", {}, "Pressures (kPa)"));
-      tableHolder.replaceChildren(el("table", {}, el("thead", {}, el("tr", {}, header)),
-        el("tbody", {}, shown.map((d) => el("tr", { "data-drive": d.id },
-          el("td", {}, el("a", { href: `/drives/${d.id}` }, String(d.id))),
-          el("td", {}, when(d.started_at || d.created_at)),
-          el("td", {}, d.label || "—"),
-          el("td", {}, statusBadge(d.status)),
-          el("td", {}, fmt(d.duration_s, 0)),
-          el("td", {}, WHEELS.filter((w) => d.wheels[w]).map((w) =>
-            el("span", { class: "chip" }, `${w} ${fmt(d.wheels[w].resonance_hz_mean)}`))),
-          el("td", {}, d.pressures_kpa ? Object.entries(d.pressures_kpa).map(([w, p]) =>
-            el("span", { class: "chip" }, `${w} ${p.before ?? "?"}${p.after !== undefined ? "→" + p.after : ""}`)) : "—"),
-        )))));
+      const header = [el("th", { scope: "col" }, el("span", { class: "sr-only" }, "Select"))];
+      header.push(...[["id", "Drive"], ["date", "Date"], ["label", "Label"], ["status", "Status"],
+        ["duration", "Duration (s)"]].map(([key, title]) => el("th", { class: "sortable", "data-sort": key, scope: "col",
+          onclick: () => { sort = { key, dir: sort.key === key ? -sort.dir : 1 }; render(); } }, title)));
+      header.push(el("th", { scope: "col" }, "Tire state vs calibration"),
+        el("th", { scope: "col" }, "Mean resonance per wheel (Hz)"), el("th", { scope: "col" }, "Pressures (kPa)"));
+      tableHolder.replaceChildren(el("div", { class: "scroll" }, el("table", {}, el("thead", {}, el("tr", {}, header)),
+        el("tbody", {}, shown.map((d) => {
+          const box = el("input", { type: "checkbox", "data-select": d.id, "aria-label": `select drive ${d.id}`,
+                                    disabled: d.status !== "done", checked: selected.has(d.id) });
+          box.addEventListener("change", () => {
+            if (box.checked) selected.add(d.id); else selected.delete(d.id);
+            updateButton();
+          });
+          const verdict = assessments[d.id];
+          return el("tr", { "data-drive": d.id },
+            el("td", {}, box),
+            el("td", {}, el("a", { href: `/drives/${d.id}` }, String(d.id))),
+            el("td", {}, when(d.started_at || d.created_at)),
+            el("td", {}, d.label || "—"),
+            el("td", {}, statusBadge(d.status), d.warnings && d.warnings.length
+              ? el("span", { class: "chip state-warning", title: d.warnings.join(" ") }, "ABS spec?") : ""),
+            el("td", {}, fmt(d.duration_s, 0)),
+            el("td", { class: "verdict" }, verdict && verdict.status !== "uncalibrated"
+              ? WHEELS.filter((w) => verdict.wheels[w]).map((w) => wheelChip(w, verdict.wheels[w])) : "—"),
+            el("td", {}, WHEELS.filter((w) => d.wheels[w]).map((w) =>
+              el("span", { class: "chip" }, `${w} ${fmt(d.wheels[w].resonance_hz_mean)}`))),
+            el("td", {}, d.pressures_kpa ? Object.entries(d.pressures_kpa).map(([w, p]) =>
+              el("span", { class: "chip" }, `${w} ${p.before ?? "?"}${p.after !== undefined ? "→" + p.after : ""}`)) : "—"),
+          );
+        })))));
     }
+    updateButton();
     drawPlot(shown);
   }
 
@@ -92,12 +204,18 @@ export async function vehiclePage(vehicleId) {
       el("div", {}, el("b", {}, "Counter clock"), `${fmt(vehicle.clock_period_s * 1e6, 2)} µs, ${vehicle.counter_bits}-bit`),
       el("div", {}, el("b", {}, "Tire"), vehicle.tire || "—"),
       el("div", {}, el("b", {}, "Nominal pressure"), vehicle.nominal_pressure_kpa ? `${vehicle.nominal_pressure_kpa} kPa` : "—"),
+      el("div", {}, el("b", {}, "Rolling radius"), `${fmt(vehicle.effective_rolling_radius_m * 1000, 0)} mm`,
+        el("span", { class: "muted" }, ` (${vehicle.rolling_radius_source})`)),
     ),
-    el("div", { class: "card", id: "calibrations" }, el("b", {}, "Calibrations"),
-      el("p", { class: "muted" }, "Calibration records for this vehicle will be managed here.")),
+    statusCard,
+    calibrationCard,
     el("h2", {}, "Upload drives"), uploadBox(vehicleId, reload),
     el("h2", {}, "Resonance per drive"), plotNode,
-    el("h2", {}, "Drives"), el("div", { class: "inline" }, filter, " from ", from, " to ", to), tableHolder,
+    el("h2", {}, "Drives"), el("div", { class: "inline" }, filter, " from ", from, " to ", to),
+    el("div", { class: "inline calibrate" }, calibrateButton, note, calibrateMessage),
+    el("p", { class: "muted" }, "To calibrate, tick drives taken at nominal pressure (two minutes or more above ",
+      "30 km/h each; they must agree with each other) and press the button. The new record becomes active."),
+    tableHolder,
   );
   await reload();
 }
@@ -108,4 +226,3 @@ function sortValue(d, key) {
   if (key === "label") return (d.label || "").toLowerCase();
   return d[key];
 }
-

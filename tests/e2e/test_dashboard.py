@@ -16,8 +16,6 @@ def test_fleet_page_lists_vehicles_escaped_and_flags_the_low_wheel(fleet, page):
     assert page.locator("#fleet img").count() == 0, "and never as HTML"
     # The last drive of the first vehicle is nominal; the V40's is too: no red chip.
     assert page.locator("tr[data-vehicle] .chip").count() == 8
-    SCREENSHOTS.mkdir(parents=True, exist_ok=True)
-    page.screenshot(path=str(SCREENSHOTS / "fleet.png"), full_page=True)
     assert page.console_errors == []
 
 
@@ -119,6 +117,9 @@ def test_compare_page_groups_the_fleet_and_overlays_drives(fleet, page):
     svc, _ = fleet
     open_page(page, svc.url + "/compare")
     page.wait_for_function("document.getElementById('plot-overlay').data")
+    assert "without a calibration are not shown" in page.inner_text("#spread-note")
+    page.select_option("#metric", "resonance")
+    page.wait_for_timeout(300)
     boxes = {b["name"]: b for b in plot_data(page, "plot-spread")}
     assert set(boxes) == {"FL", "FR", "RL", "RR"}
     with svc.client() as api:
