@@ -31,3 +31,26 @@ def test_reproduce_prints_every_table(tmp_path):
 def test_bench_reports_rate_ratio_and_memory():
     out = run("app.pipeline.bench", "--minutes", "1", "--loop-minutes", "0.3", "--repeats", "1")
     assert "tooth events / s" in out and "Speed-up" in out and "bytes per event" in out, out
+
+
+def test_detection_benchmark_finds_every_loss_and_raises_no_false_alarm(tmp_path):
+    out_file = tmp_path / "detection.md"
+    out = run(
+        "app.detectionbench",
+        "--seeds",
+        "1",
+        "--nominal-drives",
+        "1",
+        "--no-service",
+        "--output",
+        str(out_file),
+    )
+    assert out_file.read_text() == out
+    rows = [line.split("|") for line in out.splitlines() if line.startswith("| ")]
+    losses = [r for r in rows if "%" in r[2] and r[1].strip() != "scenario"]
+    assert len(losses) == 10, out
+    for row in losses:
+        assert row[6].strip() == "2 / 2", f"exactly the right wheels on both vehicles: {row}"
+        assert float(row[7]) == 0.0, row
+    nominal = next(r for r in rows if "all nominal" in r[1])
+    assert nominal[4].strip() == "0", f"no false warning: {nominal}"
