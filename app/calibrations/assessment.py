@@ -15,7 +15,6 @@ from app.calibrations.models import Calibration
 from app.calibrations.schemas import Alarm as AlarmRead
 from app.calibrations.schemas import AssessmentRead, TestRead, WheelAssessment
 from app.core.db import Database
-from app.core.errors import ConflictError, NotFoundError
 from app.drives import repository as drives_repository
 from app.drives import service as drives
 from app.drives.models import Drive
@@ -40,16 +39,8 @@ SPEC_REASON = "not judged: the declared ABS spec does not fit this drive (see it
 
 def drive_assessment(*, db: Database, drive_id: int) -> AssessmentRead:
     """One drive judged against the vehicle's active calibration."""
-    with db.read_session() as session:
-        drive = drives_repository.get(session, drive_id)
-        if drive is None:
-            raise NotFoundError(f"drive {drive_id} does not exist")
-        vehicle = vehicles.get(session=session, vehicle_id=drive.vehicle_id)
-    if drive.status != "done":
-        detail = f"drive {drive_id} is {drive.status}; it can be assessed once it is done"
-        if drive.status == "failed":
-            detail += f" (it failed: {drive.error})"
-        raise ConflictError(detail)
+    drive, vehicle = drives.with_vehicle(db=db, drive_id=drive_id)
+    drives.require_done(drive, "it can be assessed once it is done")
     record = calibrations.active(db=db, vehicle_id=vehicle.id)
     if record is None:
         return _uncalibrated([drive.id], drives.wheel_names(db=db, drive_id=drive.id))

@@ -22,6 +22,7 @@ from app.drives import ingest, repository, results, storage
 from app.drives.models import Drive, DriveWheel
 from app.pipeline.events import SegmentationConfig
 from app.vehicles import service as vehicles
+from app.vehicles.models import Vehicle
 
 Enqueue = Callable[[int], None]
 
@@ -192,11 +193,7 @@ def wheel_arrays(
         drive = repository.get(session, drive_id)
         if drive is None:
             raise NotFoundError(f"drive {drive_id} does not exist")
-        if drive.status != "done":
-            detail = f"drive {drive_id} is {drive.status}; results exist once it is done"
-            if drive.status == "failed":
-                detail += f" (it failed: {drive.error})"
-            raise ConflictError(detail)
+        require_done(drive, "results exist once it is done")
         out = {}
         for row in repository.wheels(session, drive_id, wheel=wheel, with_uniform=uniform):
             if row.results is None:
@@ -210,14 +207,28 @@ def wheel_arrays(
     return out
 
 
-def rolling_radius_m(*, db: Database, drive_id: int) -> float:
-    """The rolling radius the drive's speeds are shown in km/h with (its vehicle's)."""
+def require_done(drive: Drive, what: str) -> None:
+    """ConflictError, saying why, unless the drive is done."""
+    if drive.status != "done":
+        detail = f"drive {drive.id} is {drive.status}; {what}"
+        if drive.status == "failed":
+            detail += f" (it failed: {drive.error})"
+        raise ConflictError(detail)
+
+
+def with_vehicle(*, db: Database, drive_id: int) -> tuple[Drive, Vehicle]:
+    """The drive (without its wheel rows) and its vehicle, or NotFound."""
     with db.read_session() as session:
         drive = repository.get(session, drive_id)
         if drive is None:
             raise NotFoundError(f"drive {drive_id} does not exist")
-        vehicle = vehicles.get(session=session, vehicle_id=drive.vehicle_id)
-        return vehicle.effective_rolling_radius()[0]
+        return drive, vehicles.get(session=session, vehicle_id=drive.vehicle_id)
+
+
+def rolling_radius_m(*, db: Database, drive_id: int) -> float:
+    """The rolling radius the drive's speeds are shown in km/h with (its vehicle's)."""
+    _, vehicle = with_vehicle(db=db, drive_id=drive_id)
+    return vehicle.effective_rolling_radius()[0]
 
 
 def result_arrays(

@@ -45,6 +45,14 @@ def calibrating(tmp_path_factory) -> Iterator[tuple[Service, dict]]:
     svc.stop()
 
 
+def ensure_calibrated(svc, ids):
+    """Calibrated from the nominal drive (the flow test does it in the page; alone, here)."""
+    with svc.client() as api:
+        path = f"/api/vehicles/{ids['vehicle']}/calibrations"
+        if not api.get(path).json():
+            assert api.post(path, json={"drive_ids": [ids["cal"]]}).status_code == 201
+
+
 def tick(page, drive_id, on=True):
     box = page.locator(f"input[data-select='{drive_id}']")
     box.check() if on else box.uncheck()
@@ -99,11 +107,8 @@ def test_calibrate_refuse_roll_back_and_see_the_warning(calibrating, page):
 
 def test_drive_page_shows_the_reference_band_and_where_the_warning_started(calibrating, page):
     svc, ids = calibrating
+    ensure_calibrated(svc, ids)
     with svc.client() as api:
-        if not api.get(f"/api/vehicles/{ids['vehicle']}/calibrations").json():
-            api.post(
-                f"/api/vehicles/{ids['vehicle']}/calibrations", json={"drive_ids": [ids["cal"]]}
-            )
         verdict = api.get(f"/api/drives/{ids['low']}/assessment").json()
     open_page(page, svc.url + f"/drives/{ids['low']}")
     page.wait_for_function("document.getElementById('plot-resonance').data")
@@ -126,11 +131,7 @@ def test_drive_page_shows_the_reference_band_and_where_the_warning_started(calib
 
 def test_fleet_shows_the_state_since_calibration_and_says_when_there_is_none(calibrating, page):
     svc, ids = calibrating
-    with svc.client() as api:
-        if not api.get(f"/api/vehicles/{ids['vehicle']}/calibrations").json():
-            api.post(
-                f"/api/vehicles/{ids['vehicle']}/calibrations", json={"drive_ids": [ids["cal"]]}
-            )
+    ensure_calibrated(svc, ids)
     open_page(page, svc.url + "/")
     calibrated = page.locator(f"tr[data-vehicle='{ids['vehicle']}']")
     assert calibrated.locator("[data-wheel=RL][data-state=warning]").count() == 1

@@ -1,3 +1,5 @@
+from dataclasses import replace
+
 import numpy as np
 import pytest
 from numpy.testing import assert_allclose
@@ -223,18 +225,15 @@ def test_too_few_estimates_is_unknown_and_unknown_wheels_are_uncalibrated(nomina
     assert result.wheels["FL"].status == OK
 
 
+def faster(track, factor):
+    """The same track on a wheel that turns `factor` times faster (a smaller rolling radius)."""
+    return replace(track, profile_speed_rad_s=track.profile_speed_rad_s * factor)
+
+
 def test_the_wheel_radius_never_warns_alone(nominal):
     # FL rolls 0.3 % faster (a softer tire's smaller radius) but its resonance is nominal.
     tracks = drive(seed=26)
-    fl = tracks["FL"]
-    tracks["FL"] = WheelTrack(
-        fl.t_s,
-        fl.resonance_hz,
-        fl.std_hz,
-        fl.speed_rad_s,
-        fl.profile_t_s,
-        fl.profile_speed_rad_s * 1.003,
-    )
+    tracks["FL"] = faster(tracks["FL"], 1.003)
     result = assess([tracks], nominal)
     assert result.status == OK
     radius = result.wheels["FL"].radius
@@ -246,15 +245,7 @@ def test_the_wheel_radius_never_warns_alone(nominal):
 def test_the_wheel_radius_speeds_up_a_resonance_warning(nominal):
     tracks = drive(seed=27, shift={"FL": -0.9})
     fused = assess([tracks], nominal)
-    fl = tracks["FL"]
-    tracks["FL"] = WheelTrack(
-        fl.t_s,
-        fl.resonance_hz,
-        fl.std_hz,
-        fl.speed_rad_s,
-        fl.profile_t_s,
-        fl.profile_speed_rad_s * 1.002,
-    )
+    tracks["FL"] = faster(tracks["FL"], 1.002)
     both = assess([tracks], nominal)
     alone = assess([tracks], nominal, config=DetectionConfig(fuse_radius=False))
     assert both.wheels["FL"].warning.at_s < alone.wheels["FL"].warning.at_s
