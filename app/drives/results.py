@@ -106,22 +106,34 @@ def spectrogram(
     columns_t, columns_p = [], []
     freqs = np.zeros(0)
     offset = 0
+    nperseg, step = int(2 * fs), int(fs)
     for t0, n in zip(arrays["uniform_t0_s"], arrays["uniform_lengths"], strict=True):
         seg = values[offset : offset + int(n)]
         offset += int(n)
-        if seg.size < int(2 * fs):
+        if seg.size < nperseg:
             continue
+        # Grid points with no tooth event in the kernel's reach are NaN (slow driving): bridge
+        # them for the transform, then leave out every window that was more than 5 % bridged.
+        finite = np.isfinite(seg)
+        if not finite.any():
+            continue
+        if not finite.all():
+            idx = np.flatnonzero(finite)
+            seg = np.interp(np.arange(seg.size), idx, seg[idx])
         freqs, times, power = scipy.signal.spectrogram(
             seg - seg.mean(),
             fs=fs,
             window="hann",
-            nperseg=int(2 * fs),
-            noverlap=int(fs),
+            nperseg=nperseg,
+            noverlap=nperseg - step,
             detrend="linear",
             scaling="density",
         )
+        starts = np.arange(times.size) * step
+        missing = np.concatenate(([0], np.cumsum(~finite)))
+        bridged = missing[starts + nperseg] - missing[starts]  # NaN samples in each window
         times = times + float(t0)
-        keep = np.ones(times.size, dtype=bool)
+        keep = bridged <= 0.05 * nperseg
         if t0_s is not None:
             keep &= times >= t0_s
         if t1_s is not None:

@@ -254,8 +254,13 @@ def decimate(
     t1_s: float | None,
     max_points: int,
 ) -> dict[str, list[float]]:
-    """Restrict to [t0, t1] and average down to at most `max_points` points per series."""
-    keep = np.ones(t.size, dtype=bool)
+    """Restrict to [t0, t1] and average down to at most `max_points` points per series.
+
+    Samples where any series is not finite (no tooth event near a grid point at walking pace)
+    are left out: JSON has no NaN, and a gap is what the data has there."""
+    keep = np.isfinite(t)
+    for v in values.values():
+        keep &= np.isfinite(v)
     if t0_s is not None:
         keep &= t >= t0_s
     if t1_s is not None:
