@@ -295,15 +295,19 @@ def check_drive_spec(
             and low <= best.median_speed_kmh <= high
         ):
             suggested = best
-    if few_estimates or implausible:
-        why = (
-            f"a median speed of {median:.0f} km/h"
-            if implausible
-            else "almost no resonance estimates"
-        )
-        if not implausible and np.isfinite(median):
-            why += f" at a median speed of {median:.0f} km/h"
-        if suggested is not None and suggested.spec.clock_period_s != declared.clock_period_s:
+    clock_differs = suggested is not None and (
+        suggested.spec.clock_period_s != declared.clock_period_s
+    )
+    if few_estimates or implausible or clock_differs:
+        if implausible:
+            why = f"a median speed of {median:.0f} km/h"
+        elif few_estimates:
+            why = "almost no resonance estimates"
+            if np.isfinite(median):
+                why += f" at a median speed of {median:.0f} km/h"
+        else:
+            why = f"a median speed of {median:.0f} km/h"
+        if suggested is not None and clock_differs:
             warnings.append(
                 f"The declared clock of {declared.clock_period_s * 1e6:g} µs gives {why}; "
                 f"with {suggested.spec.clock_period_s * 1e6:g} µs the tire's resonance appears, "

@@ -22,6 +22,11 @@ const RADIUS_HELP = "Wheel-radius comparison, eq. (5.2): how much faster this wh
   "partner turns than at calibration, in per mille. A soft tire rolls on a smaller radius and turns " +
   "faster; the comparison cannot tell diagonal partners apart, so it only confirms the resonance.";
 
+function perMille(fraction) {
+  const value = Math.round(fraction * 1e4) / 10;  // 0.1 per mille; no "-0.0"
+  return `${value > 0 ? "+" : ""}${(value === 0 ? 0 : value).toFixed(1)} ‰`;
+}
+
 // One sentence for the whole drive or vehicle.
 export function summary(assessment, { cumulative = false, vehicleId = null } = {}) {
   const wheels = Object.entries(assessment.wheels);
@@ -60,8 +65,7 @@ export function verdictTable(assessment, { driveLinks = false } = {}) {
       el("td", {}, wheelChip(w, v)),
       el("td", {}, v.deviation_hz === null ? "—" : `${fmt(v.deviation_hz)} ± ${fmt(v.deviation_std_hz)} Hz`),
       el("td", {}, since),
-      el("td", { title: RADIUS_HELP }, radius && radius.deviation !== null
-        ? `${radius.deviation >= 0 ? "+" : ""}${fmt(radius.deviation * 1e3, 1)} ‰` : "—"),
+      el("td", { title: RADIUS_HELP }, radius && radius.deviation !== null ? perMille(radius.deviation) : "—"),
       el("td", { class: "reason" }, v.reason || ""));
   });
   return el("table", { class: "verdicts" },
