@@ -5,6 +5,8 @@ from typing import Any
 
 from pydantic import BaseModel, ConfigDict, Field
 
+from app.pipeline.detection import Status
+
 
 class CalibrationCreate(BaseModel):
     model_config = ConfigDict(extra="forbid")
@@ -75,7 +77,7 @@ class TestRead(BaseModel):
 
 
 class WheelAssessment(BaseModel):
-    status: str = Field(description='"ok", "warning", "unknown" or "uncalibrated"')
+    status: Status
     deviation_hz: float | None = Field(description="from the calibrated nominal, recent driving")
     deviation_std_hz: float | None
     warning_at_s: float | None = Field(description="seconds into the drive the warning started")
@@ -85,7 +87,7 @@ class WheelAssessment(BaseModel):
 
 
 class AssessmentRead(BaseModel):
-    status: str = Field(description='"ok", "warning", "unknown" or "uncalibrated"')
+    status: Status
     calibration_id: int | None
     drive_ids: list[int]
     driving_s: float

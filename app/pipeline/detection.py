@@ -42,6 +42,7 @@ from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
 from dataclasses import asdict, dataclass, field
+from enum import StrEnum
 from typing import Any
 
 import numpy as np
@@ -53,7 +54,16 @@ from app.pipeline.vehicle import WHEELS, speed_kmh
 # The sign with which each wheel's loss moves eq. (5.2)'s eps: a soft FL or RR raises it.
 RADIUS_SIGN = {"FL": 1.0, "FR": -1.0, "RL": -1.0, "RR": 1.0}
 
-OK, WARNING, UNKNOWN, UNCALIBRATED = "ok", "warning", "unknown", "uncalibrated"
+class Status(StrEnum):
+    """A wheel's (or a drive's) judgement; the API and the pages use these strings."""
+
+    OK = "ok"
+    WARNING = "warning"
+    UNKNOWN = "unknown"  # too few estimates to judge
+    UNCALIBRATED = "uncalibrated"  # nothing to judge against
+
+
+OK, WARNING, UNKNOWN, UNCALIBRATED = Status.OK, Status.WARNING, Status.UNKNOWN, Status.UNCALIBRATED
 
 
 @dataclass(frozen=True)
@@ -674,7 +684,7 @@ class WheelVerdict:
     FL from RR).
     """
 
-    status: str
+    status: Status
     deviation_hz: float | None
     deviation_std_hz: float | None
     warning: Alarm | None
@@ -686,7 +696,7 @@ class WheelVerdict:
 
 @dataclass(frozen=True)
 class Assessment:
-    status: str
+    status: Status
     wheels: dict[str, WheelVerdict]
     driving_s: float
     common_mode_hz: float | None
