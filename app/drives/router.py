@@ -11,7 +11,7 @@ from app.core.deps import Context
 from app.core.errors import BadInputError, TooLargeError
 from app.drives import results, service
 from app.drives.models import Drive
-from app.drives.schemas import DriveCreated, DriveRead, WheelSeries, WheelSummary
+from app.drives.schemas import DriveCreated, DriveRead, DriveUpdate, WheelSeries, WheelSummary
 from app.pipeline.vehicle import speed_kmh
 
 router = APIRouter(tags=["drives"])
@@ -96,6 +96,13 @@ def get_drive(drive_id: int, ctx: Context) -> DriveRead:
     return to_read(service.get(db=ctx.db, drive_id=drive_id))
 
 
+@router.patch("/api/drives/{drive_id}", response_model=DriveRead)
+def update_drive(drive_id: int, data: DriveUpdate, ctx: Context) -> DriveRead:
+    """Edit a drive's label, start time or measured pressures."""
+    changes = data.model_dump(exclude_unset=True)
+    return to_read(service.update(db=ctx.db, drive_id=drive_id, changes=changes))
+
+
 Window = Annotated[float | None, Query(description="start of the time window, s")]
 Format = Annotated[
     str, Query(alias="format", pattern="^(json|csv)$", description="json, or csv to download")
@@ -121,6 +128,11 @@ def series_response(wheels: dict[str, dict[str, list[float]]], fmt: str, name: s
 WindowEnd = Annotated[float | None, Query(description="end of the time window, s")]
 
 
+def full_resolution(fmt: str, max_points: int) -> int:
+    """A CSV download holds every stored sample; `max_points` thins only what is plotted."""
+    return 2**62 if fmt == "csv" else max_points
+
+
 @router.get("/api/drives/{drive_id}/resonance", response_model=WheelSeries)
 def get_resonance(
     drive_id: int,
@@ -144,7 +156,7 @@ def get_resonance(
             },
             t0_s=t0_s,
             t1_s=t1_s,
-            max_points=max_points,
+            max_points=full_resolution(fmt, max_points),
         )
         wheels[wheel] = series
     return series_response(wheels, fmt, f"drive-{drive_id}-resonance")
@@ -167,7 +179,7 @@ def get_speed(
             {"speed_rad_s": a["speed_rad_s"], "speed_kmh": speed_kmh(a["speed_rad_s"], radius_m)},
             t0_s=t0_s,
             t1_s=t1_s,
-            max_points=max_points,
+            max_points=full_resolution(fmt, max_points),
         )
         for wheel, a in arrays.items()
     }

@@ -3,7 +3,7 @@ from __future__ import annotations
 from datetime import datetime
 from typing import Any
 
-from pydantic import BaseModel, Field
+from pydantic import BaseModel, ConfigDict, Field
 
 
 class DroppedStretch(BaseModel):
@@ -48,6 +48,18 @@ class DriveRead(BaseModel):
     attempts: int
     created_at: datetime
     wheels: dict[str, WheelSummary]
+
+
+class DriveUpdate(BaseModel):
+    """What a drive's metadata PATCH may change; omitted fields stay, null clears."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    label: str | None = Field(default=None, max_length=500)
+    started_at: datetime | None = None
+    pressures_kpa: dict[str, Any] | None = Field(
+        default=None, description='{"FL": 230} or {"FL": {"before": 230, "after": 205}}, kPa'
+    )
 
 
 class DriveCreated(BaseModel):

@@ -28,7 +28,8 @@ Enqueue = Callable[[int], None]
 
 
 def parse_pressures(text: str | None) -> dict[str, Any] | None:
-    """``{"FL": 230, ...}`` or ``{"FL": {"before": 230, "after": 205}, ...}`` in kPa."""
+    """``{"FL": 230, ...}`` or ``{"FL": {"before": 230, "after": 205}, ...}`` in kPa, as the
+    text of a form field."""
     if text is None or not text.strip():
         return None
     try:
@@ -37,6 +38,13 @@ def parse_pressures(text: str | None) -> dict[str, Any] | None:
         raise BadInputError(
             f"pressures_kpa is not valid JSON: {exc.msg} at column {exc.colno}"
         ) from None
+    return check_pressures(value)
+
+
+def check_pressures(value: Any) -> dict[str, Any] | None:
+    """Measured pressures per wheel, normalised to ``{"FL": {"before": kPa, "after": kPa}}``."""
+    if value is None or value == {}:
+        return None
     if not isinstance(value, dict):
         raise BadInputError("pressures_kpa must be a JSON object of wheel -> kPa")
     out: dict[str, Any] = {}
@@ -147,6 +155,22 @@ def list_drives(*, db: Database, vehicle_id: int | None) -> Sequence[Drive]:
         if vehicle_id is not None:
             vehicles.get(session=session, vehicle_id=vehicle_id)
         return repository.list_drives(session, vehicle_id)
+
+
+def update(*, db: Database, drive_id: int, changes: dict[str, Any]) -> Drive:
+    """Change a drive's metadata (label, start time, measured pressures): pressures are often
+    measured after the drive. The results do not depend on them; nothing is reprocessed."""
+    if "pressures_kpa" in changes:
+        changes = changes | {"pressures_kpa": check_pressures(changes["pressures_kpa"])}
+    if "label" in changes and changes["label"] is not None:
+        changes = changes | {"label": changes["label"].strip() or None}
+    with db.write_session() as session:
+        drive = repository.get(session, drive_id)
+        if drive is None:
+            raise NotFoundError(f"drive {drive_id} does not exist")
+        for key, value in changes.items():
+            setattr(drive, key, value)
+    return get(db=db, drive_id=drive_id)
 
 
 def reprocess(*, db: Database, enqueue: Enqueue, drive_id: int) -> Drive:

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 
-from sqlalchemy import select
+from sqlalchemy import func, select
 from sqlalchemy.orm import Session
 
 from app.vehicles.models import Vehicle
@@ -12,6 +12,13 @@ from app.vehicles.models import Vehicle
 
 def get(session: Session, vehicle_id: int) -> Vehicle | None:
     return session.get(Vehicle, vehicle_id)
+
+
+def by_name(session: Session, name: str) -> Vehicle | None:
+    """The vehicle of that name, ignoring case."""
+    return session.scalars(
+        select(Vehicle).where(func.lower(Vehicle.name) == name.lower()).limit(1)
+    ).first()
 
 
 def list_all(session: Session) -> Sequence[Vehicle]:

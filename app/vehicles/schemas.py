@@ -1,16 +1,20 @@
 from __future__ import annotations
 
 from datetime import datetime
+from typing import Annotated
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, StringConstraints
 
 from app.vehicles.models import Vehicle
+
+# Trimmed, and not empty once trimmed: "  " is no name.
+VehicleName = Annotated[str, StringConstraints(strip_whitespace=True, min_length=1, max_length=200)]
 
 
 class VehicleCreate(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
-    name: str = Field(min_length=1, max_length=200)
+    name: VehicleName
     teeth: int = Field(ge=2, le=1000, description="Teeth on the ABS ring (Table 5.2: 48 or 43)")
     clock_period_s: float = Field(gt=0, le=1.0, description="ABS counter clock period, seconds")
     counter_bits: int = Field(default=16, ge=2, le=62)
@@ -27,7 +31,7 @@ class VehicleCreate(BaseModel):
 class VehicleUpdate(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
-    name: str | None = Field(default=None, min_length=1, max_length=200)
+    name: VehicleName | None = None
     teeth: int | None = Field(default=None, ge=2, le=1000)
     clock_period_s: float | None = Field(default=None, gt=0, le=1.0)
     counter_bits: int | None = Field(default=None, ge=2, le=62)

@@ -6,15 +6,22 @@ from collections.abc import Sequence
 
 from sqlalchemy.orm import Session
 
-from app.core.errors import NotFoundError
+from app.core.errors import ConflictError, NotFoundError
 from app.vehicles import repository
 from app.vehicles.models import Vehicle
 from app.vehicles.schemas import VehicleCreate, VehicleUpdate
 
 
 def create(*, session: Session, data: VehicleCreate) -> Vehicle:
-    """Register a vehicle and its ABS specification."""
+    """Register a vehicle and its ABS specification; names are unique (ignoring case)."""
+    _require_unique_name(session, data.name, None)
     return repository.add(session, Vehicle(**data.model_dump()))
+
+
+def _require_unique_name(session: Session, name: str, vehicle_id: int | None) -> None:
+    clash = repository.by_name(session, name)
+    if clash is not None and clash.id != vehicle_id:
+        raise ConflictError(f"vehicle {clash.id} is already named {clash.name!r}")
 
 
 def get(*, session: Session, vehicle_id: int) -> Vehicle:
@@ -33,7 +40,10 @@ def list_all(*, session: Session) -> Sequence[Vehicle]:
 def update(*, session: Session, vehicle_id: int, data: VehicleUpdate) -> Vehicle:
     """Change the given fields. ABS changes apply to drives processed afterwards (reprocess)."""
     vehicle = get(session=session, vehicle_id=vehicle_id)
-    for key, value in data.model_dump(exclude_unset=True).items():
+    changes = data.model_dump(exclude_unset=True)
+    if changes.get("name") is not None:
+        _require_unique_name(session, changes["name"], vehicle_id)
+    for key, value in changes.items():
         setattr(vehicle, key, value)
     session.flush()
     return vehicle

@@ -10,7 +10,7 @@ from playwright.sync_api import Browser, Page, sync_playwright
 
 from app.localserver import CHROMIUM, CHROMIUM_ARGS
 from tests.service.conftest import REPO, Service, make_service, wait_for
-from tests.service.drive_files import V70, csv_bytes, parquet_bytes, simulated
+from tests.service.drive_files import csv_bytes, parquet_bytes, simulated, v70
 
 SCREENSHOTS = REPO / "docs" / "screenshots"
 
@@ -31,11 +31,11 @@ def fleet(tmp_path_factory) -> Iterator[tuple[Service, dict]]:
     with svc.client() as api:
         hostile = api.post(
             "/api/vehicles",
-            json=V70 | {"name": "<img src=x onerror=alert(1)> V70", "nominal_pressure_kpa": 220},
+            json=v70(**{"name": "<img src=x onerror=alert(1)> V70", "nominal_pressure_kpa": 220}),
         ).json()
         other = api.post(
             "/api/vehicles",
-            json=V70 | {"name": "V40", "tire": "Pirelli P6000", "nominal_pressure_kpa": 230},
+            json=v70(**{"name": "V40", "tire": "Pirelli P6000", "nominal_pressure_kpa": 230}),
         ).json()
         drives = []
         for vehicle, seed, label, low in (

@@ -3,7 +3,7 @@ import pytest
 
 from tests.e2e.conftest import SCREENSHOTS, open_page, plot_data
 from tests.service.conftest import make_service
-from tests.service.drive_files import V70, csv_bytes, simulated
+from tests.service.drive_files import csv_bytes, simulated, v70
 
 
 def test_fleet_page_lists_vehicles_escaped_and_flags_the_low_wheel(fleet, page):
@@ -153,7 +153,7 @@ def test_empty_queued_and_failed_states_say_what_to_do(browser, tmp_path):
         open_page(page, svc.url + "/compare")
         assert "No processed drives yet" in page.inner_text("main")
         with svc.client() as api:
-            vehicle = api.post("/api/vehicles", json=V70).json()
+            vehicle = api.post("/api/vehicles", json=v70()).json()
             open_page(page, svc.url + f"/vehicles/{vehicle['id']}")
             assert "No drives yet" in page.inner_text("main")
             drive = api.post(

@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import io
+import itertools
+import uuid
 
 import numpy as np
 import pyarrow as pa
@@ -11,6 +13,12 @@ import pyarrow.parquet as pq
 from app.pipeline.simulate import DriveScenario, Leg, WheelSetup, simulate_drive
 
 V70 = {"name": "V70 test", "teeth": 48, "clock_period_s": 4e-7, "counter_bits": 16}
+_names = itertools.count(1)
+
+
+def v70(**fields) -> dict:
+    """The V70's ABS spec under a fresh name: vehicle names are unique."""
+    return V70 | {"name": f"V70 test {next(_names)} {uuid.uuid4().hex[:6]}"} | fields
 
 
 def simulated(seconds: float = 30.0, seed: int = 1, wheels=("FL", "RR"), low_rr: bool = True):

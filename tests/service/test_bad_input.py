@@ -8,7 +8,7 @@ import pyarrow.parquet as pq
 import pytest
 
 from tests.service.conftest import make_service, wait_for
-from tests.service.drive_files import V70, csv_bytes, simulated
+from tests.service.drive_files import csv_bytes, simulated, v70
 
 
 @pytest.fixture(scope="module")
@@ -98,7 +98,7 @@ def stored_files(service):
 @pytest.mark.parametrize("case", sorted(BAD))
 def test_bad_upload_is_rejected_cleanly(api, service, case):
     data, status, message = BAD[case]
-    vehicle = api.post("/api/vehicles", json=V70).json()
+    vehicle = api.post("/api/vehicles", json=v70()).json()
     before = stored_files(service)
     response = api.post(f"/api/vehicles/{vehicle['id']}/drives", files={"file": ("f.csv", data)})
     assert response.status_code == status, response.text
@@ -117,7 +117,7 @@ def test_bad_upload_is_rejected_cleanly(api, service, case):
     ],
 )
 def test_bad_pressures(api, service, good_csv, pressures, message):
-    vehicle = api.post("/api/vehicles", json=V70).json()
+    vehicle = api.post("/api/vehicles", json=v70()).json()
     before = stored_files(service)
     response = api.post(
         f"/api/vehicles/{vehicle['id']}/drives",
@@ -133,13 +133,13 @@ def test_unknown_vehicle_and_missing_file(api, good_csv):
     assert (
         response.status_code == 404 and response.json()["detail"] == "vehicle 999999 does not exist"
     )
-    vehicle = api.post("/api/vehicles", json=V70).json()
+    vehicle = api.post("/api/vehicles", json=v70()).json()
     response = api.post(f"/api/vehicles/{vehicle['id']}/drives", data={"label": "no file"})
     assert response.status_code == 422 and "file" in response.json()["detail"]
 
 
 def test_counter_beyond_this_vehicles_bits(api):
-    vehicle = api.post("/api/vehicles", json=V70 | {"counter_bits": 12}).json()
+    vehicle = api.post("/api/vehicles", json=v70(**{"counter_bits": 12})).json()
     data = lines("wheel,counter", *many("FL", 300))
     response = api.post(f"/api/vehicles/{vehicle['id']}/drives", files={"file": ("f.csv", data)})
     assert response.status_code == 422
@@ -151,7 +151,7 @@ def test_file_over_the_size_limit_is_413(tmp_path):
     try:
         svc.start_server(worker=False)
         with svc.client() as api:
-            vehicle = api.post("/api/vehicles", json=V70).json()
+            vehicle = api.post("/api/vehicles", json=v70()).json()
             big = lines("wheel,counter", *many("FL", 120_000))
             assert len(big) > 1024 * 1024
             response = api.post(
@@ -165,7 +165,7 @@ def test_file_over_the_size_limit_is_413(tmp_path):
 
 
 def test_drive_that_fails_in_the_worker_ends_failed_with_the_reason(api):
-    vehicle = api.post("/api/vehicles", json=V70).json()
+    vehicle = api.post("/api/vehicles", json=v70()).json()
     # Valid to parse (integers in range, enough events) but every interval repeats the counter.
     data = lines("wheel,counter", *["FL,1234"] * 400)
     response = api.post(f"/api/vehicles/{vehicle['id']}/drives", files={"file": ("f.csv", data)})

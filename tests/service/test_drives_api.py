@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from tests.service.conftest import wait_for
-from tests.service.drive_files import V70, csv_bytes, mdf_bytes, parquet_bytes, simulated
+from tests.service.drive_files import csv_bytes, mdf_bytes, parquet_bytes, simulated, v70
 
 
 @pytest.fixture(scope="module")
@@ -14,7 +14,7 @@ def drive():
 
 @pytest.fixture
 def vehicle(api):
-    return api.post("/api/vehicles", json=V70).json()
+    return api.post("/api/vehicles", json=v70()).json()
 
 
 def upload(api, vehicle_id, name, data, **form):
@@ -173,3 +173,49 @@ def test_series_download_as_csv(api, vehicle):
     assert (
         len(periodogram["f_hz"]) == len(periodogram["raw_db"]) == len(periodogram["corrected_db"])
     )
+
+
+def test_drive_metadata_can_be_edited_after_the_drive(api, vehicle):
+    own = simulated(seconds=10.0, seed=32)
+    drive_id = upload(api, vehicle["id"], "m.csv", csv_bytes(own)).json()["id"]
+    wait_for(api, drive_id)
+    patched = api.patch(
+        f"/api/drives/{drive_id}",
+        json={
+            "label": "  after the drive  ",
+            "started_at": "2026-12-05T07:30:00",
+            "pressures_kpa": {"RR": {"before": 154, "after": 150}, "FL": 220},
+        },
+    )
+    assert patched.status_code == 200, patched.text
+    body = patched.json()
+    assert body["label"] == "after the drive"
+    assert body["started_at"] == "2026-12-05T07:30:00"
+    assert body["pressures_kpa"] == {
+        "RR": {"before": 154.0, "after": 150.0},
+        "FL": {"before": 220.0},
+    }
+    assert body["status"] == "done", "metadata does not reprocess"
+    assert api.get(f"/api/drives/{drive_id}").json()["label"] == "after the drive"
+    cleared = api.patch(f"/api/drives/{drive_id}", json={"label": None}).json()
+    assert cleared["label"] is None and cleared["started_at"] == "2026-12-05T07:30:00"
+    bad = api.patch(f"/api/drives/{drive_id}", json={"pressures_kpa": {"XX": 200}})
+    assert bad.status_code == 422 and "unknown wheel 'XX'" in bad.json()["detail"]
+    extra = api.patch(f"/api/drives/{drive_id}", json={"status": "failed"})
+    assert extra.status_code == 422 and "status" in extra.json()["detail"]
+    assert api.patch("/api/drives/999999", json={"label": "x"}).status_code == 404
+    assert api.get(f"/api/drives/{drive_id}").json()["status"] == "done"
+
+
+def test_csv_downloads_are_full_resolution(api, vehicle):
+    own = simulated(seconds=60.0, seed=33)
+    drive_id = upload(api, vehicle["id"], "full.csv", csv_bytes(own)).json()["id"]
+    wait_for(api, drive_id)
+    full = api.get(f"/api/drives/{drive_id}/speed", params={"max_points": 100000}).json()
+    samples = len(full["wheels"]["FL"]["t_s"])
+    assert samples > 500, "10 Hz over a minute"
+    thinned = api.get(f"/api/drives/{drive_id}/speed", params={"max_points": 100}).json()
+    assert len(thinned["wheels"]["FL"]["t_s"]) <= 100
+    csv = api.get(f"/api/drives/{drive_id}/speed", params={"format": "csv", "max_points": 100})
+    rows = [r for r in csv.text.splitlines()[1:] if r.startswith("FL,")]
+    assert len(rows) == samples, "the CSV is not thinned like the plot"

@@ -1,11 +1,11 @@
 import pytest
 
-from tests.service.drive_files import V70
+from tests.service.drive_files import V70, v70
 
 
 def test_create_read_update_delete(api):
     created = api.post(
-        "/api/vehicles", json=V70 | {"tire": "Conti 195/65 R15", "nominal_pressure_kpa": 220}
+        "/api/vehicles", json=v70(**{"tire": "Conti 195/65 R15", "nominal_pressure_kpa": 220})
     )
     assert created.status_code == 201, created.text
     vehicle = created.json()
@@ -22,7 +22,7 @@ def test_create_read_update_delete(api):
 
 
 def test_counter_bits_defaults_to_16(api):
-    body = {k: v for k, v in V70.items() if k != "counter_bits"}
+    body = {k: v for k, v in v70().items() if k != "counter_bits"}
     assert api.post("/api/vehicles", json=body).json()["counter_bits"] == 16
 
 
@@ -52,7 +52,7 @@ def test_bad_vehicle_is_422_naming_the_field(api, body, field):
 
 
 def test_bad_patch_changes_nothing(api):
-    vehicle = api.post("/api/vehicles", json=V70).json()
+    vehicle = api.post("/api/vehicles", json=v70()).json()
     response = api.patch(f"/api/vehicles/{vehicle['id']}", json={"teeth": 0})
     assert response.status_code == 422
     assert api.get(f"/api/vehicles/{vehicle['id']}").json()["teeth"] == 48
@@ -62,7 +62,7 @@ def test_deleting_a_vehicle_deletes_its_drives_and_their_files(api, service):
     from tests.service.conftest import wait_for
     from tests.service.drive_files import csv_bytes, simulated
 
-    vehicle = api.post("/api/vehicles", json=V70).json()
+    vehicle = api.post("/api/vehicles", json=v70()).json()
     data = csv_bytes(simulated(seconds=12.0, seed=77))
     drive_id = api.post(
         f"/api/vehicles/{vehicle['id']}/drives", files={"file": ("v.csv", data)}
@@ -89,19 +89,19 @@ def test_openapi_and_docs_are_served(api):
 
 
 def test_ids_are_never_reused(api):
-    first = api.post("/api/vehicles", json=V70 | {"name": "id probe"}).json()
+    first = api.post("/api/vehicles", json=v70(**{"name": "id probe"})).json()
     assert api.delete(f"/api/vehicles/{first['id']}").status_code == 204
-    second = api.post("/api/vehicles", json=V70 | {"name": "id probe 2"}).json()
+    second = api.post("/api/vehicles", json=v70(**{"name": "id probe 2"})).json()
     assert second["id"] > first["id"], "a deleted vehicle's id is not handed out again"
 
 
 def test_rolling_radius_from_the_record_the_tire_or_a_default(api):
-    plain = api.post("/api/vehicles", json=V70).json()
+    plain = api.post("/api/vehicles", json=v70()).json()
     assert plain["rolling_radius_m"] is None
     assert (
         plain["effective_rolling_radius_m"] == 0.31 and plain["rolling_radius_source"] == "default"
     )
-    sized = api.post("/api/vehicles", json=V70 | {"tire": "Conti 195/65 R15"}).json()
+    sized = api.post("/api/vehicles", json=v70(**{"tire": "Conti 195/65 R15"})).json()
     assert sized["effective_rolling_radius_m"] == 0.308
     assert sized["rolling_radius_source"] == "tire size"
     patched = api.patch(f"/api/vehicles/{sized['id']}", json={"rolling_radius_m": 0.3}).json()
@@ -110,3 +110,19 @@ def test_rolling_radius_from_the_record_the_tire_or_a_default(api):
     )
     bad = api.patch(f"/api/vehicles/{sized['id']}", json={"rolling_radius_m": 0})
     assert bad.status_code == 422 and "rolling_radius_m" in bad.json()["detail"]
+
+
+def test_names_are_trimmed_required_and_unique(api):
+    first = api.post("/api/vehicles", json=v70(name="  Unique V70  ")).json()
+    assert first["name"] == "Unique V70", "trimmed"
+    blank = api.post("/api/vehicles", json=v70(name="   "))
+    assert blank.status_code == 422 and "name" in blank.json()["detail"]
+    clash = api.post("/api/vehicles", json=v70(name="unique v70"))
+    assert clash.status_code == 409
+    assert clash.json()["detail"] == f"vehicle {first['id']} is already named 'Unique V70'"
+    other = api.post("/api/vehicles", json=v70()).json()
+    renamed = api.patch(f"/api/vehicles/{other['id']}", json={"name": "UNIQUE V70"})
+    assert renamed.status_code == 409
+    assert api.get(f"/api/vehicles/{other['id']}").json()["name"] == other["name"], "unchanged"
+    same = api.patch(f"/api/vehicles/{first['id']}", json={"name": "Unique V70"})
+    assert same.status_code == 200, "keeping one's own name is no clash"

@@ -7,7 +7,7 @@ import time
 import pytest
 
 from tests.service.conftest import wait_for
-from tests.service.drive_files import V70, parquet_bytes, simulated
+from tests.service.drive_files import parquet_bytes, simulated, v70
 
 
 def upload(api, vehicle_id, data, name="d.parquet"):
@@ -19,7 +19,7 @@ def upload(api, vehicle_id, data, name="d.parquet"):
 def test_drives_wait_in_the_queue_until_a_worker_starts(fresh_service):
     fresh_service.start_server(worker=False)
     with fresh_service.client() as api:
-        vehicle = api.post("/api/vehicles", json=V70).json()
+        vehicle = api.post("/api/vehicles", json=v70()).json()
         drive_id = upload(api, vehicle["id"], parquet_bytes(simulated(seconds=15.0, seed=21)))
         time.sleep(1.0)
         assert api.get(f"/api/drives/{drive_id}").json()["status"] == "queued"
@@ -35,7 +35,7 @@ def test_killed_worker_mid_drive_is_recovered_and_nothing_is_lost(fresh_service)
     long_drive = simulated(seconds=1200.0, seed=22, wheels=("FL", "FR", "RL", "RR"))
     short_drive = simulated(seconds=15.0, seed=23)
     with fresh_service.client() as api:
-        vehicle = api.post("/api/vehicles", json=V70).json()
+        vehicle = api.post("/api/vehicles", json=v70()).json()
         first = upload(api, vehicle["id"], parquet_bytes(long_drive), "long.parquet")
         second = upload(api, vehicle["id"], parquet_bytes(short_drive), "short.parquet")
         worker = fresh_service.start_worker()
