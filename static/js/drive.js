@@ -1,22 +1,26 @@
-import { api, el, fmt, plot, setMain, statusBadge, when, WHEEL_COLORS, WHEELS } from "./util.js";
-import { summary, verdictTable } from "./pressure.js";
+import { api, el, fmt, panel, plot, setMain, statusBadge, when, WHEEL_COLORS, WHEELS } from "./util.js";
+import { relativeVerdicts, summary, verdictTable } from "./pressure.js";
+import { driveEditor } from "./manage.js";
 
 export async function drivePage(driveId) {
   const drive = await api(`/api/drives/${driveId}`);
   const vehicle = await api(`/api/vehicles/${drive.vehicle_id}`);
-  document.title = `Drive ${driveId} · TPMS`;
+  document.title = `${drive.label || `Drive ${driveId}`} · ${vehicle.name} · TPMS`;
   const header = [
     el("h1", {}, el("a", { href: `/vehicles/${vehicle.id}` }, vehicle.name), " · ", drive.label || `drive ${drive.id}`),
     el("div", { class: "card facts" },
       el("div", {}, el("b", {}, "Status"), statusBadge(drive.status)),
       el("div", {}, el("b", {}, "Started"), when(drive.started_at)),
+      el("div", {}, el("b", {}, "Uploaded"), when(drive.created_at)),
       el("div", {}, el("b", {}, "Duration"), drive.duration_s ? `${fmt(drive.duration_s, 0)} s` : "—"),
       el("div", {}, el("b", {}, "File"), el("a", { href: `/api/drives/${drive.id}/file` }, drive.original_filename),
         ` (${drive.file_format}, ${(drive.file_size / 1e6).toFixed(1)} MB)`),
       el("div", {}, el("b", {}, "Pipeline"), drive.pipeline_version || "—"),
-      el("div", {}, el("b", {}, "Data"), el("a", { href: `/api/drives/${drive.id}/resonance?format=csv` }, "resonance CSV"),
+      el("div", {}, el("b", {}, "Data (full resolution)"),
+        el("a", { href: `/api/drives/${drive.id}/resonance?format=csv` }, "resonance CSV"),
         " · ", el("a", { href: `/api/drives/${drive.id}/speed?format=csv` }, "speed CSV")),
     ),
+    driveEditor(drive, vehicle, () => drivePage(driveId)),
   ];
   if (drive.status !== "done") {
     const message = drive.status === "failed"
@@ -27,100 +31,174 @@ export async function drivePage(driveId) {
     if (drive.status !== "failed") setTimeout(() => drivePage(driveId), 1500);
     return;
   }
-  const assessment = await api(`/api/drives/${driveId}/assessment`);
   const wheels = WHEELS.filter((w) => drive.wheels[w]);
-  const wheelSelect = el("select", { id: "wheel-select" }, wheels.map((w) => el("option", { value: w }, w)));
+  const wheelSelect = el("select", { id: "wheel-select", "aria-label": "wheel for the spectrogram, periodogram and tooth errors" },
+    wheels.map((w) => el("option", { value: w }, w)));
   const nodes = Object.fromEntries(["speed", "resonance", "spectrogram", "periodogram", "teeth"].map(
     (name) => [name, el("div", { class: "plot", id: `plot-${name}` })]));
-  setMain(...header, ...specWarnings(drive), pressureCard(assessment, vehicle.id),
+  const pressure = el("div", { class: "card", id: "assessment" }, el("b", {}, "Tire pressure"),
+    el("p", { class: "muted" }, "Loading…"));
+  setMain(...header, ...specWarnings(drive), pressure,
     el("div", { class: "grid" }, nodes.speed, nodes.resonance),
-    el("div", { class: "inline" }, el("label", {}, "Wheel for the plots below: "), wheelSelect),
+    el("div", { class: "inline" }, el("label", { for: "wheel-select" }, "Wheel for the plots below: "), wheelSelect),
     el("div", { class: "grid" }, nodes.spectrogram, nodes.periodogram),
     el("div", { class: "grid" }, nodes.teeth, quality(drive, wheels)));
 
-  let window_ = null;  // [t0, t1] after a zoom
+  // The zoomed time range lives in the URL (?t0=..&t1=..), so a zoomed view can be shared.
+  const params = new URLSearchParams(window.location.search);
+  let window_ = params.has("t0") && params.has("t1") ? [Number(params.get("t0")), Number(params.get("t1"))] : null;
+  if (window_ && !(window_[1] > window_[0])) window_ = null;
   const query = () => (window_ ? `&t0_s=${window_[0]}&t1_s=${window_[1]}` : "");
+  const about = (what, wheel) => ({ vehicle: vehicle.name, drive: drive.id, label: drive.label, plot: what, wheel });
 
-  // Per-drive data that zooming does not change, fetched once and at once with the rest.
-  const fixed = Promise.all([api(`/api/drives/${driveId}/periodogram`),
-                             api(`/api/drives/${driveId}/tooth_errors`)]);
+  // Every request starts at once; each panel draws when its own data is in, and fails alone.
+  const assessment = api(`/api/drives/${driveId}/assessment`).catch((error) => ({ error }));
+  const fixed = {
+    periodogram: api(`/api/drives/${driveId}/periodogram`),
+    teeth: api(`/api/drives/${driveId}/tooth_errors`),
+  };
+  for (const p of Object.values(fixed)) p.catch(() => {});  // each panel reports its own failure
 
-  async function drawSeries() {
-    const [speed, resonance] = await Promise.all([
-      api(`/api/drives/${driveId}/speed?max_points=2000${query()}`),
-      api(`/api/drives/${driveId}/resonance?max_points=2000${query()}`),
-    ]);
-    const range = window_ ? { range: window_ } : {};
-    await plot(nodes.speed, wheels.map((w) => ({
-      name: w, type: "scatter", mode: "lines", x: speed.wheels[w].t_s, y: speed.wheels[w].speed_kmh,
-      customdata: speed.wheels[w].speed_rad_s,
-      hovertemplate: `${w} %{y:.1f} km/h (%{customdata:.2f} rad/s)<extra></extra>`,
-      line: { color: WHEEL_COLORS[w], width: 1 } })),
-      { title: { text: "Wheel speed" }, xaxis: { title: { text: "time (s)" }, ...range },
-        yaxis: { title: { text: "speed (km/h)" } } });
-    const traces = referenceTraces(resonance, assessment, wheels);
-    for (const w of wheels) {
-      const r = resonance.wheels[w];
-      const upper = r.f_hz.map((f, i) => f + r.std_hz[i]);
-      const lower = r.f_hz.map((f, i) => f - r.std_hz[i]);
-      traces.push({ x: r.t_s, y: upper, mode: "lines", line: { width: 0 }, showlegend: false,
-                    hoverinfo: "skip", type: "scatter" });
-      traces.push({ x: r.t_s, y: lower, mode: "lines", line: { width: 0 }, fill: "tonexty",
-                    fillcolor: WHEEL_COLORS[w] + "33", name: `${w} ±1σ`, hoverinfo: "skip", type: "scatter" });
-      traces.push({ x: r.t_s, y: r.f_hz, mode: "lines+markers", name: w, type: "scatter",
-                    line: { color: WHEEL_COLORS[w] }, marker: { size: 3 } });
+  async function drawPressure() {
+    const a = await assessment;
+    if (a.error) {
+      pressure.replaceChildren(el("b", {}, "Tire pressure"),
+        el("p", { class: "error", role: "alert" }, `The assessment could not be loaded: ${a.error.message}`));
+      return null;
     }
-    await plot(nodes.resonance, traces, { title: { text: "Resonance over time (Fig. 5.7 / 5.10)" },
-      xaxis: { title: { text: "time (s)" }, ...range }, yaxis: { title: { text: "resonance frequency (Hz)" } },
-      ...warningMarks(assessment, wheels.some((w) => resonance.wheels[w].t_s.length)) });
-    return resonance;
+    pressure.replaceChildren(...pressureCard(a, drive, vehicle.id));
+    return a;
   }
 
-  async function drawWheel(resonance, spectrogram) {
+  async function drawSpeed() {
+    return panel(nodes.speed, "speed plot", async () => {
+      const speed = await api(`/api/drives/${driveId}/speed?max_points=2000${query()}`);
+      await plot(nodes.speed, wheels.map((w) => ({
+        name: w, type: "scatter", mode: "lines", x: speed.wheels[w].t_s, y: speed.wheels[w].speed_kmh,
+        customdata: speed.wheels[w].speed_rad_s,
+        hovertemplate: `${w} %{y:.1f} km/h (%{customdata:.2f} rad/s)<extra></extra>`,
+        line: { color: WHEEL_COLORS[w], width: 1 } })),
+        { title: { text: "Wheel speed" }, hovermode: "x", xaxis: timeAxis(window_),
+          yaxis: { title: { text: "speed (km/h)" } } }, {}, about("speed"));
+      return speed;
+    });
+  }
+
+  async function drawResonance() {
+    return panel(nodes.resonance, "resonance plot", async () => {
+      const [resonance, verdict] = await Promise.all([
+        api(`/api/drives/${driveId}/resonance?max_points=2000${query()}`), assessment]);
+      const judged = verdict && !verdict.error ? verdict : { wheels: {} };
+      const traces = referenceTraces(resonance, judged, wheels);
+      for (const w of wheels) {
+        const r = resonance.wheels[w];
+        const upper = r.f_hz.map((f, i) => f + r.std_hz[i]);
+        const lower = r.f_hz.map((f, i) => f - r.std_hz[i]);
+        traces.push({ x: r.t_s, y: upper, mode: "lines", line: { width: 0 }, showlegend: false,
+                      hoverinfo: "skip", type: "scatter" });
+        traces.push({ x: r.t_s, y: lower, mode: "lines", line: { width: 0 }, fill: "tonexty",
+                      fillcolor: WHEEL_COLORS[w] + "33", name: `${w} ±1σ`, hoverinfo: "skip", type: "scatter" });
+        traces.push({ x: r.t_s, y: r.f_hz, mode: "lines+markers", name: w, type: "scatter",
+                      line: { color: WHEEL_COLORS[w] }, marker: { size: 3 } });
+      }
+      await plot(nodes.resonance, traces, { title: { text: "Resonance over time (Fig. 5.7 / 5.10)" },
+        hovermode: "x", xaxis: timeAxis(window_), yaxis: { title: { text: "resonance frequency (Hz)" } },
+        ...warningMarks(judged, wheels.some((w) => resonance.wheels[w].t_s.length)) }, {}, about("resonance"));
+      return resonance;
+    });
+  }
+
+  async function drawSpectrogram(resonance) {
     const w = wheelSelect.value;
-    const [spec, [periodogram, teeth]] = await Promise.all([
-      spectrogram || api(`/api/drives/${driveId}/spectrogram?wheel=${w}&max_columns=400${query()}`),
-      fixed,
-    ]);
-    const r = resonance.wheels[w];
-    await plot(nodes.spectrogram, [
-      { type: "heatmap", x: spec.t_s, y: spec.f_hz, z: transpose(spec.power_db), colorscale: "Viridis",
-        colorbar: { title: { text: "dB" } }, name: "power", zsmooth: false },
-      { type: "scatter", mode: "lines", x: r.t_s, y: r.f_hz, name: `${w} resonance track`,
-        line: { color: "#fff", width: 2 } },
-    ], { title: { text: `Spectrogram of the corrected speed, ${w} (Fig. 5.4)` },
-         xaxis: { title: { text: "time (s)" } }, yaxis: { title: { text: "frequency (Hz)" }, range: [0, 120] } });
-    const p = periodogram.wheels[w];
-    await plot(nodes.periodogram, [
-      { type: "scatter", mode: "lines", x: p.f_hz, y: p.raw_db, name: "raw speed (2.15)", line: { color: "#999" } },
-      { type: "scatter", mode: "lines", x: p.f_hz, y: p.corrected_db, name: "corrected speed (2.59)", line: { color: "#1f6feb" } },
-    ], { title: { text: `Periodogram, raw vs corrected, ${w} (Fig. 1.3 / 5.6)` },
-         xaxis: { title: { text: "frequency (Hz)" } }, yaxis: { title: { text: "power density (dB re (rad/s)²/Hz)" } } });
-    const t = teeth.wheels[w];
-    await plot(nodes.teeth, [{ type: "bar", x: t.tooth_errors_rad.map((_, i) => i), y: t.tooth_errors_rad.map((v) => v * 1e3),
-      error_y: { type: "data", array: t.std_error_rad.map((v) => v * 1e3), visible: true }, name: `${w} tooth errors`,
-      marker: { color: WHEEL_COLORS[w] } }],
-      { title: { text: `Estimated tooth errors, ${w} (eq. 2.57)` }, xaxis: { title: { text: "tooth index" } },
-        yaxis: { title: { text: "tooth error (mrad)" } } });
+    return panel(nodes.spectrogram, "spectrogram", async () => {
+      const spec = await api(`/api/drives/${driveId}/spectrogram?wheel=${w}&max_columns=400${query()}`);
+      const r = (await resonance)?.wheels?.[w];
+      const traces = [{ type: "heatmap", x: spec.t_s, y: spec.f_hz, z: transpose(spec.power_db), colorscale: "Viridis",
+        colorbar: { title: { text: "dB" } }, name: "power", zsmooth: false }];
+      if (r) {
+        traces.push({ type: "scatter", mode: "lines", x: r.t_s, y: r.f_hz, name: `${w} resonance track`,
+                      line: { color: "#fff", width: 2 } });
+      }
+      await plot(nodes.spectrogram, traces, { title: { text: `Spectrogram of the corrected speed, ${w} (Fig. 5.4)` },
+        xaxis: { title: { text: "time (s)" } }, yaxis: { title: { text: "frequency (Hz)" }, range: [0, 120] } },
+        {}, about("spectrogram", w));
+    });
   }
 
-  // Start every request before drawing anything: the spectrogram is the slowest.
-  const firstSpectrogram = api(`/api/drives/${driveId}/spectrogram?wheel=${wheelSelect.value}&max_columns=400`);
-  let resonance = await drawSeries();
-  await drawWheel(resonance, firstSpectrogram);
+  async function drawPeriodogram() {
+    const w = wheelSelect.value;
+    return panel(nodes.periodogram, "periodogram", async () => {
+      const p = (await fixed.periodogram).wheels[w];
+      await plot(nodes.periodogram, [
+        { type: "scatter", mode: "lines", x: p.f_hz, y: p.raw_db, name: "raw speed (2.15)", line: { color: "#999" } },
+        { type: "scatter", mode: "lines", x: p.f_hz, y: p.corrected_db, name: "corrected speed (2.59)", line: { color: "#1f6feb" } },
+      ], { title: { text: `Periodogram, raw vs corrected, ${w} (Fig. 1.3 / 5.6)` },
+           xaxis: { title: { text: "frequency (Hz)" } }, yaxis: { title: { text: "power density (dB re (rad/s)²/Hz)" } } },
+      {}, about("periodogram", w));
+    });
+  }
+
+  async function drawTeeth() {
+    const w = wheelSelect.value;
+    return panel(nodes.teeth, "tooth errors", async () => {
+      const t = (await fixed.teeth).wheels[w];
+      await plot(nodes.teeth, [{ type: "bar", x: t.tooth_errors_rad.map((_, i) => i), y: t.tooth_errors_rad.map((v) => v * 1e3),
+        error_y: { type: "data", array: t.std_error_rad.map((v) => v * 1e3), visible: true }, name: `${w} tooth errors`,
+        marker: { color: WHEEL_COLORS[w] } }],
+        { title: { text: `Estimated tooth errors, ${w} (eq. 2.57)` }, xaxis: { title: { text: "tooth index" } },
+          yaxis: { title: { text: "tooth error (mrad)" } } }, {}, about("tooth-errors", w));
+    });
+  }
+
+  const drawWheel = (resonance) => Promise.all([drawSpectrogram(resonance), drawPeriodogram(), drawTeeth()]);
+  let resonance = drawResonance();
+  await Promise.all([drawPressure(), drawSpeed(), resonance, drawWheel(resonance)]);
   wheelSelect.addEventListener("change", () => drawWheel(resonance));
+  linkHover(nodes.speed, nodes.resonance);
+
   // Zooming a time range refetches that range at full detail.
   for (const node of [nodes.speed, nodes.resonance]) {
+    if (!node.on) continue;  // the panel failed: nothing to zoom
     node.on("plotly_relayout", async (event) => {
       // Drag-zoom reports range[0]/range[1]; Plotly.relayout(..., {"xaxis.range": [a, b]}) the pair.
       const pair = event["xaxis.range"] || [];
       const t0 = event["xaxis.range[0]"] ?? pair[0], t1 = event["xaxis.range[1]"] ?? pair[1];
-      if (t0 !== undefined && t1 !== undefined) window_ = [t0, t1];
+      if (t0 !== undefined && t1 !== undefined) window_ = [Number(t0), Number(t1)];
       else if (event["xaxis.autorange"]) window_ = null;
       else return;
-      resonance = await drawSeries();
-      await drawWheel(resonance);
+      const url = new URL(window.location.href);
+      if (window_) { url.searchParams.set("t0", window_[0].toFixed(1)); url.searchParams.set("t1", window_[1].toFixed(1)); }
+      else { url.searchParams.delete("t0"); url.searchParams.delete("t1"); }
+      window.history.replaceState(null, "", url);
+      resonance = drawResonance();
+      await Promise.all([drawSpeed(), resonance, drawSpectrogram(resonance)]);
+      linkHover(nodes.speed, nodes.resonance);
       document.body.dataset.zoomed = window_ ? "true" : "false";
+    });
+  }
+}
+
+function timeAxis(window_) {
+  return { title: { text: "time (s)" }, ...(window_ ? { range: window_ } : {}),
+           showspikes: true, spikemode: "across", spikesnap: "cursor", spikethickness: 1, spikedash: "dot" };
+}
+
+// One cursor for both time plots: hovering one shows the same instant on the other.
+let mirroring = false;  // a mirrored hover must not mirror back
+function linkHover(a, b) {
+  for (const [from, to] of [[a, b], [b, a]]) {
+    if (!from.on || !to.data || from.dataset.linked) continue;
+    from.dataset.linked = "true";
+    from.on("plotly_hover", (event) => {
+      const x = event.points && event.points[0] ? event.points[0].x : null;
+      if (mirroring || x === null || !to.data) return;
+      mirroring = true;
+      try { Plotly.Fx.hover(to, { xval: x }, "xy"); } finally { mirroring = false; }
+    });
+    from.on("plotly_unhover", () => {
+      if (mirroring || !to.data) return;
+      mirroring = true;
+      try { Plotly.Fx.unhover(to); } finally { mirroring = false; }
     });
   }
 }
@@ -135,7 +213,7 @@ function quality(drive, wheels) {
     const s = drive.wheels[w];
     const reasons = {};
     for (const d of s.dropped || []) reasons[d.reason] = (reasons[d.reason] || 0) + 1;
-    return el("tr", {}, el("td", {}, w), el("td", {}, String(s.events)),
+    return el("tr", {}, el("th", { scope: "row" }, w), el("td", {}, String(s.events)),
       el("td", {}, `${fmt(100 * (s.valid_fraction ?? 0), 1)} %`),
       el("td", {}, `${fmt(s.resonance_hz_mean)} ± ${fmt(s.resonance_hz_std)}`),
       el("td", {}, Object.keys(reasons).length ? Object.entries(reasons).map(([r, n]) =>
@@ -143,10 +221,12 @@ function quality(drive, wheels) {
       el("td", { class: "error" }, s.error || ""));
   });
   return el("div", { class: "card", id: "quality" }, el("b", {}, "Data quality"),
-    el("table", {}, el("thead", {}, el("tr", {}, ["Wheel", "Tooth events", "Valid", "Resonance (Hz)",
-      "Dropped stretches", ""].map((h) => el("th", {}, h)))), el("tbody", {}, rows)),
+    el("div", { class: "scroll" }, el("table", {}, el("thead", {}, el("tr", {}, ["Wheel", "Tooth events", "Valid",
+      "Resonance: mean ± spread (Hz)", "Dropped stretches", "Error"].map((h) => el("th", { scope: "col" }, h)))),
+      el("tbody", {}, rows))),
     el("p", { class: "muted" }, "Valid: share of the drive in trustworthy segments. Dropped stretches are ",
-      "cut out (below the counter's minimum speed, implausible jumps, lost teeth) and never processed."));
+      "cut out (below the counter's minimum speed, implausible jumps, lost teeth) and never processed. ",
+      "Spread: the standard deviation of the resonance estimates over the drive."));
 }
 
 // The calibrated nominal of each wheel at the speed of each estimate, with its spread: the band a
@@ -186,16 +266,23 @@ function warningMarks(assessment, anyEstimates) {
   return { shapes, annotations };
 }
 
-function pressureCard(assessment, vehicleId) {
-  const parts = [el("b", {}, assessment.status === "uncalibrated" ? "Tire pressure"
-    : `Tire pressure vs calibration #${assessment.calibration_id}`),
-    el("p", { class: `summary state-${assessment.status}`, id: "drive-summary" },
-      summary(assessment, { vehicleId }))];
-  if (assessment.status !== "uncalibrated") {
-    parts.push(verdictTable(assessment));
-    for (const text of assessment.notes || []) parts.push(el("p", { class: "muted" }, text));
+// What the drive says about its tires: against the calibration when there is one, else wheel
+// against wheel, and which of the two it is.
+function pressureCard(assessment, drive, vehicleId) {
+  if (assessment.status === "uncalibrated") {
+    const relative = relativeVerdicts(drive);
+    return [el("b", {}, "Tire pressure (no calibration: wheels compared with each other)"),
+      el("p", { class: `summary state-${relative.status}`, id: "drive-summary" }, relative.summary),
+      verdictTable(relative),
+      el("p", { class: "muted" }, summary(assessment, { vehicleId }),
+        " Until then a tire only stands out against the other wheels of this drive: more than 1.5 Hz below ",
+        "their median. A loss in all four tires cannot show this way.")];
   }
-  return el("div", { class: "card", id: "assessment" }, ...parts);
+  const parts = [el("b", {}, `Tire pressure vs calibration #${assessment.calibration_id}`),
+    el("p", { class: `summary state-${assessment.status}`, id: "drive-summary" }, summary(assessment)),
+    verdictTable(assessment)];
+  for (const text of assessment.notes || []) parts.push(el("p", { class: "muted" }, text));
+  return parts;
 }
 
 function specWarnings(drive) {

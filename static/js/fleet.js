@@ -31,10 +31,10 @@ export async function fleetPage() {
   });
 
   const table = vehicles.length
-    ? el("table", { id: "fleet" },
+    ? el("div", { class: "scroll" }, el("table", { id: "fleet" },
         el("thead", {}, el("tr", {}, ...["Vehicle", "ABS", "Tire", "Drives", "Last drive",
           "Tire pressure now"].map((h) => el("th", { scope: "col" }, h)))),
-        el("tbody", {}, rows))
+        el("tbody", {}, rows)))
     : el("div", { class: "empty" }, "No vehicles yet. Add one below, then drop its drive logs on its page ",
         "(or run ", el("code", {}, "python -m app demo"), " for a simulated fleet).");
 

@@ -68,9 +68,45 @@ export function verdictTable(assessment, { driveLinks = false } = {}) {
       el("td", { title: RADIUS_HELP }, radius && radius.deviation !== null ? perMille(radius.deviation) : "—"),
       el("td", { class: "reason" }, v.reason || ""));
   });
-  return el("table", { class: "verdicts" },
+  return el("div", { class: "scroll" }, el("table", { class: "verdicts" },
     el("caption", { class: "sr-only" }, "Tire pressure state per wheel"),
     el("thead", {}, el("tr", {}, ["Wheel", "State", "Deviation (recent)", "Low since",
       "Rolls faster (5.2)", "Why"].map((h) => el("th", { scope: "col", title: h.startsWith("Rolls") ? RADIUS_HELP : null }, h)))),
-    el("tbody", {}, rows));
+    el("tbody", {}, rows)));
+}
+
+// Without a calibration: each wheel's mean resonance on this drive against the median of the
+// others. A tire more than 1.5 Hz below stands out; a loss on all four cannot.
+export const RELATIVE_LOW_HZ = 1.5;
+
+export function relativeVerdicts(drive) {
+  const means = Object.fromEntries(WHEELS.filter((w) => drive.wheels[w])
+    .map((w) => [w, drive.wheels[w].resonance_hz_mean]));
+  const wheels = {};
+  for (const [w, m] of Object.entries(means)) {
+    const others = Object.entries(means).filter(([o, v]) => o !== w && v !== null).map(([, v]) => v)
+      .sort((a, b) => a - b);
+    if (m === null || !others.length) {
+      wheels[w] = { status: "unknown", deviation_hz: null, deviation_std_hz: null, warning_at_s: null,
+                    reason: m === null ? "no resonance estimates on this wheel" : "no other wheel to compare with",
+                    indicators: {} };
+      continue;
+    }
+    const median = others.length % 2 ? others[(others.length - 1) / 2]
+      : (others[others.length / 2 - 1] + others[others.length / 2]) / 2;
+    const below = median - m;
+    const low = below > RELATIVE_LOW_HZ;
+    wheels[w] = { status: low ? "warning" : "ok", deviation_hz: m - median, deviation_std_hz: null,
+                  warning_at_s: null, indicators: {},
+                  reason: `${fmt(Math.abs(below))} Hz ${below > 0 ? "below" : "above"} the median of the other wheels` +
+                    (low ? ": probably lower pressure" : "") };
+  }
+  const lows = Object.entries(wheels).filter(([, v]) => v.status === "warning").map(([w]) => w);
+  return {
+    status: lows.length ? "warning" : "ok",
+    wheels,
+    summary: lows.length
+      ? `${lows.join(", ")} ${lows.length === 1 ? "sits" : "sit"} more than ${RELATIVE_LOW_HZ} Hz below the other wheels: probably lower pressure.`
+      : `No wheel sits more than ${RELATIVE_LOW_HZ} Hz below the others (an equal loss on all four would not show).`,
+  };
 }

@@ -1,4 +1,5 @@
 import { api, el, statusBadge } from "./util.js";
+import { pressureInputs } from "./manage.js";
 
 // Drag-and-drop upload of one or many files, a progress bar per file while it uploads, then the
 // drive's live status until done or failed (with the server's reason).
@@ -6,7 +7,18 @@ export function uploadBox(vehicleId, onChange) {
   const list = el("div", { id: "uploads" });
   const input = el("input", { type: "file", multiple: true, id: "file-input" });
   const zone = el("div", { class: "dropzone", id: "dropzone" },
-    "Drop drive logs here (CSV, Parquet, MDF4), or ", input);
+    el("label", { for: "file-input" }, "Drop drive logs here (CSV, Parquet, MDF4), or choose files: "), input);
+  // What the test engineer knows of the drive(s) about to be uploaded; applies to each file of
+  // the next drop, and can be edited on each drive's page afterwards.
+  const label = el("input", { id: "upload-label", maxlength: 500, placeholder: "e.g. 70 % RL, highway" });
+  const started = el("input", { id: "upload-started", type: "datetime-local" });
+  const pressures = pressureInputs("upload");
+  const meta = el("details", { class: "manage", id: "upload-meta" },
+    el("summary", {}, "Label, start time and measured pressures for the next upload"),
+    el("div", { class: "inline card" }, el("label", {}, "Label", label), el("label", {}, "Started", started),
+      pressures.table,
+      el("p", { class: "muted" }, "Filled in fields go with every file of the next drop or choice; leave the label ",
+        "empty to keep each file's own name out of it.")));
   zone.addEventListener("dragover", (e) => { e.preventDefault(); zone.classList.add("over"); });
   zone.addEventListener("dragleave", () => zone.classList.remove("over"));
   zone.addEventListener("drop", (e) => {
@@ -41,6 +53,10 @@ export function uploadBox(vehicleId, onChange) {
     request.addEventListener("error", () => state.replaceChildren(el("span", { class: "error" }, "network error")));
     const form = new FormData();
     form.append("file", file);
+    if (label.value.trim()) form.append("label", label.value.trim());
+    if (started.value) form.append("started_at", started.value);
+    const measured = pressures.value();
+    if (measured) form.append("pressures_kpa", JSON.stringify(measured));
     request.send(form);
   }
 
@@ -57,5 +73,5 @@ export function uploadBox(vehicleId, onChange) {
     }
   }
 
-  return el("div", {}, zone, list);
+  return el("div", {}, meta, zone, list);
 }

@@ -46,16 +46,62 @@ export function when(iso) {
   return iso.replace("T", " ").slice(0, 16);
 }
 
+// Text for plotly's titles and labels, which read a little HTML (<b>, <a href>): user text must
+// stay text there too.
+export function plotText(text) {
+  return String(text ?? "").replace(/&/g, "&amp;").replace(/</g, "&lt;").replace(/>/g, "&gt;");
+}
+
 // Plotly with the defaults every plot here shares: titled axes with units, legend, PNG export.
-export async function plot(node, traces, layout, extra = {}) {
+// Nothing may leave the server: no "Share chart" (plotly.js 4 shows it by default), no Plotly
+// Cloud URL. `about` ({ vehicle, drive, wheel, plot }) names the PNG and is printed in it.
+export async function plot(node, traces, layout, extra = {}, about = null) {
   await window.plotlyReady;
   const base = {
-    margin: { l: 60, r: 20, t: 40, b: 50 }, legend: { orientation: "h", y: -0.2 },
+    margin: { l: 60, r: 20, t: 50, b: 50 }, legend: { orientation: "h", y: -0.2 },
     hovermode: "closest",
   };
-  const config = { responsive: true, displaylogo: false, toImageButtonOptions: { format: "png" },
-                   ...extra };
-  return Plotly.react(node, traces, { ...base, ...layout }, config);
+  const title = layout.title ? { ...layout.title, x: 0.01, xanchor: "left" } : undefined;
+  const full = { ...base, ...layout, ...(title ? { title } : {}) };
+  if (about && title) {
+    const where = [about.vehicle, about.drive ? `drive ${about.drive}` : null, about.label, about.wheel]
+      .filter(Boolean).map(plotText).join(" · ");
+    full.title = { ...title, text: `${title.text}<br><span style="font-size:11px">${where}</span>` };
+  }
+  const filename = about ? fileName(about) : "plot";
+  const config = {
+    responsive: true, displaylogo: false, showSendToCloud: false, showEditInChartStudio: false,
+    plotlyServerURL: "", modeBarButtonsToRemove: ["sendChartToCloud", "editInChartStudio"],
+    toImageButtonOptions: { format: "png", filename }, ...extra,
+  };
+  return Plotly.react(node, traces, full, config);
+}
+
+// {vehicle}-drive{id}-{plot}.png, in characters every file system takes.
+export function fileName({ vehicle, drive, plot: what, wheel }) {
+  const safe = (part) => String(part).replace(/[^A-Za-z0-9.]+/g, "_").replace(/^_+|_+$/g, "");
+  const parts = [vehicle, drive ? `drive${drive}` : null, what, wheel].filter(Boolean).map(safe);
+  return parts.filter(Boolean).join("-").slice(0, 120);
+}
+
+// A panel that loads on its own: while it (re)loads it says so, and if it fails it shows why
+// in its place, leaving the rest of the page alone.
+export async function panel(node, name, draw) {
+  node.classList.add("busy");
+  node.setAttribute("aria-busy", "true");
+  try {
+    const result = await draw();
+    node.querySelector(":scope > .panel-error")?.remove();
+    return result;
+  } catch (error) {
+    if (window.Plotly && node.data) Plotly.purge(node);
+    node.replaceChildren(el("div", { class: "empty error panel-error", role: "alert" },
+      `The ${name} could not be loaded: ${error.message}`));
+    return null;
+  } finally {
+    node.classList.remove("busy");
+    node.removeAttribute("aria-busy");
+  }
 }
 
 export function setMain(...children) {
@@ -64,10 +110,13 @@ export function setMain(...children) {
   return main;
 }
 
-export function pressureState(drive, vehicle) {
-  // "low" when any measured pressure is below 90 % of the vehicle's nominal pressure.
+// A wheel's measured state on a drive: under-inflated below 90 % of the vehicle's nominal
+// pressure (the lower of before and after: a leak ends lower), unknown without a measurement.
+export function pressureState(drive, vehicle, wheel) {
   const nominal = vehicle && vehicle.nominal_pressure_kpa;
-  if (!drive.pressures_kpa || !nominal) return "unknown";
-  const values = Object.values(drive.pressures_kpa).map((p) => p.before ?? p.after);
-  return values.some((v) => v < 0.9 * nominal) ? "under-inflated" : "nominal";
+  const measured = drive.pressures_kpa && drive.pressures_kpa[wheel];
+  if (!measured || !nominal) return "unknown";
+  const values = [measured.before, measured.after].filter((v) => v !== undefined && v !== null);
+  if (!values.length) return "unknown";
+  return Math.min(...values) < 0.9 * nominal ? "under-inflated" : "nominal";
 }

@@ -1,5 +1,6 @@
-import { api, el, fmt, plot, setMain, statusBadge, when, WHEELS } from "./util.js";
-import { summary, verdictTable, wheelChip } from "./pressure.js";
+import { api, el, fmt, plot, plotText, setMain, statusBadge, when, WHEELS } from "./util.js";
+import { relativeVerdicts, summary, verdictTable, wheelChip } from "./pressure.js";
+import { vehicleEditor } from "./manage.js";
 import { uploadBox } from "./upload.js";
 
 export async function vehiclePage(vehicleId) {
@@ -10,9 +11,9 @@ export async function vehiclePage(vehicleId) {
   const statusCard = el("div", { class: "card", id: "vehicle-status" }, el("b", {}, "Tire pressure"),
     el("p", { class: "muted" }, "Loading…"));
   const calibrationCard = el("div", { class: "card", id: "calibrations" });
-  const filter = el("input", { placeholder: "filter by label", id: "label-filter" });
-  const from = el("input", { type: "date", id: "date-from" });
-  const to = el("input", { type: "date", id: "date-to" });
+  const filter = el("input", { placeholder: "filter by label", id: "label-filter", "aria-label": "filter drives by label" });
+  const from = el("input", { type: "date", id: "date-from", "aria-label": "drives from this date" });
+  const to = el("input", { type: "date", id: "date-to", "aria-label": "drives up to this date" });
   const note = el("input", { id: "calibration-note", placeholder: "note, e.g. new summer tires",
                              maxlength: 2000, "aria-label": "calibration note" });
   const calibrateButton = el("button", { type: "button", id: "calibrate", disabled: true },
@@ -74,7 +75,7 @@ export async function vehiclePage(vehicleId) {
     calibrationCard.replaceChildren(heading,
       el("div", { class: "scroll" }, el("table", { id: "calibration-history" },
         el("thead", {}, el("tr", {}, ["Record", "Made", "Learned from", "Note", "Nominal resonance ± spread",
-          "Speed dependence", ""].map((h) => el("th", { scope: "col" }, h)))),
+          "Speed dependence", "State"].map((h) => el("th", { scope: "col" }, h)))),
         el("tbody", {}, rows))),
       el("p", { class: "muted" }, "Records never change. Activating an older one rolls back to it; every drive is ",
         "judged again against the active record at once, without reprocessing."));
@@ -130,12 +131,19 @@ export async function vehiclePage(vehicleId) {
     if (!drives.length) {
       tableHolder.replaceChildren(el("div", { class: "empty" },
         "No drives yet: drop drive logs on the box above."));
+    } else if (!shown.length) {
+      tableHolder.replaceChildren(el("div", { class: "empty" }, "No drive matches the filter."));
     } else {
       const header = [el("th", { scope: "col" }, el("span", { class: "sr-only" }, "Select"))];
+      // Sorting is a button in each header, so the keyboard reaches it; aria-sort says the order.
       header.push(...[["id", "Drive"], ["date", "Date"], ["label", "Label"], ["status", "Status"],
         ["duration", "Duration (s)"]].map(([key, title]) => el("th", { class: "sortable", "data-sort": key, scope: "col",
-          onclick: () => { sort = { key, dir: sort.key === key ? -sort.dir : 1 }; render(); } }, title)));
-      header.push(el("th", { scope: "col" }, "Tire state vs calibration"),
+          "aria-sort": sort.key === key ? (sort.dir > 0 ? "ascending" : "descending") : "none" },
+          el("button", { type: "button", class: "sort", "data-sort-button": key,
+            onclick: () => { sort = { key, dir: sort.key === key ? -sort.dir : 1 }; render();
+                             tableHolder.querySelector(`[data-sort-button=${key}]`)?.focus(); } }, title))));
+      const calibrated = Object.values(assessments).some((a) => a.status !== "uncalibrated");
+      header.push(el("th", { scope: "col" }, calibrated ? "Tire state vs calibration" : "Tire state (wheel vs wheel: not calibrated)"),
         el("th", { scope: "col" }, "Mean resonance per wheel (Hz)"), el("th", { scope: "col" }, "Pressures (kPa)"));
       tableHolder.replaceChildren(el("div", { class: "scroll" }, el("table", {}, el("thead", {}, el("tr", {}, header)),
         el("tbody", {}, shown.map((d) => {
@@ -154,8 +162,7 @@ export async function vehiclePage(vehicleId) {
             el("td", {}, statusBadge(d.status), d.warnings && d.warnings.length
               ? el("span", { class: "chip state-warning", title: d.warnings.join(" ") }, "ABS spec?") : ""),
             el("td", {}, fmt(d.duration_s, 0)),
-            el("td", { class: "verdict" }, verdict && verdict.status !== "uncalibrated"
-              ? WHEELS.filter((w) => verdict.wheels[w]).map((w) => wheelChip(w, verdict.wheels[w])) : "—"),
+            el("td", { class: "verdict" }, stateChips(d, verdict)),
             el("td", {}, WHEELS.filter((w) => d.wheels[w]).map((w) =>
               el("span", { class: "chip" }, `${w} ${fmt(d.wheels[w].resonance_hz_mean)}`))),
             el("td", {}, d.pressures_kpa ? Object.entries(d.pressures_kpa).map(([w, p]) =>
@@ -178,7 +185,8 @@ export async function vehiclePage(vehicleId) {
       const rows = done.filter((d) => d.wheels[w] && d.wheels[w].resonance_hz_mean != null);
       return {
         name: w, type: "scatter", mode: "markers",
-        x: rows.map((d) => `#${d.id} ${d.label || ""}`.trim()),
+        // One category per drive id; a drive without a label is still "#8", never 8.5 on an axis.
+        x: rows.map((d) => plotText(`#${d.id} ${d.label || ""}`.trim())),
         y: rows.map((d) => d.wheels[w].resonance_hz_mean),
         error_y: { type: "data", array: rows.map((d) => d.wheels[w].resonance_hz_std || 0), visible: true, thickness: 1 },
         marker: { symbol: symbols[w], size: 11,
@@ -192,12 +200,13 @@ export async function vehiclePage(vehicleId) {
     });
     plot(plotNode, traces, {
       title: { text: "Mean resonance per drive and wheel (Fig. 5.8b / 5.9)" },
-      xaxis: { title: { text: "drive" } }, yaxis: { title: { text: "resonance frequency (Hz)" } },
-    });
+      xaxis: { title: { text: "drive" }, type: "category" }, yaxis: { title: { text: "resonance frequency (Hz)" } },
+    }, {}, { vehicle: vehicle.name, plot: "resonance-per-drive" });
   }
 
   for (const input of [filter, from, to]) input.addEventListener("input", render);
   setMain(
+    el("a", { class: "skip-inline", href: "#drives" }, "Jump to the drives table"),
     el("h1", {}, vehicle.name),
     el("div", { class: "card facts" },
       el("div", {}, el("b", {}, "ABS ring"), `${vehicle.teeth} teeth`),
@@ -207,17 +216,25 @@ export async function vehiclePage(vehicleId) {
       el("div", {}, el("b", {}, "Rolling radius"), `${fmt(vehicle.effective_rolling_radius_m * 1000, 0)} mm`,
         el("span", { class: "muted" }, ` (${vehicle.rolling_radius_source})`)),
     ),
+    vehicleEditor(vehicle, () => vehiclePage(vehicleId)),
     statusCard,
     calibrationCard,
     el("h2", {}, "Upload drives"), uploadBox(vehicleId, reload),
     el("h2", {}, "Resonance per drive"), plotNode,
-    el("h2", {}, "Drives"), el("div", { class: "inline" }, filter, " from ", from, " to ", to),
+    el("h2", { id: "drives", tabindex: "-1" }, "Drives"), el("div", { class: "inline" }, filter, " from ", from, " to ", to),
     el("div", { class: "inline calibrate" }, calibrateButton, note, calibrateMessage),
     el("p", { class: "muted" }, "To calibrate, tick drives taken at nominal pressure (two minutes or more above ",
       "30 km/h each; they must agree with each other) and press the button. The new record becomes active."),
     tableHolder,
   );
   await reload();
+}
+
+// Each drive's tires: vs the calibration, else wheel vs wheel (saying so in the header).
+function stateChips(drive, verdict) {
+  if (drive.status !== "done") return "—";
+  const judged = verdict && verdict.status !== "uncalibrated" ? verdict : relativeVerdicts(drive);
+  return WHEELS.filter((w) => judged.wheels[w]).map((w) => wheelChip(w, judged.wheels[w]));
 }
 
 function sortValue(d, key) {

@@ -114,7 +114,7 @@ def test_drive_page_plots_hold_the_api_data_and_zoom_refetches(fleet, page):
 
 
 def test_compare_page_groups_the_fleet_and_overlays_drives(fleet, page):
-    svc, _ = fleet
+    svc, ids = fleet
     open_page(page, svc.url + "/compare")
     page.wait_for_function("document.getElementById('plot-overlay').data")
     assert "without a calibration are not shown" in page.inner_text("#spread-note")
@@ -129,15 +129,23 @@ def test_compare_page_groups_the_fleet_and_overlays_drives(fleet, page):
             d["wheels"][wheel]["resonance_hz_mean"] for d in done if wheel in d["wheels"]
         )
         assert sorted(box["y"]) == pytest.approx(expected), wheel
-    boxes = list(boxes.values())
-    assert {x for b in boxes for x in b["x"]} == {"<img src=x onerror=alert(1)> V70", "V40"}
+    ticks = set(
+        page.eval_on_selector_all("#plot-spread .xtick text", "ns => ns.map(n => n.textContent)")
+    )
+    assert ticks == {
+        f"<img src=x onerror=alert(1)> V70 (#{ids['vehicle']})",
+        f"V40 (#{ids['other']})",
+    }, "grouped by vehicle id, user text shown as text"
+    assert page.locator("#plot-spread img").count() == 0
     page.select_option("#group-by", "pressure")
     page.wait_for_timeout(300)
     groups = {x for b in plot_data(page, "plot-spread") for x in b["x"]}
     # A drive uploaded without measured pressures (the upload test's) is "unknown".
     assert {"nominal", "under-inflated"} <= groups <= {"nominal", "under-inflated", "unknown"}
     overlay = plot_data(page, "plot-overlay")
-    assert len(overlay) == 8, "two drives x four wheels"
+    assert len(overlay) == 2, "two drives, one wheel at a time"
+    page.select_option("#overlay-wheel", "RR")
+    page.wait_for_function("document.getElementById('plot-overlay').layout.title.text.includes('RR')")
     page.screenshot(path=str(SCREENSHOTS / "compare.png"), full_page=True)
     assert page.console_errors == []
 

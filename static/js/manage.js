@@ -1,0 +1,132 @@
+// Edit, reprocess and delete, for drives and vehicles. Every change goes through the REST API;
+// a delete asks first.
+import { api, el, WHEELS } from "./util.js";
+
+function field(label, input) {
+  return el("label", {}, label, input);
+}
+
+function message() {
+  return el("span", { class: "form-message", role: "status" });
+}
+
+function fail(node, error) {
+  node.className = "form-message error";
+  node.setAttribute("role", "alert");
+  node.textContent = error.message;
+}
+
+// datetime-local wants "YYYY-MM-DDTHH:MM"; the API stores naive UTC.
+const localValue = (iso) => (iso ? iso.slice(0, 16) : "");
+
+export function pressureInputs(prefix, pressures = null) {
+  const inputs = {};
+  const rows = WHEELS.map((w) => {
+    const p = pressures?.[w] || {};
+    inputs[w] = {
+      before: el("input", { type: "number", min: 1, max: 1999, step: "any", id: `${prefix}-${w}-before`,
+                            value: p.before ?? "", "aria-label": `${w} pressure before the drive, kPa` }),
+      after: el("input", { type: "number", min: 1, max: 1999, step: "any", id: `${prefix}-${w}-after`,
+                           value: p.after ?? "", "aria-label": `${w} pressure after the drive, kPa` }),
+    };
+    return el("tr", {}, el("th", { scope: "row" }, w), el("td", {}, inputs[w].before), el("td", {}, inputs[w].after));
+  });
+  const table = el("table", { class: "pressures" },
+    el("caption", {}, "Measured pressures (kPa)"),
+    el("thead", {}, el("tr", {}, el("th", { scope: "col" }, "Wheel"), el("th", { scope: "col" }, "before"),
+      el("th", { scope: "col" }, "after"))),
+    el("tbody", {}, rows));
+  const value = () => {
+    const out = {};
+    for (const [w, { before, after }] of Object.entries(inputs)) {
+      const entry = {};
+      if (before.value !== "") entry.before = Number(before.value);
+      if (after.value !== "") entry.after = Number(after.value);
+      if (Object.keys(entry).length) out[w] = entry;
+    }
+    return Object.keys(out).length ? out : null;
+  };
+  return { table, value };
+}
+
+export function driveEditor(drive, vehicle, onChange) {
+  const label = el("input", { id: "edit-label", value: drive.label || "", maxlength: 500 });
+  const started = el("input", { id: "edit-started", type: "datetime-local", value: localValue(drive.started_at) });
+  const pressures = pressureInputs("edit", drive.pressures_kpa);
+  const note = message();
+  const save = el("button", { type: "submit" }, "Save details");
+  const reprocess = el("button", { type: "button", class: "secondary", id: "drive-reprocess" }, "Reprocess");
+  const remove = el("button", { type: "button", class: "danger", id: "drive-delete" }, "Delete drive");
+  const form = el("form", { class: "inline card", id: "drive-edit" },
+    field("Label", label), field("Started", started), pressures.table, save, reprocess, remove, note);
+  form.addEventListener("submit", async (event) => {
+    event.preventDefault();
+    try {
+      await api(`/api/drives/${drive.id}`, { method: "PATCH", headers: { "content-type": "application/json" },
+        body: JSON.stringify({ label: label.value.trim() || null, started_at: started.value || null,
+                               pressures_kpa: pressures.value() }) });
+      note.className = "form-message";
+      note.textContent = "Saved.";
+      onChange();
+    } catch (error) { fail(note, error); }
+  });
+  reprocess.addEventListener("click", async () => {
+    try {
+      await api(`/api/drives/${drive.id}/reprocess`, { method: "POST" });
+      onChange();
+    } catch (error) { fail(note, error); }
+  });
+  remove.addEventListener("click", async () => {
+    if (!window.confirm(`Delete drive ${drive.id} (${drive.label || drive.original_filename}) and its results?`)) return;
+    try {
+      await api(`/api/drives/${drive.id}`, { method: "DELETE" });
+      window.location.href = `/vehicles/${vehicle.id}`;
+    } catch (error) { fail(note, error); }
+  });
+  return el("details", { class: "manage" }, el("summary", {}, "Edit details, reprocess or delete"), form);
+}
+
+export function vehicleEditor(vehicle, onChange) {
+  const inputs = {
+    name: el("input", { id: "vehicle-name", value: vehicle.name, required: true, maxlength: 200 }),
+    tire: el("input", { id: "vehicle-tire", value: vehicle.tire || "", maxlength: 200 }),
+    nominal: el("input", { id: "vehicle-nominal", type: "number", step: "any", min: 1,
+                           value: vehicle.nominal_pressure_kpa ?? "" }),
+    radius: el("input", { id: "vehicle-radius", type: "number", step: "any", min: 100, max: 1000,
+                          value: vehicle.rolling_radius_m ? vehicle.rolling_radius_m * 1000 : "",
+                          placeholder: "from the tire size" }),
+    teeth: el("input", { id: "vehicle-teeth", type: "number", min: 2, max: 1000, value: vehicle.teeth }),
+    clock: el("input", { id: "vehicle-clock", type: "number", step: "any", min: 0, value: vehicle.clock_period_s * 1e6 }),
+    bits: el("input", { id: "vehicle-bits", type: "number", min: 2, max: 62, value: vehicle.counter_bits }),
+  };
+  const note = message();
+  const remove = el("button", { type: "button", class: "danger", id: "vehicle-delete" }, "Delete vehicle");
+  const form = el("form", { class: "inline card", id: "vehicle-edit" },
+    field("Name", inputs.name), field("Tire", inputs.tire), field("Nominal pressure (kPa)", inputs.nominal),
+    field("Rolling radius (mm)", inputs.radius), field("Teeth", inputs.teeth), field("Clock period (µs)", inputs.clock),
+    field("Counter bits", inputs.bits), el("button", { type: "submit" }, "Save vehicle"), remove, note,
+    el("p", { class: "muted" }, "A changed ABS spec applies to drives processed afterwards: reprocess the old ones."));
+  form.addEventListener("submit", async (event) => {
+    event.preventDefault();
+    const body = {
+      name: inputs.name.value, tire: inputs.tire.value.trim() || null,
+      nominal_pressure_kpa: inputs.nominal.value ? Number(inputs.nominal.value) : null,
+      rolling_radius_m: inputs.radius.value ? Number(inputs.radius.value) / 1000 : null,
+      teeth: Number(inputs.teeth.value), clock_period_s: Number(inputs.clock.value) * 1e-6,
+      counter_bits: Number(inputs.bits.value),
+    };
+    try {
+      await api(`/api/vehicles/${vehicle.id}`, { method: "PATCH", headers: { "content-type": "application/json" },
+        body: JSON.stringify(body) });
+      onChange();
+    } catch (error) { fail(note, error); }
+  });
+  remove.addEventListener("click", async () => {
+    if (!window.confirm(`Delete ${vehicle.name} with all its drives and calibrations?`)) return;
+    try {
+      await api(`/api/vehicles/${vehicle.id}`, { method: "DELETE" });
+      window.location.href = "/";
+    } catch (error) { fail(note, error); }
+  });
+  return el("details", { class: "manage" }, el("summary", {}, "Edit or delete the vehicle"), form);
+}

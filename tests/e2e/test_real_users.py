@@ -1,0 +1,215 @@
+"""The dashboard as real users meet it: private, managed from the page, robust, and usable on a
+phone (issue: dashboard for real drives and real users)."""
+
+import re
+
+import pytest
+
+from tests.e2e.conftest import open_page, plot_data
+from tests.service.conftest import wait_for
+from tests.service.drive_files import csv_bytes, simulated
+
+PAGES = ("/", "/vehicles/{vehicle}", "/drives/{drive}", "/compare")
+
+
+def urls(svc, ids):
+    return [svc.url + p.format(vehicle=ids["vehicle"], drive=ids["drives"][0]) for p in PAGES]
+
+
+def test_no_page_asks_another_origin_and_no_plot_offers_to_share(fleet, browser):
+    svc, ids = fleet
+    context = browser.new_context(viewport={"width": 1400, "height": 1000})
+    page = context.new_page()
+    requests = []
+    page.on("request", lambda r: requests.append(r.url))
+    for url in urls(svc, ids):
+        open_page(page, url)
+        page.wait_for_timeout(500)
+        page.mouse.move(700, 600)  # hovering a plot shows its toolbar
+        assert page.locator("[data-title*='Share'], [data-title*='Chart Studio']").count() == 0, url
+    foreign = [
+        u for u in requests if not u.startswith(svc.url) and not u.startswith(("data:", "blob:"))
+    ]
+    assert foreign == [], foreign
+    context.close()
+
+
+def test_png_exports_are_named_after_vehicle_drive_and_plot(fleet, page):
+    svc, ids = fleet
+    drive_id = ids["drives"][0]
+    open_page(page, svc.url + f"/drives/{drive_id}")
+    page.wait_for_function("document.getElementById('plot-spectrogram').data")
+    names = page.evaluate(
+        "['plot-speed', 'plot-spectrogram'].map(id => document.getElementById(id)"
+        "._context.toImageButtonOptions.filename)"
+    )
+    assert names == [
+        f"img_src_x_onerror_alert_1_V70-drive{drive_id}-speed",
+        f"img_src_x_onerror_alert_1_V70-drive{drive_id}-spectrogram-FL",
+    ], names
+    title = page.evaluate("document.getElementById('plot-speed').layout.title.text")
+    assert f"drive {drive_id}" in title and "&lt;img" in title, (
+        "the image says whose it is, as text"
+    )
+
+
+def test_a_failed_panel_says_so_and_the_rest_of_the_page_stays(fleet, page):
+    svc, ids = fleet
+    page.route("**/spectrogram*", lambda route: route.abort())
+    open_page(page, svc.url + f"/drives/{ids['drives'][0]}")
+    page.wait_for_selector("#plot-spectrogram .panel-error")
+    assert "spectrogram could not be loaded" in page.inner_text("#plot-spectrogram")
+    for node in ("plot-speed", "plot-resonance", "plot-periodogram", "plot-teeth"):
+        page.wait_for_function(f"document.getElementById('{node}').data")
+    assert page.locator("#assessment").count() == 1
+
+
+def test_the_zoom_lives_in_the_url(fleet, page):
+    svc, ids = fleet
+    drive_id = ids["drives"][0]
+    open_page(page, svc.url + f"/drives/{drive_id}")
+    page.wait_for_function("document.getElementById('plot-resonance').data")
+    page.evaluate("Plotly.relayout('plot-resonance', {'xaxis.range': [12, 24]})")
+    page.wait_for_selector("body[data-zoomed=true]")
+    assert re.search(r"[?&]t0=12\.0&t1=24\.0", page.url), page.url
+    shared = page.url
+    open_page(page, shared)
+    page.wait_for_function("document.getElementById('plot-speed').data")
+    ranges = page.evaluate(
+        "['plot-speed', 'plot-resonance'].map(id => document.getElementById(id).layout.xaxis.range)"
+    )
+    assert ranges == [[12, 24], [12, 24]], "both time plots open on the shared range"
+    speed = plot_data(page, "plot-speed")[0]["x"]
+    assert speed and min(speed) >= 12 and max(speed) <= 24, "and only that range was fetched"
+
+
+def test_upload_with_metadata_edit_reprocess_and_delete_from_the_pages(fleet, page, tmp_path):
+    svc, ids = fleet
+    page.on("dialog", lambda dialog: dialog.accept())
+    open_page(page, svc.url + f"/vehicles/{ids['other']}")
+    page.click("#upload-meta summary")
+    page.fill("#upload-label", "metadata drive")
+    page.fill("#upload-started", "2026-12-09T08:15")
+    page.fill("#upload-RR-before", "154")
+    page.fill("#upload-RR-after", "150")
+    log = tmp_path / "meta.csv"
+    log.write_bytes(csv_bytes(simulated(seconds=12.0, seed=61)))
+    page.set_input_files("#file-input", [str(log)])
+    page.wait_for_selector("[data-file='meta.csv'][data-state=done]", timeout=120_000)
+    drive_id = int(page.locator("[data-file='meta.csv'] a").first.inner_text().split()[-1])
+    with svc.client() as api:
+        drive = api.get(f"/api/drives/{drive_id}").json()
+    assert drive["label"] == "metadata drive" and drive["started_at"] == "2026-12-09T08:15:00"
+    assert drive["pressures_kpa"] == {"RR": {"before": 154.0, "after": 150.0}}
+
+    open_page(page, svc.url + f"/drives/{drive_id}")
+    page.click("#drive-edit >> xpath=.. >> summary")
+    page.fill("#edit-label", "edited <b>label</b>")
+    page.fill("#edit-FL-after", "219")
+    page.click("#drive-edit button[type=submit]")
+    page.wait_for_function("document.querySelector('h1').textContent.includes('edited')")
+    assert page.inner_text("h1").endswith("edited <b>label</b>"), "typed text stays text"
+    assert page.locator("h1 b").count() == 0
+    with svc.client() as api:
+        assert api.get(f"/api/drives/{drive_id}").json()["pressures_kpa"]["FL"] == {"after": 219.0}
+    page.click("#drive-edit >> xpath=.. >> summary")
+    page.click("#drive-reprocess")
+    with svc.client() as api:
+        assert wait_for(api, drive_id)["status"] == "done"
+    open_page(page, svc.url + f"/drives/{drive_id}")
+    page.click("#drive-edit >> xpath=.. >> summary")
+    page.click("#drive-delete")
+    page.wait_for_url(f"**/vehicles/{ids['other']}")
+    with svc.client() as api:
+        assert api.get(f"/api/drives/{drive_id}").status_code == 404
+
+
+def test_vehicle_rename_clash_is_explained_and_a_vehicle_can_be_deleted(fleet, page):
+    svc, _ = fleet
+    page.on("dialog", lambda dialog: dialog.accept())
+    with svc.client() as api:
+        spare = api.post(
+            "/api/vehicles", json={"name": "spare", "teeth": 48, "clock_period_s": 4e-7}
+        ).json()
+    open_page(page, svc.url + f"/vehicles/{spare['id']}")
+    page.click("#vehicle-edit >> xpath=.. >> summary")
+    page.fill("#vehicle-name", "V40")
+    page.click("#vehicle-edit button[type=submit]")
+    page.wait_for_selector("#vehicle-edit .form-message.error")
+    assert "is already named 'V40'" in page.inner_text("#vehicle-edit .form-message")
+    page.click("#vehicle-delete")
+    page.wait_for_url(svc.url + "/")
+    with svc.client() as api:
+        assert api.get(f"/api/vehicles/{spare['id']}").status_code == 404
+
+
+def test_an_uncalibrated_drive_compares_its_wheels_and_says_so(fleet, page):
+    svc, ids = fleet
+    open_page(page, svc.url + f"/drives/{ids['drives'][0]}")  # RR at 70 %, no calibration
+    card = page.locator("#assessment")
+    card.wait_for()
+    assert "wheels compared with each other" in card.inner_text()
+    assert card.locator("[data-state=warning]").count() == 1
+    assert card.locator("[data-wheel=RR][data-state=warning]").count() == 1, "RR, not another"
+    assert "RR sits more than 1.5 Hz below the other wheels" in page.inner_text("#drive-summary")
+
+
+@pytest.mark.parametrize("width", [360, 390, 768, 2560])
+def test_no_page_scrolls_sideways(fleet, browser, width):
+    svc, ids = fleet
+    context = browser.new_context(viewport={"width": width, "height": 900})
+    page = context.new_page()
+    for url in urls(svc, ids):
+        open_page(page, url)
+        page.wait_for_timeout(300)
+        overflow = page.evaluate(
+            "document.documentElement.scrollWidth - document.documentElement.clientWidth"
+        )
+        assert overflow <= 0, f"{url} at {width} px scrolls sideways by {overflow} px"
+    context.close()
+
+
+def serious_violations(page) -> list[str]:
+    from axe_playwright_python.sync_playwright import Axe
+
+    result = Axe().run(page)
+    return [
+        f"{v['impact']} {v['id']}: {v['help']} at {[n['target'] for n in v['nodes'][:3]]}"
+        for v in result.response["violations"]
+        if v["impact"] in ("serious", "critical")
+    ]
+
+
+def test_axe_finds_no_serious_or_critical_violation_on_any_page(fleet, page):
+    svc, ids = fleet
+    for url in urls(svc, ids):
+        open_page(page, url)
+        page.wait_for_timeout(800)
+        assert serious_violations(page) == [], url
+    open_page(page, svc.url + "/no/such/page")
+    assert serious_violations(page) == []
+
+
+def test_the_drives_table_is_a_few_keys_away_and_sorts_from_the_keyboard(fleet, page):
+    svc, ids = fleet
+    open_page(page, svc.url + f"/vehicles/{ids['vehicle']}")
+    page.keyboard.press("Tab")
+    assert page.evaluate("document.activeElement.textContent") == "Skip to content"
+    page.keyboard.press("Enter")
+    page.keyboard.press("Tab")
+    assert page.evaluate("document.activeElement.textContent") == "Jump to the drives table"
+    page.keyboard.press("Enter")
+    for _ in range(12):  # the filters and the calibrate controls, then the table
+        page.keyboard.press("Tab")
+        if page.evaluate("!!document.activeElement.closest('#drives-table')"):
+            break
+    assert page.evaluate("!!document.activeElement.closest('#drives-table')"), "reached the table"
+    rows = page.locator("#drives-table tbody tr")
+    first = rows.first.get_attribute("data-drive")
+    page.focus("[data-sort-button=id]")
+    page.keyboard.press("Enter")  # already ascending by id: descending now
+    assert page.get_attribute("th[data-sort=id]", "aria-sort") == "descending"
+    assert rows.first.get_attribute("data-drive") != first
+    page.keyboard.press("Enter")
+    assert page.get_attribute("th[data-sort=id]", "aria-sort") == "ascending"
+    assert rows.first.get_attribute("data-drive") == first
