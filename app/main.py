@@ -59,5 +59,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.mount("/static", StaticFiles(directory=STATIC_DIR), name="static")
     app.include_router(pages_router)  # last: it ends with the catch-all "page not found"
     # JSON series and plotly.js shrink 3-5x; labs often sit behind slow links.
-    app.add_middleware(GZipMiddleware, minimum_size=1024)
+    # Level 5, not Starlette's 9: on long JSON series of numbers level 9 cost 395 ms against
+    # 12 ms for a 20 % larger body (a spectrogram of 0.5 MB).
+    app.add_middleware(GZipMiddleware, minimum_size=1024, compresslevel=5)
     return app

@@ -50,15 +50,21 @@ def main(argv: Sequence[str] | None = None) -> int:
                 ).json()["id"]
             while client.get(f"/api/drives/{drive_id}").json()["status"] != "done":
                 time.sleep(0.2)
-            renders, data_bytes, code_bytes = [], [], []
+            renders, firsts, zooms, data_bytes, code_bytes = [], [], [], [], []
             slowest: list[dict] = []
+            any_plot = " || ".join(
+                f"(document.getElementById('{n}') && document.getElementById('{n}').data)"
+                for n in PLOTS
+            )
             with sync_playwright() as p:
                 browser = p.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
                 for _ in range(args.repeats):
                     context = browser.new_context(viewport={"width": 1400, "height": 1000})
                     page = context.new_page()
                     started = time.perf_counter()
-                    page.goto(f"{base}/drives/{drive_id}")
+                    page.goto(f"{base}/drives/{drive_id}", wait_until="commit")
+                    page.wait_for_function(any_plot, timeout=60_000, polling="raf")
+                    firsts.append(time.perf_counter() - started)
                     for node in PLOTS:
                         page.wait_for_function(
                             f"document.getElementById('{node}') && "
@@ -76,6 +82,12 @@ def main(argv: Sequence[str] | None = None) -> int:
                     data_bytes.append(sum(e["size"] for e in entries if "/api/" in e["name"]))
                     code_bytes.append(sum(e["size"] for e in entries if "/api/" not in e["name"]))
                     slowest = sorted(entries, key=lambda e: -e["ms"])[:8]
+                    # A zoom: from the relayout to the three time panels redrawn with the range.
+                    page.evaluate("document.body.dataset.zoomed = 'pending'")
+                    zoom_started = time.perf_counter()
+                    page.evaluate("Plotly.relayout('plot-resonance', {'xaxis.range': [600, 1200]})")
+                    page.wait_for_selector("body[data-zoomed=true]", timeout=60_000)
+                    zooms.append(time.perf_counter() - zoom_started)
                     context.close()
                 browser.close()
     report = "\n".join(
@@ -88,8 +100,12 @@ def main(argv: Sequence[str] | None = None) -> int:
             "",
             "| measure | median | all runs |",
             "|---|---:|---|",
+            f"| first plot with data (navigation -> any plot drawn) | "
+            f"{np.median(firsts):.2f} s | " + ", ".join(f"{r:.2f}" for r in firsts) + " |",
             f"| first full render (navigation -> all 5 plots hold data) | "
             f"{np.median(renders):.2f} s | " + ", ".join(f"{r:.2f}" for r in renders) + " |",
+            f"| zoom to 10 minutes: refetch and redraw speed, resonance, spectrogram | "
+            f"{np.median(zooms):.2f} s | " + ", ".join(f"{r:.2f}" for r in zooms) + " |",
             f"| plot data transferred (API, gzip) | {np.median(data_bytes) / 2**20:.2f} MiB | "
             + ", ".join(f"{b / 2**20:.2f}" for b in data_bytes)
             + " |",

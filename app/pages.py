@@ -5,12 +5,12 @@ from __future__ import annotations
 
 from pathlib import Path
 
-import plotly
 from fastapi import APIRouter
 from fastapi.responses import FileResponse, JSONResponse, Response
 
 STATIC_DIR = Path(__file__).resolve().parents[1] / "static"
-PLOTLY_JS = Path(plotly.__file__).parent / "package_data" / "plotly.min.js"
+# The cartesian partial bundle (static/vendor/README.md): a third of the full one to load and parse.
+PLOTLY_JS = STATIC_DIR / "vendor" / "plotly-cartesian-4.1.1.min.js"
 
 router = APIRouter(include_in_schema=False)
 
@@ -46,7 +46,7 @@ def compare_page() -> FileResponse:
 
 @router.get("/vendor/plotly.min.js")
 def plotly_js() -> FileResponse:
-    # Versioned by the installed package; a day of caching spares reloads the 4.8 MB.
+    # Versioned by its file name; a day of caching spares reloads the 1.5 MB.
     return FileResponse(
         PLOTLY_JS, media_type="text/javascript", headers={"Cache-Control": "public, max-age=86400"}
     )

@@ -13,6 +13,8 @@ from app.pipeline import WheelResult
 from app.pipeline.spectra import first_seconds, uncorrected_signals, welch_spectrum
 
 SPECTRUM_SECONDS = 300.0
+# Columns of the spectrogram the drive page asks for first; the worker stores that view.
+DEFAULT_COLUMNS = 400
 
 
 def pack(result: WheelResult) -> tuple[bytes, bytes]:
@@ -28,7 +30,18 @@ def pack(result: WheelResult) -> tuple[bytes, bytes]:
             result.timeline, teeth=result.teeth, fs_hz=fs_hz, max_duration_s=SPECTRUM_SECONDS
         )
     )
+    uniform_arrays = _uniform_arrays(result, fs_hz)
+    view_t, view_f, view_db = spectrogram_columns(
+        uniform_arrays, t0_s=None, t1_s=None, max_columns=DEFAULT_COLUMNS
+    )
+    # The page's first view, ready: 0.5 dB steps in a byte are finer than a heatmap shows.
+    db_min = float(view_db.min()) if view_db.size else 0.0
+    view_q = np.clip(np.rint((view_db - db_min) / 0.5), 0, 255).astype(np.uint8)
     small = _npz(
+        spectrogram_t_s=view_t,
+        spectrogram_f_hz=view_f,
+        spectrogram_db_min=np.array([db_min]),
+        spectrogram_db_q=view_q,
         tooth_errors_rad=result.tooth_errors_rad,
         tooth_error_std_rad=result.tooth_error_std_rad,
         resonance_t_s=result.resonance_t_s,
@@ -42,17 +55,20 @@ def pack(result: WheelResult) -> tuple[bytes, bytes]:
         spectrum_corrected_psd=corrected.psd,
         spectrum_raw_psd=raw.psd,
     )
-    uniform = _npz(
-        uniform_t0_s=np.array([u.t0_s for u in result.uniform]),
-        uniform_lengths=np.array([u.values.size for u in result.uniform], dtype=np.int64),
-        uniform_fs_hz=np.array([fs_hz]),
-        uniform_speed_rad_s=(
+    return small, _npz(**uniform_arrays)
+
+
+def _uniform_arrays(result: WheelResult, fs_hz: float) -> dict[str, np.ndarray]:
+    return {
+        "uniform_t0_s": np.array([u.t0_s for u in result.uniform]),
+        "uniform_lengths": np.array([u.values.size for u in result.uniform], dtype=np.int64),
+        "uniform_fs_hz": np.array([fs_hz]),
+        "uniform_speed_rad_s": (
             np.concatenate([u.values for u in result.uniform]).astype(np.float32)
             if result.uniform
             else np.zeros(0, np.float32)
         ),
-    )
-    return small, uniform
+    }
 
 
 def _npz(**arrays: np.ndarray) -> bytes:
@@ -96,22 +112,71 @@ def spectrogram(
     max_columns: int,
     max_hz: float = 120.0,
 ) -> dict[str, Any]:
-    """Power of the corrected speed over time and frequency, pooled to at most `max_columns`.
+    """Power of the corrected speed over time and frequency, pooled to at most `max_columns`,
+    as JSON lists. The default view of a drive (no window, `DEFAULT_COLUMNS`) is stored by the
+    worker and read from `arrays` when present; anything else is computed from the uniform
+    corrected speed."""
+    if (
+        t0_s is None
+        and t1_s is None
+        and max_columns == DEFAULT_COLUMNS
+        and "spectrogram_db_q" in arrays
+    ):
+        t, f = arrays["spectrogram_t_s"], arrays["spectrogram_f_hz"]
+        power_db = arrays["spectrogram_db_min"][0] + 0.5 * arrays["spectrogram_db_q"].astype(
+            np.float64
+        )
+    else:
+        t, f, power_db = spectrogram_columns(
+            arrays, t0_s=t0_s, t1_s=t1_s, max_columns=max_columns, max_hz=max_hz
+        )
+    return {
+        "t_s": np.round(t, 3),
+        "f_hz": np.round(f, 3),
+        # One row per time column; 0.1 dB is plenty.
+        "power_db": np.ascontiguousarray(np.round(power_db, 1)),
+    }
+
+
+def spectrogram_columns(
+    arrays: dict[str, np.ndarray],
+    *,
+    t0_s: float | None,
+    t1_s: float | None,
+    max_columns: int,
+    max_hz: float = 120.0,
+) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Column times (s), frequencies (Hz) and power (dB, shape (columns, freqs)).
 
     Segments are transformed separately (2-s Hann windows, half overlap) so no window spans a
-    dropped stretch; columns are max-pooled in time, which keeps short events visible.
+    dropped stretch; columns are max-pooled in time, which keeps short events visible. Only the
+    samples whose windows centre inside [t0_s, t1_s] are transformed, so a zoom into a long drive
+    costs what the zoomed range costs.
     """
     fs = float(arrays["uniform_fs_hz"][0])
-    values = arrays["uniform_speed_rad_s"].astype(np.float64)
+    values = arrays["uniform_speed_rad_s"]
     columns_t, columns_p = [], []
     freqs = np.zeros(0)
     offset = 0
     nperseg, step = int(2 * fs), int(fs)
     for t0, n in zip(arrays["uniform_t0_s"], arrays["uniform_lengths"], strict=True):
-        seg = values[offset : offset + int(n)]
+        seg_all = values[offset : offset + int(n)]
         offset += int(n)
-        if seg.size < nperseg:
+        if seg_all.size < nperseg:
             continue
+        # Window j starts at sample j * step and is centred at t0 + (j * step + nperseg / 2) / fs.
+        last = (seg_all.size - nperseg) // step
+        first_j = (
+            0 if t0_s is None else max(int(np.ceil(((t0_s - t0) * fs - nperseg / 2) / step)), 0)
+        )
+        last_j = (
+            last
+            if t1_s is None
+            else min(int(np.floor(((t1_s - t0) * fs - nperseg / 2) / step)), last)
+        )
+        if last_j < first_j:
+            continue
+        seg = seg_all[first_j * step : last_j * step + nperseg].astype(np.float64)
         # Grid points with no tooth event in the kernel's reach are NaN (slow driving): bridge
         # them for the transform, then leave out every window that was more than 5 % bridged.
         finite = np.isfinite(seg)
@@ -132,16 +197,11 @@ def spectrogram(
         starts = np.arange(times.size) * step
         missing = np.concatenate(([0], np.cumsum(~finite)))
         bridged = missing[starts + nperseg] - missing[starts]  # NaN samples in each window
-        times = times + float(t0)
         keep = bridged <= 0.05 * nperseg
-        if t0_s is not None:
-            keep &= times >= t0_s
-        if t1_s is not None:
-            keep &= times <= t1_s
-        columns_t.append(times[keep])
+        columns_t.append((times + float(t0) + first_j * step / fs)[keep])
         columns_p.append(power[:, keep])
     if not columns_t or sum(c.size for c in columns_t) == 0:
-        return {"t_s": [], "f_hz": [], "power_db": []}
+        return np.zeros(0), np.zeros(0), np.zeros((0, 0))
     t = np.concatenate(columns_t)
     p = np.concatenate(columns_p, axis=1)
     band = freqs <= max_hz
@@ -151,9 +211,4 @@ def spectrogram(
         n_groups = t.size // group
         p = p[:, : n_groups * group].reshape(p.shape[0], n_groups, group).max(axis=2)
         t = t[: n_groups * group].reshape(n_groups, group).mean(axis=1)
-    power_db = 10 * np.log10(np.maximum(p, 1e-30))
-    return {
-        "t_s": np.round(t, 3).tolist(),
-        "f_hz": np.round(freqs[band], 3).tolist(),
-        "power_db": np.round(power_db.T, 1).tolist(),  # one row per time column; 0.1 dB is plenty
-    }
+    return t, freqs[band], 10 * np.log10(np.maximum(p, 1e-30)).T

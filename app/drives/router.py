@@ -9,6 +9,7 @@ from fastapi.responses import FileResponse, JSONResponse, PlainTextResponse
 
 from app.core.deps import Context
 from app.core.errors import BadInputError, TooLargeError
+from app.core.responses import ArrayJSONResponse
 from app.drives import results, service
 from app.drives.models import Drive
 from app.drives.schemas import DriveCreated, DriveRead, DriveUpdate, WheelSeries, WheelSummary
@@ -112,12 +113,13 @@ Format = Annotated[
 def series_response(wheels: dict[str, dict[str, list[float]]], fmt: str, name: str) -> Any:
     """JSON ``{"wheels": ...}``, or the same as CSV (one row per wheel and sample)."""
     if fmt == "json":
-        return JSONResponse({"wheels": wheels})  # plain lists; no per-element validation
+        return ArrayJSONResponse({"wheels": wheels})  # arrays as they are; no validation pass
     columns = sorted({k for series in wheels.values() for k in series if k != "t_s"})
     lines = [",".join(["wheel", "t_s", *columns])]
     for wheel, series in wheels.items():
-        for i, t in enumerate(series["t_s"]):
-            lines.append(",".join([wheel, repr(t), *(repr(series[c][i]) for c in columns)]))
+        as_lists = {k: np.asarray(v).tolist() for k, v in series.items()}
+        for i, t in enumerate(as_lists["t_s"]):
+            lines.append(",".join([wheel, repr(t), *(repr(as_lists[c][i]) for c in columns)]))
     return PlainTextResponse(
         "\n".join(lines) + "\n",
         media_type="text/csv",
@@ -126,6 +128,11 @@ def series_response(wheels: dict[str, dict[str, list[float]]], fmt: str, name: s
 
 
 WindowEnd = Annotated[float | None, Query(description="end of the time window, s")]
+
+
+# What each view reads of the stored results (the rest of the blob is not unpacked).
+RESONANCE_KEYS = ("resonance_t_s", "resonance_hz", "resonance_std_hz", "resonance_speed_rad_s")
+SPEED_KEYS = ("speed_t_s", "speed_rad_s")
 
 
 def full_resolution(fmt: str, max_points: int) -> int:
@@ -142,7 +149,7 @@ def get_resonance(
     max_points: Annotated[int, Query(ge=10, le=100_000)] = 5000,
     fmt: Format = "json",
 ) -> Any:
-    arrays = service.wheel_arrays(db=ctx.db, drive_id=drive_id)
+    arrays = service.wheel_arrays(db=ctx.db, drive_id=drive_id, keys=RESONANCE_KEYS)
     radius_m = service.rolling_radius_m(db=ctx.db, drive_id=drive_id)
     wheels = {}
     for wheel, a in arrays.items():
@@ -171,7 +178,7 @@ def get_speed(
     max_points: Annotated[int, Query(ge=10, le=100_000)] = 4000,
     fmt: Format = "json",
 ) -> Any:
-    arrays = service.wheel_arrays(db=ctx.db, drive_id=drive_id)
+    arrays = service.wheel_arrays(db=ctx.db, drive_id=drive_id, keys=SPEED_KEYS)
     radius_m = service.rolling_radius_m(db=ctx.db, drive_id=drive_id)
     wheels = {
         wheel: service.decimate(
@@ -188,7 +195,9 @@ def get_speed(
 
 @router.get("/api/drives/{drive_id}/tooth_errors", response_model=WheelSeries)
 def get_tooth_errors(drive_id: int, ctx: Context) -> WheelSeries:
-    arrays = service.wheel_arrays(db=ctx.db, drive_id=drive_id)
+    arrays = service.wheel_arrays(
+        db=ctx.db, drive_id=drive_id, keys=("tooth_errors_rad", "tooth_error_std_rad")
+    )
     return WheelSeries(
         wheels={
             wheel: {
@@ -207,23 +216,29 @@ def get_spectrogram(
     wheel: str = "FL",
     t0_s: Window = None,
     t1_s: WindowEnd = None,
-    max_columns: Annotated[int, Query(ge=10, le=5000)] = 1000,
+    max_columns: Annotated[int, Query(ge=10, le=5000)] = results.DEFAULT_COLUMNS,
 ) -> dict[str, Any]:
     if t0_s is not None and t1_s is not None and t1_s <= t0_s:
         raise BadInputError("t1_s must be greater than t0_s")
-    arrays = service.wheel_arrays(db=ctx.db, drive_id=drive_id, wheel=wheel, uniform=True)
+    # The default view is stored with the results; only other views need the 240 Hz speed.
+    default_view = t0_s is None and t1_s is None and max_columns == results.DEFAULT_COLUMNS
+    stored = ("spectrogram_t_s", "spectrogram_f_hz", "spectrogram_db_min", "spectrogram_db_q")
+    arrays = service.wheel_arrays(db=ctx.db, drive_id=drive_id, wheel=wheel, keys=stored)
+    if not (default_view and "spectrogram_db_q" in arrays[wheel]):
+        arrays = service.wheel_arrays(db=ctx.db, drive_id=drive_id, wheel=wheel, uniform=True)
     body = {
         "wheel": wheel,
         **results.spectrogram(arrays[wheel], t0_s=t0_s, t1_s=t1_s, max_columns=max_columns),
     }
-    # Up to ~10^6 numbers: serialise them directly, not through FastAPI's recursive encoder.
-    return JSONResponse(body)
+    # Up to ~10^6 numbers: serialise the arrays directly, not through FastAPI's encoder.
+    return ArrayJSONResponse(body)
 
 
 @router.get("/api/drives/{drive_id}/periodogram", response_model=WheelSeries)
 def get_periodogram(drive_id: int, ctx: Context) -> WheelSeries:
     """Average spectra of the raw (2.15) and the corrected (2.59) speed, dB, 0-120 Hz."""
-    arrays = service.wheel_arrays(db=ctx.db, drive_id=drive_id)
+    keys = ("spectrum_freqs_hz", "spectrum_raw_psd", "spectrum_corrected_psd")
+    arrays = service.wheel_arrays(db=ctx.db, drive_id=drive_id, keys=keys)
     wheels = {}
     for wheel, a in arrays.items():
         f = a["spectrum_freqs_hz"]

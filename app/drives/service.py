@@ -207,10 +207,15 @@ def original_file(*, db: Database, settings: Settings, drive_id: int) -> tuple[P
 
 
 def wheel_arrays(
-    *, db: Database, drive_id: int, wheel: str | None = None, uniform: bool = False
+    *,
+    db: Database,
+    drive_id: int,
+    wheel: str | None = None,
+    uniform: bool = False,
+    keys: Sequence[str] | None = None,
 ) -> dict[str, dict[str, np.ndarray]]:
-    """Unpacked results per wheel (one wheel if given; with its uniform corrected speed if
-    `uniform`); ConflictError while the drive is not done."""
+    """Unpacked results per wheel (one wheel if given; only `keys` if given; with its uniform
+    corrected speed if `uniform`); ConflictError while the drive is not done."""
     if wheel is not None and wheel not in ingest.WHEELS:
         raise BadInputError(f"wheel must be one of {', '.join(ingest.WHEELS)}, got {wheel!r}")
     with db.read_session() as session:
@@ -222,7 +227,7 @@ def wheel_arrays(
         for row in repository.wheels(session, drive_id, wheel=wheel, with_uniform=uniform):
             if row.results is None:
                 continue
-            arrays = results.unpack(row.results)
+            arrays = results.unpack(row.results, keys)
             if uniform and row.uniform is not None:
                 arrays |= results.unpack(row.uniform)
             out[row.wheel] = arrays
@@ -277,7 +282,7 @@ def decimate(
     t0_s: float | None,
     t1_s: float | None,
     max_points: int,
-) -> dict[str, list[float]]:
+) -> dict[str, np.ndarray]:
     """Restrict to [t0, t1] and average down to at most `max_points` points per series.
 
     Samples where any series is not finite (no tooth event near a grid point at walking pace)
@@ -296,7 +301,4 @@ def decimate(
         n = t.size // group
         t = t[: n * group].reshape(n, group).mean(axis=1)
         series = {k: v[: n * group].reshape(n, group).mean(axis=1) for k, v in series.items()}
-    return {
-        "t_s": np.round(t, 4).tolist(),
-        **{k: np.round(v, 5).tolist() for k, v in series.items()},
-    }
+    return {"t_s": np.round(t, 4), **{k: np.round(v, 5) for k, v in series.items()}}

@@ -4,6 +4,8 @@ import { driveEditor } from "./manage.js";
 
 export async function drivePage(driveId) {
   const drive = await api(`/api/drives/${driveId}`);
+  // A done drive's data is asked for at once, while the vehicle and plotly.js load.
+  const first = drive.status === "done" ? prefetch(drive) : null;
   const vehicle = await api(`/api/vehicles/${drive.vehicle_id}`);
   document.title = `${drive.label || `Drive ${driveId}`} · ${vehicle.name} · TPMS`;
   const header = [
@@ -52,12 +54,14 @@ export async function drivePage(driveId) {
   const about = (what, wheel) => ({ vehicle: vehicle.name, drive: drive.id, label: drive.label, plot: what, wheel });
 
   // Every request starts at once; each panel draws when its own data is in, and fails alone.
-  const assessment = api(`/api/drives/${driveId}/assessment`).catch((error) => ({ error }));
-  const fixed = {
-    periodogram: api(`/api/drives/${driveId}/periodogram`),
-    teeth: api(`/api/drives/${driveId}/tooth_errors`),
+  const assessment = first.assessment;
+  const fixed = { periodogram: first.periodogram, teeth: first.teeth };
+  const pending = { speed: first.speed, resonance: first.resonance, spectrogram: first.spectrogram };
+  const fetchOnce = (key, path) => {
+    const ready = pending[key];
+    pending[key] = null;
+    return ready || api(path);
   };
-  for (const p of Object.values(fixed)) p.catch(() => {});  // each panel reports its own failure
 
   async function drawPressure() {
     const a = await assessment;
@@ -72,7 +76,7 @@ export async function drivePage(driveId) {
 
   async function drawSpeed() {
     return panel(nodes.speed, "speed plot", async () => {
-      const speed = await api(`/api/drives/${driveId}/speed?max_points=2000${query()}`);
+      const speed = await fetchOnce("speed", `/api/drives/${driveId}/speed?max_points=2000${query()}`);
       await plot(nodes.speed, wheels.map((w) => ({
         name: w, type: "scatter", mode: "lines", x: speed.wheels[w].t_s, y: speed.wheels[w].speed_kmh,
         customdata: speed.wheels[w].speed_rad_s,
@@ -87,7 +91,7 @@ export async function drivePage(driveId) {
   async function drawResonance() {
     return panel(nodes.resonance, "resonance plot", async () => {
       const [resonance, verdict] = await Promise.all([
-        api(`/api/drives/${driveId}/resonance?max_points=2000${query()}`), assessment]);
+        fetchOnce("resonance", `/api/drives/${driveId}/resonance?max_points=2000${query()}`), assessment]);
       const judged = verdict && !verdict.error ? verdict : { wheels: {} };
       const traces = referenceTraces(resonance, judged, wheels);
       for (const w of wheels) {
@@ -111,7 +115,8 @@ export async function drivePage(driveId) {
   async function drawSpectrogram(resonance) {
     const w = wheelSelect.value;
     return panel(nodes.spectrogram, "spectrogram", async () => {
-      const spec = await api(`/api/drives/${driveId}/spectrogram?wheel=${w}&max_columns=400${query()}`);
+      const path = `/api/drives/${driveId}/spectrogram?wheel=${w}&max_columns=400${query()}`;
+      const spec = await (w === first.wheel ? fetchOnce("spectrogram", path) : api(path));
       const r = (await resonance)?.wheels?.[w];
       const traces = [{ type: "heatmap", x: spec.t_s, y: spec.f_hz, z: transpose(spec.power_db), colorscale: "Viridis",
         colorbar: { title: { text: "dB" } }, name: "power", zsmooth: false }];
@@ -176,6 +181,24 @@ export async function drivePage(driveId) {
       document.body.dataset.zoomed = window_ ? "true" : "false";
     });
   }
+}
+
+// The first view's requests, started before anything else is known.
+function prefetch(drive) {
+  const id = drive.id;
+  const params = new URLSearchParams(window.location.search);
+  const zoom = params.has("t0") && params.has("t1") ? `&t0_s=${params.get("t0")}&t1_s=${params.get("t1")}` : "";
+  const wheel = WHEELS.find((w) => drive.wheels[w]);
+  const quiet = (p) => { p.catch(() => {}); return p; };  // each panel reports its own failure
+  return {
+    wheel,
+    assessment: api(`/api/drives/${id}/assessment`).catch((error) => ({ error })),
+    speed: quiet(api(`/api/drives/${id}/speed?max_points=2000${zoom}`)),
+    resonance: quiet(api(`/api/drives/${id}/resonance?max_points=2000${zoom}`)),
+    spectrogram: quiet(api(`/api/drives/${id}/spectrogram?wheel=${wheel}&max_columns=400${zoom}`)),
+    periodogram: quiet(api(`/api/drives/${id}/periodogram`)),
+    teeth: quiet(api(`/api/drives/${id}/tooth_errors`)),
+  };
 }
 
 function timeAxis(window_) {

@@ -202,4 +202,4 @@ def test_assets_are_served_locally_and_compressed(fleet, asset):
     assert r.status_code == 200
     if asset.endswith(".js") and "plotly" in asset:
         assert r.headers["content-encoding"] == "gzip"
-        assert int(r.headers.get("content-length", 0)) < 1_600_000
+        assert int(r.headers.get("content-length", 0)) < 600_000, "the partial bundle, gzipped"

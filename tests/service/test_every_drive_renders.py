@@ -72,7 +72,7 @@ def finite_everywhere(value):
     if isinstance(value, dict):
         return all(finite_everywhere(v) for v in value.values())
     if isinstance(value, list):
-        return all(finite_everywhere(v) for v in value)
+        return all(v is not None and finite_everywhere(v) for v in value)
     return True
 
 

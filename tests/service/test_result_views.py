@@ -1,0 +1,52 @@
+"""The result views the API serves, computed from a processed wheel (pure functions)."""
+
+import numpy as np
+import pytest
+from numpy.testing import assert_allclose
+
+from app.drives import results
+from app.pipeline import process_wheel
+from app.pipeline.simulate import DriveScenario, Leg, WheelSetup, simulate_drive
+
+
+@pytest.fixture(scope="module")
+def arrays():
+    legs = [Leg(60, 50), Leg(60, 90), Leg(15, 0), Leg(90, 70)]  # a stop: two segments
+    drive = simulate_drive(DriveScenario(legs=legs, wheels={"FL": WheelSetup()}), seed=4)
+    small, uniform = results.pack(process_wheel(drive.wheels["FL"].counter, teeth=48))
+    return results.unpack(small) | results.unpack(uniform)
+
+
+def test_a_zoom_transforms_only_its_range_and_gives_the_same_columns(arrays):
+    t_all, f_all, db_all = results.spectrogram_columns(
+        arrays, t0_s=None, t1_s=None, max_columns=10_000
+    )
+    t, f, db = results.spectrogram_columns(arrays, t0_s=100.0, t1_s=180.0, max_columns=10_000)
+    inside = (t_all >= 100.0) & (t_all <= 180.0)
+    assert_allclose(t, t_all[inside], err_msg="the same window centres, across the stop")
+    assert_allclose(db, db_all[inside], atol=1e-6, err_msg="the same power, computed alone")
+    assert_allclose(f, f_all)
+    starts = arrays["uniform_t0_s"]
+    assert t_all.min() < starts[1] < t_all.max(), "columns on both sides of the stop"
+    after = t_all[t_all > starts[1]]
+    assert after.min() - starts[1] < 3.0, "the second segment's columns start at its own time"
+
+
+def test_the_stored_default_view_is_the_computed_one(arrays):
+    stored = results.spectrogram(arrays, t0_s=None, t1_s=None, max_columns=results.DEFAULT_COLUMNS)
+    fresh = {k: v for k, v in arrays.items() if not k.startswith("spectrogram_")}
+    computed = results.spectrogram(fresh, t0_s=None, t1_s=None, max_columns=results.DEFAULT_COLUMNS)
+    assert stored["t_s"] == pytest.approx(computed["t_s"], abs=1e-3)
+    assert np.abs(np.array(stored["power_db"]) - np.array(computed["power_db"])).max() <= 0.31, (
+        "0.5 dB steps: within a quarter step plus rounding"
+    )
+
+
+def test_the_raw_spectrum_holds_the_tooth_harmonics_the_corrected_one_removed(arrays):
+    # Guards against the two being swapped: the raw speed (2.15) carries the tooth-error
+    # harmonics at multiples of the revolution rate; the corrected one (2.59) does not.
+    f = arrays["spectrum_freqs_hz"]
+    raw = 10 * np.log10(arrays["spectrum_raw_psd"])
+    corrected = 10 * np.log10(arrays["spectrum_corrected_psd"])
+    assert (raw - corrected)[(f > 55) & (f < 115)].max() > 15, "harmonics stand out in raw"
+    assert np.median(raw - corrected) > 0
