@@ -1,10 +1,11 @@
 """The simulated demo fleet, stored through the same services as real uploads.
 
-Three calibrated vehicles and one that is not: each calibrated one has a 5-minute nominal
-calibration drive and later drives on other days (one at -0.3 Hz of drift), some with a soft tire
-- one tire at 80 %, a slow deflation, all four tires at 80 % (which only the calibration can
-see). The drives are processed here, in this process, so the calibrations can be learned before
-the server starts; `make run` is ready to browse at once.
+Three calibrated vehicles and one that is not (which also has a crawling stop-and-go drive of
+two wheels). Each calibrated one has a 5-minute nominal calibration drive and later drives on
+other days (one at -0.3 Hz of drift), some with a soft tire - one tire at 80 %, a slow
+deflation, all four tires at 80 % (which only the calibration can see). The drives are
+processed here, in this process, so the calibrations can be learned before the server starts;
+`make run` is ready to browse at once.
 """
 
 from __future__ import annotations
@@ -38,6 +39,7 @@ class DemoDrive:
     started_at: datetime
     calibrate: bool = False
     legs: tuple[Leg, ...] = ()  # fixed legs instead of the scenario's random ones
+    wheels: tuple[str, ...] = WHEELS  # a logger that records only some wheels
 
 
 @dataclass(frozen=True)
@@ -102,7 +104,16 @@ FLEET = (
         replace(V40, ring_seeds={w: s + 10 for w, s in V40.ring_seeds.items()}),
         "Pirelli P6000 205/55 R15",
         230.0,
-        (DemoDrive("FL at 75 %", Scenario("FL", {"FL": 0.25}), day(8)),),
+        (
+            DemoDrive("FL at 75 %", Scenario("FL", {"FL": 0.25}), day(8)),
+            DemoDrive(
+                "stop and go in a car park, FL and RR only",
+                Scenario("park"),
+                day(9),
+                legs=tuple(Leg(12, v) for v in (8, 0, 25, 0, 15, 4, 30)),
+                wheels=("FL", "RR"),
+            ),
+        ),
     ),
 )
 
@@ -112,6 +123,8 @@ def drive_parquet(vehicle: DemoVehicle, drive: DemoDrive, seed: int) -> bytes:
     scenario = drive_scenario(vehicle.sim, drive.scenario, seed)
     if drive.legs:
         scenario = replace(scenario, legs=drive.legs)
+    if drive.wheels != WHEELS:
+        scenario = replace(scenario, wheels={w: scenario.wheels[w] for w in drive.wheels})
     names, counters = simulate_drive(scenario, seed=seed).logging_order("counter")
     table = pa.table(
         {

@@ -213,3 +213,37 @@ def test_the_drives_table_is_a_few_keys_away_and_sorts_from_the_keyboard(fleet, 
     page.keyboard.press("Enter")
     assert page.get_attribute("th[data-sort=id]", "aria-sort") == "ascending"
     assert rows.first.get_attribute("data-drive") == first
+
+
+def test_drives_with_stops_crawling_and_two_wheels_render_every_panel(fleet, page):
+    svc, ids = fleet
+    from app.pipeline.simulate import DriveScenario, Leg, WheelSetup, simulate_drive
+    from tests.service.drive_files import parquet_bytes
+
+    kinds = {
+        "stop": ((Leg(40, 60), Leg(20, 0), Leg(60, 70)), ("FL", "FR", "RL", "RR")),
+        "crawl": (tuple(Leg(10, v) for v in (8, 0, 25, 0, 15, 4, 30)), ("FL", "RR")),
+    }
+    with svc.client() as api:
+        made = {}
+        for name, (legs, wheels) in kinds.items():
+            sim = simulate_drive(
+                DriveScenario(legs=legs, wheels={w: WheelSetup() for w in wheels}), seed=71
+            )
+            r = api.post(
+                f"/api/vehicles/{ids['other']}/drives",
+                files={"file": (f"{name}.parquet", parquet_bytes(sim))},
+                data={"label": name},
+            )
+            made[name] = r.json()["id"]
+        for drive_id in made.values():
+            assert wait_for(api, drive_id)["status"] == "done"
+    for name, drive_id in made.items():
+        open_page(page, svc.url + f"/drives/{drive_id}")
+        for node in ("plot-speed", "plot-resonance", "plot-spectrogram", "plot-periodogram"):
+            page.wait_for_function(
+                f"document.getElementById('{node}').data"
+                f" || document.querySelector('#{node} .panel-error')"
+            )
+        assert page.locator(".panel-error").count() == 0, f"{name}: a panel failed"
+    assert page.console_errors == [], page.console_errors

@@ -18,13 +18,13 @@ def test_demo_fleet_is_calibrated_and_warns_where_a_tire_is_soft(fresh_service):
             text=True,
             timeout=600,
         )
-    assert "demo fleet stored: 10 drives, processed and calibrated" in again.stdout
+    assert "demo fleet stored: 11 drives, processed and calibrated" in again.stdout
     fresh_service.start_server()
     with fresh_service.client() as api:
         vehicles = {v["name"]: v for v in api.get("/api/vehicles").json()}
         assert len(vehicles) == 4, "running demo twice does not duplicate the fleet"
         drives = {d["label"]: d for d in api.get("/api/drives").json()}
-        assert len(api.get("/api/drives").json()) == 10
+        assert len(api.get("/api/drives").json()) == 11
         assert {d["status"] for d in drives.values()} == {"done"}, "processed by the demo itself"
         assert all(not d["warnings"] for d in drives.values())
         low = drives["RL at 80 %"]

@@ -219,3 +219,15 @@ def test_csv_downloads_are_full_resolution(api, vehicle):
     csv = api.get(f"/api/drives/{drive_id}/speed", params={"format": "csv", "max_points": 100})
     rows = [r for r in csv.text.splitlines()[1:] if r.startswith("FL,")]
     assert len(rows) == samples, "the CSV is not thinned like the plot"
+
+
+def test_the_summary_spread_is_the_spread_of_the_estimates_not_their_standard_error(api, vehicle):
+    own = simulated(seconds=90.0, seed=34, low_rr=False)
+    drive_id = upload(api, vehicle["id"], "spread.csv", csv_bytes(own)).json()["id"]
+    summary = wait_for(api, drive_id)["wheels"]["FL"]
+    track = api.get(f"/api/drives/{drive_id}/resonance", params={"max_points": 100000}).json()
+    f = np.asarray(track["wheels"]["FL"]["f_hz"])
+    se = np.asarray(track["wheels"]["FL"]["std_hz"])
+    assert summary["resonance_hz_mean"] == pytest.approx(f.mean(), abs=1e-3)
+    assert summary["resonance_hz_std"] == pytest.approx(f.std(), rel=1e-3), "std over the drive"
+    assert abs(summary["resonance_hz_std"] - se.mean()) > 1e-3, "not the mean standard error"
