@@ -204,10 +204,21 @@ def _wheel(
                 or verdict.relative.alarm.cumulative_s < verdict.absolute.alarm.cumulative_s
             )
         ) else "against its calibrated value"
-        reason = (
-            f"{-(verdict.deviation_hz or 0):.2f} Hz below its calibrated "
-            f"{cal.resonance_hz:.2f} Hz; low pressure detected {which}"
+        reason = f"low pressure detected {which}"
+        recovered = max(verdict.absolute.statistic, verdict.relative.statistic) < (
+            0.1 * DETECTION.threshold
         )
+        if recovered:
+            # The warning latches (as in a car) but the evidence has gone: say so.
+            reason += (
+                f"; its resonance has come back since ({verdict.deviation_hz:+.2f} Hz over the "
+                "recent driving): if the tire was re-inflated, calibrate again to clear it"
+            )
+        else:
+            reason = (
+                f"{-(verdict.deviation_hz or 0):.2f} Hz below its calibrated "
+                f"{cal.resonance_hz:.2f} Hz; " + reason
+            )
     elif verdict.status == UNKNOWN:
         reason = (
             f"too few resonance estimates ({verdict.n_estimates}) to judge: the drive was too "

@@ -16,7 +16,8 @@ export async function drivePage(driveId) {
       el("div", {}, el("b", {}, "Uploaded"), when(drive.created_at)),
       el("div", {}, el("b", {}, "Duration"), drive.duration_s ? `${fmt(drive.duration_s, 0)} s` : "—"),
       el("div", {}, el("b", {}, "File"), el("a", { href: `/api/drives/${drive.id}/file` }, drive.original_filename),
-        ` (${drive.file_format}, ${(drive.file_size / 1e6).toFixed(1)} MB)`),
+        ` (${drive.file_format}, ${drive.file_size >= 1e5 ? `${(drive.file_size / 1e6).toFixed(1)} MB`
+          : `${Math.max(1, Math.round(drive.file_size / 1e3))} kB`})`),
       el("div", {}, el("b", {}, "Pipeline"), drive.pipeline_version || "—"),
       el("div", {}, el("b", {}, "Data (full resolution)"),
         el("a", { href: `/api/drives/${drive.id}/resonance?format=csv` }, "resonance CSV"),

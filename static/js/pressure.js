@@ -102,6 +102,11 @@ export function relativeVerdicts(drive) {
                     (low ? ": probably lower pressure" : "") };
   }
   const lows = Object.entries(wheels).filter(([, v]) => v.status === "warning").map(([w]) => w);
+  const judged = Object.values(wheels).filter((v) => v.status !== "unknown").length;
+  if (judged < 2) {
+    return { status: "unknown", wheels,
+             summary: "Too few resonance estimates to compare the wheels: the drive was too slow or too short." };
+  }
   return {
     status: lows.length ? "warning" : "ok",
     wheels,

@@ -277,3 +277,20 @@ def test_nominal_days_with_stops_do_not_warn(api, fleet, drift):
     drive_id = upload(api, vehicle["id"], day, 50 + int(10 * drift))
     assert wait_for(api, drive_id)["status"] == "done"
     assert api.get(f"/api/drives/{drive_id}/assessment").json()["status"] == "ok"
+
+
+def test_a_latched_warning_says_when_the_tire_has_come_back(api, fleet):
+    vehicle, _, ids = fleet
+    first_calibration(api, vehicle, ids)
+    later = upload(
+        api,
+        vehicle["id"],
+        Scenario("re-inflated", duration_s=400.0),
+        60,
+        started_at="2026-12-04T08:00:00",
+    )
+    assert wait_for(api, later)["status"] == "done"
+    status = api.get(f"/api/vehicles/{vehicle['id']}/status").json()
+    rl = status["wheels"]["RL"]
+    assert rl["status"] == "warning" and rl["warning_drive_id"] == ids["rl"], "latched"
+    assert "has come back since" in rl["reason"] and "calibrate again" in rl["reason"], rl
