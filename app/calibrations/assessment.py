@@ -26,6 +26,7 @@ from app.pipeline.detection import (
     Alarm,
     DetectionConfig,
     Nominal,
+    Status,
     Test,
     WheelVerdict,
     assess,
@@ -57,9 +58,7 @@ def vehicle_status(*, db: Database, vehicle_id: int) -> AssessmentRead:
         return _uncalibrated([], sorted({w.wheel for d in everything for w in d.wheels}))
     sources = {s["drive_id"]: s for s in record.sources}
     # The calibration's own drives fix where "since" starts, as they were when it was made.
-    starts = [
-        datetime.fromisoformat(s["started_at"] or s["created_at"]) for s in sources.values()
-    ]
+    starts = [datetime.fromisoformat(s["started_at"] or s["created_at"]) for s in sources.values()]
     since = max(starts)
     later = sorted(
         (d for d in everything if d.id not in sources and _when(d) > since),
@@ -85,9 +84,7 @@ def vehicle_drive_assessments(*, db: Database, vehicle_id: int) -> dict[int, Ass
     arrays = drives.result_arrays(
         db=db, drive_ids=[d.id for d in done], keys=calibrations.TRACK_KEYS
     )
-    return {
-        d.id: _judge(db, record, [d], vehicle_teeth=vehicle.teeth, arrays=arrays) for d in done
-    }
+    return {d.id: _judge(db, record, [d], vehicle_teeth=vehicle.teeth, arrays=arrays) for d in done}
 
 
 def _when(drive: Drive) -> datetime:
@@ -103,17 +100,19 @@ def _uncalibrated(drive_ids: list[int], wheels: Sequence[str]) -> AssessmentRead
         driving_s=0.0,
         common_mode_hz=None,
         notes=[reason],
-        wheels={
-            w: WheelAssessment(
-                status=UNCALIBRATED,
-                deviation_hz=None,
-                deviation_std_hz=None,
-                warning_at_s=None,
-                reason=reason,
-                indicators={},
-            )
-            for w in sorted(set(wheels), key=WHEELS.index)
-        },
+        wheels={w: _unjudged(UNCALIBRATED, reason) for w in sorted(set(wheels), key=WHEELS.index)},
+    )
+
+
+def _unjudged(status: Status, reason: str) -> WheelAssessment:
+    """A wheel there is nothing to judge with, and why."""
+    return WheelAssessment(
+        status=status,
+        deviation_hz=None,
+        deviation_std_hz=None,
+        warning_at_s=None,
+        reason=reason,
+        indicators={},
     )
 
 
@@ -146,17 +145,7 @@ def _judge(
     wheels = {w: _wheel(w, v, nominal, ids) for w, v in result.wheels.items()}
     for d in skipped:
         for wheel in drives.wheel_names(db=db, drive_id=d.id):
-            wheels.setdefault(
-                wheel,
-                WheelAssessment(
-                    status=UNKNOWN,
-                    deviation_hz=None,
-                    deviation_std_hz=None,
-                    warning_at_s=None,
-                    reason=SPEC_REASON,
-                    indicators={},
-                ),
-            )
+            wheels.setdefault(wheel, _unjudged(UNKNOWN, SPEC_REASON))
     status = result.status if usable else UNKNOWN
     return AssessmentRead(
         status=status,
@@ -197,13 +186,17 @@ def _wheel(
     warning = _alarm(verdict.warning, ids)
     reason = None
     if verdict.status == WARNING and cal is not None:
-        which = "relative to the other wheels" if (
-            verdict.relative.alarm is not None
-            and (
-                verdict.absolute.alarm is None
-                or verdict.relative.alarm.cumulative_s < verdict.absolute.alarm.cumulative_s
+        which = (
+            "relative to the other wheels"
+            if (
+                verdict.relative.alarm is not None
+                and (
+                    verdict.absolute.alarm is None
+                    or verdict.relative.alarm.cumulative_s < verdict.absolute.alarm.cumulative_s
+                )
             )
-        ) else "against its calibrated value"
+            else "against its calibrated value"
+        )
         reason = f"low pressure detected {which}"
         recovered = max(verdict.absolute.statistic, verdict.relative.statistic) < (
             0.1 * DETECTION.threshold
