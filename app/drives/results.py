@@ -15,6 +15,7 @@ from app.pipeline.spectra import first_seconds, uncorrected_signals, welch_spect
 SPECTRUM_SECONDS = 300.0
 # Columns of the spectrogram the drive page asks for first; the worker stores that view.
 DEFAULT_COLUMNS = 400
+STORED_VIEW_KEYS = ("spectrogram_t_s", "spectrogram_f_hz", "spectrogram_db_min", "spectrogram_db_q")
 
 
 def pack(result: WheelResult) -> tuple[bytes, bytes]:

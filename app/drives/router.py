@@ -220,11 +220,15 @@ def get_spectrogram(
 ) -> dict[str, Any]:
     if t0_s is not None and t1_s is not None and t1_s <= t0_s:
         raise BadInputError("t1_s must be greater than t0_s")
-    # The default view is stored with the results; only other views need the 240 Hz speed.
+    # The default view is stored with the results; other views (and drives processed before
+    # it was stored) need the 240 Hz speed.
     default_view = t0_s is None and t1_s is None and max_columns == results.DEFAULT_COLUMNS
-    stored = ("spectrogram_t_s", "spectrogram_f_hz", "spectrogram_db_min", "spectrogram_db_q")
-    arrays = service.wheel_arrays(db=ctx.db, drive_id=drive_id, wheel=wheel, keys=stored)
-    if not (default_view and "spectrogram_db_q" in arrays[wheel]):
+    arrays = None
+    if default_view:
+        arrays = service.wheel_arrays(
+            db=ctx.db, drive_id=drive_id, wheel=wheel, keys=results.STORED_VIEW_KEYS
+        )
+    if arrays is None or "spectrogram_db_q" not in arrays[wheel]:
         arrays = service.wheel_arrays(db=ctx.db, drive_id=drive_id, wheel=wheel, uniform=True)
     body = {
         "wheel": wheel,

@@ -232,7 +232,6 @@ class Nominal:
 class _DriveWheelFit:
     nominal_hz: float  # at the pooled reference speed
     se_hz: float
-    n: int
 
 
 def learn_nominal(
@@ -400,7 +399,6 @@ def _fit_wheel(
         per_drive[index] = _DriveWheelFit(
             nominal_hz=mf - slope * (mv - d.v_ref),
             se_hz=float(inflate * np.sqrt(overlap / np.sum(1.0 / si**2))),
-            n=int(si.size),
         )
     values = np.array([p.nominal_hz for p in per_drive.values()])
     ses = np.array([p.se_hz for p in per_drive.values()])
@@ -673,6 +671,10 @@ class Test:
     alarm: Alarm | None
     n: int
 
+    @classmethod
+    def empty(cls) -> Test:
+        return cls(None, None, 0.0, 0.0, None, 0)
+
 
 @dataclass(frozen=True)
 class WheelVerdict:
@@ -726,7 +728,7 @@ class _Series:
 
     def test(self, threshold: float, recent_s: float, overlap: float, end_s: float) -> Test:
         if not self.t_cum or sum(x.size for x in self.t_cum) == 0:
-            return Test(None, None, 0.0, 0.0, None, 0)
+            return Test.empty()
         t = np.concatenate(self.t_cum)
         order = np.argsort(t, kind="stable")
         t = t[order]
@@ -809,7 +811,6 @@ def assess(
     absolute = {w: _Series() for w in present}
     relative = {w: _Series() for w in present}
     radius = {w: _Series() for w in present}
-    fused_extra: dict[str, list[NDArray[np.float64]]] = {w: [] for w in present}
     offset = 0.0
     half_window = config.window_s / 2
     for d, drive in enumerate(drives):
@@ -839,7 +840,6 @@ def assess(
                 # Confirmation only: never more than the resonance evidence, never alone.
                 extra = np.clip(r, 0.0, np.maximum(step, 0.0))
             relative[wheel].add(d, offset, info_t, step + extra, dev, var)
-            fused_extra[wheel].append(extra)
         if rad is not None:
             rad_bins, rad_steps, eps_dev, eps_var = rad
             for wheel in present:
@@ -854,7 +854,7 @@ def assess(
     verdicts = {}
     for wheel in present:
         if wheel not in nominal.wheels:
-            empty = Test(None, None, 0.0, 0.0, None, 0)
+            empty = Test.empty()
             verdicts[wheel] = WheelVerdict(UNCALIBRATED, None, None, None, empty, empty, None, 0)
             continue
         a = absolute[wheel].test(h, config.recent_s, config.estimates_per_window, offset)

@@ -27,7 +27,9 @@ from numpy.typing import NDArray
 
 from app.pipeline import _validation as check
 from app.pipeline.events import EventTimeline
+from app.pipeline.tracking import TrackConfig
 from app.pipeline.vehicle import TESTVEHICLE_1, TESTVEHICLE_2, AbsSpec, speed_kmh
+from app.pipeline.wheel import WheelResult, process_wheel
 
 # Table 5.2: the specs every lab has seen; the service adds its own vehicles' specs.
 KNOWN_SPECS: Mapping[str, AbsSpec] = {
@@ -137,6 +139,19 @@ def tooth_pattern(
     return ToothPattern(teeth, strength)
 
 
+def estimate_fraction(result: WheelResult) -> float:
+    """Share of a wheel's valid driving (in track blocks) that gave a resonance estimate."""
+    blocks = max(result.timeline.valid_duration_s / TrackConfig().block_s, 1.0)
+    return min(result.resonance_hz.size / blocks, 1.0)
+
+
+def median_speed_kmh(result: WheelResult, rolling_radius_m: float) -> float:
+    """Median speed of a wheel's valid driving; NaN without any."""
+    if not result.speed_rad_s.size:
+        return float("nan")
+    return float(np.median(speed_kmh(result.speed_rad_s, rolling_radius_m)))
+
+
 @dataclass(frozen=True)
 class SpecTrial:
     """One candidate spec run on a slice of the drive: the share of its 2-s blocks that gave a
@@ -160,8 +175,6 @@ def try_specs(
     Candidates whose counter width cannot hold the data, or that find no valid stretch, score
     zero. Best first (most estimates, then closest to a typical 80 km/h).
     """
-    from app.pipeline.wheel import WheelConfig, process_wheel  # the chain imports this module
-
     config = config or SpecCheckConfig()
     trials = []
     for label, spec in candidates.items():
@@ -176,14 +189,12 @@ def try_specs(
                     teeth=spec.teeth,
                     clock_period_s=spec.clock_period_s,
                     counter_bits=spec.counter_bits,
-                    config=WheelConfig(),
                 )
             except ValueError:
                 result = None
-            if result is not None and result.speed_rad_s.size:
-                blocks = max(result.timeline.valid_duration_s / 2.0, 1.0)
-                fraction = min(result.resonance_hz.size / blocks, 1.0)
-                median = float(np.median(speed_kmh(result.speed_rad_s, rolling_radius_m)))
+            if result is not None:
+                fraction = estimate_fraction(result)
+                median = median_speed_kmh(result, rolling_radius_m)
         trials.append(SpecTrial(label, spec, fraction, median))
     return sorted(
         trials,
@@ -211,11 +222,9 @@ class SpecCheck:
 
 
 def check_drive_spec(
-    timelines: Mapping[str, EventTimeline],
+    results: Mapping[str, WheelResult],
     *,
     declared: AbsSpec,
-    estimate_fraction: Mapping[str, float],
-    median_speed_kmh: Mapping[str, float],
     rolling_radius_m: float,
     counters: Mapping[str, NDArray[np.int64]] | None = None,
     candidates: Mapping[str, AbsSpec] | None = None,
@@ -225,15 +234,12 @@ def check_drive_spec(
 
     Parameters
     ----------
-    timelines : dict wheel -> EventTimeline
-        The processed wheels' events.
+    results : dict wheel -> WheelResult
+        The drive's wheels as processed with the declared spec.
     declared : AbsSpec
         The spec the drive was processed with.
-    estimate_fraction : dict wheel -> float
-        Share of each wheel's valid driving (2-s blocks) that gave a resonance estimate.
-    median_speed_kmh : dict wheel -> float
-        Median speed of each wheel's valid driving under the declared spec.
     rolling_radius_m : float
+        Turns wheel speeds into the km/h the plausibility check needs.
     counters : dict wheel -> ndarray, optional
         Raw counters; without them (logs of times in seconds) only the tooth count is checked.
     candidates : dict label -> AbsSpec, optional
@@ -245,7 +251,7 @@ def check_drive_spec(
     SpecCheck
     """
     config = config or SpecCheckConfig()
-    patterns = {w: tooth_pattern(tl, config=config) for w, tl in timelines.items()}
+    patterns = {w: tooth_pattern(r.timeline, config=config) for w, r in results.items()}
     found = {w: p.teeth for w, p in patterns.items()}
     warnings: list[str] = []
     wrong_teeth = sorted(
@@ -266,9 +272,10 @@ def check_drive_spec(
             "their harmonic lines are not a resonance."
         )
     low, high = config.plausible_speed_kmh
-    speeds = [v for v in median_speed_kmh.values() if np.isfinite(v)]
+    speeds = [median_speed_kmh(r, rolling_radius_m) for r in results.values()]
+    speeds = [v for v in speeds if np.isfinite(v)]
     median = float(np.median(speeds)) if speeds else float("nan")
-    fractions = list(estimate_fraction.values())
+    fractions = [estimate_fraction(r) for r in results.values()]
     few_estimates = bool(fractions) and max(fractions) < config.min_estimate_fraction
     implausible = np.isfinite(median) and not low <= median <= high
     suggested = None

@@ -19,14 +19,13 @@ from app.drives import ingest, repository, results
 from app.drives.models import Drive
 from app.pipeline import (
     PIPELINE_VERSION,
-    WheelConfig,
     WheelResult,
     process_wheel,
     process_wheel_times,
 )
 from app.pipeline.calibration import ToothErrorPrior
 from app.pipeline.speccheck import KNOWN_SPECS, SpecCheck, check_drive_spec
-from app.pipeline.vehicle import AbsSpec, speed_kmh
+from app.pipeline.vehicle import DEFAULT_ROLLING_RADIUS_M, AbsSpec
 from app.vehicles.models import Vehicle
 
 log = logging.getLogger(__name__)
@@ -47,7 +46,7 @@ class Claim:
     teeth: int
     clock_period_s: float
     counter_bits: int
-    rolling_radius_m: float = 0.31
+    rolling_radius_m: float = DEFAULT_ROLLING_RADIUS_M
     calibration_id: int | None = None
     priors: dict[str, ToothErrorPrior] = field(default_factory=dict)
     candidates: dict[str, AbsSpec] = field(default_factory=dict)
@@ -221,20 +220,9 @@ def _check_spec(
     claimed: Claim, processed: dict[str, WheelResult], counters: dict[str, np.ndarray]
 ) -> SpecCheck:
     """Does the declared ABS spec fit what the wheels show?"""
-    block_s = WheelConfig().track.block_s
     return check_drive_spec(
-        {w: r.timeline for w, r in processed.items()},
+        processed,
         declared=AbsSpec(claimed.teeth, claimed.clock_period_s, claimed.counter_bits),
-        estimate_fraction={
-            w: min(r.resonance_hz.size / max(r.timeline.valid_duration_s / block_s, 1.0), 1.0)
-            for w, r in processed.items()
-        },
-        median_speed_kmh={
-            w: float(np.median(speed_kmh(r.speed_rad_s, claimed.rolling_radius_m)))
-            if r.speed_rad_s.size
-            else float("nan")
-            for w, r in processed.items()
-        },
         rolling_radius_m=claimed.rolling_radius_m,
         counters={w: c for w, c in counters.items() if w in processed} or None,
         candidates=claimed.candidates,

@@ -1,5 +1,5 @@
 import { api, el, fmt, setMain, statusBadge, when, WHEELS } from "./util.js";
-import { wheelChips } from "./pressure.js";
+import { relativeVerdicts, wheelChip, wheelChips } from "./pressure.js";
 
 export async function fleetPage() {
   document.title = "Fleet · TPMS";
@@ -79,19 +79,11 @@ function addVehicleForm() {
   return el("div", {}, el("h2", {}, "Add a vehicle"), form);
 }
 
-// Without a calibration the only reference is the other wheels of the same drive: a tire > 1.5 Hz
-// below their median stands out (an equal loss on all four cannot).
+// Without a calibration the only reference is the other wheels of the same drive (the rule of
+// pressure.relativeVerdicts, as on the drive page); an equal loss on all four cannot show.
 function relativeChips(lastDone) {
   if (!lastDone) return [el("span", { class: "muted" }, "no processed drive yet")];
-  const means = WHEELS.map((w) => lastDone.wheels[w]?.resonance_hz_mean);
-  const known = means.filter((m) => m != null).sort((a, b) => a - b);
-  const median = known.length ? known[Math.floor(known.length / 2)] : null;
-  const chips = WHEELS.filter((w) => lastDone.wheels[w]).map((w) => {
-    const m = lastDone.wheels[w].resonance_hz_mean;
-    const low = median !== null && m !== null && median - m > 1.5;
-    return el("span", { class: low ? "chip low" : "chip", title: low ? "well below the other wheels" : "",
-                        "data-wheel": w, "data-state": low ? "relative-low" : "relative" },
-      `${w} ${fmt(m)} Hz${low ? " (low?)" : ""}`);
-  });
-  return [...chips, el("div", { class: "muted" }, "not calibrated: wheels vs each other, last drive")];
+  const judged = relativeVerdicts(lastDone);
+  return [...WHEELS.filter((w) => judged.wheels[w]).map((w) => wheelChip(w, judged.wheels[w])),
+    el("div", { class: "muted" }, "not calibrated: wheels vs each other, last drive")];
 }

@@ -138,6 +138,6 @@ def test_fleet_shows_the_state_since_calibration_and_says_when_there_is_none(cal
     assert calibrated.locator("[data-state=ok]").count() == 3
     bare = page.locator(f"tr[data-vehicle='{ids['bare']}']")
     assert "not calibrated" in bare.inner_text()
-    assert bare.locator("[data-state^=relative]").count() == 4
+    assert bare.locator("[data-state=ok]").count() == 4, "a nominal drive: no wheel stands out"
     page.screenshot(path=str(SCREENSHOTS / "fleet.png"), full_page=True)
     assert page.console_errors == [], page.console_errors

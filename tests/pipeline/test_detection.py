@@ -9,7 +9,6 @@ from app.pipeline.detection import (
     UNCALIBRATED,
     UNKNOWN,
     WARNING,
-    CalibrationConfig,
     CalibrationError,
     DetectionConfig,
     Nominal,
@@ -282,4 +281,3 @@ def test_bad_configs_and_tracks():
         WheelTrack(np.zeros(3), np.zeros(3), np.zeros(2), np.zeros(3))
     with pytest.raises(ValueError, match="names must name every drive"):
         learn_nominal([drive(seed=1)], names=[], rolling_radius_m=RADIUS_M)
-    assert CalibrationConfig().min_driving_s == 120.0

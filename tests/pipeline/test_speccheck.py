@@ -5,7 +5,7 @@ from app.pipeline import process_wheel
 from app.pipeline.events import timeline_from_times
 from app.pipeline.simulate import DriveScenario, Leg, simulate_drive
 from app.pipeline.speccheck import SpecCheckConfig, check_drive_spec, tooth_pattern
-from app.pipeline.vehicle import TESTVEHICLE_1, TESTVEHICLE_2, AbsSpec, speed_kmh
+from app.pipeline.vehicle import TESTVEHICLE_1, TESTVEHICLE_2, AbsSpec
 from tests.pipeline.helpers import event_times_constant_speed, ring_errors
 
 
@@ -40,19 +40,8 @@ def check(sim_spec, declared, speed_kmh_=80.0, seconds=120.0):
         results[wheel] = process_wheel(
             counters[wheel], teeth=declared.teeth, clock_period_s=declared.clock_period_s
         )
-    return check_drive_spec(
-        {w: r.timeline for w, r in results.items()},
-        declared=declared,
-        estimate_fraction={
-            w: r.resonance_hz.size / max(r.timeline.valid_duration_s / 2, 1)
-            for w, r in results.items()
-        },
-        median_speed_kmh={
-            w: float(np.median(speed_kmh(r.speed_rad_s, 0.31))) for w, r in results.items()
-        },
-        rolling_radius_m=0.31,
-        counters=counters,
-    ), results
+    verdict = check_drive_spec(results, declared=declared, rolling_radius_m=0.31, counters=counters)
+    return verdict, results
 
 
 @pytest.mark.parametrize("spec", [TESTVEHICLE_1, TESTVEHICLE_2])
@@ -95,10 +84,8 @@ def test_implausible_speed_without_a_candidate_still_warns():
     declared = AbsSpec(43, 0.1e-6, 16)
     r = process_wheel(w.counter.astype(np.int64), teeth=43, clock_period_s=0.1e-6)
     verdict = check_drive_spec(
-        {"FL": r.timeline},
+        {"FL": r},
         declared=declared,
-        estimate_fraction={"FL": 0.0},
-        median_speed_kmh={"FL": float(np.median(speed_kmh(r.speed_rad_s, 0.31)))},
         rolling_radius_m=0.31,
         counters={"FL": w.counter.astype(np.int64)},
         candidates={},
