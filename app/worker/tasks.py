@@ -163,19 +163,22 @@ def _compute(
     failures = []
     counters: dict[str, np.ndarray] = {}
 
-    def one(wheel: str, kind: str, raw: bytes):
+    def one(wheel: str, kind: str, raw: bytes) -> tuple[WheelResult, tuple[bytes, bytes]]:
         events = ingest.from_npz(raw)
         prior = claimed.priors.get(wheel)
         if kind == "counter":
             counters[wheel] = events.astype(np.int64, copy=False)
-            return process_wheel(
+            res = process_wheel(
                 counters[wheel],
                 teeth=claimed.teeth,
                 clock_period_s=claimed.clock_period_s,
                 counter_bits=claimed.counter_bits,
                 tooth_error_prior=prior,
             )
-        return process_wheel_times(events, teeth=claimed.teeth, tooth_error_prior=prior)
+        else:
+            res = process_wheel_times(events, teeth=claimed.teeth, tooth_error_prior=prior)
+        # Packing (spectra, the stored spectrogram view) is FFT work too: in the same thread.
+        return res, results.pack(res)
 
     # Wheels are independent and the heavy kernels release the GIL: use both cores.
     with ThreadPoolExecutor(max_workers=min(len(rows), os.cpu_count() or 1) or 1) as pool:
@@ -183,7 +186,7 @@ def _compute(
     processed = {}
     for wheel, future in futures.items():
         try:
-            res = future.result()
+            res, (small, uniform) = future.result()
         except ValueError as exc:
             failures.append(f"{wheel}: {exc}")
             per_wheel[wheel] = {
@@ -200,7 +203,6 @@ def _compute(
             continue
         processed[wheel] = res
         durations.append(res.duration_s)
-        small, uniform = results.pack(res)
         per_wheel[wheel] = {
             "error": None,
             "results": small,
