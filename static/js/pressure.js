@@ -80,6 +80,13 @@ export function verdictTable(assessment, { driveLinks = false } = {}) {
 export const RELATIVE_LOW_HZ = 1.5;
 
 export function relativeVerdicts(drive) {
+  if (drive.warnings && drive.warnings.length) {  // its numbers are not a tire's: say so
+    const reason = "not judged: the declared ABS spec does not fit this drive (see its warnings)";
+    return { status: "unknown", summary: "Not judged: the declared ABS spec does not fit this drive.",
+             wheels: Object.fromEntries(WHEELS.filter((w) => drive.wheels[w]).map((w) => [w,
+               { status: "unknown", deviation_hz: null, deviation_std_hz: null, warning_at_s: null,
+                 reason, indicators: {} }])) };
+  }
   const means = Object.fromEntries(WHEELS.filter((w) => drive.wheels[w])
     .map((w) => [w, drive.wheels[w].resonance_hz_mean]));
   const wheels = {};

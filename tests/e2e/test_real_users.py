@@ -247,3 +247,23 @@ def test_drives_with_stops_crawling_and_two_wheels_render_every_panel(fleet, pag
             )
         assert page.locator(".panel-error").count() == 0, f"{name}: a panel failed"
     assert page.console_errors == [], page.console_errors
+
+
+def test_a_drive_with_a_wrong_abs_spec_is_not_judged_wheel_against_wheel(fleet, page):
+    svc, ids = fleet
+    from app.pipeline.simulate import DriveScenario, Leg, simulate_drive
+    from app.pipeline.vehicle import TESTVEHICLE_2
+    from tests.service.drive_files import parquet_bytes
+
+    sim = simulate_drive(DriveScenario(legs=[Leg(90, 80)], abs_spec=TESTVEHICLE_2), seed=72)
+    with svc.client() as api:  # a V40 log on the (V70-spec) vehicle
+        r = api.post(
+            f"/api/vehicles/{ids['other']}/drives",
+            files={"file": ("v40.parquet", parquet_bytes(sim))},
+        )
+        drive = wait_for(api, r.json()["id"])
+    assert drive["warnings"], "the spec check flags it"
+    open_page(page, svc.url + f"/drives/{drive['id']}")
+    page.locator("#drive-warnings").wait_for()
+    assert "Not judged: the declared ABS spec does not fit" in page.inner_text("#drive-summary")
+    assert page.locator("#assessment [data-state=warning]").count() == 0
