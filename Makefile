@@ -4,7 +4,7 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: run test lint reproduce bench clean browser
+.PHONY: run test lint reproduce bench clean browser vendor
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -30,6 +30,15 @@ reproduce: $(STAMP)
 
 bench: $(STAMP)
 	$(PY) -m app.pipeline.bench
+
+# Rebuilds the vendored plotly.js from npm (developers only; the result is committed).
+PLOTLY_BUNDLE := static/vendor/plotly-bundle
+vendor:
+	cd $(PLOTLY_BUNDLE) && npm install --no-audit --no-fund --silent && \
+	npx esbuild entry.js --bundle --minify --format=iife --global-name=Plotly \
+		--define:global=window --define:define.amd=false --target=es2016 --loader:.css=empty \
+		--banner:js="/* plotly.js 4.1.1 (core, bar, box, heatmap), MIT: plotly-LICENSE.txt */" \
+		--outfile=../plotly-tpms-4.1.1.min.js
 
 clean:
 	rm -rf $(VENV) .pytest_cache .ruff_cache

@@ -17,7 +17,7 @@ from app.core.db import Database
 from app.core.deps import AppContext
 from app.core.errors import DomainError
 from app.drives.router import router as drives_router
-from app.pages import STATIC_DIR
+from app.pages import STATIC_DIR, plotly_js_gzip
 from app.pages import router as pages_router
 from app.pipeline import PIPELINE_VERSION
 from app.vehicles.router import router as vehicles_router
@@ -31,6 +31,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
         db = Database.from_settings(settings)
         app.state.context = AppContext(settings=settings, db=db, queue=JobQueue(settings))
+        plotly_js_gzip()  # compressed before the first page asks for it
         yield
         db.dispose()
 
