@@ -3,9 +3,11 @@
     python -m app.pagebench [--minutes 60] [--repeats 5] [--output docs/dashboard-benchmark.md]
 
 Starts `python -m app serve` on 127.0.0.1, uploads the drive, waits until it is done, then opens
-its page in a fresh browser context each time (empty cache) and measures the time from the
-start of navigation until every plot holds its data, and the bytes transferred, split into the
-plot data (the API calls) and the page's code (HTML, scripts, plotly.js).
+its page in a fresh browser context each time (empty cache) and measures, with the page's own
+clock (`performance.mark` after each plot is drawn, from the start of navigation), when the
+first plot and when the last plot was drawn, and the bytes transferred, split into the plot data
+(the API calls) and the page's code (HTML, scripts, plotly.js). Then it zooms the resonance plot
+to 10 minutes and times, the same way, until the three time panels are redrawn.
 """
 
 from __future__ import annotations
@@ -50,28 +52,33 @@ def main(argv: Sequence[str] | None = None) -> int:
                 ).json()["id"]
             while client.get(f"/api/drives/{drive_id}").json()["status"] != "done":
                 time.sleep(0.2)
-            renders, firsts, zooms, data_bytes, code_bytes = [], [], [], [], []
+            renders, firsts, zooms, data_bytes, code_bytes, shells = [], [], [], [], [], []
             slowest: list[dict] = []
-            any_plot = " || ".join(
-                f"(document.getElementById('{n}') && document.getElementById('{n}').data)"
-                for n in PLOTS
-            )
+            drawn = "performance.getEntriesByName('plot-drawn:{}')"
             with sync_playwright() as p:
                 browser = p.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
                 for _ in range(args.repeats):
+                    # Baseline, in the same moment of the machine: the app's shell alone (the
+                    # not-found page loads the same code and draws no plot).
                     context = browser.new_context(viewport={"width": 1400, "height": 1000})
                     page = context.new_page()
-                    started = time.perf_counter()
+                    page.goto(f"{base}/no/such/page", wait_until="commit")
+                    page.wait_for_function("performance.getEntriesByName('page-ready').length")
+                    shells.append(
+                        page.evaluate("performance.getEntriesByName('page-ready')[0].startTime")
+                        / 1e3
+                    )
+                    context.close()
+                    context = browser.new_context(viewport={"width": 1400, "height": 1000})
+                    page = context.new_page()
                     page.goto(f"{base}/drives/{drive_id}", wait_until="commit")
-                    page.wait_for_function(any_plot, timeout=60_000, polling="raf")
-                    firsts.append(time.perf_counter() - started)
                     for node in PLOTS:
-                        page.wait_for_function(
-                            f"document.getElementById('{node}') && "
-                            f"document.getElementById('{node}').data",
-                            timeout=60_000,
-                        )
-                    renders.append(time.perf_counter() - started)
+                        page.wait_for_function(f"{drawn.format(node)}.length", timeout=60_000)
+                    times_ms = page.evaluate(
+                        "[" + ", ".join(f"{drawn.format(n)}[0].startTime" for n in PLOTS) + "]"
+                    )
+                    firsts.append(min(times_ms) / 1e3)
+                    renders.append(max(times_ms) / 1e3)
                     # Bytes on the wire as the browser counts them (compressed), per resource.
                     entries = page.evaluate(
                         "performance.getEntriesByType('resource').map(e => "
@@ -83,11 +90,18 @@ def main(argv: Sequence[str] | None = None) -> int:
                     code_bytes.append(sum(e["size"] for e in entries if "/api/" not in e["name"]))
                     slowest = sorted(entries, key=lambda e: -e["ms"])[:8]
                     # A zoom: from the relayout to the three time panels redrawn with the range.
-                    page.evaluate("document.body.dataset.zoomed = 'pending'")
-                    zoom_started = time.perf_counter()
-                    page.evaluate("Plotly.relayout('plot-resonance', {'xaxis.range': [600, 1200]})")
+                    page.evaluate(
+                        "performance.mark('zoom-start');"
+                        "Plotly.relayout('plot-resonance', {'xaxis.range': [600, 1200]})"
+                    )
                     page.wait_for_selector("body[data-zoomed=true]", timeout=60_000)
-                    zooms.append(time.perf_counter() - zoom_started)
+                    zooms.append(
+                        page.evaluate(
+                            "performance.getEntriesByName('zoom-drawn')[0].startTime - "
+                            "performance.getEntriesByName('zoom-start')[0].startTime"
+                        )
+                        / 1e3
+                    )
                     context.close()
                 browser.close()
     report = "\n".join(
@@ -100,9 +114,11 @@ def main(argv: Sequence[str] | None = None) -> int:
             "",
             "| measure | median | all runs |",
             "|---|---:|---|",
-            f"| first plot with data (navigation -> any plot drawn) | "
+            f"| baseline: the app's shell alone, cold (not-found page ready) | "
+            f"{np.median(shells):.2f} s | " + ", ".join(f"{r:.2f}" for r in shells) + " |",
+            f"| first plot drawn (navigation -> first plot drawn) | "
             f"{np.median(firsts):.2f} s | " + ", ".join(f"{r:.2f}" for r in firsts) + " |",
-            f"| first full render (navigation -> all 5 plots hold data) | "
+            f"| all plots drawn (navigation -> the last of the 5 plots drawn) | "
             f"{np.median(renders):.2f} s | " + ", ".join(f"{r:.2f}" for r in renders) + " |",
             f"| zoom to 10 minutes: refetch and redraw speed, resonance, spectrogram | "
             f"{np.median(zooms):.2f} s | " + ", ".join(f"{r:.2f}" for r in zooms) + " |",
@@ -111,6 +127,11 @@ def main(argv: Sequence[str] | None = None) -> int:
             + " |",
             f"| page code transferred (HTML, JS incl. plotly.js, CSS; gzip) | "
             f"{np.median(code_bytes) / 2**20:.2f} MiB | cached after the first visit |",
+            "",
+            f"Against the baseline: first plot {np.median(firsts) / np.median(shells):.1f}x, "
+            f"all plots {np.median(renders) / np.median(shells):.1f}x the shell's time. "
+            "Goals (issue 8): first plot <= 0.8 s, all plots <= 1.5 s, zoom <= 0.3 s, "
+            "<= 1 MB of data.",
             "",
             "Slowest resources of the last run (ms): "
             + ", ".join(f"{e['name'].split('/', 3)[-1]} {e['ms']:.0f}" for e in slowest),

@@ -2,9 +2,10 @@
 
 from __future__ import annotations
 
+import base64
 import io
 from collections.abc import Sequence
-from typing import Any
+from typing import Any, Literal
 
 import numpy as np
 import scipy.signal
@@ -35,9 +36,8 @@ def pack(result: WheelResult) -> tuple[bytes, bytes]:
     view_t, view_f, view_db = spectrogram_columns(
         uniform_arrays, t0_s=None, t1_s=None, max_columns=DEFAULT_COLUMNS
     )
-    # The page's first view, ready: 0.5 dB steps in a byte are finer than a heatmap shows.
-    db_min = float(view_db.min()) if view_db.size else 0.0
-    view_q = np.clip(np.rint((view_db - db_min) / 0.5), 0, 255).astype(np.uint8)
+    # The page's first view, ready.
+    db_min, view_q = quantize_db(view_db)
     small = _npz(
         spectrogram_t_s=view_t,
         spectrogram_f_hz=view_f,
@@ -105,6 +105,17 @@ def summary(result: WheelResult) -> dict[str, Any]:
     }
 
 
+DB_STEP = 0.5  # dB per step of a quantized spectrogram: finer than a heatmap's colours show
+
+
+def quantize_db(power_db: np.ndarray) -> tuple[float, np.ndarray]:
+    """(offset, steps): `power_db` ~= offset + DB_STEP * steps, one byte per value (a range of
+    127 dB above the minimum; anything higher is clipped)."""
+    offset = float(power_db.min()) if power_db.size else 0.0
+    steps = np.clip(np.rint((power_db - offset) / DB_STEP), 0, 255).astype(np.uint8)
+    return offset, steps
+
+
 def spectrogram(
     arrays: dict[str, np.ndarray],
     *,
@@ -112,31 +123,44 @@ def spectrogram(
     t1_s: float | None,
     max_columns: int,
     max_hz: float = 120.0,
+    encoding: Literal["json", "u8"] = "json",
 ) -> dict[str, Any]:
-    """Power of the corrected speed over time and frequency, pooled to at most `max_columns`,
-    as JSON lists. The default view of a drive (no window, `DEFAULT_COLUMNS`) is stored by the
-    worker and read from `arrays` when present; anything else is computed from the uniform
-    corrected speed."""
-    if (
+    """Power of the corrected speed over time and frequency, pooled to at most `max_columns`.
+
+    `power_db` holds one list per time column (`encoding="json"`); with `encoding="u8"` the
+    same values come as `power_db_u8`, base64 of one byte per value in that order (shape
+    `[len(t_s), len(f_hz)]`), to be read as `power_db_offset + power_db_step * byte`: a quarter
+    of the bytes, and nothing to parse. The default view of a drive (no window,
+    `DEFAULT_COLUMNS`) is stored by the worker and read from `arrays` when present; anything
+    else is computed from the uniform corrected speed."""
+    stored = (
         t0_s is None
         and t1_s is None
         and max_columns == DEFAULT_COLUMNS
         and "spectrogram_db_q" in arrays
-    ):
+    )
+    if stored:
         t, f = arrays["spectrogram_t_s"], arrays["spectrogram_f_hz"]
-        power_db = arrays["spectrogram_db_min"][0] + 0.5 * arrays["spectrogram_db_q"].astype(
-            np.float64
-        )
+        offset, steps = float(arrays["spectrogram_db_min"][0]), arrays["spectrogram_db_q"]
     else:
         t, f, power_db = spectrogram_columns(
             arrays, t0_s=t0_s, t1_s=t1_s, max_columns=max_columns, max_hz=max_hz
         )
-    return {
-        "t_s": np.round(t, 3),
-        "f_hz": np.round(f, 3),
+        if encoding == "u8":
+            offset, steps = quantize_db(power_db)
+    body: dict[str, Any] = {"t_s": np.round(t, 3), "f_hz": np.round(f, 3)}
+    if encoding == "u8":
+        body |= {
+            "power_db_u8": base64.b64encode(np.ascontiguousarray(steps).tobytes()).decode(),
+            "power_db_offset": offset,
+            "power_db_step": DB_STEP,
+        }
+    else:
+        if stored:
+            power_db = offset + DB_STEP * steps.astype(np.float64)
         # One row per time column; 0.1 dB is plenty.
-        "power_db": np.ascontiguousarray(np.round(power_db, 1)),
-    }
+        body["power_db"] = np.ascontiguousarray(np.round(power_db, 1))
+    return body
 
 
 def spectrogram_columns(

@@ -1,7 +1,7 @@
 from __future__ import annotations
 
 from datetime import datetime
-from typing import Annotated, Any
+from typing import Annotated, Any, Literal
 
 import numpy as np
 from fastapi import APIRouter, File, Form, Query, Response, UploadFile, status
@@ -110,10 +110,14 @@ Format = Annotated[
 ]
 
 
-def series_response(wheels: dict[str, dict[str, list[float]]], fmt: str, name: str) -> Any:
-    """JSON ``{"wheels": ...}``, or the same as CSV (one row per wheel and sample)."""
+def series_response(
+    wheels: dict[str, dict[str, Any]], fmt: str, name: str, *, decimated: bool
+) -> Any:
+    """JSON ``{"wheels": ..., "decimated": ...}``, or the same as CSV (one row per wheel and
+    sample; never decimated)."""
     if fmt == "json":
-        return ArrayJSONResponse({"wheels": wheels})  # arrays as they are; no validation pass
+        # Arrays as they are; no validation pass.
+        return ArrayJSONResponse({"wheels": wheels, "decimated": decimated})
     columns = sorted({k for series in wheels.values() for k in series if k != "t_s"})
     lines = [",".join(["wheel", "t_s", *columns])]
     for wheel, series in wheels.items():
@@ -151,9 +155,9 @@ def get_resonance(
 ) -> Any:
     arrays = service.wheel_arrays(db=ctx.db, drive_id=drive_id, keys=RESONANCE_KEYS)
     radius_m = service.rolling_radius_m(db=ctx.db, drive_id=drive_id)
-    wheels = {}
+    wheels, decimated = {}, False
     for wheel, a in arrays.items():
-        series = service.decimate(
+        series, thinned = service.decimate(
             a["resonance_t_s"],
             {
                 "f_hz": a["resonance_hz"],
@@ -166,7 +170,8 @@ def get_resonance(
             max_points=full_resolution(fmt, max_points),
         )
         wheels[wheel] = series
-    return series_response(wheels, fmt, f"drive-{drive_id}-resonance")
+        decimated |= thinned
+    return series_response(wheels, fmt, f"drive-{drive_id}-resonance", decimated=decimated)
 
 
 @router.get("/api/drives/{drive_id}/speed", response_model=WheelSeries)
@@ -180,17 +185,17 @@ def get_speed(
 ) -> Any:
     arrays = service.wheel_arrays(db=ctx.db, drive_id=drive_id, keys=SPEED_KEYS)
     radius_m = service.rolling_radius_m(db=ctx.db, drive_id=drive_id)
-    wheels = {
-        wheel: service.decimate(
+    wheels, decimated = {}, False
+    for wheel, a in arrays.items():
+        wheels[wheel], thinned = service.decimate(
             a["speed_t_s"],
             {"speed_rad_s": a["speed_rad_s"], "speed_kmh": speed_kmh(a["speed_rad_s"], radius_m)},
             t0_s=t0_s,
             t1_s=t1_s,
             max_points=full_resolution(fmt, max_points),
         )
-        for wheel, a in arrays.items()
-    }
-    return series_response(wheels, fmt, f"drive-{drive_id}-speed")
+        decimated |= thinned
+    return series_response(wheels, fmt, f"drive-{drive_id}-speed", decimated=decimated)
 
 
 @router.get("/api/drives/{drive_id}/tooth_errors", response_model=WheelSeries)
@@ -217,6 +222,10 @@ def get_spectrogram(
     t0_s: Window = None,
     t1_s: WindowEnd = None,
     max_columns: Annotated[int, Query(ge=10, le=5000)] = results.DEFAULT_COLUMNS,
+    encoding: Annotated[
+        Literal["json", "u8"],
+        Query(description="u8: power as base64 bytes (power_db_u8, _offset, _step), for plots"),
+    ] = "json",
 ) -> dict[str, Any]:
     if t0_s is not None and t1_s is not None and t1_s <= t0_s:
         raise BadInputError("t1_s must be greater than t0_s")
@@ -232,7 +241,9 @@ def get_spectrogram(
         arrays = service.wheel_arrays(db=ctx.db, drive_id=drive_id, wheel=wheel, uniform=True)
     body = {
         "wheel": wheel,
-        **results.spectrogram(arrays[wheel], t0_s=t0_s, t1_s=t1_s, max_columns=max_columns),
+        **results.spectrogram(
+            arrays[wheel], t0_s=t0_s, t1_s=t1_s, max_columns=max_columns, encoding=encoding
+        ),
     }
     # Up to ~10^6 numbers: serialise the arrays directly, not through FastAPI's encoder.
     return ArrayJSONResponse(body)

@@ -67,6 +67,10 @@ class DriveCreated(BaseModel):
     status: str
 
 
-
 class WheelSeries(BaseModel):
     wheels: dict[str, dict[str, Any]]
+    decimated: bool = Field(
+        False,
+        description="true when a series was averaged down to max_points; a narrower window "
+        "(t0_s/t1_s) or format=csv gives every stored sample",
+    )

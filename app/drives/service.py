@@ -282,8 +282,9 @@ def decimate(
     t0_s: float | None,
     t1_s: float | None,
     max_points: int,
-) -> dict[str, np.ndarray]:
-    """Restrict to [t0, t1] and average down to at most `max_points` points per series.
+) -> tuple[dict[str, np.ndarray], bool]:
+    """Restrict to [t0, t1] and average down to at most `max_points` points per series; the
+    flag says whether it had to.
 
     Samples where any series is not finite (no tooth event near a grid point at walking pace)
     are left out: JSON has no NaN, and a gap is what the data has there."""
@@ -296,9 +297,10 @@ def decimate(
         keep &= t <= t1_s
     t = t[keep]
     series = {k: v[keep] for k, v in values.items()}
-    if t.size > max_points:
+    decimated = bool(t.size > max_points)
+    if decimated:
         group = int(np.ceil(t.size / max_points))
         n = t.size // group
         t = t[: n * group].reshape(n, group).mean(axis=1)
         series = {k: v[: n * group].reshape(n, group).mean(axis=1) for k, v in series.items()}
-    return {"t_s": np.round(t, 4), **{k: np.round(v, 5) for k, v in series.items()}}
+    return {"t_s": np.round(t, 4), **{k: np.round(v, 5) for k, v in series.items()}}, decimated

@@ -23,11 +23,13 @@ async function route() {
         setMain(el("h1", {}, "Something went wrong"), el("p", { class: "error" }, error.message));
       }
       document.body.dataset.ready = "true";  // end-to-end tests wait for this
+      performance.mark("page-ready");
       return;
     }
   }
   setMain(el("h1", {}, "Page not found"), el("p", {}, el("a", { href: "/" }, "Back to the fleet")));
   document.body.dataset.ready = "true";
+  performance.mark("page-ready");  // python -m app.pagebench's baseline: the shell alone
 }
 
 route();

@@ -35,6 +35,15 @@ export async function drivePage(driveId) {
     return;
   }
   const wheels = WHEELS.filter((w) => drive.wheels[w]);
+  // Time axes in seconds from the start, or (?clock=1, when the start is known) the clock.
+  const time = timeScale(drive, new URLSearchParams(window.location.search).get("clock") === "1");
+  const clockToggle = drive.started_at ? el("label", { class: "inline" },
+    el("input", { type: "checkbox", id: "clock-time", checked: time.clock, onchange: (event) => {
+      const url = new URL(window.location.href);
+      if (event.target.checked) url.searchParams.set("clock", "1"); else url.searchParams.delete("clock");
+      window.history.replaceState(null, "", url);
+      drivePage(driveId);
+    } }), " time axes in clock time") : null;
   const wheelSelect = el("select", { id: "wheel-select", "aria-label": "wheel for the spectrogram, periodogram and tooth errors" },
     wheels.map((w) => el("option", { value: w }, w)));
   const nodes = Object.fromEntries(["speed", "resonance", "spectrogram", "periodogram", "teeth"].map(
@@ -43,7 +52,8 @@ export async function drivePage(driveId) {
     el("p", { class: "muted" }, "Loading…"));
   setMain(...header, ...specWarnings(drive), pressure,
     el("div", { class: "grid" }, nodes.speed, nodes.resonance),
-    el("div", { class: "inline" }, el("label", { for: "wheel-select" }, "Wheel for the plots below: "), wheelSelect),
+    el("div", { class: "inline" }, el("label", { for: "wheel-select" }, "Wheel for the plots below: "), wheelSelect,
+      clockToggle ? " · " : null, clockToggle),
     el("div", { class: "grid" }, nodes.spectrogram, nodes.periodogram),
     el("div", { class: "grid" }, nodes.teeth, quality(drive, wheels)));
 
@@ -63,6 +73,20 @@ export async function drivePage(driveId) {
     pending[key] = null;
     return ready || api(path);
   };
+  // What each time panel holds and for which window: a zoom refetches only a panel whose data
+  // was thinned or does not cover the new window; the others just move their axis.
+  const held = {};
+  const fetchSeries = async (key, path) => {
+    const asked = window_;
+    const data = await fetchOnce(key, path + query());
+    held[key] = { data, window: asked };
+    return data;
+  };
+  const holdsWindow = (key) => {
+    const h = held[key];
+    if (!h || h.data.decimated) return false;
+    return !h.window || (window_ && h.window[0] <= window_[0] && window_[1] <= h.window[1]);
+  };
 
   async function drawPressure() {
     const a = await assessment;
@@ -77,13 +101,13 @@ export async function drivePage(driveId) {
 
   async function drawSpeed() {
     return panel(nodes.speed, "speed plot", async () => {
-      const speed = await fetchOnce("speed", `/api/drives/${driveId}/speed?max_points=2000${query()}`);
+      const speed = await fetchSeries("speed", `/api/drives/${driveId}/speed?max_points=${pointBudget()}`);
       await plot(nodes.speed, wheels.map((w) => ({
-        name: w, type: "scatter", mode: "lines", x: speed.wheels[w].t_s, y: speed.wheels[w].speed_kmh,
+        name: w, type: "scatter", mode: "lines", x: time.xs(speed.wheels[w].t_s), y: speed.wheels[w].speed_kmh,
         customdata: speed.wheels[w].speed_rad_s,
         hovertemplate: `${w} %{y:.1f} km/h (%{customdata:.2f} rad/s)<extra></extra>`,
         line: { color: WHEEL_COLORS[w], width: 1 } })),
-        { title: { text: "Wheel speed" }, hovermode: "x", xaxis: timeAxis(window_),
+        { title: { text: "Wheel speed" }, hovermode: "x", xaxis: time.axis(window_),
           yaxis: { title: { text: "speed (km/h)" } } }, {}, about("speed"));
       return speed;
     });
@@ -92,23 +116,23 @@ export async function drivePage(driveId) {
   async function drawResonance() {
     return panel(nodes.resonance, "resonance plot", async () => {
       const [resonance, verdict] = await Promise.all([
-        fetchOnce("resonance", `/api/drives/${driveId}/resonance?max_points=2000${query()}`), assessment]);
+        fetchSeries("resonance", `/api/drives/${driveId}/resonance?max_points=${2 * pointBudget()}`), assessment]);
       const judged = verdict && !verdict.error ? verdict : { wheels: {} };
-      const traces = referenceTraces(resonance, judged, wheels);
+      const traces = referenceTraces(resonance, judged, wheels, time);
       for (const w of wheels) {
         const r = resonance.wheels[w];
-        const upper = r.f_hz.map((f, i) => f + r.std_hz[i]);
-        const lower = r.f_hz.map((f, i) => f - r.std_hz[i]);
-        traces.push({ x: r.t_s, y: upper, mode: "lines", line: { width: 0 }, showlegend: false,
-                      hoverinfo: "skip", type: "scatter" });
-        traces.push({ x: r.t_s, y: lower, mode: "lines", line: { width: 0 }, fill: "tonexty",
-                      fillcolor: WHEEL_COLORS[w] + "33", name: `${w} ±1σ`, hoverinfo: "skip", type: "scatter" });
-        traces.push({ x: r.t_s, y: r.f_hz, mode: "lines+markers", name: w, type: "scatter",
-                      line: { color: WHEEL_COLORS[w] }, marker: { size: 3 } });
+        traces.push(band(time.xs(r.t_s), r.f_hz.map((f, i) => f - r.std_hz[i]), r.f_hz.map((f, i) => f + r.std_hz[i]),
+          { fillcolor: WHEEL_COLORS[w] + "33", line: { width: 0 }, name: `${w} ±1σ`, legendgroup: w, showlegend: false }));
+        // Markers only where they can be told apart: thousands of SVG markers cost a redraw ~0.3 s.
+        traces.push({ x: time.xs(r.t_s), y: r.f_hz, mode: r.t_s.length <= 300 ? "lines+markers" : "lines", name: w, legendgroup: w,
+                      type: "scatter", line: { color: WHEEL_COLORS[w] }, marker: { size: 3 } });
       }
       await plot(nodes.resonance, traces, { title: { text: "Resonance over time (Fig. 5.7 / 5.10)" },
-        hovermode: "x", xaxis: timeAxis(window_), yaxis: { title: { text: "resonance frequency (Hz)" } },
-        ...warningMarks(judged, wheels.some((w) => resonance.wheels[w].t_s.length)) }, {}, about("resonance"));
+        hovermode: "x", xaxis: time.axis(window_), yaxis: { title: { text: "resonance frequency (Hz)" } },
+        // One legend entry per wheel (it shows or hides the wheel's bands too); the title says what they are.
+        legend: { orientation: "h", y: -0.26, title: { text: judged.calibration_id
+          ? "shaded ±1σ, dotted: calibrated ± spread:" : "shaded: ±1σ:", side: "left" } },
+        ...warningMarks(judged, wheels.some((w) => resonance.wheels[w].t_s.length), time) }, {}, about("resonance"));
       return resonance;
     });
   }
@@ -116,17 +140,18 @@ export async function drivePage(driveId) {
   async function drawSpectrogram(resonance) {
     const w = wheelSelect.value;
     return panel(nodes.spectrogram, "spectrogram", async () => {
-      const path = `/api/drives/${driveId}/spectrogram?wheel=${w}&max_columns=400${query()}`;
+      const path = `/api/drives/${driveId}/spectrogram?wheel=${w}&max_columns=400&encoding=u8${query()}`;
       const spec = await (w === first.wheel ? fetchOnce("spectrogram", path) : api(path));
       const r = (await resonance)?.wheels?.[w];
-      const traces = [{ type: "heatmap", x: spec.t_s, y: spec.f_hz, z: transpose(spec.power_db), colorscale: "Viridis",
+      const traces = [{ type: "heatmap", x: time.xs(spec.t_s), y: spec.f_hz, z: powerRows(spec), colorscale: "Viridis",
         colorbar: { title: { text: "dB" } }, name: "power", zsmooth: false }];
       if (r) {
-        traces.push({ type: "scatter", mode: "lines", x: r.t_s, y: r.f_hz, name: `${w} resonance track`,
+        traces.push({ type: "scatter", mode: "lines", x: time.xs(r.t_s), y: r.f_hz, name: `${w} resonance track`,
                       line: { color: "#fff", width: 2 } });
       }
       await plot(nodes.spectrogram, traces, { title: { text: `Spectrogram of the corrected speed, ${w} (Fig. 5.4)` },
-        xaxis: { title: { text: "time (s)" } }, yaxis: { title: { text: "frequency (Hz)" }, range: [0, 120] } },
+        xaxis: { ...time.axis(window_), showspikes: false },
+        yaxis: { title: { text: "frequency (Hz)" }, range: [0, 120] } },
         {}, about("spectrogram", w));
     });
   }
@@ -162,23 +187,32 @@ export async function drivePage(driveId) {
   wheelSelect.addEventListener("change", () => drawWheel(resonance));
   linkHover(nodes.speed, nodes.resonance);
 
-  // Zooming a time range refetches that range at full detail.
+  // Zooming a time range refetches that range at full detail where the view was thinned.
   for (const node of [nodes.speed, nodes.resonance]) {
     if (!node.on) continue;  // the panel failed: nothing to zoom
     node.on("plotly_relayout", async (event) => {
       // Drag-zoom reports range[0]/range[1]; Plotly.relayout(..., {"xaxis.range": [a, b]}) the pair.
       const pair = event["xaxis.range"] || [];
       const t0 = event["xaxis.range[0]"] ?? pair[0], t1 = event["xaxis.range[1]"] ?? pair[1];
-      if (t0 !== undefined && t1 !== undefined) window_ = [Number(t0), Number(t1)];
-      else if (event["xaxis.autorange"]) window_ = null;
+      let next;
+      if (t0 !== undefined && t1 !== undefined) next = [time.seconds(t0), time.seconds(t1)];
+      else if (event["xaxis.autorange"]) next = null;
       else return;
+      // The other panel's axis, moved below, reports the same window back: nothing more to do.
+      if (JSON.stringify(next) === JSON.stringify(window_)) return;
+      window_ = next;
       const url = new URL(window.location.href);
       if (window_) { url.searchParams.set("t0", window_[0].toFixed(1)); url.searchParams.set("t1", window_[1].toFixed(1)); }
       else { url.searchParams.delete("t0"); url.searchParams.delete("t1"); }
       window.history.replaceState(null, "", url);
-      resonance = drawResonance();
-      await Promise.all([drawSpeed(), resonance, drawSpectrogram(resonance)]);
+      const stale = { speed: !holdsWindow("speed"), resonance: !holdsWindow("resonance") };
+      const moveAxis = (other) => (other === node || !other.data ? null  // plotly has moved this one
+        : Plotly.relayout(other, window_ ? { "xaxis.range": window_.map(time.x) } : { "xaxis.autorange": true }));
+      if (stale.resonance) resonance = drawResonance();
+      await Promise.all([stale.speed ? drawSpeed() : moveAxis(nodes.speed),
+        stale.resonance ? resonance : moveAxis(nodes.resonance), drawSpectrogram(resonance)]);
       linkHover(nodes.speed, nodes.resonance);
+      performance.mark("zoom-drawn");  // read by python -m app.pagebench
       document.body.dataset.zoomed = window_ ? "true" : "false";
     });
   }
@@ -194,17 +228,42 @@ function prefetch(drive) {
   return {
     wheel,
     assessment: api(`/api/drives/${id}/assessment`).catch((error) => ({ error })),
-    speed: quiet(api(`/api/drives/${id}/speed?max_points=2000${zoom}`)),
-    resonance: quiet(api(`/api/drives/${id}/resonance?max_points=2000${zoom}`)),
-    spectrogram: quiet(api(`/api/drives/${id}/spectrogram?wheel=${wheel}&max_columns=400${zoom}`)),
+    speed: quiet(api(`/api/drives/${id}/speed?max_points=${pointBudget()}${zoom}`)),
+    resonance: quiet(api(`/api/drives/${id}/resonance?max_points=${2 * pointBudget()}${zoom}`)),
+    spectrogram: quiet(api(`/api/drives/${id}/spectrogram?wheel=${wheel}&max_columns=400&encoding=u8${zoom}`)),
     periodogram: quiet(api(`/api/drives/${id}/periodogram`)),
     teeth: quiet(api(`/api/drives/${id}/tooth_errors`)),
   };
 }
 
-function timeAxis(window_) {
-  return { title: { text: "time (s)" }, ...(window_ ? { range: window_ } : {}),
-           showspikes: true, spikemode: "across", spikesnap: "cursor", spikethickness: 1, spikedash: "dot" };
+// Points per time series: about one per pixel of the window (no plot is wider), in steps so
+// that a resize does not change every URL. A zoom refetches a thinned series at this budget.
+// The resonance track gets twice as many: each estimate is a point of evidence (one per ~2 s,
+// so a 1-hour drive comes whole), and averaging them would hide the outliers.
+function pointBudget() {
+  return Math.min(4000, Math.max(500, Math.ceil(window.innerWidth / 500) * 500));
+}
+
+// The time axes' scale: seconds from the start of the drive, or the clock (the start time is
+// the logger's wall clock as the user gave it; shown as given, with no time zone).
+function timeScale(drive, wanted) {
+  const startMs = drive.started_at ? Date.parse(`${drive.started_at.slice(0, 19)}Z`) : NaN;
+  const clock = Boolean(wanted) && Number.isFinite(startMs);
+  const x = clock ? (t) => new Date(startMs + 1000 * t).toISOString().replace("T", " ").slice(0, 23) : (t) => t;
+  return {
+    clock,
+    x,
+    xs: (ts) => (clock ? ts.map(x) : ts),
+    // An axis value (seconds, or a date string on a date axis) back to seconds from the start.
+    seconds: (v) => (clock && typeof v === "string" ? (Date.parse(`${v.replace(" ", "T")}Z`) - startMs) / 1000 : Number(v)),
+    axis: (window_) => ({
+      type: clock ? "date" : "linear",
+      // On the clock the tick labels carry time and date: a title would collide with them.
+      title: { text: clock ? "" : "time (s)" },
+      ...(window_ ? { range: window_.map(x) } : {}),
+      showspikes: true, spikemode: "across", spikesnap: "cursor", spikethickness: 1, spikedash: "dot",
+    }),
+  };
 }
 
 // One cursor for both time plots: hovering one shows the same instant on the other.
@@ -227,9 +286,18 @@ function linkHover(a, b) {
   }
 }
 
-function transpose(rows) {
-  if (!rows.length) return [];
-  return rows[0].map((_, j) => rows.map((row) => row[j]));
+// The spectrogram's bytes (encoding=u8: one byte per value, a time column after another) as
+// plotly's z, one row per frequency.
+function powerRows(spec) {
+  const bytes = Uint8Array.from(atob(spec.power_db_u8), (c) => c.charCodeAt(0));
+  const columns = spec.t_s.length, freqs = spec.f_hz.length;
+  const rows = [];
+  for (let j = 0; j < freqs; j++) {
+    const row = new Array(columns);
+    for (let i = 0; i < columns; i++) row[i] = spec.power_db_offset + spec.power_db_step * bytes[i * freqs + j];
+    rows.push(row);
+  }
+  return rows;
 }
 
 function quality(drive, wheels) {
@@ -255,7 +323,7 @@ function quality(drive, wheels) {
 
 // The calibrated nominal of each wheel at the speed of each estimate, with its spread: the band a
 // healthy tire's track stays in.
-function referenceTraces(resonance, assessment, wheels) {
+function referenceTraces(resonance, assessment, wheels, time) {
   const traces = [];
   for (const w of wheels) {
     const verdict = assessment.wheels[w];
@@ -264,17 +332,21 @@ function referenceTraces(resonance, assessment, wheels) {
     if (!ref || ref.calibrated_hz === null || !r) continue;
     const expected = r.speed_kmh.map((v) => ref.calibrated_hz + ref.speed_slope_hz_per_kmh * (v - ref.reference_speed_kmh));
     const spread = ref.calibrated_std_hz || 0;
-    traces.push({ x: r.t_s, y: expected.map((f) => f + spread), mode: "lines", line: { width: 0 }, showlegend: false,
-                  hoverinfo: "skip", type: "scatter", legendgroup: `cal-${w}` });
-    traces.push({ x: r.t_s, y: expected.map((f) => f - spread), mode: "lines", fill: "tonexty", type: "scatter",
-                  fillcolor: WHEEL_COLORS[w] + "14", line: { width: 1, dash: "dot", color: WHEEL_COLORS[w] },
-                  name: `${w} calibrated`, legendgroup: `cal-${w}`, hoverinfo: "skip" });
+    traces.push(band(time.xs(r.t_s), expected.map((f) => f - spread), expected.map((f) => f + spread),
+      { fillcolor: WHEEL_COLORS[w] + "14", line: { width: 1, dash: "dot", color: WHEEL_COLORS[w] },
+        name: `${w} calibrated`, legendgroup: w, showlegend: false }));
   }
   return traces;
 }
 
+// A band between two curves as one closed trace (half the traces of a "tonexty" pair to draw).
+function band(t_s, lower, upper, style) {
+  return { type: "scatter", mode: "lines", fill: "toself", hoverinfo: "skip", ...style,
+           x: t_s.concat(t_s.slice().reverse()), y: upper.concat(lower.slice().reverse()) };
+}
+
 // A vertical line where each wheel's warning started; a word where there is nothing to draw.
-function warningMarks(assessment, anyEstimates) {
+function warningMarks(assessment, anyEstimates, time) {
   const shapes = [], annotations = [];
   if (!anyEstimates) {
     annotations.push({ xref: "paper", yref: "paper", x: 0.5, y: 0.5, showarrow: false,
@@ -282,9 +354,9 @@ function warningMarks(assessment, anyEstimates) {
   }
   for (const [w, v] of Object.entries(assessment.wheels)) {
     if (v.status !== "warning" || v.warning_at_s === null) continue;
-    shapes.push({ type: "line", xref: "x", yref: "paper", x0: v.warning_at_s, x1: v.warning_at_s, y0: 0, y1: 1,
+    shapes.push({ type: "line", xref: "x", yref: "paper", x0: time.x(v.warning_at_s), x1: time.x(v.warning_at_s), y0: 0, y1: 1,
                   line: { color: WHEEL_COLORS[w], width: 2, dash: "dash" } });
-    annotations.push({ x: v.warning_at_s, xref: "x", yref: "paper", y: 1, yanchor: "bottom", showarrow: false,
+    annotations.push({ x: time.x(v.warning_at_s), xref: "x", yref: "paper", y: 1, yanchor: "bottom", showarrow: false,
                        text: `${w} low`, font: { color: WHEEL_COLORS[w] } });
   }
   return { shapes, annotations };

@@ -52,11 +52,29 @@ export function plotText(text) {
   return String(text ?? "").replace(/&/g, "&amp;").replace(/</g, "&lt;").replace(/>/g, "&gt;");
 }
 
+// Plots are drawn one at a time, each followed by a chance to paint: the first plot shows
+// while the others wait, instead of all appearing together at the end of one long task.
+let drawQueue = Promise.resolve();
+const nextPaint = () => new Promise((resolve) => {
+  requestAnimationFrame(() => setTimeout(resolve, 0));
+  setTimeout(resolve, 50);  // rAF does not fire in a hidden tab; drawing must not stall there
+});
+
 // Plotly with the defaults every plot here shares: titled axes with units, legend, PNG export.
 // Nothing may leave the server: no "Share chart" (plotly.js 4 shows it by default), no Plotly
 // Cloud URL. `about` ({ vehicle, drive, wheel, plot }) names the PNG and is printed in it.
-export async function plot(node, traces, layout, extra = {}, about = null) {
-  await window.plotlyReady;
+export function plot(node, traces, layout, extra = {}, about = null) {
+  const turn = drawQueue.then(async () => {
+    await window.plotlyReady;
+    const drawn = await Plotly.react(node, traces, plotLayout(layout, about), plotConfig(about, extra));
+    performance.mark(`plot-drawn:${node.id}`);  // read by python -m app.pagebench
+    return drawn;
+  });
+  drawQueue = turn.catch(() => {}).then(nextPaint);
+  return turn;
+}
+
+function plotLayout(layout, about) {
   const base = {
     margin: { l: 60, r: 20, t: 50, b: 50 }, legend: { orientation: "h", y: -0.2 },
     hovermode: "closest",
@@ -68,13 +86,15 @@ export async function plot(node, traces, layout, extra = {}, about = null) {
       .filter(Boolean).map(plotText).join(" · ");
     full.title = { ...title, text: `${title.text}<br><span style="font-size:11px">${where}</span>` };
   }
-  const filename = about ? fileName(about) : "plot";
-  const config = {
+  return full;
+}
+
+function plotConfig(about, extra) {
+  return {
     responsive: true, displaylogo: false, showSendToCloud: false, showEditInChartStudio: false,
     plotlyServerURL: "", modeBarButtonsToRemove: ["sendChartToCloud", "editInChartStudio"],
-    toImageButtonOptions: { format: "png", filename }, ...extra,
+    toImageButtonOptions: { format: "png", filename: about ? fileName(about) : "plot" }, ...extra,
   };
-  return Plotly.react(node, traces, full, config);
 }
 
 // {vehicle}-drive{id}-{plot}.png, in characters every file system takes.

@@ -1,7 +1,9 @@
 """Calibrating a vehicle and reading its warnings in the real browser."""
 
 import json
+import re
 from collections.abc import Iterator
+from datetime import datetime
 
 import pytest
 
@@ -140,4 +142,85 @@ def test_fleet_shows_the_state_since_calibration_and_says_when_there_is_none(cal
     assert "not calibrated" in bare.inner_text()
     assert bare.locator("[data-state=ok]").count() == 4, "a nominal drive: no wheel stands out"
     page.screenshot(path=str(SCREENSHOTS / "fleet.png"), full_page=True)
+    assert page.console_errors == [], page.console_errors
+
+
+def test_a_zoom_refetches_exactly_the_series_that_were_thinned(calibrating, page):
+    svc, ids = calibrating
+    asked: list[str] = []
+    page.on("request", lambda r: "/api/" in r.url and asked.append(r.url))
+    open_page(page, svc.url + f"/drives/{ids['cal']}")  # 5 minutes: 3000 speed samples a wheel
+    for node in ("plot-speed", "plot-resonance", "plot-spectrogram"):
+        page.wait_for_function(f"document.getElementById('{node}').data")
+    first = {k: next(u for u in asked if f"/{k}?" in u) for k in ("speed", "resonance")}
+    with svc.client() as api:
+        thinned = {k: api.get(u).json()["decimated"] for k, u in first.items()}
+    assert thinned["speed"], "the full view of 3000 samples is thinned to the page's budget"
+    before = len(plot_data(page, "plot-speed")[0]["x"])
+    asked.clear()
+    page.evaluate("Plotly.relayout('plot-speed', {'xaxis.range': [60, 120]})")
+    page.wait_for_selector("body[data-zoomed=true]")
+    for kind, was_thinned in thinned.items():
+        again = [u for u in asked if f"/{kind}?" in u]
+        assert bool(again) == was_thinned, (kind, asked)
+        assert all("t0_s=60" in u and "t1_s=120" in u for u in again), again
+    speed = plot_data(page, "plot-speed")[0]["x"]
+    assert min(speed) >= 60 and max(speed) <= 120 and len(speed) > before / 5 * 1.5, (
+        "the window at full detail: more samples per second than the thinned view"
+    )
+    ranges = page.evaluate(
+        "['plot-speed', 'plot-resonance', 'plot-spectrogram']"
+        ".map(id => document.getElementById(id).layout.xaxis.range)"
+    )
+    assert ranges == [[60, 120]] * 3
+    page.evaluate("Plotly.relayout('plot-resonance', {'xaxis.autorange': true})")
+    page.wait_for_selector("body[data-zoomed=false]")
+    assert len(plot_data(page, "plot-speed")[0]["x"]) == before, "back to the whole drive"
+    assert page.console_errors == [], page.console_errors
+
+
+def axis_type(node_id: str) -> str:
+    """A JS expression: the x axis type of a plot, while the page may be drawing it anew."""
+    return f"document.getElementById('{node_id}')?.layout?.xaxis?.type"
+
+
+def test_time_axes_can_show_the_clock_and_a_clock_zoom_is_kept_in_seconds(calibrating, page):
+    svc, ids = calibrating
+    ensure_calibrated(svc, ids)
+    open_page(page, svc.url + f"/drives/{ids['low']}")  # started 2026-12-03 09:00
+    page.wait_for_function("document.getElementById('plot-resonance').data")
+    seconds = plot_data(page, "plot-speed")[0]["x"]
+    page.check("#clock-time")
+    page.wait_for_function(f"{axis_type('plot-speed')} === 'date'")
+    page.wait_for_function(f"{axis_type('plot-resonance')} === 'date'")
+    page.wait_for_function("document.getElementById('plot-spectrogram').data")
+    assert "clock=1" in page.url
+    clock = plot_data(page, "plot-speed")[0]["x"]
+    start = datetime(2026, 12, 3, 9, 0, 0)
+    for s, c in zip(seconds[:50:7], clock[:50:7], strict=True):
+        shown = datetime.fromisoformat(c)
+        assert abs((shown - start).total_seconds() - s) < 1e-3, (s, c)
+    with svc.client() as api:
+        warning_at_s = api.get(f"/api/drives/{ids['low']}/assessment").json()["wheels"]["RL"][
+            "warning_at_s"
+        ]
+    shape = page.evaluate("document.getElementById('plot-resonance').layout.shapes[0].x0")
+    assert abs((datetime.fromisoformat(shape) - start).total_seconds() - warning_at_s) < 1e-3
+    page.evaluate(
+        "Plotly.relayout('plot-resonance', "
+        "{'xaxis.range': ['2026-12-03 09:01:00', '2026-12-03 09:02:00']})"
+    )
+    page.wait_for_selector("body[data-zoomed=true]")
+    assert re.search(r"[?&]t0=60\.0&t1=120\.0", page.url), page.url
+    speed_range = page.evaluate("document.getElementById('plot-speed').layout.xaxis.range")
+    assert [datetime.fromisoformat(v) for v in speed_range] == [
+        datetime(2026, 12, 3, 9, 1),
+        datetime(2026, 12, 3, 9, 2),
+    ], "the other time panel follows, on the clock"
+    page.screenshot(path=str(SCREENSHOTS / "drive-clock.png"), full_page=False)
+    page.uncheck("#clock-time")
+    page.wait_for_function(f"{axis_type('plot-resonance')} === 'linear'")
+    page.wait_for_function(f"{axis_type('plot-speed')} === 'linear'")
+    page.wait_for_function("document.getElementById('plot-speed').data")
+    assert page.evaluate("document.getElementById('plot-speed').layout.xaxis.range") == [60, 120]
     assert page.console_errors == [], page.console_errors

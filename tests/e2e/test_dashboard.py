@@ -65,7 +65,7 @@ def test_upload_through_the_page_until_done_and_a_rejected_file(fleet, page, tmp
     assert unexpected == [] and len(page.console_errors) == 1, page.console_errors
 
 
-def test_drive_page_plots_hold_the_api_data_and_zoom_refetches(fleet, page):
+def test_drive_page_plots_hold_the_api_data_and_a_zoom_moves_every_time_panel(fleet, page):
     svc, ids = fleet
     drive_id = ids["drives"][0]
     sizes: list[int] = []
@@ -101,15 +101,31 @@ def test_drive_page_plots_hold_the_api_data_and_zoom_refetches(fleet, page):
         and heat[0]["z"] > 10
         and heat[1]["name"] == "FL resonance track"
     )
+    with svc.client() as api:
+        spec = api.get(f"/api/drives/{drive_id}/spectrogram", params={"wheel": "FL"}).json()
+    z = page.evaluate("document.getElementById('plot-spectrogram').data[0].z")
+    np.testing.assert_allclose(
+        np.array(z), np.array(spec["power_db"]).T, atol=0.3, err_msg="heatmap = the API's power"
+    )
     spectra = {t["name"] for t in plot_data(page, "plot-periodogram")}
     assert spectra == {"raw speed (2.15)", "corrected speed (2.59)"}
     assert sum(sizes) < 2 * 1024 * 1024, f"plot data {sum(sizes)} bytes"
     page.screenshot(path=str(SCREENSHOTS / "drive.png"), full_page=True)
 
+    asked: list[str] = []
+    page.on("request", lambda r: "/api/" in r.url and asked.append(r.url))
     page.evaluate("Plotly.relayout('plot-resonance', {'xaxis.range': [10, 20]})")
     page.wait_for_selector("body[data-zoomed=true]")
-    zoomed = {t["name"]: t for t in plot_data(page, "plot-resonance")}
-    assert zoomed["FL"]["x"] and all(10 <= x <= 20 for x in zoomed["FL"]["x"])
+    ranges = page.evaluate(
+        "['plot-speed', 'plot-resonance', 'plot-spectrogram']"
+        ".map(id => document.getElementById(id).layout.xaxis.range)"
+    )
+    assert ranges == [[10, 20]] * 3, "the three time panels show the zoomed range"
+    # A 40-s drive's series came whole (not decimated): only the spectrogram needs the detail.
+    assert [u for u in asked if "/speed" in u or "/resonance" in u] == [], asked
+    assert any("/spectrogram" in u and "t0_s=10" in u for u in asked), asked
+    columns = plot_data(page, "plot-spectrogram")[0]["x"]
+    assert columns and all(10 <= t <= 20 for t in columns), "columns of the window only"
     assert page.console_errors == [], page.console_errors
 
 
@@ -145,7 +161,9 @@ def test_compare_page_groups_the_fleet_and_overlays_drives(fleet, page):
     overlay = plot_data(page, "plot-overlay")
     assert len(overlay) == 2, "two drives, one wheel at a time"
     page.select_option("#overlay-wheel", "RR")
-    page.wait_for_function("document.getElementById('plot-overlay').layout.title.text.includes('RR')")
+    page.wait_for_function(
+        "document.getElementById('plot-overlay').layout.title.text.includes('RR')"
+    )
     page.screenshot(path=str(SCREENSHOTS / "compare.png"), full_page=True)
     assert page.console_errors == []
 
@@ -203,3 +221,7 @@ def test_assets_are_served_locally_and_compressed(fleet, asset):
     if asset.endswith(".js") and "plotly" in asset:
         assert r.headers["content-encoding"] == "gzip"
         assert int(r.headers.get("content-length", 0)) < 600_000, "the partial bundle, gzipped"
+        plain = httpx.get(svc.url + asset, headers={"Accept-Encoding": "identity"})
+        assert "content-encoding" not in plain.headers, "a client without gzip gets the file"
+        assert plain.content == r.content, "the same script either way (httpx decodes gzip)"
+        assert b"Plotly" in plain.content[:2000]

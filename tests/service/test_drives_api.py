@@ -214,8 +214,9 @@ def test_csv_downloads_are_full_resolution(api, vehicle):
     full = api.get(f"/api/drives/{drive_id}/speed", params={"max_points": 100000}).json()
     samples = len(full["wheels"]["FL"]["t_s"])
     assert samples > 500, "10 Hz over a minute"
+    assert full["decimated"] is False, "every sample fits: the client need not refetch a zoom"
     thinned = api.get(f"/api/drives/{drive_id}/speed", params={"max_points": 100}).json()
-    assert len(thinned["wheels"]["FL"]["t_s"]) <= 100
+    assert len(thinned["wheels"]["FL"]["t_s"]) <= 100 and thinned["decimated"] is True
     csv = api.get(f"/api/drives/{drive_id}/speed", params={"format": "csv", "max_points": 100})
     rows = [r for r in csv.text.splitlines()[1:] if r.startswith("FL,")]
     assert len(rows) == samples, "the CSV is not thinned like the plot"

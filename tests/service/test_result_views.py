@@ -1,5 +1,7 @@
 """The result views the API serves, computed from a processed wheel (pure functions)."""
 
+import base64
+
 import numpy as np
 import pytest
 from numpy.testing import assert_allclose
@@ -39,6 +41,25 @@ def test_the_stored_default_view_is_the_computed_one(arrays):
     assert stored["t_s"] == pytest.approx(computed["t_s"], abs=1e-3)
     assert np.abs(np.array(stored["power_db"]) - np.array(computed["power_db"])).max() <= 0.31, (
         "0.5 dB steps: within a quarter step plus rounding"
+    )
+
+
+@pytest.mark.parametrize("window", [(None, None), (100.0, 180.0)], ids=["stored", "zoomed"])
+def test_the_byte_encoding_decodes_to_the_same_power(arrays, window):
+    t0, t1 = window
+    plain = results.spectrogram(arrays, t0_s=t0, t1_s=t1, max_columns=results.DEFAULT_COLUMNS)
+    packed = results.spectrogram(
+        arrays, t0_s=t0, t1_s=t1, max_columns=results.DEFAULT_COLUMNS, encoding="u8"
+    )
+    assert "power_db" not in packed and packed["power_db_step"] == results.DB_STEP
+    steps = np.frombuffer(base64.b64decode(packed["power_db_u8"]), dtype=np.uint8)
+    decoded = packed["power_db_offset"] + packed["power_db_step"] * steps.reshape(
+        len(packed["t_s"]), len(packed["f_hz"])
+    )
+    assert_allclose(packed["t_s"], plain["t_s"], err_msg="same columns")
+    # Half a step of quantization (stored: already quantized) plus the 0.1 dB rounding of JSON.
+    assert_allclose(
+        decoded, plain["power_db"], atol=results.DB_STEP / 2 + 0.05, err_msg="row-major bytes"
     )
 
 
