@@ -118,7 +118,8 @@ export async function drivePage(driveId) {
       const [resonance, verdict] = await Promise.all([
         fetchSeries("resonance", `/api/drives/${driveId}/resonance?max_points=${2 * pointBudget()}`), assessment]);
       const judged = verdict && !verdict.error ? verdict : { wheels: {} };
-      const traces = referenceTraces(resonance, judged, wheels, time);
+      const reference = referenceTraces(resonance, judged, wheels, time);
+      const traces = [...reference];
       for (const w of wheels) {
         const r = resonance.wheels[w];
         traces.push(band(time.xs(r.t_s), r.f_hz.map((f, i) => f - r.std_hz[i]), r.f_hz.map((f, i) => f + r.std_hz[i]),
@@ -128,7 +129,8 @@ export async function drivePage(driveId) {
                       type: "scatter", line: { color: WHEEL_COLORS[w] }, marker: { size: 3 } });
       }
       await plot(nodes.resonance, traces, { title: { text: "Resonance over time (Fig. 5.7 / 5.10)" },
-        hovermode: "x", xaxis: time.axis(window_), yaxis: { title: { text: "resonance frequency (Hz)" } },
+        hovermode: "x", xaxis: time.axis(window_),
+        yaxis: { title: { text: "resonance frequency (Hz)" }, ...estimateRange(resonance, wheels, reference) },
         // One legend entry per wheel (it shows or hides the wheel's bands too); the title says what they are.
         legend: { orientation: "h", y: -0.26, title: { text: judged.calibration_id
           ? "shaded ±1σ, dotted: calibrated ± spread:" : "shaded: ±1σ:", side: "left" } },
@@ -337,6 +339,19 @@ function referenceTraces(resonance, assessment, wheels, time) {
         name: `${w} calibrated`, legendgroup: w, showlegend: false }));
   }
   return traces;
+}
+
+// The y range that shows every estimate and the calibrated bands, but not a band of an estimate
+// whose standard error is huge (a fit with no curvature, e.g. on a drive with a wrong ABS
+// spec): such a band fills the plot's height, which is what it says, instead of squashing every
+// track into a line.
+export function estimateRange(resonance, wheels, traces) {
+  let lo = Infinity, hi = -Infinity;
+  for (const w of wheels) for (const f of resonance.wheels[w].f_hz) { lo = Math.min(lo, f); hi = Math.max(hi, f); }
+  for (const t of traces) for (const f of t.y) { lo = Math.min(lo, f); hi = Math.max(hi, f); }  // calibrated bands
+  if (!(hi >= lo)) return {};
+  const pad = Math.max(0.5, 0.05 * (hi - lo));
+  return { range: [lo - pad, hi + pad] };
 }
 
 // A band between two curves as one closed trace (half the traces of a "tonexty" pair to draw).

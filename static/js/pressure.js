@@ -63,7 +63,8 @@ export function verdictTable(assessment, { driveLinks = false } = {}) {
     return el("tr", { "data-wheel": w },
       el("th", { scope: "row" }, w),
       el("td", {}, wheelChip(w, v)),
-      el("td", {}, v.deviation_hz === null ? "—" : `${fmt(v.deviation_hz)} ± ${fmt(v.deviation_std_hz)} Hz`),
+      el("td", {}, v.deviation_hz === null ? "—" : v.deviation_std_hz === null || v.deviation_std_hz === undefined
+        ? `${fmt(v.deviation_hz)} Hz` : `${fmt(v.deviation_hz)} ± ${fmt(v.deviation_std_hz)} Hz`),
       el("td", {}, since),
       el("td", { title: RADIUS_HELP }, radius && radius.deviation !== null ? perMille(radius.deviation) : "—"),
       el("td", { class: "reason" }, v.reason || ""));

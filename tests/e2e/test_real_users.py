@@ -267,3 +267,17 @@ def test_a_drive_with_a_wrong_abs_spec_is_not_judged_wheel_against_wheel(fleet, 
     page.locator("#drive-warnings").wait_for()
     assert "Not judged: the declared ABS spec does not fit" in page.inner_text("#drive-summary")
     assert page.locator("#assessment [data-state=warning]").count() == 0
+
+
+def test_a_huge_standard_error_does_not_squash_the_resonance_plot(fleet, page):
+    """A wrong-spec 1-hour drive had estimates with a standard error of 8e6 Hz: their band set
+    the axis to +-5 MHz and every track became a flat line. The axis follows the estimates."""
+    svc, _ = fleet
+    open_page(page, svc.url + "/")
+    y_range = page.evaluate(
+        """import('/static/js/drive.js').then((m) => m.estimateRange(
+            { wheels: { FL: { f_hz: [45.0, 46.0, 44.0], std_hz: [0.2, 8e6, 0.3] },
+                        RR: { f_hz: [43.5], std_hz: [1e3] } } },
+            ['FL', 'RR'], [{ y: [44.8, 45.6] }]).range)"""
+    )
+    assert y_range == pytest.approx([43.0, 46.5]), "every estimate shown, the 8 MHz band not"
