@@ -56,6 +56,9 @@ class Drive(Base):
         ForeignKey("calibration.id", ondelete="SET NULL"), nullable=True
     )
     attempts: Mapped[int] = mapped_column(Integer, default=0)
+    # The claim token: raised by every claim, reprocess and re-queue, and never reset (attempts
+    # is reset by a reprocess). Only the worker holding the current generation may write.
+    claim_generation: Mapped[int] = mapped_column(Integer, default=0, server_default="0")
     heartbeat_at: Mapped[datetime | None] = mapped_column(DateTime, nullable=True)
     queued_at: Mapped[datetime | None] = mapped_column(DateTime, nullable=True)
     created_at: Mapped[datetime] = mapped_column(DateTime, default=utcnow)

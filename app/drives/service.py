@@ -182,6 +182,8 @@ def reprocess(*, db: Database, enqueue: Enqueue, drive_id: int) -> Drive:
         drive.status = "queued"
         drive.error = None
         drive.attempts = 0
+        # A worker still running the old claim can no longer write its results.
+        drive.claim_generation += 1
         drive.queued_at = utcnow()
     enqueue(drive_id)
     return drive

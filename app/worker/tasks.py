@@ -10,13 +10,13 @@ from dataclasses import dataclass, field
 from datetime import timedelta
 
 import numpy as np
-from sqlalchemy import select, update
+from sqlalchemy import or_, select, update
 
 from app.calibrations import repository as calibrations
 from app.core.config import Settings
 from app.core.db import Database, utcnow
 from app.drives import ingest, repository, results
-from app.drives.models import Drive
+from app.drives.models import Drive, DriveWheel
 from app.pipeline import (
     PIPELINE_VERSION,
     WheelResult,
@@ -43,6 +43,7 @@ class Claim:
 
     drive_id: int
     attempt: int
+    generation: int  # the claim token: results are written only while it is still current
     teeth: int
     clock_period_s: float
     counter_bits: int
@@ -55,19 +56,35 @@ class Claim:
 def claim(db: Database, settings: Settings, drive_id: int) -> Claim | None:
     """Take the drive if nobody live holds it; None when there is nothing to do."""
     now = utcnow()
+    stale_before = now - timedelta(seconds=settings.stale_after_s)
     with db.write_session() as session:
-        drive = repository.get(session, drive_id)
-        if drive is None or drive.status in ("done", "failed"):
-            return None
-        fresh = timedelta(seconds=settings.stale_after_s)
-        if drive.status == "processing" and drive.heartbeat_at and now - drive.heartbeat_at < fresh:
-            return None  # a live worker has it (this is a duplicate wake-up)
-        vehicle = session.get(Vehicle, drive.vehicle_id)
+        # One conditional UPDATE takes the drive or finds it taken, so two workers (or a worker
+        # and a duplicate wake-up) never both hold it, on SQLite and on PostgreSQL alike: a
+        # read-then-write lets both read "queued" on PostgreSQL.
+        taken = session.execute(
+            update(Drive)
+            .where(
+                Drive.id == drive_id,
+                or_(
+                    Drive.status == "queued",
+                    (Drive.status == "processing")
+                    & or_(Drive.heartbeat_at.is_(None), Drive.heartbeat_at < stale_before),
+                ),
+            )
+            .values(
+                status="processing",
+                attempts=Drive.attempts + 1,
+                claim_generation=Drive.claim_generation + 1,
+                heartbeat_at=now,
+                error=None,
+            )
+            .returning(Drive.vehicle_id, Drive.attempts, Drive.claim_generation)
+            .execution_options(synchronize_session=False)
+        ).one_or_none()
+        if taken is None:
+            return None  # done, failed, deleted, or a live worker has it
+        vehicle = session.get(Vehicle, taken.vehicle_id)
         assert vehicle is not None  # foreign key
-        drive.status = "processing"
-        drive.attempts += 1
-        drive.heartbeat_at = now
-        drive.error = None
         calibration_id = calibrations.active_id(session, vehicle.id)
         record = calibrations.get(session, calibration_id) if calibration_id else None
         priors = {}
@@ -88,8 +105,9 @@ def claim(db: Database, settings: Settings, drive_id: int) -> Claim | None:
             if spec not in candidates.values():
                 candidates[label] = spec
         return Claim(
-            drive.id,
-            drive.attempts,
+            drive_id,
+            taken.attempts,
+            taken.claim_generation,
             vehicle.teeth,
             vehicle.clock_period_s,
             vehicle.counter_bits,
@@ -107,7 +125,7 @@ def _heartbeat(db: Database, claim_: Claim, every_s: float, stop: threading.Even
                 update(Drive)
                 .where(
                     Drive.id == claim_.drive_id,
-                    Drive.attempts == claim_.attempt,
+                    Drive.claim_generation == claim_.generation,
                     Drive.status == "processing",
                 )
                 .values(heartbeat_at=utcnow())
@@ -125,7 +143,7 @@ def process_drive(db: Database, settings: Settings, drive_id: int) -> str:
     )
     beat.start()
     try:
-        outcome, error, per_wheel, duration, warnings = _compute(db, claimed)
+        outcome, error, per_wheel, duration, warnings = compute(db, claimed)
     except Exception as exc:  # anything unexpected still ends the job as failed, never stuck
         log.exception("drive %s failed", drive_id)
         outcome, error, per_wheel, duration = "failed", f"internal error: {exc}", {}, None
@@ -133,29 +151,59 @@ def process_drive(db: Database, settings: Settings, drive_id: int) -> str:
     finally:
         stop.set()
         beat.join()
+    return store(db, claimed, outcome, error, per_wheel, duration, warnings)
+
+
+def store(
+    db: Database,
+    claimed: Claim,
+    outcome: str,
+    error: str | None,
+    per_wheel: dict[str, dict],
+    duration: float | None,
+    warnings: list[str],
+) -> str:
+    """Write a job's results; "superseded" (and nothing written) unless `claimed` is still the
+    drive's current claim."""
+    drive_id = claimed.drive_id
     with db.write_session() as session:
-        drive = repository.get(session, drive_id, with_wheels=True)
-        if drive is None or drive.attempts != claimed.attempt or drive.status != "processing":
-            return "superseded"  # deleted, or reprocessed/requeued meanwhile
-        for row in drive.wheels:
-            values = per_wheel.get(row.wheel)
-            if values is None:
-                continue
-            for key, value in values.items():
-                setattr(row, key, value)
-        drive.status = outcome
-        drive.error = error
-        drive.duration_s = duration
-        drive.warnings = warnings or None
-        drive.tooth_error_calibration_id = claimed.calibration_id if outcome == "done" else None
-        drive.pipeline_version = PIPELINE_VERSION
-        drive.heartbeat_at = utcnow()
+        # Written only by the holder of the current claim, checked by the statement that
+        # writes: a drive deleted, reprocessed or re-queued meanwhile keeps its own state.
+        held = session.execute(
+            update(Drive)
+            .where(
+                Drive.id == drive_id,
+                Drive.claim_generation == claimed.generation,
+                Drive.status == "processing",
+            )
+            .values(
+                status=outcome,
+                error=error,
+                duration_s=duration,
+                warnings=warnings or None,
+                tooth_error_calibration_id=claimed.calibration_id if outcome == "done" else None,
+                pipeline_version=PIPELINE_VERSION,
+                heartbeat_at=utcnow(),
+            )
+            .execution_options(synchronize_session=False)
+        ).rowcount
+        if held != 1:
+            return "superseded"
+        for wheel, values in per_wheel.items():
+            session.execute(
+                update(DriveWheel)
+                .where(DriveWheel.drive_id == drive_id, DriveWheel.wheel == wheel)
+                .values(**values)
+                .execution_options(synchronize_session=False)
+            )
     return outcome
 
 
-def _compute(
+def compute(
     db: Database, claimed: Claim
 ) -> tuple[str, str | None, dict[str, dict], float | None, list[str]]:
+    """The pipeline on every wheel of a claimed drive: (outcome, error, per-wheel column values,
+    duration in s, spec warnings). Reads only; `store` writes."""
     with db.read_session() as session:
         rows = [(w.wheel, w.raw_kind, w.raw) for w in repository.wheels(session, claimed.drive_id)]
     per_wheel: dict[str, dict] = {}
@@ -241,6 +289,8 @@ def reap(db: Database, settings: Settings, enqueue) -> int:
         for drive in repository.stale_jobs(
             session, processing_before=now - stale, queued_before=now - 5 * stale
         ):
+            if drive.status == "processing":
+                drive.claim_generation += 1  # the stalled worker, if it wakes, cannot write
             if drive.status == "processing" and drive.attempts >= MAX_ATTEMPTS:
                 drive.status = "failed"
                 drive.error = (

@@ -1,0 +1,112 @@
+"""Claims on a real SQLite file with real migrations: one holder per drive, and only the holder
+of the current claim writes results (issue 9, defect 1)."""
+
+import threading
+from io import BytesIO
+
+import pytest
+
+from app.core import migrate
+from app.core.config import Settings
+from app.core.db import Database
+from app.drives import repository
+from app.drives import service as drives
+from app.vehicles import service as vehicles
+from app.vehicles.schemas import VehicleCreate
+from app.worker import tasks
+from tests.service.drive_files import parquet_bytes, simulated, v70
+
+
+@pytest.fixture
+def world(tmp_path):
+    settings = Settings(data_dir=tmp_path, stale_after_s=30.0)
+    migrate.upgrade(settings)
+    db = Database.from_settings(settings)
+    with db.write_session() as session:
+        vehicle_id = vehicles.create(session=session, data=VehicleCreate(**v70())).id
+    queued: list[int] = []
+
+    def upload(seed: int) -> int:
+        drive, _ = drives.upload(
+            db=db,
+            settings=settings,
+            enqueue=queued.append,
+            vehicle_id=vehicle_id,
+            source=BytesIO(parquet_bytes(simulated(seconds=12.0, seed=seed))),
+            filename=f"{seed}.parquet",
+            label=None,
+            started_at=None,
+            pressures_kpa=None,
+        )
+        return drive.id
+
+    yield db, settings, upload, queued
+    db.dispose()
+
+
+def status(db, drive_id):
+    """(status, whether any wheel holds results, whether every wheel does)."""
+    with db.read_session() as session:
+        drive = repository.get(session, drive_id, with_wheels=True)
+        stored = [w.results is not None for w in drive.wheels]
+        return drive.status, any(stored), all(stored)
+
+
+def test_a_reprocess_during_a_run_leaves_only_the_new_claim_able_to_write(world):
+    db, settings, upload, _ = world
+    drive_id = upload(81)
+    old = tasks.claim(db, settings, drive_id)
+    assert old is not None and tasks.claim(db, settings, drive_id) is None, "one holder"
+    old_results = tasks.compute(db, old)
+    drives.reprocess(db=db, enqueue=lambda _id: None, drive_id=drive_id)  # resets attempts
+    new = tasks.claim(db, settings, drive_id)
+    assert new is not None and new.attempt == old.attempt, "attempts were reset: not a token"
+    assert new.generation > old.generation
+    assert tasks.store(db, old, *old_results) == "superseded"
+    assert status(db, drive_id) == ("processing", False, False), "nothing written"
+    assert tasks.store(db, new, *tasks.compute(db, new)) == "done"
+    assert status(db, drive_id) == ("done", True, True)
+
+
+def test_a_deleted_drive_is_never_written_and_its_id_is_not_given_out_again(world):
+    db, settings, upload, _ = world
+    first = upload(82)
+    held = tasks.claim(db, settings, first)
+    computed = tasks.compute(db, held)
+    drives.delete(db=db, settings=settings, drive_id=first)
+    second = upload(83)
+    assert second > first, "ids are never reused"
+    assert tasks.store(db, held, *computed) == "superseded"
+    assert status(db, second)[0] == "queued", "the new drive keeps its own state"
+
+
+def test_a_reaped_claim_cannot_write_after_its_worker_wakes_up(world):
+    db, settings, upload, _ = world
+    drive_id = upload(84)
+    stalled = tasks.claim(db, settings.model_copy(update={"stale_after_s": 0.0}), drive_id)
+    computed = tasks.compute(db, stalled)
+    requeued: list[int] = []
+    reaper_settings = settings.model_copy(update={"stale_after_s": 0.0})
+    assert tasks.reap(db, reaper_settings, requeued.append) == 1 and requeued == [drive_id]
+    assert tasks.store(db, stalled, *computed) == "superseded"
+    assert status(db, drive_id)[0] == "queued"
+
+
+def test_concurrent_claims_of_one_drive_give_exactly_one_holder(world):
+    db, settings, upload, _ = world
+    for trial in range(20):
+        drive_id = upload(100 + trial)
+        barrier = threading.Barrier(4)
+        got: list[object] = []
+
+        def take(drive_id=drive_id, barrier=barrier, got=got):
+            barrier.wait()
+            got.append(tasks.claim(db, settings, drive_id))
+
+        threads = [threading.Thread(target=take) for _ in range(4)]
+        for t in threads:
+            t.start()
+        for t in threads:
+            t.join()
+        holders = [c for c in got if c is not None]
+        assert len(holders) == 1, f"trial {trial}: {len(holders)} holders"
