@@ -85,26 +85,37 @@ def run_simulation(seed: int) -> int:
 
 
 def serve(host: str, port: int, with_worker: bool) -> int:
-    import subprocess
-    import sys
+    import signal
 
     import uvicorn
 
     from app.core import migrate
     from app.core.config import Settings
+    from app.worker.supervisor import EmbeddedWorker
 
     migrate.upgrade(Settings())
-    worker = subprocess.Popen([sys.executable, "-m", "app", "worker"]) if with_worker else None
+    server = uvicorn.Server(
+        uvicorn.Config("app.main:create_app", factory=True, host=host, port=port, log_level="info")
+    )
+
+    def give_up() -> None:
+        server.should_exit = True
+
+    # uvicorn shuts down gracefully on SIGTERM, then raises the signal again with the handler it
+    # found installed: with the default one the process dies there and never stops its worker.
+    def stop_on_term(signum: int, _frame: object) -> None:
+        raise SystemExit(0)
+
+    signal.signal(signal.SIGTERM, stop_on_term)
+    worker = EmbeddedWorker(on_give_up=give_up) if with_worker else None
+    if worker is not None:
+        worker.start()
     try:
-        uvicorn.run("app.main:create_app", factory=True, host=host, port=port, log_level="info")
+        server.run()
     finally:
         if worker is not None:
-            worker.terminate()
-            try:
-                worker.wait(timeout=30)
-            except subprocess.TimeoutExpired:
-                worker.kill()
-    return 0
+            worker.stop()
+    return 1 if worker is not None and worker.gave_up else 0
 
 
 def main(argv: Sequence[str] | None = None) -> int:

@@ -66,3 +66,56 @@ def test_a_bad_queue_url_is_refused_at_start(fresh_service, bad):
     assert proc.wait(timeout=60) != 0
     log = (fresh_service.data_dir / "worker.log").read_text()
     assert "TPMS_QUEUE_URL must be a redis:// URL" in log
+
+
+def children(pid: int) -> list[int]:
+    """The live child processes of `pid` (from /proc: no helper process of our own)."""
+    found = []
+    for task in os.listdir(f"/proc/{pid}/task"):
+        with open(f"/proc/{pid}/task/{task}/children") as fh:
+            found += [int(c) for c in fh.read().split()]
+    return found
+
+
+def alive(pid: int) -> bool:
+    try:
+        with open(f"/proc/{pid}/stat") as fh:
+            return fh.read().split(") ")[1][0] != "Z"  # a zombie is dead, only not yet reaped
+    except FileNotFoundError:
+        return False
+
+
+def wait_until(predicate, timeout=30.0, what="condition"):
+    deadline = time.monotonic() + timeout
+    while not predicate():
+        assert time.monotonic() < deadline, f"timed out waiting for {what}"
+        time.sleep(0.05)
+
+
+def embedded_worker(server_pid: int) -> int:
+    wait_until(lambda: len(children(server_pid)) == 1, what="the embedded worker")
+    return children(server_pid)[0]
+
+
+def test_serve_restarts_its_worker_when_it_dies_and_says_why(fresh_service):
+    fresh_service.start_server()
+    server = fresh_service.procs[0]
+    first = embedded_worker(server.pid)
+    os.kill(first, signal.SIGKILL)  # as the kernel's OOM killer would
+    wait_until(lambda: children(server.pid) and children(server.pid)[0] != first, what="restart")
+    with fresh_service.client() as api:
+        vehicle = api.post("/api/vehicles", json=v70()).json()
+        drive_id = upload(api, vehicle["id"], parquet_bytes(simulated(seconds=12.0, seed=24)))
+        assert wait_for(api, drive_id)["status"] == "done", "the new worker takes the uploads"
+    log = (fresh_service.data_dir / "server.log").read_text()
+    assert "embedded worker killed by SIGKILL; starting another" in log
+
+
+@pytest.mark.parametrize("how", [signal.SIGTERM, signal.SIGINT, signal.SIGKILL])
+def test_stopping_serve_stops_its_worker(fresh_service, how):
+    fresh_service.start_server()
+    server = fresh_service.procs[0]
+    worker = embedded_worker(server.pid)
+    os.kill(server.pid, how)  # the server alone, as Ctrl-C or a service manager would
+    server.wait(timeout=30)
+    wait_until(lambda: not alive(worker), timeout=30, what="the worker to stop with serve")
