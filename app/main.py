@@ -16,6 +16,7 @@ from app.core.config import Settings
 from app.core.db import Database
 from app.core.deps import AppContext
 from app.core.errors import DomainError
+from app.drives import storage
 from app.drives.router import router as drives_router
 from app.pages import STATIC_DIR, plotly_js_gzip
 from app.pages import router as pages_router
@@ -32,6 +33,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         db = Database.from_settings(settings)
         app.state.context = AppContext(settings=settings, db=db, queue=JobQueue(settings))
         plotly_js_gzip()  # compressed before the first page asks for it
+        storage.remove_abandoned_uploads(settings)
         yield
         db.dispose()
 

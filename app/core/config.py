@@ -24,6 +24,10 @@ class Settings(BaseSettings):
         queue file in `data_dir` (one machine).
     max_upload_mb : int
         Largest accepted upload.
+    abandoned_upload_after_s : float
+        At start-up a web process deletes the temporary files of uploads (``uploads/incoming-*``)
+        untouched for this long: a process killed mid-upload leaves them. Not zero: another
+        web process may be receiving one right now.
     heartbeat_s, stale_after_s : float
         A worker refreshes its job's heartbeat every `heartbeat_s`; a job whose heartbeat is
         older than `stale_after_s` belongs to a dead worker and is queued again.
@@ -41,6 +45,7 @@ class Settings(BaseSettings):
     database_url: str | None = None
     queue_url: str | None = None
     max_upload_mb: int = 2048
+    abandoned_upload_after_s: float = 600.0
     heartbeat_s: float = 2.0
     stale_after_s: float = 30.0
     workers: int = 1

@@ -3,8 +3,10 @@
 from __future__ import annotations
 
 import hashlib
+import logging
 import os
 import tempfile
+import time
 from dataclasses import dataclass
 from pathlib import Path
 from typing import BinaryIO
@@ -13,6 +15,8 @@ from app.core.config import Settings
 from app.core.errors import BadInputError, TooLargeError
 
 CHUNK_BYTES = 1 << 20
+TEMP_PREFIX = "incoming-"
+log = logging.getLogger(__name__)
 
 
 @dataclass(frozen=True)
@@ -29,7 +33,7 @@ def receive(source: BinaryIO, settings: Settings) -> ReceivedFile:
     settings.prepare_dirs()
     digest = hashlib.sha256()
     size = 0
-    fd, name = tempfile.mkstemp(prefix="incoming-", dir=settings.uploads_dir)
+    fd, name = tempfile.mkstemp(prefix=TEMP_PREFIX, dir=settings.uploads_dir)
     path = Path(name)
     try:
         with os.fdopen(fd, "wb") as out:
@@ -66,3 +70,23 @@ def keep(received: ReceivedFile, settings: Settings) -> Path:
 
 def discard(received: ReceivedFile) -> None:
     received.temp_path.unlink(missing_ok=True)
+
+
+def remove_abandoned_uploads(settings: Settings) -> int:
+    """Delete upload temp files untouched for `settings.abandoned_upload_after_s` (left by a
+    process killed mid-upload); returns how many."""
+    if not settings.uploads_dir.is_dir():
+        return 0
+    cutoff = time.time() - settings.abandoned_upload_after_s
+    removed = 0
+    for path in settings.uploads_dir.glob(f"{TEMP_PREFIX}*"):
+        try:
+            if path.stat().st_mtime < cutoff:
+                path.unlink()
+                removed += 1
+        except FileNotFoundError:  # another process removed or kept it meanwhile
+            continue
+    if removed:
+        where = settings.uploads_dir
+        log.warning("removed %d abandoned upload temp file(s) from %s", removed, where)
+    return removed

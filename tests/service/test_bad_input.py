@@ -1,6 +1,8 @@
 """Every bad upload gets a clear 4xx naming what is wrong, and leaves nothing behind."""
 
 import io
+import os
+import time
 
 import numpy as np
 import pyarrow as pa
@@ -175,3 +177,19 @@ def test_drive_that_fails_in_the_worker_ends_failed_with_the_reason(api):
     assert "FL: counter has no valid stretch of driving" in body["error"]
     assert "duplicate_event" in body["error"]
     assert api.get(f"/api/drives/{body['id']}/resonance").status_code == 409
+
+
+def test_upload_temp_files_left_by_a_killed_process_are_removed_at_start(fresh_service):
+    uploads = fresh_service.data_dir / "uploads"
+    uploads.mkdir(parents=True)
+    abandoned, live = uploads / "incoming-killed", uploads / "incoming-receiving"
+    abandoned.write_bytes(b"x" * 1000)
+    live.write_bytes(b"y")
+    an_hour_ago = time.time() - 3600
+    os.utime(abandoned, (an_hour_ago, an_hour_ago))
+    fresh_service.start_server(worker=False)
+    assert not abandoned.exists(), "left by a kill -9 mid-upload"
+    assert live.exists(), "may belong to another web process's upload in progress"
+    assert "removed 1 abandoned upload temp file(s)" in (
+        fresh_service.data_dir / "server.log"
+    ).read_text()
