@@ -43,6 +43,11 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     async def domain_error(_request: Request, exc: DomainError) -> JSONResponse:
         return JSONResponse({"detail": exc.detail}, status_code=exc.status_code)
 
+    @app.exception_handler(RecursionError)
+    async def too_deep(_request: Request, _exc: RecursionError) -> JSONResponse:
+        # The JSON parser recurses per nesting level; thousands of "[" are an attack, not data.
+        return JSONResponse({"detail": "the request body is nested too deeply"}, status_code=422)
+
     @app.exception_handler(RequestValidationError)
     async def validation_error(_request: Request, exc: RequestValidationError) -> JSONResponse:
         # One readable sentence per problem, naming the field, instead of pydantic's raw list.

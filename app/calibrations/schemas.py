@@ -1,17 +1,18 @@
 from __future__ import annotations
 
 from datetime import datetime
-from typing import Any
+from typing import Annotated, Any
 
 from pydantic import BaseModel, ConfigDict, Field
 
+from app.core.db import MAX_ID
 from app.pipeline.detection import Status
 
 
 class CalibrationCreate(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
-    drive_ids: list[int] = Field(
+    drive_ids: list[Annotated[int, Field(ge=1, le=MAX_ID)]] = Field(
         min_length=1, max_length=50, description="done drives of this vehicle at nominal pressure"
     )
     note: str | None = Field(default=None, max_length=2000)

@@ -5,10 +5,10 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Annotated
 
-from fastapi import Depends, Request
+from fastapi import Depends, Path, Query, Request
 
 from app.core.config import Settings
-from app.core.db import Database
+from app.core.db import MAX_ID, Database
 from app.worker.queue import JobQueue
 
 
@@ -24,3 +24,7 @@ def get_context(request: Request) -> AppContext:
 
 
 Context = Annotated[AppContext, Depends(get_context)]
+
+# A larger id in a URL is a 422 naming the parameter, not an OverflowError (500) in the driver.
+Id = Annotated[int, Path(ge=1, le=MAX_ID)]
+IdQuery = Annotated[int | None, Query(ge=1, le=MAX_ID)]

@@ -7,7 +7,7 @@ import numpy as np
 from fastapi import APIRouter, File, Form, Query, Response, UploadFile, status
 from fastapi.responses import FileResponse, JSONResponse, PlainTextResponse
 
-from app.core.deps import Context
+from app.core.deps import Context, Id, IdQuery
 from app.core.errors import BadInputError, TooLargeError
 from app.core.responses import ArrayJSONResponse
 from app.drives import results, service
@@ -60,7 +60,7 @@ def to_read(drive: Drive) -> DriveRead:
     responses={200: {"model": DriveRead, "description": "These bytes were uploaded before"}},
 )
 def upload_drive(
-    vehicle_id: int,
+    vehicle_id: Id,
     ctx: Context,
     file: Annotated[UploadFile, File(description="CSV, Parquet or MDF4 drive log")],
     label: Annotated[str | None, Form(max_length=500)] = None,
@@ -88,17 +88,17 @@ def upload_drive(
 
 
 @router.get("/api/drives", response_model=list[DriveRead])
-def list_drives(ctx: Context, vehicle_id: int | None = None) -> list[DriveRead]:
+def list_drives(ctx: Context, vehicle_id: IdQuery = None) -> list[DriveRead]:
     return [to_read(d) for d in service.list_drives(db=ctx.db, vehicle_id=vehicle_id)]
 
 
 @router.get("/api/drives/{drive_id}", response_model=DriveRead)
-def get_drive(drive_id: int, ctx: Context) -> DriveRead:
+def get_drive(drive_id: Id, ctx: Context) -> DriveRead:
     return to_read(service.get(db=ctx.db, drive_id=drive_id))
 
 
 @router.patch("/api/drives/{drive_id}", response_model=DriveRead)
-def update_drive(drive_id: int, data: DriveUpdate, ctx: Context) -> DriveRead:
+def update_drive(drive_id: Id, data: DriveUpdate, ctx: Context) -> DriveRead:
     """Edit a drive's label, start time or measured pressures."""
     changes = data.model_dump(exclude_unset=True)
     return to_read(service.update(db=ctx.db, drive_id=drive_id, changes=changes))
@@ -146,7 +146,7 @@ def full_resolution(fmt: str, max_points: int) -> int:
 
 @router.get("/api/drives/{drive_id}/resonance", response_model=WheelSeries)
 def get_resonance(
-    drive_id: int,
+    drive_id: Id,
     ctx: Context,
     t0_s: Window = None,
     t1_s: WindowEnd = None,
@@ -176,7 +176,7 @@ def get_resonance(
 
 @router.get("/api/drives/{drive_id}/speed", response_model=WheelSeries)
 def get_speed(
-    drive_id: int,
+    drive_id: Id,
     ctx: Context,
     t0_s: Window = None,
     t1_s: WindowEnd = None,
@@ -199,7 +199,7 @@ def get_speed(
 
 
 @router.get("/api/drives/{drive_id}/tooth_errors", response_model=WheelSeries)
-def get_tooth_errors(drive_id: int, ctx: Context) -> WheelSeries:
+def get_tooth_errors(drive_id: Id, ctx: Context) -> WheelSeries:
     arrays = service.wheel_arrays(
         db=ctx.db, drive_id=drive_id, keys=("tooth_errors_rad", "tooth_error_std_rad")
     )
@@ -216,7 +216,7 @@ def get_tooth_errors(drive_id: int, ctx: Context) -> WheelSeries:
 
 @router.get("/api/drives/{drive_id}/spectrogram")
 def get_spectrogram(
-    drive_id: int,
+    drive_id: Id,
     ctx: Context,
     wheel: str = "FL",
     t0_s: Window = None,
@@ -250,7 +250,7 @@ def get_spectrogram(
 
 
 @router.get("/api/drives/{drive_id}/periodogram", response_model=WheelSeries)
-def get_periodogram(drive_id: int, ctx: Context) -> WheelSeries:
+def get_periodogram(drive_id: Id, ctx: Context) -> WheelSeries:
     """Average spectra of the raw (2.15) and the corrected (2.59) speed, dB, 0-120 Hz."""
     keys = ("spectrum_freqs_hz", "spectrum_raw_psd", "spectrum_corrected_psd")
     arrays = service.wheel_arrays(db=ctx.db, drive_id=drive_id, keys=keys)
@@ -270,7 +270,7 @@ def get_periodogram(drive_id: int, ctx: Context) -> WheelSeries:
 
 
 @router.get("/api/drives/{drive_id}/file")
-def get_file(drive_id: int, ctx: Context) -> FileResponse:
+def get_file(drive_id: Id, ctx: Context) -> FileResponse:
     path, name = service.original_file(db=ctx.db, settings=ctx.settings, drive_id=drive_id)
     return FileResponse(path, filename=name, media_type="application/octet-stream")
 
@@ -280,12 +280,12 @@ def get_file(drive_id: int, ctx: Context) -> FileResponse:
     status_code=status.HTTP_202_ACCEPTED,
     response_model=DriveCreated,
 )
-def reprocess_drive(drive_id: int, ctx: Context) -> DriveCreated:
+def reprocess_drive(drive_id: Id, ctx: Context) -> DriveCreated:
     drive = service.reprocess(db=ctx.db, enqueue=ctx.queue.enqueue, drive_id=drive_id)
     return DriveCreated(id=drive.id, status=drive.status)
 
 
 @router.delete("/api/drives/{drive_id}", status_code=status.HTTP_204_NO_CONTENT)
-def delete_drive(drive_id: int, ctx: Context) -> Response:
+def delete_drive(drive_id: Id, ctx: Context) -> Response:
     service.delete(db=ctx.db, settings=ctx.settings, drive_id=drive_id)
     return Response(status_code=status.HTTP_204_NO_CONTENT)

@@ -27,17 +27,25 @@ from app.vehicles.models import Vehicle
 Enqueue = Callable[[int], None]
 
 
+# Four wheels with before/after are ~100 characters; anything much longer is not pressures.
+MAX_PRESSURES_CHARS = 2000
+
+
 def parse_pressures(text: str | None) -> dict[str, Any] | None:
     """``{"FL": 230, ...}`` or ``{"FL": {"before": 230, "after": 205}, ...}`` in kPa, as the
     text of a form field."""
     if text is None or not text.strip():
         return None
+    if len(text) > MAX_PRESSURES_CHARS:
+        raise BadInputError(f"pressures_kpa is longer than {MAX_PRESSURES_CHARS} characters")
     try:
         value = json.loads(text)
     except json.JSONDecodeError as exc:
         raise BadInputError(
             f"pressures_kpa is not valid JSON: {exc.msg} at column {exc.colno}"
         ) from None
+    except RecursionError:
+        raise BadInputError("pressures_kpa is nested too deeply") from None
     return check_pressures(value)
 
 

@@ -2,7 +2,7 @@ from __future__ import annotations
 
 from fastapi import APIRouter, Response, status
 
-from app.core.deps import Context
+from app.core.deps import Context, Id
 from app.drives import storage
 from app.vehicles import service
 from app.vehicles.schemas import VehicleCreate, VehicleRead, VehicleUpdate
@@ -23,20 +23,20 @@ def list_vehicles(ctx: Context) -> list[VehicleRead]:
 
 
 @router.get("/{vehicle_id}", response_model=VehicleRead)
-def get_vehicle(vehicle_id: int, ctx: Context) -> VehicleRead:
+def get_vehicle(vehicle_id: Id, ctx: Context) -> VehicleRead:
     with ctx.db.read_session() as session:
         return VehicleRead.of(service.get(session=session, vehicle_id=vehicle_id))
 
 
 @router.patch("/{vehicle_id}", response_model=VehicleRead)
-def update_vehicle(vehicle_id: int, data: VehicleUpdate, ctx: Context) -> VehicleRead:
+def update_vehicle(vehicle_id: Id, data: VehicleUpdate, ctx: Context) -> VehicleRead:
     with ctx.db.write_session() as session:
         vehicle = service.update(session=session, vehicle_id=vehicle_id, data=data)
         return VehicleRead.of(vehicle)
 
 
 @router.delete("/{vehicle_id}", status_code=status.HTTP_204_NO_CONTENT)
-def delete_vehicle(vehicle_id: int, ctx: Context) -> Response:
+def delete_vehicle(vehicle_id: Id, ctx: Context) -> Response:
     with ctx.db.write_session() as session:
         orphaned = service.delete(session=session, vehicle_id=vehicle_id)
     for sha in orphaned:  # after the commit, so a failed delete keeps its files

@@ -3,7 +3,7 @@ from __future__ import annotations
 from datetime import datetime
 from typing import Annotated
 
-from pydantic import BaseModel, ConfigDict, Field, StringConstraints
+from pydantic import BaseModel, ConfigDict, Field, StringConstraints, model_validator
 
 from app.vehicles.models import Vehicle
 
@@ -38,6 +38,14 @@ class VehicleUpdate(BaseModel):
     tire: str | None = Field(default=None, max_length=200)
     nominal_pressure_kpa: float | None = Field(default=None, gt=0, le=2000)
     rolling_radius_m: float | None = Field(default=None, gt=0.1, le=1.0)
+
+    @model_validator(mode="after")
+    def _required_stay_set(self) -> VehicleUpdate:
+        # Left out means "unchanged"; null would mean "none", which these cannot be.
+        for name in ("name", "teeth", "clock_period_s", "counter_bits"):
+            if name in self.model_fields_set and getattr(self, name) is None:
+                raise ValueError(f"{name} cannot be null (leave it out to keep it)")
+        return self
 
 
 class VehicleRead(BaseModel):

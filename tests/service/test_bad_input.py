@@ -190,6 +190,57 @@ def test_upload_temp_files_left_by_a_killed_process_are_removed_at_start(fresh_s
     fresh_service.start_server(worker=False)
     assert not abandoned.exists(), "left by a kill -9 mid-upload"
     assert live.exists(), "may belong to another web process's upload in progress"
-    assert "removed 1 abandoned upload temp file(s)" in (
-        fresh_service.data_dir / "server.log"
-    ).read_text()
+    assert (
+        "removed 1 abandoned upload temp file(s)"
+        in (fresh_service.data_dir / "server.log").read_text()
+    )
+
+
+@pytest.mark.parametrize("field", ["name", "teeth", "clock_period_s", "counter_bits"])
+def test_a_null_for_a_required_vehicle_field_is_a_422_naming_it(api, field):
+    vehicle = api.post("/api/vehicles", json=v70()).json()
+    r = api.patch(f"/api/vehicles/{vehicle['id']}", json={field: None})
+    assert r.status_code == 422 and f"{field} cannot be null" in r.json()["detail"], r.text
+    assert api.get(f"/api/vehicles/{vehicle['id']}").json()[field] == vehicle[field], "unchanged"
+
+
+@pytest.mark.parametrize(
+    "method, path",
+    [
+        ("GET", "/api/vehicles/{big}"),
+        ("PATCH", "/api/vehicles/{big}"),
+        ("DELETE", "/api/vehicles/{big}"),
+        ("GET", "/api/drives/{big}"),
+        ("GET", "/api/drives/{big}/resonance"),
+        ("DELETE", "/api/drives/{big}"),
+        ("GET", "/api/drives?vehicle_id={big}"),
+        ("GET", "/api/calibrations/{big}"),
+        ("GET", "/api/vehicles/{big}/status"),
+        ("POST", "/api/vehicles/{big}/calibrations"),
+    ],
+)
+def test_ids_beyond_64_bits_are_a_422_naming_the_parameter(api, method, path):
+    r = api.request(method, path.format(big=2**63), json={"drive_ids": [1]})
+    assert r.status_code == 422 and "9223372036854775807" in r.json()["detail"], (path, r.text)
+
+
+def test_a_calibration_of_a_drive_id_beyond_64_bits_is_a_422(api):
+    vehicle = api.post("/api/vehicles", json=v70()).json()
+    r = api.post(f"/api/vehicles/{vehicle['id']}/calibrations", json={"drive_ids": [2**63]})
+    assert r.status_code == 422 and "drive_ids.0" in r.json()["detail"], r.text
+
+
+@pytest.mark.parametrize("depth", [900, 5000])
+def test_deeply_nested_pressures_are_refused_in_an_upload_and_an_edit(api, depth):
+    vehicle = api.post("/api/vehicles", json=v70()).json()
+    deep = "[" * depth + "]" * depth
+    r = api.post(
+        f"/api/vehicles/{vehicle['id']}/drives",
+        files={"file": ("deep.csv", csv_bytes(simulated(seconds=5.0, seed=90)))},
+        data={"pressures_kpa": deep},
+    )
+    assert r.status_code == 422 and "pressures_kpa" in r.json()["detail"], r.text
+    assert api.get("/api/drives", params={"vehicle_id": vehicle["id"]}).json() == [], "no row"
+    body = '{"pressures_kpa": ' + deep.replace("[", '{"a":').replace("]", "}") + "}"
+    edit = api.patch("/api/drives/1", content=body, headers={"content-type": "application/json"})
+    assert 400 <= edit.status_code < 500, edit.text
