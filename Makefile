@@ -38,7 +38,8 @@ vendor:
 	npx esbuild entry.js --bundle --minify --format=iife --global-name=Plotly \
 		--define:global=window --define:define.amd=false --target=es2016 --loader:.css=empty \
 		--banner:js="/* plotly.js 4.1.1 (core, bar, box, heatmap), MIT: plotly-LICENSE.txt */" \
-		--outfile=../plotly-tpms-4.1.1.min.js
+		--outfile=../plotly-tpms-4.1.1.min.js && \
+	gzip -9 -n -k -f ../plotly-tpms-4.1.1.min.js
 
 clean:
 	rm -rf $(VENV) .pytest_cache .ruff_cache

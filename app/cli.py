@@ -132,7 +132,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     p_serve.add_argument("--host", default="127.0.0.1")
     p_serve.add_argument("--port", type=int, default=8000)
     p_serve.add_argument("--no-worker", action="store_true", help="do not start a worker")
-    sub.add_parser("worker", help="process queued drives")
+    p_worker = sub.add_parser("worker", help="process queued drives")
+    p_worker.add_argument(
+        "--parent-pid", type=int, help="exit when this process ends (serve embeds its worker so)"
+    )
     sub.add_parser("demo", help="store the simulated demo fleet")
     sub.add_parser("migrate", help="upgrade the database schema")
     p_sim = sub.add_parser("simulate", help="run the pipeline offline on a simulated drive")
@@ -149,7 +152,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.command == "worker":
         from app.worker.runner import run_worker
 
-        run_worker(settings)
+        run_worker(settings, parent_pid=args.parent_pid)
         return 0
     from app.core import migrate
 

@@ -18,7 +18,7 @@ from app.core.deps import AppContext
 from app.core.errors import DomainError
 from app.drives import storage
 from app.drives.router import router as drives_router
-from app.pages import STATIC_DIR, plotly_js_gzip
+from app.pages import STATIC_DIR
 from app.pages import router as pages_router
 from app.pipeline import PIPELINE_VERSION
 from app.vehicles.router import router as vehicles_router
@@ -32,7 +32,6 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
         db = Database.from_settings(settings)
         app.state.context = AppContext(settings=settings, db=db, queue=JobQueue(settings))
-        plotly_js_gzip()  # compressed before the first page asks for it
         storage.remove_abandoned_uploads(settings)
         yield
         db.dispose()
@@ -42,11 +41,6 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     @app.exception_handler(DomainError)
     async def domain_error(_request: Request, exc: DomainError) -> JSONResponse:
         return JSONResponse({"detail": exc.detail}, status_code=exc.status_code)
-
-    @app.exception_handler(RecursionError)
-    async def too_deep(_request: Request, _exc: RecursionError) -> JSONResponse:
-        # The JSON parser recurses per nesting level; thousands of "[" are an attack, not data.
-        return JSONResponse({"detail": "the request body is nested too deeply"}, status_code=422)
 
     @app.exception_handler(RequestValidationError)
     async def validation_error(_request: Request, exc: RequestValidationError) -> JSONResponse:

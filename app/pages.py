@@ -3,8 +3,6 @@
 
 from __future__ import annotations
 
-import functools
-import gzip
 from pathlib import Path
 
 from fastapi import APIRouter, Request
@@ -14,6 +12,8 @@ STATIC_DIR = Path(__file__).resolve().parents[1] / "static"
 # Only the traces the pages draw (static/vendor/README.md): a third of the evaluation time of
 # the cartesian partial bundle, the largest cost of a cold page load.
 PLOTLY_JS = STATIC_DIR / "vendor" / "plotly-tpms-4.1.1.min.js"
+# Compressed by `make vendor` beside it: the middleware would spend ~100 ms on every cold load.
+PLOTLY_JS_GZ = PLOTLY_JS.with_name(PLOTLY_JS.name + ".gz")
 
 router = APIRouter(include_in_schema=False)
 
@@ -47,23 +47,13 @@ def compare_page() -> FileResponse:
     return shell()
 
 
-@functools.cache
-def plotly_js_gzip() -> bytes:
-    # Compressed once per process: the middleware would spend ~100 ms per cold page load on it.
-    return gzip.compress(PLOTLY_JS.read_bytes(), compresslevel=9, mtime=0)
-
-
 @router.get("/vendor/plotly.min.js")
-async def plotly_js(request: Request) -> Response:
-    # async: served from memory on the event loop, not behind the page's API calls in the
-    # thread pool. Versioned by its file name; a day of caching spares reloads the 1.2 MB.
+def plotly_js(request: Request) -> FileResponse:
+    # Versioned by its file name; a day of caching spares reloads the 1.2 MB.
     headers = {"Cache-Control": "public, max-age=86400", "Vary": "Accept-Encoding"}
     if "gzip" in request.headers.get("accept-encoding", ""):
-        return Response(
-            plotly_js_gzip(),
-            media_type="text/javascript",
-            headers=headers | {"Content-Encoding": "gzip"},
-        )
+        headers["Content-Encoding"] = "gzip"
+        return FileResponse(PLOTLY_JS_GZ, media_type="text/javascript", headers=headers)
     return FileResponse(PLOTLY_JS, media_type="text/javascript", headers=headers)
 
 

@@ -9,12 +9,16 @@ from app.core import migrate
 from app.core.config import Settings
 from app.core.db import Database
 from app.worker.queue import JobQueue
+from app.worker.supervisor import exit_with_parent
 from app.worker.tasks import process_drive, reap
 
 log = logging.getLogger(__name__)
 
 
-def run_worker(settings: Settings) -> None:
+def run_worker(settings: Settings, *, parent_pid: int | None = None) -> None:
+    """`parent_pid`: the `serve` process that embeds this worker; the worker exits with it."""
+    if parent_pid is not None:
+        exit_with_parent(parent_pid)
     migrate.upgrade(settings)
     db = Database.from_settings(settings)
     queue = JobQueue(

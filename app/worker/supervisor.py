@@ -12,6 +12,7 @@ from __future__ import annotations
 import contextlib
 import ctypes
 import logging
+import os
 import signal
 import subprocess
 import sys
@@ -24,12 +25,15 @@ log = logging.getLogger(__name__)
 PR_SET_PDEATHSIG = 1
 
 
-def _die_with_parent() -> None:
-    # Linux: the kernel sends the child SIGTERM when serve dies, even of kill -9, so a worker is
-    # never left running on its own, holding the data directory.
+def exit_with_parent(parent_pid: int) -> None:
+    """Called by an embedded worker at start: the kernel sends it SIGTERM when `serve` dies, even
+    of kill -9, so a worker is never left running alone, holding the data directory. (Done in
+    the worker, not in a `preexec_fn`: forking from a threaded server must not run Python.)"""
     # Not Linux: no such call, but the supervisor's stop() still ends it on a normal exit.
-    with contextlib.suppress(OSError):
+    with contextlib.suppress(OSError, AttributeError):
         ctypes.CDLL("libc.so.6", use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGTERM)
+    if os.getppid() != parent_pid:  # serve died before the call took effect
+        raise SystemExit(0)
 
 
 def describe_exit(returncode: int) -> str:
@@ -52,9 +56,8 @@ class EmbeddedWorker:
         on_give_up: Callable[[], None],
         max_crashes: int = 5,
         window_s: float = 60.0,
-        command: list[str] | None = None,
     ) -> None:
-        self.command = command or [sys.executable, "-m", "app", "worker"]
+        self.command = [sys.executable, "-m", "app", "worker", "--parent-pid", str(os.getpid())]
         self.on_give_up = on_give_up
         self.max_crashes = max_crashes
         self.window_s = window_s
@@ -65,17 +68,13 @@ class EmbeddedWorker:
         self._proc: subprocess.Popen | None = None
         self._thread = threading.Thread(target=self._watch, name="worker-supervisor", daemon=True)
 
-    @property
-    def pid(self) -> int | None:
-        return self._proc.pid if self._proc else None
-
     def start(self) -> None:
         self._thread.start()
 
     def _spawn(self) -> subprocess.Popen:
-        # Spawned by the watching thread, which lives as long as serve: PDEATHSIG follows the
-        # thread that forked.
-        return subprocess.Popen(self.command, preexec_fn=_die_with_parent)
+        # Spawned by the watching thread, which lives as long as serve: the worker's
+        # PDEATHSIG (exit_with_parent) follows the thread that forked it.
+        return subprocess.Popen(self.command)
 
     def _watch(self) -> None:
         while not self._stopping.is_set():

@@ -42,7 +42,6 @@ class Claim:
     """
 
     drive_id: int
-    attempt: int
     generation: int  # the claim token: results are written only while it is still current
     teeth: int
     clock_period_s: float
@@ -78,7 +77,7 @@ def claim(db: Database, settings: Settings, drive_id: int) -> Claim | None:
                 heartbeat_at=now,
                 error=None,
             )
-            .returning(Drive.vehicle_id, Drive.attempts, Drive.claim_generation)
+            .returning(Drive.vehicle_id, Drive.claim_generation)
             .execution_options(synchronize_session=False)
         ).one_or_none()
         if taken is None:
@@ -106,7 +105,6 @@ def claim(db: Database, settings: Settings, drive_id: int) -> Claim | None:
                 candidates[label] = spec
         return Claim(
             drive_id,
-            taken.attempts,
             taken.claim_generation,
             vehicle.teeth,
             vehicle.clock_period_s,

@@ -122,10 +122,11 @@ export async function drivePage(driveId) {
       const traces = [...reference];
       for (const w of wheels) {
         const r = resonance.wheels[w];
-        traces.push(band(time.xs(r.t_s), r.f_hz.map((f, i) => f - r.std_hz[i]), r.f_hz.map((f, i) => f + r.std_hz[i]),
+        const x = time.xs(r.t_s);
+        traces.push(band(x, r.f_hz.map((f, i) => f - r.std_hz[i]), r.f_hz.map((f, i) => f + r.std_hz[i]),
           { fillcolor: WHEEL_COLORS[w] + "33", line: { width: 0 }, name: `${w} ±1σ`, legendgroup: w, showlegend: false }));
         // Markers only where they can be told apart: thousands of SVG markers cost a redraw ~0.3 s.
-        traces.push({ x: time.xs(r.t_s), y: r.f_hz, mode: r.t_s.length <= 300 ? "lines+markers" : "lines", name: w, legendgroup: w,
+        traces.push({ x, y: r.f_hz, mode: r.t_s.length <= 300 ? "lines+markers" : "lines", name: w, legendgroup: w,
                       type: "scatter", line: { color: WHEEL_COLORS[w] }, marker: { size: 3 } });
       }
       await plot(nodes.resonance, traces, { title: { text: "Resonance over time (Fig. 5.7 / 5.10)" },
@@ -201,6 +202,7 @@ export async function drivePage(driveId) {
       else if (event["xaxis.autorange"]) next = null;
       else return;
       // The other panel's axis, moved below, reports the same window back: nothing more to do.
+      // (Clock times round-trip exactly: both sides are whole milliseconds.)
       if (JSON.stringify(next) === JSON.stringify(window_)) return;
       window_ = next;
       const url = new URL(window.location.href);

@@ -218,9 +218,21 @@ def test_time_axes_can_show_the_clock_and_a_clock_zoom_is_kept_in_seconds(calibr
         datetime(2026, 12, 3, 9, 2),
     ], "the other time panel follows, on the clock"
     page.screenshot(path=str(SCREENSHOTS / "drive-clock.png"), full_page=False)
+    # A zoom of the speed plot moves the resonance axis, which reports the window back in clock
+    # time: that echo must not start a second round of requests.
+    asked: list[str] = []
+    page.on("request", lambda r: "/spectrogram" in r.url and asked.append(r.url))
+    page.evaluate(
+        "document.body.dataset.zoomed = 'pending'; Plotly.relayout('plot-speed', "
+        "{'xaxis.range': ['2026-12-03 09:01:10.12345', '2026-12-03 09:01:50.98765']})"
+    )
+    page.wait_for_selector("body[data-zoomed=true]")
+    page.wait_for_timeout(300)
+    assert len(asked) == 1, asked
     page.uncheck("#clock-time")
     page.wait_for_function(f"{axis_type('plot-resonance')} === 'linear'")
     page.wait_for_function(f"{axis_type('plot-speed')} === 'linear'")
     page.wait_for_function("document.getElementById('plot-speed').data")
-    assert page.evaluate("document.getElementById('plot-speed').layout.xaxis.range") == [60, 120]
+    speed_range = page.evaluate("document.getElementById('plot-speed').layout.xaxis.range")
+    assert speed_range == [70.1, 111.0], "the range of the URL (0.1 s)"
     assert page.console_errors == [], page.console_errors

@@ -230,7 +230,7 @@ def test_a_calibration_of_a_drive_id_beyond_64_bits_is_a_422(api):
     assert r.status_code == 422 and "drive_ids.0" in r.json()["detail"], r.text
 
 
-@pytest.mark.parametrize("depth", [900, 5000])
+@pytest.mark.parametrize("depth", [900, 995, 5000])
 def test_deeply_nested_pressures_are_refused_in_an_upload_and_an_edit(api, depth):
     vehicle = api.post("/api/vehicles", json=v70()).json()
     deep = "[" * depth + "]" * depth

@@ -24,13 +24,12 @@ def world(tmp_path):
     db = Database.from_settings(settings)
     with db.write_session() as session:
         vehicle_id = vehicles.create(session=session, data=VehicleCreate(**v70())).id
-    queued: list[int] = []
 
     def upload(seed: int) -> int:
         drive, _ = drives.upload(
             db=db,
             settings=settings,
-            enqueue=queued.append,
+            enqueue=lambda _id: None,  # the tests claim by hand
             vehicle_id=vehicle_id,
             source=BytesIO(parquet_bytes(simulated(seconds=12.0, seed=seed))),
             filename=f"{seed}.parquet",
@@ -40,8 +39,13 @@ def world(tmp_path):
         )
         return drive.id
 
-    yield db, settings, upload, queued
+    yield db, settings, upload
     db.dispose()
+
+
+def attempts(db, drive_id):
+    with db.read_session() as session:
+        return repository.get(session, drive_id).attempts
 
 
 def status(db, drive_id):
@@ -53,14 +57,14 @@ def status(db, drive_id):
 
 
 def test_a_reprocess_during_a_run_leaves_only_the_new_claim_able_to_write(world):
-    db, settings, upload, _ = world
+    db, settings, upload = world
     drive_id = upload(81)
     old = tasks.claim(db, settings, drive_id)
     assert old is not None and tasks.claim(db, settings, drive_id) is None, "one holder"
     old_results = tasks.compute(db, old)
-    drives.reprocess(db=db, enqueue=lambda _id: None, drive_id=drive_id)  # resets attempts
+    drives.reprocess(db=db, enqueue=lambda _id: None, drive_id=drive_id)
     new = tasks.claim(db, settings, drive_id)
-    assert new is not None and new.attempt == old.attempt, "attempts were reset: not a token"
+    assert new is not None and attempts(db, drive_id) == 1, "reprocess reset attempts: no token"
     assert new.generation > old.generation
     assert tasks.store(db, old, *old_results) == "superseded"
     assert status(db, drive_id) == ("processing", False, False), "nothing written"
@@ -69,7 +73,7 @@ def test_a_reprocess_during_a_run_leaves_only_the_new_claim_able_to_write(world)
 
 
 def test_a_deleted_drive_is_never_written_and_its_id_is_not_given_out_again(world):
-    db, settings, upload, _ = world
+    db, settings, upload = world
     first = upload(82)
     held = tasks.claim(db, settings, first)
     computed = tasks.compute(db, held)
@@ -81,19 +85,20 @@ def test_a_deleted_drive_is_never_written_and_its_id_is_not_given_out_again(worl
 
 
 def test_a_reaped_claim_cannot_write_after_its_worker_wakes_up(world):
-    db, settings, upload, _ = world
+    db, settings, upload = world
     drive_id = upload(84)
-    stalled = tasks.claim(db, settings.model_copy(update={"stale_after_s": 0.0}), drive_id)
+    stalled = tasks.claim(db, settings, drive_id)
     computed = tasks.compute(db, stalled)
     requeued: list[int] = []
-    reaper_settings = settings.model_copy(update={"stale_after_s": 0.0})
-    assert tasks.reap(db, reaper_settings, requeued.append) == 1 and requeued == [drive_id]
+    # A reaper for which every heartbeat is stale (bypassing the settings' own check).
+    impatient = settings.model_copy(update={"stale_after_s": 0.0})
+    assert tasks.reap(db, impatient, requeued.append) == 1 and requeued == [drive_id]
     assert tasks.store(db, stalled, *computed) == "superseded"
     assert status(db, drive_id)[0] == "queued"
 
 
 def test_concurrent_claims_of_one_drive_give_exactly_one_holder(world):
-    db, settings, upload, _ = world
+    db, settings, upload = world
     for trial in range(20):
         drive_id = upload(100 + trial)
         barrier = threading.Barrier(4)

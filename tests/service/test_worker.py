@@ -119,3 +119,20 @@ def test_stopping_serve_stops_its_worker(fresh_service, how):
     os.kill(server.pid, how)  # the server alone, as Ctrl-C or a service manager would
     server.wait(timeout=30)
     wait_until(lambda: not alive(worker), timeout=30, what="the worker to stop with serve")
+
+
+def test_serve_gives_up_with_status_1_when_its_worker_keeps_dying(fresh_service):
+    fresh_service.start_server()
+    server = fresh_service.procs[0]
+    killed: list[int] = []
+    while server.poll() is None:
+        current = children(server.pid)
+        if current and current[0] not in killed and alive(current[0]):
+            killed.append(current[0])
+            os.kill(current[0], signal.SIGKILL)
+        assert len(killed) <= 5, "a sixth worker: serve did not give up"
+        time.sleep(0.05)
+    assert server.wait(timeout=30) == 1 and len(killed) == 5, killed
+    assert (
+        "died 5 times within 60 s: giving up" in (fresh_service.data_dir / "server.log").read_text()
+    )
