@@ -4,19 +4,19 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: run test lint reproduce bench clean browser vendor
+.PHONY: run test lint reproduce bench clean browser backends vendor
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --upgrade pip
-	$(PY) -m pip install --quiet -e '.[dev]'
+	$(PY) -m pip install --quiet -e '.[dev,postgres,redis]'
 	touch $(STAMP)
 
 run: $(STAMP)
 	$(PY) -m app demo
 	$(PY) -m app serve
 
-test: $(STAMP) browser
+test: $(STAMP) browser backends
 	$(PY) -m ruff check app tests migrations
 	$(PY) -m pytest
 
@@ -24,6 +24,13 @@ test: $(STAMP) browser
 browser:
 	@test -x /usr/bin/chromium || { apt-get update -qq && \
 		DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium >/dev/null; }
+
+# The service tests run on SQLite and on PostgreSQL + Redis; they start throwaway servers of
+# their own (app/localbackends.py) from Debian's packages, installed here when missing.
+backends:
+	@{ ls /usr/lib/postgresql/*/bin/initdb && command -v redis-server; } >/dev/null 2>&1 || { \
+		apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq \
+		postgresql redis-server >/dev/null; }
 
 reproduce: $(STAMP)
 	$(PY) -m app.pipeline.reproduce

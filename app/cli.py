@@ -118,10 +118,8 @@ def serve(host: str, port: int, with_worker: bool) -> int:
     return 1 if worker is not None and worker.gave_up else 0
 
 
-def main(argv: Sequence[str] | None = None) -> int:
-    import logging
-
-    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(levelname)s %(message)s")
+def build_parser() -> argparse.ArgumentParser:
+    """The command line; docker-compose.yml's commands are checked against it (tests)."""
     parser = argparse.ArgumentParser(
         prog="python -m app",
         description=__doc__,
@@ -140,6 +138,14 @@ def main(argv: Sequence[str] | None = None) -> int:
     sub.add_parser("migrate", help="upgrade the database schema")
     p_sim = sub.add_parser("simulate", help="run the pipeline offline on a simulated drive")
     p_sim.add_argument("--seed", type=int, default=7)
+    return parser
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    import logging
+
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(levelname)s %(message)s")
+    parser = build_parser()
     args = parser.parse_args(argv)
 
     from app.core.config import Settings

@@ -22,7 +22,9 @@ from app.pages import STATIC_DIR
 from app.pages import router as pages_router
 from app.pipeline import PIPELINE_VERSION
 from app.vehicles.router import router as vehicles_router
+from app.worker import health as worker_health
 from app.worker.queue import JobQueue
+from app.worker.upkeep import Upkeep
 
 
 def create_app(settings: Settings | None = None) -> FastAPI:
@@ -31,9 +33,14 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
         db = Database.from_settings(settings)
-        app.state.context = AppContext(settings=settings, db=db, queue=JobQueue(settings))
+        queue = JobQueue(settings)
+        app.state.context = AppContext(settings=settings, db=db, queue=queue)
         storage.remove_abandoned_uploads(settings)
+        # The reaper runs here too: drives are recovered while no worker runs.
+        upkeep = Upkeep(db, settings, queue)
+        upkeep.start()
         yield
+        upkeep.stop()
         db.dispose()
 
     app = FastAPI(title="TPMS test drives", version=PIPELINE_VERSION, lifespan=lifespan)
@@ -54,6 +61,18 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     @app.get("/api/health", tags=["meta"])
     def health() -> dict[str, str]:
         return {"status": "ok", "pipeline_version": PIPELINE_VERSION}
+
+    @app.get(
+        "/healthz",
+        tags=["meta"],
+        responses={503: {"description": "the database or the queue cannot be reached"}},
+    )
+    def healthz(request: Request) -> JSONResponse:
+        """Database, queue and the newest worker heartbeat; 503 when this process cannot serve
+        (for a load balancer or `docker compose` health check)."""
+        ctx: AppContext = request.app.state.context
+        body = worker_health.report(ctx.db, ctx.queue, ctx.settings)
+        return JSONResponse(body, status_code=200 if body["status"] == "ok" else 503)
 
     app.include_router(vehicles_router)
     app.include_router(drives_router)

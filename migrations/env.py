@@ -7,7 +7,8 @@ from sqlalchemy import create_engine
 
 import app.calibrations.models
 import app.drives.models
-import app.vehicles.models  # noqa: F401
+import app.vehicles.models
+import app.worker.models  # noqa: F401
 from app.core.config import Settings
 from app.core.db import Base
 
@@ -25,6 +26,12 @@ def run_migrations_offline() -> None:
 
 
 def run_migrations_online() -> None:
+    given = config.attributes.get("connection")
+    if given is not None:  # app.core.migrate holds the migration lock on this connection
+        context.configure(connection=given, target_metadata=target_metadata, render_as_batch=True)
+        with context.begin_transaction():
+            context.run_migrations()
+        return
     engine = create_engine(url)
     with engine.connect() as connection:
         context.configure(

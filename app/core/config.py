@@ -4,10 +4,13 @@ from __future__ import annotations
 
 from functools import cached_property
 from pathlib import Path
-from typing import Literal
+from typing import TYPE_CHECKING, Literal
 
 from pydantic import field_validator, model_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
+
+if TYPE_CHECKING:
+    from app.drives.ingest import IngestLimits
 
 
 class Settings(BaseSettings):
@@ -22,8 +25,25 @@ class Settings(BaseSettings):
     queue_url : str, optional
         ``redis://...`` for a Redis-backed queue shared by many machines; default an SQLite
         queue file in `data_dir` (one machine).
+    queue_name : str
+        The queue's name (its Redis keys): deployments sharing one Redis use different names.
+    db_pool_size, db_max_overflow : int
+        Connections each engine keeps open, and may open beyond that under load (PostgreSQL;
+        a process has two engines, so up to ``2 * (size + overflow)`` connections).
+    db_retry_s : float
+        How long a worker keeps retrying a database that does not answer (a PostgreSQL restart)
+        before it gives a claim, heartbeat or result write up.
     max_upload_mb : int
-        Largest accepted upload.
+        Largest accepted upload, refused with 413 while it streams in.
+    max_events_per_wheel, max_drive_duration_s, max_decompressed_mb : int, float, int
+        What one upload may hold: tooth events per wheel (6 M: about 3 h of mixed driving on a
+        48-tooth ring), time spanned (12 h), and the size a compressed Parquet or MDF4 file
+        unpacks to (4096 MB). Checked while parsing, before anything large is allocated;
+        refusals are 4xx naming the limit. A job needs about 750 MB plus 180 MB per million
+        events per wheel (docs/reliability.md): raise `job_memory_mb` with the event limit.
+    job_timeout_s, job_memory_mb : float, int
+        Per job: the wall-clock time and the memory the pipeline may use on one drive (it runs
+        in a child process of the worker); a drive over either ends `failed`, once, saying which.
     abandoned_upload_after_s : float
         At start-up a web process deletes the temporary files of uploads (``uploads/incoming-*``)
         untouched for this long: a process killed mid-upload leaves them. Not zero: another
@@ -44,7 +64,16 @@ class Settings(BaseSettings):
     data_dir: Path = Path("./data")
     database_url: str | None = None
     queue_url: str | None = None
+    queue_name: str = "tpms"
+    db_pool_size: int = 5
+    db_max_overflow: int = 10
+    db_retry_s: float = 60.0
     max_upload_mb: int = 2048
+    max_events_per_wheel: int = 6_000_000
+    max_drive_duration_s: float = 12 * 3600.0
+    max_decompressed_mb: int = 4096
+    job_timeout_s: float = 900.0
+    job_memory_mb: int = 2048
     abandoned_upload_after_s: float = 600.0
     heartbeat_s: float = 2.0
     stale_after_s: float = 30.0
@@ -52,11 +81,36 @@ class Settings(BaseSettings):
     calibration_min_driving_s: float = 120.0
     calibration_min_speed_kmh: float = 30.0
 
-    @field_validator("max_upload_mb", "calibration_min_driving_s", "calibration_min_speed_kmh")
+    @field_validator(
+        "max_upload_mb",
+        "calibration_min_driving_s",
+        "calibration_min_speed_kmh",
+        "db_pool_size",
+        "db_retry_s",
+        "max_events_per_wheel",
+        "max_drive_duration_s",
+        "max_decompressed_mb",
+        "job_timeout_s",
+        "job_memory_mb",
+    )
     @classmethod
     def _positive(cls, value: float) -> float:
         if value <= 0:
             raise ValueError("must be positive")
+        return value
+
+    @field_validator("db_max_overflow")
+    @classmethod
+    def _not_negative(cls, value: int) -> int:
+        if value < 0:
+            raise ValueError("must not be negative")
+        return value
+
+    @field_validator("queue_name")
+    @classmethod
+    def _queue_name(cls, value: str) -> str:
+        if not value or len(value) > 100 or not all(c.isalnum() or c in "-_." for c in value):
+            raise ValueError("must be 1-100 letters, digits, '-', '_' or '.'")
         return value
 
     @model_validator(mode="after")
@@ -78,6 +132,16 @@ class Settings(BaseSettings):
     @property
     def max_upload_bytes(self) -> int:
         return self.max_upload_mb * 1024 * 1024
+
+    @property
+    def ingest_limits(self) -> IngestLimits:
+        from app.drives.ingest import IngestLimits  # the parser's own type; no import cycle
+
+        return IngestLimits(
+            max_events_per_wheel=self.max_events_per_wheel,
+            max_duration_s=self.max_drive_duration_s,
+            max_decompressed_bytes=self.max_decompressed_mb * 1024 * 1024,
+        )
 
     def prepare_dirs(self) -> None:
         self.data_dir.mkdir(parents=True, exist_ok=True)

@@ -40,13 +40,32 @@ def utcnow() -> datetime:
     return datetime.now(UTC).replace(tzinfo=None)
 
 
+def as_stored_time(value: datetime | None) -> datetime | None:
+    """A time as stored: one with a zone is converted to UTC (``07:30+05:00`` is 02:30); one
+    without is taken as given (the lab's convention: UTC, or the logger's clock)."""
+    if value is None or value.tzinfo is None:
+        return value
+    return value.astimezone(UTC).replace(tzinfo=None)
+
+
 class Base(DeclarativeBase):
     metadata = MetaData(naming_convention=NAMING_CONVENTION)
 
 
-def _make_engine(url: str, *, immediate: bool) -> Engine:
-    if not url.startswith("sqlite"):
-        return create_engine(url, pool_pre_ping=True)
+def is_sqlite(url: str) -> bool:
+    return url.startswith("sqlite")
+
+
+def _make_engine(url: str, *, immediate: bool, settings: Settings) -> Engine:
+    if not is_sqlite(url):
+        # pre_ping: after a PostgreSQL restart every pooled connection is dead; a checkout
+        # tests and replaces it instead of failing the request that drew it.
+        return create_engine(
+            url,
+            pool_pre_ping=True,
+            pool_size=settings.db_pool_size,
+            max_overflow=settings.db_max_overflow,
+        )
     engine = create_engine(url, connect_args={"timeout": 60, "check_same_thread": False})
 
     @event.listens_for(engine, "connect")
@@ -77,7 +96,10 @@ class Database:
     @classmethod
     def from_settings(cls, settings: Settings) -> Database:
         url = settings.sqlalchemy_url
-        return cls(_make_engine(url, immediate=True), _make_engine(url, immediate=False))
+        return cls(
+            _make_engine(url, immediate=True, settings=settings),
+            _make_engine(url, immediate=False, settings=settings),
+        )
 
     def __post_init__(self) -> None:
         self._writer = sessionmaker(self.write_engine, expire_on_commit=False)

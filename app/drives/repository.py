@@ -5,7 +5,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 from datetime import datetime
 
-from sqlalchemy import delete, or_, select
+from sqlalchemy import delete, func, or_, select
 from sqlalchemy.orm import Session, selectinload, undefer
 
 from app.drives.models import Drive, DriveWheel
@@ -48,11 +48,21 @@ def by_hash(session: Session, vehicle_id: int, sha256: str) -> Drive | None:
     ).first()
 
 
-def list_drives(session: Session, vehicle_id: int | None) -> Sequence[Drive]:
-    query = select(Drive).options(selectinload(Drive.wheels)).order_by(Drive.id)
-    if vehicle_id is not None:
-        query = query.where(Drive.vehicle_id == vehicle_id)
-    return session.scalars(query).all()
+def list_drives(
+    session: Session, vehicle_id: int | None, *, limit: int | None = None, offset: int = 0
+) -> tuple[Sequence[Drive], int]:
+    """A page of drives, oldest first, and how many there are in all."""
+    where = [] if vehicle_id is None else [Drive.vehicle_id == vehicle_id]
+    total = session.scalar(select(func.count()).select_from(Drive).where(*where)) or 0
+    query = (
+        select(Drive)
+        .options(selectinload(Drive.wheels))
+        .where(*where)
+        .order_by(Drive.id)
+        .offset(offset)
+        .limit(limit)
+    )
+    return session.scalars(query).all(), total
 
 
 def wheels(
@@ -97,12 +107,21 @@ def hashes_for_vehicle(session: Session, vehicle_id: int) -> list[str]:
 def stale_jobs(
     session: Session, *, processing_before: datetime, queued_before: datetime
 ) -> Sequence[Drive]:
-    """Drives a dead worker held, or whose queue message may have been lost."""
+    """Drives a dead worker held, or whose queue message may have been lost, locked for the
+    caller's transaction.
+
+    On PostgreSQL the rows are locked (``FOR UPDATE``) and rows another reaper or a claim holds
+    are skipped, so reapers in many processes never both re-queue one drive; a row changed
+    meanwhile is checked again against the conditions. SQLite ignores the clause: its write
+    transactions are serialised (BEGIN IMMEDIATE) already.
+    """
     return session.scalars(
-        select(Drive).where(
+        select(Drive)
+        .where(
             or_(
                 (Drive.status == "processing") & (Drive.heartbeat_at < processing_before),
                 (Drive.status == "queued") & (Drive.queued_at < queued_before),
             )
         )
+        .with_for_update(skip_locked=True)
     ).all()

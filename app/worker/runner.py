@@ -1,16 +1,18 @@
-"""A worker process: migrate, start the reaper, consume the queue until told to stop."""
+"""A worker process: migrate, start its upkeep (reaper, heartbeat), consume the queue until told
+to stop."""
 
 from __future__ import annotations
 
 import logging
-import threading
 
 from app.core import migrate
 from app.core.config import Settings
 from app.core.db import Database
+from app.worker import isolation
 from app.worker.queue import JobQueue
 from app.worker.supervisor import exit_with_parent
-from app.worker.tasks import process_drive, reap
+from app.worker.tasks import hand_back, process_drive
+from app.worker.upkeep import Upkeep
 
 log = logging.getLogger(__name__)
 
@@ -20,6 +22,7 @@ def run_worker(settings: Settings, *, parent_pid: int | None = None) -> None:
     if parent_pid is not None:
         exit_with_parent(parent_pid)
     migrate.upgrade(settings)
+    isolation.prepare(settings.job_memory_mb)
     db = Database.from_settings(settings)
     queue = JobQueue(
         settings,
@@ -27,22 +30,8 @@ def run_worker(settings: Settings, *, parent_pid: int | None = None) -> None:
             "drive %s: %s", drive_id, process_drive(db, settings, drive_id)
         ),
     )
-    stop = threading.Event()
-
-    def reaper() -> None:
-        # At start (a restart after a crash finds its own stale jobs) and then periodically.
-        while True:
-            try:
-                n = reap(db, settings, queue.enqueue)
-                if n:
-                    log.warning("queued %d drive(s) again whose worker had stopped", n)
-            except Exception:  # a locked or unreachable database must not kill the reaper
-                log.exception("reaper pass failed")
-            if stop.wait(settings.stale_after_s / 3):
-                return
-
-    thread = threading.Thread(target=reaper, name="reaper", daemon=True)
-    thread.start()
+    upkeep = Upkeep(db, settings, queue, worker_threads=settings.workers)
+    upkeep.start()
     # huey backs its polling off to 10 s when idle; an upload should not wait that long.
     consumer = queue.huey.create_consumer(
         workers=settings.workers, worker_type="thread", periodic=False, max_delay=0.5
@@ -50,5 +39,10 @@ def run_worker(settings: Settings, *, parent_pid: int | None = None) -> None:
     try:
         consumer.run()
     finally:
-        stop.set()
+        # SIGTERM/SIGINT end consumer.run() without waiting for the running jobs: their
+        # drives are queued again for another worker, now rather than after stale_after_s.
+        if handed := hand_back(db, queue.enqueue):
+            log.warning("stopping: handed %d drive(s) back to the queue", handed)
+        upkeep.stop()
+        upkeep.forget()
         db.dispose()

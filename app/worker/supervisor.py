@@ -25,13 +25,14 @@ log = logging.getLogger(__name__)
 PR_SET_PDEATHSIG = 1
 
 
-def exit_with_parent(parent_pid: int) -> None:
-    """Called by an embedded worker at start: the kernel sends it SIGTERM when `serve` dies, even
-    of kill -9, so a worker is never left running alone, holding the data directory. (Done in
-    the worker, not in a `preexec_fn`: forking from a threaded server must not run Python.)"""
+def exit_with_parent(parent_pid: int, signum: int = signal.SIGTERM) -> None:
+    """Called by an embedded worker at start: the kernel sends it `signum` when `serve` dies,
+    even of kill -9, so a worker is never left running alone, holding the data directory. (Done
+    in the worker, not in a `preexec_fn`: forking from a threaded server must not run Python.)
+    A job's child process uses it the same way, with SIGKILL."""
     # Not Linux: no such call, but the supervisor's stop() still ends it on a normal exit.
     with contextlib.suppress(OSError, AttributeError):
-        ctypes.CDLL("libc.so.6", use_errno=True).prctl(PR_SET_PDEATHSIG, signal.SIGTERM)
+        ctypes.CDLL("libc.so.6", use_errno=True).prctl(PR_SET_PDEATHSIG, signum)
     if os.getppid() != parent_pid:  # serve died before the call took effect
         raise SystemExit(0)
 

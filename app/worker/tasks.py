@@ -5,12 +5,16 @@ from __future__ import annotations
 import logging
 import os
 import threading
+import time
+from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from datetime import timedelta
+from typing import TypeVar
 
 import numpy as np
 from sqlalchemy import or_, select, update
+from sqlalchemy.exc import DBAPIError
 
 from app.calibrations import repository as calibrations
 from app.core.config import Settings
@@ -27,9 +31,59 @@ from app.pipeline.calibration import ToothErrorPrior
 from app.pipeline.speccheck import KNOWN_SPECS, SpecCheck, check_drive_spec
 from app.pipeline.vehicle import DEFAULT_ROLLING_RADIUS_M, AbsSpec
 from app.vehicles.models import Vehicle
+from app.worker.isolation import JobLimitError, run_limited
 
 log = logging.getLogger(__name__)
 MAX_ATTEMPTS = 3
+T = TypeVar("T")
+
+
+def with_retries(settings: Settings, what: str, operation: Callable[[], T]) -> T:
+    """Run a database operation, retrying connection-level errors (a PostgreSQL restart, a
+    locked SQLite file) with backoff for up to `settings.db_retry_s`. Each attempt is its own
+    transaction, so a retry never sees half of the one before."""
+    deadline = time.monotonic() + settings.db_retry_s
+    delay_s = 0.2
+    while True:
+        try:
+            return operation()
+        except DBAPIError as exc:
+            # Only errors of the connection or the server's state are worth another try; a
+            # constraint violation would fail the same way again.
+            transient = exc.connection_invalidated or type(exc).__name__ in (
+                "OperationalError",
+                "InterfaceError",
+            )
+            if not transient or time.monotonic() + delay_s > deadline:
+                raise
+            log.warning("%s: database error, retrying in %.1f s: %s", what, delay_s, exc.orig)
+            time.sleep(delay_s)
+            delay_s = min(2 * delay_s, 5.0)
+
+
+class HeldClaims:
+    """The claims this process holds now, to hand back when it is told to stop."""
+
+    def __init__(self) -> None:
+        self._lock = threading.Lock()
+        self._claims: dict[int, Claim] = {}
+
+    def add(self, claim_: Claim) -> None:
+        with self._lock:
+            self._claims[claim_.drive_id] = claim_
+
+    def remove(self, claim_: Claim) -> None:
+        with self._lock:
+            if self._claims.get(claim_.drive_id) is claim_:
+                del self._claims[claim_.drive_id]
+
+    def take_all(self) -> list[Claim]:
+        with self._lock:
+            claims, self._claims = list(self._claims.values()), {}
+        return claims
+
+
+HELD = HeldClaims()
 
 
 @dataclass(frozen=True)
@@ -117,39 +171,98 @@ def claim(db: Database, settings: Settings, drive_id: int) -> Claim | None:
 
 
 def _heartbeat(db: Database, claim_: Claim, every_s: float, stop: threading.Event) -> None:
+    failing = False
     while not stop.wait(every_s):
-        with db.write_session() as session:
-            session.execute(
-                update(Drive)
-                .where(
-                    Drive.id == claim_.drive_id,
-                    Drive.claim_generation == claim_.generation,
-                    Drive.status == "processing",
+        try:
+            with db.write_session() as session:
+                session.execute(
+                    update(Drive)
+                    .where(
+                        Drive.id == claim_.drive_id,
+                        Drive.claim_generation == claim_.generation,
+                        Drive.status == "processing",
+                    )
+                    .values(heartbeat_at=utcnow())
                 )
-                .values(heartbeat_at=utcnow())
-            )
+        except Exception as exc:  # keep beating: a database restart is not the job's end
+            if not failing:
+                log.warning("drive %s: heartbeat failed, still trying: %s", claim_.drive_id, exc)
+            failing = True
+        else:
+            if failing:
+                log.info("drive %s: heartbeat written again", claim_.drive_id)
+            failing = False
 
 
 def process_drive(db: Database, settings: Settings, drive_id: int) -> str:
     """Run the pipeline on every wheel of a drive and store the results in one transaction."""
-    claimed = claim(db, settings, drive_id)
+    claimed = with_retries(
+        settings, f"drive {drive_id}: claim", lambda: claim(db, settings, drive_id)
+    )
     if claimed is None:
         return "skipped"
+    HELD.add(claimed)
     stop = threading.Event()
     beat = threading.Thread(
         target=_heartbeat, args=(db, claimed, settings.heartbeat_s, stop), daemon=True
     )
     beat.start()
     try:
-        outcome, error, per_wheel, duration, warnings = compute(db, claimed)
-    except Exception as exc:  # anything unexpected still ends the job as failed, never stuck
-        log.exception("drive %s failed", drive_id)
-        outcome, error, per_wheel, duration = "failed", f"internal error: {exc}", {}, None
-        warnings = []
+        try:
+            outcome, error, per_wheel, duration, warnings = run_limited(
+                compute_alone,
+                (settings, claimed),
+                timeout_s=settings.job_timeout_s,
+                memory_mb=settings.job_memory_mb,
+            )
+        except JobLimitError as exc:
+            log.warning("drive %s failed: %s", drive_id, exc)
+            outcome, error, per_wheel, duration, warnings = "failed", str(exc), {}, None, []
+        except Exception as exc:  # anything unexpected still ends the job as failed, never stuck
+            log.exception("drive %s failed", drive_id)
+            outcome, error, per_wheel, duration = "failed", f"internal error: {exc}", {}, None
+            warnings = []
+        # The heartbeat goes on while the results are written: a write retried through a
+        # database restart must not look like a dead worker.
+        return with_retries(
+            settings,
+            f"drive {drive_id}: storing results",
+            lambda: store(db, claimed, outcome, error, per_wheel, duration, warnings),
+        )
     finally:
         stop.set()
         beat.join()
-    return store(db, claimed, outcome, error, per_wheel, duration, warnings)
+        HELD.remove(claimed)
+
+
+def hand_back(db: Database, enqueue: Callable[[int], object]) -> int:
+    """Give up the claims this process holds (it is stopping): each drive is queued again at
+    once under a new generation, so the stopped job can never write and nobody waits for its
+    heartbeat to go stale. Returns how many drives were handed back."""
+    handed = []
+    for held in HELD.take_all():
+        with db.write_session() as session:
+            back = session.execute(
+                update(Drive)
+                .where(
+                    Drive.id == held.drive_id,
+                    Drive.claim_generation == held.generation,
+                    Drive.status == "processing",
+                )
+                .values(
+                    status="queued",
+                    claim_generation=Drive.claim_generation + 1,
+                    # This attempt did not die: it should not count towards MAX_ATTEMPTS.
+                    attempts=Drive.attempts - 1,
+                    queued_at=utcnow(),
+                )
+                .execution_options(synchronize_session=False)
+            ).rowcount
+        if back:
+            handed.append(held.drive_id)
+    for drive_id in handed:
+        enqueue(drive_id)
+    return len(handed)
 
 
 def store(
@@ -195,6 +308,15 @@ def store(
                 .execution_options(synchronize_session=False)
             )
     return outcome
+
+
+def compute_alone(settings: Settings, claimed: Claim) -> tuple:
+    """`compute` in a process of its own (`app.worker.isolation`), on its own connections."""
+    db = Database.from_settings(settings)
+    try:
+        return compute(db, claimed)
+    finally:
+        db.dispose()
 
 
 def compute(

@@ -1,5 +1,6 @@
 """Real processes for the service tests: `python -m app serve` (and workers) on a free port,
-with a real SQLite file in a temporary data directory, talked to over real HTTP."""
+with a real SQLite file in a temporary data directory, or a PostgreSQL database and a Redis queue
+of their own (`tests/conftest.py`), talked to over real HTTP."""
 
 from __future__ import annotations
 
@@ -15,6 +16,8 @@ from pathlib import Path
 
 import httpx
 import pytest
+
+from tests.conftest import SQLITE
 
 REPO = Path(__file__).resolve().parents[2]
 
@@ -100,9 +103,11 @@ def make_service(data_dir: Path, **env: str) -> Service:
 
 
 @pytest.fixture(scope="session")
-def service(tmp_path_factory) -> Iterator[Service]:
-    """One server with an embedded worker for the whole session; tests make their own vehicles."""
-    svc = make_service(tmp_path_factory.mktemp("service"))
+def service(tmp_path_factory, backend, request) -> Iterator[Service]:
+    """One server with an embedded worker per backend for the whole session; tests make their
+    own vehicles."""
+    env = {} if backend == SQLITE else request.getfixturevalue("backends").env()
+    svc = make_service(tmp_path_factory.mktemp("service"), **env)
     svc.start_server()
     yield svc
     svc.stop()
@@ -115,9 +120,9 @@ def api(service: Service) -> Iterator[httpx.Client]:
 
 
 @pytest.fixture
-def fresh_service(tmp_path) -> Iterator[Service]:
+def fresh_service(tmp_path, backend_env) -> Iterator[Service]:
     """A service of the test's own, started by the test (e.g. without a worker)."""
-    svc = make_service(tmp_path / "data")
+    svc = make_service(tmp_path / "data", **backend_env)
     yield svc
     svc.stop()
 

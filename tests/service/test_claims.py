@@ -1,5 +1,5 @@
-"""Claims on a real SQLite file with real migrations: one holder per drive, and only the holder
-of the current claim writes results (issue 9, defect 1)."""
+"""Claims on a real SQLite file and a real PostgreSQL database, with real migrations: one holder
+per drive, and only the holder of the current claim writes results (issue 9, defects 1 and 2)."""
 
 import threading
 from io import BytesIO
@@ -18,8 +18,12 @@ from tests.service.drive_files import parquet_bytes, simulated, v70
 
 
 @pytest.fixture
-def world(tmp_path):
-    settings = Settings(data_dir=tmp_path, stale_after_s=30.0)
+def world(tmp_path, backend_env):
+    settings = Settings(
+        data_dir=tmp_path,
+        stale_after_s=30.0,
+        database_url=backend_env.get("TPMS_DATABASE_URL"),
+    )
     migrate.upgrade(settings)
     db = Database.from_settings(settings)
     with db.write_session() as session:

@@ -4,6 +4,9 @@ import sqlite3
 import subprocess
 import sys
 
+import pytest
+
+from tests.conftest import SQLITE
 from tests.service.conftest import REPO
 
 
@@ -76,7 +79,7 @@ def test_load_test_finds_no_errors_losses_or_duplicates():
     assert "deduplicated re-uploads: 0" not in proc.stdout, "re-uploads must exercise dedup"
 
 
-def test_migrations_are_idempotent_and_match_the_models(fresh_service):
+def test_migrations_are_idempotent_and_match_the_models(fresh_service, backend):
     for _ in range(2):
         subprocess.run(
             [sys.executable, "-m", "app", "migrate"],
@@ -86,7 +89,8 @@ def test_migrations_are_idempotent_and_match_the_models(fresh_service):
             capture_output=True,
             timeout=120,
         )
-    assert (fresh_service.data_dir / "tpms.sqlite3").exists()
+    on_sqlite = (fresh_service.data_dir / "tpms.sqlite3").exists()
+    assert on_sqlite == (backend == SQLITE), "the schema is where TPMS_DATABASE_URL says"
     # alembic check fails if the models hold anything the migrations do not create.
     check = subprocess.run(
         [sys.executable, "-m", "alembic", "check"],
@@ -99,6 +103,7 @@ def test_migrations_are_idempotent_and_match_the_models(fresh_service):
     assert check.returncode == 0, check.stdout + check.stderr
 
 
+@pytest.mark.parametrize("backend", [SQLITE], indirect=True)  # SQLite's table rebuilds
 def test_upgrading_a_database_with_drives_keeps_them_and_never_reuses_ids(fresh_service):
     env = fresh_service.env
 

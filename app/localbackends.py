@@ -1,0 +1,174 @@
+"""Throwaway PostgreSQL and Redis servers for the tests and benchmarks, on loopback.
+
+Each is a real server (Debian's `postgresql` and `redis-server` packages) in a temporary
+directory on a free port, started once per test session and removed after it. Tests take a
+database and a queue name of their own from them (`Backends.new_database`,
+`Backends.new_queue_name`), so no two services share state. `make test` only installs the
+packages (`make backends`); starting them is the tests' job.
+"""
+
+from __future__ import annotations
+
+import glob
+import os
+import shutil
+import socket
+import subprocess
+import tempfile
+import time
+import uuid
+from dataclasses import dataclass
+from pathlib import Path
+
+POSTGRES_USER = "postgres"  # Debian's package creates it; initdb refuses to run as root
+
+
+def free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return int(s.getsockname()[1])
+
+
+def _postgres_bindir() -> Path:
+    found = sorted(
+        glob.glob("/usr/lib/postgresql/*/bin/initdb"), key=lambda p: int(p.split("/")[4])
+    )
+    if not found:
+        raise RuntimeError(
+            "PostgreSQL is not installed (Debian package `postgresql`; `make backends`)"
+        )
+    return Path(found[-1]).parent
+
+
+def _as_postgres(args: list[str]) -> list[str]:
+    return ["runuser", "-u", POSTGRES_USER, "--", *args] if os.geteuid() == 0 else args
+
+
+@dataclass
+class PostgresServer:
+    root: Path
+    port: int = 0
+
+    @property
+    def admin_url(self) -> str:
+        return f"postgresql+psycopg://{POSTGRES_USER}@127.0.0.1:{self.port}/postgres"
+
+    def _pg_ctl(self, *args: str, check: bool = True) -> None:
+        data = str(self.root / "data")
+        command = [str(_postgres_bindir() / "pg_ctl"), "-D", data, *args]
+        subprocess.run(_as_postgres(command), check=check, capture_output=True)
+
+    def start(self) -> None:
+        """Create the cluster on first use, then start it (again on the same port after
+        `stop`)."""
+        if not (self.root / "data").exists():
+            if os.geteuid() == 0:
+                shutil.chown(self.root, user=POSTGRES_USER)
+            initdb = [str(_postgres_bindir() / "initdb"), "-D", str(self.root / "data")]
+            initdb += ["-A", "trust", "-U", POSTGRES_USER, "--no-sync", "-E", "UTF8"]
+            subprocess.run(_as_postgres(initdb), check=True, capture_output=True)
+            self.port = free_port()
+        # fsync off: a test server's data need not survive a power cut (fsync is most of the
+        # time of a small transaction on a shared disk), but it must survive the crash of the
+        # server process that the fault tests cause, so commits stay synchronous.
+        options = (
+            f"-p {self.port} -k {self.root} -c listen_addresses=127.0.0.1 -c fsync=off "
+            "-c full_page_writes=off -c max_connections=400"
+        )
+        log = str(self.root / "postgres.log")
+        self._pg_ctl("-o", options, "-l", log, "-w", "-t", "60", "start")
+
+    def stop(self, mode: str = "immediate") -> None:
+        """Stop the server, dropping every connection (``immediate``: as if it crashed)."""
+        self._pg_ctl("-m", mode, "-w", "stop", check=False)
+
+    def new_database(self) -> str:
+        """A fresh empty database; returns its SQLAlchemy URL."""
+        import psycopg
+
+        name = "tpms_" + uuid.uuid4().hex[:12]
+        with psycopg.connect(
+            f"host=127.0.0.1 port={self.port} user={POSTGRES_USER} dbname=postgres",
+            autocommit=True,
+        ) as conn:
+            conn.execute(f'CREATE DATABASE "{name}"')
+        return f"postgresql+psycopg://{POSTGRES_USER}@127.0.0.1:{self.port}/{name}"
+
+
+@dataclass
+class RedisServer:
+    root: Path
+    port: int = 0
+    proc: subprocess.Popen | None = None
+
+    @property
+    def url(self) -> str:
+        return f"redis://127.0.0.1:{self.port}/0"
+
+    def start(self) -> None:
+        binary = shutil.which("redis-server")
+        if binary is None:
+            raise RuntimeError("Redis is not installed (Debian package `redis-server`)")
+        self.port = self.port or free_port()  # the same port again after `stop`
+        args = [binary, "--port", str(self.port), "--bind", "127.0.0.1", "--save", ""]
+        args += ["--appendonly", "no", "--dir", str(self.root)]
+        with (self.root / "redis.log").open("ab") as log:  # the child keeps its own copy
+            self.proc = subprocess.Popen(args, stdout=log, stderr=subprocess.STDOUT)
+        deadline = time.monotonic() + 30
+        while time.monotonic() < deadline:
+            try:
+                with socket.create_connection(("127.0.0.1", self.port), timeout=1) as s:
+                    s.sendall(b"PING\r\n")
+                    if s.recv(16).startswith(b"+PONG"):
+                        return
+            except OSError:
+                time.sleep(0.05)
+        raise RuntimeError(f"redis-server did not come up; see {self.root / 'redis.log'}")
+
+    def stop(self) -> None:
+        if self.proc is not None and self.proc.poll() is None:
+            self.proc.kill()
+            self.proc.wait()
+
+
+@dataclass
+class Backends:
+    postgres: PostgresServer
+    redis: RedisServer
+    root: Path | None = None
+
+    @classmethod
+    def start(cls) -> Backends:
+        root = Path(tempfile.mkdtemp(prefix="tpms-backends-"))
+        root.chmod(0o755)  # mkdtemp's 0700 keeps the postgres user out
+        (root / "pg").mkdir()
+        (root / "redis").mkdir()
+        backends = cls(PostgresServer(root / "pg"), RedisServer(root / "redis"), root)
+        try:
+            backends.postgres.start()
+            backends.redis.start()
+        except BaseException:
+            backends.stop()
+            raise
+        return backends
+
+    def new_database(self) -> str:
+        return self.postgres.new_database()
+
+    @staticmethod
+    def new_queue_name() -> str:
+        return "tpms-" + uuid.uuid4().hex[:12]
+
+    def env(self) -> dict[str, str]:
+        """Environment for a service of its own on these servers."""
+        return {
+            "TPMS_DATABASE_URL": self.new_database(),
+            "TPMS_QUEUE_URL": self.redis.url,
+            "TPMS_QUEUE_NAME": self.new_queue_name(),
+        }
+
+    def stop(self) -> None:
+        self.redis.stop()
+        self.postgres.stop()
+        if self.root is not None:
+            shutil.rmtree(self.root, ignore_errors=True)

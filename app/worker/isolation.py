@@ -1,0 +1,115 @@
+"""Each drive's pipeline runs in a child process with a memory and a wall-clock limit.
+
+A hostile or pathological drive (one that needs more memory than the machine has, or runs for
+hours) must end `failed` with a reason, once, and never take the worker down: a thread cannot
+be stopped, and a worker killed by the kernel for memory would be restarted only to take the
+same drive again. So the work runs in a child under ``RLIMIT_AS`` (an allocation beyond it is a
+`MemoryError` there, not the OOM killer here) and is killed when it runs out of time.
+
+Children fork from a forkserver that has imported and warmed the pipeline (numba kernels
+loaded), so a job starts in milliseconds, not the second a fresh interpreter needs.
+"""
+
+from __future__ import annotations
+
+import multiprocessing
+import os
+import resource
+import signal
+import threading
+from collections.abc import Callable
+from typing import Any
+
+from app.worker.supervisor import describe_exit, exit_with_parent
+
+_context_lock = threading.Lock()
+_context: Any = None
+
+
+class JobLimitError(Exception):
+    """The job passed its memory or time limit; `str(exc)` says which, for the drive's error."""
+
+
+def _get_context() -> Any:
+    global _context
+    with _context_lock:
+        if _context is None:
+            ctx = multiprocessing.get_context("forkserver")
+            ctx.set_forkserver_preload(["app.worker.warm"])
+            _context = ctx
+        return _context
+
+
+def _child(conn: Any, memory_bytes: int, target: Callable, args: tuple) -> None:
+    # The forkserver ends with its worker (even after kill -9); the job ends with the server.
+    # SIGKILL: the job ignores SIGTERM and SIGINT (app.worker.warm), which a service manager or
+    # a terminal sends to the whole process group, because its worker decides what to do with
+    # a stopped job (hand it back) and must not find it dead first.
+    exit_with_parent(os.getppid(), signal.SIGKILL)
+    resource.setrlimit(resource.RLIMIT_AS, (memory_bytes, memory_bytes))
+    # Each outcome is decided inside a handler but sent after it: out of memory, the frames the
+    # traceback holds (and their arrays) must be freed before there is room to say so.
+    try:
+        message: tuple = ("ok", target(*args))
+    except MemoryError:
+        message = ("memory", None)
+    except Exception as exc:  # reported to the parent, which fails the drive with it
+        message = ("error", f"{type(exc).__name__}: {exc}")
+    try:
+        conn.send(message)
+    except MemoryError:  # the result itself did not fit in what was left to pickle it
+        message = ("memory", None)
+        conn.send(message)
+    finally:
+        conn.close()
+
+
+def prepare(memory_mb: int) -> None:
+    """Start the forkserver now (it imports and warms the pipeline, about a second), not
+    when the first drive arrives."""
+    run_limited(os.getpid, (), timeout_s=120, memory_mb=memory_mb)
+
+
+def run_limited(target: Callable, args: tuple, *, timeout_s: float, memory_mb: int) -> Any:
+    """`target(*args)` in a child process; its return value, or `JobLimitError`.
+
+    `target` and its arguments and result must pickle. Other exceptions in the child come back
+    as a `RuntimeError` with their text.
+    """
+    ctx = _get_context()
+    receiver, sender = ctx.Pipe(duplex=False)
+    proc = ctx.Process(
+        target=_child, args=(sender, memory_mb * 1024 * 1024, target, args), daemon=True
+    )
+    proc.start()
+    sender.close()  # the child has its own end: EOF here once it exits
+    try:
+        if not receiver.poll(timeout_s):
+            raise JobLimitError(
+                f"the pipeline took longer than the limit of {timeout_s:g} s per drive "
+                "(TPMS_JOB_TIMEOUT_S)"
+            )
+        try:
+            kind, payload = receiver.recv()
+        except EOFError:
+            proc.join(5)
+            # Python's own allocations raise MemoryError (below); native code that cannot
+            # allocate (OpenBLAS) exits instead, and the kernel's OOM killer sends SIGKILL.
+            raise JobLimitError(
+                f"the pipeline process ended without a result ({describe_exit(proc.exitcode)}), "
+                f"most likely out of memory: the limit of {memory_mb} MB per drive "
+                "(TPMS_JOB_MEMORY_MB)"
+            ) from None
+    finally:
+        receiver.close()
+        if proc.is_alive():
+            proc.kill()
+        proc.join()
+    if kind == "memory":
+        raise JobLimitError(
+            f"the pipeline needed more than the limit of {memory_mb} MB per drive "
+            "(TPMS_JOB_MEMORY_MB)"
+        )
+    if kind == "error":
+        raise RuntimeError(payload)
+    return payload

@@ -1,0 +1,129 @@
+# The scaled-out deployment: PostgreSQL, Redis, a one-shot migration, web servers and workers.
+#
+#   docker compose up -d --build                  # http://localhost:8000
+#   docker compose up -d --scale worker=4         # more workers (any number, any time)
+#   docker compose up -d --scale web=3 && docker compose restart proxy
+#
+# Every app container is the same image (Dockerfile) with another command. Originals of the
+# uploads live on the shared `uploads` volume, mounted at TPMS_DATA_DIR in web and worker
+# alike, so any web replica serves any drive's file. Set TPMS_POSTGRES_PASSWORD in the
+# environment or an .env file beside this file for anything but a trial.
+name: tpms
+
+x-app: &app
+  build: .
+  image: tpms-dashboard:latest
+  restart: unless-stopped
+  environment:
+    TPMS_ENV: production
+    TPMS_DATA_DIR: /data
+    TPMS_DATABASE_URL: postgresql+psycopg://tpms:${TPMS_POSTGRES_PASSWORD:-tpms}@postgres:5432/tpms
+    TPMS_QUEUE_URL: redis://redis:6379/0
+    TPMS_QUEUE_NAME: tpms
+    TPMS_DB_POOL_SIZE: "5"
+    TPMS_DB_MAX_OVERFLOW: "10"
+    TPMS_WORKERS: "1"
+  volumes:
+    - uploads:/data
+  depends_on:
+    postgres:
+      condition: service_healthy
+    redis:
+      condition: service_healthy
+    migrate:
+      condition: service_completed_successfully
+
+services:
+  postgres:
+    image: postgres:15
+    restart: unless-stopped
+    environment:
+      POSTGRES_USER: tpms
+      POSTGRES_PASSWORD: ${TPMS_POSTGRES_PASSWORD:-tpms}
+      POSTGRES_DB: tpms
+    volumes:
+      - pgdata:/var/lib/postgresql/data
+    healthcheck:
+      test: ["CMD-SHELL", "pg_isready -U tpms -d tpms"]
+      interval: 2s
+      timeout: 5s
+      retries: 30
+
+  redis:
+    image: redis:7
+    restart: unless-stopped
+    # The queue holds only wake-ups (the job state is in PostgreSQL), but an append-only file
+    # keeps them across a restart of Redis anyway.
+    command: ["redis-server", "--appendonly", "yes"]
+    volumes:
+      - redisdata:/data
+    healthcheck:
+      test: ["CMD", "redis-cli", "ping"]
+      interval: 2s
+      timeout: 5s
+      retries: 30
+
+  # Once, before any web server or worker starts (they would also migrate, under a lock).
+  migrate:
+    <<: *app
+    restart: "no"
+    command: ["python", "-m", "app", "migrate"]
+    depends_on:
+      postgres:
+        condition: service_healthy
+      redis:
+        condition: service_healthy
+
+  web:
+    <<: *app
+    command: ["python", "-m", "app", "serve", "--host", "0.0.0.0", "--port", "8000", "--no-worker"]
+    expose:
+      - "8000"
+    healthcheck:
+      test:
+        - CMD
+        - python
+        - -c
+        - "import urllib.request; urllib.request.urlopen('http://127.0.0.1:8000/healthz', timeout=4)"
+      interval: 5s
+      timeout: 5s
+      retries: 12
+
+  worker:
+    <<: *app
+    command: ["python", "-m", "app", "worker"]
+    # SIGTERM hands the running job back to the queue; give it time to say so.
+    stop_grace_period: 30s
+
+  # One address for however many web replicas (nginx resolves `web` to all of them at start).
+  proxy:
+    image: nginx:1.27
+    restart: unless-stopped
+    ports:
+      - "${TPMS_PORT:-8000}:8000"
+    configs:
+      - source: nginx
+        target: /etc/nginx/conf.d/default.conf
+    depends_on:
+      web:
+        condition: service_healthy
+
+configs:
+  nginx:
+    content: |
+      upstream tpms_web { server web:8000; }
+      server {
+        listen 8000;
+        client_max_body_size 0;  # the app enforces TPMS_MAX_UPLOAD_MB itself, while streaming
+        proxy_request_buffering off;
+        location / {
+          proxy_pass http://tpms_web;
+          proxy_set_header Host $$host;
+          proxy_read_timeout 300s;
+        }
+      }
+
+volumes:
+  pgdata:
+  redisdata:
+  uploads:
