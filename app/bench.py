@@ -86,7 +86,8 @@ def in_process_parts(csv_path: Path, data_dir: Path) -> dict[str, float]:
     return {"parse": parse_s, "store": upload_s - parse_s, "pipeline": pipeline_s}
 
 
-def end_to_end(csv_path: Path, data_dir: Path) -> float:
+def end_to_end(csv_path: Path, data_dir: Path) -> tuple[float, float]:
+    """(upload -> done, upload -> 202) in s."""
     with local_server(data_dir) as base, httpx.Client(base_url=base, timeout=120) as client:
         vehicle = client.post(
             "/api/vehicles", json={"name": "bench", "teeth": 48, "clock_period_s": 4e-7}
@@ -98,6 +99,7 @@ def end_to_end(csv_path: Path, data_dir: Path) -> float:
                 f"/api/vehicles/{vehicle['id']}/drives", files={"file": (csv_path.name, fh)}
             )
         response.raise_for_status()
+        accepted_s = time.perf_counter() - started
         drive_id = response.json()["id"]
         while True:
             status = client.get(f"/api/drives/{drive_id}").json()["status"]
@@ -107,7 +109,7 @@ def end_to_end(csv_path: Path, data_dir: Path) -> float:
         elapsed = time.perf_counter() - started
     if status != "done":
         raise RuntimeError(f"drive ended {status}")
-    return elapsed
+    return elapsed, accepted_s
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -122,7 +124,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         n_rows = write_drive_csv(csv_path, args.minutes)
         size_mb = csv_path.stat().st_size / 2**20
         parts = [in_process_parts(csv_path, root / f"parts{i}") for i in range(args.repeats)]
-        totals = [end_to_end(csv_path, root / f"e2e{i}") for i in range(args.repeats)]
+        runs = [end_to_end(csv_path, root / f"e2e{i}") for i in range(args.repeats)]
+    totals = [total for total, _ in runs]
+    accepted = [upload for _, upload in runs]
     median = {k: float(np.median([p[k] for p in parts])) for k in parts[0]}
     report = "\n".join(
         [
@@ -143,7 +147,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             f"End to end over HTTP (server + embedded worker processes, upload -> `done`): "
             f"**{float(np.median(totals)):.2f} s** median (runs: "
             + ", ".join(f"{t:.2f}" for t in totals)
-            + ").",
+            + f"); of which the upload request (streamed to disk, hashed, parsed, stored; "
+            f"until the 202): {float(np.median(accepted)):.2f} s median.",
             "",
         ]
     )

@@ -192,7 +192,7 @@ def _measured_kpa(vehicle: DemoVehicle, scenario: Scenario) -> dict[str, dict[st
 
 def _vehicle(db: Database, vehicle: DemoVehicle) -> int:
     with db.write_session() as session:
-        existing = {v.name: v.id for v in vehicle_repo.list_all(session)}
+        existing = {v.name: v.id for v in vehicle_repo.list_all(session)[0]}
         if vehicle.name in existing:
             return existing[vehicle.name]
         spec = vehicle.sim.spec

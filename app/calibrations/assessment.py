@@ -52,7 +52,7 @@ def vehicle_status(*, db: Database, vehicle_id: int) -> AssessmentRead:
     """The vehicle's drives since its active calibration, judged as one cumulative drive."""
     with db.read_session() as session:
         vehicle = vehicles.get(session=session, vehicle_id=vehicle_id)
-        everything = drives_repository.list_drives(session, vehicle_id)
+        everything, _ = drives_repository.list_drives(session, vehicle_id)
     record = calibrations.active(db=db, vehicle_id=vehicle_id)
     if record is None:
         return _uncalibrated([], sorted({w.wheel for d in everything for w in d.wheels}))
@@ -76,7 +76,7 @@ def vehicle_drive_assessments(*, db: Database, vehicle_id: int) -> dict[int, Ass
     """Every done drive of the vehicle, each judged on its own (for tables and comparisons)."""
     with db.read_session() as session:
         vehicle = vehicles.get(session=session, vehicle_id=vehicle_id)
-        everything = drives_repository.list_drives(session, vehicle_id)
+        everything, _ = drives_repository.list_drives(session, vehicle_id)
     done = [d for d in everything if d.status == "done"]
     record = calibrations.active(db=db, vehicle_id=vehicle_id)
     if record is None:

@@ -28,3 +28,32 @@ Context = Annotated[AppContext, Depends(get_context)]
 # A larger id in a URL is a 422 naming the parameter, not an OverflowError (500) in the driver.
 Id = Annotated[int, Path(ge=1, le=MAX_ID)]
 IdQuery = Annotated[int | None, Query(ge=1, le=MAX_ID)]
+
+
+MAX_PAGE = 1000
+
+
+@dataclass(frozen=True)
+class Page:
+    """`?limit=&offset=` of a list; no limit: the whole list. The total is in `X-Total-Count`."""
+
+    limit: int | None
+    offset: int
+
+
+def get_page(
+    limit: Annotated[
+        int | None, Query(ge=1, le=MAX_PAGE, description="at most this many (all when omitted)")
+    ] = None,
+    offset: Annotated[int, Query(ge=0, le=MAX_ID, description="skip this many first")] = 0,
+) -> Page:
+    return Page(limit, offset)
+
+
+Paging = Annotated[Page, Depends(get_page)]
+TOTAL_HEADER = {
+    "X-Total-Count": {
+        "description": "how many items the whole list has",
+        "schema": {"type": "integer"},
+    }
+}

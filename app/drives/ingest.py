@@ -9,13 +9,17 @@ Accepted content, whatever the container:
 * MDF4: one channel per wheel named FL/FR/RL/RR holding counter values, one channel group per
   wheel as loggers write event data. Each channel is read on its own; nothing is resampled.
 
-Parsing is columnar (pyarrow / asammdf), never a Python loop over rows. Errors name the line
-(CSV, counting the header as line 1), the row (Parquet) or the channel (MDF4), and the column.
+Parsing is columnar (pyarrow / asammdf), never a Python loop over rows, and streamed: CSV by
+blocks and Parquet by batches, each split into its wheels and checked as it arrives, so memory
+stays near the size of the events themselves (about 2x a CSV file) and a limit is refused as
+soon as it is passed, before anything larger is allocated. Errors name the line (CSV, counting
+the header as line 1), the row (Parquet) or the channel (MDF4), and the column.
 """
 
 from __future__ import annotations
 
 import io
+from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -26,11 +30,31 @@ import pyarrow.csv as pa_csv
 import pyarrow.parquet as pq
 from numpy.typing import NDArray
 
-from app.core.errors import BadInputError
+from app.core.errors import BadInputError, TooLargeError
 from app.pipeline.vehicle import WHEELS
 
 PARQUET_MAGIC = b"PAR1"
 MDF_MAGIC = b"MDF     "
+CSV_BLOCK_BYTES = 1 << 24
+PARQUET_BATCH_ROWS = 1 << 20
+BYTES_PER_ROW_IN_MEMORY = 16
+
+
+@dataclass(frozen=True)
+class IngestLimits:
+    """What one upload may hold (settings `max_events_per_wheel`, `max_drive_duration_s`,
+    `max_decompressed_mb`). Refusals name the limit and its setting."""
+
+    max_events_per_wheel: int = 6_000_000
+    max_duration_s: float = 12 * 3600.0
+    max_decompressed_bytes: int = 4 << 30
+
+
+def _too_many_events(wheel: str, at_least: int, limits: IngestLimits) -> TooLargeError:
+    return TooLargeError(
+        f"wheel {wheel} has more than {limits.max_events_per_wheel:,} tooth events"
+        f" ({at_least:,} so far); that is the limit per wheel (TPMS_MAX_EVENTS_PER_WHEEL)"
+    )
 
 
 @dataclass(frozen=True)
@@ -64,61 +88,109 @@ def detect_format(path: Path) -> str:
     return "csv"
 
 
-def parse_drive_file(path: Path, *, counter_bits: int, min_events: int) -> ParsedDrive:
-    """Parse and validate an upload; raises `BadInputError` with a located message."""
+def parse_drive_file(
+    path: Path,
+    *,
+    counter_bits: int,
+    min_events: int,
+    clock_period_s: float | None = None,
+    limits: IngestLimits | None = None,
+) -> ParsedDrive:
+    """Parse and validate an upload; raises `BadInputError` with a located message, or
+    `TooLargeError` naming the limit that was passed. `clock_period_s` (counter files) lets the
+    drive's duration be checked."""
+    limits = limits or IngestLimits()
     file_format = detect_format(path)
-    rows: dict[str, np.ndarray] = {}
     if file_format == "mdf4":
-        kind, wheels = "counter", _read_mdf(path)
+        kind, wheels = "counter", _read_mdf(path, limits)
+        for wheel, values in wheels.items():
+            _check_mdf_counter(values, wheel, counter_bits)
     else:
-        table = _read_csv(path) if file_format == "csv" else _read_parquet(path)
-        kind, wheels, rows = _split_table(table, file_format)
+        batches = _csv_batches(path) if file_format == "csv" else _parquet_batches(path, limits)
+        kind, wheels = _split_batches(batches, file_format, counter_bits, limits)
     for wheel, values in wheels.items():
-        if kind == "counter":
-            _check_counter(values, wheel, counter_bits, rows.get(wheel), file_format)
-        else:
+        if kind == "time_s":
             _check_times(values, wheel)
         if values.size < min_events:
             raise BadInputError(
                 f"wheel {wheel} has {values.size} events; at least {min_events} are needed"
             )
+        _check_duration(values, wheel, kind, counter_bits, clock_period_s, limits)
     return ParsedDrive(file_format=file_format, kind=kind, wheels=wheels)
 
 
-def _read_csv(path: Path) -> pa.Table:
+def _check_duration(
+    values: np.ndarray,
+    wheel: str,
+    kind: str,
+    counter_bits: int,
+    clock_period_s: float | None,
+    limits: IngestLimits,
+) -> None:
+    """The time the events span: a few events hours apart (a wrong clock period, a hostile
+    file) would make the uniform grid, which is sized by time, enormous."""
+    if kind == "time_s":
+        span_s = float(values[-1] - values[0])
+    elif clock_period_s is None:
+        return
+    else:
+        # Each step is the counter difference modulo the wrap (what the pipeline unwraps to).
+        span_s = float(np.sum(np.diff(values) % (1 << counter_bits), dtype=np.float64))
+        span_s *= clock_period_s
+    if span_s > limits.max_duration_s:
+        raise BadInputError(
+            f"wheel {wheel} spans {span_s / 3600:,.1f} h, longer than the limit of "
+            f"{limits.max_duration_s / 3600:g} h per drive (TPMS_MAX_DRIVE_DURATION_S)"
+            + ("; is the vehicle's clock period right?" if kind == "counter" else "")
+        )
+
+
+def _csv_batches(path: Path) -> Iterator[pa.RecordBatch]:
     with path.open("rb") as fh:
-        header = fh.readline().decode("utf-8", errors="replace").strip().lstrip("\ufeff")
+        # The header's own length is bounded, so a 10 MB "header" is not read whole.
+        header = fh.readline(64 * 1024).decode("utf-8", errors="replace").strip().lstrip("\ufeff")
     names = [c.strip().strip('"') for c in header.split(",")]  # headers may be quoted
     if not header:
         raise BadInputError("file is empty")
     value_column = _value_column(names, "CSV header")
     types = {
-        "wheel": pa.string(),
+        # A dictionary column: the parser keeps each distinct wheel name once, so telling the
+        # wheels apart costs a lookup of four names, not a string operation on every row.
+        "wheel": pa.dictionary(pa.int32(), pa.string()),
         value_column: pa.int64() if value_column == "counter" else pa.float64(),
     }
     try:
-        return pa_csv.read_csv(
+        reader = pa_csv.open_csv(
             path,
-            read_options=pa_csv.ReadOptions(use_threads=True, block_size=1 << 24),
+            read_options=pa_csv.ReadOptions(use_threads=True, block_size=CSV_BLOCK_BYTES),
             parse_options=pa_csv.ParseOptions(newlines_in_values=False),
             convert_options=pa_csv.ConvertOptions(
                 column_types=types, include_columns=["wheel", value_column]
             ),
         )
+        for batch in reader:
+            yield batch.select(["wheel", value_column])
     except pa.ArrowInvalid as exc:
         raise BadInputError(_locate_csv_error(path, names, value_column, str(exc))) from None
 
 
 def _value_column(names: list[str], where: str) -> str:
     if "wheel" not in names:
-        raise BadInputError(f"{where} needs a 'wheel' column; found {', '.join(names) or 'none'}")
+        raise BadInputError(f"{where} needs a 'wheel' column; found {_quote_names(names)}")
     present = [c for c in ("counter", "time_s") if c in names]
     if len(present) != 1:
         raise BadInputError(
             f"{where} needs exactly one of 'counter' or 'time_s' besides 'wheel'; "
-            f"found {', '.join(names)}"
+            f"found {_quote_names(names)}"
         )
     return present[0]
+
+
+def _quote_names(names: list[str], max_names: int = 10, max_chars: int = 40) -> str:
+    """Column names for a message, shortened: a file's header is not echoed back whole."""
+    shown = [n if len(n) <= max_chars else n[:max_chars] + "..." for n in names[:max_names]]
+    more = f" and {len(names) - max_names} more" if len(names) > max_names else ""
+    return (", ".join(shown) or "none") + more
 
 
 def _locate_csv_error(path: Path, names: list[str], value_column: str, message: str) -> str:
@@ -136,7 +208,7 @@ def _locate_csv_error(path: Path, names: list[str], value_column: str, message: 
             fields = text.split(",")
             if len(fields) != n_fields:
                 return f"line {line_no}: expected {n_fields} fields, got {len(fields)}"
-            value = fields[col_index].strip()
+            value = fields[col_index].strip()[:40]
             try:
                 number = float(value) if value_column == "time_s" else int(value)
             except ValueError:
@@ -147,80 +219,136 @@ def _locate_csv_error(path: Path, names: list[str], value_column: str, message: 
     return f"not a readable CSV file: {message}"
 
 
-def _read_parquet(path: Path) -> pa.Table:
+def _parquet_batches(path: Path, limits: IngestLimits) -> Iterator[pa.RecordBatch]:
     try:
-        table = pq.read_table(path)
+        reader = pq.ParquetFile(path)
+        meta = reader.metadata
     except (pa.ArrowInvalid, OSError) as exc:
-        raise BadInputError(f"not a readable Parquet file: {exc}") from None
-    value_column = _value_column(table.column_names, "Parquet schema")
-    table = table.select(["wheel", value_column])
-    wheel_type = table.schema.field("wheel").type
-    if pa.types.is_dictionary(wheel_type):
-        table = table.set_column(0, "wheel", pc.cast(table.column("wheel"), pa.string()))
-    elif not (pa.types.is_string(wheel_type) or pa.types.is_large_string(wheel_type)):
+        raise BadInputError(f"not a readable Parquet file: {_without_paths(exc, path)}") from None
+    value_column = _value_column(reader.schema_arrow.names, "Parquet schema")
+    # Checked from the footer, before a byte of data is decompressed: Parquet compresses
+    # repetitive columns hundreds of times over (a 360 KB file can hold 50 M events).
+    # Pages' own uncompressed size understates it (dictionary and run-length encodings stay
+    # packed there); in memory each row is an 8-byte number and a short string (~8 bytes).
+    columns = {"wheel", value_column}
+    pages = sum(
+        meta.row_group(g).column(c).total_uncompressed_size
+        for g in range(meta.num_row_groups)
+        for c in range(meta.num_columns)
+        if meta.row_group(g).column(c).path_in_schema in columns
+    )
+    unpacked = max(pages, meta.num_rows * BYTES_PER_ROW_IN_MEMORY)
+    if unpacked > limits.max_decompressed_bytes:
+        raise TooLargeError(
+            f"Parquet file unpacks to {unpacked / 2**20:,.0f} MB, more than the limit of "
+            f"{limits.max_decompressed_bytes / 2**20:,.0f} MB (TPMS_MAX_DECOMPRESSED_MB)"
+        )
+    if meta.num_rows > len(WHEELS) * limits.max_events_per_wheel:
+        raise TooLargeError(
+            f"Parquet file has {meta.num_rows:,} rows, more than {len(WHEELS)} wheels x "
+            f"{limits.max_events_per_wheel:,} tooth events (TPMS_MAX_EVENTS_PER_WHEEL)"
+        )
+    wheel_type = reader.schema_arrow.field("wheel").type
+    text_type = wheel_type.value_type if pa.types.is_dictionary(wheel_type) else wheel_type
+    if not (pa.types.is_string(text_type) or pa.types.is_large_string(text_type)):
         raise BadInputError(f"Parquet column wheel must be text, not {wheel_type}")
-    value_type = table.schema.field(value_column).type
+    value_type = reader.schema_arrow.field(value_column).type
     if value_column == "counter" and not pa.types.is_integer(value_type):
         raise BadInputError(f"Parquet column counter must be an integer type, not {value_type}")
     if value_column == "time_s" and not (
         pa.types.is_floating(value_type) or pa.types.is_integer(value_type)
     ):
         raise BadInputError(f"Parquet column time_s must be numeric, not {value_type}")
-    return table
-
-
-def _split_table(
-    table: pa.Table, file_format: str
-) -> tuple[str, dict[str, np.ndarray], dict[str, np.ndarray]]:
-    """Per-wheel values, and for each the file's line (CSV) or row (Parquet) numbers."""
-    if table.num_rows == 0:
-        raise BadInputError("file has a header but no events")
-    value_column = table.column_names[1]
-    offset, where = (2, "line") if file_format == "csv" else (1, "row")  # CSV: header is line 1
-    wheel = table.column("wheel")
-    values = table.column(value_column)
-    if wheel.null_count or values.null_count:
-        col = "wheel" if wheel.null_count else value_column
-        first = int(np.flatnonzero(pc.is_null(table.column(col)).to_numpy(zero_copy_only=False))[0])
-        raise BadInputError(f"{where} {first + offset}, column {col}: empty value")
-    wheel_codes = pc.index_in(pc.utf8_trim_whitespace(wheel), value_set=pa.array(WHEELS))
-    codes = wheel_codes.to_numpy(zero_copy_only=False)
-    if wheel_codes.null_count:
-        first = int(np.flatnonzero(pc.is_null(wheel_codes).to_numpy(zero_copy_only=False))[0])
-        bad = wheel[first].as_py()
-        raise BadInputError(
-            f"{where} {first + offset}, column wheel: unknown wheel {bad!r} "
-            f"(expected one of {', '.join(WHEELS)})"
+    try:
+        yield from reader.iter_batches(
+            batch_size=PARQUET_BATCH_ROWS, columns=["wheel", value_column]
         )
-    kind = "counter" if value_column == "counter" else "time_s"
-    numbers = values.to_numpy()
-    numbers = numbers.astype(np.int64 if kind == "counter" else np.float64, copy=False)
-    # One stable partition by wheel keeps each wheel's rows in logging order.
-    order = np.argsort(codes, kind="stable")
-    counts = np.bincount(codes.astype(np.int64), minlength=len(WHEELS))
-    bounds = np.concatenate(([0], np.cumsum(counts)))
-    wheels: dict[str, np.ndarray] = {}
-    rows: dict[str, np.ndarray] = {}
-    for i, name in enumerate(WHEELS):
-        if counts[i]:
-            picked = order[bounds[i] : bounds[i + 1]]
-            wheels[name] = numbers[picked]
-            rows[name] = picked + offset
-    return kind, wheels, rows
+    except (pa.ArrowInvalid, OSError) as exc:
+        raise BadInputError(f"not a readable Parquet file: {_without_paths(exc, path)}") from None
 
 
-def _check_counter(
-    values: np.ndarray, wheel: str, bits: int, rows: np.ndarray | None, file_format: str
-) -> None:
+def _without_paths(exc: Exception, path: Path) -> str:
+    """A library's message without the server's file names (temp paths are nobody's business)."""
+    message = str(exc).replace(str(path), "the file").replace(str(path.parent), "")
+    return message[:300]
+
+
+def _wheel_codes(wheel: pa.Array) -> tuple[np.ndarray, int | None]:
+    """Each row's index into `WHEELS` (int8), and the first row whose wheel is unknown."""
+    if pa.types.is_dictionary(wheel.type):
+        names = pc.utf8_trim_whitespace(wheel.dictionary)
+        found = pc.index_in(names, value_set=pa.array(WHEELS)).fill_null(-1)
+        lookup = found.to_numpy(zero_copy_only=False).astype(np.int8)
+        codes = lookup[wheel.indices.to_numpy(zero_copy_only=False)]
+    else:
+        found = pc.index_in(pc.utf8_trim_whitespace(wheel), value_set=pa.array(WHEELS))
+        codes = found.fill_null(-1).to_numpy(zero_copy_only=False).astype(np.int8)
+    unknown = np.flatnonzero(codes < 0)
+    return codes, (int(unknown[0]) if unknown.size else None)
+
+
+def _split_batches(
+    batches: Iterator[pa.RecordBatch], file_format: str, counter_bits: int, limits: IngestLimits
+) -> tuple[str, dict[str, np.ndarray]]:
+    """Per-wheel values, in each wheel's logging order, checked batch by batch: errors name the
+    file's line (CSV) or row (Parquet), and a wheel over the event limit stops the reading."""
+    offset, where = (2, "line") if file_format == "csv" else (1, "row")  # CSV: header is line 1
+    chunks: dict[str, list[np.ndarray]] = {name: [] for name in WHEELS}
+    counts = np.zeros(len(WHEELS), dtype=np.int64)
+    first_row = 0
+    kind = None
+    for batch in batches:
+        value_column = batch.schema.names[1]
+        kind = "counter" if value_column == "counter" else "time_s"
+        wheel, values = batch.column(0), batch.column(1)
+        if wheel.null_count or values.null_count:
+            col, column = ("wheel", wheel) if wheel.null_count else (value_column, values)
+            first = int(np.flatnonzero(pc.is_null(column).to_numpy(zero_copy_only=False))[0])
+            raise BadInputError(f"{where} {first_row + first + offset}, column {col}: empty value")
+        codes, unknown = _wheel_codes(wheel)
+        if unknown is not None:
+            bad = str(wheel[unknown].as_py())
+            shown = bad if len(bad) <= 20 else bad[:20] + "..."
+            raise BadInputError(
+                f"{where} {first_row + unknown + offset}, column wheel: unknown wheel {shown!r} "
+                f"(expected one of {', '.join(WHEELS)})"
+            )
+        numbers = values.to_numpy(zero_copy_only=False)
+        numbers = numbers.astype(np.int64 if kind == "counter" else np.float64, copy=False)
+        if kind == "counter":
+            bad = np.flatnonzero((numbers < 0) | (numbers >= (1 << counter_bits)))
+            if bad.size:
+                i = int(bad[0])
+                raise BadInputError(
+                    f"{where} {first_row + i + offset}, column counter: {int(numbers[i])} is "
+                    f"outside [0, 2**{counter_bits}) for this vehicle's {counter_bits}-bit counter"
+                )
+        counts += np.bincount(codes, minlength=len(WHEELS))
+        over = np.flatnonzero(counts > limits.max_events_per_wheel)
+        if over.size:
+            raise _too_many_events(WHEELS[int(over[0])], int(counts[over[0]]), limits)
+        for i, name in enumerate(WHEELS):
+            picked = numbers[codes == i]
+            if picked.size:
+                chunks[name].append(picked)
+        first_row += batch.num_rows
+    if kind is None or first_row == 0:
+        raise BadInputError("file has a header but no events")
+    wheels = {}
+    for name in WHEELS:
+        if chunks[name]:
+            parts = chunks.pop(name)
+            wheels[name] = parts[0] if len(parts) == 1 else np.concatenate(parts)
+            del parts
+    return kind, wheels
+
+
+def _check_mdf_counter(values: np.ndarray, wheel: str, bits: int) -> None:
     bad = np.flatnonzero((values < 0) | (values >= (1 << bits)))
     if bad.size:
         i = int(bad[0])
-        if rows is None:
-            place = f"channel {wheel}, sample {i}"
-        else:
-            place = f"{'line' if file_format == 'csv' else 'row'} {int(rows[i])}"
         raise BadInputError(
-            f"{place}, column counter: {int(values[i])} is outside "
+            f"channel {wheel}, sample {i}, column counter: {int(values[i])} is outside "
             f"[0, 2**{bits}) for this vehicle's {bits}-bit counter"
         )
 
@@ -234,36 +362,61 @@ def _check_times(values: np.ndarray, wheel: str) -> None:
         raise BadInputError(f"wheel {wheel}, event {int(back[0]) + 1}: time_s goes back in time")
 
 
-def _read_mdf(path: Path) -> dict[str, np.ndarray]:
+def _read_mdf(path: Path, limits: IngestLimits) -> dict[str, np.ndarray]:
     from asammdf import MDF  # heavy import, only for MDF uploads
 
-    try:
-        mdf = MDF(str(path))
-    except Exception as exc:  # asammdf raises many types for damaged files
-        raise BadInputError(f"not a readable MDF4 file: {exc}") from None
-    try:
-        names = [w for w in WHEELS if w in mdf.channels_db]
-        if not names:
-            found = sorted(n for n in mdf.channels_db if n not in ("time", "t"))
-            raise BadInputError(
-                "MDF4 file has no channel named FL, FR, RL or RR; found "
-                + (", ".join(found[:10]) or "none")
+    # The file is ours to open and close: asammdf leaves its own handle open when a damaged
+    # file fails half-way through its constructor.
+    with path.open("rb") as fh:
+        failure = None
+        try:
+            mdf = MDF(fh)
+        except Exception as exc:  # asammdf raises many types for damaged files
+            failure = _without_paths(exc, path)
+        # Raised outside the handler: the failed object (and the frames holding it) must not
+        # live on in the new error's context.
+        if failure is not None:
+            raise BadInputError(f"not a readable MDF4 file: {failure}")
+        try:
+            return _mdf_channels(mdf, limits)
+        except (BadInputError, TooLargeError):
+            raise
+        except Exception as exc:  # a damaged block found while reading the samples
+            failure = _without_paths(exc, path)
+        finally:
+            mdf.close()
+        raise BadInputError(f"not a readable MDF4 file: {failure}")
+
+
+def _mdf_channels(mdf, limits: IngestLimits) -> dict[str, np.ndarray]:
+    names = [w for w in WHEELS if w in mdf.channels_db]
+    if not names:
+        found = sorted(n for n in mdf.channels_db if n not in ("time", "t"))
+        raise BadInputError(
+            "MDF4 file has no channel named FL, FR, RL or RR; found " + _quote_names(found)
+        )
+    out = {}
+    for name in names:
+        if len(mdf.channels_db[name]) > 1:
+            raise BadInputError(f"MDF4 file has {len(mdf.channels_db[name])} channels named {name}")
+        group_index, _ = mdf.channels_db[name][0]
+        group = mdf.groups[group_index].channel_group
+        if group.cycles_nr > limits.max_events_per_wheel:
+            raise _too_many_events(name, int(group.cycles_nr), limits)
+        unpacked = group.cycles_nr * (group.samples_byte_nr + group.invalidation_bytes_nr)
+        if unpacked > limits.max_decompressed_bytes:
+            raise TooLargeError(
+                f"MDF4 channel {name} unpacks to {unpacked / 2**20:,.0f} MB, more than the "
+                f"limit of {limits.max_decompressed_bytes / 2**20:,.0f} MB "
+                "(TPMS_MAX_DECOMPRESSED_MB)"
             )
-        out = {}
-        for name in names:
-            if len(mdf.channels_db[name]) > 1:
-                raise BadInputError(
-                    f"MDF4 file has {len(mdf.channels_db[name])} channels named {name}"
-                )
-            samples = np.asarray(mdf.get(name, raw=True).samples)
-            if samples.dtype.kind not in "iu":
-                raise BadInputError(
-                    f"MDF4 channel {name} must hold integer counter values, not {samples.dtype}"
-                )
-            out[name] = samples.astype(np.int64)
-        return out
-    finally:
-        mdf.close()
+        samples = np.asarray(mdf.get(name, raw=True).samples)
+        if samples.dtype.kind not in "iu":
+            raise BadInputError(
+                f"MDF4 channel {name} must hold integer counter values, not {samples.dtype}"
+            )
+        out[name] = samples.astype(np.int64)
+    return out
 
 
 def to_npz(values: np.ndarray, *, counter_bits: int | None) -> bytes:

@@ -1,16 +1,20 @@
 from __future__ import annotations
 
+from dataclasses import dataclass
 from datetime import datetime
+from functools import partial
 from typing import Annotated, Any, Literal
 
 import numpy as np
-from fastapi import APIRouter, File, Form, Query, Response, UploadFile, status
+from fastapi import APIRouter, Query, Request, Response, status
+from fastapi.concurrency import run_in_threadpool
 from fastapi.responses import FileResponse, JSONResponse, PlainTextResponse
+from pydantic import TypeAdapter, ValidationError
 
-from app.core.deps import Context, Id, IdQuery
-from app.core.errors import BadInputError, TooLargeError
+from app.core.deps import TOTAL_HEADER, Context, Id, IdQuery, Paging
+from app.core.errors import BadInputError
 from app.core.responses import ArrayJSONResponse
-from app.drives import results, service
+from app.drives import receive, results, service, storage
 from app.drives.models import Drive
 from app.drives.schemas import DriveCreated, DriveRead, DriveUpdate, WheelSeries, WheelSummary
 from app.pipeline.vehicle import speed_kmh
@@ -53,43 +57,127 @@ def to_read(drive: Drive) -> DriveRead:
     )
 
 
+UPLOAD_FORM_SCHEMA = {
+    "type": "object",
+    "required": ["file"],
+    "properties": {
+        "file": {
+            "type": "string",
+            "format": "binary",
+            "description": "CSV, Parquet or MDF4 drive log (the format is read from the content)",
+        },
+        "label": {"type": "string", "maxLength": 500},
+        "started_at": {
+            "type": "string",
+            "format": "date-time",
+            "description": "when the drive started; with a zone it is stored in UTC",
+        },
+        "pressures_kpa": {
+            "type": "string",
+            "maxLength": service.MAX_PRESSURES_CHARS,
+            "description": 'JSON, e.g. {"FL": 230} or {"FL": {"before": 230, "after": 205}}',
+        },
+    },
+}
+
+
 @router.post(
     "/api/vehicles/{vehicle_id}/drives",
     status_code=status.HTTP_202_ACCEPTED,
     response_model=DriveCreated,
-    responses={200: {"model": DriveRead, "description": "These bytes were uploaded before"}},
+    responses={
+        200: {"model": DriveRead, "description": "These bytes were uploaded before"},
+        413: {"description": "over a size limit (the file, its events, its unpacked size)"},
+    },
+    openapi_extra={
+        "requestBody": {
+            "required": True,
+            "content": {"multipart/form-data": {"schema": UPLOAD_FORM_SCHEMA}},
+        }
+    },
 )
-def upload_drive(
-    vehicle_id: Id,
-    ctx: Context,
-    file: Annotated[UploadFile, File(description="CSV, Parquet or MDF4 drive log")],
-    label: Annotated[str | None, Form(max_length=500)] = None,
-    started_at: Annotated[datetime | None, Form()] = None,
-    pressures_kpa: Annotated[str | None, Form(description='JSON, e.g. {"FL": 230}')] = None,
-) -> Any:
-    if file.size is not None and file.size > ctx.settings.max_upload_bytes:
-        raise TooLargeError(f"file is larger than the limit of {ctx.settings.max_upload_mb} MB")
-    pressures = service.parse_pressures(pressures_kpa)
-    drive, created = service.upload(
-        db=ctx.db,
-        settings=ctx.settings,
-        enqueue=ctx.queue.enqueue,
-        vehicle_id=vehicle_id,
-        source=file.file,
-        filename=file.filename or "upload",
-        label=label,
-        started_at=started_at,
-        pressures_kpa=pressures,
-    )
+async def upload_drive(vehicle_id: Id, request: Request, ctx: Context) -> Any:
+    """Upload a drive log; it is processed in the background (poll the drive's status).
+
+    The body streams straight to disk: a file over the limit is refused with 413 on its
+    `Content-Length` before it is read, or as soon as it passes the limit."""
+    await run_in_threadpool(partial(service.require_vehicle, db=ctx.db, vehicle_id=vehicle_id))
+    form = await receive.receive_form(request, ctx.settings)
+    try:
+        fields = UploadFields.parse(form)
+        drive, created = await run_in_threadpool(
+            partial(
+                service.store_received,
+                db=ctx.db,
+                settings=ctx.settings,
+                enqueue=ctx.queue.enqueue,
+                vehicle_id=vehicle_id,
+                received=form.file,
+                filename=form.filename or "upload",
+                label=fields.label,
+                started_at=fields.started_at,
+                pressures_kpa=fields.pressures_kpa,
+            )
+        )
+    except BaseException:
+        if form.file is not None:
+            storage.discard(form.file)  # a no-op once it has been kept
+        raise
     if not created:
-        existing = service.get(db=ctx.db, drive_id=drive.id)
+        existing = await run_in_threadpool(partial(service.get, db=ctx.db, drive_id=drive.id))
         return JSONResponse(to_read(existing).model_dump(mode="json"), status_code=200)
-    return DriveCreated(id=drive.id, status=drive.status)
+    return JSONResponse(
+        DriveCreated(id=drive.id, status=drive.status).model_dump(), status_code=202
+    )
 
 
-@router.get("/api/drives", response_model=list[DriveRead])
-def list_drives(ctx: Context, vehicle_id: IdQuery = None) -> list[DriveRead]:
-    return [to_read(d) for d in service.list_drives(db=ctx.db, vehicle_id=vehicle_id)]
+@dataclass(frozen=True)
+class UploadFields:
+    label: str | None
+    started_at: datetime | None
+    pressures_kpa: dict[str, Any] | None
+
+    @classmethod
+    def parse(cls, form: receive.UploadForm) -> UploadFields:
+        """The text fields, validated as the schema above says; errors name the field."""
+        unknown = sorted(set(form.fields) - {"label", "started_at", "pressures_kpa", "file"})
+        if unknown:
+            raise BadInputError(f"unknown form field {unknown[0][:40]!r}")
+        if form.file is None:
+            raise BadInputError("file: a file part is required (CSV, Parquet or MDF4)")
+        label = form.fields.get("label")
+        if label is not None and len(label) > 500:
+            raise BadInputError("label: at most 500 characters")
+        label = (label or "").strip() or None
+        started_at = None
+        if text := form.fields.get("started_at", "").strip():
+            try:
+                started_at = _DATETIME.validate_python(text)
+            except ValidationError:
+                raise BadInputError(
+                    "started_at: not a date-time (e.g. 2026-12-05T07:30:00+01:00)"
+                ) from None
+        pressures = service.parse_pressures(form.fields.get("pressures_kpa"))
+        return cls(label, started_at, pressures)
+
+
+_DATETIME = TypeAdapter(datetime)
+
+
+@router.get(
+    "/api/drives",
+    response_model=list[DriveRead],
+    responses={200: {"headers": TOTAL_HEADER}, 404: {"description": "no such vehicle"}},
+)
+def list_drives(
+    ctx: Context, response: Response, page: Paging, vehicle_id: IdQuery = None
+) -> list[DriveRead]:
+    """Drives, oldest first; all, or one vehicle's; a page with `limit`/`offset`."""
+    drives, total = service.list_drives(
+        db=ctx.db, vehicle_id=vehicle_id, limit=page.limit, offset=page.offset
+    )
+    response.headers["X-Total-Count"] = str(total)
+    return [to_read(d) for d in drives]
 
 
 @router.get("/api/drives/{drive_id}", response_model=DriveRead)

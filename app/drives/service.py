@@ -16,7 +16,7 @@ import numpy as np
 from sqlalchemy.exc import IntegrityError
 
 from app.core.config import Settings
-from app.core.db import Database, utcnow
+from app.core.db import Database, as_stored_time, utcnow
 from app.core.errors import BadInputError, ConflictError, NotFoundError
 from app.drives import ingest, repository, results, storage
 from app.drives.models import Drive, DriveWheel
@@ -71,6 +71,12 @@ def check_pressures(value: Any) -> dict[str, Any] | None:
     return out
 
 
+def require_vehicle(*, db: Database, vehicle_id: int) -> None:
+    """404 for an unknown vehicle: checked before an upload's body is read."""
+    with db.read_session() as session:
+        vehicles.get(session=session, vehicle_id=vehicle_id)
+
+
 def upload(
     *,
     db: Database,
@@ -83,12 +89,44 @@ def upload(
     started_at: datetime | None,
     pressures_kpa: dict[str, Any] | None,
 ) -> tuple[Drive, bool]:
-    """Store an upload and queue it; returns (drive, created). The same bytes uploaded again for
-    the same vehicle return the existing drive. Bad input leaves nothing behind."""
-    with db.read_session() as session:
-        vehicle = vehicles.get(session=session, vehicle_id=vehicle_id)
-        teeth, bits = vehicle.teeth, vehicle.counter_bits
+    """Store an upload read from `source` and queue it (`store_received`)."""
+    require_vehicle(db=db, vehicle_id=vehicle_id)
     received = storage.receive(source, settings)
+    return store_received(
+        db=db,
+        settings=settings,
+        enqueue=enqueue,
+        vehicle_id=vehicle_id,
+        received=received,
+        filename=filename,
+        label=label,
+        started_at=started_at,
+        pressures_kpa=pressures_kpa,
+    )
+
+
+def store_received(
+    *,
+    db: Database,
+    settings: Settings,
+    enqueue: Enqueue,
+    vehicle_id: int,
+    received: storage.ReceivedFile,
+    filename: str,
+    label: str | None,
+    started_at: datetime | None,
+    pressures_kpa: dict[str, Any] | None,
+) -> tuple[Drive, bool]:
+    """Parse a received upload, store it and queue it; returns (drive, created). The same bytes
+    uploaded again for the same vehicle return the existing drive. The received temp file is
+    kept or removed; bad input leaves nothing behind."""
+    try:
+        with db.read_session() as session:
+            vehicle = vehicles.get(session=session, vehicle_id=vehicle_id)
+            teeth, bits, clock_s = vehicle.teeth, vehicle.counter_bits, vehicle.clock_period_s
+    except BaseException:
+        storage.discard(received)
+        raise
     kept: Path | None = None
     try:
         with db.read_session() as session:
@@ -98,7 +136,11 @@ def upload(
             return existing, False
         min_events = int(np.ceil(SegmentationConfig().min_segment_revolutions * teeth))
         parsed = ingest.parse_drive_file(
-            received.temp_path, counter_bits=bits, min_events=min_events
+            received.temp_path,
+            counter_bits=bits,
+            min_events=min_events,
+            clock_period_s=clock_s,
+            limits=settings.ingest_limits,
         )
         rows = [
             DriveWheel(
@@ -113,7 +155,7 @@ def upload(
         drive = Drive(
             vehicle_id=vehicle_id,
             label=label,
-            started_at=started_at,
+            started_at=as_stored_time(started_at),
             pressures_kpa=pressures_kpa,
             original_filename=Path(filename or "upload").name[:500],
             file_format=parsed.file_format,
@@ -157,12 +199,14 @@ def get(*, db: Database, drive_id: int) -> Drive:
         return drive
 
 
-def list_drives(*, db: Database, vehicle_id: int | None) -> Sequence[Drive]:
-    """All drives, or one vehicle's, oldest first."""
+def list_drives(
+    *, db: Database, vehicle_id: int | None, limit: int | None = None, offset: int = 0
+) -> tuple[Sequence[Drive], int]:
+    """A page of all drives, or of one vehicle's, oldest first; and the total."""
     with db.read_session() as session:
         if vehicle_id is not None:
             vehicles.get(session=session, vehicle_id=vehicle_id)
-        return repository.list_drives(session, vehicle_id)
+        return repository.list_drives(session, vehicle_id, limit=limit, offset=offset)
 
 
 def update(*, db: Database, drive_id: int, changes: dict[str, Any]) -> Drive:
@@ -172,6 +216,8 @@ def update(*, db: Database, drive_id: int, changes: dict[str, Any]) -> Drive:
         changes = changes | {"pressures_kpa": check_pressures(changes["pressures_kpa"])}
     if "label" in changes and changes["label"] is not None:
         changes = changes | {"label": changes["label"].strip() or None}
+    if "started_at" in changes:
+        changes = changes | {"started_at": as_stored_time(changes["started_at"])}
     with db.write_session() as session:
         drive = repository.get(session, drive_id)
         if drive is None:

@@ -28,29 +28,54 @@ class ReceivedFile:
     size: int
 
 
+class IncomingFile:
+    """An upload being written to a temporary file beside its final place, hashed as it
+    arrives; refused (`TooLargeError`) the moment it passes the size limit. Use as a context
+    manager: leaving it by an exception deletes the file."""
+
+    def __init__(self, settings: Settings) -> None:
+        settings.prepare_dirs()
+        self._settings = settings
+        self._digest = hashlib.sha256()
+        self.size = 0
+        fd, name = tempfile.mkstemp(prefix=TEMP_PREFIX, dir=settings.uploads_dir)
+        self.path = Path(name)
+        self._out = os.fdopen(fd, "wb")
+
+    def write(self, chunk: bytes) -> None:
+        self.size += len(chunk)
+        if self.size > self._settings.max_upload_bytes:
+            raise TooLargeError(
+                f"file is larger than the limit of {self._settings.max_upload_mb} MB"
+            )
+        self._digest.update(chunk)
+        self._out.write(chunk)
+
+    def finish(self) -> ReceivedFile:
+        self._out.close()
+        if self.size == 0:
+            self.discard()
+            raise BadInputError("file is empty")
+        return ReceivedFile(temp_path=self.path, sha256=self._digest.hexdigest(), size=self.size)
+
+    def discard(self) -> None:
+        self._out.close()
+        self.path.unlink(missing_ok=True)
+
+    def __enter__(self) -> IncomingFile:
+        return self
+
+    def __exit__(self, exc_type, exc, tb) -> None:
+        if exc_type is not None:
+            self.discard()
+
+
 def receive(source: BinaryIO, settings: Settings) -> ReceivedFile:
     """Stream `source` to disk in chunks, hashing it; never holds the file in memory."""
-    settings.prepare_dirs()
-    digest = hashlib.sha256()
-    size = 0
-    fd, name = tempfile.mkstemp(prefix=TEMP_PREFIX, dir=settings.uploads_dir)
-    path = Path(name)
-    try:
-        with os.fdopen(fd, "wb") as out:
-            while chunk := source.read(CHUNK_BYTES):
-                size += len(chunk)
-                if size > settings.max_upload_bytes:
-                    raise TooLargeError(
-                        f"file is larger than the limit of {settings.max_upload_mb} MB"
-                    )
-                digest.update(chunk)
-                out.write(chunk)
-        if size == 0:
-            raise BadInputError("file is empty")
-    except BaseException:
-        path.unlink(missing_ok=True)
-        raise
-    return ReceivedFile(temp_path=path, sha256=digest.hexdigest(), size=size)
+    with IncomingFile(settings) as incoming:
+        while chunk := source.read(CHUNK_BYTES):
+            incoming.write(chunk)
+        return incoming.finish()
 
 
 def final_path(settings: Settings, sha256: str) -> Path:

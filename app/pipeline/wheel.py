@@ -50,6 +50,11 @@ class WheelConfig:
         the events sample the band well above its Nyquist rate.
     speed_profile_hz : float
         Rate of the speed profile in the result (for plots).
+    max_grid_samples_per_event : float
+        The uniform grid spans the valid stretches' time, so its size follows time, not data: a
+        few events hours apart (a clock period typed a million times too long, a hostile file)
+        would allocate gigabytes. 50 samples per event at 240 Hz is one event per 0.2 s, a
+        48-tooth wheel below 1 km/h, where nothing about a tire can be seen; more is refused.
     """
 
     fs_hz: float = 240.0
@@ -57,6 +62,7 @@ class WheelConfig:
     tooth_error_method: str = "batch"
     min_event_rate_hz: float = 200.0
     speed_profile_hz: float = 10.0
+    max_grid_samples_per_event: float = 50.0
     segmentation: SegmentationConfig = field(default_factory=SegmentationConfig)
     track: TrackConfig = field(default_factory=TrackConfig)
 
@@ -66,6 +72,7 @@ class WheelConfig:
         check.choice(self.tooth_error_method, "tooth_error_method", AC_METHODS)
         check.positive(self.min_event_rate_hz, "min_event_rate_hz")
         check.positive(self.speed_profile_hz, "speed_profile_hz")
+        check.positive(self.max_grid_samples_per_event, "max_grid_samples_per_event")
         if self.fs_hz % self.speed_profile_hz:
             raise ValueError("speed_profile_hz must divide fs_hz")
 
@@ -208,6 +215,19 @@ def _require_events(n_events: int, teeth: int, config: WheelConfig) -> None:
         )
 
 
+def _check_grid_size(timeline: EventTimeline, config: WheelConfig) -> None:
+    t = timeline.t_s
+    span_s = sum(float(t[seg.stop - 1] - t[seg.start]) for seg in timeline.segments)
+    events = sum(seg.stop - seg.start for seg in timeline.segments)
+    samples = span_s * config.fs_hz
+    if samples > config.max_grid_samples_per_event * events:
+        raise ValueError(
+            f"the valid stretches span {span_s:,.0f} s with only {events:,} tooth events: "
+            f"{samples / events:,.0f} uniform samples per event, more than the limit of "
+            f"{config.max_grid_samples_per_event:g} (slower than a walk, or a wrong clock period)"
+        )
+
+
 def _process_timeline(
     timeline: EventTimeline,
     *,
@@ -220,6 +240,7 @@ def _process_timeline(
         raise ValueError(
             "counter has no valid stretch of driving to process; dropped for: " + ", ".join(reasons)
         )
+    _check_grid_size(timeline, config)
     estimate = estimate_tooth_errors(
         timeline.t_s,
         teeth=teeth,

@@ -21,8 +21,13 @@ def by_name(session: Session, name: str) -> Vehicle | None:
     ).first()
 
 
-def list_all(session: Session) -> Sequence[Vehicle]:
-    return session.scalars(select(Vehicle).order_by(Vehicle.id)).all()
+def list_all(
+    session: Session, *, limit: int | None = None, offset: int = 0
+) -> tuple[Sequence[Vehicle], int]:
+    """A page of vehicles, oldest first, and how many there are in all."""
+    total = session.scalar(select(func.count()).select_from(Vehicle)) or 0
+    query = select(Vehicle).order_by(Vehicle.id).offset(offset).limit(limit)
+    return session.scalars(query).all(), total
 
 
 def add(session: Session, vehicle: Vehicle) -> Vehicle:

@@ -2,7 +2,7 @@ from __future__ import annotations
 
 from fastapi import APIRouter, Response, status
 
-from app.core.deps import Context, Id
+from app.core.deps import TOTAL_HEADER, Context, Id, Paging
 from app.drives import storage
 from app.vehicles import service
 from app.vehicles.schemas import VehicleCreate, VehicleRead, VehicleUpdate
@@ -16,10 +16,13 @@ def create_vehicle(data: VehicleCreate, ctx: Context) -> VehicleRead:
         return VehicleRead.of(service.create(session=session, data=data))
 
 
-@router.get("", response_model=list[VehicleRead])
-def list_vehicles(ctx: Context) -> list[VehicleRead]:
+@router.get("", response_model=list[VehicleRead], responses={200: {"headers": TOTAL_HEADER}})
+def list_vehicles(ctx: Context, response: Response, page: Paging) -> list[VehicleRead]:
+    """Vehicles, oldest first; a page with `limit`/`offset`."""
     with ctx.db.read_session() as session:
-        return [VehicleRead.of(v) for v in service.list_all(session=session)]
+        found, total = service.list_all(session=session, limit=page.limit, offset=page.offset)
+        response.headers["X-Total-Count"] = str(total)
+        return [VehicleRead.of(v) for v in found]
 
 
 @router.get("/{vehicle_id}", response_model=VehicleRead)

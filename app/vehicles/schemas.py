@@ -7,6 +7,14 @@ from pydantic import BaseModel, ConfigDict, Field, StringConstraints, model_vali
 
 from app.vehicles.models import Vehicle
 
+# What an ABS unit can be. Rings have 29-100 teeth (magnetic encoders up to ~100 pole pairs);
+# ECU timers tick at 1-40 MHz, loggers' time stamps down to 1 kHz; counters are 8-32 bits.
+# Beyond these a value is a typo (a clock of 0.4 instead of 0.4e-6), and an implausible spec
+# makes a tiny file span years of time.
+MIN_TEETH, MAX_TEETH = 8, 500
+MIN_CLOCK_PERIOD_S, MAX_CLOCK_PERIOD_S = 1e-9, 1e-3
+MIN_COUNTER_BITS, MAX_COUNTER_BITS = 8, 32
+
 # Trimmed, and not empty once trimmed: "  " is no name.
 VehicleName = Annotated[str, StringConstraints(strip_whitespace=True, min_length=1, max_length=200)]
 
@@ -15,9 +23,13 @@ class VehicleCreate(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
     name: VehicleName
-    teeth: int = Field(ge=2, le=1000, description="Teeth on the ABS ring (Table 5.2: 48 or 43)")
-    clock_period_s: float = Field(gt=0, le=1.0, description="ABS counter clock period, seconds")
-    counter_bits: int = Field(default=16, ge=2, le=62)
+    teeth: int = Field(
+        ge=MIN_TEETH, le=MAX_TEETH, description="Teeth on the ABS ring (Table 5.2: 48 or 43)"
+    )
+    clock_period_s: float = Field(
+        ge=MIN_CLOCK_PERIOD_S, le=MAX_CLOCK_PERIOD_S, description="ABS counter clock period, s"
+    )
+    counter_bits: int = Field(default=16, ge=MIN_COUNTER_BITS, le=MAX_COUNTER_BITS)
     tire: str | None = Field(default=None, max_length=200)
     nominal_pressure_kpa: float | None = Field(default=None, gt=0, le=2000)
     rolling_radius_m: float | None = Field(
@@ -32,9 +44,9 @@ class VehicleUpdate(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
     name: VehicleName | None = None
-    teeth: int | None = Field(default=None, ge=2, le=1000)
-    clock_period_s: float | None = Field(default=None, gt=0, le=1.0)
-    counter_bits: int | None = Field(default=None, ge=2, le=62)
+    teeth: int | None = Field(default=None, ge=MIN_TEETH, le=MAX_TEETH)
+    clock_period_s: float | None = Field(default=None, ge=MIN_CLOCK_PERIOD_S, le=MAX_CLOCK_PERIOD_S)
+    counter_bits: int | None = Field(default=None, ge=MIN_COUNTER_BITS, le=MAX_COUNTER_BITS)
     tire: str | None = Field(default=None, max_length=200)
     nominal_pressure_kpa: float | None = Field(default=None, gt=0, le=2000)
     rolling_radius_m: float | None = Field(default=None, gt=0.1, le=1.0)

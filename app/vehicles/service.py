@@ -32,9 +32,11 @@ def get(*, session: Session, vehicle_id: int) -> Vehicle:
     return vehicle
 
 
-def list_all(*, session: Session) -> Sequence[Vehicle]:
-    """All vehicles, oldest first."""
-    return repository.list_all(session)
+def list_all(
+    *, session: Session, limit: int | None = None, offset: int = 0
+) -> tuple[Sequence[Vehicle], int]:
+    """A page of vehicles, oldest first, and the total."""
+    return repository.list_all(session, limit=limit, offset=offset)
 
 
 def update(*, session: Session, vehicle_id: int, data: VehicleUpdate) -> Vehicle:

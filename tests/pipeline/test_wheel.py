@@ -143,3 +143,17 @@ def test_a_calibrated_ring_is_the_start_of_a_later_drive():
     assert err[1] < err[0], f"the prior helps a 20 s drive: {err}"
     with pytest.raises(ValueError, match="but teeth is 43"):
         process_wheel(later.counter, teeth=43, tooth_error_prior=prior)
+
+
+def test_a_few_events_hours_apart_are_refused_before_the_grid_is_allocated():
+    """Issue 9, defect 4: a tiny counter file on a vehicle with a long clock period (here 400
+    events 3000 ticks of 10 ms apart) sized the uniform grid by its 3.3 hours: 2.9 M samples
+    for 400 events. The limit is per event, so normal drives pass."""
+    counter = (np.arange(400) * 3000) % 2**16
+    with pytest.raises(ValueError, match=r"only 400 tooth events: 7,1\d\d uniform samples"):
+        process_wheel(counter, teeth=48, clock_period_s=0.01)
+    with pytest.raises(ValueError, match="max_grid_samples_per_event must be a positive"):
+        WheelConfig(max_grid_samples_per_event=0)
+    drive = simulate_drive(DriveScenario(legs=[Leg(20, 5)], wheels={"FL": WheelSetup()}), seed=6)
+    slow = run(drive.wheels["FL"], TESTVEHICLE_1)  # 5 km/h: a walk still passes
+    assert slow.n_events == drive.wheels["FL"].counter.size, "a slow drive is not refused"

@@ -232,3 +232,27 @@ def test_the_summary_spread_is_the_spread_of_the_estimates_not_their_standard_er
     assert summary["resonance_hz_mean"] == pytest.approx(f.mean(), abs=1e-3)
     assert summary["resonance_hz_std"] == pytest.approx(f.std(), rel=1e-3), "std over the drive"
     assert abs(summary["resonance_hz_std"] - se.mean()) > 1e-3, "not the mean standard error"
+
+
+def test_lists_are_paginated_with_a_total(api, vehicle):
+    ids = [
+        upload(api, vehicle["id"], f"p{s}.csv", csv_bytes(simulated(seconds=8.0, seed=s))).json()[
+            "id"
+        ]
+        for s in (91, 92, 93)
+    ]
+    listed = api.get("/api/drives", params={"vehicle_id": vehicle["id"], "limit": 2})
+    assert listed.headers["X-Total-Count"] == "3"
+    assert [d["id"] for d in listed.json()] == ids[:2], "oldest first"
+    rest = api.get("/api/drives", params={"vehicle_id": vehicle["id"], "limit": 2, "offset": 2})
+    assert [d["id"] for d in rest.json()] == ids[2:] and rest.headers["X-Total-Count"] == "3"
+    whole = api.get("/api/drives", params={"vehicle_id": vehicle["id"]})
+    assert [d["id"] for d in whole.json()] == ids, "no limit: the whole list"
+    everyone = api.get("/api/vehicles")
+    assert int(everyone.headers["X-Total-Count"]) == len(everyone.json())
+    last = api.get("/api/vehicles", params={"limit": 1, "offset": len(everyone.json()) - 1})
+    assert [v["id"] for v in last.json()] == [vehicle["id"]]
+    for bad in ({"limit": 0}, {"limit": 1001}, {"offset": -1}):
+        response = api.get("/api/drives", params=bad)
+        assert response.status_code == 422, (bad, response.text)
+        assert next(iter(bad)) in response.json()["detail"]

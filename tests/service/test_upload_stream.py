@@ -1,0 +1,187 @@
+"""Uploads stream straight into the data directory (issue 9, defects 6 and 9): the size limit
+holds on the declared length before the body is read and on the bytes while they arrive,
+nothing is spooled to the system temp folder, and errors do not echo the input or the server's
+paths. A start time with a zone is stored in UTC."""
+
+from __future__ import annotations
+
+import socket
+import time
+
+import pytest
+
+from tests.service.conftest import make_service, wait_for
+from tests.service.drive_files import csv_bytes, simulated, v70
+from tests.service.test_bad_input import parquet, stored_files
+
+BOUNDARY = "tpmsboundary"
+
+
+@pytest.fixture(scope="module")
+def small(tmp_path_factory):
+    """A service with a 1 MB upload limit and its own system temp folder, to look into."""
+    root = tmp_path_factory.mktemp("small-uploads")
+    (root / "tmp").mkdir()
+    svc = make_service(root / "data", TPMS_MAX_UPLOAD_MB="1", TMPDIR=str(root / "tmp"))
+    svc.start_server(worker=False)
+    svc.system_tmp = root / "tmp"
+    yield svc
+    svc.stop()
+
+
+def multipart_head(name: str = "big.csv") -> bytes:
+    return (
+        f'--{BOUNDARY}\r\nContent-Disposition: form-data; name="file"; filename="{name}"\r\n'
+        "Content-Type: text/csv\r\n\r\nwheel,counter\r\n"
+    ).encode()
+
+
+def read_response(sock: socket.socket) -> tuple[int, bytes]:
+    data = b""
+    while b"\r\n\r\n" not in data:
+        chunk = sock.recv(65536)
+        if not chunk:
+            break
+        data += chunk
+    head, _, body = data.partition(b"\r\n\r\n")
+    length = next(
+        int(line.split(b":")[1])
+        for line in head.lower().split(b"\r\n")
+        if line.startswith(b"content-length:")
+    )
+    while len(body) < length:
+        chunk = sock.recv(65536)
+        if not chunk:
+            break
+        body += chunk
+    return int(head.split(b" ", 2)[1]), head + b"\r\n\r\n" + body
+
+
+def test_a_declared_length_over_the_limit_is_refused_before_the_body_is_read(small):
+    with small.client() as api:
+        vehicle = api.post("/api/vehicles", json=v70()).json()
+    with socket.create_connection(("127.0.0.1", small.port), timeout=10) as sock:
+        sock.sendall(
+            (
+                f"POST /api/vehicles/{vehicle['id']}/drives HTTP/1.1\r\nHost: x\r\n"
+                f"Content-Type: multipart/form-data; boundary={BOUNDARY}\r\n"
+                f"Content-Length: {300 * 2**20}\r\n\r\n"
+            ).encode()
+            + multipart_head()
+        )
+        started = time.monotonic()
+        status, response = read_response(sock)  # no more than the head was ever sent
+    assert status == 413, response
+    assert b"larger than the limit of 1 MB" in response
+    assert time.monotonic() - started < 5
+    assert stored_files(small) == [] and list(small.system_tmp.iterdir()) == []
+
+
+def test_a_body_without_a_length_is_refused_as_soon_as_it_passes_the_limit(small):
+    with small.client() as api:
+        vehicle = api.post("/api/vehicles", json=v70()).json()
+    row = b"FL,12345\r\n" * 6554  # 64 KiB a chunk
+    sent = 0
+    with socket.create_connection(("127.0.0.1", small.port), timeout=10) as sock:
+        head = multipart_head()
+        sock.sendall(
+            (
+                f"POST /api/vehicles/{vehicle['id']}/drives HTTP/1.1\r\nHost: x\r\n"
+                f"Content-Type: multipart/form-data; boundary={BOUNDARY}\r\n"
+                "Transfer-Encoding: chunked\r\n\r\n"
+            ).encode()
+            + f"{len(head):x}\r\n".encode()
+            + head
+            + b"\r\n"
+        )
+        sock.settimeout(0.01)
+        status = None
+        while sent < 300 * 2**20:
+            try:
+                sock.sendall(f"{len(row):x}\r\n".encode() + row + b"\r\n")
+                sent += len(row)
+            except (BrokenPipeError, ConnectionResetError, TimeoutError):
+                break
+            try:
+                if sock.recv(1, socket.MSG_PEEK):
+                    break
+            except (BlockingIOError, TimeoutError):
+                continue
+        sock.settimeout(10)
+        status, response = read_response(sock)
+    assert status == 413, response
+    # The limit plus what sat in the loopback socket buffers when the answer came.
+    assert sent < 16 * 2**20, f"{sent / 2**20:.0f} MB sent before the refusal"
+    assert stored_files(small) == [] and list(small.system_tmp.iterdir()) == []
+
+
+def test_errors_do_not_echo_a_huge_header_or_the_servers_paths(small):
+    with small.client() as api:
+        vehicle = api.post("/api/vehicles", json=v70()).json()
+        header = ",".join(f"column_{i}_" + "x" * 50 for i in range(8000))  # ~0.5 MB
+        response = api.post(
+            f"/api/vehicles/{vehicle['id']}/drives",
+            files={"file": ("wide.csv", (header + "\nFL,1\n").encode())},
+        )
+        assert response.status_code == 422, response.text
+        assert len(response.text) < 1000, f"{len(response.text)} characters of echo"
+        assert "needs a 'wheel' column" in response.json()["detail"]
+        corrupt = api.post(
+            f"/api/vehicles/{vehicle['id']}/drives",
+            files={"file": ("bad.parquet", b"PAR1" + b"\x00" * 100 + b"PAR1")},
+        )
+        assert corrupt.status_code == 422, corrupt.text
+        detail = corrupt.json()["detail"]
+        assert "not a readable Parquet file" in detail
+        assert "incoming-" not in detail and str(small.data_dir) not in detail, detail
+        assert stored_files(small) == []
+
+
+def test_a_start_time_with_a_zone_is_stored_in_utc(api):
+    vehicle = api.post("/api/vehicles", json=v70()).json()
+    response = api.post(
+        f"/api/vehicles/{vehicle['id']}/drives",
+        files={"file": ("z.csv", csv_bytes(simulated(seconds=10.0, seed=71)))},
+        data={"started_at": "2026-12-05T07:30:00+05:00", "label": "  zoned  "},
+    )
+    assert response.status_code == 202, response.text
+    drive = wait_for(api, response.json()["id"])
+    assert drive["started_at"] == "2026-12-05T02:30:00", "07:30 at +05:00 is 02:30 UTC"
+    assert drive["label"] == "zoned"
+    patched = api.patch(
+        f"/api/drives/{drive['id']}", json={"started_at": "2026-12-05T07:30:00-01:00"}
+    ).json()
+    assert patched["started_at"] == "2026-12-05T08:30:00"
+    naive = api.patch(f"/api/drives/{drive['id']}", json={"started_at": "2026-12-05T07:30:00"})
+    assert naive.json()["started_at"] == "2026-12-05T07:30:00", "no zone: as given"
+
+
+@pytest.mark.parametrize(
+    ("data", "files", "message"),
+    [
+        ({"started_at": "yesterday"}, True, "started_at: not a date-time"),
+        ({"label": "x" * 501}, True, "label: at most 500 characters"),
+        ({"colour": "red"}, True, "unknown form field 'colour'"),
+        ({}, False, "file: a file part is required"),
+    ],
+)
+def test_bad_form_fields_are_named(api, data, files, message):
+    vehicle = api.post("/api/vehicles", json=v70()).json()
+    kwargs = {"files": {"file": ("f.csv", b"wheel,counter\nFL,1\n")}} if files else {}
+    if not files:  # multipart, with only a text part
+        kwargs["files"] = {"label": (None, b"no file")}
+    response = api.post(f"/api/vehicles/{vehicle['id']}/drives", data=data, **kwargs)
+    assert response.status_code == 422, response.text
+    assert message in response.json()["detail"], response.json()["detail"]
+
+
+def test_a_parquet_upload_that_is_not_multipart_is_a_clear_422(api):
+    vehicle = api.post("/api/vehicles", json=v70()).json()
+    body = parquet({"wheel": ["FL"] * 300, "counter": list(range(300))})
+    response = api.post(
+        f"/api/vehicles/{vehicle['id']}/drives",
+        content=body,
+        headers={"content-type": "application/octet-stream"},
+    )
+    assert response.status_code == 422
+    assert "multipart/form-data with a 'file' part" in response.json()["detail"]
