@@ -36,19 +36,35 @@ def free_port() -> int:
 
 
 @contextmanager
-def local_server(data_dir: Path) -> Iterator[str]:
-    """Serve (with the embedded worker) from `data_dir`; yields the base URL."""
+def local_server(
+    data_dir: Path, *, env: dict[str, str] | None = None, workers: int = 0
+) -> Iterator[str]:
+    """Serve from `data_dir`; yields the base URL. `workers` = 0: the embedded worker; more: a
+    web server without one and that many `worker` processes (the scaled-out shape). `env`: more
+    TPMS_* settings (e.g. a PostgreSQL database and a Redis queue)."""
     data_dir.mkdir(parents=True, exist_ok=True)
     port = free_port()
-    env = os.environ | {"TPMS_DATA_DIR": str(data_dir)}
+    env = os.environ | {"TPMS_DATA_DIR": str(data_dir)} | (env or {})
+    serve = [sys.executable, "-m", "app", "serve", "--port", str(port)]
     with (data_dir / "server.log").open("ab") as log:
         server = subprocess.Popen(
-            [sys.executable, "-m", "app", "serve", "--port", str(port)],
+            serve + (["--no-worker"] if workers else []),
             env=env,
             stdout=log,
             stderr=subprocess.STDOUT,
             start_new_session=True,
         )
+        extra = [
+            subprocess.Popen(
+                [sys.executable, "-m", "app", "worker"],
+                env=env,
+                stdout=log,
+                stderr=subprocess.STDOUT,
+                start_new_session=True,
+            )
+            for _ in range(workers)
+        ]
+    (data_dir / "server.pid").write_text(str(server.pid))  # for the memory benchmark
     base = f"http://127.0.0.1:{port}"
     try:
         deadline = time.monotonic() + 120
@@ -63,5 +79,7 @@ def local_server(data_dir: Path) -> Iterator[str]:
             time.sleep(0.1)
         yield base
     finally:
-        os.killpg(server.pid, signal.SIGTERM)
-        server.wait(timeout=60)
+        for proc in [server, *extra]:
+            os.killpg(proc.pid, signal.SIGTERM)
+        for proc in [server, *extra]:
+            proc.wait(timeout=60)

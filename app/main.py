@@ -10,12 +10,14 @@ from fastapi.exceptions import RequestValidationError
 from fastapi.middleware.gzip import GZipMiddleware
 from fastapi.responses import JSONResponse
 from fastapi.staticfiles import StaticFiles
+from starlette.exceptions import HTTPException as StarletteHTTPException
 
 from app.calibrations.router import router as calibrations_router
 from app.core.config import Settings
 from app.core.db import Database
 from app.core.deps import AppContext
 from app.core.errors import DomainError
+from app.core.openapi import allowed_methods, truthful_openapi
 from app.drives import storage
 from app.drives.router import router as drives_router
 from app.pages import STATIC_DIR
@@ -44,6 +46,17 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         db.dispose()
 
     app = FastAPI(title="TPMS test drives", version=PIPELINE_VERSION, lifespan=lifespan)
+
+    app.openapi = lambda: truthful_openapi(app)
+
+    @app.exception_handler(StarletteHTTPException)
+    async def http_error(request: Request, exc: StarletteHTTPException) -> JSONResponse:
+        headers = dict(exc.headers or {})
+        if exc.status_code == 405:
+            # Starlette lists only the methods of the first route that matched the path; the
+            # methods the schema documents for the path are what it supports.
+            headers["Allow"] = ", ".join(allowed_methods(app, request.url.path))
+        return JSONResponse({"detail": exc.detail}, status_code=exc.status_code, headers=headers)
 
     @app.exception_handler(DomainError)
     async def domain_error(_request: Request, exc: DomainError) -> JSONResponse:

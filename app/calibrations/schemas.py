@@ -1,11 +1,11 @@
 from __future__ import annotations
 
-from datetime import datetime
 from typing import Annotated, Any
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, field_validator
 
 from app.core.db import MAX_ID
+from app.core.types import Text, UtcDateTime
 from app.pipeline.detection import Status
 
 
@@ -13,9 +13,19 @@ class CalibrationCreate(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
     drive_ids: list[Annotated[int, Field(ge=1, le=MAX_ID)]] = Field(
-        min_length=1, max_length=50, description="done drives of this vehicle at nominal pressure"
+        min_length=1,
+        max_length=50,
+        description="done drives of this vehicle at nominal pressure, each once",
+        json_schema_extra={"uniqueItems": True},
     )
-    note: str | None = Field(default=None, max_length=2000)
+    note: Text | None = Field(default=None, max_length=2000)
+
+    @field_validator("drive_ids", mode="before")
+    @classmethod
+    def _ids_are_numbers(cls, value: Any) -> Any:
+        if isinstance(value, list) and any(isinstance(v, bool | str) for v in value):
+            raise ValueError("drive ids must be JSON numbers")
+        return value
 
 
 class CalibrationWheel(BaseModel):
@@ -38,8 +48,8 @@ class CalibrationSource(BaseModel):
 
     drive_id: int
     label: str | None
-    started_at: datetime | None
-    created_at: datetime
+    started_at: UtcDateTime | None
+    created_at: UtcDateTime
     duration_s: float | None
     original_filename: str
 
@@ -48,7 +58,7 @@ class CalibrationRead(BaseModel):
     id: int
     vehicle_id: int
     active: bool
-    created_at: datetime
+    created_at: UtcDateTime
     drive_ids: list[int]
     note: str | None
     sources: list[CalibrationSource]

@@ -81,7 +81,7 @@ def create(
     )
     for drive in chosen:
         if not arrays.get(drive.id):
-            raise BadInputError(f"drive {drive.id} has no processed wheel to calibrate from")
+            raise ConflictError(f"drive {drive.id} has no processed wheel to calibrate from")
     radius_m, _ = vehicle.effective_rolling_radius()
     names = [f"drive {d.id}" for d in chosen]
     try:
@@ -94,8 +94,8 @@ def create(
                 min_driving_s=settings.calibration_min_driving_s,
             ),
         )
-    except CalibrationError as exc:
-        raise BadInputError(str(exc)) from None
+    except CalibrationError as exc:  # too little driving, or drives that disagree
+        raise ConflictError(str(exc)) from None
     tooth_errors = {}
     for wheel in nominal.wheels:
         estimates = [
@@ -106,7 +106,7 @@ def create(
         try:
             errors, std = pool_tooth_errors(estimates)
         except ValueError as exc:
-            raise BadInputError(
+            raise ConflictError(
                 f"{wheel}: the drives' tooth-error patterns do not match ({exc}); were they all "
                 "taken with this vehicle's ABS ring?"
             ) from None
@@ -134,10 +134,12 @@ def create(
 
 def _usable_drive(drive: Drive | None, drive_id: int, vehicle: Vehicle) -> Drive:
     """The drive, or the reason it cannot calibrate this vehicle."""
+    # The request is well formed; what stands in its way is the state of a drive it names
+    # (409). A missing drive is a 409 too, not a 404: that would say the vehicle is missing.
     if drive is None:
-        raise BadInputError(f"drive {drive_id} does not exist")
+        raise ConflictError(f"drive {drive_id} does not exist")
     if drive.vehicle_id != vehicle.id:
-        raise BadInputError(
+        raise ConflictError(
             f"drive {drive_id} belongs to vehicle {drive.vehicle_id}, not to vehicle {vehicle.id}"
         )
     if drive.status != "done":
@@ -145,12 +147,12 @@ def _usable_drive(drive: Drive | None, drive_id: int, vehicle: Vehicle) -> Drive
             f"drive {drive_id} is {drive.status}; only done drives can calibrate a vehicle"
         )
     if drive.warnings:
-        raise BadInputError(f"drive {drive_id} cannot calibrate: {drive.warnings[0]}")
+        raise ConflictError(f"drive {drive_id} cannot calibrate: {drive.warnings[0]}")
     nominal_kpa = vehicle.nominal_pressure_kpa
     for wheel, measured in sorted((drive.pressures_kpa or {}).items()):
         for when, kpa in sorted(measured.items(), key=lambda kv: kv[0] != "before"):
             if nominal_kpa and abs(kpa / nominal_kpa - 1.0) > PRESSURE_TOLERANCE:
-                raise BadInputError(
+                raise ConflictError(
                     f"drive {drive_id}: {wheel} was measured at {kpa:g} kPa ({when}), "
                     f"{100 * kpa / nominal_kpa:.0f} % of the nominal {nominal_kpa:g} kPa; "
                     "calibrate only from drives at nominal pressure"

@@ -23,8 +23,10 @@ from sqlalchemy.orm import DeclarativeBase, Session, sessionmaker
 
 from app.core.config import Settings
 
-# Ids are 64-bit signed integers on SQLite and PostgreSQL alike.
-MAX_ID = 2**63 - 1
+# The largest id the API accepts: PostgreSQL's `integer` (the id columns, SERIAL); a larger one
+# in a query is an error there, not "not found". Two billion drives are plenty, and every JSON
+# client (a browser's doubles) keeps such ids exact.
+MAX_ID = 2**31 - 1
 
 NAMING_CONVENTION = {
     "ix": "ix_%(column_0_label)s",

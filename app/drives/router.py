@@ -14,12 +14,14 @@ from pydantic import TypeAdapter, ValidationError
 from app.core.deps import TOTAL_HEADER, Context, Id, IdQuery, Paging
 from app.core.errors import BadInputError
 from app.core.responses import ArrayJSONResponse
+from app.core.types import NO_NUL
 from app.drives import receive, results, service, storage
 from app.drives.models import Drive
 from app.drives.schemas import DriveCreated, DriveRead, DriveUpdate, WheelSeries, WheelSummary
 from app.pipeline.vehicle import speed_kmh
 
 router = APIRouter(tags=["drives"])
+WheelName = Literal["FL", "FR", "RL", "RR"]
 
 
 def to_read(drive: Drive) -> DriveRead:
@@ -66,7 +68,7 @@ UPLOAD_FORM_SCHEMA = {
             "format": "binary",
             "description": "CSV, Parquet or MDF4 drive log (the format is read from the content)",
         },
-        "label": {"type": "string", "maxLength": 500},
+        "label": {"type": "string", "maxLength": 500, "pattern": NO_NUL},
         "started_at": {
             "type": "string",
             "format": "date-time",
@@ -75,6 +77,7 @@ UPLOAD_FORM_SCHEMA = {
         "pressures_kpa": {
             "type": "string",
             "maxLength": service.MAX_PRESSURES_CHARS,
+            "pattern": NO_NUL,
             "description": 'JSON, e.g. {"FL": 230} or {"FL": {"before": 230, "after": 205}}',
         },
     },
@@ -143,6 +146,9 @@ class UploadFields:
         unknown = sorted(set(form.fields) - {"label", "started_at", "pressures_kpa", "file"})
         if unknown:
             raise BadInputError(f"unknown form field {unknown[0][:40]!r}")
+        for name, value in form.fields.items():
+            if "\x00" in value:  # PostgreSQL's text cannot hold it, and nobody types it
+                raise BadInputError(f"{name}: must not contain NUL characters")
         if form.file is None:
             raise BadInputError("file: a file part is required (CSV, Parquet or MDF4)")
         label = form.fields.get("label")
@@ -306,7 +312,7 @@ def get_tooth_errors(drive_id: Id, ctx: Context) -> WheelSeries:
 def get_spectrogram(
     drive_id: Id,
     ctx: Context,
-    wheel: str = "FL",
+    wheel: WheelName = "FL",
     t0_s: Window = None,
     t1_s: WindowEnd = None,
     max_columns: Annotated[int, Query(ge=10, le=5000)] = results.DEFAULT_COLUMNS,
@@ -315,8 +321,8 @@ def get_spectrogram(
         Query(description="u8: power as base64 bytes (power_db_u8, _offset, _step), for plots"),
     ] = "json",
 ) -> dict[str, Any]:
-    if t0_s is not None and t1_s is not None and t1_s <= t0_s:
-        raise BadInputError("t1_s must be greater than t0_s")
+    # A window whose end is not after its start is empty, as a slice is: no columns, not an
+    # error (the schema cannot say that t1_s must exceed t0_s, so it must not be refused).
     # The default view is stored with the results; other views (and drives processed before
     # it was stored) need the 240 Hz speed.
     default_view = t0_s is None and t1_s is None and max_columns == results.DEFAULT_COLUMNS

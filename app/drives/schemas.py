@@ -1,9 +1,11 @@
 from __future__ import annotations
 
 from datetime import datetime
-from typing import Any
+from typing import Annotated, Any, Literal
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, model_validator
+
+from app.core.types import Text, UtcDateTime, numbers_only
 
 
 class DroppedStretch(BaseModel):
@@ -32,7 +34,7 @@ class DriveRead(BaseModel):
     id: int
     vehicle_id: int
     label: str | None
-    started_at: datetime | None
+    started_at: UtcDateTime | None
     pressures_kpa: dict[str, dict[str, float]] | None  # wheel -> {"before": kPa, "after": kPa}
     original_filename: str
     file_format: str
@@ -46,8 +48,25 @@ class DriveRead(BaseModel):
         default=None, description="calibration whose tooth errors the processing started from"
     )
     attempts: int
-    created_at: datetime
+    created_at: UtcDateTime
     wheels: dict[str, WheelSummary]
+
+
+Kpa = Annotated[float, Field(gt=0, lt=2000)]
+
+
+class PressurePair(BaseModel):
+    """A tire's pressure measured before and after the drive, kPa (either may be left out)."""
+
+    model_config = ConfigDict(extra="forbid")
+
+    before: Kpa = Field(default=None)
+    after: Kpa = Field(default=None)
+
+    @model_validator(mode="before")
+    @classmethod
+    def _numbers(cls, data: Any) -> Any:
+        return numbers_only(data, ("before", "after"))
 
 
 class DriveUpdate(BaseModel):
@@ -55,11 +74,18 @@ class DriveUpdate(BaseModel):
 
     model_config = ConfigDict(extra="forbid")
 
-    label: str | None = Field(default=None, max_length=500)
+    label: Text | None = Field(default=None, max_length=500)
     started_at: datetime | None = None
-    pressures_kpa: dict[str, Any] | None = Field(
+    pressures_kpa: dict[Literal["FL", "FR", "RL", "RR"], Kpa | PressurePair] | None = Field(
         default=None, description='{"FL": 230} or {"FL": {"before": 230, "after": 205}}, kPa'
     )
+
+    @model_validator(mode="before")
+    @classmethod
+    def _numbers(cls, data: Any) -> Any:
+        if isinstance(data, dict) and isinstance(data.get("pressures_kpa"), dict):
+            numbers_only(data["pressures_kpa"], tuple(data["pressures_kpa"]))
+        return data
 
 
 class DriveCreated(BaseModel):

@@ -54,6 +54,7 @@ from app.pipeline.vehicle import WHEELS, speed_kmh
 # The sign with which each wheel's loss moves eq. (5.2)'s eps: a soft FL or RR raises it.
 RADIUS_SIGN = {"FL": 1.0, "FR": -1.0, "RL": -1.0, "RR": 1.0}
 
+
 class Status(StrEnum):
     """A wheel's (or a drive's) judgement; the API and the pages use these strings."""
 

@@ -1,10 +1,18 @@
 from __future__ import annotations
 
-from datetime import datetime
-from typing import Annotated
+from typing import Annotated, Any
 
-from pydantic import BaseModel, ConfigDict, Field, StringConstraints, model_validator
+from pydantic import (
+    AfterValidator,
+    BaseModel,
+    ConfigDict,
+    Field,
+    StringConstraints,
+    WithJsonSchema,
+    model_validator,
+)
 
+from app.core.types import Text, UtcDateTime, numbers_only
 from app.vehicles.models import Vehicle
 
 # What an ABS unit can be. Rings have 29-100 teeth (magnetic encoders up to ~100 pole pairs);
@@ -15,12 +23,60 @@ MIN_TEETH, MAX_TEETH = 8, 500
 MIN_CLOCK_PERIOD_S, MAX_CLOCK_PERIOD_S = 1e-9, 1e-3
 MIN_COUNTER_BITS, MAX_COUNTER_BITS = 8, 32
 
-# Trimmed, and not empty once trimmed: "  " is no name.
-VehicleName = Annotated[str, StringConstraints(strip_whitespace=True, min_length=1, max_length=200)]
+
+def _not_nullable(*names: str):
+    """Schema edit: these optional fields may be left out, not set to null."""
+
+    def edit(schema: dict[str, Any]) -> None:
+        for name in names:
+            prop = schema["properties"][name]
+            options = [o for o in prop.pop("anyOf", []) if o.get("type") != "null"]
+            if options:
+                prop.update(options[0])
+            prop.pop("default", None)
+
+    return edit
+
+
+# Trimmed, and not empty once trimmed: "  " is no name. The pattern says the same to clients
+# (a character that is neither whitespace, as str.strip sees it, nor NUL).
+NAME_PATTERN = r"^[^\x00]*[^\x00\s][^\x00]*$"
+
+
+def _name(value: str) -> str:
+    if "\x00" in value:
+        raise ValueError("must not contain NUL characters")
+    if not value.strip():
+        raise ValueError("must not be empty or only spaces")
+    return value.strip()
+
+
+VehicleName = Annotated[
+    str,
+    # Limits on the name as sent (what the schema says), then trimmed; `_name` is the pattern,
+    # with messages a person can read.
+    StringConstraints(max_length=200),
+    AfterValidator(_name),
+    WithJsonSchema({"type": "string", "maxLength": 200, "pattern": NAME_PATTERN}),
+]
+
+
+NUMERIC_FIELDS = (
+    "teeth",
+    "clock_period_s",
+    "counter_bits",
+    "nominal_pressure_kpa",
+    "rolling_radius_m",
+)
 
 
 class VehicleCreate(BaseModel):
     model_config = ConfigDict(extra="forbid")
+
+    @model_validator(mode="before")
+    @classmethod
+    def _numbers(cls, data: Any) -> Any:
+        return numbers_only(data, NUMERIC_FIELDS)
 
     name: VehicleName
     teeth: int = Field(
@@ -30,7 +86,7 @@ class VehicleCreate(BaseModel):
         ge=MIN_CLOCK_PERIOD_S, le=MAX_CLOCK_PERIOD_S, description="ABS counter clock period, s"
     )
     counter_bits: int = Field(default=16, ge=MIN_COUNTER_BITS, le=MAX_COUNTER_BITS)
-    tire: str | None = Field(default=None, max_length=200)
+    tire: Text | None = Field(default=None, max_length=200)
     nominal_pressure_kpa: float | None = Field(default=None, gt=0, le=2000)
     rolling_radius_m: float | None = Field(
         default=None,
@@ -41,15 +97,23 @@ class VehicleCreate(BaseModel):
 
 
 class VehicleUpdate(BaseModel):
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(
+        extra="forbid",
+        json_schema_extra=_not_nullable("name", "teeth", "clock_period_s", "counter_bits"),
+    )
 
     name: VehicleName | None = None
     teeth: int | None = Field(default=None, ge=MIN_TEETH, le=MAX_TEETH)
     clock_period_s: float | None = Field(default=None, ge=MIN_CLOCK_PERIOD_S, le=MAX_CLOCK_PERIOD_S)
     counter_bits: int | None = Field(default=None, ge=MIN_COUNTER_BITS, le=MAX_COUNTER_BITS)
-    tire: str | None = Field(default=None, max_length=200)
+    tire: Text | None = Field(default=None, max_length=200)
     nominal_pressure_kpa: float | None = Field(default=None, gt=0, le=2000)
     rolling_radius_m: float | None = Field(default=None, gt=0.1, le=1.0)
+
+    @model_validator(mode="before")
+    @classmethod
+    def _numbers(cls, data: Any) -> Any:
+        return numbers_only(data, NUMERIC_FIELDS)
 
     @model_validator(mode="after")
     def _required_stay_set(self) -> VehicleUpdate:
@@ -71,7 +135,7 @@ class VehicleRead(BaseModel):
     rolling_radius_m: float | None = Field(description="As set; None when not set")
     effective_rolling_radius_m: float = Field(description="What speeds in km/h are computed with")
     rolling_radius_source: str = Field(description='"set", "tire size" or "default"')
-    created_at: datetime
+    created_at: UtcDateTime
 
     @classmethod
     def of(cls, vehicle: Vehicle) -> VehicleRead:

@@ -314,18 +314,27 @@ def compute_alone(settings: Settings, claimed: Claim) -> tuple:
     """`compute` in a process of its own (`app.worker.isolation`), on its own connections."""
     db = Database.from_settings(settings)
     try:
-        return compute(db, claimed)
+        return compute(db, claimed, settings)
     finally:
         db.dispose()
 
 
 def compute(
-    db: Database, claimed: Claim
+    db: Database, claimed: Claim, settings: Settings | None = None
 ) -> tuple[str, str | None, dict[str, dict], float | None, list[str]]:
     """The pipeline on every wheel of a claimed drive: (outcome, error, per-wheel column values,
-    duration in s, spec warnings). Reads only; `store` writes."""
-    with db.read_session() as session:
-        rows = [(w.wheel, w.raw_kind, w.raw) for w in repository.wheels(session, claimed.drive_id)]
+    duration in s, spec warnings). Reads only; `store` writes. With `settings`, the read
+    retries through a database outage as the claim and the write do."""
+
+    def read() -> list[tuple[str, str, bytes]]:
+        with db.read_session() as session:
+            wheels = repository.wheels(session, claimed.drive_id)
+            return [(w.wheel, w.raw_kind, w.raw) for w in wheels]
+
+    if settings is None:
+        rows = read()
+    else:
+        rows = with_retries(settings, f"drive {claimed.drive_id}: reading its events", read)
     per_wheel: dict[str, dict] = {}
     durations = []
     failures = []

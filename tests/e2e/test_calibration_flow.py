@@ -102,8 +102,8 @@ def test_calibrate_refuse_roll_back_and_see_the_warning(calibrating, page):
     assert page.locator(f"button[data-activate='{second}']").count() == 1
     SCREENSHOTS.mkdir(parents=True, exist_ok=True)
     page.screenshot(path=str(SCREENSHOTS / "vehicle-calibrated.png"), full_page=True)
-    # The browser reports the refused request's 422 itself; nothing else may go wrong.
-    assert [e for e in page.console_errors if "status of 422" not in e] == []
+    # The browser reports the refused request's 409 itself; nothing else may go wrong.
+    assert [e for e in page.console_errors if "status of 409" not in e] == []
     assert len(page.console_errors) == 1, page.console_errors
 
 

@@ -99,7 +99,7 @@ def test_upload_with_metadata_edit_reprocess_and_delete_from_the_pages(fleet, pa
     drive_id = int(page.locator("[data-file='meta.csv'] a").first.inner_text().split()[-1])
     with svc.client() as api:
         drive = api.get(f"/api/drives/{drive_id}").json()
-    assert drive["label"] == "metadata drive" and drive["started_at"] == "2026-12-09T08:15:00"
+    assert drive["label"] == "metadata drive" and drive["started_at"] == "2026-12-09T08:15:00Z"
     assert drive["pressures_kpa"] == {"RR": {"before": 154.0, "after": 150.0}}
 
     open_page(page, svc.url + f"/drives/{drive_id}")

@@ -9,6 +9,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
 
+from app.core.db import MAX_ID
 from tests.service.conftest import make_service, wait_for
 from tests.service.drive_files import csv_bytes, simulated, v70
 
@@ -219,14 +220,18 @@ def test_a_null_for_a_required_vehicle_field_is_a_422_naming_it(api, field):
         ("POST", "/api/vehicles/{big}/calibrations"),
     ],
 )
-def test_ids_beyond_64_bits_are_a_422_naming_the_parameter(api, method, path):
-    r = api.request(method, path.format(big=2**63), json={"drive_ids": [1]})
-    assert r.status_code == 422 and "9223372036854775807" in r.json()["detail"], (path, r.text)
+@pytest.mark.parametrize("big", [2**63, MAX_ID + 1], ids=["64 bits", "PostgreSQL integer"])
+def test_ids_beyond_the_largest_id_are_a_422_naming_the_parameter(api, method, path, big):
+    """2**63 overflowed the driver (500), and on PostgreSQL anything past its 32-bit `integer`
+    ids was an error in the query (500, found by schemathesis): both are a 422 at the edge."""
+    r = api.request(method, path.format(big=big), json={"drive_ids": [1]})
+    assert r.status_code == 422 and str(MAX_ID) in r.json()["detail"], (path, r.text)
 
 
-def test_a_calibration_of_a_drive_id_beyond_64_bits_is_a_422(api):
+@pytest.mark.parametrize("big", [2**63, MAX_ID + 1])
+def test_a_calibration_of_a_drive_id_beyond_the_largest_id_is_a_422(api, big):
     vehicle = api.post("/api/vehicles", json=v70()).json()
-    r = api.post(f"/api/vehicles/{vehicle['id']}/calibrations", json={"drive_ids": [2**63]})
+    r = api.post(f"/api/vehicles/{vehicle['id']}/calibrations", json={"drive_ids": [big]})
     assert r.status_code == 422 and "drive_ids.0" in r.json()["detail"], r.text
 
 

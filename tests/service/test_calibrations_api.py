@@ -183,10 +183,12 @@ def test_vehicle_status_judges_the_drives_since_the_calibration_in_time_order(ap
 @pytest.mark.parametrize(
     ("key", "code", "detail"),
     [
-        (999999, 422, "drive 999999 does not exist"),
-        ("elsewhere", 422, "belongs to vehicle"),
-        ("short", 422, "has only"),
-        ("soft_measured", 422, "RL was measured at 154 kPa (before), 70 % of the nominal 220 kPa"),
+        # A well-formed request that a drive stands in the way of: missing, or in a state that
+        # cannot calibrate (409; a 404 would say the vehicle in the path is missing).
+        (999999, 409, "drive 999999 does not exist"),
+        ("elsewhere", 409, "belongs to vehicle"),
+        ("short", 409, "has only"),
+        ("soft_measured", 409, "RL was measured at 154 kPa (before), 70 % of the nominal 220 kPa"),
     ],
 )
 def test_calibration_refusals_say_which_drive_and_why(api, fleet, key, code, detail):
@@ -203,7 +205,7 @@ def test_calibration_refusals_say_which_drive_and_why(api, fleet, key, code, det
 def test_drives_that_disagree_are_refused(api, fleet):
     vehicle, _, ids = fleet
     response = calibrate(api, vehicle["id"], [ids["cal"], ids["rl"]])
-    assert response.status_code == 422
+    assert response.status_code == 409
     detail = response.json()["detail"]
     assert "disagree on RL" in detail and f"drive {ids['rl']} at nominal pressure" in detail
 
@@ -242,7 +244,7 @@ def test_a_wrong_tooth_count_is_named_and_not_judged(api):
     assert any("48 teeth, 0.4 µs clock (like " in w for w in drive["warnings"]), drive["warnings"]
     assert {w["pattern_teeth"] for w in drive["wheels"].values()} == {48}
     refused = calibrate(api, wrong["id"], [drive_id])
-    assert refused.status_code == 422 and "cannot calibrate" in refused.json()["detail"]
+    assert refused.status_code == 409 and "cannot calibrate" in refused.json()["detail"]
 
 
 @pytest.mark.parametrize("scenario", loss_scenarios(), ids=lambda s: s.name)

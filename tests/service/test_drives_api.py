@@ -190,7 +190,7 @@ def test_drive_metadata_can_be_edited_after_the_drive(api, vehicle):
     assert patched.status_code == 200, patched.text
     body = patched.json()
     assert body["label"] == "after the drive"
-    assert body["started_at"] == "2026-12-05T07:30:00"
+    assert body["started_at"] == "2026-12-05T07:30:00Z"
     assert body["pressures_kpa"] == {
         "RR": {"before": 154.0, "after": 150.0},
         "FL": {"before": 220.0},
@@ -198,9 +198,10 @@ def test_drive_metadata_can_be_edited_after_the_drive(api, vehicle):
     assert body["status"] == "done", "metadata does not reprocess"
     assert api.get(f"/api/drives/{drive_id}").json()["label"] == "after the drive"
     cleared = api.patch(f"/api/drives/{drive_id}", json={"label": None}).json()
-    assert cleared["label"] is None and cleared["started_at"] == "2026-12-05T07:30:00"
+    assert cleared["label"] is None and cleared["started_at"] == "2026-12-05T07:30:00Z"
     bad = api.patch(f"/api/drives/{drive_id}", json={"pressures_kpa": {"XX": 200}})
-    assert bad.status_code == 422 and "unknown wheel 'XX'" in bad.json()["detail"]
+    assert bad.status_code == 422, bad.text
+    assert "pressures_kpa.XX" in bad.json()["detail"] and "'FL', 'FR', 'RL' or 'RR'" in bad.text
     extra = api.patch(f"/api/drives/{drive_id}", json={"status": "failed"})
     assert extra.status_code == 422 and "status" in extra.json()["detail"]
     assert api.patch("/api/drives/999999", json={"label": "x"}).status_code == 404

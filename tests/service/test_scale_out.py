@@ -235,8 +235,9 @@ def test_a_drive_being_processed_survives_a_postgres_restart(tmp_path, own_backe
 def test_a_claim_and_a_result_write_wait_for_the_database_to_come_back(
     tmp_path, own_backends, backend
 ):
-    """The claim (a wake-up that arrives while the database is down) and the final write retry
-    instead of dropping the wake-up or the computed results."""
+    """The claim (a wake-up that arrives while the database is down), the job's read of the
+    drive's events and the final write retry instead of dropping the wake-up, failing the
+    drive or throwing the computed results away."""
     settings = Settings(
         data_dir=tmp_path, stale_after_s=30.0, database_url=own_backends.new_database()
     )
@@ -258,7 +259,10 @@ def test_a_claim_and_a_result_write_wait_for_the_database_to_come_back(
         back.join()
 
         held = tasks.claim(db, settings, second)
-        computed = tasks.compute(db, held)
+        back = outage(2.0)  # the job's read of the raw events waits too (app.faults found it)
+        computed = tasks.compute_alone(settings, held)
+        back.join()
+        assert computed[0] == "done", computed[1]
         back = outage(2.0)
         stored = tasks.with_retries(settings, "store", lambda: tasks.store(db, held, *computed))
         back.join()

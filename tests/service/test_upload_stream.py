@@ -146,14 +146,14 @@ def test_a_start_time_with_a_zone_is_stored_in_utc(api):
     )
     assert response.status_code == 202, response.text
     drive = wait_for(api, response.json()["id"])
-    assert drive["started_at"] == "2026-12-05T02:30:00", "07:30 at +05:00 is 02:30 UTC"
+    assert drive["started_at"] == "2026-12-05T02:30:00Z", "07:30 at +05:00 is 02:30 UTC"
     assert drive["label"] == "zoned"
     patched = api.patch(
         f"/api/drives/{drive['id']}", json={"started_at": "2026-12-05T07:30:00-01:00"}
     ).json()
-    assert patched["started_at"] == "2026-12-05T08:30:00"
+    assert patched["started_at"] == "2026-12-05T08:30:00Z"
     naive = api.patch(f"/api/drives/{drive['id']}", json={"started_at": "2026-12-05T07:30:00"})
-    assert naive.json()["started_at"] == "2026-12-05T07:30:00", "no zone: as given"
+    assert naive.json()["started_at"] == "2026-12-05T07:30:00Z", "no zone: taken as UTC"
 
 
 @pytest.mark.parametrize(

@@ -1,0 +1,85 @@
+"""The OpenAPI schema as the API really answers: test engineers generate clients from it.
+
+FastAPI documents a validation error as a list of pydantic errors and leaves out the status
+codes our handlers give; both are corrected here, once for every operation:
+
+* every error body is ``{"detail": "<one readable sentence>"}`` (`app.main`'s handlers);
+* 404 wherever a path names a resource, 400 wherever there is a body that may not parse, 409
+  wherever the resource's state or another resource can conflict (results of a drive that is
+  not done; a name in use), 405 with the `Allow` header for a method the path does not have.
+"""
+
+from __future__ import annotations
+
+import re
+from functools import lru_cache
+from typing import Any
+
+from fastapi import FastAPI
+from fastapi.openapi.utils import get_openapi
+
+ERROR_SCHEMA = {
+    "title": "Error",
+    "type": "object",
+    "required": ["detail"],
+    "properties": {"detail": {"type": "string", "description": "what is wrong, in one sentence"}},
+}
+ERROR_REF = {"$ref": "#/components/schemas/Error"}
+
+
+def _error(description: str) -> dict[str, Any]:
+    return {"description": description, "content": {"application/json": {"schema": ERROR_REF}}}
+
+
+def truthful_openapi(app: FastAPI) -> dict[str, Any]:
+    if app.openapi_schema:
+        return app.openapi_schema
+    schema = get_openapi(title=app.title, version=app.version, routes=app.routes)
+    components = schema.setdefault("components", {}).setdefault("schemas", {})
+    components.pop("HTTPValidationError", None)
+    components.pop("ValidationError", None)
+    components["Error"] = ERROR_SCHEMA
+    for path, operations in schema.get("paths", {}).items():
+        for method, operation in operations.items():
+            responses = operation.setdefault("responses", {})
+            responses["422"] = _error("a parameter or a field is invalid; `detail` names it")
+            if "{" in path:
+                responses.setdefault("404", _error("no such resource"))
+            if "requestBody" in operation:
+                responses.setdefault("400", _error("the body could not be parsed"))
+            if method in ("post", "patch", "put") or "{" in path:
+                responses.setdefault(
+                    "409",
+                    _error("conflicts with the resource's state (e.g. a drive not done yet)"),
+                )
+            for code, response in responses.items():
+                if code[0] in "45" and "content" in response:
+                    response["content"] = {"application/json": {"schema": ERROR_REF}}
+            responses.setdefault(
+                "405",
+                {
+                    "description": "the path has no such method; `Allow` lists those it has",
+                    "headers": {"Allow": {"schema": {"type": "string"}}},
+                    "content": {"application/json": {"schema": ERROR_REF}},
+                },
+            )
+    app.openapi_schema = schema
+    return schema
+
+
+def allowed_methods(app: FastAPI, path: str) -> list[str]:
+    """The methods the schema documents for a concrete path (for a 405's `Allow`)."""
+    for pattern, methods in _path_patterns(id(app), app):
+        if pattern.fullmatch(path):
+            return methods
+    return []
+
+
+@lru_cache(maxsize=4)
+def _path_patterns(_app_id: int, app: FastAPI) -> tuple[tuple[re.Pattern, list[str]], ...]:
+    patterns = []
+    for template, operations in app.openapi().get("paths", {}).items():
+        regex = re.sub(r"\\\{[^}]+\\\}", "[^/]+", re.escape(template))
+        methods = sorted(m.upper() for m in operations)
+        patterns.append((re.compile(regex), methods))
+    return tuple(patterns)

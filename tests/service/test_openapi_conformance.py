@@ -1,0 +1,47 @@
+"""The OpenAPI schema tells the truth (issue 9, defect 12): schemathesis runs every check in
+every phase (examples, coverage, fuzzing, stateful) against a service of its own, and finds
+nothing: no server error, no response outside the schema, no undocumented status code, no
+wrong `Allow`, no schema-valid request refused (but an upload's file content, .ci/schemathesis.
+toml), no schema-violating request accepted."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+
+from tests.service.conftest import REPO
+
+
+def test_schemathesis_finds_no_failure_of_any_kind(fresh_service):
+    fresh_service.start_server()
+    run = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "schemathesis.cli",
+            "--config-file",
+            str(REPO / ".ci" / "schemathesis.toml"),
+            "run",
+            f"{fresh_service.url}/openapi.json",
+            "--checks",
+            "all",
+            "--max-examples",
+            "10",
+            "--max-time",
+            "60",
+            # One worker: with two, CPython 3.11 fails compiling in threads ("AST constructor
+            # recursion depth mismatch" in schemathesis' coverage phase).
+            "--workers",
+            "1",
+            "--seed",
+            "9",
+            "--no-color",
+        ],
+        cwd=fresh_service.data_dir,
+        capture_output=True,
+        text=True,
+        timeout=600,
+    )
+    summary = run.stdout
+    assert run.returncode == 0, summary[-6000:] + run.stderr[-2000:]
+    assert "Stateful" in summary, "the stateful phase ran"
