@@ -127,7 +127,7 @@ def store_received(
     except BaseException:
         storage.discard(received)
         raise
-    kept: Path | None = None
+    kept = False
     try:
         with db.read_session() as session:
             existing = repository.by_hash(session, vehicle_id, received.sha256)
@@ -151,7 +151,8 @@ def store_received(
             )
             for wheel, values in sorted(parsed.wheels.items())
         ]
-        kept = storage.keep(received, settings)
+        storage.originals(settings).keep(received)
+        kept = True
         drive = Drive(
             vehicle_id=vehicle_id,
             label=label,
@@ -176,7 +177,7 @@ def store_received(
             return existing, False
     except BaseException:
         storage.discard(received)
-        if kept is not None:
+        if kept:
             _forget_file_if_unused(db, settings, received.sha256)
         raise
     enqueue(drive.id)  # after commit; a lost wake-up is re-sent by the reaper
@@ -187,7 +188,7 @@ def _forget_file_if_unused(db: Database, settings: Settings, sha256: str) -> Non
     with db.read_session() as session:
         if repository.hash_in_use(session, sha256):
             return
-    storage.final_path(settings, sha256).unlink(missing_ok=True)
+    storage.originals(settings).delete(sha256)
 
 
 def get(*, db: Database, drive_id: int) -> Drive:
@@ -256,8 +257,8 @@ def delete(*, db: Database, settings: Settings, drive_id: int) -> None:
 
 def original_file(*, db: Database, settings: Settings, drive_id: int) -> tuple[Path, str]:
     drive = get(db=db, drive_id=drive_id)
-    path = storage.final_path(settings, drive.content_sha256)
-    if not path.exists():
+    path = storage.originals(settings).local_path(drive.content_sha256)
+    if path is None:
         raise NotFoundError(f"the original file of drive {drive_id} is missing from storage")
     return path, drive.original_filename
 

@@ -9,7 +9,7 @@ import tempfile
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import BinaryIO
+from typing import BinaryIO, Protocol
 
 from app.core.config import Settings
 from app.core.errors import BadInputError, TooLargeError
@@ -78,19 +78,49 @@ def receive(source: BinaryIO, settings: Settings) -> ReceivedFile:
         return incoming.finish()
 
 
-def final_path(settings: Settings, sha256: str) -> Path:
-    return settings.uploads_dir / sha256[:2] / sha256
+class OriginalStore(Protocol):
+    """Where the original uploads live, each named by its SHA-256 (identical bytes are kept
+    once). Every web replica and worker must reach the same store; an object store would
+    implement these three calls (and serve `/file` from a stream instead of a path)."""
+
+    def keep(self, received: ReceivedFile) -> None:
+        """Take over a received upload's temp file (a no-op if those bytes are kept already)."""
+
+    def local_path(self, sha256: str) -> Path | None:
+        """The file to send for these bytes; None when they are not (or no longer) stored."""
+
+    def delete(self, sha256: str) -> None:
+        """Forget these bytes (nothing happens if they are not stored)."""
 
 
-def keep(received: ReceivedFile, settings: Settings) -> Path:
-    """Move the upload to its content-addressed place (a no-op if the same bytes are there)."""
-    target = final_path(settings, received.sha256)
-    target.parent.mkdir(parents=True, exist_ok=True)
-    if target.exists():
-        received.temp_path.unlink(missing_ok=True)
-    else:
-        os.replace(received.temp_path, target)
-    return target
+@dataclass(frozen=True)
+class LocalOriginals:
+    """Originals in a directory, ``<root>/<2 hex>/<sha256>``: the data directory on one machine,
+    a volume every replica mounts when scaled out (docker-compose.yml's `uploads`)."""
+
+    root: Path
+
+    def _path(self, sha256: str) -> Path:
+        return self.root / sha256[:2] / sha256
+
+    def keep(self, received: ReceivedFile) -> None:
+        target = self._path(received.sha256)
+        target.parent.mkdir(parents=True, exist_ok=True)
+        if target.exists():
+            received.temp_path.unlink(missing_ok=True)
+        else:
+            os.replace(received.temp_path, target)  # atomic: readers never see half a file
+
+    def local_path(self, sha256: str) -> Path | None:
+        path = self._path(sha256)
+        return path if path.exists() else None
+
+    def delete(self, sha256: str) -> None:
+        self._path(sha256).unlink(missing_ok=True)
+
+
+def originals(settings: Settings) -> OriginalStore:
+    return LocalOriginals(settings.uploads_dir)
 
 
 def discard(received: ReceivedFile) -> None:

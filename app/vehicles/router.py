@@ -43,5 +43,5 @@ def delete_vehicle(vehicle_id: Id, ctx: Context) -> Response:
     with ctx.db.write_session() as session:
         orphaned = service.delete(session=session, vehicle_id=vehicle_id)
     for sha in orphaned:  # after the commit, so a failed delete keeps its files
-        storage.final_path(ctx.settings, sha).unlink(missing_ok=True)
+        storage.originals(ctx.settings).delete(sha)
     return Response(status_code=status.HTTP_204_NO_CONTENT)
