@@ -12,7 +12,6 @@ codes our handlers give; both are corrected here, once for every operation:
 from __future__ import annotations
 
 import re
-from functools import lru_cache
 from typing import Any
 
 from fastapi import FastAPI
@@ -69,17 +68,14 @@ def truthful_openapi(app: FastAPI) -> dict[str, Any]:
 
 def allowed_methods(app: FastAPI, path: str) -> list[str]:
     """The methods the schema documents for a concrete path (for a 405's `Allow`)."""
-    for pattern, methods in _path_patterns(id(app), app):
-        if pattern.fullmatch(path):
-            return methods
-    return []
-
-
-@lru_cache(maxsize=4)
-def _path_patterns(_app_id: int, app: FastAPI) -> tuple[tuple[re.Pattern, list[str]], ...]:
-    patterns = []
-    for template, operations in app.openapi().get("paths", {}).items():
-        regex = re.sub(r"\\\{[^}]+\\\}", "[^/]+", re.escape(template))
-        methods = sorted(m.upper() for m in operations)
-        patterns.append((re.compile(regex), methods))
-    return tuple(patterns)
+    patterns = getattr(app.state, "path_methods", None)
+    if patterns is None:  # built once from the schema, which does not change after start
+        patterns = [
+            (
+                re.compile(re.sub(r"\\\{[^}]+\\\}", "[^/]+", re.escape(template))),
+                sorted(method.upper() for method in operations),
+            )
+            for template, operations in app.openapi().get("paths", {}).items()
+        ]
+        app.state.path_methods = patterns
+    return next((methods for pattern, methods in patterns if pattern.fullmatch(path)), [])

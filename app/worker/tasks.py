@@ -14,7 +14,7 @@ from typing import TypeVar
 
 import numpy as np
 from sqlalchemy import or_, select, update
-from sqlalchemy.exc import DBAPIError
+from sqlalchemy.exc import InterfaceError, OperationalError
 
 from app.calibrations import repository as calibrations
 from app.core.config import Settings
@@ -47,14 +47,10 @@ def with_retries(settings: Settings, what: str, operation: Callable[[], T]) -> T
     while True:
         try:
             return operation()
-        except DBAPIError as exc:
+        except (OperationalError, InterfaceError) as exc:
             # Only errors of the connection or the server's state are worth another try; a
             # constraint violation would fail the same way again.
-            transient = exc.connection_invalidated or type(exc).__name__ in (
-                "OperationalError",
-                "InterfaceError",
-            )
-            if not transient or time.monotonic() + delay_s > deadline:
+            if time.monotonic() + delay_s > deadline:
                 raise
             log.warning("%s: database error, retrying in %.1f s: %s", what, delay_s, exc.orig)
             time.sleep(delay_s)
