@@ -8,10 +8,14 @@ from collections.abc import Sequence
 from typing import Any, Literal
 
 import numpy as np
-import scipy.signal
 
 from app.pipeline import WheelResult
-from app.pipeline.spectra import first_seconds, uncorrected_signals, welch_spectrum
+from app.pipeline.spectra import (
+    first_seconds,
+    segment_periodograms,
+    uncorrected_signals,
+    welch_spectrum,
+)
 
 SPECTRUM_SECONDS = 300.0
 # Columns of the spectrogram the drive page asks for first; the worker stores that view.
@@ -210,16 +214,10 @@ def spectrogram_columns(
         if not finite.all():
             idx = np.flatnonzero(finite)
             seg = np.interp(np.arange(seg.size), idx, seg[idx])
-        freqs, times, power = scipy.signal.spectrogram(
-            seg - seg.mean(),
-            fs=fs,
-            window="hann",
-            nperseg=nperseg,
-            noverlap=nperseg - step,
-            detrend="linear",
-            scaling="density",
-        )
-        starts = np.arange(times.size) * step
+        freqs, psd = segment_periodograms(seg, fs_hz=fs, nperseg=nperseg, step=step)
+        power = psd.T
+        starts = np.arange(psd.shape[0]) * step
+        times = (starts + nperseg / 2) / fs
         missing = np.concatenate(([0], np.cumsum(~finite)))
         bridged = missing[starts + nperseg] - missing[starts]  # NaN samples in each window
         keep = bridged <= 0.05 * nperseg

@@ -8,6 +8,7 @@ import numpy as np
 import scipy.signal
 from numpy.typing import NDArray
 
+from app.pipeline._validation import as_float_1d
 from app.pipeline.calibration import corrected_speed_rad_s
 from app.pipeline.events import EventTimeline
 from app.pipeline.interpolation import UniformSignal, interpolate
@@ -19,6 +20,41 @@ class SpeedSpectrum:
 
     freqs_hz: NDArray[np.float64]
     psd: NDArray[np.float64]
+
+
+_WINDOWS_PER_BLOCK = 1024
+
+
+def segment_periodograms(
+    x: NDArray[np.float64], *, fs_hz: float, nperseg: int, step: int
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """One-sided power spectral densities of the windows of `x` that start every `step` samples:
+    (freqs_hz, psd with shape (windows, freqs)); Hann window, each window linearly detrended.
+
+    The same numbers as `scipy.signal.spectrogram(x, fs_hz, "hann", nperseg, nperseg - step,
+    detrend="linear", scaling="density")` (transposed), computed for all windows at once: scipy
+    detrends window by window in Python, which cost ~0.1 s per wheel-hour."""
+    x = as_float_1d(x, "x")
+    if nperseg < 2 or not 1 <= step <= nperseg:
+        raise ValueError(f"need nperseg >= 2 and 1 <= step <= nperseg, got {nperseg}, {step}")
+    freqs_hz = np.fft.rfftfreq(nperseg, d=1.0 / fs_hz)
+    if x.size < nperseg:
+        return freqs_hz, np.zeros((0, freqs_hz.size))
+    frames = np.lib.stride_tricks.sliding_window_view(x, nperseg)[::step]
+    # Least-squares line through each window: the centred ramp is orthogonal to the constant.
+    ramp = np.arange(nperseg) - (nperseg - 1) / 2.0
+    window = scipy.signal.get_window("hann", nperseg)
+    psd = np.empty((frames.shape[0], freqs_hz.size))
+    for first in range(0, frames.shape[0], _WINDOWS_PER_BLOCK):  # bounded temporaries
+        block = frames[first : first + _WINDOWS_PER_BLOCK]
+        mean = block.mean(axis=1, keepdims=True)
+        slope = (block @ ramp)[:, None] / (ramp @ ramp)
+        spectra = np.fft.rfft((block - mean - slope * ramp) * window, axis=1)
+        psd[first : first + block.shape[0]] = spectra.real**2 + spectra.imag**2
+    psd /= fs_hz * (window @ window)
+    # One-sided: every bin but DC (and Nyquist for an even length) carries its mirror's power.
+    psd[:, 1 : nperseg // 2 + (nperseg % 2)] *= 2.0
+    return freqs_hz, psd
 
 
 def welch_spectrum(signals: list[UniformSignal], *, segment_s: float = 4.0) -> SpeedSpectrum:
@@ -34,10 +70,9 @@ def welch_spectrum(signals: list[UniformSignal], *, segment_s: float = 4.0) -> S
         x = sig.values[np.isfinite(sig.values)]
         if x.size < n:
             continue
-        freqs, psd = scipy.signal.welch(x, fs=fs, nperseg=n, noverlap=n // 2, detrend="linear")
-        count = 1 + (x.size - n) // (n // 2)
-        total = psd * count if total is None else total + psd * count
-        weight += count
+        freqs, psd = segment_periodograms(x, fs_hz=fs, nperseg=n, step=n // 2)
+        total = psd.sum(axis=0) if total is None else total + psd.sum(axis=0)
+        weight += psd.shape[0]
     if total is None:
         return SpeedSpectrum(np.zeros(0), np.zeros(0))
     return SpeedSpectrum(freqs, total / weight)
