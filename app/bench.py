@@ -4,10 +4,12 @@
 
 Two measurements on the same CSV file (wheel,counter; what a logger writes):
 
-* its parts in one process - parse (pyarrow), store (compress raw events, one transaction),
-  pipeline (the worker's job: every wheel through `process_wheel`, results stored);
+* its parts in one process - upload (stream, hash, parse with pyarrow, pack raw events, one
+  transaction; and, timed alone, its parse) and pipeline (the worker's job: every wheel through
+  `process_wheel`, results stored);
 * end to end through real processes - `python -m app serve` with its embedded worker on
-  127.0.0.1, HTTP upload, poll until `done`.
+  127.0.0.1, HTTP upload, poll until `done`: the first upload after the server's start, and a
+  second drive of the same size (another seed) on the same server.
 """
 
 from __future__ import annotations
@@ -34,17 +36,18 @@ from app.pipeline.simulate import TESTVEHICLE_1, DriveScenario, WheelSetup, simu
 from app.pipeline.vehicle import WHEELS
 from app.vehicles import service as vehicles
 from app.vehicles.schemas import VehicleCreate
+from app.worker import isolation
 from app.worker.tasks import process_drive
 
 
-def write_drive_csv(path: Path, minutes: float) -> int:
+def write_drive_csv(path: Path, minutes: float, seed: int = 2027) -> int:
     scenario = DriveScenario(
         duration_s=minutes * 60,
         speed_range_kmh=(40.0, 130.0),
         wheels={w: WheelSetup() for w in WHEELS},
         abs_spec=TESTVEHICLE_1,
     )
-    sim = simulate_drive(scenario, seed=2027)
+    sim = simulate_drive(scenario, seed=seed)
     names, counters = sim.logging_order("counter")
     table = pa.table({"wheel": names, "counter": counters})
     pa_csv.write_csv(table, path, write_options=pa_csv.WriteOptions(quoting_style="none"))
@@ -59,6 +62,8 @@ def in_process_parts(csv_path: Path, data_dir: Path) -> dict[str, float]:
         vehicle_id = vehicles.create(
             session=session, data=VehicleCreate(name="bench", teeth=48, clock_period_s=0.4e-6)
         ).id
+    # As a worker does at its start: the job server is running before the first drive.
+    isolation.prepare(settings.job_memory_mb)
     started = time.perf_counter()
     ingest.parse_drive_file(csv_path, counter_bits=16, min_events=192)
     parse_s = time.perf_counter() - started
@@ -82,34 +87,37 @@ def in_process_parts(csv_path: Path, data_dir: Path) -> dict[str, float]:
     pipeline_s = time.perf_counter() - started
     db.dispose()
     assert outcome == "done", outcome
-    # upload = receive + hash + parse + compress + one transaction; store is what is not parse.
-    return {"parse": parse_s, "store": upload_s - parse_s, "pipeline": pipeline_s}
+    return {"parse": parse_s, "upload": upload_s, "pipeline": pipeline_s}
 
 
-def end_to_end(csv_path: Path, data_dir: Path) -> tuple[float, float]:
-    """(upload -> done, upload -> 202) in s."""
+def end_to_end(csv_paths: Sequence[Path], data_dir: Path) -> list[tuple[float, float]]:
+    """(upload -> done, upload -> 202) in s for each file, one after the other, on one freshly
+    started server: the first is the first upload after a start, the others are what a running
+    server does."""
+    timings = []
     with local_server(data_dir) as base, httpx.Client(base_url=base, timeout=120) as client:
         vehicle = client.post(
             "/api/vehicles", json={"name": "bench", "teeth": 48, "clock_period_s": 4e-7}
         ).json()
         time.sleep(2.0)  # let the worker finish starting (migrations, imports)
-        started = time.perf_counter()
-        with csv_path.open("rb") as fh:
-            response = client.post(
-                f"/api/vehicles/{vehicle['id']}/drives", files={"file": (csv_path.name, fh)}
-            )
-        response.raise_for_status()
-        accepted_s = time.perf_counter() - started
-        drive_id = response.json()["id"]
-        while True:
-            status = client.get(f"/api/drives/{drive_id}").json()["status"]
-            if status in ("done", "failed"):
-                break
-            time.sleep(0.02)
-        elapsed = time.perf_counter() - started
-    if status != "done":
-        raise RuntimeError(f"drive ended {status}")
-    return elapsed, accepted_s
+        for csv_path in csv_paths:
+            started = time.perf_counter()
+            with csv_path.open("rb") as fh:
+                response = client.post(
+                    f"/api/vehicles/{vehicle['id']}/drives", files={"file": (csv_path.name, fh)}
+                )
+            response.raise_for_status()
+            accepted_s = time.perf_counter() - started
+            drive_id = response.json()["id"]
+            while True:
+                status = client.get(f"/api/drives/{drive_id}").json()["status"]
+                if status in ("done", "failed"):
+                    break
+                time.sleep(0.02)
+            if status != "done":
+                raise RuntimeError(f"drive ended {status}")
+            timings.append((time.perf_counter() - started, accepted_s))
+    return timings
 
 
 def main(argv: Sequence[str] | None = None) -> int:
@@ -124,9 +132,12 @@ def main(argv: Sequence[str] | None = None) -> int:
         n_rows = write_drive_csv(csv_path, args.minutes)
         size_mb = csv_path.stat().st_size / 2**20
         parts = [in_process_parts(csv_path, root / f"parts{i}") for i in range(args.repeats)]
-        runs = [end_to_end(csv_path, root / f"e2e{i}") for i in range(args.repeats)]
-    totals = [total for total, _ in runs]
-    accepted = [upload for _, upload in runs]
+        # Two drives of the same size per server (another seed: not a duplicate upload).
+        second = root / "drive-2.csv"
+        write_drive_csv(second, args.minutes, seed=2028)
+        runs = [end_to_end([csv_path, second], root / f"e2e{i}") for i in range(args.repeats)]
+    first = [run[0] for run in runs]
+    warm = [run[1] for run in runs]
     median = {k: float(np.median([p[k] for p in parts])) for k in parts[0]}
     report = "\n".join(
         [
@@ -138,22 +149,40 @@ def main(argv: Sequence[str] | None = None) -> int:
             "",
             "| part (in one process) | median s |",
             "|---|---:|",
-            f"| parse (pyarrow CSV, validation, split by wheel) | {median['parse']:.2f} |",
-            f"| store (stream to disk, hash, pack raw events, one transaction) | "
-            f"{median['store']:.2f} |",
+            f"| upload (stream to disk, hash, parse, pack raw events, one transaction) | "
+            f"{median['upload']:.2f} |",
+            f"| of which parse (pyarrow CSV, validation, split by wheel; timed alone) | "
+            f"{median['parse']:.2f} |",
             f"| pipeline (worker job: 4 wheels, results stored) | {median['pipeline']:.2f} |",
-            f"| **sum** | **{sum(median.values()):.2f}** |",
+            f"| **upload + pipeline** | **{median['upload'] + median['pipeline']:.2f}** |",
             "",
-            f"End to end over HTTP (server + embedded worker processes, upload -> `done`): "
-            f"**{float(np.median(totals)):.2f} s** median (runs: "
-            + ", ".join(f"{t:.2f}" for t in totals)
-            + f"); of which the upload request (streamed to disk, hashed, parsed, stored; "
-            f"until the 202): {float(np.median(accepted)):.2f} s median.",
+            "End to end over HTTP (`python -m app serve`: web process and embedded worker; "
+            "upload -> `done`), each run on a freshly started server:",
+            "",
+            "| upload | median upload -> `done`, s | runs | median upload -> 202, s |",
+            "|---|---:|---|---:|",
+            _row("second drive (a server that is running)", warm),
+            _row("first drive after the start", first),
+            "",
+            "The upload request streams the body to disk while hashing it and, a CSV, parsing "
+            "it as it arrives; the 202 comes after the commit. The job runs one wheel per "
+            "thread in a child process (`TPMS_JOB_MEMORY_MB`), woken from the SQLite queue "
+            "(`TPMS_QUEUE_POLL_S`).",
             "",
         ]
     )
     emit(report, args.output)
     return 0
+
+
+def _row(what: str, timings: Sequence[tuple[float, float]]) -> str:
+    totals = [total for total, _ in timings]
+    accepted = [upload for _, upload in timings]
+    return (
+        f"| {what} | **{float(np.median(totals)):.2f}** | "
+        + ", ".join(f"{t:.2f}" for t in totals)
+        + f" | {float(np.median(accepted)):.2f} |"
+    )
 
 
 if __name__ == "__main__":

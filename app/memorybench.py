@@ -156,7 +156,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             f"{job.web_peak_mb:.0f} | {job.child_peak_mb:.0f} | 202 |",
             "",
             "Goals: web under 2500 MB for a 1 GB upload; a job under 2048 MB "
-            "(`TPMS_JOB_MEMORY_MB`, enforced as the job's address-space limit).",
+            "(`TPMS_JOB_MEMORY_MB`, enforced on the address space the job adds).",
             "",
         ]
     )

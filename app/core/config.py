@@ -39,11 +39,12 @@ class Settings(BaseSettings):
         What one upload may hold: tooth events per wheel (6 M: about 3 h of mixed driving on a
         48-tooth ring), time spanned (12 h), and the size a compressed Parquet or MDF4 file
         unpacks to (4096 MB). Checked while parsing, before anything large is allocated;
-        refusals are 4xx naming the limit. A job needs about 750 MB plus 180 MB per million
-        events per wheel (docs/reliability.md): raise `job_memory_mb` with the event limit.
+        refusals are 4xx naming the limit. A 1-hour 4-wheel drive's job adds ~340 MB to its
+        address space (docs/reliability.md): raise `job_memory_mb` with the event limit.
     job_timeout_s, job_memory_mb : float, int
-        Per job: the wall-clock time and the memory the pipeline may use on one drive (it runs
-        in a child process of the worker); a drive over either ends `failed`, once, saying which.
+        Per job: the wall-clock time, and the address space the pipeline may add to the one its
+        child process is forked with (an upper bound on the memory it uses), on one drive; a
+        drive over either ends `failed`, once, saying which.
     abandoned_upload_after_s : float
         At start-up a web process deletes the temporary files of uploads (``uploads/incoming-*``)
         untouched for this long: a process killed mid-upload leaves them. Not zero: another
@@ -53,6 +54,10 @@ class Settings(BaseSettings):
         older than `stale_after_s` belongs to a dead worker and is queued again.
     workers : int
         Worker threads per worker process.
+    queue_poll_s : float
+        How often an idle worker looks for a wake-up on the SQLite queue (huey polls it; a Redis
+        queue is a blocking pop and delivers at once). Half of it, on average, is added to every
+        upload's time to `done`; a poll is one indexed SQLite read.
     calibration_min_driving_s, calibration_min_speed_kmh : float
         A calibration drive needs this much driving with resonance estimates above this speed
         on every wheel (`app.pipeline.detection.CalibrationConfig`).
@@ -78,6 +83,7 @@ class Settings(BaseSettings):
     heartbeat_s: float = 2.0
     stale_after_s: float = 30.0
     workers: int = 1
+    queue_poll_s: float = 0.1
     calibration_min_driving_s: float = 120.0
     calibration_min_speed_kmh: float = 30.0
 
@@ -92,6 +98,7 @@ class Settings(BaseSettings):
         "max_decompressed_mb",
         "job_timeout_s",
         "job_memory_mb",
+        "queue_poll_s",
     )
     @classmethod
     def _positive(cls, value: float) -> float:

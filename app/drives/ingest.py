@@ -14,6 +14,9 @@ blocks and Parquet by batches, each split into its wheels and checked as it arri
 stays near the size of the events themselves (about 2x a CSV file) and a limit is refused as
 soon as it is passed, before anything larger is allocated. Errors name the line (CSV, counting
 the header as line 1), the row (Parquet) or the channel (MDF4), and the column.
+
+A CSV can be parsed while it is still arriving (`Arriving`: an upload being received), so the
+parse overlaps the transfer; Parquet (its footer comes last) and MDF4 wait for the whole file.
 """
 
 from __future__ import annotations
@@ -22,6 +25,7 @@ import io
 from collections.abc import Iterator
 from dataclasses import dataclass
 from pathlib import Path
+from typing import BinaryIO, Protocol
 
 import numpy as np
 import pyarrow as pa
@@ -57,6 +61,16 @@ def _too_many_events(wheel: str, at_least: int, limits: IngestLimits) -> TooLarg
     )
 
 
+class Arriving(Protocol):
+    """A file that is still being written (`app.drives.storage.GrowingFile`)."""
+
+    def open(self) -> BinaryIO:
+        """A reader from the start whose reads wait for the bytes to arrive."""
+
+    def wait_complete(self) -> None:
+        """Block until the whole file is there (raises if the upload broke off)."""
+
+
 @dataclass(frozen=True)
 class ParsedDrive:
     """Events per wheel: int64 counters (``kind == "counter"``) or float64 seconds."""
@@ -66,8 +80,8 @@ class ParsedDrive:
     wheels: dict[str, NDArray[np.int64] | NDArray[np.float64]]
 
 
-def detect_format(path: Path) -> str:
-    with path.open("rb") as fh:
+def detect_format(path: Path, arriving: Arriving | None = None) -> str:
+    with path.open("rb") if arriving is None else arriving.open() as fh:
         head = fh.read(4096)
     if not head:
         raise BadInputError("file is empty")
@@ -95,18 +109,24 @@ def parse_drive_file(
     min_events: int,
     clock_period_s: float | None = None,
     limits: IngestLimits | None = None,
+    arriving: Arriving | None = None,
 ) -> ParsedDrive:
     """Parse and validate an upload; raises `BadInputError` with a located message, or
     `TooLargeError` naming the limit that was passed. `clock_period_s` (counter files) lets the
-    drive's duration be checked."""
+    drive's duration be checked. With `arriving`, `path` is still being written: a CSV is read
+    as it arrives, the other formats once it is complete."""
     limits = limits or IngestLimits()
-    file_format = detect_format(path)
+    file_format = detect_format(path, arriving)
+    if arriving is not None and file_format != "csv":
+        arriving.wait_complete()
     if file_format == "mdf4":
         kind, wheels = "counter", _read_mdf(path, limits)
         for wheel, values in wheels.items():
             _check_mdf_counter(values, wheel, counter_bits)
     else:
-        batches = _csv_batches(path) if file_format == "csv" else _parquet_batches(path, limits)
+        batches = (
+            _csv_batches(path, arriving) if file_format == "csv" else _parquet_batches(path, limits)
+        )
         kind, wheels = _split_batches(batches, file_format, counter_bits, limits)
     for wheel, values in wheels.items():
         if kind == "time_s":
@@ -145,8 +165,11 @@ def _check_duration(
         )
 
 
-def _csv_batches(path: Path) -> Iterator[pa.RecordBatch]:
-    with path.open("rb") as fh:
+def _csv_batches(path: Path, arriving: Arriving | None = None) -> Iterator[pa.RecordBatch]:
+    def opened() -> BinaryIO:
+        return path.open("rb") if arriving is None else arriving.open()
+
+    with opened() as fh:
         # The header's own length is bounded, so a 10 MB "header" is not read whole.
         header = fh.readline(64 * 1024).decode("utf-8", errors="replace").strip().lstrip("\ufeff")
     names = [c.strip().strip('"') for c in header.split(",")]  # headers may be quoted
@@ -160,17 +183,20 @@ def _csv_batches(path: Path) -> Iterator[pa.RecordBatch]:
         value_column: pa.int64() if value_column == "counter" else pa.float64(),
     }
     try:
-        reader = pa_csv.open_csv(
-            path,
-            read_options=pa_csv.ReadOptions(use_threads=True, block_size=CSV_BLOCK_BYTES),
-            parse_options=pa_csv.ParseOptions(newlines_in_values=False),
-            convert_options=pa_csv.ConvertOptions(
-                column_types=types, include_columns=["wheel", value_column]
-            ),
-        )
-        for batch in reader:
-            yield batch.select(["wheel", value_column])
+        with opened() as source:
+            reader = pa_csv.open_csv(
+                source,
+                read_options=pa_csv.ReadOptions(use_threads=True, block_size=CSV_BLOCK_BYTES),
+                parse_options=pa_csv.ParseOptions(newlines_in_values=False),
+                convert_options=pa_csv.ConvertOptions(
+                    column_types=types, include_columns=["wheel", value_column]
+                ),
+            )
+            for batch in reader:
+                yield batch.select(["wheel", value_column])
     except pa.ArrowInvalid as exc:
+        if arriving is not None:
+            arriving.wait_complete()  # the bad line may not have arrived yet
         raise BadInputError(_locate_csv_error(path, names, value_column, str(exc))) from None
 
 
@@ -273,15 +299,20 @@ def _without_paths(exc: Exception, path: Path) -> str:
     return message[:300]
 
 
+# Built once: `pa.array` from a Python list imports pandas on its first call (to look for
+# pandas objects), which cost the first upload after every start 0.3 s.
+_WHEEL_NAMES = pa.array(WHEELS, type=pa.string())
+
+
 def _wheel_codes(wheel: pa.Array) -> tuple[np.ndarray, int | None]:
     """Each row's index into `WHEELS` (int8), and the first row whose wheel is unknown."""
     if pa.types.is_dictionary(wheel.type):
         names = pc.utf8_trim_whitespace(wheel.dictionary)
-        found = pc.index_in(names, value_set=pa.array(WHEELS)).fill_null(-1)
+        found = pc.index_in(names, value_set=_WHEEL_NAMES).fill_null(-1)
         lookup = found.to_numpy(zero_copy_only=False).astype(np.int8)
         codes = lookup[wheel.indices.to_numpy(zero_copy_only=False)]
     else:
-        found = pc.index_in(pc.utf8_trim_whitespace(wheel), value_set=pa.array(WHEELS))
+        found = pc.index_in(pc.utf8_trim_whitespace(wheel), value_set=_WHEEL_NAMES)
         codes = found.fill_null(-1).to_numpy(zero_copy_only=False).astype(np.int8)
     unknown = np.flatnonzero(codes < 0)
     return codes, (int(unknown[0]) if unknown.size else None)

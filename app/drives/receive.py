@@ -5,12 +5,17 @@ so the size limit could only be checked once the whole body had arrived (a 300 M
 a 5 MB limit was spooled whole), and the file was then copied a second time. Here the body is
 parsed as it arrives: the file part is hashed and written to its temporary file beside its final
 place, the small text fields are kept in memory (bounded), and the limit is enforced on the
-declared `Content-Length` before a byte is read and on the bytes while they stream.
+declared `Content-Length` before a byte is read and on the bytes while they stream. The
+caller's parse can begin on the file part while it is still arriving (a CSV is read as it is
+written, `app.drives.storage.GrowingFile`), and a limit that parse passes ends the upload early.
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Protocol
 
 import anyio
 from python_multipart.multipart import MultipartParser, parse_options_header
@@ -18,7 +23,7 @@ from starlette.requests import Request
 
 from app.core.config import Settings
 from app.core.errors import BadInputError, TooLargeError
-from app.drives.storage import IncomingFile, ReceivedFile
+from app.drives.storage import GrowingFile, IncomingFile, ReceivedFile
 
 FILE_FIELD = "file"
 MAX_FIELD_BYTES = 64 * 1024  # a label or a pressure table, never megabytes
@@ -26,22 +31,39 @@ FORM_OVERHEAD_BYTES = 1 << 20  # boundaries, part headers and text fields beside
 WRITE_BUFFER_BYTES = 1 << 20  # disk writes and hashing leave the event loop in these
 
 
+class Parsing(Protocol):
+    """A parse begun on the file part as it arrives (`app.drives.service.ParseInProgress`)."""
+
+    def failed(self) -> BaseException | None: ...
+
+    def wait(self) -> None: ...
+
+
 @dataclass
 class UploadForm:
-    """The fields of an upload form; `file` is None when the form had no file part."""
+    """The fields of an upload form; `file` is None when the form had no file part. `parsing`
+    is the parse begun while the file arrived, when the caller asked for one."""
 
     fields: dict[str, str] = field(default_factory=dict)
     file: ReceivedFile | None = None
     filename: str | None = None
+    parsing: Any = None
 
 
 def _too_large(settings: Settings) -> TooLargeError:
     return TooLargeError(f"file is larger than the limit of {settings.max_upload_mb} MB")
 
 
-async def receive_form(request: Request, settings: Settings) -> UploadForm:
+async def receive_form(
+    request: Request,
+    settings: Settings,
+    parse: Callable[[Path, GrowingFile], Parsing] | None = None,
+) -> UploadForm:
     """Parse a ``multipart/form-data`` body; the caller owns (and must keep or discard) the
-    returned file. Raises `BadInputError` or `TooLargeError`, leaving no file behind."""
+    returned file. Raises `BadInputError` or `TooLargeError`, leaving no file behind.
+
+    `parse` is begun on the file part as soon as it starts (`UploadForm.parsing`), reading
+    the bytes as they are written."""
     content_type, params = parse_options_header(request.headers.get("content-type", ""))
     if content_type != b"multipart/form-data" or not params.get(b"boundary"):
         raise BadInputError("the body must be multipart/form-data with a 'file' part")
@@ -82,6 +104,8 @@ async def receive_form(request: Request, settings: Settings) -> UploadForm:
                 raise BadInputError("the form has more than one 'file' part")
             form.filename = options[b"filename"].decode("utf-8", "replace")
             incoming = IncomingFile(settings)
+            if parse is not None:
+                form.parsing = parse(incoming.path, incoming.growing)
 
     def on_part_data(data: bytes, start: int, end: int) -> None:
         if state["name"] == FILE_FIELD and incoming is not None:
@@ -131,6 +155,12 @@ async def receive_form(request: Request, settings: Settings) -> UploadForm:
                 data = bytes(buffer)
                 buffer.clear()
                 await anyio.to_thread.run_sync(incoming.write, data)
+                # A limit the parse has passed (events per wheel, duration) ends the upload
+                # now, not after the rest of the body.
+                if form.parsing is not None:
+                    early = form.parsing.failed()
+                    if isinstance(early, BadInputError | TooLargeError):
+                        raise early
         parser.finalize()
         if incoming is not None:
             if buffer:
@@ -139,6 +169,8 @@ async def receive_form(request: Request, settings: Settings) -> UploadForm:
             form.file = incoming.finish()
     except BaseException:
         if incoming is not None:
-            incoming.discard()
+            incoming.discard()  # a parse waiting for more bytes ends at once
+        if form.parsing is not None:
+            await anyio.to_thread.run_sync(form.parsing.wait)
         raise
     return form

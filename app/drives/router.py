@@ -104,8 +104,12 @@ async def upload_drive(vehicle_id: Id, request: Request, ctx: Context) -> Any:
 
     The body streams straight to disk: a file over the limit is refused with 413 on its
     `Content-Length` before it is read, or as soon as it passes the limit."""
-    await run_in_threadpool(partial(service.require_vehicle, db=ctx.db, vehicle_id=vehicle_id))
-    form = await receive.receive_form(request, ctx.settings)
+    parser = await run_in_threadpool(
+        partial(service.upload_parser, db=ctx.db, settings=ctx.settings, vehicle_id=vehicle_id)
+    )
+    form = await receive.receive_form(
+        request, ctx.settings, parse=partial(service.ParseInProgress, parser)
+    )
     try:
         fields = UploadFields.parse(form)
         drive, created = await run_in_threadpool(
@@ -120,6 +124,7 @@ async def upload_drive(vehicle_id: Id, request: Request, ctx: Context) -> Any:
                 label=fields.label,
                 started_at=fields.started_at,
                 pressures_kpa=fields.pressures_kpa,
+                parsing=form.parsing,
             )
         )
     except BaseException:

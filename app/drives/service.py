@@ -7,7 +7,10 @@ role check can later sit in one place.
 from __future__ import annotations
 
 import json
+import threading
 from collections.abc import Callable, Sequence
+from concurrent.futures import Future
+from dataclasses import dataclass
 from datetime import datetime
 from pathlib import Path
 from typing import Any, BinaryIO
@@ -71,10 +74,65 @@ def check_pressures(value: Any) -> dict[str, Any] | None:
     return out
 
 
-def require_vehicle(*, db: Database, vehicle_id: int) -> None:
-    """404 for an unknown vehicle: checked before an upload's body is read."""
+@dataclass(frozen=True)
+class UploadParser:
+    """How an upload to one vehicle is parsed, with the vehicle's ABS spec as it was read
+    before the body arrived (the body may be parsed while it streams in)."""
+
+    vehicle_id: int
+    spec: tuple[int, int, float]  # teeth, counter_bits, clock_period_s
+    limits: ingest.IngestLimits
+
+    def __call__(self, path: Path, arriving: ingest.Arriving | None = None) -> ingest.ParsedDrive:
+        teeth, bits, clock_s = self.spec
+        return ingest.parse_drive_file(
+            path,
+            counter_bits=bits,
+            min_events=int(np.ceil(SegmentationConfig().min_segment_revolutions * teeth)),
+            clock_period_s=clock_s,
+            limits=self.limits,
+            arriving=arriving,
+        )
+
+
+class ParseInProgress:
+    """An upload's parse in a thread of its own, begun while the body is still arriving: on a
+    large CSV it overlaps the transfer (most of the request's time) instead of following it."""
+
+    def __init__(self, parser: UploadParser, path: Path, arriving: ingest.Arriving) -> None:
+        self.parser = parser
+        self._result: Future[ingest.ParsedDrive] = Future()
+        self._thread = threading.Thread(
+            target=self._run, args=(path, arriving), name="parse-upload", daemon=True
+        )
+        self._thread.start()
+
+    def _run(self, path: Path, arriving: ingest.Arriving) -> None:
+        try:
+            self._result.set_result(self.parser(path, arriving))
+        except BaseException as exc:  # handed to whoever asks for the result
+            self._result.set_exception(exc)
+
+    def result(self) -> ingest.ParsedDrive:
+        """The parsed drive, or the parse's error (`BadInputError`, `TooLargeError`, ...)."""
+        return self._result.result()
+
+    def failed(self) -> BaseException | None:
+        """The parse's error if it has already ended with one (the upload can stop there)."""
+        return self._result.exception() if self._result.done() else None
+
+    def wait(self) -> None:
+        """Until the thread has ended (its upload abandoned, it ends at its next read)."""
+        self._thread.join()
+
+
+def upload_parser(*, db: Database, settings: Settings, vehicle_id: int) -> UploadParser:
+    """The parser for uploads to a vehicle; 404 for an unknown vehicle, so an upload to one is
+    refused before its body is read."""
     with db.read_session() as session:
-        vehicles.get(session=session, vehicle_id=vehicle_id)
+        vehicle = vehicles.get(session=session, vehicle_id=vehicle_id)
+        spec = (vehicle.teeth, vehicle.counter_bits, vehicle.clock_period_s)
+    return UploadParser(vehicle_id, spec, settings.ingest_limits)
 
 
 def upload(
@@ -90,7 +148,7 @@ def upload(
     pressures_kpa: dict[str, Any] | None,
 ) -> tuple[Drive, bool]:
     """Store an upload read from `source` and queue it (`store_received`)."""
-    require_vehicle(db=db, vehicle_id=vehicle_id)
+    upload_parser(db=db, settings=settings, vehicle_id=vehicle_id)  # 404 before reading
     received = storage.receive(source, settings)
     return store_received(
         db=db,
@@ -116,17 +174,20 @@ def store_received(
     label: str | None,
     started_at: datetime | None,
     pressures_kpa: dict[str, Any] | None,
+    parsing: ParseInProgress | None = None,
 ) -> tuple[Drive, bool]:
     """Parse a received upload, store it and queue it; returns (drive, created). The same bytes
     uploaded again for the same vehicle return the existing drive. The received temp file is
-    kept or removed; bad input leaves nothing behind."""
+    kept or removed; bad input leaves nothing behind.
+
+    `parsing`: the parse begun while the body streamed in; used when the vehicle's spec is
+    still the one it was begun with, else the file is parsed again."""
     try:
-        with db.read_session() as session:
-            vehicle = vehicles.get(session=session, vehicle_id=vehicle_id)
-            teeth, bits, clock_s = vehicle.teeth, vehicle.counter_bits, vehicle.clock_period_s
+        parser = upload_parser(db=db, settings=settings, vehicle_id=vehicle_id)
     except BaseException:
         storage.discard(received)
         raise
+    bits = parser.spec[1]
     kept = False
     try:
         with db.read_session() as session:
@@ -134,14 +195,10 @@ def store_received(
         if existing is not None:
             storage.discard(received)
             return existing, False
-        min_events = int(np.ceil(SegmentationConfig().min_segment_revolutions * teeth))
-        parsed = ingest.parse_drive_file(
-            received.temp_path,
-            counter_bits=bits,
-            min_events=min_events,
-            clock_period_s=clock_s,
-            limits=settings.ingest_limits,
-        )
+        if parsing is not None and parsing.parser == parser:
+            parsed = parsing.result()
+        else:
+            parsed = parser(received.temp_path)
         rows = [
             DriveWheel(
                 wheel=wheel,

@@ -3,9 +3,11 @@
 from __future__ import annotations
 
 import hashlib
+import io
 import logging
 import os
 import tempfile
+import threading
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -28,6 +30,76 @@ class ReceivedFile:
     size: int
 
 
+class UploadAbandonedError(Exception):
+    """The upload a reader was waiting for was refused or broke off."""
+
+
+class GrowingFile:
+    """A file that is still being written, for readers that start before it is complete: each
+    read waits until its bytes have arrived, so the upload is parsed while it is received."""
+
+    def __init__(self, path: Path) -> None:
+        self.path = path
+        self._changed = threading.Condition()
+        self._size = 0
+        self._state = "growing"  # then "complete" or "abandoned"
+
+    def grew(self, size: int) -> None:
+        with self._changed:
+            self._size = size
+            self._changed.notify_all()
+
+    def _end(self, state: str) -> None:
+        with self._changed:
+            if self._state == "growing":
+                self._state = state
+            self._changed.notify_all()
+
+    def complete(self) -> None:
+        self._end("complete")
+
+    def abandon(self) -> None:
+        self._end("abandoned")
+
+    def wait_for(self, end: int | None = None) -> int:
+        """Block until `end` bytes are written (all of them when None) or the file is complete;
+        the bytes written. Raises `UploadAbandonedError` when the upload broke off."""
+        with self._changed:
+            while self._state == "growing" and (end is None or self._size < end):
+                self._changed.wait()
+            if self._state == "abandoned":
+                raise UploadAbandonedError("the upload was abandoned while it was being read")
+            return self._size
+
+    def wait_complete(self) -> None:
+        self.wait_for(None)
+
+    def open(self) -> BinaryIO:
+        """A reader from the start; a read returns fewer bytes than asked only at the end."""
+        return io.BufferedReader(_GrowingReader(self), buffer_size=CHUNK_BYTES)
+
+
+class _GrowingReader(io.RawIOBase):
+    def __init__(self, growing: GrowingFile) -> None:
+        self._growing = growing
+        self._fh = open(growing.path, "rb", buffering=0)  # noqa: SIM115 (closed in close)
+        self._pos = 0
+
+    def readable(self) -> bool:
+        return True
+
+    def readinto(self, buffer) -> int:  # type: ignore[override]
+        written = self._growing.wait_for(self._pos + len(buffer))
+        view = memoryview(buffer)[: max(0, min(len(buffer), written - self._pos))]
+        n = self._fh.readinto(view) or 0
+        self._pos += n
+        return n
+
+    def close(self) -> None:
+        self._fh.close()
+        super().close()
+
+
 class IncomingFile:
     """An upload being written to a temporary file beside its final place, hashed as it
     arrives; refused (`TooLargeError`) the moment it passes the size limit. Use as a context
@@ -41,6 +113,7 @@ class IncomingFile:
         fd, name = tempfile.mkstemp(prefix=TEMP_PREFIX, dir=settings.uploads_dir)
         self.path = Path(name)
         self._out = os.fdopen(fd, "wb")
+        self.growing = GrowingFile(self.path)
 
     def write(self, chunk: bytes) -> None:
         self.size += len(chunk)
@@ -50,16 +123,20 @@ class IncomingFile:
             )
         self._digest.update(chunk)
         self._out.write(chunk)
+        self._out.flush()  # what a reader of `growing` is told has arrived must be readable
+        self.growing.grew(self.size)
 
     def finish(self) -> ReceivedFile:
         self._out.close()
         if self.size == 0:
             self.discard()
             raise BadInputError("file is empty")
+        self.growing.complete()
         return ReceivedFile(temp_path=self.path, sha256=self._digest.hexdigest(), size=self.size)
 
     def discard(self) -> None:
         self._out.close()
+        self.growing.abandon()
         self.path.unlink(missing_ok=True)
 
     def __enter__(self) -> IncomingFile:

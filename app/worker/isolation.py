@@ -8,6 +8,11 @@ same drive again. So the work runs in a child under ``RLIMIT_AS`` (an allocation
 
 Children fork from a forkserver that has imported and warmed the pipeline (numba kernels
 loaded), so a job starts in milliseconds, not the second a fresh interpreter needs.
+
+The limit is what a job may add to the address space it is born with. That inherited space is
+mostly reservations, not memory: pyarrow's mimalloc reserves 1 GiB at its first allocation, and
+LLVM, OpenBLAS and the thread stacks add more, ~1.8 GB in all against ~0.2 GB resident. An
+absolute limit would have been eaten by whichever library reserved most.
 """
 
 from __future__ import annotations
@@ -46,7 +51,8 @@ def _child(conn: Any, memory_bytes: int, target: Callable, args: tuple) -> None:
     # a terminal sends to the whole process group, because its worker decides what to do with
     # a stopped job (hand it back) and must not find it dead first.
     exit_with_parent(os.getppid(), signal.SIGKILL)
-    resource.setrlimit(resource.RLIMIT_AS, (memory_bytes, memory_bytes))
+    limit = address_space_bytes() + memory_bytes
+    resource.setrlimit(resource.RLIMIT_AS, (limit, limit))
     # Each outcome is decided inside a handler but sent after it: out of memory, the frames the
     # traceback holds (and their arrays) must be freed before there is room to say so.
     try:
@@ -62,6 +68,16 @@ def _child(conn: Any, memory_bytes: int, target: Callable, args: tuple) -> None:
         conn.send(message)
     finally:
         conn.close()
+
+
+def address_space_bytes() -> int:
+    """This process's virtual size (what ``RLIMIT_AS`` counts); 0 where /proc is missing."""
+    try:
+        with open("/proc/self/statm") as fh:
+            pages = int(fh.read().split()[0])
+    except OSError:
+        return 0
+    return pages * resource.getpagesize()
 
 
 def prepare(memory_mb: int) -> None:

@@ -34,7 +34,11 @@ def run_worker(settings: Settings, *, parent_pid: int | None = None) -> None:
     upkeep.start()
     # huey backs its polling off to 10 s when idle; an upload should not wait that long.
     consumer = queue.huey.create_consumer(
-        workers=settings.workers, worker_type="thread", periodic=False, max_delay=0.5
+        workers=settings.workers,
+        worker_type="thread",
+        periodic=False,
+        initial_delay=min(0.1, settings.queue_poll_s),
+        max_delay=settings.queue_poll_s,
     )
     try:
         consumer.run()

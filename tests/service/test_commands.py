@@ -53,7 +53,22 @@ def test_service_benchmark_runs():
         text=True,
         timeout=600,
     ).stdout
-    assert "End to end over HTTP" in out and "| pipeline" in out, out
+    rows = {
+        cells[0]: cells[1:]
+        for line in out.splitlines()
+        if line.startswith("| ") and (cells := [c.strip(" *") for c in line.strip("|").split("|")])
+    }
+    for what in ("second drive (a server that is running)", "first drive after the start"):
+        done_s, runs, accepted_s = rows[what]
+        # The 202 comes before `done`, and the one run listed is the median.
+        assert 0 < float(accepted_s) < float(done_s) == float(runs), f"{what}: {rows[what]}"
+    part = {
+        p.split(" (")[0]: float(v[0]) for p, v in rows.items() if len(v) == 1 and v[0][0].isdigit()
+    }
+    upload, parse, pipeline = part["upload"], part["of which parse"], part["pipeline"]
+    total = part["upload + pipeline"]
+    assert 0 < parse <= upload + 0.05 and pipeline > 0, out  # parse timed alone: noise
+    assert abs(total - (upload + pipeline)) < 0.015, out
 
 
 def test_load_test_finds_no_errors_losses_or_duplicates():

@@ -77,16 +77,15 @@ def test_a_declared_length_over_the_limit_is_refused_before_the_body_is_read(sma
     assert stored_files(small) == [] and list(small.system_tmp.iterdir()) == []
 
 
-def test_a_body_without_a_length_is_refused_as_soon_as_it_passes_the_limit(small):
-    with small.client() as api:
-        vehicle = api.post("/api/vehicles", json=v70()).json()
-    row = b"FL,12345\r\n" * 6554  # 64 KiB a chunk
+def stream_rows(port: int, vehicle_id: int, row: bytes, max_bytes: int) -> tuple[int, bytes, int]:
+    """POST a chunked CSV upload of `row` repeated until the server answers (or `max_bytes`
+    have been sent): (status, response, bytes of rows sent)."""
     sent = 0
-    with socket.create_connection(("127.0.0.1", small.port), timeout=10) as sock:
+    with socket.create_connection(("127.0.0.1", port), timeout=10) as sock:
         head = multipart_head()
         sock.sendall(
             (
-                f"POST /api/vehicles/{vehicle['id']}/drives HTTP/1.1\r\nHost: x\r\n"
+                f"POST /api/vehicles/{vehicle_id}/drives HTTP/1.1\r\nHost: x\r\n"
                 f"Content-Type: multipart/form-data; boundary={BOUNDARY}\r\n"
                 "Transfer-Encoding: chunked\r\n\r\n"
             ).encode()
@@ -95,8 +94,7 @@ def test_a_body_without_a_length_is_refused_as_soon_as_it_passes_the_limit(small
             + b"\r\n"
         )
         sock.settimeout(0.01)
-        status = None
-        while sent < 300 * 2**20:
+        while sent < max_bytes:
             try:
                 sock.sendall(f"{len(row):x}\r\n".encode() + row + b"\r\n")
                 sent += len(row)
@@ -107,12 +105,37 @@ def test_a_body_without_a_length_is_refused_as_soon_as_it_passes_the_limit(small
                     break
             except (BlockingIOError, TimeoutError):
                 continue
-        sock.settimeout(10)
+        sock.settimeout(30)
         status, response = read_response(sock)
+    return status, response, sent
+
+
+def test_a_body_without_a_length_is_refused_as_soon_as_it_passes_the_limit(small):
+    with small.client() as api:
+        vehicle = api.post("/api/vehicles", json=v70()).json()
+    row = b"FL,12345\r\n" * 6554  # 64 KiB a chunk
+    status, response, sent = stream_rows(small.port, vehicle["id"], row, 300 * 2**20)
     assert status == 413, response
     # The limit plus what sat in the loopback socket buffers when the answer came.
     assert sent < 16 * 2**20, f"{sent / 2**20:.0f} MB sent before the refusal"
     assert stored_files(small) == [] and list(small.system_tmp.iterdir()) == []
+
+
+def test_a_csv_over_the_event_limit_is_refused_while_it_streams_in(tmp_path):
+    """The CSV is parsed as it arrives: the events-per-wheel limit ends the upload at the first
+    parsed block (16 MB), not after the whole body (before: all 200 MB were taken, then 413)."""
+    svc = make_service(tmp_path / "data", TPMS_MAX_EVENTS_PER_WHEEL="50000")
+    svc.start_server(worker=False)
+    try:
+        with svc.client() as api:
+            vehicle = api.post("/api/vehicles", json=v70()).json()
+        row = b"FL,12345\r\n" * 6554
+        status, response, sent = stream_rows(svc.port, vehicle["id"], row, 200 * 2**20)
+        assert status == 413 and b"TPMS_MAX_EVENTS_PER_WHEEL" in response, response
+        assert sent < 64 * 2**20, f"{sent / 2**20:.0f} MB sent before the refusal"
+        assert stored_files(svc) == []
+    finally:
+        svc.stop()
 
 
 def test_errors_do_not_echo_a_huge_header_or_the_servers_paths(small):
@@ -185,3 +208,37 @@ def test_a_parquet_upload_that_is_not_multipart_is_a_clear_422(api):
     )
     assert response.status_code == 422
     assert "multipart/form-data with a 'file' part" in response.json()["detail"]
+
+
+FIRST_UPLOAD = """
+import sys
+from pathlib import Path
+import app.main  # what a web process has imported once it serves
+from app.drives import ingest
+before = set(sys.modules)
+for path in sys.argv[1:]:
+    ingest.parse_drive_file(Path(path), counter_bits=16, min_events=192)
+print(" ".join(sorted(set(sys.modules) - before)))
+"""
+
+
+def test_the_first_upload_after_a_start_imports_nothing(tmp_path):
+    """An import on the first upload is paid by whoever uploads first after every restart
+    (pyarrow imported pandas there: 0.3 s). MDF4 is left out on purpose: asammdf is imported
+    by the first MDF upload only, so that CSV-only deployments never load it."""
+    import subprocess
+    import sys
+
+    from tests.service.drive_files import csv_bytes, parquet_bytes, simulated
+
+    drive = simulated(seconds=5.0)
+    (tmp_path / "d.csv").write_bytes(csv_bytes(drive))
+    (tmp_path / "d.parquet").write_bytes(parquet_bytes(drive))
+    out = subprocess.run(
+        [sys.executable, "-c", FIRST_UPLOAD, str(tmp_path / "d.csv"), str(tmp_path / "d.parquet")],
+        capture_output=True,
+        text=True,
+        timeout=120,
+        check=True,
+    )
+    assert out.stdout.strip() == "", f"imported during the first upload: {out.stdout[:500]}"
