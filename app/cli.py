@@ -85,33 +85,53 @@ def run_simulation(seed: int) -> int:
 
 
 def serve(host: str, port: int, with_worker: bool) -> int:
+    import os
     import signal
 
     import uvicorn
+    from uvicorn.supervisors import Multiprocess
 
     from app.core import migrate
     from app.core.config import Settings
+    from app.main import SERVE_PID_ENV
     from app.worker.supervisor import EmbeddedWorker
-
-    migrate.upgrade(Settings())
-    server = uvicorn.Server(
-        uvicorn.Config("app.main:create_app", factory=True, host=host, port=port, log_level="info")
-    )
-
-    def give_up() -> None:
-        server.should_exit = True
 
     # uvicorn shuts down gracefully on SIGTERM, then raises the signal again with the handler it
     # found installed: with the default one the process dies there and never stops its worker.
+    # (With several web processes, uvicorn's supervisor replaces it with its own, which ends
+    # them all and returns.)
     def stop_on_term(signum: int, _frame: object) -> None:
         raise SystemExit(0)
 
     signal.signal(signal.SIGTERM, stop_on_term)
+    settings = Settings()
+    migrate.upgrade(settings)
+    config = uvicorn.Config(
+        "app.main:create_app",
+        factory=True,
+        host=host,
+        port=port,
+        log_level="info",
+        workers=settings.web_processes,
+    )
+    if settings.web_processes > 1:
+        # Each web process ends with this one, even after kill -9 (app.main.create_app).
+        os.environ[SERVE_PID_ENV] = str(os.getpid())
+        processes = Multiprocess(config, sockets=[config.bind_socket()])
+        run, give_up = processes.run, processes.should_exit.set
+    else:
+        server = uvicorn.Server(config)
+
+        def stop_serving() -> None:
+            server.should_exit = True
+
+        run, give_up = server.run, stop_serving
+
     worker = EmbeddedWorker(on_give_up=give_up) if with_worker else None
     if worker is not None:
         worker.start()
     try:
-        server.run()
+        run()
     finally:
         if worker is not None:
             worker.stop()

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import os
 from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
 
@@ -26,11 +27,17 @@ from app.pipeline import PIPELINE_VERSION
 from app.vehicles.router import router as vehicles_router
 from app.worker import health as worker_health
 from app.worker.queue import JobQueue
+from app.worker.supervisor import exit_with_parent
 from app.worker.upkeep import Upkeep
+
+# Set by `serve` for the web processes it runs (TPMS_WEB_PROCESSES > 1): its pid.
+SERVE_PID_ENV = "TPMS_SERVE_PID"
 
 
 def create_app(settings: Settings | None = None) -> FastAPI:
     settings = settings or Settings()
+    if serve_pid := os.environ.get(SERVE_PID_ENV):
+        exit_with_parent(int(serve_pid))  # one of serve's web processes: never left alone
 
     @asynccontextmanager
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:

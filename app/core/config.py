@@ -54,6 +54,10 @@ class Settings(BaseSettings):
         older than `stale_after_s` belongs to a dead worker and is queued again.
     workers : int
         Worker threads per worker process.
+    web_processes : int
+        Web server processes `serve` runs on its one port (uvicorn's workers, restarted when
+        they die). One process's Python runs one thread at a time: under many concurrent
+        readers, more processes use more cores. Each runs its own reaper; all end with serve.
     queue_poll_s : float
         How often an idle worker looks for a wake-up on the SQLite queue (huey polls it; a Redis
         queue is a blocking pop and delivers at once). Half of it, on average, is added to every
@@ -83,6 +87,7 @@ class Settings(BaseSettings):
     heartbeat_s: float = 2.0
     stale_after_s: float = 30.0
     workers: int = 1
+    web_processes: int = 1
     queue_poll_s: float = 0.1
     calibration_min_driving_s: float = 120.0
     calibration_min_speed_kmh: float = 30.0
@@ -99,6 +104,7 @@ class Settings(BaseSettings):
         "job_timeout_s",
         "job_memory_mb",
         "queue_poll_s",
+        "web_processes",
     )
     @classmethod
     def _positive(cls, value: float) -> float:

@@ -124,11 +124,14 @@ def tooth_pattern(
     if total == 0:
         return ToothPattern(None, strength)
     n = u.size
-    index = np.arange(n)
     for period in range(2, max_teeth + 1):
-        phase = index % period
-        sums = np.bincount(phase, weights=u, minlength=period)
-        counts = np.bincount(phase, minlength=period)
+        # Sum of u at each phase (event index mod period): whole rows of a reshape, plus the
+        # remainder's phases; as np.bincount by phase, without building the phase index.
+        rows, rest = divmod(n, period)
+        sums = u[: rows * period].reshape(rows, period).sum(axis=0)
+        sums[:rest] += u[rows * period :]
+        counts = np.full(period, float(rows))
+        counts[:rest] += 1.0
         explained = float(np.sum(sums**2 / counts)) / total
         strength[period] = explained - (period - 1) / n  # minus what chance explains
     best = float(strength.max())

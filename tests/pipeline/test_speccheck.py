@@ -19,6 +19,28 @@ def test_the_tooth_count_is_read_off_exact_event_times(teeth):
     assert pattern.strength_at(teeth + 1) < 0.05
 
 
+def test_pattern_strength_equals_the_bincount_definition():
+    """Phase sums by reshape equal, to rounding, the direct definition: for each period, the
+    variance share explained by the mean of each phase (event index mod period), minus chance."""
+    teeth = 43
+    t = event_times_constant_speed(60.0, 200 * teeth + 17, ring_errors(teeth, seed=3))
+    t = t + np.random.default_rng(3).normal(0, 2e-7, t.size)
+    config = SpecCheckConfig()
+    got = tooth_pattern(timeline_from_times(np.sort(t), teeth=teeth), config=config).strength
+    log_dt = np.log(np.diff(np.sort(t)))
+    window = 2 * config.max_teeth + 1
+    c = np.concatenate(([0.0], np.cumsum(log_dt)))
+    u = log_dt[window // 2 : log_dt.size - window // 2] - (c[window:] - c[:-window]) / window
+    expected = np.zeros(config.max_teeth + 1)
+    for period in range(2, config.max_teeth + 1):
+        phase = np.arange(u.size) % period
+        sums = np.bincount(phase, weights=u, minlength=period)
+        counts = np.bincount(phase, minlength=period)
+        expected[period] = np.sum(sums**2 / counts) / np.dot(u, u) - (period - 1) / u.size
+    np.testing.assert_allclose(got, expected, rtol=0, atol=1e-12, err_msg="pattern strength")
+    assert int(np.argmax(got)) % teeth == 0, "the ring's period (or a multiple) explains most"
+
+
 def test_no_pattern_no_tooth_count():
     t = event_times_constant_speed(60.0, 20000, np.zeros(48))  # a perfect ring
     rng = np.random.default_rng(1)

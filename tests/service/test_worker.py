@@ -1,12 +1,13 @@
 """The worker is a separate process: queued work survives without it, and kill -9 loses nothing."""
 
+import contextlib
 import os
 import signal
 import time
 
 import pytest
 
-from tests.service.conftest import wait_for
+from tests.service.conftest import make_service, wait_for
 from tests.service.drive_files import parquet_bytes, simulated, v70
 
 
@@ -136,3 +137,43 @@ def test_serve_gives_up_with_status_1_when_its_worker_keeps_dying(fresh_service)
     assert (
         "died 5 times within 60 s: giving up" in (fresh_service.data_dir / "server.log").read_text()
     )
+
+
+def web_processes(server_pid: int) -> list[int]:
+    """serve's uvicorn web processes (multiprocessing spawn children), not its worker."""
+    found = []
+    for pid in children(server_pid):
+        with contextlib.suppress(FileNotFoundError), open(f"/proc/{pid}/cmdline", "rb") as fh:
+            if b"multiprocessing.spawn" in fh.read():
+                found.append(pid)
+    return found
+
+
+@pytest.mark.parametrize("how", [signal.SIGTERM, signal.SIGKILL])
+def test_serve_runs_several_web_processes_and_they_all_end_with_it(tmp_path, how):
+    svc = make_service(tmp_path / "data", TPMS_WEB_PROCESSES="2")
+    svc.start_server()
+    server = svc.procs[0]
+    try:
+        wait_until(lambda: len(web_processes(server.pid)) == 2, what="two web processes")
+        web = web_processes(server.pid)
+        worker = next(p for p in children(server.pid) if p not in web)
+        with svc.client() as api:  # every request answered, whichever process takes it
+            vehicle = api.post("/api/vehicles", json=v70()).json()
+            drive_id = upload(api, vehicle["id"], parquet_bytes(simulated(seconds=12.0, seed=25)))
+            assert wait_for(api, drive_id)["status"] == "done"
+            statuses = {api.get(f"/api/drives/{drive_id}").status_code for _ in range(40)}
+            assert statuses == {200}, statuses
+        os.kill(web[0], signal.SIGKILL)  # a web process that dies is replaced
+        wait_until(
+            lambda: len(web_processes(server.pid)) == 2 and web[0] not in web_processes(server.pid),
+            what="a new web process",
+        )
+        everyone = [*web_processes(server.pid), worker]
+        os.kill(server.pid, how)
+        server.wait(timeout=30)
+        wait_until(
+            lambda: not any(alive(p) for p in everyone), timeout=30, what="all to end with serve"
+        )
+    finally:
+        svc.stop()
