@@ -30,7 +30,23 @@ def test_reproduce_prints_every_table(tmp_path):
 
 def test_bench_reports_rate_ratio_and_memory():
     out = run("app.pipeline.bench", "--minutes", "1", "--loop-minutes", "0.3", "--repeats", "1")
-    assert "tooth events / s" in out and "Speed-up" in out and "bytes per event" in out, out
+    rows = {}
+    for line in out.splitlines():
+        cells = [c.strip() for c in line.strip("|").split("|")]
+        if line.startswith("| `process_wheel`") or line.startswith("| per-event"):
+            events, seconds, rate = int(cells[1].replace(",", "")), cells[2], cells[3]
+            rows[cells[0]] = (events, float(seconds.rstrip(" s")), float(rate.rstrip(" M")) * 1e6)
+    assert len(rows) == 2, out
+    (vec_events, _, vec_rate), (loop_events, _, loop_rate) = rows.values()
+    # A minute at 40-130 km/h, 48 teeth, 1.95 m circumference: 48 x (11.1-36.1 m/s) / 1.95 m
+    # = 273-889 tooth events per second, 16.4k-53.3k in the minute.
+    assert 16_400 < vec_events < 53_300 and 0 < loop_events <= vec_events, rows
+    ratio = int(out.split("Speed-up: **")[1].split("x")[0])
+    assert ratio == round(vec_rate / loop_rate) or abs(ratio - vec_rate / loop_rate) < 1, (
+        f"speed-up {ratio} vs rates {vec_rate:.3g} / {loop_rate:.3g}"
+    )
+    per_event = int(out.split("MiB, **")[1].split(" bytes")[0])
+    assert 0 < per_event < 1000, f"{per_event} bytes per event"
 
 
 def test_detection_benchmark_finds_every_loss_and_raises_no_false_alarm(tmp_path):
