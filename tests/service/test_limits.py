@@ -5,6 +5,7 @@ and the worker goes on."""
 
 from __future__ import annotations
 
+import contextlib
 import io
 import os
 import signal
@@ -138,6 +139,18 @@ def descendants(pid: int) -> list[int]:
         with open(f"/proc/{pid}/task/{task}/children") as fh:
             children += [int(c) for c in fh.read().split()]
     return children + [d for c in children for d in descendants(c)]
+
+
+def job_server(server_pid: int, timeout_s: float = 60.0) -> int:
+    """The worker's job forkserver under `server_pid` (started with the worker)."""
+    deadline = time.monotonic() + timeout_s
+    while True:
+        for pid in descendants(server_pid):
+            with contextlib.suppress(FileNotFoundError), open(f"/proc/{pid}/cmdline", "rb") as fh:
+                if b"multiprocessing.forkserver" in fh.read():
+                    return pid
+        assert time.monotonic() < deadline, "the worker's job server never started"
+        time.sleep(0.05)
 
 
 def job_children(server_pid: int) -> list[int]:

@@ -31,6 +31,7 @@ from app.worker import tasks
 from tests.conftest import POSTGRES_REDIS, SQLITE
 from tests.service.conftest import REPO, make_service, wait_for
 from tests.service.drive_files import parquet_bytes, simulated, v70
+from tests.service.test_limits import job_server
 from tests.service.test_worker import upload
 
 FOUR_WHEELS = ("FL", "FR", "RL", "RR")
@@ -198,13 +199,23 @@ def test_an_upload_while_redis_is_down_is_accepted_and_processed_when_it_is_back
 
 @pytest.mark.parametrize("backend", [POSTGRES_REDIS], indirect=True)
 def test_a_drive_being_processed_survives_a_postgres_restart(tmp_path, own_backends, backend):
+    """The job is held up for the whole outage (the worker's job server frozen with SIGSTOP, so
+    its pipeline cannot start), however fast the pipeline has become: it was a 20-minute drive
+    that outlasted the outage until the pipeline got faster, and then finished before it."""
     svc = make_service(tmp_path / "data", TPMS_STALE_AFTER_S="15", **own_backends.env())
     svc.start_server()
+    forkserver = job_server(svc.procs[0].pid)
     try:
         with svc.client() as api:
             vehicle = api.post("/api/vehicles", json=v70()).json()
-            long_drive = simulated(seconds=1200.0, seed=25, wheels=FOUR_WHEELS)
-            drive_id = upload(api, vehicle["id"], parquet_bytes(long_drive), "long.parquet")
+            # Frozen only once the worker is up (it beats after its job server has warmed up).
+            deadline = time.monotonic() + 60
+            while api.get("/healthz").json()["workers"]["alive"] < 1:
+                assert time.monotonic() < deadline, "the worker never came up"
+                time.sleep(0.1)
+            os.kill(forkserver, signal.SIGSTOP)
+            drive = simulated(seconds=12.0, seed=25, wheels=FOUR_WHEELS)
+            drive_id = upload(api, vehicle["id"], parquet_bytes(drive), "d.parquet")
             deadline = time.monotonic() + 60
             while api.get(f"/api/drives/{drive_id}").json()["status"] != "processing":
                 assert time.monotonic() < deadline, "never picked up"
@@ -213,6 +224,7 @@ def test_a_drive_being_processed_survives_a_postgres_restart(tmp_path, own_backe
             own_backends.postgres.stop("immediate")  # a crash: every connection dropped
             time.sleep(3.0)  # heartbeats fail meanwhile
             own_backends.postgres.start()
+            os.kill(forkserver, signal.SIGCONT)
             deadline = time.monotonic() + 180
             while True:
                 try:
@@ -226,6 +238,7 @@ def test_a_drive_being_processed_survives_a_postgres_restart(tmp_path, own_backe
             assert body["status"] == "done" and body["attempts"] == 1, body
             assert all(w["resonance_hz_mean"] for w in body["wheels"].values()), body
     finally:
+        os.kill(forkserver, signal.SIGCONT)  # a no-op if it runs; it ends with its worker
         svc.stop()
     log = (svc.data_dir / "server.log").read_text()
     assert "drive 1: heartbeat failed, still trying" in log, "the outage hit the running job"
