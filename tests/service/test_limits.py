@@ -135,9 +135,13 @@ def test_an_implausible_abs_spec_is_refused_naming_the_field(limited, field, val
 
 def descendants(pid: int) -> list[int]:
     children = []
-    for task in os.listdir(f"/proc/{pid}/task"):
-        with open(f"/proc/{pid}/task/{task}/children") as fh:
-            children += [int(c) for c in fh.read().split()]
+    with contextlib.suppress(FileNotFoundError):  # the process, or a thread, has just ended
+        for task in os.listdir(f"/proc/{pid}/task"):
+            with (
+                contextlib.suppress(FileNotFoundError),  # a thread that has just ended
+                open(f"/proc/{pid}/task/{task}/children") as fh,
+            ):
+                children += [int(c) for c in fh.read().split()]
     return children + [d for c in children for d in descendants(c)]
 
 
@@ -200,9 +204,11 @@ def test_a_drive_over_the_time_limit_is_stopped_once_and_the_worker_goes_on(tmp_
         with svc.client() as api:
             vehicle = api.post("/api/vehicles", json=v70()).json()
             server_pid = svc.procs[0].pid
+            # The worker beats only after its job server's start-up job (which warms it) has
+            # ended: a job child seen before that is not the drive's.
             deadline = time.monotonic() + 60
-            while job_children(server_pid):  # the start-up job that warms the job server
-                assert time.monotonic() < deadline
+            while api.get("/healthz").json()["workers"]["alive"] < 1:
+                assert time.monotonic() < deadline, "the worker never came up"
                 time.sleep(0.05)
             long_drive = simulated(seconds=1200.0, seed=54, wheels=("FL", "FR", "RL", "RR"))
             stuck_id = post(api, vehicle["id"], "stuck.parquet", parquet_bytes(long_drive))

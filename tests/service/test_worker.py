@@ -73,7 +73,10 @@ def children(pid: int) -> list[int]:
     """The live child processes of `pid` (from /proc: no helper process of our own)."""
     found = []
     for task in os.listdir(f"/proc/{pid}/task"):
-        with open(f"/proc/{pid}/task/{task}/children") as fh:
+        with (
+            contextlib.suppress(FileNotFoundError),  # a thread that has just ended
+            open(f"/proc/{pid}/task/{task}/children") as fh,
+        ):
             found += [int(c) for c in fh.read().split()]
     return found
 

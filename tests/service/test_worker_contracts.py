@@ -24,6 +24,7 @@ from app.vehicles import service as vehicles
 from app.vehicles.schemas import VehicleCreate, VehicleUpdate
 from app.worker import isolation, tasks
 from tests.service.drive_files import parquet_bytes, simulated, v70
+from tests.service.test_limits import job_server
 
 HEARTBEAT_S, STALE_S = 0.2, 1.0
 
@@ -66,26 +67,13 @@ def drive_row(db, drive_id: int) -> Drive:
         return repository.get(session, drive_id)
 
 
-def job_server_pid() -> int:
-    """This process's job forkserver (started by `isolation.prepare`)."""
-    kids: list[int] = []
-    for task in os.listdir(f"/proc/{os.getpid()}/task"):  # children of any of its threads
-        with open(f"/proc/{os.getpid()}/task/{task}/children") as fh:
-            kids += [int(p) for p in fh.read().split()]
-    for pid in set(kids):
-        with open(f"/proc/{pid}/cmdline", "rb") as fh:
-            if b"multiprocessing.forkserver" in fh.read():
-                return pid
-    raise AssertionError("no job server running")
-
-
 def test_a_job_longer_than_stale_after_s_keeps_its_heartbeat_and_is_never_reaped(world):
     """The job is held up for 3 x stale_after_s (its job server frozen with SIGSTOP, so the
     pipeline cannot start), while reapers run: the heartbeat must keep the drive its own."""
     db, settings = world
     isolation.prepare(settings.job_memory_mb)
     drive, _ = upload(db, settings, new_vehicle(db), parquet_bytes(simulated(seconds=12.0)))
-    forkserver = job_server_pid()
+    forkserver = job_server(os.getpid())
     os.kill(forkserver, signal.SIGSTOP)
     outcome: dict = {}
     job = threading.Thread(
