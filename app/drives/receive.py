@@ -15,7 +15,7 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, Protocol
+from typing import Protocol
 
 import anyio
 from python_multipart.multipart import MultipartParser, parse_options_header
@@ -47,7 +47,7 @@ class UploadForm:
     fields: dict[str, str] = field(default_factory=dict)
     file: ReceivedFile | None = None
     filename: str | None = None
-    parsing: Any = None
+    parsing: Parsing | None = None
 
 
 def _too_large(settings: Settings) -> TooLargeError:

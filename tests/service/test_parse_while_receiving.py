@@ -84,7 +84,12 @@ def test_an_error_near_the_end_is_located_as_in_the_complete_file(tmp_path):
     assert f"line {len(lines) - 4}" in str(expected.value), expected.value
 
 
-def start_reading(incoming: IncomingFile, outcome: dict) -> threading.Thread:
+def waiting_reader(tmp_path) -> tuple[IncomingFile, dict, threading.Thread]:
+    """An upload with 6 bytes so far, and a reader asking for 100 that must still be waiting."""
+    incoming = IncomingFile(Settings(data_dir=tmp_path / "data"))
+    incoming.write(b"wheel,")
+    outcome: dict = {}
+
     def read() -> None:
         with incoming.growing.open() as fh:
             try:
@@ -95,16 +100,13 @@ def start_reading(incoming: IncomingFile, outcome: dict) -> threading.Thread:
     # A daemon: a reader wrongly left waiting must fail its test, not hang the whole run.
     reader = threading.Thread(target=read, daemon=True)
     reader.start()
-    return reader
+    reader.join(0.3)
+    assert reader.is_alive() and outcome == {}, f"returned before the bytes came: {outcome}"
+    return incoming, outcome, reader
 
 
 def test_a_read_waits_until_its_bytes_arrive(tmp_path):
-    incoming = IncomingFile(Settings(data_dir=tmp_path / "data"))
-    incoming.write(b"wheel,")
-    outcome: dict = {}
-    reader = start_reading(incoming, outcome)
-    reader.join(0.3)
-    assert reader.is_alive() and outcome == {}, f"returned before the bytes came: {outcome}"
+    incoming, outcome, reader = waiting_reader(tmp_path)
     incoming.write(b"counter\nFL,1\n")
     incoming.finish()
     reader.join(10)
@@ -112,12 +114,7 @@ def test_a_read_waits_until_its_bytes_arrive(tmp_path):
 
 
 def test_a_broken_off_upload_ends_a_waiting_read(tmp_path):
-    incoming = IncomingFile(Settings(data_dir=tmp_path / "data"))
-    incoming.write(b"wheel,")
-    outcome: dict = {}
-    reader = start_reading(incoming, outcome)
-    reader.join(0.3)
-    assert reader.is_alive(), f"returned before the bytes came: {outcome}"
+    incoming, outcome, reader = waiting_reader(tmp_path)
     incoming.discard()
     reader.join(10)
     assert not reader.is_alive() and list(outcome) == ["abandoned"], outcome
