@@ -8,6 +8,10 @@
 # uploads live on the shared `uploads` volume, mounted at TPMS_DATA_DIR in web and worker
 # alike, so any web replica serves any drive's file. Set TPMS_POSTGRES_PASSWORD in the
 # environment or an .env file beside this file for anything but a trial.
+#
+# The first admin (prints a password and an API token):
+#   docker compose run --rm web python -m app users create NAME --role admin
+# or set TPMS_BOOTSTRAP_TOKEN (32+ characters) for automation that must act before any user.
 name: tpms
 
 x-app: &app
@@ -23,6 +27,9 @@ x-app: &app
     TPMS_DB_POOL_SIZE: "5"
     TPMS_DB_MAX_OVERFLOW: "10"
     TPMS_WORKERS: "1"
+    TPMS_BOOTSTRAP_TOKEN: ${TPMS_BOOTSTRAP_TOKEN:-}
+    # Only the proxy reaches the web servers: its X-Forwarded-For/-Proto are the client's.
+    TPMS_FORWARDED_ALLOW_IPS: "*"
   volumes:
     - uploads:/data
   depends_on:
@@ -119,6 +126,8 @@ configs:
         location / {
           proxy_pass http://tpms_web;
           proxy_set_header Host $$host;
+          proxy_set_header X-Forwarded-For $$remote_addr;
+          proxy_set_header X-Forwarded-Proto $$scheme;
           proxy_read_timeout 300s;
         }
       }

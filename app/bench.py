@@ -20,11 +20,11 @@ import time
 from collections.abc import Sequence
 from pathlib import Path
 
-import httpx
 import numpy as np
 import pyarrow as pa
 import pyarrow.csv as pa_csv
 
+from app.auth.roles import Actor, Via
 from app.core import migrate
 from app.core.config import Settings
 from app.core.db import Database
@@ -38,6 +38,8 @@ from app.vehicles import service as vehicles
 from app.vehicles.schemas import VehicleCreate
 from app.worker import isolation
 from app.worker.tasks import process_drive
+
+BENCH = Actor.local("bench", Via.system)  # the actor its changes are recorded as
 
 
 def write_drive_csv(path: Path, minutes: float, seed: int = 2027) -> int:
@@ -60,7 +62,9 @@ def in_process_parts(csv_path: Path, data_dir: Path) -> dict[str, float]:
     db = Database.from_settings(settings)
     with db.write_session() as session:
         vehicle_id = vehicles.create(
-            session=session, data=VehicleCreate(name="bench", teeth=48, clock_period_s=0.4e-6)
+            session=session,
+            actor=BENCH,
+            data=VehicleCreate(name="bench", teeth=48, clock_period_s=0.4e-6),
         ).id
     # As a worker does at its start: the job server is running before the first drive.
     isolation.prepare(settings.job_memory_mb)
@@ -73,6 +77,7 @@ def in_process_parts(csv_path: Path, data_dir: Path) -> dict[str, float]:
         drive, _ = drives.upload(
             db=db,
             settings=settings,
+            actor=BENCH,
             enqueue=queued.append,
             vehicle_id=vehicle_id,
             source=fh,
@@ -95,7 +100,7 @@ def end_to_end(csv_paths: Sequence[Path], data_dir: Path) -> list[tuple[float, f
     started server: the first is the first upload after a start, the others are what a running
     server does."""
     timings = []
-    with local_server(data_dir) as base, httpx.Client(base_url=base, timeout=120) as client:
+    with local_server(data_dir) as served, served.client(timeout=120) as client:
         vehicle = client.post(
             "/api/vehicles", json={"name": "bench", "teeth": 48, "clock_period_s": 4e-7}
         ).json()

@@ -2,7 +2,10 @@
 
 * ``serve``: migrate, start the web server and (unless ``--no-worker``) an embedded worker.
 * ``worker``: a worker alone (run as many as you like, here or on other machines).
-* ``demo``: store the simulated demo fleet (idempotent); ``make run`` does this, then serves.
+* ``demo``: store the simulated demo fleet and a demo admin (idempotent); ``make run`` does
+  this, then serves.
+* ``users``: create users and their first API token, list them, set roles, disable, reset
+  passwords.
 * ``migrate``: bring the database to the newest schema.
 * ``simulate``: run the pipeline offline on a simulated drive and print the results.
 
@@ -113,6 +116,9 @@ def serve(host: str, port: int, with_worker: bool) -> int:
         port=port,
         log_level="info",
         workers=settings.web_processes,
+        # Behind a proxy: the client's address (audit, login limits) and scheme (Secure cookie).
+        proxy_headers=True,
+        forwarded_allow_ips=settings.forwarded_allow_ips,
     )
     if settings.web_processes > 1:
         # Each web process ends with this one, even after kill -9 (app.main.create_app).
@@ -154,10 +160,13 @@ def build_parser() -> argparse.ArgumentParser:
     p_worker.add_argument(
         "--parent-pid", type=int, help="exit when this process ends (serve embeds its worker so)"
     )
-    sub.add_parser("demo", help="store the simulated demo fleet")
+    sub.add_parser("demo", help="store the simulated demo fleet and a demo admin")
     sub.add_parser("migrate", help="upgrade the database schema")
     p_sim = sub.add_parser("simulate", help="run the pipeline offline on a simulated drive")
     p_sim.add_argument("--seed", type=int, default=7)
+    from app.auth import commands as user_commands
+
+    user_commands.add_parser(sub)
     return parser
 
 
@@ -183,10 +192,15 @@ def main(argv: Sequence[str] | None = None) -> int:
     from app.core import migrate
 
     migrate.upgrade(settings)
+    if args.command == "users":
+        from app.auth import commands as user_commands
+
+        return user_commands.run(args, settings)
     if args.command == "demo":
-        from app.demo import seed_demo
+        from app.demo import ensure_demo_admin, seed_demo
         from app.worker.queue import JobQueue
 
         ids = seed_demo(settings, JobQueue(settings).enqueue)
         print(f"demo fleet stored: {len(ids)} drives, processed and calibrated")
+        print(f"dashboard: http://127.0.0.1:8000 - {ensure_demo_admin(settings)}")
     return 0

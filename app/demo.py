@@ -17,6 +17,7 @@ from datetime import datetime
 import pyarrow as pa
 import pyarrow.parquet as pq
 
+from app.auth.roles import Actor, Via
 from app.calibrations import repository as calibration_repo
 from app.calibrations import service as calibrations
 from app.calibrations.schemas import CalibrationCreate
@@ -30,6 +31,8 @@ from app.vehicles import repository as vehicle_repo
 from app.vehicles import service as vehicles
 from app.vehicles.schemas import VehicleCreate
 from app.worker.tasks import process_drive
+
+DEMO = Actor.local("demo", Via.system)  # the actor its changes are recorded as
 
 
 @dataclass(frozen=True)
@@ -151,6 +154,7 @@ def seed_demo(settings: Settings, enqueue) -> list[int]:
                 row, _ = drives.upload(
                     db=db,
                     settings=settings,
+                    actor=DEMO,
                     enqueue=enqueue,
                     vehicle_id=vehicle_id,
                     source=io.BytesIO(drive_parquet(vehicle, drive, seed=100 * v_index + d_index)),
@@ -169,6 +173,7 @@ def seed_demo(settings: Settings, enqueue) -> list[int]:
                 calibrations.create(
                     db=db,
                     settings=settings,
+                    actor=DEMO,
                     vehicle_id=vehicle_id,
                     data=CalibrationCreate(drive_ids=learn_from, note="demo: 5 min at nominal"),
                 )
@@ -198,6 +203,7 @@ def _vehicle(db: Database, vehicle: DemoVehicle) -> int:
         spec = vehicle.sim.spec
         return vehicles.create(
             session=session,
+            actor=DEMO,
             data=VehicleCreate(
                 name=vehicle.name,
                 teeth=spec.teeth,
@@ -208,3 +214,37 @@ def _vehicle(db: Database, vehicle: DemoVehicle) -> int:
                 rolling_radius_m=vehicle.sim.wheel_radius_m,
             ),
         ).id
+
+
+DEMO_ADMIN = "admin"
+
+
+def ensure_demo_admin(settings: Settings) -> str:
+    """The demo's admin user and how to sign in as them. The generated password is kept in the
+    data directory (owner-readable only), so every `make run` can say it again; once it has
+    been changed, the file no longer matches and it is not shown."""
+    from app.auth import passwords
+    from app.auth import service as auth
+    from app.auth.roles import Role
+    from app.core.errors import NotFoundError
+
+    kept = settings.data_dir / "demo-admin-password.txt"
+    db = Database.from_settings(settings)
+    try:
+        try:
+            user = auth.user_named(db=db, name=DEMO_ADMIN)
+        except NotFoundError:
+            password = passwords.generate_password()
+            auth.create_user(db=db, actor=DEMO, name=DEMO_ADMIN, role=Role.admin, password=password)
+            kept.touch(mode=0o600)
+            kept.write_text(password + "\n")
+            return f"sign in as {DEMO_ADMIN} with password {password}"
+        password = kept.read_text().strip() if kept.exists() else ""
+        if password and passwords.verify(user.password_hash, password):
+            return f"sign in as {DEMO_ADMIN} with password {password}"
+        return (
+            f"sign in as {DEMO_ADMIN} (its password was changed; "
+            f"`python -m app users reset-password {DEMO_ADMIN}` prints a new one)"
+        )
+    finally:
+        db.dispose()

@@ -215,7 +215,6 @@ def nominal_table(runs: list[Run]) -> list[str]:
 
 def time_assessment(repeats: int = 30) -> dict[str, float]:
     """Median latency of the assessment of a stored 1-hour drive, and of a plain drive read."""
-    import httpx
     import pyarrow as pa
     import pyarrow.parquet as pq
 
@@ -240,8 +239,8 @@ def time_assessment(repeats: int = 30) -> dict[str, float]:
 
     with (
         tempfile.TemporaryDirectory() as tmp,
-        local_server(Path(tmp)) as base,
-        httpx.Client(base_url=base, timeout=300) as client,
+        local_server(Path(tmp)) as served,
+        served.client(timeout=300) as client,
     ):
         spec = vehicle.spec
         v = client.post(

@@ -23,6 +23,7 @@ from __future__ import annotations
 import argparse
 import io
 import os
+import secrets
 import signal
 import socket
 import subprocess
@@ -34,10 +35,13 @@ from pathlib import Path
 
 import httpx
 
+from app.auth.roles import Actor, Via
 from app.localbackends import Backends
 from app.localserver import free_port
 from app.pipeline._report import emit
 from app.pipeline.simulate import DriveScenario, Leg, WheelSetup, simulate_drive
+
+FAULTS = Actor.local("faults", Via.system)  # the actor its changes are recorded as
 
 REPO = Path(__file__).resolve().parents[1]
 
@@ -62,6 +66,7 @@ class Deployment:
     def __init__(self, root: Path, backends: Backends) -> None:
         self.root = root
         self.data_dir = root / "data"
+        self.token = "faults-" + secrets.token_hex(24)  # the admin the script acts as
         self.env = (
             os.environ
             | backends.env()
@@ -71,6 +76,9 @@ class Deployment:
                 "TPMS_STALE_AFTER_S": "4",
                 "TPMS_ABANDONED_UPLOAD_AFTER_S": "1",
                 "PYTHONUNBUFFERED": "1",
+                "TPMS_BOOTSTRAP_TOKEN": self.token,
+                "TPMS_RATE_LIMIT_PER_S": "1000000",
+                "TPMS_RATE_LIMIT_BURST": "1000000",
             }
         )
         self.port = free_port()
@@ -97,7 +105,7 @@ class Deployment:
         deadline = time.monotonic() + 60
         while time.monotonic() < deadline:
             try:
-                if httpx.get(self.url + "/api/health", timeout=1).status_code == 200:
+                if httpx.get(self.url + "/healthz", timeout=1).status_code == 200:
                     return
             except httpx.HTTPError:
                 time.sleep(0.1)
@@ -152,7 +160,9 @@ def run_scenario(
         files = {n: drive_parquet(s, seed=hash((name, n)) % 10_000) for n, s in lengths.items()}
         started = time.perf_counter()
         try:
-            with httpx.Client(base_url=dep.url, timeout=120) as client:
+            with httpx.Client(
+                base_url=dep.url, timeout=120, headers={"Authorization": f"Bearer {dep.token}"}
+            ) as client:
                 vehicle = client.post(
                     "/api/vehicles", json={"name": name, "teeth": 48, "clock_period_s": 4e-7}
                 ).json()
@@ -278,12 +288,13 @@ def claim_race(database_url: str | None, trials: int) -> tuple[int, int]:
         db = Database.from_settings(settings)
         with db.write_session() as session:
             vehicle = VehicleCreate(name="race", teeth=48, clock_period_s=4e-7)
-            vehicle_id = vehicles.create(session=session, data=vehicle).id
+            vehicle_id = vehicles.create(session=session, actor=FAULTS, data=vehicle).id
         single = 0
         for trial in range(trials):
             drive, _ = drives.upload(
                 db=db,
                 settings=settings,
+                actor=FAULTS,
                 enqueue=lambda _id: None,  # claimed by hand below
                 vehicle_id=vehicle_id,
                 source=io.BytesIO(drive_parquet(8.0, seed=trial)),

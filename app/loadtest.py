@@ -30,7 +30,7 @@ import httpx
 import numpy as np
 
 from app.localbackends import Backends
-from app.localserver import local_server
+from app.localserver import Served, local_server
 from app.pipeline._report import emit
 from app.pipeline.simulate import DriveScenario, Leg, WheelSetup, simulate_drive
 
@@ -71,8 +71,10 @@ class Stats:
             self.errors.append(text)
 
 
-def uploader(base: str, vehicle_id: int, events, index: int, stop: float, stats: Stats) -> None:
-    with httpx.Client(base_url=base, timeout=120) as client:
+def uploader(
+    served: Served, vehicle_id: int, events, index: int, stop: float, stats: Stats
+) -> None:
+    with served.client(timeout=120) as client:
         i = 0
         data = b""
         while time.monotonic() < stop:
@@ -99,10 +101,10 @@ def uploader(base: str, vehicle_id: int, events, index: int, stop: float, stats:
             i += 1
 
 
-def reader(base: str, stop: float, stats: Stats, seed: int) -> None:
+def reader(served: Served, stop: float, stats: Stats, seed: int) -> None:
     rng = random.Random(seed)
     total = 0
-    with httpx.Client(base_url=base, timeout=120) as client:
+    with served.client(timeout=120) as client:
         while time.monotonic() < stop:
             started = time.perf_counter()
             try:
@@ -142,27 +144,27 @@ def run(
     env = (servers.env() if servers else {}) | {"TPMS_WEB_PROCESSES": str(web)}
     with (
         tempfile.TemporaryDirectory(prefix="tpms-load-") as tmp,
-        local_server(Path(tmp), env=env, workers=workers) as base,
+        local_server(Path(tmp), env=env, workers=workers) as served,
     ):
-        with httpx.Client(base_url=base, timeout=60) as client:
+        with served.client(timeout=60) as client:
             vehicle_id = client.post(
                 "/api/vehicles", json={"name": "load", "teeth": 48, "clock_period_s": 4e-7}
             ).json()["id"]
         stats = Stats()
         stop = time.monotonic() + seconds
         threads = [
-            threading.Thread(target=uploader, args=(base, vehicle_id, events[u], u, stop, stats))
+            threading.Thread(target=uploader, args=(served, vehicle_id, events[u], u, stop, stats))
             for u in range(uploaders)
         ]
         threads += [
-            threading.Thread(target=reader, args=(base, stop, stats, r)) for r in range(readers)
+            threading.Thread(target=reader, args=(served, stop, stats, r)) for r in range(readers)
         ]
         for t in threads:
             t.start()
         for t in threads:
             t.join()
         drain_started = time.monotonic()
-        with httpx.Client(base_url=base, timeout=60) as client:
+        with served.client(timeout=60) as client:
             while time.monotonic() - drain_started < 600:
                 drives = client.get("/api/drives").json()
                 if all(d["status"] in ("done", "failed") for d in drives):

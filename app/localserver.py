@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import os
+import secrets
 import signal
 import socket
 import subprocess
@@ -10,6 +11,7 @@ import sys
 import time
 from collections.abc import Iterator
 from contextlib import contextmanager
+from dataclasses import dataclass
 from pathlib import Path
 
 import httpx
@@ -35,16 +37,42 @@ def free_port() -> int:
         return int(s.getsockname()[1])
 
 
+@dataclass(frozen=True)
+class Served:
+    """A running local server: its base URL and an admin token (its TPMS_BOOTSTRAP_TOKEN)."""
+
+    url: str
+    token: str
+
+    @property
+    def headers(self) -> dict[str, str]:
+        return {"Authorization": f"Bearer {self.token}"}
+
+    def client(self, timeout: float = 120) -> httpx.Client:
+        return httpx.Client(base_url=self.url, timeout=timeout, headers=self.headers)
+
+
 @contextmanager
 def local_server(
     data_dir: Path, *, env: dict[str, str] | None = None, workers: int = 0
-) -> Iterator[str]:
-    """Serve from `data_dir`; yields the base URL. `workers` = 0: the embedded worker; more: a
-    web server without one and that many `worker` processes (the scaled-out shape). `env`: more
-    TPMS_* settings (e.g. a PostgreSQL database and a Redis queue)."""
+) -> Iterator[Served]:
+    """Serve from `data_dir`. `workers` = 0: the embedded worker; more: a web server without
+    one and that many `worker` processes (the scaled-out shape). `env`: more TPMS_* settings
+    (e.g. a PostgreSQL database and a Redis queue). The benchmarks measure the app, not the
+    rate limit: it is set out of reach unless `env` says otherwise."""
     data_dir.mkdir(parents=True, exist_ok=True)
     port = free_port()
-    env = os.environ | {"TPMS_DATA_DIR": str(data_dir)} | (env or {})
+    token = "bench-" + secrets.token_hex(24)
+    env = (
+        os.environ
+        | {
+            "TPMS_DATA_DIR": str(data_dir),
+            "TPMS_BOOTSTRAP_TOKEN": token,
+            "TPMS_RATE_LIMIT_PER_S": "1000000",
+            "TPMS_RATE_LIMIT_BURST": "1000000",
+        }
+        | (env or {})
+    )
     serve = [sys.executable, "-m", "app", "serve", "--port", str(port)]
     with (data_dir / "server.log").open("ab") as log:
         server = subprocess.Popen(
@@ -70,14 +98,14 @@ def local_server(
         deadline = time.monotonic() + 120
         while True:
             try:
-                if httpx.get(base + "/api/health", timeout=1).status_code == 200:
+                if httpx.get(base + "/healthz", timeout=1).status_code == 200:
                     break
             except httpx.HTTPError:
                 pass
             if time.monotonic() > deadline or server.poll() is not None:
                 raise RuntimeError(f"server did not start; see {data_dir / 'server.log'}")
             time.sleep(0.1)
-        yield base
+        yield Served(base, env["TPMS_BOOTSTRAP_TOKEN"])
     finally:
         for proc in [server, *extra]:
             os.killpg(proc.pid, signal.SIGTERM)

@@ -2,27 +2,34 @@
 
 from __future__ import annotations
 
+import logging
 import os
 from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
+from urllib.parse import quote
 
 from fastapi import FastAPI, Request
 from fastapi.exceptions import RequestValidationError
+from fastapi.middleware.cors import CORSMiddleware
 from fastapi.middleware.gzip import GZipMiddleware
-from fastapi.responses import JSONResponse
-from fastapi.staticfiles import StaticFiles
+from fastapi.responses import JSONResponse, RedirectResponse, Response
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
+from app.audit.router import router as audit_router
+from app.auth.deps import Public, SignInRequiredError, Viewer
+from app.auth.ratelimit import RateLimiter
+from app.auth.router import router as auth_router
 from app.calibrations.router import router as calibrations_router
 from app.core.config import Settings
 from app.core.db import Database
 from app.core.deps import AppContext
 from app.core.errors import DomainError
 from app.core.openapi import allowed_methods, truthful_openapi
+from app.core.security import SecurityHeaders
 from app.drives import storage
 from app.drives.router import router as drives_router
-from app.pages import STATIC_DIR
 from app.pages import router as pages_router
+from app.pages import shell
 from app.pipeline import PIPELINE_VERSION
 from app.vehicles.router import router as vehicles_router
 from app.worker import health as worker_health
@@ -32,6 +39,7 @@ from app.worker.upkeep import Upkeep
 
 # Set by `serve` for the web processes it runs (TPMS_WEB_PROCESSES > 1): its pid.
 SERVE_PID_ENV = "TPMS_SERVE_PID"
+log = logging.getLogger(__name__)
 
 
 def create_app(settings: Settings | None = None) -> FastAPI:
@@ -43,7 +51,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     async def lifespan(app: FastAPI) -> AsyncIterator[None]:
         db = Database.from_settings(settings)
         queue = JobQueue(settings)
-        app.state.context = AppContext(settings=settings, db=db, queue=queue)
+        limiter = RateLimiter(settings.rate_limit_per_s, settings.rate_limit_burst)
+        app.state.context = AppContext(settings=settings, db=db, queue=queue, rate_limiter=limiter)
         storage.remove_abandoned_uploads(settings)
         # The reaper runs here too: drives are recovered while no worker runs.
         upkeep = Upkeep(db, settings, queue)
@@ -52,9 +61,22 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         upkeep.stop()
         db.dispose()
 
-    app = FastAPI(title="TPMS test drives", version=PIPELINE_VERSION, lifespan=lifespan)
+    # No /docs or /redoc: their pages load scripts from a CDN (labs are offline) and run inline
+    # script, which the Content-Security-Policy refuses. The schema is served to signed-in users.
+    app = FastAPI(
+        title="TPMS test drives",
+        version=PIPELINE_VERSION,
+        lifespan=lifespan,
+        openapi_url=None,
+        docs_url=None,
+        redoc_url=None,
+    )
 
     app.openapi = lambda: truthful_openapi(app)
+
+    @app.get("/openapi.json", include_in_schema=False)
+    def openapi_schema(_: Viewer) -> JSONResponse:
+        return JSONResponse(app.openapi())
 
     @app.exception_handler(StarletteHTTPException)
     async def http_error(request: Request, exc: StarletteHTTPException) -> JSONResponse:
@@ -66,8 +88,25 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         return JSONResponse({"detail": exc.detail}, status_code=exc.status_code, headers=headers)
 
     @app.exception_handler(DomainError)
-    async def domain_error(_request: Request, exc: DomainError) -> JSONResponse:
-        return JSONResponse({"detail": exc.detail}, status_code=exc.status_code)
+    async def domain_error(request: Request, exc: DomainError) -> Response:
+        if exc.status_code == 403 and is_page_request(request):
+            return shell(status_code=403)  # the page says what is missing (/api/auth/me)
+        return JSONResponse(
+            {"detail": exc.detail}, status_code=exc.status_code, headers=exc.headers
+        )
+
+    @app.exception_handler(SignInRequiredError)
+    async def sign_in(request: Request, _exc: SignInRequiredError) -> RedirectResponse:
+        target = request.url.path + (f"?{request.url.query}" if request.url.query else "")
+        return RedirectResponse(f"/login?next={quote(target, safe='')}", status_code=303)
+
+    @app.exception_handler(Exception)
+    async def internal_error(request: Request, exc: Exception) -> JSONResponse:
+        # The trace goes to the log only: it names files and settings no client should see.
+        log.exception("unhandled error in %s %s", request.method, request.url.path)
+        return JSONResponse(
+            {"detail": "internal error; the server's log has the details"}, status_code=500
+        )
 
     @app.exception_handler(RequestValidationError)
     async def validation_error(_request: Request, exc: RequestValidationError) -> JSONResponse:
@@ -79,7 +118,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         return JSONResponse({"detail": "; ".join(problems)}, status_code=422)
 
     @app.get("/api/health", tags=["meta"])
-    def health() -> dict[str, str]:
+    def health(_: Viewer) -> dict[str, str]:
         return {"status": "ok", "pipeline_version": PIPELINE_VERSION}
 
     @app.get(
@@ -87,20 +126,37 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         tags=["meta"],
         responses={503: {"description": "the database or the queue cannot be reached"}},
     )
-    def healthz(request: Request) -> JSONResponse:
+    def healthz(request: Request, _: Public) -> JSONResponse:
         """Database, queue and the newest worker heartbeat; 503 when this process cannot serve
         (for a load balancer or `docker compose` health check)."""
         ctx: AppContext = request.app.state.context
         body = worker_health.report(ctx.db, ctx.queue, ctx.settings)
         return JSONResponse(body, status_code=200 if body["status"] == "ok" else 503)
 
+    app.include_router(auth_router)
+    app.include_router(audit_router)
     app.include_router(vehicles_router)
     app.include_router(drives_router)
     app.include_router(calibrations_router)
-    app.mount("/static", StaticFiles(directory=STATIC_DIR), name="static")
     app.include_router(pages_router)  # last: it ends with the catch-all "page not found"
     # JSON series and plotly.js shrink 3-5x; labs often sit behind slow links.
     # Level 5, not Starlette's 9: on long JSON series of numbers level 9 cost 395 ms against
     # 12 ms for a 20 % larger body (a spectrogram of 0.5 MB).
     app.add_middleware(GZipMiddleware, minimum_size=1024, compresslevel=5)
+    if settings.cors_origin_list:  # off unless asked for: no other site's page may call us
+        app.add_middleware(
+            CORSMiddleware,
+            allow_origins=settings.cors_origin_list,
+            allow_credentials=False,  # tokens only; the session cookie stays same-origin
+            allow_methods=["GET", "POST", "PATCH", "DELETE"],
+            allow_headers=["Authorization", "Content-Type"],
+            expose_headers=["X-Total-Count", "Retry-After"],
+        )
+    app.add_middleware(SecurityHeaders)
     return app
+
+
+def is_page_request(request: Request) -> bool:
+    return not request.url.path.startswith("/api/") and "text/html" in request.headers.get(
+        "accept", ""
+    )

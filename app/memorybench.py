@@ -24,8 +24,6 @@ import time
 from collections.abc import Sequence
 from pathlib import Path
 
-import httpx
-
 from app.bench import write_drive_csv
 from app.localserver import local_server
 from app.pipeline._report import emit
@@ -109,8 +107,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         write_big_csv(big_csv, drive_csv, args.upload_mb)
         big_mb = big_csv.stat().st_size / 2**20
         with (
-            local_server(root / "data") as base,
-            httpx.Client(base_url=base, timeout=600) as client,
+            local_server(root / "data") as served,
+            served.client(timeout=600) as client,
         ):
             server_pid = int((root / "data" / "server.pid").read_text())
             vehicle = client.post(

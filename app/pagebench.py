@@ -18,7 +18,6 @@ import time
 from collections.abc import Sequence
 from pathlib import Path
 
-import httpx
 import numpy as np
 from playwright.sync_api import sync_playwright
 
@@ -40,8 +39,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         csv_path = root / "drive.csv"
         write_drive_csv(csv_path, args.minutes)
         with (
-            local_server(root / "data") as base,
-            httpx.Client(base_url=base, timeout=300) as client,
+            local_server(root / "data") as served,
+            served.client(timeout=300) as client,
         ):
             vehicle = client.post(
                 "/api/vehicles", json={"name": "bench", "teeth": 48, "clock_period_s": 4e-7}
@@ -60,18 +59,22 @@ def main(argv: Sequence[str] | None = None) -> int:
                 for _ in range(args.repeats):
                     # Baseline, in the same moment of the machine: the app's shell alone (the
                     # not-found page loads the same code and draws no plot).
-                    context = browser.new_context(viewport={"width": 1400, "height": 1000})
+                    context = browser.new_context(
+                        viewport={"width": 1400, "height": 1000}, extra_http_headers=served.headers
+                    )
                     page = context.new_page()
-                    page.goto(f"{base}/no/such/page", wait_until="commit")
+                    page.goto(f"{served.url}/no/such/page", wait_until="commit")
                     page.wait_for_function("performance.getEntriesByName('page-ready').length")
                     shells.append(
                         page.evaluate("performance.getEntriesByName('page-ready')[0].startTime")
                         / 1e3
                     )
                     context.close()
-                    context = browser.new_context(viewport={"width": 1400, "height": 1000})
+                    context = browser.new_context(
+                        viewport={"width": 1400, "height": 1000}, extra_http_headers=served.headers
+                    )
                     page = context.new_page()
-                    page.goto(f"{base}/drives/{drive_id}", wait_until="commit")
+                    page.goto(f"{served.url}/drives/{drive_id}", wait_until="commit")
                     for node in PLOTS:
                         page.wait_for_function(f"{drawn.format(node)}.length", timeout=60_000)
                     times_ms = page.evaluate(

@@ -5,6 +5,8 @@ from __future__ import annotations
 from alembic import context
 from sqlalchemy import create_engine
 
+import app.audit.models
+import app.auth.models
 import app.calibrations.models
 import app.drives.models
 import app.vehicles.models

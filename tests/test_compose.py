@@ -98,11 +98,15 @@ def test_the_dockerfile_installs_the_backends_and_ships_what_the_app_reads():
     assert build_parser().parse_args(yaml.safe_load(cmd.group(1))[3:]).command == "serve"
 
 
+BOOTSTRAP_TOKEN = "compose-test-" + "0" * 40
+
+
 def _process_env(service: str, backend: dict[str, str], data_dir: Path) -> dict[str, str]:
     """The compose environment of `service` with its hosts replaced by the test servers."""
     env = dict(SERVICES[service]["environment"]) | backend  # database and queue
     env["TPMS_DATA_DIR"] = str(data_dir)  # the shared volume
     env |= {"TPMS_HEARTBEAT_S": "0.5", "TPMS_STALE_AFTER_S": "3", "PYTHONUNBUFFERED": "1"}
+    env["TPMS_BOOTSTRAP_TOKEN"] = BOOTSTRAP_TOKEN  # compose leaves it to the operator
     return os.environ | env
 
 
@@ -146,7 +150,8 @@ def test_the_compose_topology_runs_as_processes_one_web_and_two_workers(tmp_path
             assert time.monotonic() < deadline, "web and two workers did not come up"
             time.sleep(0.2)
         assert health["status"] == "ok" and health["database"]["backend"] == "postgresql"
-        with httpx.Client(base_url=url, timeout=60) as api:
+        auth = {"Authorization": f"Bearer {BOOTSTRAP_TOKEN}"}
+        with httpx.Client(base_url=url, timeout=60, headers=auth) as api:
             vehicle = api.post("/api/vehicles", json=v70()).json()
             ids = []
             for seed in range(60, 68):

@@ -2,6 +2,7 @@ from __future__ import annotations
 
 from fastapi import APIRouter, status
 
+from app.auth.deps import Engineer, Viewer
 from app.calibrations import assessment, service
 from app.calibrations.schemas import AssessmentRead, CalibrationCreate, CalibrationRead
 from app.core.deps import Context, Id
@@ -14,41 +15,45 @@ router = APIRouter(tags=["calibrations"])
     status_code=status.HTTP_201_CREATED,
     response_model=CalibrationRead,
 )
-def create_calibration(vehicle_id: Id, data: CalibrationCreate, ctx: Context) -> CalibrationRead:
+def create_calibration(
+    vehicle_id: Id, data: CalibrationCreate, ctx: Context, actor: Engineer
+) -> CalibrationRead:
     """Learn each wheel's nominal from done drives at nominal pressure; it becomes active."""
-    return service.create(db=ctx.db, settings=ctx.settings, vehicle_id=vehicle_id, data=data)
+    return service.create(
+        db=ctx.db, settings=ctx.settings, actor=actor, vehicle_id=vehicle_id, data=data
+    )
 
 
 @router.get("/api/vehicles/{vehicle_id}/calibrations", response_model=list[CalibrationRead])
-def list_calibrations(vehicle_id: Id, ctx: Context) -> list[CalibrationRead]:
+def list_calibrations(vehicle_id: Id, ctx: Context, _: Viewer) -> list[CalibrationRead]:
     """The vehicle's calibration history, newest first."""
     return list(service.list_for_vehicle(db=ctx.db, vehicle_id=vehicle_id))
 
 
 @router.get("/api/calibrations/{calibration_id}", response_model=CalibrationRead)
-def get_calibration(calibration_id: Id, ctx: Context) -> CalibrationRead:
+def get_calibration(calibration_id: Id, ctx: Context, _: Viewer) -> CalibrationRead:
     return service.get(db=ctx.db, calibration_id=calibration_id)
 
 
 @router.post("/api/calibrations/{calibration_id}/activate", response_model=CalibrationRead)
-def activate_calibration(calibration_id: Id, ctx: Context) -> CalibrationRead:
+def activate_calibration(calibration_id: Id, ctx: Context, actor: Engineer) -> CalibrationRead:
     """Make this the vehicle's active calibration (roll back to it, or forward again)."""
-    return service.activate(db=ctx.db, calibration_id=calibration_id)
+    return service.activate(db=ctx.db, actor=actor, calibration_id=calibration_id)
 
 
 @router.get("/api/drives/{drive_id}/assessment", response_model=AssessmentRead)
-def get_drive_assessment(drive_id: Id, ctx: Context) -> AssessmentRead:
+def get_drive_assessment(drive_id: Id, ctx: Context, _: Viewer) -> AssessmentRead:
     """The drive judged against the vehicle's active calibration (nothing is reprocessed)."""
     return assessment.drive_assessment(db=ctx.db, drive_id=drive_id)
 
 
 @router.get("/api/vehicles/{vehicle_id}/status", response_model=AssessmentRead)
-def get_vehicle_status(vehicle_id: Id, ctx: Context) -> AssessmentRead:
+def get_vehicle_status(vehicle_id: Id, ctx: Context, _: Viewer) -> AssessmentRead:
     """The drives since the active calibration, in time order, judged as one cumulative drive."""
     return assessment.vehicle_status(db=ctx.db, vehicle_id=vehicle_id)
 
 
 @router.get("/api/vehicles/{vehicle_id}/assessments", response_model=dict[int, AssessmentRead])
-def list_drive_assessments(vehicle_id: Id, ctx: Context) -> dict[int, AssessmentRead]:
+def list_drive_assessments(vehicle_id: Id, ctx: Context, _: Viewer) -> dict[int, AssessmentRead]:
     """Every done drive of the vehicle, each judged on its own, by drive id."""
     return assessment.vehicle_drive_assessments(db=ctx.db, vehicle_id=vehicle_id)

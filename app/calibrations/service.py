@@ -12,6 +12,8 @@ from typing import Any
 
 import numpy as np
 
+from app.audit import service as audit
+from app.auth.roles import Actor
 from app.calibrations import repository
 from app.calibrations.models import Calibration
 from app.calibrations.schemas import CalibrationCreate, CalibrationRead, CalibrationWheel
@@ -65,7 +67,7 @@ def tracks_of(arrays: dict[str, dict[str, np.ndarray]]) -> DriveTracks:
 
 
 def create(
-    *, db: Database, settings: Settings, vehicle_id: int, data: CalibrationCreate
+    *, db: Database, settings: Settings, actor: Actor, vehicle_id: int, data: CalibrationCreate
 ) -> CalibrationRead:
     """Learn a calibration from done nominal drives of the vehicle; it becomes the active one."""
     if len(set(data.drive_ids)) != len(data.drive_ids):
@@ -127,8 +129,22 @@ def create(
         tooth_errors=tooth_errors,
     )
     with db.write_session() as session:
+        previous = repository.active_id(session, vehicle_id)
         repository.add(session, record)
         repository.activate(session, record)
+        audit.record(
+            session,
+            actor,
+            "calibration.create",
+            object_type="calibration",
+            object_id=record.id,
+            vehicle_id=vehicle_id,
+            details={
+                "drive_ids": list(data.drive_ids),
+                "note": data.note,
+                "active": [previous, record.id],
+            },
+        )
     return to_read(record, active_id=record.id)
 
 
@@ -224,12 +240,22 @@ def get(*, db: Database, calibration_id: int) -> CalibrationRead:
     return to_read(record, active_id=active)
 
 
-def activate(*, db: Database, calibration_id: int) -> CalibrationRead:
+def activate(*, db: Database, actor: Actor, calibration_id: int) -> CalibrationRead:
     """Make this record the vehicle's active calibration (a roll-back, or forward again)."""
     with db.write_session() as session:
         record = _get(session, calibration_id)
-        if repository.active_id(session, record.vehicle_id) != record.id:
+        previous = repository.active_id(session, record.vehicle_id)
+        if previous != record.id:
             repository.activate(session, record)
+            audit.record(
+                session,
+                actor,
+                "calibration.activate",
+                object_type="calibration",
+                object_id=record.id,
+                vehicle_id=record.vehicle_id,
+                details={"active": [previous, record.id]},
+            )
     return to_read(record, active_id=record.id)
 
 

@@ -65,6 +65,26 @@ class Settings(BaseSettings):
     calibration_min_driving_s, calibration_min_speed_kmh : float
         A calibration drive needs this much driving with resonance estimates above this speed
         on every wheel (`app.pipeline.detection.CalibrationConfig`).
+    bootstrap_token : str, optional
+        Accepted as an admin's API token (``Authorization: Bearer ...``), for automation that
+        must act before any user exists; at least 32 characters. Unset: no such token.
+    session_ttl_s : float
+        A browser login lasts this long (8 h: a working day), unless it logs out sooner.
+    login_window_s, login_max_failures_per_account, login_max_failures_per_address
+        After this many failed logins within the window for one account name, or from one
+        address, further attempts (right passwords included) get 429 until the oldest
+        failure leaves the window. Counted from the audit trail, so across web processes.
+    rate_limit_per_s, rate_limit_burst : float, int
+        Requests one credential (token or session) may make: this many per second on
+        average, bursts of up to `rate_limit_burst`; beyond that 429 with `Retry-After`.
+        Counted in each web process (a deployment of N processes allows up to N times it).
+    cors_origins : str
+        Comma-separated origins whose pages may call the API with a token (CORS); empty: none,
+        the default. Cookies are never sent cross-origin.
+    forwarded_allow_ips : str
+        Proxies whose ``X-Forwarded-For``/``-Proto`` are believed (uvicorn's setting): the
+        client address in the audit trail and login limits, and HTTPS for the cookie's
+        ``Secure``. Set it to the proxy's address behind nginx.
     """
 
     model_config = SettingsConfigDict(env_prefix="TPMS_", extra="ignore")
@@ -91,6 +111,15 @@ class Settings(BaseSettings):
     queue_poll_s: float = 0.1
     calibration_min_driving_s: float = 120.0
     calibration_min_speed_kmh: float = 30.0
+    bootstrap_token: str | None = None
+    session_ttl_s: float = 8 * 3600.0
+    login_window_s: float = 900.0
+    login_max_failures_per_account: int = 5
+    login_max_failures_per_address: int = 20
+    rate_limit_per_s: float = 20.0
+    rate_limit_burst: int = 200
+    cors_origins: str = ""
+    forwarded_allow_ips: str = "127.0.0.1"
 
     @field_validator(
         "max_upload_mb",
@@ -105,6 +134,12 @@ class Settings(BaseSettings):
         "job_memory_mb",
         "queue_poll_s",
         "web_processes",
+        "session_ttl_s",
+        "login_window_s",
+        "login_max_failures_per_account",
+        "login_max_failures_per_address",
+        "rate_limit_per_s",
+        "rate_limit_burst",
     )
     @classmethod
     def _positive(cls, value: float) -> float:
@@ -126,6 +161,15 @@ class Settings(BaseSettings):
             raise ValueError("must be 1-100 letters, digits, '-', '_' or '.'")
         return value
 
+    @field_validator("bootstrap_token")
+    @classmethod
+    def _long_token(cls, value: str | None) -> str | None:
+        if value is None or not value.strip():
+            return None  # an empty variable (a compose file's default) is no token
+        if len(value.strip()) < 32:
+            raise ValueError("must be at least 32 characters (e.g. `openssl rand -hex 32`)")
+        return value.strip()
+
     @model_validator(mode="after")
     def _heartbeat_below_stale(self) -> Settings:
         if self.heartbeat_s <= 0 or self.stale_after_s <= 2 * self.heartbeat_s:
@@ -137,6 +181,10 @@ class Settings(BaseSettings):
         if self.database_url:
             return self.database_url
         return f"sqlite:///{(self.data_dir / 'tpms.sqlite3').resolve()}"
+
+    @property
+    def cors_origin_list(self) -> list[str]:
+        return [o.strip() for o in self.cors_origins.split(",") if o.strip()]
 
     @property
     def uploads_dir(self) -> Path:

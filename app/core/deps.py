@@ -7,6 +7,7 @@ from typing import Annotated
 
 from fastapi import Depends, Path, Query, Request
 
+from app.auth.ratelimit import RateLimiter
 from app.core.config import Settings
 from app.core.db import MAX_ID, Database
 from app.worker.queue import JobQueue
@@ -17,6 +18,7 @@ class AppContext:
     settings: Settings
     db: Database
     queue: JobQueue
+    rate_limiter: RateLimiter
 
 
 def get_context(request: Request) -> AppContext:

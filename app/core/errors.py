@@ -6,9 +6,10 @@ from __future__ import annotations
 class DomainError(Exception):
     status_code = 400
 
-    def __init__(self, detail: str) -> None:
+    def __init__(self, detail: str, headers: dict[str, str] | None = None) -> None:
         super().__init__(detail)
         self.detail = detail
+        self.headers = headers or {}
 
 
 class NotFoundError(DomainError):
@@ -25,3 +26,26 @@ class TooLargeError(DomainError):
 
 class ConflictError(DomainError):
     status_code = 409
+
+
+class NotAuthenticatedError(DomainError):
+    """No credential, or one that is wrong, revoked or expired."""
+
+    status_code = 401
+
+    def __init__(self, detail: str) -> None:
+        super().__init__(detail, {"WWW-Authenticate": "Bearer"})
+
+
+class ForbiddenError(DomainError):
+    """A valid credential whose role is below the one the route needs."""
+
+    status_code = 403
+
+
+class TooManyRequestsError(DomainError):
+    status_code = 429
+
+    def __init__(self, detail: str, retry_after_s: float) -> None:
+        # Whole seconds, at least 1 (RFC 9110: delay-seconds).
+        super().__init__(detail, {"Retry-After": str(max(1, int(retry_after_s + 0.999)))})

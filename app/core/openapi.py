@@ -17,6 +17,8 @@ from typing import Any
 from fastapi import FastAPI
 from fastapi.openapi.utils import get_openapi
 
+from app.auth.deps import route_table
+
 ERROR_SCHEMA = {
     "title": "Error",
     "type": "object",
@@ -38,9 +40,28 @@ def truthful_openapi(app: FastAPI) -> dict[str, Any]:
     components.pop("HTTPValidationError", None)
     components.pop("ValidationError", None)
     components["Error"] = ERROR_SCHEMA
+    access = {(path, method.lower()): role for path, method, role in route_table(app)}
     for path, operations in schema.get("paths", {}).items():
         for method, operation in operations.items():
             responses = operation.setdefault("responses", {})
+            role = access.get((path, method))
+            if role not in (None, "public"):
+                # The role each operation needs, for clients and the route-table test.
+                operation["x-required-role"] = str(role)
+                responses.setdefault(
+                    "401", _error("no credential, or a wrong, revoked or expired one")
+                )
+                responses.setdefault("403", _error(f"needs the {role} role (or a CSRF token)"))
+                responses.setdefault(
+                    "429",
+                    {
+                        **_error("too many requests with this credential"),
+                        "headers": {"Retry-After": {"schema": {"type": "integer"}}},
+                    },
+                )
+            elif role == "public":
+                operation["security"] = []
+                operation["x-required-role"] = "public"
             responses["422"] = _error("a parameter or a field is invalid; `detail` names it")
             if "{" in path:
                 responses.setdefault("404", _error("no such resource"))

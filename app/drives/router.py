@@ -11,6 +11,7 @@ from fastapi.concurrency import run_in_threadpool
 from fastapi.responses import FileResponse, JSONResponse, PlainTextResponse
 from pydantic import TypeAdapter, ValidationError
 
+from app.auth.deps import Admin, Engineer, Viewer
 from app.core.deps import TOTAL_HEADER, Context, Id, IdQuery, Paging
 from app.core.errors import BadInputError
 from app.core.responses import ArrayJSONResponse
@@ -99,7 +100,7 @@ UPLOAD_FORM_SCHEMA = {
         }
     },
 )
-async def upload_drive(vehicle_id: Id, request: Request, ctx: Context) -> Any:
+async def upload_drive(vehicle_id: Id, request: Request, ctx: Context, actor: Engineer) -> Any:
     """Upload a drive log; it is processed in the background (poll the drive's status).
 
     The body streams straight to disk: a file over the limit is refused with 413 on its
@@ -118,6 +119,7 @@ async def upload_drive(vehicle_id: Id, request: Request, ctx: Context) -> Any:
                 db=ctx.db,
                 settings=ctx.settings,
                 enqueue=ctx.queue.enqueue,
+                actor=actor,
                 vehicle_id=vehicle_id,
                 received=form.file,
                 filename=form.filename or "upload",
@@ -181,7 +183,7 @@ _DATETIME = TypeAdapter(datetime)
     responses={200: {"headers": TOTAL_HEADER}, 404: {"description": "no such vehicle"}},
 )
 def list_drives(
-    ctx: Context, response: Response, page: Paging, vehicle_id: IdQuery = None
+    ctx: Context, response: Response, page: Paging, _: Viewer, vehicle_id: IdQuery = None
 ) -> list[DriveRead]:
     """Drives, oldest first; all, or one vehicle's; a page with `limit`/`offset`."""
     drives, total = service.list_drives(
@@ -192,15 +194,15 @@ def list_drives(
 
 
 @router.get("/api/drives/{drive_id}", response_model=DriveRead)
-def get_drive(drive_id: Id, ctx: Context) -> DriveRead:
+def get_drive(drive_id: Id, ctx: Context, _: Viewer) -> DriveRead:
     return to_read(service.get(db=ctx.db, drive_id=drive_id))
 
 
 @router.patch("/api/drives/{drive_id}", response_model=DriveRead)
-def update_drive(drive_id: Id, data: DriveUpdate, ctx: Context) -> DriveRead:
+def update_drive(drive_id: Id, data: DriveUpdate, ctx: Context, actor: Engineer) -> DriveRead:
     """Edit a drive's label, start time or measured pressures."""
     changes = data.model_dump(exclude_unset=True)
-    return to_read(service.update(db=ctx.db, drive_id=drive_id, changes=changes))
+    return to_read(service.update(db=ctx.db, actor=actor, drive_id=drive_id, changes=changes))
 
 
 Window = Annotated[float | None, Query(description="start of the time window, s")]
@@ -247,6 +249,7 @@ def full_resolution(fmt: str, max_points: int) -> int:
 def get_resonance(
     drive_id: Id,
     ctx: Context,
+    _: Viewer,
     t0_s: Window = None,
     t1_s: WindowEnd = None,
     max_points: Annotated[int, Query(ge=10, le=100_000)] = 5000,
@@ -277,6 +280,7 @@ def get_resonance(
 def get_speed(
     drive_id: Id,
     ctx: Context,
+    _: Viewer,
     t0_s: Window = None,
     t1_s: WindowEnd = None,
     max_points: Annotated[int, Query(ge=10, le=100_000)] = 4000,
@@ -298,7 +302,7 @@ def get_speed(
 
 
 @router.get("/api/drives/{drive_id}/tooth_errors", response_model=WheelSeries)
-def get_tooth_errors(drive_id: Id, ctx: Context) -> WheelSeries:
+def get_tooth_errors(drive_id: Id, ctx: Context, _: Viewer) -> WheelSeries:
     arrays = service.wheel_arrays(
         db=ctx.db, drive_id=drive_id, keys=("tooth_errors_rad", "tooth_error_std_rad")
     )
@@ -317,6 +321,7 @@ def get_tooth_errors(drive_id: Id, ctx: Context) -> WheelSeries:
 def get_spectrogram(
     drive_id: Id,
     ctx: Context,
+    _: Viewer,
     wheel: WheelName = "FL",
     t0_s: Window = None,
     t1_s: WindowEnd = None,
@@ -349,7 +354,7 @@ def get_spectrogram(
 
 
 @router.get("/api/drives/{drive_id}/periodogram", response_model=WheelSeries)
-def get_periodogram(drive_id: Id, ctx: Context) -> WheelSeries:
+def get_periodogram(drive_id: Id, ctx: Context, _: Viewer) -> WheelSeries:
     """Average spectra of the raw (2.15) and the corrected (2.59) speed, dB, 0-120 Hz."""
     keys = ("spectrum_freqs_hz", "spectrum_raw_psd", "spectrum_corrected_psd")
     arrays = service.wheel_arrays(db=ctx.db, drive_id=drive_id, keys=keys)
@@ -369,7 +374,7 @@ def get_periodogram(drive_id: Id, ctx: Context) -> WheelSeries:
 
 
 @router.get("/api/drives/{drive_id}/file")
-def get_file(drive_id: Id, ctx: Context) -> FileResponse:
+def get_file(drive_id: Id, ctx: Context, _: Viewer) -> FileResponse:
     path, name = service.original_file(db=ctx.db, settings=ctx.settings, drive_id=drive_id)
     return FileResponse(path, filename=name, media_type="application/octet-stream")
 
@@ -379,12 +384,12 @@ def get_file(drive_id: Id, ctx: Context) -> FileResponse:
     status_code=status.HTTP_202_ACCEPTED,
     response_model=DriveCreated,
 )
-def reprocess_drive(drive_id: Id, ctx: Context) -> DriveCreated:
-    drive = service.reprocess(db=ctx.db, enqueue=ctx.queue.enqueue, drive_id=drive_id)
+def reprocess_drive(drive_id: Id, ctx: Context, actor: Engineer) -> DriveCreated:
+    drive = service.reprocess(db=ctx.db, enqueue=ctx.queue.enqueue, actor=actor, drive_id=drive_id)
     return DriveCreated(id=drive.id, status=drive.status)
 
 
 @router.delete("/api/drives/{drive_id}", status_code=status.HTTP_204_NO_CONTENT)
-def delete_drive(drive_id: Id, ctx: Context) -> Response:
-    service.delete(db=ctx.db, settings=ctx.settings, drive_id=drive_id)
+def delete_drive(drive_id: Id, ctx: Context, actor: Admin) -> Response:
+    service.delete(db=ctx.db, settings=ctx.settings, actor=actor, drive_id=drive_id)
     return Response(status_code=status.HTTP_204_NO_CONTENT)

@@ -1,7 +1,7 @@
 """Drive use cases: upload, read, reprocess, delete, and the result views.
 
-Services never commit (the `Database` session blocks do); every write goes through here so a
-role check can later sit in one place.
+Services never commit (the `Database` session blocks do); every write goes through here and is
+recorded in the audit trail in its own transaction.
 """
 
 from __future__ import annotations
@@ -18,6 +18,8 @@ from typing import Any, BinaryIO
 import numpy as np
 from sqlalchemy.exc import IntegrityError
 
+from app.audit import service as audit
+from app.auth.roles import Actor
 from app.core.config import Settings
 from app.core.db import Database, as_stored_time, utcnow
 from app.core.errors import BadInputError, ConflictError, NotFoundError
@@ -140,6 +142,7 @@ def upload(
     db: Database,
     settings: Settings,
     enqueue: Enqueue,
+    actor: Actor,
     vehicle_id: int,
     source: BinaryIO,
     filename: str,
@@ -154,6 +157,7 @@ def upload(
         db=db,
         settings=settings,
         enqueue=enqueue,
+        actor=actor,
         vehicle_id=vehicle_id,
         received=received,
         filename=filename,
@@ -168,6 +172,7 @@ def store_received(
     db: Database,
     settings: Settings,
     enqueue: Enqueue,
+    actor: Actor,
     vehicle_id: int,
     received: storage.ReceivedFile,
     filename: str,
@@ -225,6 +230,22 @@ def store_received(
         try:
             with db.write_session() as session:
                 repository.add(session, drive, rows)
+                audit.record(
+                    session,
+                    actor,
+                    "drive.upload",
+                    object_type="drive",
+                    object_id=drive.id,
+                    vehicle_id=vehicle_id,
+                    details={
+                        "file": drive.original_filename,
+                        "bytes": drive.file_size,
+                        "sha256": drive.content_sha256,
+                        "label": label,
+                        "started_at": drive.started_at,
+                        "pressures_kpa": pressures_kpa,
+                    },
+                )
         except IntegrityError:
             # The same bytes arrived twice at once; the other request stored them.
             with db.read_session() as session:
@@ -267,7 +288,7 @@ def list_drives(
         return repository.list_drives(session, vehicle_id, limit=limit, offset=offset)
 
 
-def update(*, db: Database, drive_id: int, changes: dict[str, Any]) -> Drive:
+def update(*, db: Database, actor: Actor, drive_id: int, changes: dict[str, Any]) -> Drive:
     """Change a drive's metadata (label, start time, measured pressures): pressures are often
     measured after the drive. The results do not depend on them; nothing is reprocessed."""
     if "pressures_kpa" in changes:
@@ -280,34 +301,64 @@ def update(*, db: Database, drive_id: int, changes: dict[str, Any]) -> Drive:
         drive = repository.get(session, drive_id)
         if drive is None:
             raise NotFoundError(f"drive {drive_id} does not exist")
+        before = {key: getattr(drive, key) for key in changes}
         for key, value in changes.items():
             setattr(drive, key, value)
+        if changed := audit.changes(before, changes):
+            audit.record(
+                session,
+                actor,
+                "drive.update",
+                object_type="drive",
+                object_id=drive_id,
+                vehicle_id=drive.vehicle_id,
+                details=changed,
+            )
     return get(db=db, drive_id=drive_id)
 
 
-def reprocess(*, db: Database, enqueue: Enqueue, drive_id: int) -> Drive:
+def reprocess(*, db: Database, enqueue: Enqueue, actor: Actor, drive_id: int) -> Drive:
     """Queue the drive again from its stored raw events (e.g. after a pipeline upgrade)."""
     with db.write_session() as session:
         drive = repository.get(session, drive_id)
         if drive is None:
             raise NotFoundError(f"drive {drive_id} does not exist")
+        before_status = drive.status
         drive.status = "queued"
         drive.error = None
         drive.attempts = 0
         # A worker still running the old claim can no longer write its results.
         drive.claim_generation += 1
         drive.queued_at = utcnow()
+        audit.record(
+            session,
+            actor,
+            "drive.reprocess",
+            object_type="drive",
+            object_id=drive_id,
+            vehicle_id=drive.vehicle_id,
+            details={"status": [before_status, "queued"]},
+        )
     enqueue(drive_id)
     return drive
 
 
-def delete(*, db: Database, settings: Settings, drive_id: int) -> None:
+def delete(*, db: Database, settings: Settings, actor: Actor, drive_id: int) -> None:
     """Delete the drive and, if no other drive has the same bytes, its original file."""
     with db.write_session() as session:
         drive = repository.get(session, drive_id)
         if drive is None:
             raise NotFoundError(f"drive {drive_id} does not exist")
         sha = drive.content_sha256
+        audit.record(
+            session,
+            actor,
+            "drive.delete",
+            object_type="drive",
+            object_id=drive_id,
+            vehicle_id=drive.vehicle_id,
+            details={"file": drive.original_filename, "label": drive.label, "sha256": sha},
+        )
         repository.remove(session, drive)
     _forget_file_if_unused(db, settings, sha)
 

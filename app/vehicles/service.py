@@ -1,4 +1,5 @@
-"""Vehicle use cases. Every write goes through here, so a role check can be added in one place."""
+"""Vehicle use cases. Every write goes through here and is recorded in the audit trail in the
+same transaction."""
 
 from __future__ import annotations
 
@@ -6,16 +7,28 @@ from collections.abc import Sequence
 
 from sqlalchemy.orm import Session
 
+from app.audit import service as audit
+from app.auth.roles import Actor
 from app.core.errors import ConflictError, NotFoundError
 from app.vehicles import repository
 from app.vehicles.models import Vehicle
 from app.vehicles.schemas import VehicleCreate, VehicleUpdate
 
 
-def create(*, session: Session, data: VehicleCreate) -> Vehicle:
+def create(*, session: Session, actor: Actor, data: VehicleCreate) -> Vehicle:
     """Register a vehicle and its ABS specification; names are unique (ignoring case)."""
     _require_unique_name(session, data.name, None)
-    return repository.add(session, Vehicle(**data.model_dump()))
+    vehicle = repository.add(session, Vehicle(**data.model_dump()))
+    audit.record(
+        session,
+        actor,
+        "vehicle.create",
+        object_type="vehicle",
+        object_id=vehicle.id,
+        vehicle_id=vehicle.id,
+        details=data.model_dump(),
+    )
+    return vehicle
 
 
 def _require_unique_name(session: Session, name: str, vehicle_id: int | None) -> None:
@@ -39,23 +52,45 @@ def list_all(
     return repository.list_all(session, limit=limit, offset=offset)
 
 
-def update(*, session: Session, vehicle_id: int, data: VehicleUpdate) -> Vehicle:
+def update(*, session: Session, actor: Actor, vehicle_id: int, data: VehicleUpdate) -> Vehicle:
     """Change the given fields. ABS changes apply to drives processed afterwards (reprocess)."""
     vehicle = get(session=session, vehicle_id=vehicle_id)
     changes = data.model_dump(exclude_unset=True)
     if changes.get("name") is not None:
         _require_unique_name(session, changes["name"], vehicle_id)
+    before = {key: getattr(vehicle, key) for key in changes}
     for key, value in changes.items():
         setattr(vehicle, key, value)
     session.flush()
+    if changed := audit.changes(before, changes):
+        # The ABS spec changes every later result: its own action, easy to find.
+        abs_spec = bool(changed.keys() & {"teeth", "counter_bits", "clock_period_s"})
+        audit.record(
+            session,
+            actor,
+            "vehicle.update_abs_spec" if abs_spec else "vehicle.update",
+            object_type="vehicle",
+            object_id=vehicle_id,
+            vehicle_id=vehicle_id,
+            details=changed,
+        )
     return vehicle
 
 
-def delete(*, session: Session, vehicle_id: int) -> list[str]:
+def delete(*, session: Session, actor: Actor, vehicle_id: int) -> list[str]:
     """Delete the vehicle with its drives; returns the hashes of uploads no longer referenced."""
     from app.drives import repository as drives
 
     vehicle = get(session=session, vehicle_id=vehicle_id)
     hashes = drives.hashes_for_vehicle(session, vehicle_id)
+    audit.record(
+        session,
+        actor,
+        "vehicle.delete",
+        object_type="vehicle",
+        object_id=vehicle_id,
+        vehicle_id=vehicle_id,
+        details={"name": vehicle.name, "drives": len(hashes)},
+    )
     repository.delete(session, vehicle)
     return [h for h in hashes if not drives.hash_in_use(session, h)]

@@ -4,16 +4,28 @@ import { fleetPage } from "./fleet.js";
 import { vehiclePage } from "./vehicle.js";
 import { drivePage } from "./drive.js";
 import { comparePage } from "./compare.js";
+import { accountPage } from "./account.js";
+import { auditPage } from "./history.js";
+import { showUser } from "./session.js";
 
 const routes = [
   [/^\/$/, () => fleetPage()],
   [/^\/vehicles\/(\d+)$/, (m) => vehiclePage(Number(m[1]))],
   [/^\/drives\/(\d+)$/, (m) => drivePage(Number(m[1]))],
   [/^\/compare$/, () => comparePage()],
+  [/^\/account$/, () => accountPage()],
+  [/^\/audit$/, () => auditPage()],
 ];
 
 async function route() {
   const path = window.location.pathname;
+  try {
+    await showUser();
+  } catch (error) {
+    setMain(el("h1", {}, "Something went wrong"), el("p", { class: "error" }, error.message));
+    document.body.dataset.ready = "true";
+    return;
+  }
   for (const [pattern, page] of routes) {
     const match = path.match(pattern);
     if (match) {

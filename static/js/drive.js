@@ -1,6 +1,7 @@
 import { api, el, fmt, panel, plot, setMain, statusBadge, when, WHEEL_COLORS, WHEELS } from "./util.js";
 import { relativeVerdicts, summary, verdictTable } from "./pressure.js";
 import { driveEditor } from "./manage.js";
+import { historyPanel } from "./history.js";
 
 export async function drivePage(driveId) {
   const drive = await api(`/api/drives/${driveId}`);
@@ -30,7 +31,7 @@ export async function drivePage(driveId) {
       ? el("div", { class: "empty error", id: "drive-state" }, `Processing failed: ${drive.error}. `,
           "Fix the file and upload it again, or reprocess after a pipeline update.")
       : el("div", { class: "empty", id: "drive-state" }, `This drive is ${drive.status}; the page updates when it is done.`);
-    setMain(...header, message);
+    setMain(...header, message, el("h2", {}, "History"), historyPanel(`/api/drives/${driveId}/history`));
     if (drive.status !== "failed") setTimeout(() => drivePage(driveId), 1500);
     return;
   }
@@ -55,7 +56,8 @@ export async function drivePage(driveId) {
     el("div", { class: "inline" }, el("label", { for: "wheel-select" }, "Wheel for the plots below: "), wheelSelect,
       clockToggle ? " · " : null, clockToggle),
     el("div", { class: "grid" }, nodes.spectrogram, nodes.periodogram),
-    el("div", { class: "grid" }, nodes.teeth, quality(drive, wheels)));
+    el("div", { class: "grid" }, nodes.teeth, quality(drive, wheels)),
+    el("h2", {}, "History"), historyPanel(`/api/drives/${driveId}/history`));
 
   // The zoomed time range lives in the URL (?t0=..&t1=..), so a zoomed view can be shared.
   const params = new URLSearchParams(window.location.search);

@@ -76,7 +76,7 @@ function addVehicleForm() {
       message.textContent = error.message;
     }
   });
-  return el("div", {}, el("h2", {}, "Add a vehicle"), form);
+  return el("div", { class: "needs-admin" }, el("h2", {}, "Add a vehicle"), form);
 }
 
 // Without a calibration the only reference is the other wheels of the same drive (the rule of

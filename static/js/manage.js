@@ -56,7 +56,7 @@ export function driveEditor(drive, vehicle, onChange) {
   const note = message();
   const save = el("button", { type: "submit" }, "Save details");
   const reprocess = el("button", { type: "button", class: "secondary", id: "drive-reprocess" }, "Reprocess");
-  const remove = el("button", { type: "button", class: "danger", id: "drive-delete" }, "Delete drive");
+  const remove = el("button", { type: "button", class: "danger needs-admin", id: "drive-delete" }, "Delete drive");
   const form = el("form", { class: "inline card", id: "drive-edit" },
     field("Label", label), field("Started", started), pressures.table, save, reprocess, remove, note);
   form.addEventListener("submit", async (event) => {
@@ -83,7 +83,7 @@ export function driveEditor(drive, vehicle, onChange) {
       window.location.href = `/vehicles/${vehicle.id}`;
     } catch (error) { fail(note, error); }
   });
-  return el("details", { class: "manage" }, el("summary", {}, "Edit details, reprocess or delete"), form);
+  return el("details", { class: "manage needs-engineer" }, el("summary", {}, "Edit details, reprocess or delete"), form);
 }
 
 export function vehicleEditor(vehicle, onChange) {
@@ -128,5 +128,5 @@ export function vehicleEditor(vehicle, onChange) {
       window.location.href = "/";
     } catch (error) { fail(note, error); }
   });
-  return el("details", { class: "manage" }, el("summary", {}, "Edit or delete the vehicle"), form);
+  return el("details", { class: "manage needs-admin" }, el("summary", {}, "Edit or delete the vehicle"), form);
 }

@@ -1,3 +1,4 @@
+import { me } from "./session.js";
 import { api, el, statusBadge } from "./util.js";
 import { pressureInputs } from "./manage.js";
 
@@ -28,13 +29,15 @@ export function uploadBox(vehicleId, onChange) {
   });
   input.addEventListener("change", () => { for (const file of input.files) send(file); input.value = ""; });
 
-  function send(file) {
+  async function send(file) {
+    const { csrf_token: csrf } = await me();
     const bar = el("progress", { max: 100, value: 0 });
     const state = el("span", {}, "uploading…");
     const row = el("div", { class: "upload-row", "data-file": file.name }, el("span", {}, file.name), bar, state);
     list.append(row);
     const request = new XMLHttpRequest();
     request.open("POST", `/api/vehicles/${vehicleId}/drives`);
+    if (csrf) request.setRequestHeader("X-CSRF-Token", csrf);
     request.upload.addEventListener("progress", (e) => {
       if (e.lengthComputable) bar.value = (100 * e.loaded) / e.total;
     });

@@ -1,5 +1,6 @@
 // Small DOM and API helpers. Text always goes in as text nodes, never as HTML: vehicle names and
 // labels are typed by users.
+import { me, signIn } from "./session.js";
 
 export function el(tag, attrs = {}, ...children) {
   const node = document.createElement(tag);
@@ -17,7 +18,13 @@ export function el(tag, attrs = {}, ...children) {
 }
 
 export async function api(path, options = {}) {
+  const method = (options.method || "GET").toUpperCase();
+  if (method !== "GET" && method !== "HEAD") {
+    const { csrf_token: csrf } = await me();
+    if (csrf) options = { ...options, headers: { ...(options.headers || {}), "X-CSRF-Token": csrf } };
+  }
   const response = await fetch(path, options);
+  if (response.status === 401) { signIn(); return new Promise(() => {}); }
   let body = null;
   const text = await response.text();
   try { body = text ? JSON.parse(text) : null; } catch { body = text; }

@@ -2,6 +2,7 @@ import { api, el, fmt, plot, plotText, setMain, statusBadge, when, WHEELS } from
 import { relativeVerdicts, summary, verdictTable, wheelChip } from "./pressure.js";
 import { vehicleEditor } from "./manage.js";
 import { uploadBox } from "./upload.js";
+import { historyPanel } from "./history.js";
 
 export async function vehiclePage(vehicleId) {
   const vehicle = await api(`/api/vehicles/${vehicleId}`);
@@ -70,7 +71,7 @@ export async function vehiclePage(vehicleId) {
         return slope ? `${fmt(slope * 100, 2)} Hz per 100 km/h around ${fmt(ref, 0)} km/h` : "none shown by the data";
       })()),
       el("td", {}, c.active ? el("span", { class: "status done" }, "active")
-        : el("button", { type: "button", class: "secondary", "data-activate": c.id,
+        : el("button", { type: "button", class: "secondary needs-engineer", "data-activate": c.id,
                          onclick: () => activate(c.id) }, "Activate"))));
     calibrationCard.replaceChildren(heading,
       el("div", { class: "scroll" }, el("table", { id: "calibration-history" },
@@ -219,13 +220,15 @@ export async function vehiclePage(vehicleId) {
     vehicleEditor(vehicle, () => vehiclePage(vehicleId)),
     statusCard,
     calibrationCard,
-    el("h2", {}, "Upload drives"), uploadBox(vehicleId, reload),
+    el("div", { class: "needs-engineer" }, el("h2", {}, "Upload drives"), uploadBox(vehicleId, reload)),
     el("h2", {}, "Resonance per drive"), plotNode,
     el("h2", { id: "drives", tabindex: "-1" }, "Drives"), el("div", { class: "inline" }, filter, " from ", from, " to ", to),
-    el("div", { class: "inline calibrate" }, calibrateButton, note, calibrateMessage),
-    el("p", { class: "muted" }, "To calibrate, tick drives taken at nominal pressure (two minutes or more above ",
+    el("div", { class: "inline calibrate needs-engineer" }, calibrateButton, note, calibrateMessage),
+    el("p", { class: "muted needs-engineer" }, "To calibrate, tick drives taken at nominal pressure (two minutes or more above ",
       "30 km/h each; they must agree with each other) and press the button. The new record becomes active."),
     tableHolder,
+    el("h2", {}, "History"),
+    historyPanel(`/api/vehicles/${vehicleId}/history`),
   );
   await reload();
 }

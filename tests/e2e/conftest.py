@@ -4,12 +4,13 @@ from __future__ import annotations
 
 import json
 from collections.abc import Iterator
+from urllib.parse import urlsplit
 
 import pytest
 from playwright.sync_api import Browser, Page, sync_playwright
 
 from app.localserver import CHROMIUM, CHROMIUM_ARGS
-from tests.service.conftest import REPO, Service, make_service, wait_for
+from tests.service.conftest import REPO, RUNNING, Service, make_service, wait_for
 from tests.service.drive_files import csv_bytes, parquet_bytes, simulated, v70
 
 SCREENSHOTS = REPO / "docs" / "screenshots"
@@ -69,9 +70,24 @@ def page(browser: Browser) -> Iterator[Page]:
     context.close()
 
 
-def open_page(page: Page, url: str) -> None:
+def open_page(page: Page, url: str, role: str = "admin") -> None:
+    """Open `url` as a user would: a signed-out browser lands on the login page and signs in
+    there (as a user of `role`), then is sent on to `url`."""
     page.goto(url)
+    if urlsplit(page.url).path == "/login":
+        parts = urlsplit(url)
+        sign_in(page, RUNNING[f"{parts.scheme}://{parts.netloc}"], role)
+        page.wait_for_url(lambda now: urlsplit(now).path == parts.path, timeout=30_000)
     page.wait_for_selector("body[data-ready=true]", state="attached", timeout=60_000)
+
+
+def sign_in(page: Page, svc: Service, role: str = "admin") -> None:
+    """Fill in and send the login form the page shows."""
+    name, password = svc.user(role)
+    page.wait_for_selector("body[data-ready=true]", state="attached")
+    page.fill("input[name=name]", name)
+    page.fill("input[name=password]", password)
+    page.click("form#login button[type=submit]")
 
 
 def plot_data(page: Page, node_id: str) -> list[dict]:

@@ -5,6 +5,7 @@ of their own (`tests/conftest.py`), talked to over real HTTP."""
 from __future__ import annotations
 
 import os
+import secrets
 import signal
 import socket
 import subprocess
@@ -28,19 +29,56 @@ def free_port() -> int:
         return int(s.getsockname()[1])
 
 
+# Running services by base URL, for the browser tests' sign-in (tests/e2e/conftest.open_page).
+RUNNING: dict[str, Service] = {}
+
+
 @dataclass
 class Service:
     data_dir: Path
     env: dict[str, str]
     port: int = 0
     procs: list[subprocess.Popen] = field(default_factory=list)
+    users: dict[str, tuple[str, str]] = field(default_factory=dict)
 
     @property
     def url(self) -> str:
         return f"http://127.0.0.1:{self.port}"
 
-    def client(self) -> httpx.Client:
+    @property
+    def admin_token(self) -> str:
+        """The service's TPMS_BOOTSTRAP_TOKEN: an admin for the tests' set-up."""
+        return self.env["TPMS_BOOTSTRAP_TOKEN"]
+
+    def client(self, token: str | None = None) -> httpx.Client:
+        """A client with an API token (default: the bootstrap admin's)."""
+        headers = {"Authorization": f"Bearer {token or self.admin_token}"}
+        return httpx.Client(base_url=self.url, timeout=60, headers=headers)
+
+    def anonymous(self) -> httpx.Client:
+        """A client with no credential (a browser before its login, or a stranger)."""
         return httpx.Client(base_url=self.url, timeout=60)
+
+    def user(self, role: str = "admin") -> tuple[str, str]:
+        """(name, password) of a user with `role`, created through the API on first use."""
+        if role not in self.users:
+            name, password = f"{role}-{secrets.token_hex(3)}", secrets.token_urlsafe(12)
+            with self.client() as api:
+                made = api.post(
+                    "/api/users", json={"name": name, "role": role, "password": password}
+                )
+                assert made.status_code == 201, made.text
+            self.users[role] = (name, password)
+        return self.users[role]
+
+    def token(self, role: str = "admin") -> str:
+        """A new API token of the `role` user (`user`)."""
+        name, _ = self.user(role)
+        with self.client() as api:
+            user_id = next(u["id"] for u in api.get("/api/users").json() if u["name"] == name)
+            made = api.post("/api/tokens", json={"name": "test", "user_id": user_id})
+            assert made.status_code == 201, made.text
+            return made.json()["token"]
 
     def start_server(self, *, worker: bool = True) -> None:
         self.port = free_port()
@@ -51,7 +89,8 @@ class Service:
         deadline = time.monotonic() + 60
         while time.monotonic() < deadline:
             try:
-                if httpx.get(self.url + "/api/health", timeout=1).status_code == 200:
+                if httpx.get(self.url + "/healthz", timeout=1).status_code == 200:
+                    RUNNING[self.url] = self
                     return
             except httpx.HTTPError:
                 time.sleep(0.1)
@@ -96,6 +135,10 @@ def make_service(data_dir: Path, **env: str) -> Service:
             "TPMS_STALE_AFTER_S": "3",
             "TPMS_ENV": "test",
             "PYTHONUNBUFFERED": "1",
+            "TPMS_BOOTSTRAP_TOKEN": "test-bootstrap-" + secrets.token_hex(24),
+            # The suite hammers one token; the rate limit has tests of its own.
+            "TPMS_RATE_LIMIT_PER_S": "100000",
+            "TPMS_RATE_LIMIT_BURST": "100000",
         }
         | env
     )

@@ -6,6 +6,7 @@ from io import BytesIO
 
 import pytest
 
+from app.auth.roles import Actor, Via
 from app.core import migrate
 from app.core.config import Settings
 from app.core.db import Database
@@ -15,6 +16,8 @@ from app.vehicles import service as vehicles
 from app.vehicles.schemas import VehicleCreate
 from app.worker import tasks
 from tests.service.drive_files import parquet_bytes, simulated, v70
+
+TESTER = Actor.local("test", Via.cli)  # the actor its changes are recorded as
 
 
 @pytest.fixture
@@ -27,12 +30,13 @@ def world(tmp_path, backend_env):
     migrate.upgrade(settings)
     db = Database.from_settings(settings)
     with db.write_session() as session:
-        vehicle_id = vehicles.create(session=session, data=VehicleCreate(**v70())).id
+        vehicle_id = vehicles.create(session=session, actor=TESTER, data=VehicleCreate(**v70())).id
 
     def upload(seed: int) -> int:
         drive, _ = drives.upload(
             db=db,
             settings=settings,
+            actor=TESTER,
             enqueue=lambda _id: None,  # the tests claim by hand
             vehicle_id=vehicle_id,
             source=BytesIO(parquet_bytes(simulated(seconds=12.0, seed=seed))),
@@ -66,7 +70,7 @@ def test_a_reprocess_during_a_run_leaves_only_the_new_claim_able_to_write(world)
     old = tasks.claim(db, settings, drive_id)
     assert old is not None and tasks.claim(db, settings, drive_id) is None, "one holder"
     old_results = tasks.compute(db, old)
-    drives.reprocess(db=db, enqueue=lambda _id: None, drive_id=drive_id)
+    drives.reprocess(db=db, enqueue=lambda _id: None, actor=TESTER, drive_id=drive_id)
     new = tasks.claim(db, settings, drive_id)
     assert new is not None and attempts(db, drive_id) == 1, "reprocess reset attempts: no token"
     assert new.generation > old.generation
@@ -81,7 +85,7 @@ def test_a_deleted_drive_is_never_written_and_its_id_is_not_given_out_again(worl
     first = upload(82)
     held = tasks.claim(db, settings, first)
     computed = tasks.compute(db, held)
-    drives.delete(db=db, settings=settings, drive_id=first)
+    drives.delete(db=db, settings=settings, actor=TESTER, drive_id=first)
     second = upload(83)
     assert second > first, "ids are never reused"
     assert tasks.store(db, held, *computed) == "superseded"

@@ -18,6 +18,7 @@ import httpx
 import pytest
 from sqlalchemy import update
 
+from app.auth.roles import Actor, Via
 from app.core import migrate
 from app.core.config import Settings
 from app.core.db import Database, utcnow
@@ -34,6 +35,8 @@ from tests.service.drive_files import parquet_bytes, simulated, v70
 from tests.service.test_limits import job_server
 from tests.service.test_worker import upload
 
+TESTER = Actor.local("test", Via.cli)  # the actor its changes are recorded as
+
 FOUR_WHEELS = ("FL", "FR", "RL", "RR")
 
 
@@ -49,6 +52,7 @@ def upload_direct(db, settings, vehicle_id, seed, seconds=12.0):
     drive, _ = drives.upload(
         db=db,
         settings=settings,
+        actor=TESTER,
         enqueue=lambda _id: None,
         vehicle_id=vehicle_id,
         source=BytesIO(parquet_bytes(simulated(seconds=seconds, seed=seed))),
@@ -87,7 +91,9 @@ def test_concurrent_reapers_queue_each_stale_drive_again_exactly_once(tmp_path, 
     db = Database.from_settings(settings)
     try:
         with db.write_session() as session:
-            vehicle_id = vehicles.create(session=session, data=VehicleCreate(**v70())).id
+            vehicle_id = vehicles.create(
+                session=session, actor=TESTER, data=VehicleCreate(**v70())
+            ).id
         ids = [upload_direct(db, settings, vehicle_id, seed) for seed in range(300, 306)]
         for trial in range(10):
             for drive_id in ids:
@@ -258,7 +264,9 @@ def test_a_claim_and_a_result_write_wait_for_the_database_to_come_back(
     db = Database.from_settings(settings)
     try:
         with db.write_session() as session:
-            vehicle_id = vehicles.create(session=session, data=VehicleCreate(**v70())).id
+            vehicle_id = vehicles.create(
+                session=session, actor=TESTER, data=VehicleCreate(**v70())
+            ).id
         first, second = (upload_direct(db, settings, vehicle_id, seed) for seed in (41, 42))
 
         def outage(seconds: float) -> threading.Thread:

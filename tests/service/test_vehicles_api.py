@@ -75,7 +75,7 @@ def test_deleting_a_vehicle_deletes_its_drives_and_their_files(api, service):
     assert len(files - left) == 1, "its original upload is gone"
 
 
-def test_openapi_and_docs_are_served(api):
+def test_openapi_is_served_with_each_operations_role(api):
     spec = api.get("/openapi.json").json()
     for path in (
         "/api/vehicles",
@@ -85,7 +85,7 @@ def test_openapi_and_docs_are_served(api):
         "/api/drives/{drive_id}/spectrogram",
     ):
         assert path in spec["paths"], path
-    assert api.get("/docs").status_code == 200
+    assert spec["paths"]["/api/vehicles"]["post"]["x-required-role"] == "admin"
 
 
 def test_ids_are_never_reused(api):

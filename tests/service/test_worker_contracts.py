@@ -14,6 +14,7 @@ from io import BytesIO
 import pytest
 from sqlalchemy import update
 
+from app.auth.roles import Actor, Via
 from app.core import migrate
 from app.core.config import Settings
 from app.core.db import Database, utcnow
@@ -25,6 +26,8 @@ from app.vehicles.schemas import VehicleCreate, VehicleUpdate
 from app.worker import isolation, tasks
 from tests.service.drive_files import parquet_bytes, simulated, v70
 from tests.service.test_limits import job_server
+
+TESTER = Actor.local("test", Via.cli)  # the actor its changes are recorded as
 
 HEARTBEAT_S, STALE_S = 0.2, 1.0
 
@@ -45,13 +48,16 @@ def world(tmp_path, backend_env):
 
 def new_vehicle(db, **fields) -> int:
     with db.write_session() as session:
-        return vehicles.create(session=session, data=VehicleCreate(**v70(**fields))).id
+        return vehicles.create(
+            session=session, actor=TESTER, data=VehicleCreate(**v70(**fields))
+        ).id
 
 
 def upload(db, settings, vehicle_id: int, data: bytes):
     return drives.upload(
         db=db,
         settings=settings,
+        actor=TESTER,
         enqueue=lambda _id: None,  # the tests run the jobs by hand
         vehicle_id=vehicle_id,
         source=BytesIO(data),
@@ -128,10 +134,10 @@ def test_deleting_a_drive_keeps_an_original_another_drive_still_uses(world):
     first, _ = upload(db, settings, new_vehicle(db), data)
     second, _ = upload(db, settings, new_vehicle(db), data)
     assert first.id != second.id and first.content_sha256 == second.content_sha256
-    drives.delete(db=db, settings=settings, drive_id=first.id)
+    drives.delete(db=db, settings=settings, actor=TESTER, drive_id=first.id)
     path, _ = drives.original_file(db=db, settings=settings, drive_id=second.id)
     assert path.read_bytes() == data, "the other drive's original went with the first"
-    drives.delete(db=db, settings=settings, drive_id=second.id)
+    drives.delete(db=db, settings=settings, actor=TESTER, drive_id=second.id)
     assert storage.originals(settings).local_path(second.content_sha256) is None, (
         "the last drive's original is deleted with it"
     )

@@ -1,0 +1,85 @@
+// Who changed what, and when: a vehicle's or a drive's audit trail, and the admins' full log.
+import { api, el, setMain, when } from "./util.js";
+
+// A change as a person reads it: "teeth 48 → 50; label —  → 'nominal'".
+export function describe(event) {
+  const details = event.details || {};
+  const parts = Object.entries(details).map(([key, value]) => {
+    if (Array.isArray(value) && value.length === 2 && key !== "drive_ids") {
+      return `${key} ${show(value[0])} → ${show(value[1])}`;
+    }
+    return `${key} ${show(value)}`;
+  });
+  return parts.join("; ");
+}
+
+function show(value) {
+  if (value === null || value === undefined || value === "") return "—";
+  if (typeof value === "object") return JSON.stringify(value);
+  return String(value);
+}
+
+function target(event) {
+  if (event.object_type === "drive" && event.object_id) return el("a", { href: `/drives/${event.object_id}` }, `drive ${event.object_id}`);
+  if (event.object_type === "vehicle" && event.object_id) return el("a", { href: `/vehicles/${event.object_id}` }, `vehicle ${event.object_id}`);
+  return event.object_type ? `${event.object_type} ${event.object_id ?? ""}` : "—";
+}
+
+function table(events, { withAddress }) {
+  const heads = ["When (UTC)", "Who", "What", "On", "Change", ...(withAddress ? ["From"] : [])];
+  return el("div", { class: "scroll" }, el("table", { class: "history" },
+    el("thead", {}, el("tr", {}, heads.map((h) => el("th", { scope: "col" }, h)))),
+    el("tbody", {}, events.map((e) => el("tr", { "data-action": e.action },
+      el("td", { class: "nowrap" }, when(e.at)),
+      el("td", {}, e.actor_name, el("span", { class: "muted" }, ` (${e.via})`)),
+      el("td", {}, e.action),
+      el("td", {}, target(e)),
+      el("td", {}, describe(e)),
+      ...(withAddress ? [el("td", {}, e.address || "—")] : []))))));
+}
+
+export function historyPanel(url) {
+  const node = el("div", { class: "card", id: "history" }, el("p", { class: "muted" }, "Loading…"));
+  api(url).then((events) => {
+    node.replaceChildren(
+      events.length ? table(events, { withAddress: false }) : el("p", { class: "muted" }, "No changes recorded."));
+  }).catch((error) => node.replaceChildren(el("p", { class: "error" }, `The history could not be loaded: ${error.message}`)));
+  return node;
+}
+
+const PAGE = 100;
+
+export async function auditPage() {
+  const fields = {
+    actor: el("input", { id: "audit-actor", placeholder: "user name or id", "aria-label": "user" }),
+    action: el("input", { id: "audit-action", placeholder: "e.g. drive, auth.login_failed", "aria-label": "action" }),
+    object_type: el("select", { id: "audit-object", "aria-label": "object" },
+      ["", "vehicle", "drive", "calibration", "user", "token"].map((v) => el("option", { value: v }, v || "any object"))),
+    object_id: el("input", { id: "audit-object-id", type: "number", min: 1, placeholder: "id", "aria-label": "object id" }),
+    since: el("input", { id: "audit-since", type: "datetime-local", "aria-label": "since" }),
+    until: el("input", { id: "audit-until", type: "datetime-local", "aria-label": "until" }),
+  };
+  const holder = el("div", { id: "audit-log" });
+  const count = el("p", { class: "muted", id: "audit-count" });
+  const form = el("form", { class: "inline card", id: "audit-filter" },
+    ...Object.values(fields), el("button", { type: "submit" }, "Filter"));
+  async function load() {
+    const query = new URLSearchParams({ limit: PAGE });
+    for (const [key, input] of Object.entries(fields)) if (input.value) query.set(key, input.value);
+    try {
+      const response = await fetch(`/api/audit?${query}`);
+      const body = await response.json();
+      if (!response.ok) throw new Error(body.detail || response.status);
+      const total = Number(response.headers.get("X-Total-Count"));
+      count.textContent = `${total} event${total === 1 ? "" : "s"}${total > PAGE ? `, the newest ${PAGE} shown` : ""}`;
+      holder.replaceChildren(body.length ? table(body, { withAddress: true }) : el("p", { class: "empty" }, "No events match."));
+    } catch (error) {
+      holder.replaceChildren(el("p", { class: "error" }, `The audit log could not be loaded: ${error.message}`));
+    }
+  }
+  form.addEventListener("submit", (event) => { event.preventDefault(); load(); });
+  setMain(el("h1", {}, "Audit log"),
+    el("p", { class: "muted" }, "Every change, login and failed login, newest first. The log is append-only: ",
+      "nothing here can be edited or deleted."), form, count, holder);
+  await load();
+}
