@@ -14,6 +14,7 @@ from fastapi.responses import FileResponse, JSONResponse, Response
 from fastapi.staticfiles import StaticFiles
 
 from app.auth.deps import PageAdmin, PageViewer, Public, Viewer
+from app.core.openapi import allowed_methods
 
 STATIC_DIR = Path(__file__).resolve().parents[1] / "static"
 # Only the traces the pages draw (static/vendor/README.md): a third of the evaluation time of
@@ -102,8 +103,16 @@ def plotly_js(request: Request, _: Viewer) -> FileResponse:
 
 
 @router.get("/{path:path}")
-def unknown_page(path: str, _: PageViewer) -> Response:
+def unknown_page(path: str, request: Request, _: PageViewer) -> Response:
     # API clients get JSON; people get the app, which says the page does not exist.
     if path.startswith("api/"):
+        # A GET on a path that has only other methods (POST /api/auth/logout) lands here:
+        # it is a 405 naming them, not a 404.
+        if methods := allowed_methods(request.app, "/" + path):
+            return JSONResponse(
+                {"detail": "Method Not Allowed"},
+                status_code=405,
+                headers={"Allow": ", ".join(methods)},
+            )
         return JSONResponse({"detail": "Not Found"}, status_code=404)
     return shell(status_code=404)

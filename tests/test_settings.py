@@ -15,6 +15,12 @@ POSITIVE = [
     "db_pool_size",
     "db_retry_s",
     "queue_poll_s",
+    "session_ttl_s",
+    "login_window_s",
+    "login_max_failures_per_account",
+    "login_max_failures_per_address",
+    "rate_limit_per_s",
+    "rate_limit_burst",
 ]
 
 
@@ -30,3 +36,10 @@ def test_limits_must_be_positive(name, value, monkeypatch):
 def test_limits_are_read_from_the_environment(name, monkeypatch):
     monkeypatch.setenv(f"TPMS_{name.upper()}", "7")
     assert getattr(Settings(), name) == 7, f"TPMS_{name.upper()} not read"
+
+
+def test_a_short_bootstrap_token_is_refused_and_an_empty_one_is_none():
+    with pytest.raises(ValidationError, match="bootstrap_token"):
+        Settings(bootstrap_token="too-short")
+    assert Settings(bootstrap_token="").bootstrap_token is None, "compose's empty default"
+    assert Settings(bootstrap_token=" " + "x" * 32 + " ").bootstrap_token == "x" * 32

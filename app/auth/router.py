@@ -101,7 +101,10 @@ def list_tokens(
     "/api/tokens",
     status_code=status.HTTP_201_CREATED,
     response_model=TokenCreated,
-    responses={403: {"description": "a role above the owner's or yours"}},
+    responses={
+        403: {"description": "a role above the owner's or yours"},
+        404: {"description": "no such user (user_id)"},
+    },
 )
 def create_token(data: TokenCreate, ctx: Context, actor: Viewer) -> TokenCreated:
     """A new API token; its secret is in this answer only."""

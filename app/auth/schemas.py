@@ -1,15 +1,15 @@
 from __future__ import annotations
 
-from typing import Annotated
+from typing import Annotated, Any
 
-from pydantic import BaseModel, ConfigDict, Field
+from pydantic import BaseModel, ConfigDict, Field, StrictBool, model_validator
 
 from app.auth.models import ApiToken, User
 from app.auth.passwords import MAX_PASSWORD_CHARS, MIN_PASSWORD_CHARS
 from app.auth.roles import Role
 from app.auth.service import MAX_TOKEN_DAYS, NAME_PATTERN
 from app.core.db import MAX_ID
-from app.core.types import NO_NUL, UtcDateTime
+from app.core.types import NO_NUL, UtcDateTime, numbers_only
 
 UserName = Annotated[str, Field(min_length=1, max_length=64, pattern=NAME_PATTERN)]
 Password = Annotated[
@@ -75,12 +75,17 @@ class UserUpdate(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
     role: Role | None = None
-    disabled: bool | None = None
+    disabled: StrictBool | None = None  # JSON true/false, not 1 or "yes"
     password: Password | None = None
 
 
 class TokenCreate(BaseModel):
     model_config = ConfigDict(extra="forbid")
+
+    @model_validator(mode="before")
+    @classmethod
+    def _numbers(cls, data: Any) -> Any:
+        return numbers_only(data, ("expires_in_days", "user_id"))
 
     name: Annotated[str, Field(min_length=1, max_length=100, pattern=r"^[^\x00]*\S[^\x00]*$")]
     role: Role | None = Field(None, description="at most the owner's; default the owner's")

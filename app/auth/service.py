@@ -200,8 +200,8 @@ def create_token(
     """A new token for the actor (or, by an admin, for `user_id`), with the owner's role or a
     lower one; it is returned with its secret, which only this answer ever holds."""
     owner_id = user_id if user_id is not None else actor.user_id
-    if owner_id is None:
-        raise BadInputError(
+    if owner_id is None:  # the caller's state, not the request, is what stands in the way
+        raise ConflictError(
             "the bootstrap token belongs to no user: create a user (POST /api/users) and give "
             "them a token (user_id)"
         )

@@ -23,6 +23,10 @@ def test_schemathesis_finds_no_failure_of_any_kind(fresh_service):
             str(REPO / ".ci" / "schemathesis.toml"),
             "run",
             f"{fresh_service.url}/openapi.json",
+            # As an admin (the bootstrap token: no user, so nothing the run does can lock it
+            # out); the `ignored_auth` check also sends each operation without it.
+            "--header",
+            f"Authorization: Bearer {fresh_service.admin_token}",
             "--checks",
             "all",
             "--max-examples",
