@@ -31,6 +31,17 @@ CHROMIUM_ARGS = [
 ]
 
 
+def wait_for_js(page, expression: str, timeout_ms: float = 30_000) -> None:
+    """Until `expression` is truthy in `page`. Playwright's wait_for_function evaluates its
+    predicate with eval() inside the page, which the app's Content-Security-Policy refuses
+    (no 'unsafe-eval'); page.evaluate comes in through the DevTools protocol instead."""
+    deadline = time.monotonic() + timeout_ms / 1000
+    while not page.evaluate(expression):
+        if time.monotonic() > deadline:
+            raise TimeoutError(f"still false after {timeout_ms:.0f} ms: {expression}")
+        page.wait_for_timeout(50)
+
+
 def free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))

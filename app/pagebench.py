@@ -22,7 +22,7 @@ import numpy as np
 from playwright.sync_api import sync_playwright
 
 from app.bench import write_drive_csv
-from app.localserver import CHROMIUM, CHROMIUM_ARGS, local_server
+from app.localserver import CHROMIUM, CHROMIUM_ARGS, local_server, wait_for_js
 from app.pipeline._report import emit
 
 PLOTS = ("plot-speed", "plot-resonance", "plot-spectrogram", "plot-periodogram", "plot-teeth")
@@ -64,7 +64,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                     )
                     page = context.new_page()
                     page.goto(f"{served.url}/no/such/page", wait_until="commit")
-                    page.wait_for_function("performance.getEntriesByName('page-ready').length")
+                    wait_for_js(page, "performance.getEntriesByName('page-ready').length")
                     shells.append(
                         page.evaluate("performance.getEntriesByName('page-ready')[0].startTime")
                         / 1e3
@@ -76,7 +76,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                     page = context.new_page()
                     page.goto(f"{served.url}/drives/{drive_id}", wait_until="commit")
                     for node in PLOTS:
-                        page.wait_for_function(f"{drawn.format(node)}.length", timeout=60_000)
+                        wait_for_js(page, f"{drawn.format(node)}.length", timeout_ms=60_000)
                     times_ms = page.evaluate(
                         "[" + ", ".join(f"{drawn.format(n)}[0].startTime" for n in PLOTS) + "]"
                     )

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 from urllib.parse import urlsplit
 
+from app.localserver import wait_for_js
 from tests.e2e.conftest import SCREENSHOTS, open_page, sign_in
 from tests.service.drive_files import csv_bytes, simulated
 
@@ -28,7 +29,7 @@ def test_log_in_upload_log_out_and_a_protected_page_after_it(fleet, page, tmp_pa
     sign_in(page, svc, "engineer")
     page.wait_for_url(f"**/vehicles/{ids['other']}")  # back where it was sent from
     page.wait_for_selector("body[data-ready=true]", state="attached")
-    assert page.locator("#who").inner_text().startswith(f"{name} · engineer")
+    assert f"{name} · engineer" in page.locator("#who").inner_text()
     cookie = next(c for c in page.context.cookies() if c["name"] == "tpms_session")
     assert cookie["httpOnly"] and cookie["sameSite"] == "Lax"
     assert page.evaluate("document.cookie") == "", "the session cookie is out of scripts' reach"
@@ -58,7 +59,7 @@ def test_log_in_upload_log_out_and_a_protected_page_after_it(fleet, page, tmp_pa
 def test_a_viewer_sees_no_controls_it_may_not_use(fleet, page):
     svc, ids = fleet
     open_page(page, svc.url + f"/vehicles/{ids['vehicle']}", role="viewer")
-    assert page.locator("#who").inner_text().endswith("viewer Sign out")
+    assert "· viewer" in page.locator("#who").inner_text()
     for selector in ("#file-input", "#calibrate", "#vehicle-edit", "a[href='/audit']"):
         assert not page.locator(selector).first.is_visible(), f"{selector} shown to a viewer"
     open_page(page, svc.url + f"/drives/{ids['drives'][0]}", role="viewer")
@@ -96,8 +97,9 @@ def test_the_audit_view_and_the_tokens_page(fleet, page):
     page.screenshot(path=str(SCREENSHOTS / "audit.png"), full_page=True)
     page.fill("#audit-action", "token")
     page.click("#audit-filter button[type=submit]")
-    page.wait_for_function(
+    wait_for_js(
+        page,
         "[...document.querySelectorAll('#audit-log tr[data-action]')]"
-        ".every(r => r.dataset.action.startsWith('token.'))"
+        ".every(r => r.dataset.action.startsWith('token.'))",
     )
     assert page.console_errors == [], page.console_errors

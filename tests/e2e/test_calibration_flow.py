@@ -7,6 +7,7 @@ from datetime import datetime
 
 import pytest
 
+from app.localserver import wait_for_js
 from app.pipeline.scenarios import CALIBRATION, VEHICLES, Scenario
 from tests.e2e.conftest import SCREENSHOTS, open_page, plot_data
 from tests.service.conftest import Service, make_service, wait_for
@@ -92,9 +93,7 @@ def test_calibrate_refuse_roll_back_and_see_the_warning(calibrating, page):
     # A second record becomes active; rolling back re-activates the first.
     tick(page, ids["cal2"])
     page.click("#calibrate")
-    page.wait_for_function(
-        "document.querySelectorAll('#calibration-history tbody tr').length === 2"
-    )
+    wait_for_js(page, "document.querySelectorAll('#calibration-history tbody tr').length === 2")
     second = page.locator("#calibration-history tr.active").get_attribute("data-calibration")
     assert second != first
     page.click(f"button[data-activate='{first}']")
@@ -113,7 +112,7 @@ def test_drive_page_shows_the_reference_band_and_where_the_warning_started(calib
     with svc.client() as api:
         verdict = api.get(f"/api/drives/{ids['low']}/assessment").json()
     open_page(page, svc.url + f"/drives/{ids['low']}")
-    page.wait_for_function("document.getElementById('plot-resonance').data")
+    wait_for_js(page, "document.getElementById('plot-resonance').data")
     assert "RL has lost pressure" in page.inner_text("#drive-summary")
     rows = page.locator("#assessment tr[data-wheel=RL]")
     assert (
@@ -151,7 +150,7 @@ def test_a_zoom_refetches_exactly_the_series_that_were_thinned(calibrating, page
     page.on("request", lambda r: "/api/" in r.url and asked.append(r.url))
     open_page(page, svc.url + f"/drives/{ids['cal']}")  # 5 minutes: 3000 speed samples a wheel
     for node in ("plot-speed", "plot-resonance", "plot-spectrogram"):
-        page.wait_for_function(f"document.getElementById('{node}').data")
+        wait_for_js(page, f"document.getElementById('{node}').data")
     first = {k: next(u for u in asked if f"/{k}?" in u) for k in ("speed", "resonance")}
     with svc.client() as api:
         thinned = {k: api.get(u).json()["decimated"] for k, u in first.items()}
@@ -188,12 +187,12 @@ def test_time_axes_can_show_the_clock_and_a_clock_zoom_is_kept_in_seconds(calibr
     svc, ids = calibrating
     ensure_calibrated(svc, ids)
     open_page(page, svc.url + f"/drives/{ids['low']}")  # started 2026-12-03 09:00
-    page.wait_for_function("document.getElementById('plot-resonance').data")
+    wait_for_js(page, "document.getElementById('plot-resonance').data")
     seconds = plot_data(page, "plot-speed")[0]["x"]
     page.check("#clock-time")
-    page.wait_for_function(f"{axis_type('plot-speed')} === 'date'")
-    page.wait_for_function(f"{axis_type('plot-resonance')} === 'date'")
-    page.wait_for_function("document.getElementById('plot-spectrogram').data")
+    wait_for_js(page, f"{axis_type('plot-speed')} === 'date'")
+    wait_for_js(page, f"{axis_type('plot-resonance')} === 'date'")
+    wait_for_js(page, "document.getElementById('plot-spectrogram').data")
     assert "clock=1" in page.url
     clock = plot_data(page, "plot-speed")[0]["x"]
     start = datetime(2026, 12, 3, 9, 0, 0)
@@ -230,9 +229,9 @@ def test_time_axes_can_show_the_clock_and_a_clock_zoom_is_kept_in_seconds(calibr
     page.wait_for_timeout(300)
     assert len(asked) == 1, asked
     page.uncheck("#clock-time")
-    page.wait_for_function(f"{axis_type('plot-resonance')} === 'linear'")
-    page.wait_for_function(f"{axis_type('plot-speed')} === 'linear'")
-    page.wait_for_function("document.getElementById('plot-speed').data")
+    wait_for_js(page, f"{axis_type('plot-resonance')} === 'linear'")
+    wait_for_js(page, f"{axis_type('plot-speed')} === 'linear'")
+    wait_for_js(page, "document.getElementById('plot-speed').data")
     speed_range = page.evaluate("document.getElementById('plot-speed').layout.xaxis.range")
     assert speed_range == [70.1, 111.0], "the range of the URL (0.1 s)"
     assert page.console_errors == [], page.console_errors

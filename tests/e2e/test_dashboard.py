@@ -1,6 +1,7 @@
 import numpy as np
 import pytest
 
+from app.localserver import wait_for_js
 from tests.e2e.conftest import SCREENSHOTS, open_page, plot_data
 from tests.service.conftest import make_service
 from tests.service.drive_files import csv_bytes, simulated, v70
@@ -22,7 +23,7 @@ def test_fleet_page_lists_vehicles_escaped_and_flags_the_low_wheel(fleet, page):
 def test_vehicle_page_plots_one_point_per_drive_and_wheel(fleet, page):
     svc, ids = fleet
     open_page(page, svc.url + f"/vehicles/{ids['vehicle']}")
-    page.wait_for_function("document.getElementById('vehicle-resonance').data")
+    wait_for_js(page, "document.getElementById('vehicle-resonance').data")
     traces = {t["name"]: t for t in plot_data(page, "vehicle-resonance")}
     assert set(traces) == {"FL", "FR", "RL", "RR"}
     with svc.client() as api:
@@ -32,7 +33,7 @@ def test_vehicle_page_plots_one_point_per_drive_and_wheel(fleet, page):
         np.testing.assert_allclose(trace["y"], expected, err_msg=f"{wheel} means as the API says")
     low = next(d for d in drives if d["label"].startswith("70 %"))
     assert low["wheels"]["RR"]["resonance_hz_mean"] < low["wheels"]["FL"]["resonance_hz_mean"] - 2
-    assert page.locator("td", has_text="70 % RR <b>bold</b>").count() == 1
+    assert page.locator("#drives-table td", has_text="70 % RR <b>bold</b>").count() == 1
     # Sorting and filtering.
     page.fill("#label-filter", "nominal")
     assert page.locator("#drives-table tbody tr").count() == 1
@@ -83,7 +84,7 @@ def test_drive_page_plots_hold_the_api_data_and_a_zoom_moves_every_time_panel(fl
         "plot-periodogram",
         "plot-teeth",
     ):
-        page.wait_for_function(f"document.getElementById('{node}').data")
+        wait_for_js(page, f"document.getElementById('{node}').data")
     with svc.client() as api:
         resonance = api.get(
             f"/api/drives/{drive_id}/resonance", params={"max_points": 2000}
@@ -132,7 +133,7 @@ def test_drive_page_plots_hold_the_api_data_and_a_zoom_moves_every_time_panel(fl
 def test_compare_page_groups_the_fleet_and_overlays_drives(fleet, page):
     svc, ids = fleet
     open_page(page, svc.url + "/compare")
-    page.wait_for_function("document.getElementById('plot-overlay').data")
+    wait_for_js(page, "document.getElementById('plot-overlay').data")
     assert "without a calibration are not shown" in page.inner_text("#spread-note")
     page.select_option("#metric", "resonance")
     page.wait_for_timeout(300)
@@ -161,9 +162,7 @@ def test_compare_page_groups_the_fleet_and_overlays_drives(fleet, page):
     overlay = plot_data(page, "plot-overlay")
     assert len(overlay) == 2, "two drives, one wheel at a time"
     page.select_option("#overlay-wheel", "RR")
-    page.wait_for_function(
-        "document.getElementById('plot-overlay').layout.title.text.includes('RR')"
-    )
+    wait_for_js(page, "document.getElementById('plot-overlay').layout.title.text.includes('RR')")
     page.screenshot(path=str(SCREENSHOTS / "compare.png"), full_page=True)
     assert page.console_errors == []
 
@@ -213,15 +212,18 @@ def test_empty_queued_and_failed_states_say_what_to_do(browser, tmp_path):
     "asset", ["/vendor/plotly.min.js", "/static/js/app.js", "/static/style.css"]
 )
 def test_assets_are_served_locally_and_compressed(fleet, asset):
-    import httpx
-
     svc, _ = fleet
-    r = httpx.get(svc.url + asset, headers={"Accept-Encoding": "gzip"})
-    assert r.status_code == 200
-    if asset.endswith(".js") and "plotly" in asset:
-        assert r.headers["content-encoding"] == "gzip"
-        assert int(r.headers.get("content-length", 0)) < 600_000, "the partial bundle, gzipped"
-        plain = httpx.get(svc.url + asset, headers={"Accept-Encoding": "identity"})
-        assert "content-encoding" not in plain.headers, "a client without gzip gets the file"
-        assert plain.content == r.content, "the same script either way (httpx decodes gzip)"
-        assert b"Plotly" in plain.content[:2000]
+    with svc.anonymous() as anonymous:
+        signed_out = anonymous.get(asset)
+    # Only the login page's own files are public; the app's code needs a signed-in user.
+    assert signed_out.status_code == (200 if asset == "/static/style.css" else 401)
+    with svc.client() as api:
+        r = api.get(asset, headers={"Accept-Encoding": "gzip"})
+        assert r.status_code == 200
+        if asset.endswith(".js") and "plotly" in asset:
+            assert r.headers["content-encoding"] == "gzip"
+            assert int(r.headers.get("content-length", 0)) < 600_000, "the partial bundle, gzipped"
+            plain = api.get(asset, headers={"Accept-Encoding": "identity"})
+            assert "content-encoding" not in plain.headers, "a client without gzip gets the file"
+            assert plain.content == r.content, "the same script either way (httpx decodes gzip)"
+            assert b"Plotly" in plain.content[:2000]

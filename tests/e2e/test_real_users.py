@@ -5,6 +5,7 @@ import re
 
 import pytest
 
+from app.localserver import wait_for_js
 from tests.e2e.conftest import open_page, plot_data
 from tests.service.conftest import wait_for
 from tests.service.drive_files import csv_bytes, simulated
@@ -38,7 +39,7 @@ def test_png_exports_are_named_after_vehicle_drive_and_plot(fleet, page):
     svc, ids = fleet
     drive_id = ids["drives"][0]
     open_page(page, svc.url + f"/drives/{drive_id}")
-    page.wait_for_function("document.getElementById('plot-spectrogram').data")
+    wait_for_js(page, "document.getElementById('plot-spectrogram').data")
     names = page.evaluate(
         "['plot-speed', 'plot-spectrogram'].map(id => document.getElementById(id)"
         "._context.toImageButtonOptions.filename)"
@@ -60,7 +61,7 @@ def test_a_failed_panel_says_so_and_the_rest_of_the_page_stays(fleet, page):
     page.wait_for_selector("#plot-spectrogram .panel-error")
     assert "spectrogram could not be loaded" in page.inner_text("#plot-spectrogram")
     for node in ("plot-speed", "plot-resonance", "plot-periodogram", "plot-teeth"):
-        page.wait_for_function(f"document.getElementById('{node}').data")
+        wait_for_js(page, f"document.getElementById('{node}').data")
     assert page.locator("#assessment").count() == 1
 
 
@@ -68,13 +69,13 @@ def test_the_zoom_lives_in_the_url(fleet, page):
     svc, ids = fleet
     drive_id = ids["drives"][0]
     open_page(page, svc.url + f"/drives/{drive_id}")
-    page.wait_for_function("document.getElementById('plot-resonance').data")
+    wait_for_js(page, "document.getElementById('plot-resonance').data")
     page.evaluate("Plotly.relayout('plot-resonance', {'xaxis.range': [12, 24]})")
     page.wait_for_selector("body[data-zoomed=true]")
     assert re.search(r"[?&]t0=12\.0&t1=24\.0", page.url), page.url
     shared = page.url
     open_page(page, shared)
-    page.wait_for_function("document.getElementById('plot-speed').data")
+    wait_for_js(page, "document.getElementById('plot-speed').data")
     ranges = page.evaluate(
         "['plot-speed', 'plot-resonance'].map(id => document.getElementById(id).layout.xaxis.range)"
     )
@@ -107,7 +108,7 @@ def test_upload_with_metadata_edit_reprocess_and_delete_from_the_pages(fleet, pa
     page.fill("#edit-label", "edited <b>label</b>")
     page.fill("#edit-FL-after", "219")
     page.click("#drive-edit button[type=submit]")
-    page.wait_for_function("document.querySelector('h1').textContent.includes('edited')")
+    wait_for_js(page, "document.querySelector('h1').textContent.includes('edited')")
     assert page.inner_text("h1").endswith("edited <b>label</b>"), "typed text stays text"
     assert page.locator("h1 b").count() == 0
     with svc.client() as api:
@@ -241,9 +242,10 @@ def test_drives_with_stops_crawling_and_two_wheels_render_every_panel(fleet, pag
     for name, drive_id in made.items():
         open_page(page, svc.url + f"/drives/{drive_id}")
         for node in ("plot-speed", "plot-resonance", "plot-spectrogram", "plot-periodogram"):
-            page.wait_for_function(
+            wait_for_js(
+                page,
                 f"document.getElementById('{node}').data"
-                f" || document.querySelector('#{node} .panel-error')"
+                f" || document.querySelector('#{node} .panel-error')",
             )
         assert page.locator(".panel-error").count() == 0, f"{name}: a panel failed"
     assert page.console_errors == [], page.console_errors

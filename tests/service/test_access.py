@@ -235,6 +235,21 @@ def test_a_session_cookie_needs_csrf_for_changes_and_belongs_to_its_user(service
     assert after.status_code == 401 and "ended" in after.json()["detail"]
 
 
+def test_behind_an_https_proxy_the_cookie_is_secure_and_hsts_is_sent(service):
+    """The proxy (nginx in docker-compose.yml) says the scheme in X-Forwarded-Proto; loopback
+    is a trusted proxy by default (TPMS_FORWARDED_ALLOW_IPS)."""
+    name, password = service.user("viewer")
+    with service.anonymous() as client:
+        response = client.post(
+            "/api/auth/login",
+            json={"name": name, "password": password},
+            headers={"X-Forwarded-Proto": "https"},
+        )
+    assert response.status_code == 200, response.text
+    assert "; secure" in response.headers["set-cookie"].lower()
+    assert response.headers["strict-transport-security"] == "max-age=31536000"
+
+
 def test_a_wrong_password_a_disabled_user_and_a_changed_role(service):
     name, password = service.user("engineer")
     assert login(service, name, password + "x").status_code == 401
