@@ -64,6 +64,7 @@ def test_a_declared_length_over_the_limit_is_refused_before_the_body_is_read(sma
         sock.sendall(
             (
                 f"POST /api/vehicles/{vehicle['id']}/drives HTTP/1.1\r\nHost: x\r\n"
+                f"Authorization: Bearer {small.admin_token}\r\n"
                 f"Content-Type: multipart/form-data; boundary={BOUNDARY}\r\n"
                 f"Content-Length: {300 * 2**20}\r\n\r\n"
             ).encode()
@@ -77,15 +78,16 @@ def test_a_declared_length_over_the_limit_is_refused_before_the_body_is_read(sma
     assert stored_files(small) == [] and list(small.system_tmp.iterdir()) == []
 
 
-def stream_rows(port: int, vehicle_id: int, row: bytes, max_bytes: int) -> tuple[int, bytes, int]:
+def stream_rows(svc, vehicle_id: int, row: bytes, max_bytes: int) -> tuple[int, bytes, int]:
     """POST a chunked CSV upload of `row` repeated until the server answers (or `max_bytes`
     have been sent): (status, response, bytes of rows sent)."""
     sent = 0
-    with socket.create_connection(("127.0.0.1", port), timeout=10) as sock:
+    with socket.create_connection(("127.0.0.1", svc.port), timeout=10) as sock:
         head = multipart_head()
         sock.sendall(
             (
                 f"POST /api/vehicles/{vehicle_id}/drives HTTP/1.1\r\nHost: x\r\n"
+                f"Authorization: Bearer {svc.admin_token}\r\n"
                 f"Content-Type: multipart/form-data; boundary={BOUNDARY}\r\n"
                 "Transfer-Encoding: chunked\r\n\r\n"
             ).encode()
@@ -114,7 +116,7 @@ def test_a_body_without_a_length_is_refused_as_soon_as_it_passes_the_limit(small
     with small.client() as api:
         vehicle = api.post("/api/vehicles", json=v70()).json()
     row = b"FL,12345\r\n" * 6554  # 64 KiB a chunk
-    status, response, sent = stream_rows(small.port, vehicle["id"], row, 300 * 2**20)
+    status, response, sent = stream_rows(small, vehicle["id"], row, 300 * 2**20)
     assert status == 413, response
     # The limit plus what sat in the loopback socket buffers when the answer came.
     assert sent < 16 * 2**20, f"{sent / 2**20:.0f} MB sent before the refusal"
@@ -130,7 +132,7 @@ def test_a_csv_over_the_event_limit_is_refused_while_it_streams_in(tmp_path):
         with svc.client() as api:
             vehicle = api.post("/api/vehicles", json=v70()).json()
         row = b"FL,12345\r\n" * 6554
-        status, response, sent = stream_rows(svc.port, vehicle["id"], row, 200 * 2**20)
+        status, response, sent = stream_rows(svc, vehicle["id"], row, 200 * 2**20)
         assert status == 413 and b"TPMS_MAX_EVENTS_PER_WHEEL" in response, response
         assert sent < 64 * 2**20, f"{sent / 2**20:.0f} MB sent before the refusal"
         assert stored_files(svc) == []

@@ -155,6 +155,8 @@ def test_the_same_bytes_again_return_the_stored_drive_without_parsing_them_again
     first, created = upload(db, settings, vehicle_id, data)
     assert created
     with db.write_session() as session:
-        vehicles.update(session=session, vehicle_id=vehicle_id, data=VehicleUpdate(counter_bits=8))
+        vehicles.update(
+            session=session, actor=TESTER, vehicle_id=vehicle_id, data=VehicleUpdate(counter_bits=8)
+        )
     again, created_again = upload(db, settings, vehicle_id, data)
     assert (again.id, created_again) == (first.id, False)
