@@ -6,15 +6,21 @@ export function describe(event) {
   const details = event.details || {};
   const parts = Object.entries(details).map(([key, value]) => {
     if (Array.isArray(value) && value.length === 2 && key !== "drive_ids") {
-      return `${key} ${show(value[0])} → ${show(value[1])}`;
+      return `${key} ${show(value[0], key)} → ${show(value[1], key)}`;
     }
-    return `${key} ${show(value)}`;
+    return `${key} ${show(value, key)}`;
   });
   return parts.join("; ");
 }
 
-function show(value) {
+function show(value, key) {
   if (value === null || value === undefined || value === "") return "—";
+  if (key === "sha256") return `${String(value).slice(0, 12)}…`;  // enough to tell files apart
+  if (key === "pressures_kpa" && typeof value === "object") {
+    // {"FL": {"before": 220, "after": 205}} -> "FL 220→205"
+    return Object.entries(value).map(([wheel, kpa]) =>
+      `${wheel} ${[kpa.before, kpa.after].filter((v) => v !== undefined).join("→")}`).join(", ");
+  }
   if (typeof value === "object") return JSON.stringify(value);
   return String(value);
 }
