@@ -41,6 +41,35 @@ def test_every_route_declares_its_access_and_only_the_login_and_health_are_publi
     assert public == PUBLIC, f"public routes differ: {public ^ PUBLIC}"
 
 
+def policy(path: str, method: str) -> Role:
+    """The issue's roles as rules (not a list of routes): a viewer reads everything; an engineer
+    also uploads, edits drive metadata, reprocesses and manages calibrations; an admin also
+    manages users, vehicles (their ABS spec) and deletes, and reads the audit log. Everyone
+    manages their own tokens and session."""
+    if path.startswith(("/api/users", "/api/audit", "/audit")):
+        return Role.admin
+    if path.startswith(("/api/tokens", "/api/auth/")):
+        return Role.viewer
+    if method == "DELETE":
+        return Role.admin
+    if method in ("POST", "PATCH") and re.fullmatch(r"/api/vehicles(/\{vehicle_id\})?", path):
+        return Role.admin
+    if method in ("POST", "PATCH", "PUT"):
+        return Role.engineer
+    return Role.viewer
+
+
+def test_the_declared_roles_follow_the_policy():
+    """The matrix below checks that routes enforce what they declare; this checks that what
+    they declare is the policy (a delete declared `Viewer` would pass the matrix)."""
+    wrong = [
+        f"{method} {path}: declares {access}, the policy says {policy(path, method)}"
+        for path, method, access in routes()
+        if access not in (None, "public") and access != policy(path, method)
+    ]
+    assert not wrong, "\n".join(wrong)
+
+
 def test_the_schema_states_each_operations_role_as_the_route_table_does(api):
     schema = api.get("/openapi.json").json()
     stated = {
