@@ -16,9 +16,13 @@ run: $(STAMP)
 	$(PY) -m app demo
 	$(PY) -m app serve
 
-test: $(STAMP) browser backends
-	$(PY) -m ruff check app tests migrations
+test: lint browser backends
 	$(PY) -m pytest
+
+# The type checker (issue 11) joins these once app/ is clean under it.
+lint: $(STAMP)
+	$(PY) -m ruff check app tests migrations
+	$(PY) -m ruff format --check app tests migrations
 
 # The end-to-end tests drive Debian's Chromium (Playwright's own browser download cannot run here).
 browser:

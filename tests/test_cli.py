@@ -2,7 +2,7 @@ import subprocess
 import sys
 
 
-def test_demo_prints_every_wheel_and_the_under_inflated_one_sits_low():
+def test_simulate_prints_every_wheel_and_the_under_inflated_one_sits_low():
     out = subprocess.run(
         [sys.executable, "-m", "app", "simulate"],
         capture_output=True,

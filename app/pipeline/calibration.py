@@ -161,6 +161,11 @@ def estimate_tooth_errors(
         Teeth on the ring, L >= 2.
     segments : sequence of Segment, optional
         Valid stretches; all of `t_s` as one segment when omitted. Their measurements pool.
+        Segments are pooled by their tooth numbering. A stop with a wrapped counter or a lost
+        event can shift that numbering unseen, and pooling misaligned segments would smear every
+        tooth's estimate; so each further segment's own per-tooth means are compared with the
+        longest segment's at every circular shift, and a clearly better shift (correlation
+        > 0.6 and 0.2 above the counted one) replaces the counted offset.
     method : {"batch", "rls", "lms"}
         "batch" is the constrained least-squares solution over all data (Kay 1993, pp. 251-254):
         ``delta_i = -mean_i(y) + mu / n_i`` with ``mu`` chosen so ``sum(delta) = 0``. "rls" is
@@ -170,11 +175,6 @@ def estimate_tooth_errors(
         ``sum(delta) = 0`` after every revolution, the constrained-LS counterpart of (2.58).
     centred : bool
         Centred (default) or causal revolution, see `revolution_speed_rad_s`.
-        Segments are pooled by their tooth numbering. A stop with a wrapped counter or a lost
-        event can shift that numbering unseen, and pooling misaligned segments would smear every
-        tooth's estimate; so each further segment's own per-tooth means are compared with the
-        longest segment's at every circular shift, and a clearly better shift (correlation
-        > 0.6 and 0.2 above the counted one) replaces the counted offset.
     forgetting : float
         RLS forgetting factor per revolution, in (0, 1]; memory ~ 1 / (1 - forgetting) revolutions.
     step : float

@@ -207,7 +207,8 @@ def fit_arma22(y: NDArray[np.float64], *, fs_hz: float) -> ArmaFit:
 N_PARAMS = 5
 
 # ----------------------------------------------------------------------------------------------
-# The `auto` estimator: band-limited Whittle fit of an AR(2) resonance plus a flat noise floor.
+# The `auto` estimator: band-limited Whittle fit of an AR(2) resonance plus a log-linear noise
+# floor.
 # ----------------------------------------------------------------------------------------------
 
 
@@ -369,7 +370,7 @@ def fit_resonance_spectra(
         Starting parameters (`SpectrumFit.params` of a similar spectrum); by default they are
         read off each spectrum.
     iterations : int
-        Fisher-scoring iterations (each with step halving); 30 is ample from the start used.
+        Fisher-scoring iterations (each Marquardt-damped); 30 is ample from the start used.
 
     Returns
     -------
@@ -382,7 +383,7 @@ def fit_resonance_spectra(
     ``l(p) = sum_j log P_j + I_j / P_j``. Fisher scoring, ``p <- p + F^-1 sum (I/P - 1) dlogP/dp``
     with ``F = sum dlogP/dp dlogP/dp^T``, runs for all spectra at once, which is what makes a
     resonance track of a one-hour drive cost milliseconds rather than a Python loop of optimiser
-    calls. The parameters are the pole angle, log(decay per sample), log S, log V and beta.
+    calls. The parameters are the pole angle, log(decay per sample), log H, log V and beta.
     """
     fs_hz = check.positive(fs_hz, "fs_hz")
     shape = check.choice(shape, "shape", SHAPES)
