@@ -317,7 +317,7 @@ def get_tooth_errors(drive_id: Id, ctx: Context, _: Viewer) -> WheelSeries:
     )
 
 
-@router.get("/api/drives/{drive_id}/spectrogram")
+@router.get("/api/drives/{drive_id}/spectrogram", response_model=dict[str, Any])
 def get_spectrogram(
     drive_id: Id,
     ctx: Context,
@@ -330,7 +330,7 @@ def get_spectrogram(
         Literal["json", "u8"],
         Query(description="u8: power as base64 bytes (power_db_u8, _offset, _step), for plots"),
     ] = "json",
-) -> dict[str, Any]:
+) -> ArrayJSONResponse:
     # A window whose end is not after its start is empty, as a slice is: no columns, not an
     # error (the schema cannot say that t1_s must exceed t0_s, so it must not be refused).
     # The default view is stored with the results; other views (and drives processed before

@@ -48,11 +48,12 @@ def simulate_ar_model(
     n_samples: int,
     lambda_v: float,
     lambda_e: float = 1.0,
-    seed: int | np.random.Generator = 0,
+    seed: int | Sequence[int] | np.random.Generator = 0,
 ) -> NDArray[np.float64]:
     """One realisation of ``y = e / A(q) + v``, eq. (4.1), in steady state.
 
-    `lambda_e` and `lambda_v` are the variances of the driving noise e and the floor v.
+    `lambda_e` and `lambda_v` are the variances of the driving noise e and the floor v; `seed`
+    is anything `numpy.random.default_rng` takes (a sequence keys independent streams).
     """
     n = check.integer_at_least(n_samples, "n_samples", 1)
     if lambda_v < 0 or lambda_e <= 0:

@@ -1,12 +1,16 @@
 from __future__ import annotations
 
 from datetime import datetime
+from typing import TYPE_CHECKING
 
 from sqlalchemy import CheckConstraint, DateTime, Float, Integer, String
 from sqlalchemy.orm import Mapped, mapped_column, relationship
 
 from app.core.db import Base, utcnow
 from app.pipeline.vehicle import DEFAULT_ROLLING_RADIUS_M, rolling_radius_from_tire
+
+if TYPE_CHECKING:  # for the annotation only: drives' models import this module
+    from app.drives.models import Drive
 
 
 class Vehicle(Base):
@@ -37,7 +41,7 @@ class Vehicle(Base):
     rolling_radius_m: Mapped[float | None] = mapped_column(Float, nullable=True)
     created_at: Mapped[datetime] = mapped_column(DateTime, default=utcnow)
 
-    drives: Mapped[list["Drive"]] = relationship(  # noqa: F821, UP037
+    drives: Mapped[list[Drive]] = relationship(
         back_populates="vehicle", lazy="raise", cascade="all, delete-orphan", passive_deletes=True
     )
 
