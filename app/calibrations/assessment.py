@@ -17,7 +17,7 @@ from app.calibrations.schemas import AssessmentRead, TestRead, WheelAssessment
 from app.core.db import Database
 from app.drives import repository as drives_repository
 from app.drives import service as drives
-from app.drives.models import Drive
+from app.drives.models import Drive, DriveStatus
 from app.pipeline.detection import (
     OK,
     UNCALIBRATED,
@@ -64,9 +64,11 @@ def vehicle_status(*, db: Database, vehicle_id: int) -> AssessmentRead:
         (d for d in everything if d.id not in sources and _when(d) > since),
         key=lambda d: (_when(d), d.id),
     )
-    done = [d for d in later if d.status == "done"]
+    done = [d for d in later if d.status == DriveStatus.done]
     result = _judge(db, record, done, vehicle_teeth=vehicle.teeth)
-    result.pending_drive_ids = [d.id for d in later if d.status in ("queued", "processing")]
+    result.pending_drive_ids = [
+        d.id for d in later if d.status in (DriveStatus.queued, DriveStatus.processing)
+    ]
     if not done:
         result.notes.append("no processed drive since the calibration")
     return result
@@ -77,7 +79,7 @@ def vehicle_drive_assessments(*, db: Database, vehicle_id: int) -> dict[int, Ass
     with db.read_session() as session:
         vehicle = vehicles.get(session=session, vehicle_id=vehicle_id)
         everything, _ = drives_repository.list_drives(session, vehicle_id)
-    done = [d for d in everything if d.status == "done"]
+    done = [d for d in everything if d.status == DriveStatus.done]
     record = calibrations.active(db=db, vehicle_id=vehicle_id)
     if record is None:
         return {d.id: _uncalibrated([d.id], [w.wheel for w in d.wheels]) for d in done}  # listed

@@ -22,7 +22,7 @@ from app.core.db import Database
 from app.core.errors import BadInputError, ConflictError, NotFoundError
 from app.drives import repository as drives_repository
 from app.drives import service as drives
-from app.drives.models import Drive
+from app.drives.models import Drive, DriveStatus
 from app.pipeline import PIPELINE_VERSION
 from app.pipeline.calibration import pool_tooth_errors
 from app.pipeline.detection import (
@@ -158,7 +158,7 @@ def _usable_drive(drive: Drive | None, drive_id: int, vehicle: Vehicle) -> Drive
         raise ConflictError(
             f"drive {drive_id} belongs to vehicle {drive.vehicle_id}, not to vehicle {vehicle.id}"
         )
-    if drive.status != "done":
+    if drive.status != DriveStatus.done:
         raise ConflictError(
             f"drive {drive_id} is {drive.status}; only done drives can calibrate a vehicle"
         )

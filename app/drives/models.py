@@ -1,6 +1,7 @@
 from __future__ import annotations
 
 from datetime import datetime
+from enum import StrEnum
 from typing import Any
 
 from sqlalchemy import (
@@ -20,6 +21,16 @@ from sqlalchemy.orm import Mapped, mapped_column, relationship
 from app.calibrations import models as _calibrations  # noqa: F401  (the table a drive refers to)
 from app.core.db import Base, utcnow
 from app.vehicles.models import Vehicle
+
+
+class DriveStatus(StrEnum):
+    """A drive's processing state: queued -> processing -> done | failed (reprocess and the
+    reaper put it back to queued). Stored as its text; equal to it as a string."""
+
+    queued = "queued"
+    processing = "processing"
+    done = "done"
+    failed = "failed"
 
 
 class Drive(Base):
@@ -44,8 +55,7 @@ class Drive(Base):
     file_format: Mapped[str] = mapped_column(String(20))
     file_size: Mapped[int] = mapped_column(BigInteger)
     content_sha256: Mapped[str] = mapped_column(String(64))
-    # queued -> processing -> done | failed
-    status: Mapped[str] = mapped_column(String(20), default="queued", index=True)
+    status: Mapped[str] = mapped_column(String(20), default=DriveStatus.queued, index=True)
     error: Mapped[str | None] = mapped_column(Text, nullable=True)
     pipeline_version: Mapped[str | None] = mapped_column(String(20), nullable=True)
     duration_s: Mapped[float | None] = mapped_column(Float, nullable=True)

@@ -8,7 +8,7 @@ from datetime import datetime
 from sqlalchemy import delete, func, or_, select
 from sqlalchemy.orm import Session, selectinload, undefer
 
-from app.drives.models import Drive, DriveWheel
+from app.drives.models import Drive, DriveStatus, DriveWheel
 
 
 def get(session: Session, drive_id: int, *, with_wheels: bool = False) -> Drive | None:
@@ -119,8 +119,8 @@ def stale_jobs(
         select(Drive)
         .where(
             or_(
-                (Drive.status == "processing") & (Drive.heartbeat_at < processing_before),
-                (Drive.status == "queued") & (Drive.queued_at < queued_before),
+                (Drive.status == DriveStatus.processing) & (Drive.heartbeat_at < processing_before),
+                (Drive.status == DriveStatus.queued) & (Drive.queued_at < queued_before),
             )
         )
         .with_for_update(skip_locked=True)

@@ -6,6 +6,7 @@ from typing import Annotated, Any, Literal
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from app.core.types import Text, UtcDateTime, numbers_only
+from app.drives.models import DriveStatus
 
 
 class DroppedStretch(BaseModel):
@@ -39,7 +40,7 @@ class DriveRead(BaseModel):
     original_filename: str
     file_format: str
     file_size: int
-    status: str
+    status: DriveStatus
     error: str | None
     pipeline_version: str | None
     duration_s: float | None
@@ -90,7 +91,7 @@ class DriveUpdate(BaseModel):
 
 class DriveCreated(BaseModel):
     id: int
-    status: str
+    status: DriveStatus
 
 
 class WheelSeries(BaseModel):

@@ -24,7 +24,7 @@ from app.core.config import Settings
 from app.core.db import Database, as_stored_time, utcnow
 from app.core.errors import BadInputError, ConflictError, NotFoundError
 from app.drives import ingest, repository, results, storage
-from app.drives.models import Drive, DriveWheel
+from app.drives.models import Drive, DriveStatus, DriveWheel
 from app.pipeline.events import SegmentationConfig
 from app.vehicles import service as vehicles
 from app.vehicles.models import Vehicle
@@ -224,7 +224,7 @@ def store_received(
             file_format=parsed.file_format,
             file_size=received.size,
             content_sha256=received.sha256,
-            status="queued",
+            status=DriveStatus.queued,
             queued_at=utcnow(),
         )
         try:
@@ -324,7 +324,7 @@ def reprocess(*, db: Database, enqueue: Enqueue, actor: Actor, drive_id: int) ->
         if drive is None:
             raise NotFoundError(f"drive {drive_id} does not exist")
         before_status = drive.status
-        drive.status = "queued"
+        drive.status = DriveStatus.queued
         drive.error = None
         drive.attempts = 0
         # A worker still running the old claim can no longer write its results.
@@ -337,7 +337,7 @@ def reprocess(*, db: Database, enqueue: Enqueue, actor: Actor, drive_id: int) ->
             object_type="drive",
             object_id=drive_id,
             vehicle_id=drive.vehicle_id,
-            details={"status": [before_status, "queued"]},
+            details={"status": [before_status, DriveStatus.queued]},
         )
     enqueue(drive_id)
     return drive
@@ -403,9 +403,9 @@ def wheel_arrays(
 
 def require_done(drive: Drive, what: str) -> None:
     """ConflictError, saying why, unless the drive is done."""
-    if drive.status != "done":
+    if drive.status != DriveStatus.done:
         detail = f"drive {drive.id} is {drive.status}; {what}"
-        if drive.status == "failed":
+        if drive.status == DriveStatus.failed:
             detail += f" (it failed: {drive.error})"
         raise ConflictError(detail)
 

@@ -20,7 +20,7 @@ from app.calibrations import repository as calibrations
 from app.core.config import Settings
 from app.core.db import Database, utcnow
 from app.drives import ingest, repository, results
-from app.drives.models import Drive, DriveWheel
+from app.drives.models import Drive, DriveStatus, DriveWheel
 from app.pipeline import (
     PIPELINE_VERSION,
     WheelResult,
@@ -115,13 +115,13 @@ def claim(db: Database, settings: Settings, drive_id: int) -> Claim | None:
             .where(
                 Drive.id == drive_id,
                 or_(
-                    Drive.status == "queued",
-                    (Drive.status == "processing")
+                    Drive.status == DriveStatus.queued,
+                    (Drive.status == DriveStatus.processing)
                     & or_(Drive.heartbeat_at.is_(None), Drive.heartbeat_at < stale_before),
                 ),
             )
             .values(
-                status="processing",
+                status=DriveStatus.processing,
                 attempts=Drive.attempts + 1,
                 claim_generation=Drive.claim_generation + 1,
                 heartbeat_at=now,
@@ -176,7 +176,7 @@ def _heartbeat(db: Database, claim_: Claim, every_s: float, stop: threading.Even
                     .where(
                         Drive.id == claim_.drive_id,
                         Drive.claim_generation == claim_.generation,
-                        Drive.status == "processing",
+                        Drive.status == DriveStatus.processing,
                     )
                     .values(heartbeat_at=utcnow())
                 )
@@ -213,10 +213,21 @@ def process_drive(db: Database, settings: Settings, drive_id: int) -> str:
             )
         except JobLimitError as exc:
             log.warning("drive %s failed: %s", drive_id, exc)
-            outcome, error, per_wheel, duration, warnings = "failed", str(exc), {}, None, []
+            outcome, error, per_wheel, duration, warnings = (
+                DriveStatus.failed,
+                str(exc),
+                {},
+                None,
+                [],
+            )
         except Exception as exc:  # anything unexpected still ends the job as failed, never stuck
             log.exception("drive %s failed", drive_id)
-            outcome, error, per_wheel, duration = "failed", f"internal error: {exc}", {}, None
+            outcome, error, per_wheel, duration = (
+                DriveStatus.failed,
+                f"internal error: {exc}",
+                {},
+                None,
+            )
             warnings = []
         # The heartbeat goes on while the results are written: a write retried through a
         # database restart must not look like a dead worker.
@@ -243,10 +254,10 @@ def hand_back(db: Database, enqueue: Callable[[int], object]) -> int:
                 .where(
                     Drive.id == held.drive_id,
                     Drive.claim_generation == held.generation,
-                    Drive.status == "processing",
+                    Drive.status == DriveStatus.processing,
                 )
                 .values(
-                    status="queued",
+                    status=DriveStatus.queued,
                     claim_generation=Drive.claim_generation + 1,
                     # This attempt did not die: it should not count towards MAX_ATTEMPTS.
                     attempts=Drive.attempts - 1,
@@ -281,14 +292,16 @@ def store(
             .where(
                 Drive.id == drive_id,
                 Drive.claim_generation == claimed.generation,
-                Drive.status == "processing",
+                Drive.status == DriveStatus.processing,
             )
             .values(
                 status=outcome,
                 error=error,
                 duration_s=duration,
                 warnings=warnings or None,
-                tooth_error_calibration_id=claimed.calibration_id if outcome == "done" else None,
+                tooth_error_calibration_id=claimed.calibration_id
+                if outcome == DriveStatus.done
+                else None,
                 pipeline_version=PIPELINE_VERSION,
                 heartbeat_at=utcnow(),
             )
@@ -383,12 +396,12 @@ def compute(
             **results.summary(res),
         }
     if len(failures) == len(rows):
-        return "failed", "; ".join(failures), per_wheel, None, []
+        return DriveStatus.failed, "; ".join(failures), per_wheel, None, []
     check = _check_spec(claimed, processed, counters)
     for wheel, teeth in check.pattern_teeth.items():
         per_wheel[wheel]["pattern_teeth"] = teeth
     error = ("some wheels could not be processed: " + "; ".join(failures)) if failures else None
-    return "done", error, per_wheel, max(durations), list(check.warnings)
+    return DriveStatus.done, error, per_wheel, max(durations), list(check.warnings)
 
 
 def _check_spec(
@@ -414,16 +427,16 @@ def reap(db: Database, settings: Settings, enqueue) -> int:
         for drive in repository.stale_jobs(
             session, processing_before=now - stale, queued_before=now - 5 * stale
         ):
-            if drive.status == "processing":
+            if drive.status == DriveStatus.processing:
                 drive.claim_generation += 1  # the stalled worker, if it wakes, cannot write
-            if drive.status == "processing" and drive.attempts >= MAX_ATTEMPTS:
-                drive.status = "failed"
+            if drive.status == DriveStatus.processing and drive.attempts >= MAX_ATTEMPTS:
+                drive.status = DriveStatus.failed
                 drive.error = (
                     f"gave up after {drive.attempts} attempts: the worker stopped "
                     "responding each time (out of memory or killed?)"
                 )
                 continue
-            drive.status = "queued"
+            drive.status = DriveStatus.queued
             drive.queued_at = now
             requeue.append(drive.id)
     for drive_id in requeue:
