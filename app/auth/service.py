@@ -256,11 +256,11 @@ def list_tokens(*, db: Database, actor: Actor, user_id: int | None = None) -> Se
     """The actor's own tokens; an admin may ask for one user's (`user_id`) or, with 0, all."""
     if user_id is not None and user_id != actor.user_id and not actor.role.covers(Role.admin):
         raise ForbiddenError("only an admin may list another user's tokens")
-    wanted = actor.user_id if user_id is None else (None if user_id == 0 else user_id)
-    if wanted is None and user_id is None:
+    if user_id is None and actor.user_id is None:
         return []  # the bootstrap token has no tokens of its own
+    owner = actor.user_id if user_id is None else (user_id or None)  # 0: everyone's
     with db.read_session() as session:
-        return repository.tokens(session, wanted)
+        return repository.tokens(session, owner)
 
 
 def revoke_token(*, db: Database, actor: Actor, token_id: int) -> ApiToken:

@@ -61,9 +61,12 @@ def test_a_viewer_sees_no_controls_it_may_not_use(fleet, page):
     open_page(page, svc.url + f"/vehicles/{ids['vehicle']}", role="viewer")
     assert "· viewer" in page.locator("#who").inner_text()
     for selector in ("#file-input", "#calibrate", "#vehicle-edit", "a[href='/audit']"):
-        assert not page.locator(selector).first.is_visible(), f"{selector} shown to a viewer"
+        # In the page (so a renamed id cannot make this pass), and hidden.
+        assert page.locator(selector).count() == 1, f"{selector} is not on the page at all"
+        assert not page.locator(selector).is_visible(), f"{selector} shown to a viewer"
     open_page(page, svc.url + f"/drives/{ids['drives'][0]}", role="viewer")
-    assert not page.locator("#drive-edit").first.is_visible()
+    assert page.locator("#drive-edit").count() == 1
+    assert not page.locator("#drive-edit").is_visible()
     assert page.locator("#plot-resonance").is_visible(), "but it reads everything"
     page.goto(svc.url + "/audit")
     page.wait_for_selector("#audit-log .error")
