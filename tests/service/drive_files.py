@@ -21,11 +21,17 @@ def v70(**fields) -> dict:
     return V70 | {"name": f"V70 test {next(_names)} {uuid.uuid4().hex[:6]}"} | fields
 
 
-def simulated(seconds: float = 30.0, seed: int = 1, wheels=("FL", "RR"), low_rr: bool = True):
+def simulated(
+    seconds: float = 30.0,
+    seed: int = 1,
+    wheels=("FL", "RR"),
+    low_rr: bool = True,
+    speed_kmh: float = 80.0,
+):
     setups = {w: WheelSetup() for w in wheels}
     if low_rr and "RR" in setups:
         setups["RR"] = WheelSetup(start_pressure=0.7)
-    return simulate_drive(DriveScenario(legs=[Leg(seconds, 80)], wheels=setups), seed=seed)
+    return simulate_drive(DriveScenario(legs=[Leg(seconds, speed_kmh)], wheels=setups), seed=seed)
 
 
 def interleaved(drive, column: str):

@@ -169,15 +169,21 @@ def job_children(server_pid: int) -> list[int]:
 
 def test_a_drive_over_the_memory_limit_fails_once_and_the_worker_goes_on(tmp_path):
     """The limit is what a job adds to the address space it is born with (~1.8 GB of library
-    reservations). Measured on this machine: a 15-s 2-wheel drive adds ~130 MB (mostly its
-    threads' malloc arenas), a 60-min 4-wheel drive ~340 MB."""
-    svc = make_service(tmp_path / "data", TPMS_JOB_MEMORY_MB="250")
+    reservations). Measured on this machine (/proc/self/status VmPeak in the job): a 15-s 2-wheel
+    drive adds 128 MB, nearly all of it its two threads' malloc arenas (64 MB reserved each). A
+    1-h 4-wheel drive at 130 km/h (3.2 M events a wheel) adds ~140 MB per wheel in flight: ~400
+    MB when both threads' wheels peak together, ~270 MB when they happen not to overlap. The
+    limit sits between with room both ways; at 80 km/h and 250 MB (before) the non-overlapping
+    order fit under the limit and a loaded CI machine passed the drive."""
+    svc = make_service(tmp_path / "data", TPMS_JOB_MEMORY_MB="200")
     svc.start_server()
     try:
         with svc.client() as api:
             vehicle = api.post("/api/vehicles", json=v70()).json()
             short = [parquet_bytes(simulated(seconds=15.0, seed=s)) for s in (51, 52)]
-            heavy_drive = simulated(seconds=3600.0, seed=53, wheels=("FL", "FR", "RL", "RR"))
+            heavy_drive = simulated(
+                seconds=3600.0, seed=53, wheels=("FL", "FR", "RL", "RR"), speed_kmh=130.0
+            )
             files = [short[0], parquet_bytes(heavy_drive), short[1]]
             ids = [
                 post(api, vehicle["id"], f"{i}.parquet", d).json()["id"]
@@ -187,7 +193,7 @@ def test_a_drive_over_the_memory_limit_fails_once_and_the_worker_goes_on(tmp_pat
             assert heavy["status"] == "failed", heavy
             # MemoryError in Python, or a native library (OpenBLAS) that exits when it cannot
             # allocate: either way the reason names the limit.
-            assert "the limit of 250 MB per drive (TPMS_JOB_MEMORY_MB)" in heavy["error"], heavy
+            assert "the limit of 200 MB per drive (TPMS_JOB_MEMORY_MB)" in heavy["error"], heavy
             assert heavy["attempts"] == 1, "failed once, not re-queued to fail again"
             assert first["status"] == "done" and after["status"] == "done", (first, after)
         log = (svc.data_dir / "server.log").read_text()
