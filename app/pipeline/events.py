@@ -18,7 +18,7 @@ import numpy as np
 from numpy.typing import NDArray
 
 from app.pipeline import _validation as check
-from app.pipeline._kernels import interval_reasons, unwrap_counter
+from app.pipeline._kernels import interval_reasons, interval_runs, unwrap_counter
 
 # Reasons a stretch of tooth intervals is dropped, most severe first. Each is a stable string the
 # service stores and the dashboard shows.
@@ -51,6 +51,7 @@ class SegmentationConfig:
         tooth-error estimate re-checks every segment's numbering against the others.
     max_missing_teeth : int
         More consecutive lost events than this are not believed (the interval is implausible).
+        At most 1000 (a ring has far fewer teeth; the count is kept in 16 bits).
     min_segment_revolutions : float
         Shorter valid stretches are dropped: the centred revolution of eq. (2.37) needs a
         revolution of context on either side.
@@ -67,6 +68,10 @@ class SegmentationConfig:
         check.in_open_interval(self.max_relative_change, "max_relative_change", 0.0, 1.0)
         check.in_open_interval(self.missing_tooth_tolerance, "missing_tooth_tolerance", 0.0, 0.5)
         check.integer_at_least(self.max_missing_teeth, "max_missing_teeth", 1)
+        if self.max_missing_teeth > 1000:
+            raise ValueError(
+                f"max_missing_teeth must be at most 1000, got {self.max_missing_teeth}"
+            )
         check.positive(self.min_segment_revolutions, "min_segment_revolutions")
 
 
@@ -253,29 +258,24 @@ def _segment(
     )
     codes = (None, DUPLICATE_EVENT, BELOW_MINIMUM_SPEED, MISSING_TOOTH_EVENTS, IMPLAUSIBLE_JUMP)
 
-    bad = reason > 0
-    # Interval j ends at event j + 1. Runs of good intervals [j0, j1) span events [j0, j1 + 1).
-    edges = np.flatnonzero(np.diff(np.concatenate(([True], bad, [True])).astype(np.int8)))
-    good_starts, good_stops = edges[0::2], edges[1::2]
-    bad_edges = np.flatnonzero(np.diff(np.concatenate(([False], bad, [False])).astype(np.int8)))
-    bad_starts, bad_stops = bad_edges[0::2], bad_edges[1::2]
-
-    dropped: list[DroppedStretch] = []
-    for j0, j1 in zip(bad_starts.tolist(), bad_stops.tolist(), strict=True):
-        worst = int(reason[j0:j1][reason[j0:j1] > 0].min())
-        dropped.append(
-            DroppedStretch(
-                first_event=j0 + 1,
-                last_event=j1,
-                reason=codes[worst] or "",
-                duration_s=float(t_s[j1] - t_s[j0]),
-            )
-        )
-
-    offsets = np.cumsum(missing_teeth)  # teeth missing up to and including interval j
+    # Interval j ends at event j + 1. A run of good intervals [j0, j1) spans events [j0, j1 + 1).
+    starts, stops, missing_before, worst = interval_runs(reason, missing_teeth)
     min_events = max(int(np.ceil(config.min_segment_revolutions * teeth)), 2 * teeth + 2)
+    dropped: list[DroppedStretch] = []
     segments: list[Segment] = []
-    for j0, j1 in zip(good_starts.tolist(), good_stops.tolist(), strict=True):
+    for j0, j1, offset, code in zip(
+        starts.tolist(), stops.tolist(), missing_before.tolist(), worst.tolist(), strict=True
+    ):
+        if code > 0:
+            dropped.append(
+                DroppedStretch(
+                    first_event=j0 + 1,
+                    last_event=j1,
+                    reason=codes[code] or "",
+                    duration_s=float(t_s[j1] - t_s[j0]),
+                )
+            )
+            continue
         start, stop = j0, j1 + 1
         if stop - start < min_events:
             dropped.append(
@@ -287,7 +287,6 @@ def _segment(
                 )
             )
             continue
-        offset = int(offsets[j0 - 1]) if j0 > 0 else 0
         segments.append(Segment(start=start, stop=stop, tooth_offset=offset))
     dropped.sort(key=lambda d: d.first_event)
     return tuple(segments), tuple(dropped)

@@ -18,7 +18,8 @@ import scipy.signal
 from numpy.typing import NDArray
 
 from app.pipeline import _validation as check
-from app.pipeline._kernels import kernel_sums
+from app.pipeline._kernels import kernel_ratio, kernel_sums, speed_kernel_sums
+from app.pipeline.calibration import corrected_speed_rad_s
 
 METHODS = ("linear", "oversampled_linear", "kernel", "filter")
 
@@ -123,9 +124,68 @@ def interpolate_kernel(
     d = check.positive(half_width_s if half_width_s is not None else 1.0 / fs_hz, "half_width_s")
     n0, n = output_grid(t[0], t[-1], fs_hz)
     num, den = kernel_sums(t, v, fs_hz, d, n0, n)
-    with np.errstate(invalid="ignore", divide="ignore"):
-        values = np.where(den > 0, num / den, np.nan)
-    return UniformSignal(n0 / fs_hz, fs_hz, values)
+    return UniformSignal(n0 / fs_hz, fs_hz, kernel_ratio(num, den))
+
+
+def interpolate_speed(
+    t_s: NDArray[np.float64],
+    tooth_errors_rad: NDArray[np.float64],
+    *,
+    first_tooth: int,
+    fs_hz: float,
+    method: str = "kernel",
+) -> UniformSignal:
+    """The corrected wheel speed of one valid segment on the uniform grid.
+
+    `calibration.corrected_speed_rad_s` (eq. 2.59: each value the mean over its interval, so it
+    belongs to the interval's midpoint), then `interpolate` with `method`. For "kernel", the
+    chain's own, both run as one compiled pass that never builds the per-event speed and midpoint
+    arrays (three fewer passes over millions of events); the result is the same to the bit.
+
+    Parameters
+    ----------
+    t_s : ndarray, shape (n_events,)
+        Event times of the segment, seconds, strictly increasing.
+    tooth_errors_rad : ndarray, shape (teeth,)
+        ``delta_i``; zeros give the uncorrected speed of eq. (2.15).
+    first_tooth : int
+        Tooth of the interval ending at event 1 of `t_s`.
+    fs_hz : float
+        Output rate, Hz.
+    method : str
+        One of `METHODS`, with its default settings.
+    """
+    method = check.choice(method, "method", METHODS)
+    fs_hz = check.positive(fs_hz, "fs_hz")
+    t = check.as_float_1d(t_s, "t_s", min_length=3)
+    delta = check.as_float_1d(tooth_errors_rad, "tooth_errors_rad", min_length=2)
+    return speed_on_grid(t, delta, first_tooth=int(first_tooth), fs_hz=fs_hz, method=method)
+
+
+def speed_on_grid(
+    t_s: NDArray[np.float64],
+    tooth_errors_rad: NDArray[np.float64],
+    *,
+    first_tooth: int,
+    fs_hz: float,
+    method: str,
+) -> UniformSignal:
+    """`interpolate_speed` on arguments already validated (the chain's own segments, whose
+    times and tooth errors are finite by construction): one scan of each fewer."""
+    if method != "kernel":
+        speed = corrected_speed_rad_s(t_s, tooth_errors_rad, first_tooth=first_tooth)
+        return interpolate(t_s[:-1] + 0.5 * np.diff(t_s), speed, fs_hz=fs_hz, method=method)
+    first_mid = t_s[0] + 0.5 * (t_s[1] - t_s[0])
+    last_mid = t_s[-2] + 0.5 * (t_s[-1] - t_s[-2])
+    n0, n = output_grid(first_mid, last_mid, fs_hz)
+    teeth = tooth_errors_rad.size
+    angle = tooth_errors_rad + 2 * np.pi / teeth  # alpha + delta_i, eq. (2.59)
+    num, den, increasing = speed_kernel_sums(
+        t_s, angle, first_tooth % teeth, fs_hz, 1.0 / fs_hz, n0, n
+    )
+    if not increasing:
+        raise ValueError("t_s must be strictly increasing within a segment")
+    return UniformSignal(n0 / fs_hz, fs_hz, kernel_ratio(num, den))
 
 
 def butterworth2_impulse(t_s: NDArray[np.float64], cutoff_hz: float) -> NDArray[np.float64]:

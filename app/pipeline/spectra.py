@@ -1,4 +1,5 @@
-"""Average spectra of a wheel's speed: raw against corrected, as in Figures 1.3 and 5.6."""
+"""Spectra: the periodogram (4.6), and average spectra of a wheel's speed, raw against corrected,
+as in Figures 1.3 and 5.6."""
 
 from __future__ import annotations
 
@@ -9,9 +10,8 @@ import scipy.signal
 from numpy.typing import NDArray
 
 from app.pipeline._validation import as_float_1d
-from app.pipeline.calibration import corrected_speed_rad_s
 from app.pipeline.events import EventTimeline
-from app.pipeline.interpolation import UniformSignal, interpolate
+from app.pipeline.interpolation import UniformSignal, interpolate_speed
 
 
 @dataclass(frozen=True)
@@ -23,6 +23,16 @@ class SpeedSpectrum:
 
 
 _WINDOWS_PER_BLOCK = 1024
+
+
+def periodogram(
+    y: NDArray[np.float64], fs_hz: float
+) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
+    """``|X(n)|^2 / N`` of eq. (4.6) on the non-negative frequencies ``n / (N T_s)``."""
+    x = np.asarray(y, dtype=np.float64)
+    spectrum = np.fft.rfft(x)
+    power = (spectrum.real**2 + spectrum.imag**2) / x.size
+    return np.fft.rfftfreq(x.size, 1.0 / fs_hz), power
 
 
 def segment_periodograms(
@@ -99,8 +109,7 @@ def uncorrected_signals(
         if t.size < 3:
             continue
         remaining -= t[-1] - t[0]
-        speed = corrected_speed_rad_s(t, zeros)
-        out.append(interpolate(t[:-1] + 0.5 * np.diff(t), speed, fs_hz=fs_hz, method=interpolation))
+        out.append(interpolate_speed(t, zeros, first_tooth=1, fs_hz=fs_hz, method=interpolation))
     return out
 
 

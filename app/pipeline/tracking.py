@@ -22,7 +22,7 @@ from numpy.typing import NDArray
 
 from app.pipeline import _validation as check
 from app.pipeline.interpolation import UniformSignal
-from app.pipeline.resonance import (
+from app.pipeline.whittle import (
     DEFAULT_BAND_HZ,
     SHAPES,
     HighPass,

@@ -14,7 +14,6 @@ from app.pipeline import _validation as check
 from app.pipeline.calibration import (
     AC_METHODS,
     ToothErrorPrior,
-    corrected_speed_rad_s,
     estimate_tooth_errors,
 )
 from app.pipeline.events import (
@@ -24,12 +23,12 @@ from app.pipeline.events import (
     timeline_from_times,
 )
 from app.pipeline.interpolation import METHODS as INTERPOLATION_METHODS
-from app.pipeline.interpolation import UniformSignal, interpolate
+from app.pipeline.interpolation import UniformSignal, speed_on_grid
 from app.pipeline.interpolation import power_gain as interpolation_power_gain
 from app.pipeline.tracking import ResonanceTrack, TrackConfig, resonance_track
 
 # Bumped whenever a change can alter any stored result, so the service knows what to reprocess.
-PIPELINE_VERSION = "1.1.0"
+PIPELINE_VERSION = "1.1.1"
 
 
 @dataclass(frozen=True)
@@ -248,18 +247,16 @@ def _process_timeline(
         method=config.tooth_error_method,
         prior=prior,
     )
-    uniform: list[UniformSignal] = []
-    for seg, offset in zip(timeline.segments, estimate.tooth_offsets, strict=True):
-        t = timeline.t_s[seg.start : seg.stop]
-        speed = corrected_speed_rad_s(
-            t, estimate.tooth_errors_rad, first_tooth=(seg.start + 1 + offset) % teeth
+    uniform = [
+        speed_on_grid(
+            timeline.t_s[seg.start : seg.stop],
+            estimate.tooth_errors_rad,
+            first_tooth=seg.start + 1 + offset,
+            fs_hz=config.fs_hz,
+            method=config.interpolation,
         )
-        # Each speed is the mean over its interval (2.27), so it belongs to the midpoint.
-        midpoint = t[:-1] + 0.5 * np.diff(t)
-        uniform.append(
-            interpolate(midpoint, speed, fs_hz=config.fs_hz, method=config.interpolation)
-        )
-        del speed, midpoint
+        for seg, offset in zip(timeline.segments, estimate.tooth_offsets, strict=True)
+    ]
     alpha = 2 * np.pi / teeth
     track = resonance_track(
         uniform,

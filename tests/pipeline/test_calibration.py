@@ -13,8 +13,8 @@ from app.pipeline.calibration import (
 )
 from app.pipeline.events import Segment, timeline_from_counter
 from app.pipeline.interpolation import interpolate_kernel
-from app.pipeline.resonance import periodogram
 from app.pipeline.simulate import DriveScenario, Leg, Nuisances, WheelSetup, simulate_drive
+from app.pipeline.spectra import periodogram
 from tests.pipeline.helpers import (
     event_times_constant_acceleration,
     event_times_constant_speed,

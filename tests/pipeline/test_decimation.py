@@ -3,7 +3,7 @@ import pytest
 from numpy.testing import assert_allclose
 
 from app.pipeline.decimation import downsample_band
-from app.pipeline.resonance import periodogram
+from app.pipeline.spectra import periodogram
 
 
 def tone(f_hz, n=24000, fs=240.0):

@@ -2,6 +2,7 @@ import numpy as np
 import pytest
 from numpy.testing import assert_allclose, assert_array_equal
 
+from app.pipeline._kernels import interval_runs
 from app.pipeline.events import (
     BELOW_MINIMUM_SPEED,
     DUPLICATE_EVENT,
@@ -187,3 +188,24 @@ def test_bad_times_and_config():
         timeline_from_times(np.array([0.0, np.nan, 0.5]), teeth=TEETH)
     with pytest.raises(ValueError, match="max_relative_change"):
         SegmentationConfig(max_relative_change=1.5)
+    with pytest.raises(ValueError, match="max_missing_teeth must be at most 1000, got 1001"):
+        SegmentationConfig(max_missing_teeth=1001)
+
+
+def test_interval_runs_equal_the_runs_found_with_numpy():
+    rng = np.random.default_rng(9)
+    for trial in range(200):
+        n = int(rng.integers(1, 60))
+        code = np.where(rng.random(n) < 0.6, 0, rng.integers(1, 5, n)).astype(np.int8)
+        missing = np.where(code == 3, rng.integers(1, 4, n), 0).astype(np.int16)
+        starts, stops, missing_before, worst = interval_runs(code, missing)
+        bad = code > 0
+        edges = np.flatnonzero(np.diff(np.concatenate(([-1], bad.astype(int), [-1]))))
+        assert_array_equal(starts, edges[:-1], err_msg=f"trial {trial}: starts of {code}")
+        assert_array_equal(stops, edges[1:], err_msg=f"trial {trial}: stops of {code}")
+        before = np.concatenate(([0], np.cumsum(missing)))[starts]
+        assert_array_equal(missing_before, before, err_msg=f"trial {trial}: teeth lost before")
+        for r, (a, b) in enumerate(zip(starts, stops, strict=True)):
+            run = code[a:b]
+            expected = run[run > 0].min() if bad[a] else 0
+            assert worst[r] == expected, (trial, code, r)

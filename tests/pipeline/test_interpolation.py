@@ -2,6 +2,7 @@ import numpy as np
 import pytest
 from numpy.testing import assert_allclose
 
+from app.pipeline.calibration import corrected_speed_rad_s
 from app.pipeline.interpolation import (
     METHODS,
     epanechnikov,
@@ -9,6 +10,7 @@ from app.pipeline.interpolation import (
     interpolate_filter,
     interpolate_kernel,
     interpolate_linear,
+    interpolate_speed,
     power_gain,
 )
 from app.pipeline.simulate import InterpolationSignal, simulate_interpolation_signal
@@ -141,3 +143,27 @@ def test_bad_method_and_rate():
         interpolate(t, t, fs_hz=240.0, method="spline")
     with pytest.raises(ValueError, match="fs_hz must be a positive"):
         interpolate(t, t, fs_hz=-1.0)
+
+
+@pytest.mark.parametrize("method", METHODS)
+@pytest.mark.parametrize("first_tooth", [0, 1, 17, 48 + 5])
+def test_speed_on_the_grid_is_the_corrected_speed_interpolated(method, first_tooth):
+    # The fused kernel path must be the composed chain to the bit: eq. (2.59) at each
+    # interval's midpoint, then the interpolation.
+    t = irregular_events(5000, seed=3)
+    delta = np.random.default_rng(1).normal(0.0, 2e-3, 48)
+    delta -= delta.mean()
+    got = interpolate_speed(t, delta, first_tooth=first_tooth, fs_hz=240.0, method=method)
+    speed = corrected_speed_rad_s(t, delta, first_tooth=first_tooth)
+    want = interpolate(t[:-1] + 0.5 * np.diff(t), speed, fs_hz=240.0, method=method)
+    assert got.t0_s == want.t0_s and got.fs_hz == want.fs_hz, (got.t0_s, want.t0_s)
+    np.testing.assert_array_equal(got.values, want.values, err_msg=f"{method}, {first_tooth}")
+
+
+def test_speed_on_the_grid_refuses_times_that_do_not_increase():
+    t = irregular_events(200)
+    t[120] = t[119]
+    with pytest.raises(ValueError, match="t_s must be strictly increasing"):
+        interpolate_speed(t, np.zeros(48), first_tooth=1, fs_hz=240.0)
+    with pytest.raises(ValueError, match="tooth_errors_rad must be finite"):
+        interpolate_speed(irregular_events(200), np.full(48, np.nan), first_tooth=1, fs_hz=240.0)

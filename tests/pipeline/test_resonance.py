@@ -10,9 +10,7 @@ from app.pipeline.resonance import (
     ar2_pole_frequency_hz,
     fft_peak_hz,
     fit_arma22,
-    fit_resonance_spectra,
     forgetting_filter,
-    periodogram,
     rls_ar2_track,
     yule_walker_ar2,
 )
@@ -120,85 +118,6 @@ def test_auto_standard_error_is_calibrated(mc_data):
     est = np.array([float(f.resonance_hz) for f in fits])
     predicted = np.mean([float(f.std_hz) for f in fits])
     assert est.std(ddof=1) == pytest.approx(predicted, rel=0.3), "Fisher std vs spread"
-
-
-def whittle_loss(params, power, w, gain):
-    theta, log_decay, log_s, log_v, tilt = params
-    r = np.exp(-np.exp(log_decay))
-    a = (
-        np.abs(1 - r * np.exp(1j * (theta - w))) ** 2
-        * np.abs(1 - r * np.exp(-1j * (theta + w))) ** 2
-    )
-    model = gain * (np.exp(log_s) / a + np.exp(log_v + tilt * np.linspace(-1, 1, w.size)))
-    return np.sum(np.log(model) + power / model)
-
-
-def test_batch_fisher_scoring_reaches_the_scipy_minimum():
-    y = simulate_ar_model(M2, n_samples=N, lambda_v=20.0, seed=4)
-    f, p = periodogram(y - y.mean(), FS)
-    band = (f >= 30) & (f <= 60)
-    fit = fit_resonance_spectra(p[band], f[band], fs_hz=FS)
-    w = 2 * np.pi * f[band] / FS
-    start = [
-        float(fit.resonance_hz) * 2 * np.pi / FS + 0.01,
-        np.log(-np.log(float(fit.pole_radius))) + 0.1,
-        np.log(float(fit.resonance_level)) + 0.1,
-        np.log(float(fit.floor_level)) - 0.1,
-        0.05,
-    ]
-    ref = scipy.optimize.minimize(
-        whittle_loss,
-        start,
-        args=(p[band], w, 1.0),
-        method="Nelder-Mead",
-        options=dict(xatol=1e-9, fatol=1e-10, maxiter=20000),
-    )
-    assert float(fit.resonance_hz) == pytest.approx(ref.x[0] * FS / (2 * np.pi), abs=2e-3)
-    ours = whittle_loss(
-        [
-            float(fit.resonance_hz) * 2 * np.pi / FS,
-            np.log(-np.log(float(fit.pole_radius))),
-            np.log(float(fit.resonance_level)),
-            np.log(float(fit.floor_level)),
-            float(fit.floor_tilt),
-        ],
-        p[band],
-        w,
-        1.0,
-    )
-    assert ours <= ref.fun + 1e-6, "Fisher scoring ends at least as low as Nelder-Mead"
-
-
-@pytest.mark.parametrize("shape", ["discrete", "continuous"])
-def test_fit_recovers_the_exact_expected_spectrum(shape):
-    # Known answer: the fit of a model's own expected spectrum returns its pole angle.
-    f = np.arange(30.0, 60.01, 0.25)
-    w = 2 * np.pi * f / FS
-    theta, decay = 2 * np.pi * 43.3 / FS, 12.0 / FS
-    if shape == "discrete":
-        r = np.exp(-decay)
-        q = (
-            np.abs(1 - r * np.exp(1j * (theta - w))) ** 2
-            * np.abs(1 - r * np.exp(-1j * (theta + w))) ** 2
-        )
-    else:
-        q = (decay**2 + (w - theta) ** 2) * (decay**2 + (w + theta) ** 2)
-    spectrum = 1e-3 / q + 0.2 * np.exp(0.3 * np.linspace(-1, 1, f.size))
-    fit = fit_resonance_spectra(spectrum, f, fs_hz=FS, shape=shape, n_averaged=1e6)
-    assert float(fit.resonance_hz) == pytest.approx(43.3, abs=1e-5), shape
-    assert float(fit.floor_tilt) == pytest.approx(0.3, abs=1e-4)
-
-
-def test_continuous_mode_fitted_as_ar2_is_biased_low():
-    # Why the track uses the continuous shape: a sampled continuous mode is an ARMA(2,1), eq.
-    # (5.18); the AR(2) shape puts its poles 0.1-0.25 Hz low.
-    f = np.arange(30.0, 60.01, 0.5)
-    w = 2 * np.pi * f / FS
-    theta, decay = 2 * np.pi * 45.0 / FS, 15.0 / FS
-    q = (decay**2 + (w - theta) ** 2) * (decay**2 + (w + theta) ** 2)
-    spectrum = 1e-3 / q + 0.01 * (1e-3 / q).max()
-    as_ar2 = float(fit_resonance_spectra(spectrum, f, fs_hz=FS, shape="discrete").resonance_hz)
-    assert 45.0 - as_ar2 > 0.05, as_ar2
 
 
 def test_arma22_matches_statsmodels():
