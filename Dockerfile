@@ -21,6 +21,10 @@ COPY app ./app
 COPY migrations ./migrations
 COPY static ./static
 COPY alembic.ini ./
+# numba's machine code for the kernels, built now and kept beside them: the worker's job server
+# loads it instead of compiling for ~8 s at every container start. numba uses that directory
+# only if the running user can write to it (else it compiles into ~/.cache), hence the chown.
+RUN python -m app.pipeline.warmup > /dev/null && chown -R tpms app/pipeline/__pycache__
 
 USER tpms
 VOLUME ["/data"]

@@ -93,6 +93,11 @@ def test_the_dockerfile_installs_the_backends_and_ships_what_the_app_reads():
     for needed in ("app", "migrations", "static", "alembic.ini"):
         assert re.search(rf"^COPY {re.escape(needed)}\b", dockerfile, re.M), needed
         assert (REPO / needed).exists(), needed
+    # numba's cache is built into the image, where the runtime user may write (else numba
+    # ignores it): after the code is copied, before USER.
+    warm = dockerfile.index("RUN python -m app.pipeline.warmup")
+    assert dockerfile.index("COPY app ") < warm < dockerfile.index("USER tpms"), "warm-up order"
+    assert "chown -R tpms app/pipeline/__pycache__" in dockerfile[warm:], "cache owned by tpms"
     cmd = re.search(r"^CMD (\[.*\])$", dockerfile, re.M)
     assert cmd, "CMD in exec form (so the app gets SIGTERM itself)"
     assert build_parser().parse_args(yaml.safe_load(cmd.group(1))[3:]).command == "serve"
