@@ -19,10 +19,11 @@ run: $(STAMP)
 test: lint browser backends
 	$(PY) -m pytest
 
-# The type checker (issue 11) joins these once app/ is clean under it.
+# The same checks run as pre-commit hooks (.pre-commit-config.yaml; tests/test_lint_config.py).
 lint: $(STAMP)
 	$(PY) -m ruff check app tests migrations
 	$(PY) -m ruff format --check app tests migrations
+	$(PY) -m mypy
 
 # The end-to-end tests drive Debian's Chromium (Playwright's own browser download cannot run here).
 browser:

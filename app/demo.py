@@ -184,7 +184,7 @@ def seed_demo(settings: Settings, enqueue) -> list[int]:
 
 def _measured_kpa(vehicle: DemoVehicle, scenario: Scenario) -> dict[str, dict[str, float]]:
     """What the test engineer's gauge read before and after the drive."""
-    out = {}
+    out: dict[str, dict[str, float]] = {}
     for wheel in WHEELS:
         lost = scenario.losses.get(wheel, 0.0)
         before = 1.0 if scenario.loss_s else 1.0 - lost  # a leak starts during the drive

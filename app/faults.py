@@ -242,6 +242,7 @@ def kill_web_mid_upload(dep: Deployment, state: dict) -> None:
             + body[: len(body) // 2]
         )
         time.sleep(0.5)
+        assert dep.web is not None, "the deployment runs a web process"
         os.killpg(dep.web.pid, signal.SIGKILL)
         dep.web.wait()
     time.sleep(1.5)  # older than TPMS_ABANDONED_UPLOAD_AFTER_S: removed at the next start

@@ -72,7 +72,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         redoc_url=None,
     )
 
-    app.openapi = lambda: truthful_openapi(app)
+    app.openapi = lambda: truthful_openapi(app)  # type: ignore[method-assign]  # FastAPI's documented hook
 
     @app.get("/openapi.json", include_in_schema=False)
     def openapi_schema(_: Viewer) -> JSONResponse:

@@ -9,6 +9,7 @@ from sqlalchemy import select, update
 from sqlalchemy.orm import Session
 
 from app.auth.models import ApiToken, LoginSession, User
+from app.core.db import rows_changed
 
 
 def user(session: Session, user_id: int) -> User | None:
@@ -62,9 +63,9 @@ def login_session(session: Session, session_id: int) -> LoginSession | None:
 
 def end_sessions(session: Session, user_id: int, at: datetime) -> int:
     """Revoke every open session of the user; how many there were."""
-    result = session.execute(
+    return rows_changed(
+        session,
         update(LoginSession)
         .where(LoginSession.user_id == user_id, LoginSession.revoked_at.is_(None))
-        .values(revoked_at=at)
+        .values(revoked_at=at),
     )
-    return int(result.rowcount or 0)

@@ -15,11 +15,12 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 from dataclasses import dataclass
 from datetime import UTC, datetime
-from typing import Any
+from typing import Any, cast
 
 from sqlalchemy import MetaData, create_engine, event
-from sqlalchemy.engine import Engine
+from sqlalchemy.engine import CursorResult, Engine
 from sqlalchemy.orm import DeclarativeBase, Session, sessionmaker
+from sqlalchemy.sql.dml import UpdateBase
 
 from app.core.config import Settings
 
@@ -52,6 +53,12 @@ def as_stored_time(value: datetime | None) -> datetime | None:
 
 class Base(DeclarativeBase):
     metadata = MetaData(naming_convention=NAMING_CONVENTION)
+
+
+def rows_changed(session: Session, statement: UpdateBase) -> int:
+    """Execute an UPDATE or DELETE and say how many rows it changed. (`Session.execute` is typed
+    as returning a `Result`; for a DML statement it is a `CursorResult`, which has the count.)"""
+    return cast(CursorResult[Any], session.execute(statement)).rowcount
 
 
 def is_sqlite(url: str) -> bool:

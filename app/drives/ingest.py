@@ -347,9 +347,9 @@ def _split_batches(
         numbers = values.to_numpy(zero_copy_only=False)
         numbers = numbers.astype(np.int64 if kind == "counter" else np.float64, copy=False)
         if kind == "counter":
-            bad = np.flatnonzero((numbers < 0) | (numbers >= (1 << counter_bits)))
-            if bad.size:
-                i = int(bad[0])
+            outside = np.flatnonzero((numbers < 0) | (numbers >= (1 << counter_bits)))
+            if outside.size:
+                i = int(outside[0])
                 raise BadInputError(
                     f"{where} {first_row + i + offset}, column counter: {int(numbers[i])} is "
                     f"outside [0, 2**{counter_bits}) for this vehicle's {counter_bits}-bit counter"

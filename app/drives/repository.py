@@ -33,7 +33,8 @@ def results_for(session: Session, drive_ids: Sequence[int]) -> dict[int, dict[st
     )
     out: dict[int, dict[str, bytes]] = {}
     for drive_id, wheel, blob in rows:
-        out.setdefault(drive_id, {})[wheel] = blob
+        if blob is not None:  # the query already says so; the column type does not
+            out.setdefault(drive_id, {})[wheel] = blob
     return out
 
 

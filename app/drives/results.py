@@ -79,7 +79,8 @@ def _uniform_arrays(result: WheelResult, fs_hz: float) -> dict[str, np.ndarray]:
 def _npz(**arrays: np.ndarray) -> bytes:
     # Uncompressed: float noise compresses poorly and zlib would cost ~0.3 s per wheel-hour.
     buffer = io.BytesIO()
-    np.savez(buffer, **arrays)
+    # numpy's stubs read **arrays as possibly its `allow_pickle` flag (numpy >= 2.1 only).
+    np.savez(buffer, **arrays)  # type: ignore[arg-type]
     return buffer.getvalue()
 
 

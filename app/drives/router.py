@@ -112,7 +112,9 @@ async def upload_drive(vehicle_id: Id, request: Request, ctx: Context, actor: En
         request, ctx.settings, parse=partial(service.ParseInProgress, parser)
     )
     try:
-        fields = UploadFields.parse(form)
+        fields = UploadFields.parse(form)  # refuses a form without a file part
+        assert form.file is not None
+        parsing = form.parsing if isinstance(form.parsing, service.ParseInProgress) else None
         drive, created = await run_in_threadpool(
             partial(
                 service.store_received,
@@ -126,7 +128,7 @@ async def upload_drive(vehicle_id: Id, request: Request, ctx: Context, actor: En
                 label=fields.label,
                 started_at=fields.started_at,
                 pressures_kpa=fields.pressures_kpa,
-                parsing=form.parsing,
+                parsing=parsing,
             )
         )
     except BaseException:

@@ -61,8 +61,8 @@ class PressurePair(BaseModel):
 
     model_config = ConfigDict(extra="forbid")
 
-    before: Kpa = Field(default=None)
-    after: Kpa = Field(default=None)
+    before: Kpa | None = None
+    after: Kpa | None = None
 
     @model_validator(mode="before")
     @classmethod

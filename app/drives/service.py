@@ -29,7 +29,7 @@ from app.pipeline.events import SegmentationConfig
 from app.vehicles import service as vehicles
 from app.vehicles.models import Vehicle
 
-Enqueue = Callable[[int], None]
+Enqueue = Callable[[int], object]  # a wake-up; what it returns is the queue's business
 
 
 # Four wheels with before/after are ~100 characters; anything much longer is not pressures.

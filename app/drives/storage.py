@@ -88,7 +88,7 @@ class _GrowingReader(io.RawIOBase):
     def readable(self) -> bool:
         return True
 
-    def readinto(self, buffer) -> int:  # type: ignore[override]
+    def readinto(self, buffer) -> int:
         written = self._growing.wait_for(self._pos + len(buffer))
         view = memoryview(buffer)[: max(0, min(len(buffer), written - self._pos))]
         n = self._fh.readinto(view) or 0

@@ -202,7 +202,7 @@ def unwrap_counter(
     intervals = np.empty(max(n - 1, 0))
     t_s[0] = 0.0
     mask = period - 1
-    ticks = 0
+    ticks = np.int64(0)
     for k in range(1, n):
         d = (np.int64(counter[k]) - np.int64(counter[k - 1])) & mask
         intervals[k - 1] = d

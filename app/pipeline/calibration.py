@@ -539,4 +539,5 @@ def fourier_series_correction(
     mask = np.concatenate([active[:, used - 1], active[:, used - 1]], axis=1)
     speed -= (contribution * mask).sum(axis=1)  # eq. (2.65), only the harmonics in the band
     m = used.size
-    return FourierSeriesCorrection(speed, used.astype(np.int64), coef[:m], coef[m:])
+    fitted = np.asarray(coef, dtype=np.float64)
+    return FourierSeriesCorrection(speed, used.astype(np.int64), fitted[:m], fitted[m:])

@@ -55,6 +55,10 @@ from app.pipeline.vehicle import WHEELS, speed_kmh
 RADIUS_SIGN = {"FL": 1.0, "FR": -1.0, "RL": -1.0, "RR": 1.0}
 
 
+# Per wheel of one calibration drive: its resonance estimates (Hz), their std (Hz), speeds.
+_Selection = dict[str, tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]]
+
+
 class Status(StrEnum):
     """A wheel's (or a drive's) judgement; the API and the pages use these strings."""
 
@@ -272,7 +276,7 @@ def learn_nominal(
     if len(names) != len(drives):
         raise ValueError("names must name every drive")
     overlap = config.estimates_per_window
-    selected: list[dict[str, tuple[NDArray[np.float64], ...]]] = []
+    selected: list[_Selection] = []
     for index, drive in enumerate(drives):
         if not drive:
             raise CalibrationError(f"{names[index]} has no processed wheel", index)
@@ -322,9 +326,7 @@ class _WheelData:
     spread_kmh: float
 
     @classmethod
-    def of(
-        cls, wheel: str, selected: list[dict[str, tuple[NDArray[np.float64], ...]]]
-    ) -> _WheelData:
+    def of(cls, wheel: str, selected: list[_Selection]) -> _WheelData:
         idx = [d for d, per in enumerate(selected) if wheel in per]
         f = [selected[d][wheel][0] for d in idx]
         s = [np.maximum(selected[d][wheel][1], 1e-3) for d in idx]
@@ -536,7 +538,8 @@ def radius_epsilon(
         means[i] = sums / np.maximum(counts, 1)
     full &= means.min(axis=0) >= max(min_speed_rad_s, 1e-6)
     fl, fr, rl, rr = means[:, full]
-    return (np.flatnonzero(full) + 0.5) * block_s, fl / fr - rl / rr
+    t_s = np.asarray((np.flatnonzero(full) + 0.5) * block_s, dtype=np.float64)
+    return t_s, fl / fr - rl / rr
 
 
 def _learn_radius(
@@ -832,7 +835,7 @@ def assess(
         rel_steps = _relative(grid, nominal, config, weight)
         rad = _radius_steps(drive, nominal, config)
         for wheel, (bins, dev, var, step) in rel_steps.items():
-            info_t = (bins + 0.5) * config.block_s + half_window
+            info_t = np.asarray((bins + 0.5) * config.block_s + half_window, dtype=np.float64)
             extra = np.zeros(step.size)
             if rad is not None and config.fuse_radius:
                 rad_bins, rad_step = rad[0], rad[1][wheel]
@@ -859,11 +862,11 @@ def assess(
             verdicts[wheel] = WheelVerdict(UNCALIBRATED, None, None, None, empty, empty, None, 0)
             continue
         a = absolute[wheel].test(h, config.recent_s, config.estimates_per_window, offset)
-        r = relative[wheel].test(h, config.recent_s, config.estimates_per_window, offset)
+        rel = relative[wheel].test(h, config.recent_s, config.estimates_per_window, offset)
         rad_test = (
             radius[wheel].test(h, config.recent_s, 1.0, offset) if radius[wheel].t_cum else None
         )
-        alarms = [x for x in (a.alarm, r.alarm) if x is not None]
+        alarms = [x for x in (a.alarm, rel.alarm) if x is not None]
         warning = min(alarms, key=lambda x: x.cumulative_s) if alarms else None
         if warning is not None:
             status = WARNING
@@ -877,7 +880,7 @@ def assess(
             deviation_std_hz=None if a.deviation_std is None else round(a.deviation_std, 3),
             warning=warning,
             absolute=a,
-            relative=r,
+            relative=rel,
             radius=rad_test,
             n_estimates=a.n,
         )

@@ -96,7 +96,7 @@ def simulate_interpolation_signal(
         return 50.0 * t + 5.0 / w * (1.0 - np.cos(w * t))
 
     levels = alpha * np.arange(1, int(angle(np.array(duration_s)) / alpha) + 1)
-    t = levels / 50.0
+    t = np.asarray(levels / 50.0, dtype=np.float64)
     for _ in range(30):
         t = t - (angle(t) - levels) / (50.0 + 5.0 * np.sin(w * t))
     x = (

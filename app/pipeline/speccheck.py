@@ -266,7 +266,7 @@ def check_drive_spec(
     )
     likely_teeth = None
     if wrong_teeth:
-        counts = np.bincount([found[w] for w in wrong_teeth])
+        counts = np.bincount([p for w in wrong_teeth if (p := found[w]) is not None])
         likely_teeth = int(np.argmax(counts))
         warnings.append(
             f"The tooth-error pattern of {', '.join(wrong_teeth)} repeats every {likely_teeth} "

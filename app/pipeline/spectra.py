@@ -32,7 +32,7 @@ def periodogram(
     x = np.asarray(y, dtype=np.float64)
     spectrum = np.fft.rfft(x)
     power = (spectrum.real**2 + spectrum.imag**2) / x.size
-    return np.fft.rfftfreq(x.size, 1.0 / fs_hz), power
+    return np.asarray(np.fft.rfftfreq(x.size, 1.0 / fs_hz), dtype=np.float64), power
 
 
 def segment_periodograms(
@@ -47,7 +47,7 @@ def segment_periodograms(
     x = as_float_1d(x, "x")
     if nperseg < 2 or not 1 <= step <= nperseg:
         raise ValueError(f"need nperseg >= 2 and 1 <= step <= nperseg, got {nperseg}, {step}")
-    freqs_hz = np.fft.rfftfreq(nperseg, d=1.0 / fs_hz)
+    freqs_hz = np.asarray(np.fft.rfftfreq(nperseg, d=1.0 / fs_hz), dtype=np.float64)
     if x.size < nperseg:
         return freqs_hz, np.zeros((0, freqs_hz.size))
     frames = np.lib.stride_tricks.sliding_window_view(x, nperseg)[::step]

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
+from functools import partial
 
 import numpy as np
 from numpy.typing import NDArray
@@ -125,7 +126,7 @@ def resonance_track(
         raise ValueError("signals must share one sample rate")
     band = check.band(config.band_hz, fs_hz, "config.band_hz")
     block = round(config.block_s * fs_hz)
-    freqs = np.fft.rfftfreq(block, 1.0 / fs_hz)
+    freqs = np.asarray(np.fft.rfftfreq(block, 1.0 / fs_hz), dtype=np.float64)
     inside = np.flatnonzero((freqs >= band[0]) & (freqs <= band[1]))
     if inside.size < 8:
         raise ValueError("config.block_s is too short to resolve config.band_hz")
@@ -201,9 +202,12 @@ def _fit_windows(
     """
     n = power.shape[0]
     stride = max(round(config.window_s / config.block_s), 1)
-    kwargs = dict(fs_hz=fs_hz, gain=gain, shape=config.shape)
+    fit = partial(
+        fit_resonance_spectra, freqs_hz=freqs_hz, fs_hz=fs_hz, gain=gain, shape=config.shape
+    )
+    averaged = count.astype(np.float64)
     anchors = np.arange(0, n, stride)
-    cold = fit_resonance_spectra(power[anchors], freqs_hz, n_averaged=count[anchors], **kwargs)
+    cold = fit(power[anchors], n_averaged=averaged[anchors])
     nearest = np.clip(np.rint(np.arange(n) / stride).astype(np.int64), 0, anchors.size - 1)
     fallback = np.flatnonzero(~cold.converged)
     start = cold.params[nearest]
@@ -213,11 +217,11 @@ def _fit_windows(
         if good.size:
             pick = good[np.abs(good[None, :] - nearest[:, None]).argmin(axis=1)]
             start = cold.params[pick]
-    warm = fit_resonance_spectra(power, freqs_hz, n_averaged=count, start=start, **kwargs)
+    warm = fit(power, n_averaged=averaged, start=start)
     retry = np.flatnonzero(~warm.converged)
     if retry.size == 0:
         return warm
-    again = fit_resonance_spectra(power[retry], freqs_hz, n_averaged=count[retry], **kwargs)
+    again = fit(power[retry], n_averaged=averaged[retry])
     fields = {}
     for name in SpectrumFit.__dataclass_fields__:
         merged = np.array(getattr(warm, name), copy=True)

@@ -31,10 +31,10 @@ def warm_up() -> None:
         process_wheel(ticks, teeth=teeth, clock_period_s=clock_s, counter_bits=16)
 
 
-def kernel_cache_report() -> dict[str, dict[str, int | str]]:
+def kernel_cache_report() -> dict[str, dict[str, int | str | None]]:
     """For each public kernel of `app.pipeline._kernels`: signatures loaded from the cache,
     signatures compiled in this process, and where the cache is."""
-    report: dict[str, dict[str, int | str]] = {}
+    report: dict[str, dict[str, int | str | None]] = {}
     for name in dir(_kernels):
         kernel = getattr(_kernels, name)
         if isinstance(kernel, CPUDispatcher) and not name.startswith("_"):

@@ -18,7 +18,7 @@ from sqlalchemy.exc import InterfaceError, OperationalError
 
 from app.calibrations import repository as calibrations
 from app.core.config import Settings
-from app.core.db import Database, utcnow
+from app.core.db import Database, rows_changed, utcnow
 from app.drives import ingest, repository, results
 from app.drives.models import Drive, DriveStatus, DriveWheel
 from app.pipeline import (
@@ -160,7 +160,7 @@ def claim(db: Database, settings: Settings, drive_id: int) -> Claim | None:
             vehicle.clock_period_s,
             vehicle.counter_bits,
             rolling_radius_m=vehicle.effective_rolling_radius()[0],
-            calibration_id=record.id if priors else None,
+            calibration_id=record.id if record is not None and priors else None,
             priors=priors,
             candidates=candidates,
         )
@@ -249,7 +249,8 @@ def hand_back(db: Database, enqueue: Callable[[int], object]) -> int:
     handed = []
     for held in HELD.take_all():
         with db.write_session() as session:
-            back = session.execute(
+            back = rows_changed(
+                session,
                 update(Drive)
                 .where(
                     Drive.id == held.drive_id,
@@ -263,8 +264,8 @@ def hand_back(db: Database, enqueue: Callable[[int], object]) -> int:
                     attempts=Drive.attempts - 1,
                     queued_at=utcnow(),
                 )
-                .execution_options(synchronize_session=False)
-            ).rowcount
+                .execution_options(synchronize_session=False),
+            )
         if back:
             handed.append(held.drive_id)
     for drive_id in handed:
@@ -287,7 +288,8 @@ def store(
     with db.write_session() as session:
         # Written only by the holder of the current claim, checked by the statement that
         # writes: a drive deleted, reprocessed or re-queued meanwhile keeps its own state.
-        held = session.execute(
+        held = rows_changed(
+            session,
             update(Drive)
             .where(
                 Drive.id == drive_id,
@@ -305,8 +307,8 @@ def store(
                 pipeline_version=PIPELINE_VERSION,
                 heartbeat_at=utcnow(),
             )
-            .execution_options(synchronize_session=False)
-        ).rowcount
+            .execution_options(synchronize_session=False),
+        )
         if held != 1:
             return "superseded"
         for wheel, values in per_wheel.items():

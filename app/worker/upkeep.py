@@ -20,7 +20,7 @@ from datetime import timedelta
 from sqlalchemy import delete, update
 
 from app.core.config import Settings
-from app.core.db import Database, utcnow
+from app.core.db import Database, rows_changed, utcnow
 from app.worker.models import WorkerBeat
 from app.worker.queue import JobQueue
 from app.worker.tasks import reap
@@ -92,9 +92,9 @@ class Upkeep:
     def _beat(self) -> None:
         now = utcnow()
         with self.db.write_session() as session:
-            updated = session.execute(
-                update(WorkerBeat).where(WorkerBeat.name == self.name).values(seen_at=now)
-            ).rowcount
+            updated = rows_changed(
+                session, update(WorkerBeat).where(WorkerBeat.name == self.name).values(seen_at=now)
+            )
             if not updated:
                 session.add(
                     WorkerBeat(

@@ -1,0 +1,31 @@
+"""`make lint` and the pre-commit hooks run the same checks."""
+
+import re
+from pathlib import Path
+
+import yaml
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def lint_recipe() -> list[str]:
+    makefile = (REPO / "Makefile").read_text()
+    block = re.search(r"^lint:.*\n((?:\t.*\n)+)", makefile, re.M)
+    assert block, "Makefile has a lint target"
+    return [
+        line.strip().replace("$(PY)", ".venv/bin/python") for line in block.group(1).splitlines()
+    ]
+
+
+def test_pre_commit_runs_what_make_lint_runs():
+    config = yaml.safe_load((REPO / ".pre-commit-config.yaml").read_text())
+    hooks = [hook for repo in config["repos"] for hook in repo["hooks"]]
+    assert [hook["entry"] for hook in hooks] == lint_recipe()
+    assert all(hook["pass_filenames"] is False for hook in hooks), "whole tree, as make lint"
+
+
+def test_make_test_lints_first_and_lint_type_checks():
+    makefile = (REPO / "Makefile").read_text()
+    test_target = re.search(r"^test: (.*)$", makefile, re.M)
+    assert test_target and test_target.group(1).split()[0] == "lint", "make test runs lint first"
+    assert ".venv/bin/python -m mypy" in lint_recipe(), "lint runs the type checker"
