@@ -29,3 +29,22 @@ def test_make_test_lints_first_and_lint_type_checks():
     test_target = re.search(r"^test: (.*)$", makefile, re.M)
     assert test_target and test_target.group(1).split()[0] == "lint", "make test runs lint first"
     assert ".venv/bin/python -m mypy" in lint_recipe(), "lint runs the type checker"
+
+
+def test_the_docstring_examples_are_collected_as_tests():
+    import subprocess
+    import sys
+
+    listed = subprocess.run(
+        [sys.executable, "-m", "pytest", "--collect-only", "-q", "-p", "no:cacheprovider", "app"],
+        cwd=REPO,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    ).stdout
+    for example in (
+        "app/pipeline/wheel.py::app.pipeline.wheel.process_wheel",
+        "app/pipeline/resonance.py::app.pipeline.resonance.estimate_resonance",
+    ):
+        assert example in listed, listed
+    assert "app/worker/warm.py" not in listed, "importing it would ignore Ctrl-C"
