@@ -94,7 +94,7 @@ def serve(host: str, port: int, with_worker: bool) -> int:
     import uvicorn
     from uvicorn.supervisors import Multiprocess
 
-    from app.core import migrate
+    from app.core import logs, migrate
     from app.core.config import Settings
     from app.main import SERVE_PID_ENV
     from app.worker.supervisor import EmbeddedWorker
@@ -114,6 +114,7 @@ def serve(host: str, port: int, with_worker: bool) -> int:
         factory=True,
         host=host,
         port=port,
+        log_config=logs.LOG_CONFIG,
         log_level="info",
         workers=settings.web_processes,
         # Behind a proxy: the client's address (audit, login limits) and scheme (Secure cookie).
@@ -171,9 +172,9 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    import logging
+    from app.core import logs
 
-    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(levelname)s %(message)s")
+    logs.configure()
     parser = build_parser()
     args = parser.parse_args(argv)
 

@@ -174,7 +174,7 @@ def test_the_compose_topology_runs_as_processes_one_web_and_two_workers(tmp_path
             assert original.status_code == 200 and original.content.startswith(b"PAR1")
         for i in (1, 2):
             log = (tmp_path / f"worker-{i}.log").read_text()
-            assert re.search(r"drive \d+: done", log), f"worker {i} processed nothing"
+            assert re.search(r"drive=\d+: done", log), f"worker {i} processed nothing"
     finally:
         for proc in procs:
             if proc.poll() is None:

@@ -8,6 +8,7 @@ import logging
 from app.core import migrate
 from app.core.config import Settings
 from app.core.db import Database
+from app.core.logs import drive_context
 from app.worker import isolation
 from app.worker.queue import JobQueue
 from app.worker.supervisor import exit_with_parent
@@ -24,12 +25,12 @@ def run_worker(settings: Settings, *, parent_pid: int | None = None) -> None:
     migrate.upgrade(settings)
     isolation.prepare(settings.job_memory_mb)
     db = Database.from_settings(settings)
-    queue = JobQueue(
-        settings,
-        handler=lambda drive_id: log.info(
-            "drive %s: %s", drive_id, process_drive(db, settings, drive_id)
-        ),
-    )
+
+    def handle(drive_id: int) -> None:
+        with drive_context(drive_id):
+            log.info("%s", process_drive(db, settings, drive_id))
+
+    queue = JobQueue(settings, handler=handle)
     upkeep = Upkeep(db, settings, queue, worker_threads=settings.workers)
     upkeep.start()
     # huey backs its polling off to 10 s when idle; an upload should not wait that long.

@@ -19,6 +19,7 @@ from sqlalchemy.exc import InterfaceError, OperationalError
 from app.calibrations import repository as calibrations
 from app.core.config import Settings
 from app.core.db import Database, rows_changed, utcnow
+from app.core.logs import drive_context, in_this_context
 from app.drives import ingest, repository, results
 from app.drives.models import Drive, DriveStatus, DriveWheel
 from app.pipeline import (
@@ -182,25 +183,32 @@ def _heartbeat(db: Database, claim_: Claim, every_s: float, stop: threading.Even
                 )
         except Exception as exc:  # keep beating: a database restart is not the job's end
             if not failing:
-                log.warning("drive %s: heartbeat failed, still trying: %s", claim_.drive_id, exc)
+                log.warning("heartbeat failed, still trying: %s", exc)
             failing = True
         else:
             if failing:
-                log.info("drive %s: heartbeat written again", claim_.drive_id)
+                log.info("heartbeat written again")
             failing = False
 
 
 def process_drive(db: Database, settings: Settings, drive_id: int) -> str:
-    """Run the pipeline on every wheel of a drive and store the results in one transaction."""
-    claimed = with_retries(
-        settings, f"drive {drive_id}: claim", lambda: claim(db, settings, drive_id)
-    )
+    """Run the pipeline on every wheel of a drive and store the results in one transaction;
+    what became of it ("done", "failed", "skipped", "superseded"). Every line logged meanwhile
+    carries the drive's id."""
+    with drive_context(drive_id):
+        return _process_drive(db, settings, drive_id)
+
+
+def _process_drive(db: Database, settings: Settings, drive_id: int) -> str:
+    claimed = with_retries(settings, "claim", lambda: claim(db, settings, drive_id))
     if claimed is None:
         return "skipped"
     HELD.add(claimed)
     stop = threading.Event()
     beat = threading.Thread(
-        target=_heartbeat, args=(db, claimed, settings.heartbeat_s, stop), daemon=True
+        target=in_this_context(_heartbeat),
+        args=(db, claimed, settings.heartbeat_s, stop),
+        daemon=True,
     )
     beat.start()
     try:
@@ -212,7 +220,7 @@ def process_drive(db: Database, settings: Settings, drive_id: int) -> str:
                 memory_mb=settings.job_memory_mb,
             )
         except JobLimitError as exc:
-            log.warning("drive %s failed: %s", drive_id, exc)
+            log.warning("failed: %s", exc)
             outcome, error, per_wheel, duration, warnings = (
                 DriveStatus.failed,
                 str(exc),
@@ -221,7 +229,7 @@ def process_drive(db: Database, settings: Settings, drive_id: int) -> str:
                 [],
             )
         except Exception as exc:  # anything unexpected still ends the job as failed, never stuck
-            log.exception("drive %s failed", drive_id)
+            log.exception("failed")
             outcome, error, per_wheel, duration = (
                 DriveStatus.failed,
                 f"internal error: {exc}",
@@ -233,7 +241,7 @@ def process_drive(db: Database, settings: Settings, drive_id: int) -> str:
         # database restart must not look like a dead worker.
         return with_retries(
             settings,
-            f"drive {drive_id}: storing results",
+            "storing results",
             lambda: store(db, claimed, outcome, error, per_wheel, duration, warnings),
         )
     finally:
@@ -325,7 +333,8 @@ def compute_alone(settings: Settings, claimed: Claim) -> tuple:
     """`compute` in a process of its own (`app.worker.isolation`), on its own connections."""
     db = Database.from_settings(settings)
     try:
-        return compute(db, claimed, settings)
+        with drive_context(claimed.drive_id):
+            return compute(db, claimed, settings)
     finally:
         db.dispose()
 
@@ -342,10 +351,7 @@ def compute(
             wheels = repository.wheels(session, claimed.drive_id)
             return [(w.wheel, w.raw_kind, w.raw) for w in wheels]
 
-    if settings is None:
-        rows = read()
-    else:
-        rows = with_retries(settings, f"drive {claimed.drive_id}: reading its events", read)
+    rows = read() if settings is None else with_retries(settings, "reading its events", read)
     per_wheel: dict[str, dict] = {}
     durations = []
     failures = []

@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import signal
 
+from app.core import logs
 from app.pipeline.warmup import warm_up
 from app.worker import tasks  # noqa: F401  (what the children run)
 
@@ -14,4 +15,5 @@ from app.worker import tasks  # noqa: F401  (what the children run)
 # (the server when its worker's pipe closes; each job by SIGKILL when the server is gone).
 signal.signal(signal.SIGTERM, signal.SIG_IGN)
 signal.signal(signal.SIGINT, signal.SIG_IGN)
+logs.configure()  # a fresh interpreter: the jobs forked from it inherit this
 warm_up()

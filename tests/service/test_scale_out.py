@@ -247,7 +247,7 @@ def test_a_drive_being_processed_survives_a_postgres_restart(tmp_path, own_backe
         os.kill(forkserver, signal.SIGCONT)  # a no-op if it runs; it ends with its worker
         svc.stop()
     log = (svc.data_dir / "server.log").read_text()
-    assert "drive 1: heartbeat failed, still trying" in log, "the outage hit the running job"
+    assert "drive=1: heartbeat failed, still trying" in log, "the outage hit the running job"
 
 
 @pytest.mark.parametrize("backend", [POSTGRES_REDIS], indirect=True)
