@@ -28,6 +28,7 @@ from app.core.errors import (
     NotAuthenticatedError,
     NotFoundError,
     TooManyRequestsError,
+    found,
 )
 
 # Lower case letters, digits and . _ @ -: a login name, or an e-mail address's local part.
@@ -105,10 +106,7 @@ def list_users(*, db: Database) -> Sequence[User]:
 
 def get_user(*, db: Database, user_id: int) -> User:
     with db.read_session() as session:
-        user = repository.user(session, user_id)
-    if user is None:
-        raise NotFoundError(f"user {user_id} does not exist")
-    return user
+        return found(repository.user(session, user_id), "user", user_id)
 
 
 def user_named(*, db: Database, name: str) -> User:
@@ -137,9 +135,7 @@ def update_user(
         raise ConflictError("you cannot disable yourself or change your own role")
     now = utcnow()
     with db.write_session() as session:
-        user = repository.user(session, user_id)
-        if user is None:
-            raise NotFoundError(f"user {user_id} does not exist")
+        user = found(repository.user(session, user_id), "user", user_id)
         before = _user_details(user)
         if role is not None:
             user.role = str(role)
@@ -215,9 +211,7 @@ def create_token(
     secret = TOKEN_PREFIX + secrets.token_urlsafe(32)
     now = utcnow()
     with db.write_session() as session:
-        owner = repository.user(session, owner_id)
-        if owner is None:
-            raise NotFoundError(f"user {owner_id} does not exist")
+        owner = found(repository.user(session, owner_id), "user", owner_id)
         owner_role = Role(owner.role)
         granted = role or owner_role
         if not owner_role.covers(granted) or not actor.role.covers(granted):
@@ -268,8 +262,9 @@ def revoke_token(*, db: Database, actor: Actor, token_id: int) -> ApiToken:
     found" to a non-admin: its id tells them nothing."""
     with db.write_session() as session:
         token = repository.token(session, token_id)
-        if token is None or (token.user_id != actor.user_id and not actor.role.covers(Role.admin)):
-            raise NotFoundError(f"token {token_id} does not exist")
+        if token is not None and token.user_id != actor.user_id:
+            token = token if actor.role.covers(Role.admin) else None
+        token = found(token, "token", token_id)
         if token.revoked_at is None:
             token.revoked_at = utcnow()
             audit.record(

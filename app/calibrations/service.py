@@ -19,7 +19,7 @@ from app.calibrations.models import Calibration
 from app.calibrations.schemas import CalibrationCreate, CalibrationRead, CalibrationWheel
 from app.core.config import Settings
 from app.core.db import Database
-from app.core.errors import BadInputError, ConflictError, NotFoundError
+from app.core.errors import BadInputError, ConflictError, found
 from app.drives import repository as drives_repository
 from app.drives import service as drives
 from app.drives.models import Drive, DriveStatus
@@ -267,7 +267,5 @@ def active(*, db: Database, vehicle_id: int) -> Calibration | None:
 
 
 def _get(session: Any, calibration_id: int) -> Calibration:
-    record = repository.get(session, calibration_id)
-    if record is None:
-        raise NotFoundError(f"calibration {calibration_id} does not exist")
+    record = found(repository.get(session, calibration_id), "calibration", calibration_id)
     return record

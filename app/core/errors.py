@@ -2,6 +2,10 @@
 
 from __future__ import annotations
 
+from typing import TypeVar
+
+T = TypeVar("T")
+
 
 class DomainError(Exception):
     status_code = 400
@@ -14,6 +18,13 @@ class DomainError(Exception):
 
 class NotFoundError(DomainError):
     status_code = 404
+
+
+def found(row: T | None, kind: str, row_id: int) -> T:
+    """`row`, or the 404 every lookup by id answers: "<kind> <id> does not exist"."""
+    if row is None:
+        raise NotFoundError(f"{kind} {row_id} does not exist")
+    return row
 
 
 class BadInputError(DomainError):

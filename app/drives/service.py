@@ -22,7 +22,7 @@ from app.audit import service as audit
 from app.auth.roles import Actor
 from app.core.config import Settings
 from app.core.db import Database, as_stored_time, utcnow
-from app.core.errors import BadInputError, ConflictError, NotFoundError
+from app.core.errors import BadInputError, ConflictError, NotFoundError, found
 from app.drives import ingest, repository, results, storage
 from app.drives.models import Drive, DriveStatus, DriveWheel
 from app.pipeline.events import SegmentationConfig
@@ -272,9 +272,7 @@ def _forget_file_if_unused(db: Database, settings: Settings, sha256: str) -> Non
 def get(*, db: Database, drive_id: int) -> Drive:
     """The drive with its wheel rows, or NotFound."""
     with db.read_session() as session:
-        drive = repository.get(session, drive_id, with_wheels=True)
-        if drive is None:
-            raise NotFoundError(f"drive {drive_id} does not exist")
+        drive = found(repository.get(session, drive_id, with_wheels=True), "drive", drive_id)
         return drive
 
 
@@ -298,9 +296,7 @@ def update(*, db: Database, actor: Actor, drive_id: int, changes: dict[str, Any]
     if "started_at" in changes:
         changes = changes | {"started_at": as_stored_time(changes["started_at"])}
     with db.write_session() as session:
-        drive = repository.get(session, drive_id)
-        if drive is None:
-            raise NotFoundError(f"drive {drive_id} does not exist")
+        drive = found(repository.get(session, drive_id), "drive", drive_id)
         before = {key: getattr(drive, key) for key in changes}
         for key, value in changes.items():
             setattr(drive, key, value)
@@ -320,9 +316,7 @@ def update(*, db: Database, actor: Actor, drive_id: int, changes: dict[str, Any]
 def reprocess(*, db: Database, enqueue: Enqueue, actor: Actor, drive_id: int) -> Drive:
     """Queue the drive again from its stored raw events (e.g. after a pipeline upgrade)."""
     with db.write_session() as session:
-        drive = repository.get(session, drive_id)
-        if drive is None:
-            raise NotFoundError(f"drive {drive_id} does not exist")
+        drive = found(repository.get(session, drive_id), "drive", drive_id)
         before_status = drive.status
         drive.status = DriveStatus.queued
         drive.error = None
@@ -346,9 +340,7 @@ def reprocess(*, db: Database, enqueue: Enqueue, actor: Actor, drive_id: int) ->
 def delete(*, db: Database, settings: Settings, actor: Actor, drive_id: int) -> None:
     """Delete the drive and, if no other drive has the same bytes, its original file."""
     with db.write_session() as session:
-        drive = repository.get(session, drive_id)
-        if drive is None:
-            raise NotFoundError(f"drive {drive_id} does not exist")
+        drive = found(repository.get(session, drive_id), "drive", drive_id)
         sha = drive.content_sha256
         audit.record(
             session,
@@ -384,9 +376,7 @@ def wheel_arrays(
     if wheel is not None and wheel not in ingest.WHEELS:
         raise BadInputError(f"wheel must be one of {', '.join(ingest.WHEELS)}, got {wheel!r}")
     with db.read_session() as session:
-        drive = repository.get(session, drive_id)
-        if drive is None:
-            raise NotFoundError(f"drive {drive_id} does not exist")
+        drive = found(repository.get(session, drive_id), "drive", drive_id)
         require_done(drive, "results exist once it is done")
         out = {}
         for row in repository.wheels(session, drive_id, wheel=wheel, with_uniform=uniform):
@@ -413,9 +403,7 @@ def require_done(drive: Drive, what: str) -> None:
 def with_vehicle(*, db: Database, drive_id: int) -> tuple[Drive, Vehicle]:
     """The drive (without its wheel rows) and its vehicle, or NotFound."""
     with db.read_session() as session:
-        drive = repository.get(session, drive_id)
-        if drive is None:
-            raise NotFoundError(f"drive {drive_id} does not exist")
+        drive = found(repository.get(session, drive_id), "drive", drive_id)
         return drive, vehicles.get(session=session, vehicle_id=drive.vehicle_id)
 
 

@@ -9,7 +9,7 @@ from sqlalchemy.orm import Session
 
 from app.audit import service as audit
 from app.auth.roles import Actor
-from app.core.errors import ConflictError, NotFoundError
+from app.core.errors import ConflictError, found
 from app.vehicles import repository
 from app.vehicles.models import Vehicle
 from app.vehicles.schemas import VehicleCreate, VehicleUpdate
@@ -39,9 +39,7 @@ def _require_unique_name(session: Session, name: str, vehicle_id: int | None) ->
 
 def get(*, session: Session, vehicle_id: int) -> Vehicle:
     """The vehicle, or NotFoundError."""
-    vehicle = repository.get(session, vehicle_id)
-    if vehicle is None:
-        raise NotFoundError(f"vehicle {vehicle_id} does not exist")
+    vehicle = found(repository.get(session, vehicle_id), "vehicle", vehicle_id)
     return vehicle
 
 
