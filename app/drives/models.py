@@ -7,6 +7,7 @@ from typing import Any
 from sqlalchemy import (
     JSON,
     BigInteger,
+    CheckConstraint,
     DateTime,
     Float,
     ForeignKey,
@@ -33,6 +34,10 @@ class DriveStatus(StrEnum):
     failed = "failed"
 
 
+# The database holds drive.status to these (migration 0007 has them frozen as of then).
+STATUS_CHECK = "status IN ({})".format(", ".join(f"'{s}'" for s in DriveStatus))
+
+
 class Drive(Base):
     """One uploaded test drive. Its job state lives here too, so nothing depends on the queue
     keeping a task: a worker claims the drive, refreshes `heartbeat_at`, and a drive whose
@@ -41,6 +46,7 @@ class Drive(Base):
     __tablename__ = "drive"
     __table_args__ = (
         UniqueConstraint("vehicle_id", "content_sha256"),
+        CheckConstraint(STATUS_CHECK, name="status_known"),
         {"sqlite_autoincrement": True},  # ids are never reused (calibrations name their drives)
     )
 

@@ -19,10 +19,9 @@ from app.core.types import NO_NUL
 from app.drives import receive, results, service, storage
 from app.drives.models import Drive
 from app.drives.schemas import DriveCreated, DriveRead, DriveUpdate, WheelSeries, WheelSummary
-from app.pipeline.vehicle import speed_kmh
+from app.pipeline.vehicle import WheelName, speed_kmh
 
 router = APIRouter(tags=["drives"])
-WheelName = Literal["FL", "FR", "RL", "RR"]
 
 
 def to_read(drive: Drive) -> DriveRead:

@@ -1,12 +1,13 @@
 from __future__ import annotations
 
 from datetime import datetime
-from typing import Annotated, Any, Literal
+from typing import Annotated, Any
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from app.core.types import Text, UtcDateTime, numbers_only
 from app.drives.models import DriveStatus
+from app.pipeline.vehicle import WheelName
 
 
 class DroppedStretch(BaseModel):
@@ -77,7 +78,7 @@ class DriveUpdate(BaseModel):
 
     label: Text | None = Field(default=None, max_length=500)
     started_at: datetime | None = None
-    pressures_kpa: dict[Literal["FL", "FR", "RL", "RR"], Kpa | PressurePair] | None = Field(
+    pressures_kpa: dict[WheelName, Kpa | PressurePair] | None = Field(
         default=None, description='{"FL": 230} or {"FL": {"before": 230, "after": 205}}, kPa'
     )
 

@@ -7,12 +7,15 @@ from __future__ import annotations
 
 import re
 from dataclasses import dataclass
+from typing import Literal, get_args
 
 import numpy as np
 from numpy.typing import NDArray
 
-# Front left, front right, rear left, rear right: the order of eq. (5.2).
-WHEELS = ("FL", "FR", "RL", "RR")
+# Front left, front right, rear left, rear right: the order of eq. (5.2). The type is what the
+# API's schemas accept; the tuple is the same names in that order.
+WheelName = Literal["FL", "FR", "RL", "RR"]
+WHEELS: tuple[str, ...] = get_args(WheelName)
 
 # When nothing better is known: a mid-size car's 195/65 R15 rolls on ~0.31 m.
 DEFAULT_ROLLING_RADIUS_M = 0.31

@@ -1,4 +1,4 @@
-import { api, el, fmt, panel, plot, setMain, statusBadge, when, WHEEL_COLORS, WHEELS } from "./util.js";
+import { api, el, fmt, panel, plot, setMain, STATUS, statusBadge, VERDICT, WHEEL_COLORS, WHEELS, when } from "./util.js";
 import { relativeVerdicts, summary, verdictTable } from "./pressure.js";
 import { driveEditor } from "./manage.js";
 import { historyPanel } from "./history.js";
@@ -6,7 +6,7 @@ import { historyPanel } from "./history.js";
 export async function drivePage(driveId) {
   const drive = await api(`/api/drives/${driveId}`);
   // A done drive's data is asked for at once, while the vehicle and plotly.js load.
-  const first = drive.status === "done" ? prefetch(drive) : null;
+  const first = drive.status === STATUS.done ? prefetch(drive) : null;
   const vehicle = await api(`/api/vehicles/${drive.vehicle_id}`);
   document.title = `${drive.label || `Drive ${driveId}`} · ${vehicle.name} · TPMS`;
   const header = [
@@ -26,13 +26,13 @@ export async function drivePage(driveId) {
     ),
     driveEditor(drive, vehicle, () => drivePage(driveId)),
   ];
-  if (drive.status !== "done") {
-    const message = drive.status === "failed"
+  if (drive.status !== STATUS.done) {
+    const message = drive.status === STATUS.failed
       ? el("div", { class: "empty error", id: "drive-state" }, `Processing failed: ${drive.error}. `,
           "Fix the file and upload it again, or reprocess after a pipeline update.")
       : el("div", { class: "empty", id: "drive-state" }, `This drive is ${drive.status}; the page updates when it is done.`);
     setMain(...header, message, el("h2", {}, "History"), historyPanel(`/api/drives/${driveId}/history`));
-    if (drive.status !== "failed") setTimeout(() => drivePage(driveId), 1500);
+    if (drive.status !== STATUS.failed) setTimeout(() => drivePage(driveId), 1500);
     return;
   }
   const wheels = WHEELS.filter((w) => drive.wheels[w]);
@@ -372,7 +372,7 @@ function warningMarks(assessment, anyEstimates, time) {
       text: "no resonance estimates (too slow, too short, or see the warnings above)" });
   }
   for (const [w, v] of Object.entries(assessment.wheels)) {
-    if (v.status !== "warning" || v.warning_at_s === null) continue;
+    if (v.status !== VERDICT.warning || v.warning_at_s === null) continue;
     shapes.push({ type: "line", xref: "x", yref: "paper", x0: time.x(v.warning_at_s), x1: time.x(v.warning_at_s), y0: 0, y1: 1,
                   line: { color: WHEEL_COLORS[w], width: 2, dash: "dash" } });
     annotations.push({ x: time.x(v.warning_at_s), xref: "x", yref: "paper", y: 1, yanchor: "bottom", showarrow: false,
@@ -384,7 +384,7 @@ function warningMarks(assessment, anyEstimates, time) {
 // What the drive says about its tires: against the calibration when there is one, else wheel
 // against wheel, and which of the two it is.
 function pressureCard(assessment, drive, vehicleId) {
-  if (assessment.status === "uncalibrated") {
+  if (assessment.status === VERDICT.uncalibrated) {
     const relative = relativeVerdicts(drive);
     return [el("b", {}, "Tire pressure (no calibration: wheels compared with each other)"),
       el("p", { class: `summary state-${relative.status}`, id: "drive-summary" }, relative.summary),

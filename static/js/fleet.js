@@ -1,4 +1,4 @@
-import { api, el, fmt, setMain, statusBadge, when, WHEELS } from "./util.js";
+import { api, el, fmt, setMain, STATUS, statusBadge, VERDICT, WHEELS, when } from "./util.js";
 import { relativeVerdicts, wheelChip, wheelChips } from "./pressure.js";
 
 export async function fleetPage() {
@@ -12,10 +12,10 @@ export async function fleetPage() {
   const rows = vehicles.map((v) => {
     const own = byVehicle.get(v.id) || [];
     const last = own[own.length - 1];
-    const lastDone = [...own].reverse().find((d) => d.status === "done");
-    const active = own.filter((d) => d.status === "queued" || d.status === "processing").length;
+    const lastDone = [...own].reverse().find((d) => d.status === STATUS.done);
+    const active = own.filter((d) => d.status === STATUS.queued || d.status === STATUS.processing).length;
     const status = statuses.get(v.id);
-    const chips = status.status !== "uncalibrated"
+    const chips = status.status !== VERDICT.uncalibrated
       ? [...wheelChips(status), el("div", { class: "muted" }, `vs calibration #${status.calibration_id}, `,
           `${status.drive_ids.length} drive(s) since`)]
       : relativeChips(lastDone);

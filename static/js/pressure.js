@@ -1,6 +1,6 @@
 // How the pages say what a tire's state means: the assessment against the vehicle's active
 // calibration (GET /api/drives/{id}/assessment, /api/vehicles/{id}/status), in words and colour.
-import { el, fmt, WHEELS } from "./util.js";
+import { el, fmt, VERDICT, WHEELS } from "./util.js";
 
 // The assessment statuses, as the API names them, and what the pages call them.
 export const STATE_TEXT = { ok: "ok", warning: "low", unknown: "unknown", uncalibrated: "not calibrated" };
@@ -30,8 +30,8 @@ function perMille(fraction) {
 // One sentence for the whole drive or vehicle.
 export function summary(assessment, { cumulative = false, vehicleId = null } = {}) {
   const wheels = Object.entries(assessment.wheels);
-  const low = wheels.filter(([, v]) => v.status === "warning").map(([w]) => w);
-  if (assessment.status === "uncalibrated") {
+  const low = wheels.filter(([, v]) => v.status === VERDICT.warning).map(([w]) => w);
+  if (assessment.status === VERDICT.uncalibrated) {
     if (vehicleId !== null) {
       return el("span", {}, "The vehicle is not calibrated yet, so no pressure can be judged: calibrate it on ",
         el("a", { href: `/vehicles/${vehicleId}` }, "its page"), " from drives at nominal pressure.");
@@ -44,7 +44,7 @@ export function summary(assessment, { cumulative = false, vehicleId = null } = {
     return `${scope}, ${low.join(", ")} ${low.length === 1 ? "has" : "have"} lost pressure ` +
       "(resonance below the calibrated value).";
   }
-  if (assessment.status === "unknown") {
+  if (assessment.status === VERDICT.unknown) {
     return `${scope}, not every wheel could be judged (see why on each wheel).`;
   }
   return `${scope}, every tire is within the allowance of its calibrated resonance.`;
@@ -104,19 +104,19 @@ export function relativeVerdicts(drive) {
       : (others[others.length / 2 - 1] + others[others.length / 2]) / 2;
     const below = median - m;
     const low = below > RELATIVE_LOW_HZ;
-    wheels[w] = { status: low ? "warning" : "ok", deviation_hz: m - median, deviation_std_hz: null,
+    wheels[w] = { status: low ? VERDICT.warning : VERDICT.ok, deviation_hz: m - median, deviation_std_hz: null,
                   warning_at_s: null, indicators: {},
                   reason: `${fmt(Math.abs(below))} Hz ${below > 0 ? "below" : "above"} the median of the other wheels` +
                     (low ? ": probably lower pressure" : "") };
   }
-  const lows = Object.entries(wheels).filter(([, v]) => v.status === "warning").map(([w]) => w);
-  const judged = Object.values(wheels).filter((v) => v.status !== "unknown").length;
+  const lows = Object.entries(wheels).filter(([, v]) => v.status === VERDICT.warning).map(([w]) => w);
+  const judged = Object.values(wheels).filter((v) => v.status !== VERDICT.unknown).length;
   if (judged < 2) {
     return { status: "unknown", wheels,
              summary: "Too few resonance estimates to compare the wheels: the drive was too slow or too short." };
   }
   return {
-    status: lows.length ? "warning" : "ok",
+    status: lows.length ? VERDICT.warning : VERDICT.ok,
     wheels,
     summary: lows.length
       ? `${lows.join(", ")} ${lows.length === 1 ? "sits" : "sit"} more than ${RELATIVE_LOW_HZ} Hz below the other wheels: probably lower pressure.`

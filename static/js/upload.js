@@ -1,5 +1,5 @@
 import { me } from "./session.js";
-import { api, el, statusBadge } from "./util.js";
+import { api, el, STATUS, statusBadge } from "./util.js";
 import { pressureInputs } from "./manage.js";
 
 // Drag-and-drop upload of one or many files, a progress bar per file while it uploads, then the
@@ -69,9 +69,9 @@ export function uploadBox(vehicleId, onChange) {
       const drive = await api(`/api/drives/${driveId}`);
       const note = existing ? " (already uploaded)" : "";
       state.replaceChildren(link, " ", statusBadge(drive.status), note,
-        drive.status === "failed" ? el("div", { class: "error" }, drive.error) : "");
+        drive.status === STATUS.failed ? el("div", { class: "error" }, drive.error) : "");
       row.dataset.state = drive.status;
-      if (drive.status === "done" || drive.status === "failed") { onChange(); return; }
+      if (drive.status === STATUS.done || drive.status === STATUS.failed) { onChange(); return; }
       await new Promise((resolve) => setTimeout(resolve, 700));
     }
   }

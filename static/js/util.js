@@ -37,7 +37,15 @@ export async function api(path, options = {}) {
   return body;
 }
 
+// The server's definitions (app/pipeline/vehicle.py WHEELS, app/drives/models.py DriveStatus,
+// app/pipeline/detection.py Status); tests/test_ui_constants.py keeps these equal to them.
 export const WHEELS = ["FL", "FR", "RL", "RR"];
+export const STATUS = Object.freeze({
+  queued: "queued", processing: "processing", done: "done", failed: "failed",
+});
+export const VERDICT = Object.freeze({
+  ok: "ok", warning: "warning", unknown: "unknown", uncalibrated: "uncalibrated",
+});
 export const WHEEL_COLORS = { FL: "#1f77b4", FR: "#ff7f0e", RL: "#2ca02c", RR: "#d62728" };
 
 export function fmt(value, digits = 2) {

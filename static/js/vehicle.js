@@ -1,4 +1,4 @@
-import { api, el, fmt, plot, plotText, setMain, statusBadge, when, WHEELS } from "./util.js";
+import { api, el, fmt, plot, plotText, setMain, STATUS, statusBadge, VERDICT, WHEELS, when } from "./util.js";
 import { relativeVerdicts, summary, verdictTable, wheelChip } from "./pressure.js";
 import { vehicleEditor } from "./manage.js";
 import { uploadBox } from "./upload.js";
@@ -38,7 +38,7 @@ export async function vehiclePage(vehicleId) {
     const status = await api(`/api/vehicles/${vehicleId}/status`);
     const parts = [el("b", {}, "Tire pressure since the calibration"),
       el("p", { class: `summary state-${status.status}`, id: "vehicle-summary" }, summary(status, { cumulative: true }))];
-    if (status.status !== "uncalibrated") {
+    if (status.status !== VERDICT.uncalibrated) {
       parts.push(verdictTable(status, { driveLinks: true }),
         el("p", { class: "muted" }, `Judged as one drive: ${status.drive_ids.length} drive(s) recorded after `,
           `the calibration's drives, in time order (${fmt(status.driving_s / 60, 0)} min of driving)`,
@@ -143,13 +143,13 @@ export async function vehiclePage(vehicleId) {
           el("button", { type: "button", class: "sort", "data-sort-button": key,
             onclick: () => { sort = { key, dir: sort.key === key ? -sort.dir : 1 }; render();
                              tableHolder.querySelector(`[data-sort-button=${key}]`)?.focus(); } }, title))));
-      const calibrated = Object.values(assessments).some((a) => a.status !== "uncalibrated");
+      const calibrated = Object.values(assessments).some((a) => a.status !== VERDICT.uncalibrated);
       header.push(el("th", { scope: "col" }, calibrated ? "Tire state vs calibration" : "Tire state (wheel vs wheel: not calibrated)"),
         el("th", { scope: "col" }, "Mean resonance per wheel (Hz)"), el("th", { scope: "col" }, "Pressures (kPa)"));
       tableHolder.replaceChildren(el("div", { class: "scroll" }, el("table", {}, el("thead", {}, el("tr", {}, header)),
         el("tbody", {}, shown.map((d) => {
           const box = el("input", { type: "checkbox", "data-select": d.id, "aria-label": `select drive ${d.id}`,
-                                    disabled: d.status !== "done", checked: selected.has(d.id) });
+                                    disabled: d.status !== STATUS.done, checked: selected.has(d.id) });
           box.addEventListener("change", () => {
             if (box.checked) selected.add(d.id); else selected.delete(d.id);
             updateButton();
@@ -176,7 +176,7 @@ export async function vehiclePage(vehicleId) {
   }
 
   function drawPlot(shown) {
-    const done = shown.filter((d) => d.status === "done");
+    const done = shown.filter((d) => d.status === STATUS.done);
     if (!done.length) {
       plotNode.replaceChildren(el("div", { class: "empty" }, "Processed drives appear here."));
       return;
@@ -235,8 +235,8 @@ export async function vehiclePage(vehicleId) {
 
 // Each drive's tires: vs the calibration, else wheel vs wheel (saying so in the header).
 function stateChips(drive, verdict) {
-  if (drive.status !== "done") return "—";
-  const judged = verdict && verdict.status !== "uncalibrated" ? verdict : relativeVerdicts(drive);
+  if (drive.status !== STATUS.done) return "—";
+  const judged = verdict && verdict.status !== VERDICT.uncalibrated ? verdict : relativeVerdicts(drive);
   return WHEELS.filter((w) => judged.wheels[w]).map((w) => wheelChip(w, judged.wheels[w]));
 }
 

@@ -5,7 +5,10 @@ import subprocess
 import sys
 
 import pytest
+import sqlalchemy
 
+from app.core.config import Settings
+from app.drives.models import DriveStatus
 from tests.conftest import SQLITE
 from tests.service.conftest import REPO
 
@@ -118,6 +121,45 @@ def test_migrations_are_idempotent_and_match_the_models(fresh_service, backend):
     assert check.returncode == 0, check.stdout + check.stderr
 
 
+def test_the_database_refuses_a_drive_status_the_code_does_not_know(fresh_service, monkeypatch):
+    subprocess.run(
+        [sys.executable, "-m", "app", "migrate"],
+        cwd=REPO,
+        env=fresh_service.env,
+        check=True,
+        capture_output=True,
+        timeout=120,
+    )
+    for name, value in fresh_service.env.items():
+        if name.startswith("TPMS_"):
+            monkeypatch.setenv(name, value)
+    settings = Settings()
+    engine = sqlalchemy.create_engine(settings.sqlalchemy_url)
+    insert = sqlalchemy.text(
+        "INSERT INTO drive (vehicle_id, original_filename, file_format, file_size, "
+        "content_sha256, status, attempts, claim_generation, created_at) "
+        "VALUES (1, 'x.csv', 'csv', 1, :sha, :status, 0, 0, '2026-12-01')"
+    )
+    try:
+        with engine.begin() as db:
+            db.execute(
+                sqlalchemy.text(
+                    "INSERT INTO vehicle (id, name, teeth, clock_period_s, counter_bits, "
+                    "created_at) VALUES (1, 'a', 48, 4e-7, 16, '2026-12-01')"
+                )
+            )
+            for n, status in enumerate(DriveStatus):
+                db.execute(insert, {"sha": str(n), "status": status.value})
+        refused = pytest.raises(sqlalchemy.exc.IntegrityError, match="ck_drive_status_known")
+        with refused, engine.begin() as db:
+            db.execute(insert, {"sha": "x", "status": "finished"})
+        with engine.connect() as db:
+            count = db.execute(sqlalchemy.text("SELECT count(*) FROM drive")).scalar_one()
+        assert count == len(DriveStatus), "each known status stored, the unknown one not"
+    finally:
+        engine.dispose()
+
+
 @pytest.mark.parametrize("backend", [SQLITE], indirect=True)  # SQLite's table rebuilds
 def test_upgrading_a_database_with_drives_keeps_them_and_never_reuses_ids(fresh_service):
     env = fresh_service.env
@@ -170,3 +212,6 @@ def test_upgrading_a_database_with_drives_keeps_them_and_never_reuses_ids(fresh_
         )
         ids = [r[0] for r in db.execute("SELECT id FROM vehicle ORDER BY id")]
         assert ids[-1] == 3, f"a deleted id is never handed out again: {ids}"
+        (drive_sql,) = db.execute("SELECT sql FROM sqlite_master WHERE name = 'drive'").fetchone()
+        assert "AUTOINCREMENT" in drive_sql, "the status constraint's rebuild kept it"
+        assert "ck_drive_status_known" in drive_sql, drive_sql
