@@ -19,7 +19,6 @@ x-app: &app
   image: tpms-dashboard:latest
   restart: unless-stopped
   environment:
-    TPMS_ENV: production
     TPMS_DATA_DIR: /data
     TPMS_DATABASE_URL: postgresql+psycopg://tpms:${TPMS_POSTGRES_PASSWORD:-tpms}@postgres:5432/tpms
     TPMS_QUEUE_URL: redis://redis:6379/0

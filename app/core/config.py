@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from functools import cached_property
 from pathlib import Path
-from typing import TYPE_CHECKING, Literal
+from typing import TYPE_CHECKING
 
 from pydantic import field_validator, model_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
@@ -89,7 +89,6 @@ class Settings(BaseSettings):
 
     model_config = SettingsConfigDict(env_prefix="TPMS_", extra="ignore")
 
-    env: Literal["development", "test", "production"] = "development"
     data_dir: Path = Path("./data")
     database_url: str | None = None
     queue_url: str | None = None

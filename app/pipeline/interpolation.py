@@ -23,6 +23,13 @@ from app.pipeline.calibration import corrected_speed_rad_s
 
 METHODS = ("linear", "oversampled_linear", "kernel", "filter")
 
+# Each method's settings when `interpolate` runs it; `power_gain` describes these same filters.
+OVERSAMPLING = 4  # "oversampled_linear": the fine grid's rate over the output's (section 3.2)
+OVERSAMPLED_FILTER_ORDER = 4  # and its Butterworth decimation filter's order
+KERNEL_HALF_WIDTHS_PER_SAMPLE = 1.0  # "kernel": d in output periods (Example 3.2)
+FILTER_CUTOFF_HZ = 55.0  # "filter": the continuous Butterworth of Example 3.1
+FILTER_WEIGHTS = 10  # and the past events it weighs, M
+
 
 @dataclass(frozen=True)
 class UniformSignal:
@@ -74,8 +81,8 @@ def interpolate_oversampled_linear(
     x: NDArray[np.float64],
     *,
     fs_hz: float,
-    oversampling: int = 4,
-    filter_order: int = 4,
+    oversampling: int = OVERSAMPLING,
+    filter_order: int = OVERSAMPLED_FILTER_ORDER,
 ) -> UniformSignal:
     """Linear interpolation at ``oversampling * fs_hz``, low-pass, decimate (section 3.2).
 
@@ -121,7 +128,8 @@ def interpolate_kernel(
     """
     t, v = _check_events(t_s, x)
     fs_hz = check.positive(fs_hz, "fs_hz")
-    d = check.positive(half_width_s if half_width_s is not None else 1.0 / fs_hz, "half_width_s")
+    default_d = KERNEL_HALF_WIDTHS_PER_SAMPLE / fs_hz
+    d = check.positive(half_width_s if half_width_s is not None else default_d, "half_width_s")
     n0, n = output_grid(t[0], t[-1], fs_hz)
     num, den = kernel_sums(t, v, fs_hz, d, n0, n)
     return UniformSignal(n0 / fs_hz, fs_hz, kernel_ratio(num, den))
@@ -180,9 +188,8 @@ def speed_on_grid(
     n0, n = output_grid(first_mid, last_mid, fs_hz)
     teeth = tooth_errors_rad.size
     angle = tooth_errors_rad + 2 * np.pi / teeth  # alpha + delta_i, eq. (2.59)
-    num, den, increasing = speed_kernel_sums(
-        t_s, angle, first_tooth % teeth, fs_hz, 1.0 / fs_hz, n0, n
-    )
+    d = KERNEL_HALF_WIDTHS_PER_SAMPLE / fs_hz
+    num, den, increasing = speed_kernel_sums(t_s, angle, first_tooth % teeth, fs_hz, d, n0, n)
     if not increasing:
         raise ValueError("t_s must be strictly increasing within a segment")
     return UniformSignal(n0 / fs_hz, fs_hz, kernel_ratio(num, den))
@@ -201,8 +208,8 @@ def interpolate_filter(
     x: NDArray[np.float64],
     *,
     fs_hz: float,
-    cutoff_hz: float = 55.0,
-    n_weights: int = 10,
+    cutoff_hz: float = FILTER_CUTOFF_HZ,
+    n_weights: int = FILTER_WEIGHTS,
 ) -> UniformSignal:
     """Causal filter-based interpolation, eq. (3.19).
 
@@ -259,7 +266,9 @@ def power_gain(method: str, freqs_hz: NDArray[np.float64], *, fs_hz: float) -> N
     * "linear": 1 (its two-point weights roll off at the event rate, far above the band).
     * "oversampled_linear": the Butterworth decimation filter.
     * "kernel": the Fourier transform of (3.9), ``3 (sin x - x cos x) / x^3``, ``x = 2 pi f d``.
-    * "filter": the continuous 2nd-order Butterworth of Example 3.1, ``1 / (1 + (f/fc)^4)``.
+    * "filter": the continuous 2nd-order Butterworth of Example 3.1, ``1 / (1 + (f/fc)^4)``;
+      only while its M = 10 past events span the impulse response (a few ms at 55 Hz): with
+      denser events the sum truncates it and passes more (~0.96 at 60 Hz with 5000 events/s).
     """
     method = check.choice(method, "method", METHODS)
     f = np.asarray(freqs_hz, dtype=np.float64)
@@ -267,13 +276,13 @@ def power_gain(method: str, freqs_hz: NDArray[np.float64], *, fs_hz: float) -> N
     if method == "linear":
         return np.ones_like(f)
     if method == "oversampled_linear":
-        p = 4
-        sos = scipy.signal.butter(4, 1.0 / p, output="sos")
+        p = OVERSAMPLING
+        sos = scipy.signal.butter(OVERSAMPLED_FILTER_ORDER, 1.0 / p, output="sos")
         _, h = scipy.signal.sosfreqz(sos, worN=f, fs=p * fs_hz)
         return np.asarray(np.abs(h) ** 2)
     if method == "kernel":
-        x = 2 * np.pi * f / fs_hz
+        x = 2 * np.pi * f * (KERNEL_HALF_WIDTHS_PER_SAMPLE / fs_hz)
         with np.errstate(invalid="ignore", divide="ignore"):
             h = np.where(x > 1e-4, 3.0 * (np.sin(x) - x * np.cos(x)) / x**3, 1.0)
         return np.asarray(h * h)
-    return np.asarray(1.0 / (1.0 + (f / 55.0) ** 4))
+    return np.asarray(1.0 / (1.0 + (f / FILTER_CUTOFF_HZ) ** 4))

@@ -19,6 +19,7 @@ import scipy.signal
 from numpy.typing import NDArray
 
 from app.pipeline import _validation as check
+from app.pipeline.resonance import ar2_pole_frequency_hz
 
 # Scenarios name their ABS spec and wheels with these, so they are re-exported from here too.
 from app.pipeline.vehicle import TESTVEHICLE_1 as TESTVEHICLE_1
@@ -35,7 +36,8 @@ class ArModel:
     a2: float
 
     def resonance_hz(self, fs_hz: float) -> float:
-        return float(np.arccos(-self.a1 / (2 * np.sqrt(self.a2))) * fs_hz / (2 * np.pi))
+        """The pole-angle frequency, eq. (4.15)."""
+        return float(ar2_pole_frequency_hz(self.a1, self.a2, fs_hz))
 
 
 M1 = ArModel(-0.7, 0.93)  # eq. (4.4), normal tire: 45.81 Hz at 240 Hz

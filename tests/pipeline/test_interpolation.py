@@ -122,6 +122,23 @@ def test_power_gain_is_one_at_dc_and_falls_in_the_band():
     assert power_gain("kernel", np.array([60.0]), fs_hz=240.0)[0] == pytest.approx((3 / x**3) ** 2)
 
 
+@pytest.mark.parametrize(("method", "tolerance"), [("kernel", 2e-4), ("oversampled_linear", 2e-3)])
+def test_power_gain_is_what_the_interpolator_with_its_settings_does(method, tolerance):
+    # Measured: a sine sampled at ~5000 irregular events/s through `interpolate` (the settings
+    # the chain uses), its amplitude fitted on the grid. The oversampled method's linear stage
+    # adds a roll-off of its own (< 0.2 % at 60 Hz) that `power_gain` leaves out.
+    rng = np.random.default_rng(0)
+    t = np.cumsum(rng.uniform(0.5, 1.5, 200_000) / 5000.0)
+    for f_hz in (30.0, 45.0, 60.0):
+        out = interpolate(t, np.sin(2 * np.pi * f_hz * t), fs_hz=240.0, method=method)
+        inner = slice(200, -200)
+        v, grid = out.values[inner], out.t_s[inner]
+        basis = np.column_stack([np.sin(2 * np.pi * f_hz * grid), np.cos(2 * np.pi * f_hz * grid)])
+        coef, *_ = np.linalg.lstsq(basis, v, rcond=None)
+        expected = power_gain(method, np.array([f_hz]), fs_hz=240.0)[0]
+        assert_allclose(np.sum(coef**2), expected, atol=tolerance, err_msg=f"{method}, {f_hz} Hz")
+
+
 @pytest.mark.parametrize(
     ("t", "x", "message"),
     [

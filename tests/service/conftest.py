@@ -133,7 +133,6 @@ def make_service(data_dir: Path, **env: str) -> Service:
             "TPMS_DATA_DIR": str(data_dir),
             "TPMS_HEARTBEAT_S": "0.5",
             "TPMS_STALE_AFTER_S": "3",
-            "TPMS_ENV": "test",
             "PYTHONUNBUFFERED": "1",
             "TPMS_BOOTSTRAP_TOKEN": "test-bootstrap-" + secrets.token_hex(24),
             # The suite hammers one token; the rate limit has tests of its own.
