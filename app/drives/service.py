@@ -68,11 +68,13 @@ def check_pressures(value: Any) -> dict[str, Any] | None:
         for key, kpa in parts.items():
             if key not in ("before", "after"):
                 raise BadInputError(f"pressures_kpa.{wheel}: unknown key {key!r} (before, after)")
+            if kpa is None and isinstance(entry, dict):
+                continue  # {"before": 220, "after": null}: not measured, as if left out
             if isinstance(kpa, bool) or not isinstance(kpa, int | float) or not 0 < kpa < 2000:
                 raise BadInputError(
                     f"pressures_kpa.{wheel}.{key} must be a number of kPa in (0, 2000)"
                 )
-        out[wheel] = {k: float(v) for k, v in parts.items()}
+        out[wheel] = {k: float(v) for k, v in parts.items() if v is not None}
     return out
 
 
@@ -260,6 +262,16 @@ def store_received(
         raise
     enqueue(drive.id)  # after commit; a lost wake-up is re-sent by the reaper
     return drive, True
+
+
+def delete_vehicle(*, db: Database, settings: Settings, actor: Actor, vehicle_id: int) -> None:
+    """Delete a vehicle with its drives and calibrations, then the uploaded files no other
+    vehicle's drive has too (after the commit, so a failed delete keeps its files)."""
+    with db.write_session() as session:
+        hashes = repository.hashes_for_vehicle(session, vehicle_id)
+        vehicles.delete_in(session, actor=actor, vehicle_id=vehicle_id, drives=len(hashes))
+    for sha in set(hashes):
+        _forget_file_if_unused(db, settings, sha)
 
 
 def _forget_file_if_unused(db: Database, settings: Settings, sha256: str) -> None:

@@ -199,6 +199,11 @@ def test_drive_metadata_can_be_edited_after_the_drive(api, vehicle):
     assert api.get(f"/api/drives/{drive_id}").json()["label"] == "after the drive"
     cleared = api.patch(f"/api/drives/{drive_id}", json={"label": None}).json()
     assert cleared["label"] is None and cleared["started_at"] == "2026-12-05T07:30:00Z"
+    # null is "not measured" (the schema allows it): the same as leaving the reading out.
+    unmeasured = {"pressures_kpa": {"RL": {"before": 210, "after": None}}}
+    partly = api.patch(f"/api/drives/{drive_id}", json=unmeasured)
+    assert partly.status_code == 200, partly.text
+    assert partly.json()["pressures_kpa"] == {"RL": {"before": 210.0}}
     bad = api.patch(f"/api/drives/{drive_id}", json={"pressures_kpa": {"XX": 200}})
     assert bad.status_code == 422, bad.text
     assert "pressures_kpa.XX" in bad.json()["detail"] and "'FL', 'FR', 'RL' or 'RR'" in bad.text
