@@ -60,12 +60,9 @@ def in_process_parts(csv_path: Path, data_dir: Path) -> dict[str, float]:
     settings = Settings(data_dir=data_dir)
     migrate.upgrade(settings)
     db = Database.from_settings(settings)
-    with db.write_session() as session:
-        vehicle_id = vehicles.create(
-            session=session,
-            actor=BENCH,
-            data=VehicleCreate(name="bench", teeth=48, clock_period_s=0.4e-6),
-        ).id
+    vehicle_id = vehicles.create(
+        db=db, actor=BENCH, data=VehicleCreate(name="bench", teeth=48, clock_period_s=0.4e-6)
+    ).id
     # As a worker does at its start: the job server is running before the first drive.
     isolation.prepare(settings.job_memory_mb)
     started = time.perf_counter()

@@ -27,7 +27,6 @@ from app.drives import service as drives
 from app.pipeline.scenarios import CALIBRATION, VEHICLES, Scenario, SimVehicle, drive_scenario
 from app.pipeline.simulate import Leg, simulate_drive
 from app.pipeline.vehicle import WHEELS
-from app.vehicles import repository as vehicle_repo
 from app.vehicles import service as vehicles
 from app.vehicles.schemas import VehicleCreate
 from app.worker.tasks import process_drive
@@ -196,24 +195,23 @@ def _measured_kpa(vehicle: DemoVehicle, scenario: Scenario) -> dict[str, dict[st
 
 
 def _vehicle(db: Database, vehicle: DemoVehicle) -> int:
-    with db.write_session() as session:
-        existing = {v.name: v.id for v in vehicle_repo.list_all(session)[0]}
-        if vehicle.name in existing:
-            return existing[vehicle.name]
-        spec = vehicle.sim.spec
-        return vehicles.create(
-            session=session,
-            actor=DEMO,
-            data=VehicleCreate(
-                name=vehicle.name,
-                teeth=spec.teeth,
-                clock_period_s=spec.clock_period_s,
-                counter_bits=spec.counter_bits,
-                tire=vehicle.tire,
-                nominal_pressure_kpa=vehicle.nominal_kpa,
-                rolling_radius_m=vehicle.sim.wheel_radius_m,
-            ),
-        ).id
+    existing = {v.name: v.id for v in vehicles.list_all(db=db)[0]}
+    if vehicle.name in existing:
+        return existing[vehicle.name]
+    spec = vehicle.sim.spec
+    return vehicles.create(
+        db=db,
+        actor=DEMO,
+        data=VehicleCreate(
+            name=vehicle.name,
+            teeth=spec.teeth,
+            clock_period_s=spec.clock_period_s,
+            counter_bits=spec.counter_bits,
+            tire=vehicle.tire,
+            nominal_pressure_kpa=vehicle.nominal_kpa,
+            rolling_radius_m=vehicle.sim.wheel_radius_m,
+        ),
+    ).id
 
 
 DEMO_ADMIN = "admin"

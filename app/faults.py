@@ -287,9 +287,8 @@ def claim_race(database_url: str | None, trials: int) -> tuple[int, int]:
         settings = Settings(data_dir=Path(tmp), database_url=database_url)
         migrate.upgrade(settings)
         db = Database.from_settings(settings)
-        with db.write_session() as session:
-            vehicle = VehicleCreate(name="race", teeth=48, clock_period_s=4e-7)
-            vehicle_id = vehicles.create(session=session, actor=FAULTS, data=vehicle).id
+        vehicle = VehicleCreate(name="race", teeth=48, clock_period_s=4e-7)
+        vehicle_id = vehicles.create(db=db, actor=FAULTS, data=vehicle).id
         single = 0
         for trial in range(trials):
             drive, _ = drives.upload(

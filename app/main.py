@@ -53,6 +53,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         queue = JobQueue(settings)
         limiter = RateLimiter(settings.rate_limit_per_s, settings.rate_limit_burst)
         app.state.context = AppContext(settings=settings, db=db, queue=queue, rate_limiter=limiter)
+        app.state.job_queue = queue  # the concrete queue, for /healthz's reachability check
         storage.remove_abandoned_uploads(settings)
         # The reaper runs here too: drives are recovered while no worker runs.
         upkeep = Upkeep(db, settings, queue)
@@ -130,7 +131,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         """Database, queue and the newest worker heartbeat; 503 when this process cannot serve
         (for a load balancer or `docker compose` health check)."""
         ctx: AppContext = request.app.state.context
-        body = worker_health.report(ctx.db, ctx.queue, ctx.settings)
+        body = worker_health.report(ctx.db, request.app.state.job_queue, ctx.settings)
         return JSONResponse(body, status_code=200 if body["status"] == "ok" else 503)
 
     app.include_router(auth_router)

@@ -3,21 +3,27 @@
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Annotated
+from typing import Annotated, Protocol
 
 from fastapi import Depends, Path, Query, Request
 
 from app.auth.ratelimit import RateLimiter
 from app.core.config import Settings
 from app.core.db import MAX_ID, Database
-from app.worker.queue import JobQueue
+
+
+class DriveQueue(Protocol):
+    """Where a drive's wake-up goes; the app is handed one where it is built (app.main gives
+    it `app.worker.queue.JobQueue`): the web layer does not import the worker."""
+
+    def enqueue(self, drive_id: int) -> bool: ...
 
 
 @dataclass
 class AppContext:
     settings: Settings
     db: Database
-    queue: JobQueue
+    queue: DriveQueue
     rate_limiter: RateLimiter
 
 

@@ -21,7 +21,7 @@ from sqlalchemy.orm import Mapped, mapped_column, relationship
 
 from app.calibrations import models as _calibrations  # noqa: F401  (the table a drive refers to)
 from app.core.db import Base, utcnow
-from app.vehicles.models import Vehicle
+from app.vehicles import models as _vehicles  # noqa: F401  (the table a drive refers to)
 
 
 class DriveStatus(StrEnum):
@@ -79,7 +79,6 @@ class Drive(Base):
     queued_at: Mapped[datetime | None] = mapped_column(DateTime, nullable=True)
     created_at: Mapped[datetime] = mapped_column(DateTime, default=utcnow)
 
-    vehicle: Mapped[Vehicle] = relationship(back_populates="drives", lazy="raise")
     wheels: Mapped[list[DriveWheel]] = relationship(
         back_populates="drive",
         lazy="raise",

@@ -390,6 +390,16 @@ def reprocess_drive(drive_id: Id, ctx: Context, actor: Engineer) -> DriveCreated
     return DriveCreated(id=drive.id, status=drive.status)
 
 
+@router.delete(
+    "/api/vehicles/{vehicle_id}", status_code=status.HTTP_204_NO_CONTENT, tags=["vehicles"]
+)
+def delete_vehicle(vehicle_id: Id, ctx: Context, actor: Admin) -> Response:
+    """Delete a vehicle with its drives, calibrations and the files no other drive shares.
+    Served here: the drives package owns the files (app/vehicles imports nothing of it)."""
+    service.delete_vehicle(db=ctx.db, settings=ctx.settings, actor=actor, vehicle_id=vehicle_id)
+    return Response(status_code=status.HTTP_204_NO_CONTENT)
+
+
 @router.delete("/api/drives/{drive_id}", status_code=status.HTTP_204_NO_CONTENT)
 def delete_drive(drive_id: Id, ctx: Context, actor: Admin) -> Response:
     service.delete(db=ctx.db, settings=ctx.settings, actor=actor, drive_id=drive_id)

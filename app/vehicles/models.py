@@ -1,16 +1,12 @@
 from __future__ import annotations
 
 from datetime import datetime
-from typing import TYPE_CHECKING
 
 from sqlalchemy import CheckConstraint, DateTime, Float, Integer, String
-from sqlalchemy.orm import Mapped, mapped_column, relationship
+from sqlalchemy.orm import Mapped, mapped_column
 
 from app.core.db import Base, utcnow
 from app.pipeline.vehicle import DEFAULT_ROLLING_RADIUS_M, rolling_radius_from_tire
-
-if TYPE_CHECKING:  # for the annotation only: drives' models import this module
-    from app.drives.models import Drive
 
 
 class Vehicle(Base):
@@ -40,10 +36,8 @@ class Vehicle(Base):
     # None: taken from the tire size, else a default (app.pipeline.vehicle).
     rolling_radius_m: Mapped[float | None] = mapped_column(Float, nullable=True)
     created_at: Mapped[datetime] = mapped_column(DateTime, default=utcnow)
-
-    drives: Mapped[list[Drive]] = relationship(
-        back_populates="vehicle", lazy="raise", cascade="all, delete-orphan", passive_deletes=True
-    )
+    # No relationship to the drives: a vehicle's drives (and calibrations) go with it by the
+    # foreign keys' ON DELETE CASCADE, and the vehicles package knows nothing of drives.
 
     def effective_rolling_radius(self) -> tuple[float, str]:
         """The rolling radius speeds are converted with, and where it comes from."""

@@ -1,5 +1,10 @@
 """Vehicle use cases. Every write goes through here and is recorded in the audit trail in the
-same transaction."""
+same transaction.
+
+The functions that take a `db` are the use cases: each is one transaction, which it opens (no
+router opens a session). `get` and `delete_in` take the caller's session: other services use
+them inside transactions of their own (a drive's upload reads its vehicle; deleting a vehicle
+is the drives service's, which also deletes the files)."""
 
 from __future__ import annotations
 
@@ -9,26 +14,28 @@ from sqlalchemy.orm import Session
 
 from app.audit import service as audit
 from app.auth.roles import Actor
+from app.core.db import Database
 from app.core.errors import ConflictError, found
 from app.vehicles import repository
 from app.vehicles.models import Vehicle
 from app.vehicles.schemas import VehicleCreate, VehicleUpdate
 
 
-def create(*, session: Session, actor: Actor, data: VehicleCreate) -> Vehicle:
+def create(*, db: Database, actor: Actor, data: VehicleCreate) -> Vehicle:
     """Register a vehicle and its ABS specification; names are unique (ignoring case)."""
-    _require_unique_name(session, data.name, None)
-    vehicle = repository.add(session, Vehicle(**data.model_dump()))
-    audit.record(
-        session,
-        actor,
-        "vehicle.create",
-        object_type="vehicle",
-        object_id=vehicle.id,
-        vehicle_id=vehicle.id,
-        details=data.model_dump(),
-    )
-    return vehicle
+    with db.write_session() as session:
+        _require_unique_name(session, data.name, None)
+        vehicle = repository.add(session, Vehicle(**data.model_dump()))
+        audit.record(
+            session,
+            actor,
+            "vehicle.create",
+            object_type="vehicle",
+            object_id=vehicle.id,
+            vehicle_id=vehicle.id,
+            details=data.model_dump(),
+        )
+        return vehicle
 
 
 def _require_unique_name(session: Session, name: str, vehicle_id: int | None) -> None:
@@ -38,20 +45,31 @@ def _require_unique_name(session: Session, name: str, vehicle_id: int | None) ->
 
 
 def get(*, session: Session, vehicle_id: int) -> Vehicle:
+    """The vehicle, or NotFoundError, in the caller's transaction."""
+    return found(repository.get(session, vehicle_id), "vehicle", vehicle_id)
+
+
+def read(*, db: Database, vehicle_id: int) -> Vehicle:
     """The vehicle, or NotFoundError."""
-    vehicle = found(repository.get(session, vehicle_id), "vehicle", vehicle_id)
-    return vehicle
+    with db.read_session() as session:
+        return get(session=session, vehicle_id=vehicle_id)
 
 
 def list_all(
-    *, session: Session, limit: int | None = None, offset: int = 0
+    *, db: Database, limit: int | None = None, offset: int = 0
 ) -> tuple[Sequence[Vehicle], int]:
     """A page of vehicles, oldest first, and the total."""
-    return repository.list_all(session, limit=limit, offset=offset)
+    with db.read_session() as session:
+        return repository.list_all(session, limit=limit, offset=offset)
 
 
-def update(*, session: Session, actor: Actor, vehicle_id: int, data: VehicleUpdate) -> Vehicle:
+def update(*, db: Database, actor: Actor, vehicle_id: int, data: VehicleUpdate) -> Vehicle:
     """Change the given fields. ABS changes apply to drives processed afterwards (reprocess)."""
+    with db.write_session() as session:
+        return _update(session, actor, vehicle_id, data)
+
+
+def _update(session: Session, actor: Actor, vehicle_id: int, data: VehicleUpdate) -> Vehicle:
     vehicle = get(session=session, vehicle_id=vehicle_id)
     changes = data.model_dump(exclude_unset=True)
     if changes.get("name") is not None:
@@ -75,12 +93,11 @@ def update(*, session: Session, actor: Actor, vehicle_id: int, data: VehicleUpda
     return vehicle
 
 
-def delete(*, session: Session, actor: Actor, vehicle_id: int) -> list[str]:
-    """Delete the vehicle with its drives; returns the hashes of uploads no longer referenced."""
-    from app.drives import repository as drives
-
+def delete_in(session: Session, *, actor: Actor, vehicle_id: int, drives: int) -> None:
+    """Delete the vehicle (its drives and calibrations go with it, ON DELETE CASCADE) in the
+    caller's transaction; `drives`, how many, is recorded. `app.drives.service.delete_vehicle`
+    is the use case: it also deletes the files no other drive needs."""
     vehicle = get(session=session, vehicle_id=vehicle_id)
-    hashes = drives.hashes_for_vehicle(session, vehicle_id)
     audit.record(
         session,
         actor,
@@ -88,7 +105,6 @@ def delete(*, session: Session, actor: Actor, vehicle_id: int) -> list[str]:
         object_type="vehicle",
         object_id=vehicle_id,
         vehicle_id=vehicle_id,
-        details={"name": vehicle.name, "drives": len(hashes)},
+        details={"name": vehicle.name, "drives": drives},
     )
     repository.delete(session, vehicle)
-    return [h for h in hashes if not drives.hash_in_use(session, h)]

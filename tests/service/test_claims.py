@@ -29,8 +29,7 @@ def world(tmp_path, backend_env):
     )
     migrate.upgrade(settings)
     db = Database.from_settings(settings)
-    with db.write_session() as session:
-        vehicle_id = vehicles.create(session=session, actor=TESTER, data=VehicleCreate(**v70())).id
+    vehicle_id = vehicles.create(db=db, actor=TESTER, data=VehicleCreate(**v70())).id
 
     def upload(seed: int) -> int:
         drive, _ = drives.upload(

@@ -90,10 +90,7 @@ def test_concurrent_reapers_queue_each_stale_drive_again_exactly_once(tmp_path, 
     migrate.upgrade(settings)
     db = Database.from_settings(settings)
     try:
-        with db.write_session() as session:
-            vehicle_id = vehicles.create(
-                session=session, actor=TESTER, data=VehicleCreate(**v70())
-            ).id
+        vehicle_id = vehicles.create(db=db, actor=TESTER, data=VehicleCreate(**v70())).id
         ids = [upload_direct(db, settings, vehicle_id, seed) for seed in range(300, 306)]
         for trial in range(10):
             for drive_id in ids:
@@ -263,10 +260,7 @@ def test_a_claim_and_a_result_write_wait_for_the_database_to_come_back(
     migrate.upgrade(settings)
     db = Database.from_settings(settings)
     try:
-        with db.write_session() as session:
-            vehicle_id = vehicles.create(
-                session=session, actor=TESTER, data=VehicleCreate(**v70())
-            ).id
+        vehicle_id = vehicles.create(db=db, actor=TESTER, data=VehicleCreate(**v70())).id
         first, second = (upload_direct(db, settings, vehicle_id, seed) for seed in (41, 42))
 
         def outage(seconds: float) -> threading.Thread:

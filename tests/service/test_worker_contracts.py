@@ -47,10 +47,7 @@ def world(tmp_path, backend_env):
 
 
 def new_vehicle(db, **fields) -> int:
-    with db.write_session() as session:
-        return vehicles.create(
-            session=session, actor=TESTER, data=VehicleCreate(**v70(**fields))
-        ).id
+    return vehicles.create(db=db, actor=TESTER, data=VehicleCreate(**v70(**fields))).id
 
 
 def upload(db, settings, vehicle_id: int, data: bytes):
@@ -154,9 +151,6 @@ def test_the_same_bytes_again_return_the_stored_drive_without_parsing_them_again
     data = parquet_bytes(simulated(seconds=12.0, seed=32))
     first, created = upload(db, settings, vehicle_id, data)
     assert created
-    with db.write_session() as session:
-        vehicles.update(
-            session=session, actor=TESTER, vehicle_id=vehicle_id, data=VehicleUpdate(counter_bits=8)
-        )
+    vehicles.update(db=db, actor=TESTER, vehicle_id=vehicle_id, data=VehicleUpdate(counter_bits=8))
     again, created_again = upload(db, settings, vehicle_id, data)
     assert (again.id, created_again) == (first.id, False)
