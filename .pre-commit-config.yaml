@@ -6,13 +6,13 @@ repos:
     hooks:
       - id: ruff-check
         name: ruff check
-        entry: .venv/bin/python -m ruff check app tests migrations
+        entry: .venv/bin/python -m ruff check app bench tests migrations
         language: system
         pass_filenames: false
         types: [python]
       - id: ruff-format
         name: ruff format --check
-        entry: .venv/bin/python -m ruff format --check app tests migrations
+        entry: .venv/bin/python -m ruff format --check app bench tests migrations
         language: system
         pass_filenames: false
         types: [python]

@@ -21,8 +21,8 @@ test: lint browser backends
 
 # The same checks run as pre-commit hooks (.pre-commit-config.yaml; tests/test_lint_config.py).
 lint: $(STAMP)
-	$(PY) -m ruff check app tests migrations
-	$(PY) -m ruff format --check app tests migrations
+	$(PY) -m ruff check app bench tests migrations
+	$(PY) -m ruff format --check app bench tests migrations
 	$(PY) -m mypy
 
 # The end-to-end tests drive Debian's Chromium (Playwright's own browser download cannot run here).
@@ -31,7 +31,7 @@ browser:
 		DEBIAN_FRONTEND=noninteractive apt-get install -y -qq chromium >/dev/null; }
 
 # The service tests run on SQLite and on PostgreSQL + Redis; they start throwaway servers of
-# their own (app/localbackends.py) from Debian's packages, installed here when missing.
+# their own (bench/localbackends.py) from Debian's packages, installed here when missing.
 backends:
 	@{ ls /usr/lib/postgresql/*/bin/initdb && command -v redis-server; } >/dev/null 2>&1 || { \
 		apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq \
@@ -41,7 +41,7 @@ reproduce: $(STAMP)
 	$(PY) -m app.pipeline.reproduce
 
 bench: $(STAMP)
-	$(PY) -m app.pipeline.bench
+	$(PY) -m bench.pipeline
 
 # Rebuilds the vendored plotly.js from npm (developers only; the result is committed).
 PLOTLY_BUNDLE := static/vendor/plotly-bundle

@@ -12,7 +12,7 @@ from collections.abc import Iterator
 
 import pytest
 
-from app.localbackends import Backends
+from bench.localbackends import Backends
 
 SQLITE = "sqlite"
 POSTGRES_REDIS = "postgres+redis"

@@ -9,7 +9,7 @@ from urllib.parse import urlsplit
 import pytest
 from playwright.sync_api import Browser, Page, sync_playwright
 
-from app.localserver import CHROMIUM, CHROMIUM_ARGS
+from bench.localserver import CHROMIUM, CHROMIUM_ARGS
 from tests.service.conftest import REPO, RUNNING, Service, make_service, wait_for
 from tests.service.drive_files import csv_bytes, parquet_bytes, simulated, v70
 

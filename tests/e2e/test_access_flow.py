@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from urllib.parse import urlsplit
 
-from app.localserver import wait_for_js
+from bench.localserver import wait_for_js
 from tests.e2e.conftest import SCREENSHOTS, open_page, sign_in
 from tests.service.drive_files import csv_bytes, simulated
 

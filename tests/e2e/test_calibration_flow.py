@@ -7,8 +7,8 @@ from datetime import datetime
 
 import pytest
 
-from app.localserver import wait_for_js
 from app.pipeline.scenarios import CALIBRATION, VEHICLES, Scenario
+from bench.localserver import wait_for_js
 from tests.e2e.conftest import SCREENSHOTS, open_page, plot_data
 from tests.service.conftest import Service, make_service, wait_for
 from tests.service.drive_files import scenario_parquet, vehicle_body

@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from app.localserver import wait_for_js
+from bench.localserver import wait_for_js
 from tests.e2e.conftest import SCREENSHOTS, open_page, plot_data
 from tests.service.conftest import make_service
 from tests.service.drive_files import csv_bytes, simulated, v70

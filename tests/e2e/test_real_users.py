@@ -5,7 +5,7 @@ import re
 
 import pytest
 
-from app.localserver import wait_for_js
+from bench.localserver import wait_for_js
 from tests.e2e.conftest import open_page, plot_data
 from tests.service.conftest import wait_for
 from tests.service.drive_files import csv_bytes, simulated

@@ -29,7 +29,7 @@ def test_reproduce_prints_every_table(tmp_path):
 
 
 def test_bench_reports_rate_ratio_and_memory():
-    out = run("app.pipeline.bench", "--minutes", "1", "--loop-minutes", "0.3", "--repeats", "1")
+    out = run("bench.pipeline", "--minutes", "1", "--loop-minutes", "0.3", "--repeats", "1")
     rows = {}
     for line in out.splitlines():
         cells = [c.strip() for c in line.strip("|").split("|")]
@@ -52,7 +52,7 @@ def test_bench_reports_rate_ratio_and_memory():
 def test_detection_benchmark_finds_every_loss_and_raises_no_false_alarm(tmp_path):
     out_file = tmp_path / "detection.md"
     out = run(
-        "app.detectionbench",
+        "bench.detection",
         "--seeds",
         "1",
         "--nominal-drives",

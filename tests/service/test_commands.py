@@ -49,7 +49,7 @@ def test_demo_fleet_is_calibrated_and_warns_where_a_tire_is_soft(fresh_service):
 
 def test_service_benchmark_runs():
     out = subprocess.run(
-        [sys.executable, "-m", "app.bench", "--minutes", "0.5", "--repeats", "1"],
+        [sys.executable, "-m", "bench.service", "--minutes", "0.5", "--repeats", "1"],
         cwd=REPO,
         check=True,
         capture_output=True,
@@ -79,7 +79,7 @@ def test_load_test_finds_no_errors_losses_or_duplicates():
         [
             sys.executable,
             "-m",
-            "app.loadtest",
+            "bench.loadtest",
             "--uploaders",
             "4",
             "--readers",

@@ -25,10 +25,10 @@ from app.core.db import Database, utcnow
 from app.drives import repository
 from app.drives import service as drives
 from app.drives.models import Drive
-from app.localbackends import Backends
 from app.vehicles import service as vehicles
 from app.vehicles.schemas import VehicleCreate
 from app.worker import tasks
+from bench.localbackends import Backends
 from tests.conftest import POSTGRES_REDIS, SQLITE
 from tests.service.conftest import REPO, make_service, wait_for
 from tests.service.drive_files import parquet_bytes, simulated, v70
@@ -274,7 +274,7 @@ def test_a_claim_and_a_result_write_wait_for_the_database_to_come_back(
         back.join()
 
         held = tasks.claim(db, settings, second)
-        back = outage(2.0)  # the job's read of the raw events waits too (app.faults found it)
+        back = outage(2.0)  # the job's read of the raw events waits too (bench.faults found it)
         computed = tasks.compute_alone(settings, held)
         back.join()
         assert computed[0] == "done", computed[1]

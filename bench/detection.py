@@ -1,6 +1,6 @@
 """Detection benchmark: pressure losses found (how fast, which wheels) and false alarms per hour.
 
-    python -m app.detectionbench [--seeds 5] [--nominal-drives 6] [--output docs/detection.md]
+    python -m bench.detection [--seeds 5] [--nominal-drives 6] [--output docs/detection.md]
 
 Each simulated vehicle (`app.pipeline.scenarios.VEHICLES`: both ABS specs of Table 5.2) is
 calibrated from one 5-minute nominal drive. Then every loss scenario runs with `--seeds` seeds
@@ -218,7 +218,7 @@ def time_assessment(repeats: int = 30) -> dict[str, float]:
     import pyarrow as pa
     import pyarrow.parquet as pq
 
-    from app.localserver import local_server
+    from bench.localserver import local_server
 
     vehicle = VEHICLES[0]
 
@@ -283,7 +283,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     lines = [
         "# Detection benchmark",
         "",
-        "`python -m app.detectionbench"
+        "`python -m bench.detection"
         + (f" --seeds {args.seeds}" if args.seeds != 5 else "")
         + (f" --nominal-drives {args.nominal_drives}" if args.nominal_drives != 6 else "")
         + "`: simulated drives through the whole chain and the detector the service uses. "

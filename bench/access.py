@@ -1,6 +1,6 @@
 """What telling who is asking costs a request: each credential against the same request.
 
-    python -m app.accessbench [--requests 400] [--output docs/access-benchmark.md]
+    python -m bench.access [--requests 400] [--output docs/access-benchmark.md]
 
 On a real server (SQLite, loopback), the same small read (`GET /api/vehicles/{id}`) is sent with
 each kind of credential, interleaved so the machine's noise falls on all alike:
@@ -25,12 +25,12 @@ from pathlib import Path
 
 import httpx
 
-from app.localserver import local_server
 from app.pipeline._report import emit
+from bench.localserver import local_server
 
 
 def main(argv: Sequence[str] | None = None) -> int:
-    parser = argparse.ArgumentParser(prog="python -m app.accessbench", description=__doc__)
+    parser = argparse.ArgumentParser(prog="python -m bench.access", description=__doc__)
     parser.add_argument("--requests", type=int, default=400)
     parser.add_argument("--output")
     args = parser.parse_args(argv)
@@ -78,7 +78,7 @@ def main(argv: Sequence[str] | None = None) -> int:
     lines = [
         "# Access control: cost per request",
         "",
-        f"`python -m app.accessbench --requests {args.requests}`: `GET /api/vehicles/{{id}}` on a",
+        f"`python -m bench.access --requests {args.requests}`: `GET /api/vehicles/{{id}}` on a",
         "local server (SQLite, one web process, loopback), the credentials interleaved.",
         "",
         "| credential | median | p90 | median / baseline |",
