@@ -3,6 +3,11 @@
 import subprocess
 import sys
 
+import numpy as np
+
+from app.pipeline.resonance import ar2_downsampled_hz, estimate_resonance
+from app.pipeline.simulate import M1, simulate_ar_model
+
 
 def run(*args):
     return subprocess.run(
@@ -22,10 +27,19 @@ def test_reproduce_prints_every_table(tmp_path):
     ):
         assert heading in out, heading
     assert out_file.read_text() == out
-    table = [line for line in out.splitlines() if line.startswith("| ar2_downsampled | 4.4 | M1")]
-    assert table, out
-    mean_here = float(table[0].split("|")[5])
-    assert 44.8 < mean_here < 45.8, table[0]
+    # The printed numbers are the estimators' on the realisations the report names: the same
+    # three M1 records (seeds [1, i]) through the public functions give them to the digit.
+    records = [simulate_ar_model(M1, n_samples=8192, lambda_v=20.0, seed=[1, i]) for i in range(3)]
+    for method, estimate in (
+        ("ar2_downsampled", lambda y: ar2_downsampled_hz(y, fs_hz=240.0)),
+        ("auto", lambda y: estimate_resonance(y, fs_hz=240.0, method="auto")),
+    ):
+        row = [line for line in out.splitlines() if line.startswith(f"| {method} |")]
+        assert row, out
+        cells = [c.strip() for c in row[0].split("|")]
+        assert cells[3] == "M1", row[0]
+        expected = np.mean([estimate(y) for y in records])
+        assert cells[5] == f"{expected:.3f}", (method, row[0], expected)
 
 
 def test_bench_reports_rate_ratio_and_memory():

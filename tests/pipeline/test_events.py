@@ -32,9 +32,9 @@ def test_minimum_speed_matches_example_2_1():
     # Example 2.1: L = 48, C_max = 2^16, T = 400 ns gives 5 rad/s.
     v = minimum_speed_rad_s(teeth=48, clock_period_s=0.4e-6, counter_bits=16)
     assert_allclose(v, 5.0, rtol=0.01, err_msg="eq. (2.24) for Example 2.1")
-    # Table 5.2, test vehicle 2: 43 teeth, 1.66 us -> 1.5 rad/s.
+    # Table 5.2, test vehicle 2: 43 teeth, 1.66 us -> 2 pi / (43 * 2^16 * 1.66 us) = 1.343 rad/s.
     v2 = minimum_speed_rad_s(teeth=43, clock_period_s=1.66e-6, counter_bits=16)
-    assert_allclose(v2, 1.34, rtol=0.02, err_msg="eq. (2.24) for Table 5.2 vehicle 2")
+    assert_allclose(v2, 1.343, rtol=1e-3, err_msg="eq. (2.24) for Table 5.2 vehicle 2")
 
 
 def test_wrapped_counter_unwraps_to_exact_ticks():
