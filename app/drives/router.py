@@ -5,10 +5,9 @@ from datetime import datetime
 from functools import partial
 from typing import Annotated, Any, Literal
 
-import numpy as np
 from fastapi import APIRouter, Query, Request, Response, status
 from fastapi.concurrency import run_in_threadpool
-from fastapi.responses import FileResponse, JSONResponse, PlainTextResponse
+from fastapi.responses import FileResponse, JSONResponse
 from pydantic import TypeAdapter, ValidationError
 
 from app.auth.deps import Admin, Engineer, Viewer
@@ -16,47 +15,11 @@ from app.core.deps import TOTAL_HEADER, Context, Id, IdQuery, Paging
 from app.core.errors import BadInputError
 from app.core.responses import ArrayJSONResponse
 from app.core.types import NO_NUL
-from app.drives import receive, results, service, storage
-from app.drives.models import Drive
-from app.drives.schemas import DriveCreated, DriveRead, DriveUpdate, WheelSeries, WheelSummary
-from app.pipeline.vehicle import WheelName, speed_kmh
+from app.drives import presenters, receive, results, service, storage
+from app.drives.schemas import DriveCreated, DriveRead, DriveUpdate, WheelSeries
+from app.pipeline.vehicle import WheelName
 
 router = APIRouter(tags=["drives"])
-
-
-def to_read(drive: Drive) -> DriveRead:
-    wheels = {
-        w.wheel: WheelSummary(
-            events=w.events,
-            valid_fraction=w.valid_fraction,
-            resonance_hz_mean=w.resonance_hz_mean,
-            resonance_hz_std=w.resonance_hz_std,
-            error=w.error,
-            dropped=w.dropped,
-            pattern_teeth=w.pattern_teeth,
-            line_estimates=w.line_estimates,
-        )
-        for w in drive.wheels
-    }
-    return DriveRead(
-        id=drive.id,
-        vehicle_id=drive.vehicle_id,
-        label=drive.label,
-        started_at=drive.started_at,
-        pressures_kpa=drive.pressures_kpa,
-        original_filename=drive.original_filename,
-        file_format=drive.file_format,
-        file_size=drive.file_size,
-        status=drive.status,
-        error=drive.error,
-        pipeline_version=drive.pipeline_version,
-        duration_s=drive.duration_s,
-        warnings=drive.warnings or [],
-        tooth_error_calibration_id=drive.tooth_error_calibration_id,
-        attempts=drive.attempts,
-        created_at=drive.created_at,
-        wheels=wheels,
-    )
 
 
 UPLOAD_FORM_SCHEMA = {
@@ -136,7 +99,9 @@ async def upload_drive(vehicle_id: Id, request: Request, ctx: Context, actor: En
         raise
     if not created:
         existing = await run_in_threadpool(partial(service.get, db=ctx.db, drive_id=drive.id))
-        return JSONResponse(to_read(existing).model_dump(mode="json"), status_code=200)
+        return JSONResponse(
+            presenters.drive_read(existing).model_dump(mode="json"), status_code=200
+        )
     return JSONResponse(
         DriveCreated(id=drive.id, status=drive.status).model_dump(), status_code=202
     )
@@ -191,19 +156,21 @@ def list_drives(
         db=ctx.db, vehicle_id=vehicle_id, limit=page.limit, offset=page.offset
     )
     response.headers["X-Total-Count"] = str(total)
-    return [to_read(d) for d in drives]
+    return [presenters.drive_read(d) for d in drives]
 
 
 @router.get("/api/drives/{drive_id}", response_model=DriveRead)
 def get_drive(drive_id: Id, ctx: Context, _: Viewer) -> DriveRead:
-    return to_read(service.get(db=ctx.db, drive_id=drive_id))
+    return presenters.drive_read(service.get(db=ctx.db, drive_id=drive_id))
 
 
 @router.patch("/api/drives/{drive_id}", response_model=DriveRead)
 def update_drive(drive_id: Id, data: DriveUpdate, ctx: Context, actor: Engineer) -> DriveRead:
     """Edit a drive's label, start time or measured pressures."""
     changes = data.model_dump(exclude_unset=True)
-    return to_read(service.update(db=ctx.db, actor=actor, drive_id=drive_id, changes=changes))
+    return presenters.drive_read(
+        service.update(db=ctx.db, actor=actor, drive_id=drive_id, changes=changes)
+    )
 
 
 Window = Annotated[float | None, Query(description="start of the time window, s")]
@@ -212,38 +179,7 @@ Format = Annotated[
 ]
 
 
-def series_response(
-    wheels: dict[str, dict[str, Any]], fmt: str, name: str, *, decimated: bool
-) -> Any:
-    """JSON ``{"wheels": ..., "decimated": ...}``, or the same as CSV (one row per wheel and
-    sample; never decimated)."""
-    if fmt == "json":
-        # Arrays as they are; no validation pass.
-        return ArrayJSONResponse({"wheels": wheels, "decimated": decimated})
-    columns = sorted({k for series in wheels.values() for k in series if k != "t_s"})
-    lines = [",".join(["wheel", "t_s", *columns])]
-    for wheel, series in wheels.items():
-        as_lists = {k: np.asarray(v).tolist() for k, v in series.items()}
-        for i, t in enumerate(as_lists["t_s"]):
-            lines.append(",".join([wheel, repr(t), *(repr(as_lists[c][i]) for c in columns)]))
-    return PlainTextResponse(
-        "\n".join(lines) + "\n",
-        media_type="text/csv",
-        headers={"Content-Disposition": f'attachment; filename="{name}.csv"'},
-    )
-
-
 WindowEnd = Annotated[float | None, Query(description="end of the time window, s")]
-
-
-# What each view reads of the stored results (the rest of the blob is not unpacked).
-RESONANCE_KEYS = ("resonance_t_s", "resonance_hz", "resonance_std_hz", "resonance_speed_rad_s")
-SPEED_KEYS = ("speed_t_s", "speed_rad_s")
-
-
-def full_resolution(fmt: str, max_points: int) -> int:
-    """A CSV download holds every stored sample; `max_points` thins only what is plotted."""
-    return 2**62 if fmt == "csv" else max_points
 
 
 @router.get("/api/drives/{drive_id}/resonance", response_model=WheelSeries)
@@ -256,25 +192,18 @@ def get_resonance(
     max_points: Annotated[int, Query(ge=10, le=100_000)] = 5000,
     fmt: Format = "json",
 ) -> Any:
-    arrays = service.wheel_arrays(db=ctx.db, drive_id=drive_id, keys=RESONANCE_KEYS)
+    arrays = service.wheel_arrays(db=ctx.db, drive_id=drive_id, keys=presenters.RESONANCE_KEYS)
     radius_m = service.rolling_radius_m(db=ctx.db, drive_id=drive_id)
-    wheels, decimated = {}, False
-    for wheel, a in arrays.items():
-        series, thinned = service.decimate(
-            a["resonance_t_s"],
-            {
-                "f_hz": a["resonance_hz"],
-                "std_hz": a["resonance_std_hz"],
-                "speed_rad_s": a["resonance_speed_rad_s"],
-                "speed_kmh": speed_kmh(a["resonance_speed_rad_s"], radius_m),
-            },
-            t0_s=t0_s,
-            t1_s=t1_s,
-            max_points=full_resolution(fmt, max_points),
-        )
-        wheels[wheel] = series
-        decimated |= thinned
-    return series_response(wheels, fmt, f"drive-{drive_id}-resonance", decimated=decimated)
+    wheels, decimated = presenters.resonance_series(
+        arrays,
+        radius_m,
+        t0_s=t0_s,
+        t1_s=t1_s,
+        max_points=presenters.full_resolution(fmt, max_points),
+    )
+    return presenters.series_response(
+        wheels, fmt, f"drive-{drive_id}-resonance", decimated=decimated
+    )
 
 
 @router.get("/api/drives/{drive_id}/speed", response_model=WheelSeries)
@@ -287,35 +216,22 @@ def get_speed(
     max_points: Annotated[int, Query(ge=10, le=100_000)] = 4000,
     fmt: Format = "json",
 ) -> Any:
-    arrays = service.wheel_arrays(db=ctx.db, drive_id=drive_id, keys=SPEED_KEYS)
+    arrays = service.wheel_arrays(db=ctx.db, drive_id=drive_id, keys=presenters.SPEED_KEYS)
     radius_m = service.rolling_radius_m(db=ctx.db, drive_id=drive_id)
-    wheels, decimated = {}, False
-    for wheel, a in arrays.items():
-        wheels[wheel], thinned = service.decimate(
-            a["speed_t_s"],
-            {"speed_rad_s": a["speed_rad_s"], "speed_kmh": speed_kmh(a["speed_rad_s"], radius_m)},
-            t0_s=t0_s,
-            t1_s=t1_s,
-            max_points=full_resolution(fmt, max_points),
-        )
-        decimated |= thinned
-    return series_response(wheels, fmt, f"drive-{drive_id}-speed", decimated=decimated)
+    wheels, decimated = presenters.speed_series(
+        arrays,
+        radius_m,
+        t0_s=t0_s,
+        t1_s=t1_s,
+        max_points=presenters.full_resolution(fmt, max_points),
+    )
+    return presenters.series_response(wheels, fmt, f"drive-{drive_id}-speed", decimated=decimated)
 
 
 @router.get("/api/drives/{drive_id}/tooth_errors", response_model=WheelSeries)
 def get_tooth_errors(drive_id: Id, ctx: Context, _: Viewer) -> WheelSeries:
-    arrays = service.wheel_arrays(
-        db=ctx.db, drive_id=drive_id, keys=("tooth_errors_rad", "tooth_error_std_rad")
-    )
-    return WheelSeries(
-        wheels={
-            wheel: {
-                "tooth_errors_rad": a["tooth_errors_rad"].tolist(),
-                "std_error_rad": a["tooth_error_std_rad"].tolist(),
-            }
-            for wheel, a in arrays.items()
-        }
-    )
+    arrays = service.wheel_arrays(db=ctx.db, drive_id=drive_id, keys=presenters.TOOTH_ERROR_KEYS)
+    return WheelSeries(wheels=presenters.tooth_error_series(arrays))
 
 
 @router.get("/api/drives/{drive_id}/spectrogram", response_model=dict[str, Any])
@@ -357,21 +273,8 @@ def get_spectrogram(
 @router.get("/api/drives/{drive_id}/periodogram", response_model=WheelSeries)
 def get_periodogram(drive_id: Id, ctx: Context, _: Viewer) -> WheelSeries:
     """Average spectra of the raw (2.15) and the corrected (2.59) speed, dB, 0-120 Hz."""
-    keys = ("spectrum_freqs_hz", "spectrum_raw_psd", "spectrum_corrected_psd")
-    arrays = service.wheel_arrays(db=ctx.db, drive_id=drive_id, keys=keys)
-    wheels = {}
-    for wheel, a in arrays.items():
-        f = a["spectrum_freqs_hz"]
-        db = {
-            k: np.round(10 * np.log10(np.maximum(a[k], 1e-30)), 2).tolist()
-            for k in ("spectrum_raw_psd", "spectrum_corrected_psd")
-        }
-        wheels[wheel] = {
-            "f_hz": np.round(f, 3).tolist(),
-            "raw_db": db["spectrum_raw_psd"],
-            "corrected_db": db["spectrum_corrected_psd"],
-        }
-    return WheelSeries(wheels=wheels)
+    arrays = service.wheel_arrays(db=ctx.db, drive_id=drive_id, keys=presenters.PERIODOGRAM_KEYS)
+    return WheelSeries(wheels=presenters.periodogram_series(arrays))
 
 
 @router.get("/api/drives/{drive_id}/file")

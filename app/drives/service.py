@@ -438,34 +438,3 @@ def result_arrays(
 def wheel_names(*, db: Database, drive_id: int) -> list[str]:
     with db.read_session() as session:
         return repository.wheel_names(session, drive_id)
-
-
-def decimate(
-    t: np.ndarray,
-    values: dict[str, np.ndarray],
-    *,
-    t0_s: float | None,
-    t1_s: float | None,
-    max_points: int,
-) -> tuple[dict[str, np.ndarray], bool]:
-    """Restrict to [t0, t1] and average down to at most `max_points` points per series; the
-    flag says whether it had to.
-
-    Samples where any series is not finite (no tooth event near a grid point at walking pace)
-    are left out: JSON has no NaN, and a gap is what the data has there."""
-    keep = np.isfinite(t)
-    for v in values.values():
-        keep &= np.isfinite(v)
-    if t0_s is not None:
-        keep &= t >= t0_s
-    if t1_s is not None:
-        keep &= t <= t1_s
-    t = t[keep]
-    series = {k: v[keep] for k, v in values.items()}
-    decimated = bool(t.size > max_points)
-    if decimated:
-        group = int(np.ceil(t.size / max_points))
-        n = t.size // group
-        t = t[: n * group].reshape(n, group).mean(axis=1)
-        series = {k: v[: n * group].reshape(n, group).mean(axis=1) for k, v in series.items()}
-    return {"t_s": np.round(t, 4), **{k: np.round(v, 5) for k, v in series.items()}}, decimated

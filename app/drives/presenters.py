@@ -1,0 +1,190 @@
+"""What the drive routes answer: stored results turned into response bodies (DTOs, the thinned
+series of the plots, dB, CSV). Pure functions of what the service returns; no database."""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from fastapi.responses import PlainTextResponse
+
+from app.core.responses import ArrayJSONResponse
+from app.drives.models import Drive
+from app.drives.schemas import DriveRead, WheelSummary
+from app.pipeline.vehicle import speed_kmh
+
+# What each view reads of the stored results (the rest of the blob is not unpacked).
+RESONANCE_KEYS = ("resonance_t_s", "resonance_hz", "resonance_std_hz", "resonance_speed_rad_s")
+SPEED_KEYS = ("speed_t_s", "speed_rad_s")
+TOOTH_ERROR_KEYS = ("tooth_errors_rad", "tooth_error_std_rad")
+PERIODOGRAM_KEYS = ("spectrum_freqs_hz", "spectrum_raw_psd", "spectrum_corrected_psd")
+
+
+def drive_read(drive: Drive) -> DriveRead:
+    """A drive with its wheel rows, as the API shows it."""
+    wheels = {
+        w.wheel: WheelSummary(
+            events=w.events,
+            valid_fraction=w.valid_fraction,
+            resonance_hz_mean=w.resonance_hz_mean,
+            resonance_hz_std=w.resonance_hz_std,
+            error=w.error,
+            dropped=w.dropped,
+            pattern_teeth=w.pattern_teeth,
+            line_estimates=w.line_estimates,
+        )
+        for w in drive.wheels
+    }
+    return DriveRead(
+        id=drive.id,
+        vehicle_id=drive.vehicle_id,
+        label=drive.label,
+        started_at=drive.started_at,
+        pressures_kpa=drive.pressures_kpa,
+        original_filename=drive.original_filename,
+        file_format=drive.file_format,
+        file_size=drive.file_size,
+        status=drive.status,
+        error=drive.error,
+        pipeline_version=drive.pipeline_version,
+        duration_s=drive.duration_s,
+        warnings=drive.warnings or [],
+        tooth_error_calibration_id=drive.tooth_error_calibration_id,
+        attempts=drive.attempts,
+        created_at=drive.created_at,
+        wheels=wheels,
+    )
+
+
+def full_resolution(fmt: str, max_points: int) -> int:
+    """A CSV download holds every stored sample; `max_points` thins only what is plotted."""
+    return 2**62 if fmt == "csv" else max_points
+
+
+def decimate(
+    t: np.ndarray,
+    values: dict[str, np.ndarray],
+    *,
+    t0_s: float | None,
+    t1_s: float | None,
+    max_points: int,
+) -> tuple[dict[str, np.ndarray], bool]:
+    """Restrict to [t0, t1] and average down to at most `max_points` points per series; the
+    flag says whether it had to.
+
+    Samples where any series is not finite (no tooth event near a grid point at walking pace)
+    are left out: JSON has no NaN, and a gap is what the data has there."""
+    keep = np.isfinite(t)
+    for v in values.values():
+        keep &= np.isfinite(v)
+    if t0_s is not None:
+        keep &= t >= t0_s
+    if t1_s is not None:
+        keep &= t <= t1_s
+    t = t[keep]
+    series = {k: v[keep] for k, v in values.items()}
+    decimated = bool(t.size > max_points)
+    if decimated:
+        group = int(np.ceil(t.size / max_points))
+        n = t.size // group
+        t = t[: n * group].reshape(n, group).mean(axis=1)
+        series = {k: v[: n * group].reshape(n, group).mean(axis=1) for k, v in series.items()}
+    return {"t_s": np.round(t, 4), **{k: np.round(v, 5) for k, v in series.items()}}, decimated
+
+
+def resonance_series(
+    arrays: dict[str, dict[str, np.ndarray]],
+    radius_m: float,
+    *,
+    t0_s: float | None,
+    t1_s: float | None,
+    max_points: int,
+) -> tuple[dict[str, dict[str, np.ndarray]], bool]:
+    """Each wheel's resonance track (Hz, its std, the speed in rad/s and km/h), thinned."""
+    wheels, decimated = {}, False
+    for wheel, a in arrays.items():
+        speed = a["resonance_speed_rad_s"]
+        wheels[wheel], thinned = decimate(
+            a["resonance_t_s"],
+            {
+                "f_hz": a["resonance_hz"],
+                "std_hz": a["resonance_std_hz"],
+                "speed_rad_s": speed,
+                "speed_kmh": speed_kmh(speed, radius_m),
+            },
+            t0_s=t0_s,
+            t1_s=t1_s,
+            max_points=max_points,
+        )
+        decimated |= thinned
+    return wheels, decimated
+
+
+def speed_series(
+    arrays: dict[str, dict[str, np.ndarray]],
+    radius_m: float,
+    *,
+    t0_s: float | None,
+    t1_s: float | None,
+    max_points: int,
+) -> tuple[dict[str, dict[str, np.ndarray]], bool]:
+    """Each wheel's speed profile in rad/s and km/h, thinned."""
+    wheels, decimated = {}, False
+    for wheel, a in arrays.items():
+        speed = a["speed_rad_s"]
+        wheels[wheel], thinned = decimate(
+            a["speed_t_s"],
+            {"speed_rad_s": speed, "speed_kmh": speed_kmh(speed, radius_m)},
+            t0_s=t0_s,
+            t1_s=t1_s,
+            max_points=max_points,
+        )
+        decimated |= thinned
+    return wheels, decimated
+
+
+def tooth_error_series(arrays: dict[str, dict[str, np.ndarray]]) -> dict[str, dict[str, Any]]:
+    return {
+        wheel: {
+            "tooth_errors_rad": a["tooth_errors_rad"].tolist(),
+            "std_error_rad": a["tooth_error_std_rad"].tolist(),
+        }
+        for wheel, a in arrays.items()
+    }
+
+
+def periodogram_series(arrays: dict[str, dict[str, np.ndarray]]) -> dict[str, dict[str, Any]]:
+    """The raw and corrected average spectra in dB (floored at -300 dB), to 0.01 dB."""
+    wheels = {}
+    for wheel, a in arrays.items():
+        db = {
+            k: np.round(10 * np.log10(np.maximum(a[k], 1e-30)), 2).tolist()
+            for k in ("spectrum_raw_psd", "spectrum_corrected_psd")
+        }
+        wheels[wheel] = {
+            "f_hz": np.round(a["spectrum_freqs_hz"], 3).tolist(),
+            "raw_db": db["spectrum_raw_psd"],
+            "corrected_db": db["spectrum_corrected_psd"],
+        }
+    return wheels
+
+
+def series_response(
+    wheels: dict[str, dict[str, Any]], fmt: str, name: str, *, decimated: bool
+) -> ArrayJSONResponse | PlainTextResponse:
+    """JSON ``{"wheels": ..., "decimated": ...}``, or the same as CSV (one row per wheel and
+    sample; never decimated)."""
+    if fmt == "json":
+        # Arrays as they are; no validation pass.
+        return ArrayJSONResponse({"wheels": wheels, "decimated": decimated})
+    columns = sorted({k for series in wheels.values() for k in series if k != "t_s"})
+    lines = [",".join(["wheel", "t_s", *columns])]
+    for wheel, series in wheels.items():
+        as_lists = {k: np.asarray(v).tolist() for k, v in series.items()}
+        for i, t in enumerate(as_lists["t_s"]):
+            lines.append(",".join([wheel, repr(t), *(repr(as_lists[c][i]) for c in columns)]))
+    return PlainTextResponse(
+        "\n".join(lines) + "\n",
+        media_type="text/csv",
+        headers={"Content-Disposition": f'attachment; filename="{name}.csv"'},
+    )

@@ -1,0 +1,44 @@
+"""The drive presenters on known inputs (no server: they are pure functions)."""
+
+import numpy as np
+from numpy.testing import assert_allclose
+
+from app.drives import presenters
+
+
+def test_decimate_averages_groups_and_drops_what_is_not_finite():
+    t = np.arange(10.0)
+    f = np.array([1.0, 3.0, np.nan, 5.0, 7.0, 9.0, 11.0, 13.0, 15.0, 17.0])
+    out, thinned = presenters.decimate(t, {"f": f}, t0_s=None, t1_s=None, max_points=4)
+    # 9 finite samples, groups of ceil(9 / 4) = 3; times to 0.1 ms, values to 5 decimals.
+    assert thinned
+    assert_allclose(out["t_s"], np.round([(0 + 1 + 3) / 3, (4 + 5 + 6) / 3, (7 + 8 + 9) / 3], 4))
+    assert_allclose(out["f"], np.round([(1 + 3 + 5) / 3, (7 + 9 + 11) / 3, (13 + 15 + 17) / 3], 5))
+    window, thinned = presenters.decimate(t, {"f": f}, t0_s=3.0, t1_s=5.0, max_points=10)
+    assert not thinned and window["t_s"].tolist() == [3.0, 4.0, 5.0]
+
+
+def test_periodogram_in_db_with_a_floor():
+    arrays = {
+        "FL": {
+            "spectrum_freqs_hz": np.array([0.0, 1.23456]),
+            "spectrum_raw_psd": np.array([1.0, 100.0]),
+            "spectrum_corrected_psd": np.array([0.0, 0.001]),
+        }
+    }
+    out = presenters.periodogram_series(arrays)["FL"]
+    assert out == {"f_hz": [0.0, 1.235], "raw_db": [0.0, 20.0], "corrected_db": [-300.0, -30.0]}
+
+
+def test_csv_has_a_row_per_wheel_and_sample_and_every_column():
+    wheels = {
+        "FL": {"t_s": np.array([0.5, 1.5]), "f_hz": np.array([45.0, 44.5])},
+        "RR": {"t_s": np.array([0.5]), "f_hz": np.array([43.25])},
+    }
+    response = presenters.series_response(wheels, "csv", "drive-1-resonance", decimated=False)
+    assert response.body.decode() == "wheel,t_s,f_hz\nFL,0.5,45.0\nFL,1.5,44.5\nRR,0.5,43.25\n"
+    assert response.headers["content-disposition"] == 'attachment; filename="drive-1-resonance.csv"'
+    assert (
+        presenters.full_resolution("csv", 100) > 10**15
+        and presenters.full_resolution("json", 100) == 100
+    )
