@@ -19,12 +19,15 @@ import statistics
 import time
 import tracemalloc
 from collections.abc import Sequence
+from functools import partial
 
 import numpy as np
 
-from app.pipeline import process_wheel
+from app.pipeline import WheelConfig, process_wheel
 from app.pipeline._report import emit
-from app.pipeline.interpolation import UniformSignal
+from app.pipeline.calibration import estimate_tooth_errors
+from app.pipeline.events import timeline_from_counter
+from app.pipeline.interpolation import UniformSignal, speed_on_grid
 from app.pipeline.interpolation import power_gain as interpolation_power_gain
 from app.pipeline.simulate import TESTVEHICLE_1, DriveScenario, WheelSetup, simulate_drive
 from app.pipeline.tracking import resonance_track
@@ -98,6 +101,61 @@ def loop_process(counter: Sequence[int]) -> int:
     return int(track.t_s.size)
 
 
+def stage_times(counter: np.ndarray, repeats: int) -> list[tuple[str, float]]:
+    """Median seconds of each stage of `process_wheel`, run as `wheel._process_timeline` runs
+    them (the validation and result packing between them is the rest)."""
+    spec, config = TESTVEHICLE_1, WheelConfig()
+    state: dict = {}
+
+    def events() -> None:
+        state["timeline"] = timeline_from_counter(
+            counter,
+            teeth=spec.teeth,
+            clock_period_s=spec.clock_period_s,
+            counter_bits=spec.counter_bits,
+            config=config.segmentation,
+        )
+
+    def tooth_errors() -> None:
+        tl = state["timeline"]
+        state["estimate"] = estimate_tooth_errors(
+            tl.t_s, teeth=spec.teeth, segments=tl.segments, method=config.tooth_error_method
+        )
+
+    def speed() -> None:
+        tl, est = state["timeline"], state["estimate"]
+        state["uniform"] = [
+            speed_on_grid(
+                tl.t_s[seg.start : seg.stop],
+                est.tooth_errors_rad,
+                first_tooth=seg.start + 1 + offset,
+                fs_hz=config.fs_hz,
+                method=config.interpolation,
+            )
+            for seg, offset in zip(tl.segments, est.tooth_offsets, strict=True)
+        ]
+
+    def track() -> None:
+        resonance_track(
+            state["uniform"],
+            config=config.track,
+            min_speed_rad_s=config.min_event_rate_hz * 2 * np.pi / spec.teeth,
+            input_gain=partial(interpolation_power_gain, config.interpolation, fs_hz=config.fs_hz),
+        )
+
+    stages = [
+        ("counter -> times, segments (events.py)", events),
+        ("tooth errors (calibration.py)", tooth_errors),
+        ("corrected speed on the 240 Hz grid (interpolation.py)", speed),
+        ("resonance track: high-pass, periodograms, Whittle fits (tracking.py)", track),
+    ]
+    out = []
+    for name, fn in stages:
+        fn()  # warm, and the next stage's input
+        out.append((name, statistics.median(timed(fn, repeats))))
+    return out
+
+
 def timed(fn, repeats: int) -> list[float]:
     out = []
     for _ in range(repeats):
@@ -138,6 +196,8 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     run()  # warm caches and scipy's lazy imports
     vec_times = timed(run, args.repeats)
+    stages = stage_times(counter, args.repeats)
+    vec_median_s = statistics.median(vec_times)
     tracemalloc.start()
     run()
     _, peak_bytes = tracemalloc.get_traced_memory()
@@ -174,6 +234,15 @@ def main(argv: Sequence[str] | None = None) -> int:
             f"(the input's {counter.nbytes / n_events:.0f} B/event not counted).",
             "",
             "All vectorised timings (s): " + ", ".join(f"{x:.3f}" for x in vec_times),
+            "",
+            "Where the time goes (each stage alone, medians; the rest is validation and packing):",
+            "",
+            "| stage | median time | share of `process_wheel` |",
+            "|---|---:|---:|",
+            *(
+                f"| {name} | {seconds * 1e3:.1f} ms | {seconds / vec_median_s:.0%} |"
+                for name, seconds in stages
+            ),
             "",
         ]
     )

@@ -61,6 +61,14 @@ def test_bench_reports_rate_ratio_and_memory():
     )
     per_event = int(out.split("MiB, **")[1].split(" bytes")[0])
     assert 0 < per_event < 1000, f"{per_event} bytes per event"
+    stages = [line for line in out.splitlines() if line.startswith("| ") and " ms | " in line]
+    assert [row.split("(")[1].split(")")[0] for row in stages] == [
+        "events.py",
+        "calibration.py",
+        "interpolation.py",
+        "tracking.py",
+    ], out
+    assert all(float(row.split("|")[2].split()[0]) > 0 for row in stages), stages
 
 
 def test_detection_benchmark_finds_every_loss_and_raises_no_false_alarm(tmp_path):
