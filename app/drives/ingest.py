@@ -1,4 +1,5 @@
-"""Parsers for uploaded drive logs: CSV, Parquet and ASAM MDF4, into per-wheel event arrays.
+"""Parsers for uploaded drive logs: CSV (also gzip-, bzip2- or zstd-compressed), Parquet and
+ASAM MDF4, into per-wheel event arrays.
 
 Accepted content, whatever the container:
 
@@ -17,12 +18,14 @@ the header as line 1), the row (Parquet) or the channel (MDF4), and the column.
 
 A CSV can be parsed while it is still arriving (`Arriving`: an upload being received), so the
 parse overlaps the transfer; Parquet (its footer comes last) and MDF4 wait for the whole file.
+A compressed CSV (recognised by its magic bytes, not its name) is decompressed as a stream
+while it is parsed, and refused once it has unpacked to more than `max_decompressed_mb`.
 """
 
 from __future__ import annotations
 
 import io
-from collections.abc import Iterator
+from collections.abc import Callable, Iterator
 from dataclasses import dataclass
 from pathlib import Path
 from typing import BinaryIO, Protocol
@@ -39,6 +42,13 @@ from app.pipeline.vehicle import WHEELS
 
 PARQUET_MAGIC = b"PAR1"
 MDF_MAGIC = b"MDF     "
+# Compressed CSV: the codec pyarrow decompresses it with, and the format name a drive records.
+COMPRESSED_CSV = {
+    b"\x1f\x8b": ("gzip", "csv.gz"),
+    b"BZh": ("bz2", "csv.bz2"),
+    b"\x28\xb5\x2f\xfd": ("zstd", "csv.zst"),
+}
+CODEC_OF_FORMAT = {fmt: codec for codec, fmt in COMPRESSED_CSV.values()}
 CSV_BLOCK_BYTES = 1 << 24
 PARQUET_BATCH_ROWS = 1 << 20
 BYTES_PER_ROW_IN_MEMORY = 16
@@ -80,7 +90,55 @@ class ParsedDrive:
     wheels: dict[str, NDArray[np.int64] | NDArray[np.float64]]
 
 
-def detect_format(path: Path, arriving: Arriving | None = None) -> str:
+class _Decompressed(io.RawIOBase):
+    """A compressed file read as its content, refusing to unpack beyond `limit_bytes` (a small
+    file can unpack to terabytes)."""
+
+    def __init__(self, raw: BinaryIO, codec: str, limit_bytes: int) -> None:
+        self._raw = raw
+        self._stream = pa.CompressedInputStream(raw, codec)
+        self._codec = codec
+        self._limit = limit_bytes
+        self._count = 0
+
+    def readable(self) -> bool:
+        return True
+
+    def readinto(self, buffer) -> int:
+        try:
+            data = self._stream.read(len(buffer))
+        except (OSError, pa.ArrowException) as exc:
+            raise BadInputError(f"not a readable {self._codec} file: {exc}") from None
+        self._count += len(data)
+        if self._count > self._limit:
+            raise TooLargeError(
+                f"the compressed file unpacks to more than the limit of "
+                f"{self._limit / 2**20:,.0f} MB (TPMS_MAX_DECOMPRESSED_MB)"
+            )
+        buffer[: len(data)] = data
+        return len(data)
+
+    def close(self) -> None:
+        if not self.closed:
+            self._stream.close()
+            self._raw.close()
+        super().close()
+
+
+def _open_content(
+    path: Path, arriving: Arriving | None, file_format: str, limits: IngestLimits
+) -> BinaryIO:
+    """The file's content from the start: its bytes, or a compressed CSV's decompressed text."""
+    raw = path.open("rb") if arriving is None else arriving.open()
+    codec = CODEC_OF_FORMAT.get(file_format)
+    if codec is None:
+        return raw
+    return io.BufferedReader(_Decompressed(raw, codec, limits.max_decompressed_bytes))
+
+
+def detect_format(
+    path: Path, arriving: Arriving | None = None, limits: IngestLimits | None = None
+) -> str:
     with path.open("rb") if arriving is None else arriving.open() as fh:
         head = fh.read(4096)
     if not head:
@@ -89,6 +147,10 @@ def detect_format(path: Path, arriving: Arriving | None = None) -> str:
         return "parquet"
     if head.startswith(MDF_MAGIC):
         return "mdf4"
+    for magic, (_, file_format) in COMPRESSED_CSV.items():
+        if head.startswith(magic):
+            _check_compressed_csv(path, arriving, file_format, limits or IngestLimits())
+            return file_format
     try:
         # A multi-byte character cut at the end of the sample is fine; anything else is binary.
         (head if len(head) < 4096 else head[:-4]).decode("utf-8")
@@ -100,6 +162,29 @@ def detect_format(path: Path, arriving: Arriving | None = None) -> str:
             "file is not CSV, Parquet or MDF4 (binary content with no known header)"
         )
     return "csv"
+
+
+def _check_compressed_csv(
+    path: Path, arriving: Arriving | None, file_format: str, limits: IngestLimits
+) -> None:
+    """A compressed file must hold text: Parquet and MDF compress inside themselves."""
+    with _open_content(path, arriving, file_format, limits) as fh:
+        head = fh.read(4096)
+    if head.startswith((PARQUET_MAGIC, MDF_MAGIC)):
+        inner = "Parquet" if head.startswith(PARQUET_MAGIC) else "MDF4"
+        raise BadInputError(
+            f"file is a compressed {inner} file: upload the {inner} file itself (it compresses "
+            "its data inside); only CSV is accepted compressed"
+        )
+    if not head:
+        raise BadInputError("file is empty once decompressed")
+    try:
+        (head if len(head) < 4096 else head[:-4]).decode("utf-8")
+        is_text = b"\x00" not in head
+    except UnicodeDecodeError:
+        is_text = False
+    if not is_text:
+        raise BadInputError("file is compressed but holds no CSV (binary content)")
 
 
 def parse_drive_file(
@@ -116,8 +201,9 @@ def parse_drive_file(
     drive's duration be checked. With `arriving`, `path` is still being written: a CSV is read
     as it arrives, the other formats once it is complete."""
     limits = limits or IngestLimits()
-    file_format = detect_format(path, arriving)
-    if arriving is not None and file_format != "csv":
+    file_format = detect_format(path, arriving, limits)
+    is_csv = file_format == "csv" or file_format in CODEC_OF_FORMAT
+    if arriving is not None and not is_csv:
         arriving.wait_complete()
     if file_format == "mdf4":
         kind, wheels = "counter", _read_mdf(path, limits)
@@ -125,7 +211,9 @@ def parse_drive_file(
             _check_mdf_counter(values, wheel, counter_bits)
     else:
         batches = (
-            _csv_batches(path, arriving) if file_format == "csv" else _parquet_batches(path, limits)
+            _csv_batches(path, arriving, file_format, limits)
+            if is_csv
+            else _parquet_batches(path, limits)
         )
         kind, wheels = _split_batches(batches, file_format, counter_bits, limits)
     for wheel, values in wheels.items():
@@ -165,9 +253,14 @@ def _check_duration(
         )
 
 
-def _csv_batches(path: Path, arriving: Arriving | None = None) -> Iterator[pa.RecordBatch]:
+def _csv_batches(
+    path: Path,
+    arriving: Arriving | None = None,
+    file_format: str = "csv",
+    limits: IngestLimits | None = None,
+) -> Iterator[pa.RecordBatch]:
     def opened() -> BinaryIO:
-        return path.open("rb") if arriving is None else arriving.open()
+        return _open_content(path, arriving, file_format, limits or IngestLimits())
 
     with opened() as fh:
         # The header's own length is bounded, so a 10 MB "header" is not read whole.
@@ -197,7 +290,7 @@ def _csv_batches(path: Path, arriving: Arriving | None = None) -> Iterator[pa.Re
     except pa.ArrowInvalid as exc:
         if arriving is not None:
             arriving.wait_complete()  # the bad line may not have arrived yet
-        raise BadInputError(_locate_csv_error(path, names, value_column, str(exc))) from None
+        raise BadInputError(_locate_csv_error(opened, names, value_column, str(exc))) from None
 
 
 def _value_column(names: list[str], where: str) -> str:
@@ -219,12 +312,14 @@ def _quote_names(names: list[str], max_names: int = 10, max_chars: int = 40) -> 
     return (", ".join(shown) or "none") + more
 
 
-def _locate_csv_error(path: Path, names: list[str], value_column: str, message: str) -> str:
+def _locate_csv_error(
+    opened: Callable[[], BinaryIO], names: list[str], value_column: str, message: str
+) -> str:
     """Turn pyarrow's row-less message into one naming the first bad line and column."""
     n_fields = len(names)
     col_index = names.index(value_column)
     line_no = 1
-    with path.open("rb") as fh:
+    with opened() as fh:
         fh.readline()
         for raw in fh:  # only on the error path
             line_no += 1

@@ -29,7 +29,8 @@ UPLOAD_FORM_SCHEMA = {
         "file": {
             "type": "string",
             "format": "binary",
-            "description": "CSV, Parquet or MDF4 drive log (the format is read from the content)",
+            "description": "CSV (plain, gzip, bzip2 or zstd), Parquet or MDF4 drive log (the "
+            "format is read from the content)",
         },
         "label": {"type": "string", "maxLength": 500, "pattern": NO_NUL},
         "started_at": {

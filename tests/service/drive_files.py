@@ -86,3 +86,11 @@ def vehicle_body(vehicle, **extra) -> dict:
         "rolling_radius_m": vehicle.wheel_radius_m,
         "nominal_pressure_kpa": 220,
     } | extra
+
+
+def compressed(data: bytes, codec: str) -> bytes:
+    """`data` as gzip, bz2 or zstd writes it (through pyarrow, which has all three)."""
+    sink = pa.BufferOutputStream()
+    with pa.CompressedOutputStream(sink, codec) as stream:
+        stream.write(data)
+    return sink.getvalue().to_pybytes()

@@ -13,7 +13,11 @@ from app.core.config import Settings
 from app.core.errors import BadInputError
 from app.drives import ingest
 from app.drives.storage import IncomingFile, UploadAbandonedError
-from tests.service.drive_files import csv_bytes, parquet_bytes, simulated
+from tests.service.drive_files import compressed, csv_bytes, parquet_bytes, simulated
+
+
+def gzipped_csv_bytes(drive):
+    return compressed(csv_bytes(drive), "gzip")
 
 
 def parse(path, arriving=None):
@@ -54,7 +58,9 @@ def parse_arriving(tmp_path, data: bytes, seed: int = 0):
 
 
 @pytest.mark.parametrize("seed", [1, 2, 3])
-@pytest.mark.parametrize("make", [csv_bytes, parquet_bytes], ids=["csv", "parquet"])
+@pytest.mark.parametrize(
+    "make", [csv_bytes, gzipped_csv_bytes, parquet_bytes], ids=["csv", "csv.gz", "parquet"]
+)
 def test_a_file_parsed_while_it_arrives_equals_the_complete_file_parsed(tmp_path, make, seed):
     data = make(simulated(seconds=20.0, seed=seed, wheels=("FL", "FR", "RL", "RR")))
     whole = tmp_path / "whole"
