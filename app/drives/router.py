@@ -15,7 +15,7 @@ from app.core.deps import TOTAL_HEADER, Context, Id, IdQuery, Paging
 from app.core.errors import BadInputError
 from app.core.responses import ArrayJSONResponse
 from app.core.types import NO_NUL
-from app.drives import presenters, receive, results, service, storage
+from app.drives import export, presenters, receive, results, service, storage
 from app.drives.schemas import DriveCreated, DriveRead, DriveUpdate, WheelSeries
 from app.pipeline.vehicle import WheelName
 
@@ -276,6 +276,36 @@ def get_periodogram(drive_id: Id, ctx: Context, _: Viewer) -> WheelSeries:
     """Average spectra of the raw (2.15) and the corrected (2.59) speed, dB, 0-120 Hz."""
     arrays = service.wheel_arrays(db=ctx.db, drive_id=drive_id, keys=presenters.PERIODOGRAM_KEYS)
     return WheelSeries(wheels=presenters.periodogram_series(arrays))
+
+
+@router.get(
+    "/api/drives/{drive_id}/export",
+    response_class=Response,
+    responses={
+        200: {
+            "description": "the resonance track, the corrected speed at its uniform rate and "
+            "the tooth errors of every wheel, with units, as one file",
+            "content": {media: {} for _, media in export.FORMATS.values()},
+        }
+    },
+)
+def export_drive(
+    drive_id: Id,
+    ctx: Context,
+    _: Viewer,
+    file_format: Annotated[
+        Literal["mf4", "parquet", "csv"],
+        Query(alias="format", description="mf4 (asammdf, CANape), parquet (pandas) or csv"),
+    ] = "mf4",
+) -> Response:
+    content, name, media_type = service.export_file(
+        db=ctx.db, drive_id=drive_id, file_format=file_format
+    )
+    return Response(
+        content,
+        media_type=media_type,
+        headers={"Content-Disposition": f'attachment; filename="{name}"'},
+    )
 
 
 @router.get("/api/drives/{drive_id}/file")

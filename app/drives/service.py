@@ -23,7 +23,7 @@ from app.auth.roles import Actor
 from app.core.config import Settings
 from app.core.db import Database, as_stored_time, utcnow
 from app.core.errors import BadInputError, ConflictError, NotFoundError, found
-from app.drives import ingest, repository, results, storage
+from app.drives import export, ingest, repository, results, storage
 from app.drives.models import Drive, DriveStatus, DriveWheel
 from app.pipeline.events import SegmentationConfig
 from app.vehicles import service as vehicles
@@ -417,6 +417,28 @@ def with_vehicle(*, db: Database, drive_id: int) -> tuple[Drive, Vehicle]:
     with db.read_session() as session:
         drive = found(repository.get(session, drive_id), "drive", drive_id)
         return drive, vehicles.get(session=session, vehicle_id=drive.vehicle_id)
+
+
+EXPORT_KEYS = (
+    "resonance_t_s",
+    "resonance_hz",
+    "resonance_std_hz",
+    "resonance_speed_rad_s",
+    "tooth_errors_rad",
+    "tooth_error_std_rad",
+)
+
+
+def export_file(*, db: Database, drive_id: int, file_format: str) -> tuple[bytes, str, str]:
+    """The drive's results as one file (`app.drives.export`): content, file name, media type."""
+    drive, vehicle = with_vehicle(db=db, drive_id=drive_id)
+    arrays = wheel_arrays(db=db, drive_id=drive_id, uniform=True, keys=EXPORT_KEYS)
+    radius_m = vehicle.effective_rolling_radius()[0]
+    fs_hz = next((float(a["uniform_fs_hz"][0]) for a in arrays.values()), None)
+    about = export.about(drive, vehicle, radius_m, fs_hz)
+    content = export.render(export.collect(drive_id, about, arrays, radius_m), file_format)
+    extension, media_type = export.FORMATS[file_format]
+    return content, f"drive-{drive_id}.{extension}", media_type
 
 
 def rolling_radius_m(*, db: Database, drive_id: int) -> float:

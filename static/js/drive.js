@@ -23,6 +23,9 @@ export async function drivePage(driveId) {
       el("div", {}, el("b", {}, "Data (full resolution)"),
         el("a", { href: `/api/drives/${drive.id}/resonance?format=csv` }, "resonance CSV"),
         " · ", el("a", { href: `/api/drives/${drive.id}/speed?format=csv` }, "speed CSV")),
+      drive.status === STATUS.done ? el("div", { id: "drive-export" }, el("b", {}, "Export (all results, with units)"),
+        ...["mf4", "parquet", "csv"].flatMap((f, i) => [i ? " · " : "",
+          el("a", { href: `/api/drives/${drive.id}/export?format=${f}` }, { mf4: "MDF4", parquet: "Parquet", csv: "CSV" }[f])])) : "",
     ),
     driveEditor(drive, vehicle, () => drivePage(driveId)),
   ];

@@ -112,6 +112,11 @@ def test_drive_page_plots_hold_the_api_data_and_a_zoom_moves_every_time_panel(fl
     assert spectra == {"raw speed (2.15)", "corrected speed (2.59)"}
     assert sum(sizes) < 2 * 1024 * 1024, f"plot data {sum(sizes)} bytes"
     page.screenshot(path=str(SCREENSHOTS / "drive.png"), full_page=True)
+    # The export links download with the signed-in session (the files' content: test_export).
+    links = page.eval_on_selector_all("#drive-export a", "as => as.map(a => [a.text, a.href])")
+    assert [text for text, _ in links] == ["MDF4", "Parquet", "CSV"], links
+    mdf = page.request.get(links[0][1])
+    assert mdf.ok and mdf.body().startswith(b"MDF     "), (mdf.status, mdf.body()[:8])
 
     asked: list[str] = []
     page.on("request", lambda r: "/api/" in r.url and asked.append(r.url))
