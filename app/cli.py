@@ -166,8 +166,10 @@ def build_parser() -> argparse.ArgumentParser:
     p_sim = sub.add_parser("simulate", help="run the pipeline offline on a simulated drive")
     p_sim.add_argument("--seed", type=int, default=7)
     from app.auth import commands as user_commands
+    from app.drives import upload_command
 
     user_commands.add_parser(sub)
+    upload_command.add_parser(sub)
     return parser
 
 
@@ -184,6 +186,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         return serve(args.host, args.port, not args.no_worker)
     if args.command == "simulate":
         return run_simulation(args.seed)
+    if args.command == "upload":  # a client of a running server: no database here
+        from app.drives import upload_command
+
+        return upload_command.run(args)
     settings = Settings()
     if args.command == "worker":
         from app.worker.runner import run_worker

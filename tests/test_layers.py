@@ -127,7 +127,7 @@ def test_the_app_imports_nothing_that_only_the_dev_extra_installs():
     )
     assert done.returncode == 0, done.stderr
     blocked, verdict = done.stdout.strip().split("\n", 1)
-    assert blocked == str(["httpx", "hypothesis", "playwright", "pytest", "statsmodels", "yaml"]), (
+    assert blocked == str(["hypothesis", "playwright", "pytest", "statsmodels", "yaml"]), (
         "the simulation blocks the dev tools: " + blocked
     )
     assert verdict == "ok", verdict

@@ -1,0 +1,142 @@
+"""`python -m app upload --vehicle ID [--label-from-filename] PATH...`: send drive logs (files,
+or folders of them) to a running server, a progress bar per file, then each drive's URL and
+final status. One refused or failed file does not stop the others; the exit status is 1 if
+any did not end `done`.
+
+A client of the REST API like any script: it needs a token (`--token`, or `TPMS_TOKEN`) of an
+engineer or admin, and the server's address (`--server`, or `TPMS_SERVER`).
+"""
+
+from __future__ import annotations
+
+import argparse
+import io
+import os
+import sys
+import time
+from collections.abc import Iterator
+from pathlib import Path
+from typing import BinaryIO
+
+import httpx
+from tqdm import tqdm
+
+DEFAULT_SERVER = "http://127.0.0.1:8000"
+FINAL = ("done", "failed")
+
+
+def add_parser(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("upload", help="upload drive logs (files or folders) to a running server")
+    p.add_argument("paths", nargs="+", type=Path, metavar="PATH", help="files or folders")
+    p.add_argument("--vehicle", type=int, required=True, help="the vehicle's id")
+    p.add_argument(
+        "--label-from-filename", action="store_true", help="label each drive with its file name"
+    )
+    p.add_argument("--server", default=os.environ.get("TPMS_SERVER", DEFAULT_SERVER))
+    p.add_argument("--token", default=os.environ.get("TPMS_TOKEN"), help="or TPMS_TOKEN")
+    p.add_argument(
+        "--no-wait", action="store_true", help="print each drive's URL without waiting for it"
+    )
+    p.add_argument("--timeout", type=float, default=1800.0, help="per drive, s")
+
+
+def files_of(paths: list[Path]) -> Iterator[Path]:
+    """The files named, and the files in the folders named (sorted, recursively, without
+    hidden ones: a folder of a campaign's drives as a logger or a copy left it)."""
+    for path in paths:
+        if path.is_dir():
+            yield from sorted(f for f in path.rglob("*") if f.is_file() and not _hidden(f, path))
+        else:
+            yield path
+
+
+def _hidden(path: Path, folder: Path) -> bool:
+    return any(part.startswith(".") for part in path.relative_to(folder).parts)
+
+
+class _Progress(io.RawIOBase):
+    """A file whose reads move a progress bar."""
+
+    def __init__(self, fh: BinaryIO, bar: tqdm) -> None:
+        self._fh, self._bar = fh, bar
+
+    def readable(self) -> bool:
+        return True
+
+    def readinto(self, buffer) -> int:
+        n = self._fh.readinto(buffer)  # type: ignore[attr-defined]
+        self._bar.update(n)
+        return n
+
+
+def _detail(response: httpx.Response) -> str:
+    try:
+        return str(response.json().get("detail", response.text))
+    except ValueError:
+        return response.text[:200]
+
+
+def run(args: argparse.Namespace) -> int:
+    if not args.token:
+        print("upload: a token is needed: --token or TPMS_TOKEN", file=sys.stderr)
+        return 2
+    files = list(files_of(args.paths))
+    missing = [f for f in files if not f.is_file()]
+    if missing:
+        print(f"upload: no such file: {missing[0]}", file=sys.stderr)
+        return 2
+    base = args.server.rstrip("/")
+    headers = {"Authorization": f"Bearer {args.token}"}
+    drives: list[tuple[Path, int]] = []
+    failures = 0
+    with httpx.Client(base_url=base, headers=headers, timeout=600.0) as api:
+        for path in files:
+            data = {"label": path.name} if args.label_from_filename else {}
+            with (
+                path.open("rb") as fh,
+                tqdm(
+                    total=path.stat().st_size,
+                    desc=path.name[:40],
+                    unit="B",
+                    unit_scale=True,
+                    file=sys.stderr,
+                    leave=False,
+                ) as bar,
+            ):
+                try:
+                    response = api.post(
+                        f"/api/vehicles/{args.vehicle}/drives",
+                        files={"file": (path.name, io.BufferedReader(_Progress(fh, bar)))},
+                        data=data,
+                    )
+                except httpx.HTTPError as exc:
+                    response = None
+                    reason = f"the server could not be reached: {exc}"
+            if response is not None and response.status_code in (200, 202):
+                drive_id = response.json()["id"]
+                again = " (these bytes were uploaded before)" if response.status_code == 200 else ""
+                print(f"{path}: {base}/drives/{drive_id}{again}", flush=True)
+                drives.append((path, drive_id))
+            else:
+                if response is not None:
+                    reason = f"{response.status_code} {_detail(response)}"
+                print(f"{path}: refused: {reason}", flush=True)
+                failures += 1
+        if args.no_wait:
+            return 1 if failures else 0
+        for path, drive_id in drives:
+            status, error = _wait(api, drive_id, args.timeout)
+            print(
+                f"{path}: drive {drive_id} {status}" + (f": {error}" if error else ""), flush=True
+            )
+            failures += status != "done"
+    return 1 if failures else 0
+
+
+def _wait(api: httpx.Client, drive_id: int, timeout_s: float) -> tuple[str, str | None]:
+    deadline = time.monotonic() + timeout_s
+    while True:
+        body = api.get(f"/api/drives/{drive_id}").json()
+        if body["status"] in FINAL or time.monotonic() > deadline:
+            return body["status"], body.get("error")
+        time.sleep(0.5)
