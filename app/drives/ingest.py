@@ -7,8 +7,9 @@ Accepted content, whatever the container:
   ``wheel`` and ``time_s`` (tooth-event time in seconds);
 * ``wheel`` one of FL, FR, RL, RR; rows in logging order, wheels interleaved, each wheel's rows
   in time order; 1-4 wheels.
-* MDF4: one channel per wheel named FL/FR/RL/RR holding counter values, one channel group per
-  wheel as loggers write event data. Each channel is read on its own; nothing is resampled.
+* MDF4: one channel per wheel holding counter values (named FL/FR/RL/RR, or as the vehicle's
+  `channel_map` says), one channel group per wheel as loggers write event data, or all in one.
+  Each channel is read on its own; nothing is resampled.
 
 Parsing is columnar (pyarrow / asammdf), never a Python loop over rows, and streamed: CSV by
 blocks and Parquet by batches, each split into its wheels and checked as it arrives, so memory
@@ -25,7 +26,7 @@ while it is parsed, and refused once it has unpacked to more than `max_decompres
 from __future__ import annotations
 
 import io
-from collections.abc import Callable, Iterator
+from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass
 from pathlib import Path
 from typing import BinaryIO, Protocol
@@ -39,6 +40,7 @@ from numpy.typing import NDArray
 
 from app.core.errors import BadInputError, TooLargeError
 from app.pipeline.vehicle import WHEELS
+from app.vehicles import channels
 
 PARQUET_MAGIC = b"PAR1"
 MDF_MAGIC = b"MDF     "
@@ -195,18 +197,20 @@ def parse_drive_file(
     clock_period_s: float | None = None,
     limits: IngestLimits | None = None,
     arriving: Arriving | None = None,
+    channel_map: Mapping[str, str] | None = None,
 ) -> ParsedDrive:
     """Parse and validate an upload; raises `BadInputError` with a located message, or
     `TooLargeError` naming the limit that was passed. `clock_period_s` (counter files) lets the
     drive's duration be checked. With `arriving`, `path` is still being written: a CSV is read
-    as it arrives, the other formats once it is complete."""
+    as it arrives, the other formats once it is complete. `channel_map` says which MDF4
+    channel is which wheel (`app.drives.channels`; default: channels named FL, FR, RL, RR)."""
     limits = limits or IngestLimits()
     file_format = detect_format(path, arriving, limits)
     is_csv = file_format == "csv" or file_format in CODEC_OF_FORMAT
     if arriving is not None and not is_csv:
         arriving.wait_complete()
     if file_format == "mdf4":
-        kind, wheels = "counter", _read_mdf(path, limits)
+        kind, wheels = "counter", _read_mdf(path, limits, channel_map)
         for wheel, values in wheels.items():
             _check_mdf_counter(values, wheel, counter_bits)
     else:
@@ -488,7 +492,9 @@ def _check_times(values: np.ndarray, wheel: str) -> None:
         raise BadInputError(f"wheel {wheel}, event {int(back[0]) + 1}: time_s goes back in time")
 
 
-def _read_mdf(path: Path, limits: IngestLimits) -> dict[str, np.ndarray]:
+def _read_mdf(
+    path: Path, limits: IngestLimits, channel_map: Mapping[str, str] | None = None
+) -> dict[str, np.ndarray]:
     from asammdf import MDF  # heavy import, only for MDF uploads
 
     # The file is ours to open and close: asammdf leaves its own handle open when a damaged
@@ -504,7 +510,7 @@ def _read_mdf(path: Path, limits: IngestLimits) -> dict[str, np.ndarray]:
         if failure is not None:
             raise BadInputError(f"not a readable MDF4 file: {failure}")
         try:
-            return _mdf_channels(mdf, limits)
+            return _mdf_channels(mdf, limits, channel_map)
         except (BadInputError, TooLargeError):
             raise
         except Exception as exc:  # a damaged block found while reading the samples
@@ -514,34 +520,31 @@ def _read_mdf(path: Path, limits: IngestLimits) -> dict[str, np.ndarray]:
         raise BadInputError(f"not a readable MDF4 file: {failure}")
 
 
-def _mdf_channels(mdf, limits: IngestLimits) -> dict[str, np.ndarray]:
-    names = [w for w in WHEELS if w in mdf.channels_db]
-    if not names:
-        found = sorted(n for n in mdf.channels_db if n not in ("time", "t"))
-        raise BadInputError(
-            "MDF4 file has no channel named FL, FR, RL or RR; found " + _quote_names(found)
-        )
+def _mdf_channels(
+    mdf, limits: IngestLimits, channel_map: Mapping[str, str] | None
+) -> dict[str, np.ndarray]:
     out = {}
-    for name in names:
+    for wheel, name in channels.resolve(list(mdf.channels_db), channel_map).items():
+        about = name if name == wheel else f"{name} ({wheel})"
         if len(mdf.channels_db[name]) > 1:
             raise BadInputError(f"MDF4 file has {len(mdf.channels_db[name])} channels named {name}")
         group_index, _ = mdf.channels_db[name][0]
         group = mdf.groups[group_index].channel_group
         if group.cycles_nr > limits.max_events_per_wheel:
-            raise _too_many_events(name, int(group.cycles_nr), limits)
+            raise _too_many_events(wheel, int(group.cycles_nr), limits)
         unpacked = group.cycles_nr * (group.samples_byte_nr + group.invalidation_bytes_nr)
         if unpacked > limits.max_decompressed_bytes:
             raise TooLargeError(
-                f"MDF4 channel {name} unpacks to {unpacked / 2**20:,.0f} MB, more than the "
+                f"MDF4 channel {about} unpacks to {unpacked / 2**20:,.0f} MB, more than the "
                 f"limit of {limits.max_decompressed_bytes / 2**20:,.0f} MB "
                 "(TPMS_MAX_DECOMPRESSED_MB)"
             )
         samples = np.asarray(mdf.get(name, raw=True).samples)
         if samples.dtype.kind not in "iu":
             raise BadInputError(
-                f"MDF4 channel {name} must hold integer counter values, not {samples.dtype}"
+                f"MDF4 channel {about} must hold integer counter values, not {samples.dtype}"
             )
-        out[name] = samples.astype(np.int64)
+        out[wheel] = samples.astype(np.int64)
     return out
 
 

@@ -1,5 +1,6 @@
 from __future__ import annotations
 
+import json
 from dataclasses import dataclass
 from datetime import datetime
 from functools import partial
@@ -18,8 +19,10 @@ from app.core.types import NO_NUL
 from app.drives import export, presenters, receive, results, service, storage
 from app.drives.schemas import DriveCreated, DriveRead, DriveUpdate, WheelSeries
 from app.pipeline.vehicle import WheelName
+from app.vehicles.channels import check_channel_map
 
 router = APIRouter(tags=["drives"])
+MAX_CHANNEL_MAP_CHARS = 2000  # an upload's channel_map form field
 
 
 UPLOAD_FORM_SCHEMA = {
@@ -43,6 +46,13 @@ UPLOAD_FORM_SCHEMA = {
             "maxLength": service.MAX_PRESSURES_CHARS,
             "pattern": NO_NUL,
             "description": 'JSON, e.g. {"FL": 230} or {"FL": {"before": 230, "after": 205}}',
+        },
+        "channel_map": {
+            "type": "string",
+            "maxLength": MAX_CHANNEL_MAP_CHARS,
+            "pattern": NO_NUL,
+            "description": 'JSON, e.g. {"FL": ".*_FL$"}: this file\'s channels instead of the '
+            "vehicle's channel_map",
         },
     },
 }
@@ -92,6 +102,7 @@ async def upload_drive(vehicle_id: Id, request: Request, ctx: Context, actor: En
                 started_at=fields.started_at,
                 pressures_kpa=fields.pressures_kpa,
                 parsing=parsing,
+                channel_map=fields.channel_map,
             )
         )
     except BaseException:
@@ -113,11 +124,13 @@ class UploadFields:
     label: str | None
     started_at: datetime | None
     pressures_kpa: dict[str, Any] | None
+    channel_map: dict[str, str] | None
 
     @classmethod
     def parse(cls, form: receive.UploadForm) -> UploadFields:
         """The text fields, validated as the schema above says; errors name the field."""
-        unknown = sorted(set(form.fields) - {"label", "started_at", "pressures_kpa", "file"})
+        known = {"label", "started_at", "pressures_kpa", "channel_map", "file"}
+        unknown = sorted(set(form.fields) - known)
         if unknown:
             raise BadInputError(f"unknown form field {unknown[0][:40]!r}")
         for name, value in form.fields.items():
@@ -138,7 +151,19 @@ class UploadFields:
                     "started_at: not a date-time (e.g. 2026-12-05T07:30:00+01:00)"
                 ) from None
         pressures = service.parse_pressures(form.fields.get("pressures_kpa"))
-        return cls(label, started_at, pressures)
+        return cls(label, started_at, pressures, _channel_map(form.fields.get("channel_map")))
+
+
+def _channel_map(text: str | None) -> dict[str, str] | None:
+    if text is None or not text.strip():
+        return None
+    if len(text) > MAX_CHANNEL_MAP_CHARS:
+        raise BadInputError(f"channel_map is longer than {MAX_CHANNEL_MAP_CHARS} characters")
+    try:
+        value = json.loads(text)
+    except (json.JSONDecodeError, RecursionError):
+        raise BadInputError('channel_map is not a JSON object like {"FL": ".*_FL$"}') from None
+    return check_channel_map(value)
 
 
 _DATETIME = TypeAdapter(datetime)

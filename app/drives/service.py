@@ -6,6 +6,7 @@ recorded in the audit trail in its own transaction.
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import threading
 from collections.abc import Callable, Sequence
@@ -86,6 +87,7 @@ class UploadParser:
     vehicle_id: int
     spec: tuple[int, int, float]  # teeth, counter_bits, clock_period_s
     limits: ingest.IngestLimits
+    channel_map: dict[str, str] | None = None  # the vehicle's, or the upload's own
 
     def __call__(self, path: Path, arriving: ingest.Arriving | None = None) -> ingest.ParsedDrive:
         teeth, bits, clock_s = self.spec
@@ -96,6 +98,7 @@ class UploadParser:
             clock_period_s=clock_s,
             limits=self.limits,
             arriving=arriving,
+            channel_map=self.channel_map,
         )
 
 
@@ -136,7 +139,8 @@ def upload_parser(*, db: Database, settings: Settings, vehicle_id: int) -> Uploa
     with db.read_session() as session:
         vehicle = vehicles.get(session=session, vehicle_id=vehicle_id)
         spec = (vehicle.teeth, vehicle.counter_bits, vehicle.clock_period_s)
-    return UploadParser(vehicle_id, spec, settings.ingest_limits)
+        channel_map = vehicle.channel_map
+    return UploadParser(vehicle_id, spec, settings.ingest_limits, channel_map)
 
 
 def upload(
@@ -182,15 +186,19 @@ def store_received(
     started_at: datetime | None,
     pressures_kpa: dict[str, Any] | None,
     parsing: ParseInProgress | None = None,
+    channel_map: dict[str, str] | None = None,
 ) -> tuple[Drive, bool]:
     """Parse a received upload, store it and queue it; returns (drive, created). The same bytes
     uploaded again for the same vehicle return the existing drive. The received temp file is
     kept or removed; bad input leaves nothing behind.
 
     `parsing`: the parse begun while the body streamed in; used when the vehicle's spec is
-    still the one it was begun with, else the file is parsed again."""
+    still the one it was begun with, else the file is parsed again. `channel_map`: this
+    upload's own, instead of the vehicle's."""
     try:
         parser = upload_parser(db=db, settings=settings, vehicle_id=vehicle_id)
+        if channel_map is not None:
+            parser = dataclasses.replace(parser, channel_map=channel_map)
     except BaseException:
         storage.discard(received)
         raise

@@ -2,7 +2,7 @@ from __future__ import annotations
 
 from datetime import datetime
 
-from sqlalchemy import CheckConstraint, DateTime, Float, Integer, String
+from sqlalchemy import JSON, CheckConstraint, DateTime, Float, Integer, String
 from sqlalchemy.orm import Mapped, mapped_column
 
 from app.core.db import Base, utcnow
@@ -35,6 +35,8 @@ class Vehicle(Base):
     nominal_pressure_kpa: Mapped[float | None] = mapped_column(Float, nullable=True)
     # None: taken from the tire size, else a default (app.pipeline.vehicle).
     rolling_radius_m: Mapped[float | None] = mapped_column(Float, nullable=True)
+    # Which of a logger's channels is which wheel (app.drives.channels); None: FL, FR, RL, RR.
+    channel_map: Mapped[dict[str, str] | None] = mapped_column(JSON, nullable=True)
     created_at: Mapped[datetime] = mapped_column(DateTime, default=utcnow)
     # No relationship to the drives: a vehicle's drives (and calibrations) go with it by the
     # foreign keys' ON DELETE CASCADE, and the vehicles package knows nothing of drives.

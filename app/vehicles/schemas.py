@@ -1,5 +1,6 @@
 from __future__ import annotations
 
+import re
 from typing import Annotated, Any
 
 from pydantic import (
@@ -13,6 +14,8 @@ from pydantic import (
 )
 
 from app.core.types import Text, UtcDateTime, numbers_only
+from app.pipeline.vehicle import WheelName
+from app.vehicles.channels import DEFAULT_CHANNEL_MAP, MAX_PATTERN_CHARS
 from app.vehicles.models import Vehicle
 
 # What an ABS unit can be. Rings have 29-100 teeth (magnetic encoders up to ~100 pole pairs);
@@ -61,6 +64,31 @@ VehicleName = Annotated[
 ]
 
 
+def _pattern(value: str) -> str:
+    if "\x00" in value or not value.strip():
+        raise ValueError("must be a channel name or a regular expression")
+    try:
+        re.compile(value)
+    except re.error as exc:
+        raise ValueError(f"not a regular expression: {exc}") from None
+    return value
+
+
+ChannelPattern = Annotated[
+    str,
+    StringConstraints(min_length=1, max_length=MAX_PATTERN_CHARS),
+    AfterValidator(_pattern),
+    WithJsonSchema(
+        {"type": "string", "minLength": 1, "maxLength": MAX_PATTERN_CHARS, "format": "regex"}
+    ),
+]
+CHANNEL_MAP_DESCRIPTION = (
+    "Which channel of a logger's file is which wheel: a channel name, or a regular expression "
+    'matching exactly one, e.g. {"FL": ".*_FL$"}; omitted wheels are not read. Default: '
+    "channels named FL, FR, RL, RR"
+)
+
+
 NUMERIC_FIELDS = (
     "teeth",
     "clock_period_s",
@@ -94,6 +122,9 @@ class VehicleCreate(BaseModel):
         le=1.0,
         description="Dynamic rolling radius, m; omitted: from the tire size, else 0.31 m",
     )
+    channel_map: dict[WheelName, ChannelPattern] | None = Field(
+        default=None, min_length=1, description=CHANNEL_MAP_DESCRIPTION
+    )
 
 
 class VehicleUpdate(BaseModel):
@@ -109,6 +140,9 @@ class VehicleUpdate(BaseModel):
     tire: Text | None = Field(default=None, max_length=200)
     nominal_pressure_kpa: float | None = Field(default=None, gt=0, le=2000)
     rolling_radius_m: float | None = Field(default=None, gt=0.1, le=1.0)
+    channel_map: dict[WheelName, ChannelPattern] | None = Field(
+        default=None, min_length=1, description=CHANNEL_MAP_DESCRIPTION + "; null: the default"
+    )
 
     @model_validator(mode="before")
     @classmethod
@@ -135,6 +169,7 @@ class VehicleRead(BaseModel):
     rolling_radius_m: float | None = Field(description="As set; None when not set")
     effective_rolling_radius_m: float = Field(description="What speeds in km/h are computed with")
     rolling_radius_source: str = Field(description='"set", "tire size" or "default"')
+    channel_map: dict[str, str] = Field(description="The map uploads are read with")
     created_at: UtcDateTime
 
     @classmethod
@@ -151,5 +186,6 @@ class VehicleRead(BaseModel):
             rolling_radius_m=vehicle.rolling_radius_m,
             effective_rolling_radius_m=radius,
             rolling_radius_source=source,
+            channel_map=vehicle.channel_map or DEFAULT_CHANNEL_MAP,
             created_at=vehicle.created_at,
         )

@@ -86,6 +86,12 @@ export function driveEditor(drive, vehicle, onChange) {
   return el("details", { class: "manage needs-engineer" }, el("summary", {}, "Edit details, reprocess or delete"), form);
 }
 
+// The channel map to send: null (the default, each wheel's own name) when nothing else is set.
+function channelMap(inputs) {
+  const set = Object.entries(inputs).map(([w, input]) => [w, input.value.trim()]).filter(([, v]) => v);
+  return set.length && set.some(([w, v]) => v !== w) ? Object.fromEntries(set) : null;
+}
+
 export function vehicleEditor(vehicle, onChange) {
   const inputs = {
     name: el("input", { id: "vehicle-name", value: vehicle.name, required: true, maxlength: 200 }),
@@ -99,12 +105,18 @@ export function vehicleEditor(vehicle, onChange) {
     clock: el("input", { id: "vehicle-clock", type: "number", step: "any", min: 0, value: vehicle.clock_period_s * 1e6 }),
     bits: el("input", { id: "vehicle-bits", type: "number", min: 2, max: 62, value: vehicle.counter_bits }),
   };
+  // Which channel of a logger's MDF4 file is which wheel: a name, or a regular expression.
+  const channels = Object.fromEntries(WHEELS.map((w) => [w, el("input", {
+    id: `vehicle-channel-${w}`, maxlength: 200, value: (vehicle.channel_map || {})[w] ?? "",
+    placeholder: `e.g. .*_${w}$` })]));
   const note = message();
   const remove = el("button", { type: "button", class: "danger", id: "vehicle-delete" }, "Delete vehicle");
   const form = el("form", { class: "inline card", id: "vehicle-edit" },
     field("Name", inputs.name), field("Tire", inputs.tire), field("Nominal pressure (kPa)", inputs.nominal),
     field("Rolling radius (mm)", inputs.radius), field("Teeth", inputs.teeth), field("Clock period (µs)", inputs.clock),
-    field("Counter bits", inputs.bits), el("button", { type: "submit" }, "Save vehicle"), remove, note,
+    field("Counter bits", inputs.bits),
+    ...WHEELS.map((w) => field(`${w} channel`, channels[w])),
+    el("button", { type: "submit" }, "Save vehicle"), remove, note,
     el("p", { class: "muted" }, "A changed ABS spec applies to drives processed afterwards: reprocess the old ones."));
   form.addEventListener("submit", async (event) => {
     event.preventDefault();
@@ -114,6 +126,7 @@ export function vehicleEditor(vehicle, onChange) {
       rolling_radius_m: inputs.radius.value ? Number(inputs.radius.value) / 1000 : null,
       teeth: Number(inputs.teeth.value), clock_period_s: Number(inputs.clock.value) * 1e-6,
       counter_bits: Number(inputs.bits.value),
+      channel_map: channelMap(channels),
     };
     try {
       await api(`/api/vehicles/${vehicle.id}`, { method: "PATCH", headers: { "content-type": "application/json" },

@@ -2,6 +2,7 @@
 phone (issue: dashboard for real drives and real users)."""
 
 import re
+import time
 
 import pytest
 
@@ -138,6 +139,30 @@ def test_vehicle_rename_clash_is_explained_and_a_vehicle_can_be_deleted(fleet, p
     page.click("#vehicle-edit button[type=submit]")
     page.wait_for_selector("#vehicle-edit .form-message.error")
     assert "is already named 'V40'" in page.inner_text("#vehicle-edit .form-message")
+    # The channel map for a logger's ECU names, set on the page: a bad pattern is explained,
+    # a good one saved (and FR/RL left at their own names are sent as they are).
+    page.fill("#vehicle-name", "spare")
+    page.fill("#vehicle-channel-FL", "(")
+    page.click("#vehicle-edit button[type=submit]")
+    deadline = time.monotonic() + 10
+    while "regular expression" not in page.inner_text("#vehicle-edit .form-message"):
+        assert time.monotonic() < deadline, page.inner_text("#vehicle-edit .form-message")
+        time.sleep(0.1)
+    page.fill("#vehicle-channel-FL", ".*_FL$")
+    page.fill("#vehicle-channel-RR", "WhlCntr_RR")
+    page.click("#vehicle-edit button[type=submit]")
+    expected = {"FL": ".*_FL$", "FR": "FR", "RL": "RL", "RR": "WhlCntr_RR"}
+    deadline = time.monotonic() + 10
+    while True:
+        with svc.client() as api:
+            saved = api.get(f"/api/vehicles/{spare['id']}").json()["channel_map"]
+        if saved == expected or time.monotonic() > deadline:
+            break
+        time.sleep(0.2)
+    assert saved == expected, saved
+    open_page(page, svc.url + f"/vehicles/{spare['id']}")
+    page.click("#vehicle-edit >> xpath=.. >> summary")
+    assert page.input_value("#vehicle-channel-RR") == "WhlCntr_RR", "shown as saved"
     page.click("#vehicle-delete")
     page.wait_for_url(svc.url + "/")
     with svc.client() as api:

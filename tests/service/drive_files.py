@@ -52,15 +52,18 @@ def parquet_bytes(drive, column: str = "counter") -> bytes:
     return buffer.getvalue()
 
 
-def mdf_bytes(drive, tmp_path) -> bytes:
+def mdf_bytes(drive, tmp_path, names: dict[str, str] | None = None) -> bytes:
+    """An MDF4 file as a logger writes it: a channel group per wheel, each on its own event
+    times; channels named as `names` says (wheel -> channel name), by default FL, FR, ..."""
     from asammdf import MDF, Signal
 
     mdf = MDF(version="4.10")
-    for name, wheel in drive.wheels.items():
+    for wheel_name, wheel in drive.wheels.items():
+        channel = (names or {}).get(wheel_name, wheel_name)
         # One channel group per wheel, with that wheel's own event times as its master.
         mdf.append(
-            [Signal(wheel.counter.astype(np.uint16), wheel.event_t_s, name=name)],
-            comment=f"wheel {name}",
+            [Signal(wheel.counter.astype(np.uint16), wheel.event_t_s, name=channel)],
+            comment=f"wheel {wheel_name}",
         )
     path = tmp_path / "drive.mf4"
     mdf.save(path, overwrite=True)
