@@ -31,7 +31,7 @@ def check_channel_map(value: Any, where: str = "channel_map") -> dict[str, str] 
     for wheel, pattern in value.items():
         if wheel not in WHEELS:
             raise BadInputError(f"{where}: unknown wheel {str(wheel)[:20]!r} (FL, FR, RL, RR)")
-        if not isinstance(pattern, str) or not pattern.strip() or "\x00" in pattern:
+        if not isinstance(pattern, str) or not pattern or "\x00" in pattern:
             raise BadInputError(f"{where}.{wheel} must be a channel name or a regular expression")
         if len(pattern) > MAX_PATTERN_CHARS:
             raise BadInputError(f"{where}.{wheel} is longer than {MAX_PATTERN_CHARS} characters")

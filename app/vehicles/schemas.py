@@ -13,7 +13,7 @@ from pydantic import (
     model_validator,
 )
 
-from app.core.types import Text, UtcDateTime, numbers_only
+from app.core.types import NO_NUL, Text, UtcDateTime, numbers_only
 from app.pipeline.vehicle import WheelName
 from app.vehicles.channels import DEFAULT_CHANNEL_MAP, MAX_PATTERN_CHARS
 from app.vehicles.models import Vehicle
@@ -65,8 +65,8 @@ VehicleName = Annotated[
 
 
 def _pattern(value: str) -> str:
-    if "\x00" in value or not value.strip():
-        raise ValueError("must be a channel name or a regular expression")
+    if "\x00" in value:  # the schema's pattern says so; no channel name holds one
+        raise ValueError("must not contain NUL characters")
     try:
         re.compile(value)
     except re.error as exc:
@@ -79,7 +79,14 @@ ChannelPattern = Annotated[
     StringConstraints(min_length=1, max_length=MAX_PATTERN_CHARS),
     AfterValidator(_pattern),
     WithJsonSchema(
-        {"type": "string", "minLength": 1, "maxLength": MAX_PATTERN_CHARS, "format": "regex"}
+        {
+            "type": "string",
+            "minLength": 1,
+            "maxLength": MAX_PATTERN_CHARS,
+            "pattern": NO_NUL,
+            # Not "format": "regex": JSON Schema means ECMA 262's dialect, these are Python's.
+            "description": "a channel name, or a Python regular expression matching one",
+        }
     ),
 ]
 CHANNEL_MAP_DESCRIPTION = (

@@ -37,7 +37,8 @@ def test_no_match_lists_the_channels_and_suggests_the_map():
     [
         ({"XX": "a"}, "channel_map: unknown wheel 'XX'"),
         ({"FL": "("}, r"channel_map.FL: not a regular expression"),
-        ({"FL": " "}, "channel_map.FL must be a channel name or a regular expression"),
+        ({"FL": ""}, "channel_map.FL must be a channel name or a regular expression"),
+        ({"FL": "a\x00"}, "channel_map.FL must be a channel name or a regular expression"),
         ([1], "channel_map must be a JSON object"),
     ],
 )
