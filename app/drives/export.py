@@ -20,7 +20,10 @@ import pyarrow as pa
 import pyarrow.csv as pa_csv
 import pyarrow.parquet as pq
 
+from app.drives.presenters import RESONANCE_KEYS, TOOTH_ERROR_KEYS
 from app.pipeline.vehicle import speed_kmh
+
+RESULT_KEYS = RESONANCE_KEYS + TOOTH_ERROR_KEYS  # with the uniform speed, all an export reads
 
 FORMATS = {
     # format: (file extension, media type)

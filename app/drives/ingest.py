@@ -153,17 +153,20 @@ def detect_format(
         if head.startswith(magic):
             _check_compressed_csv(path, arriving, file_format, limits or IngestLimits())
             return file_format
-    try:
-        # A multi-byte character cut at the end of the sample is fine; anything else is binary.
-        (head if len(head) < 4096 else head[:-4]).decode("utf-8")
-        is_text = b"\x00" not in head
-    except UnicodeDecodeError:
-        is_text = False
-    if not is_text:
+    if not _is_text(head):
         raise BadInputError(
             "file is not CSV, Parquet or MDF4 (binary content with no known header)"
         )
     return "csv"
+
+
+def _is_text(head: bytes) -> bool:
+    """UTF-8 without NUL; a multi-byte character cut at the end of a 4096-byte sample is fine."""
+    try:
+        (head if len(head) < 4096 else head[:-4]).decode("utf-8")
+    except UnicodeDecodeError:
+        return False
+    return b"\x00" not in head
 
 
 def _check_compressed_csv(
@@ -180,12 +183,7 @@ def _check_compressed_csv(
         )
     if not head:
         raise BadInputError("file is empty once decompressed")
-    try:
-        (head if len(head) < 4096 else head[:-4]).decode("utf-8")
-        is_text = b"\x00" not in head
-    except UnicodeDecodeError:
-        is_text = False
-    if not is_text:
+    if not _is_text(head):
         raise BadInputError("file is compressed but holds no CSV (binary content)")
 
 

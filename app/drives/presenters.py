@@ -3,6 +3,7 @@ series of the plots, dB, CSV). Pure functions of what the service returns; no da
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -92,55 +93,55 @@ def decimate(
     return {"t_s": np.round(t, 4), **{k: np.round(v, 5) for k, v in series.items()}}, decimated
 
 
-def resonance_series(
+def _thinned(
     arrays: dict[str, dict[str, np.ndarray]],
-    radius_m: float,
+    time_key: str,
+    columns: Callable[[dict[str, np.ndarray]], dict[str, np.ndarray]],
     *,
     t0_s: float | None,
     t1_s: float | None,
     max_points: int,
 ) -> tuple[dict[str, dict[str, np.ndarray]], bool]:
-    """Each wheel's resonance track (Hz, its std, the speed in rad/s and km/h), thinned."""
     wheels, decimated = {}, False
     for wheel, a in arrays.items():
-        speed = a["resonance_speed_rad_s"]
         wheels[wheel], thinned = decimate(
-            a["resonance_t_s"],
-            {
-                "f_hz": a["resonance_hz"],
-                "std_hz": a["resonance_std_hz"],
-                "speed_rad_s": speed,
-                "speed_kmh": speed_kmh(speed, radius_m),
-            },
-            t0_s=t0_s,
-            t1_s=t1_s,
-            max_points=max_points,
+            a[time_key], columns(a), t0_s=t0_s, t1_s=t1_s, max_points=max_points
         )
         decimated |= thinned
     return wheels, decimated
+
+
+def resonance_series(
+    arrays: dict[str, dict[str, np.ndarray]], radius_m: float, **window: Any
+) -> tuple[dict[str, dict[str, np.ndarray]], bool]:
+    """Each wheel's resonance track (Hz, its std, the speed in rad/s and km/h), thinned to
+    `window` (t0_s, t1_s, max_points of `decimate`)."""
+    return _thinned(
+        arrays,
+        "resonance_t_s",
+        lambda a: {
+            "f_hz": a["resonance_hz"],
+            "std_hz": a["resonance_std_hz"],
+            "speed_rad_s": a["resonance_speed_rad_s"],
+            "speed_kmh": speed_kmh(a["resonance_speed_rad_s"], radius_m),
+        },
+        **window,
+    )
 
 
 def speed_series(
-    arrays: dict[str, dict[str, np.ndarray]],
-    radius_m: float,
-    *,
-    t0_s: float | None,
-    t1_s: float | None,
-    max_points: int,
+    arrays: dict[str, dict[str, np.ndarray]], radius_m: float, **window: Any
 ) -> tuple[dict[str, dict[str, np.ndarray]], bool]:
-    """Each wheel's speed profile in rad/s and km/h, thinned."""
-    wheels, decimated = {}, False
-    for wheel, a in arrays.items():
-        speed = a["speed_rad_s"]
-        wheels[wheel], thinned = decimate(
-            a["speed_t_s"],
-            {"speed_rad_s": speed, "speed_kmh": speed_kmh(speed, radius_m)},
-            t0_s=t0_s,
-            t1_s=t1_s,
-            max_points=max_points,
-        )
-        decimated |= thinned
-    return wheels, decimated
+    """Each wheel's speed profile in rad/s and km/h, thinned to `window`."""
+    return _thinned(
+        arrays,
+        "speed_t_s",
+        lambda a: {
+            "speed_rad_s": a["speed_rad_s"],
+            "speed_kmh": speed_kmh(a["speed_rad_s"], radius_m),
+        },
+        **window,
+    )
 
 
 def tooth_error_series(arrays: dict[str, dict[str, np.ndarray]]) -> dict[str, dict[str, Any]]:

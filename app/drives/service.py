@@ -427,20 +427,10 @@ def with_vehicle(*, db: Database, drive_id: int) -> tuple[Drive, Vehicle]:
         return drive, vehicles.get(session=session, vehicle_id=drive.vehicle_id)
 
 
-EXPORT_KEYS = (
-    "resonance_t_s",
-    "resonance_hz",
-    "resonance_std_hz",
-    "resonance_speed_rad_s",
-    "tooth_errors_rad",
-    "tooth_error_std_rad",
-)
-
-
 def export_file(*, db: Database, drive_id: int, file_format: str) -> tuple[bytes, str, str]:
     """The drive's results as one file (`app.drives.export`): content, file name, media type."""
     drive, vehicle = with_vehicle(db=db, drive_id=drive_id)
-    arrays = wheel_arrays(db=db, drive_id=drive_id, uniform=True, keys=EXPORT_KEYS)
+    arrays = wheel_arrays(db=db, drive_id=drive_id, uniform=True, keys=export.RESULT_KEYS)
     radius_m = vehicle.effective_rolling_radius()[0]
     fs_hz = next((float(a["uniform_fs_hz"][0]) for a in arrays.values()), None)
     about = export.about(drive, vehicle, radius_m, fs_hz)
