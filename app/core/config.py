@@ -37,7 +37,7 @@ class Settings(BaseSettings):
         Largest accepted upload, refused with 413 while it streams in.
     max_events_per_wheel, max_drive_duration_s, max_decompressed_mb : int, float, int
         What one upload may hold: tooth events per wheel (6 M: about 3 h of mixed driving on a
-        48-tooth ring), time spanned (12 h), and the size a Parquet or MDF4 file or a
+        48-tooth ring), time spanned (12 h), and the size a Parquet or MDF file or a
         compressed CSV unpacks to (4096 MB). Checked while parsing, before anything large is
         allocated; refusals are 4xx naming the limit. A 1-hour 4-wheel drive's job adds
         ~340 MB to its address space (docs/reliability.md): raise `job_memory_mb` with the

@@ -1,5 +1,5 @@
 """Parsers for uploaded drive logs: CSV (also gzip-, bzip2- or zstd-compressed), Parquet and
-ASAM MDF4, into per-wheel event arrays.
+ASAM MDF (3.x and 4.x), into per-wheel event arrays.
 
 Accepted content, whatever the container:
 
@@ -7,18 +7,20 @@ Accepted content, whatever the container:
   ``wheel`` and ``time_s`` (tooth-event time in seconds);
 * ``wheel`` one of FL, FR, RL, RR; rows in logging order, wheels interleaved, each wheel's rows
   in time order; 1-4 wheels.
-* MDF4: one channel per wheel holding counter values (named FL/FR/RL/RR, or as the vehicle's
-  `channel_map` says), one channel group per wheel as loggers write event data, or all in one.
-  Each channel is read on its own; nothing is resampled.
+* MDF: one channel per wheel (named FL/FR/RL/RR, or as the vehicle's `channel_map` says)
+  holding counter values, or, where the counter is absent, tooth events whose times are their
+  group's master (the ECU's clock); a channel group per wheel as loggers write event data, or
+  all in one; data blocks plain or compressed. Each channel is read on its own; nothing is
+  resampled.
 
 Parsing is columnar (pyarrow / asammdf), never a Python loop over rows, and streamed: CSV by
 blocks and Parquet by batches, each split into its wheels and checked as it arrives, so memory
 stays near the size of the events themselves (about 2x a CSV file) and a limit is refused as
 soon as it is passed, before anything larger is allocated. Errors name the line (CSV, counting
-the header as line 1), the row (Parquet) or the channel (MDF4), and the column.
+the header as line 1), the row (Parquet) or the channel (MDF), and the column.
 
 A CSV can be parsed while it is still arriving (`Arriving`: an upload being received), so the
-parse overlaps the transfer; Parquet (its footer comes last) and MDF4 wait for the whole file.
+parse overlaps the transfer; Parquet (its footer comes last) and MDF wait for the whole file.
 A compressed CSV (recognised by its magic bytes, not its name) is decompressed as a stream
 while it is parsed, and refused once it has unpacked to more than `max_decompressed_mb`.
 """
@@ -148,15 +150,13 @@ def detect_format(
     if head.startswith(PARQUET_MAGIC):
         return "parquet"
     if head.startswith(MDF_MAGIC):
-        return "mdf4"
+        return mdf_version(head)
     for magic, (_, file_format) in COMPRESSED_CSV.items():
         if head.startswith(magic):
             _check_compressed_csv(path, arriving, file_format, limits or IngestLimits())
             return file_format
     if not _is_text(head):
-        raise BadInputError(
-            "file is not CSV, Parquet or MDF4 (binary content with no known header)"
-        )
+        raise BadInputError("file is not CSV, Parquet or MDF (binary content with no known header)")
     return "csv"
 
 
@@ -176,7 +176,7 @@ def _check_compressed_csv(
     with _open_content(path, arriving, file_format, limits) as fh:
         head = fh.read(4096)
     if head.startswith((PARQUET_MAGIC, MDF_MAGIC)):
-        inner = "Parquet" if head.startswith(PARQUET_MAGIC) else "MDF4"
+        inner = "Parquet" if head.startswith(PARQUET_MAGIC) else "MDF"
         raise BadInputError(
             f"file is a compressed {inner} file: upload the {inner} file itself (it compresses "
             "its data inside); only CSV is accepted compressed"
@@ -200,24 +200,25 @@ def parse_drive_file(
     """Parse and validate an upload; raises `BadInputError` with a located message, or
     `TooLargeError` naming the limit that was passed. `clock_period_s` (counter files) lets the
     drive's duration be checked. With `arriving`, `path` is still being written: a CSV is read
-    as it arrives, the other formats once it is complete. `channel_map` says which MDF4
-    channel is which wheel (`app.drives.channels`; default: channels named FL, FR, RL, RR)."""
+    as it arrives, the other formats once it is complete. `channel_map` says which MDF
+    channel is which wheel (`app.vehicles.channels`; default: channels named FL, FR, RL, RR)."""
     limits = limits or IngestLimits()
     file_format = detect_format(path, arriving, limits)
     is_csv = file_format == "csv" or file_format in CODEC_OF_FORMAT
     if arriving is not None and not is_csv:
         arriving.wait_complete()
-    if file_format == "mdf4":
-        kind, wheels = "counter", _read_mdf(path, limits, channel_map)
+    if file_format in ("mdf3", "mdf4"):
+        kind, wheels = _read_mdf(path, limits, channel_map)
         for wheel, values in wheels.items():
-            _check_mdf_counter(values, wheel, counter_bits)
+            if kind == "counter":
+                _check_mdf_counter(values, wheel, counter_bits)
     else:
         batches = (
             _csv_batches(path, arriving, file_format, limits)
             if is_csv
             else _parquet_batches(path, limits)
         )
-        kind, wheels = _split_batches(batches, file_format, counter_bits, limits)
+        kind, wheels = _split_batches(batches, is_csv, counter_bits, limits)
     for wheel, values in wheels.items():
         if kind == "time_s":
             _check_times(values, wheel)
@@ -416,11 +417,12 @@ def _wheel_codes(wheel: pa.Array) -> tuple[np.ndarray, int | None]:
 
 
 def _split_batches(
-    batches: Iterator[pa.RecordBatch], file_format: str, counter_bits: int, limits: IngestLimits
+    batches: Iterator[pa.RecordBatch], is_csv: bool, counter_bits: int, limits: IngestLimits
 ) -> tuple[str, dict[str, np.ndarray]]:
     """Per-wheel values, in each wheel's logging order, checked batch by batch: errors name the
-    file's line (CSV) or row (Parquet), and a wheel over the event limit stops the reading."""
-    offset, where = (2, "line") if file_format == "csv" else (1, "row")  # CSV: header is line 1
+    file's line (CSV, plain or compressed) or row (Parquet), and a wheel over the event limit
+    stops the reading."""
+    offset, where = (2, "line") if is_csv else (1, "row")  # CSV: header is line 1
     chunks: dict[str, list[np.ndarray]] = {name: [] for name in WHEELS}
     counts = np.zeros(len(WHEELS), dtype=np.int64)
     first_row = 0
@@ -490,9 +492,14 @@ def _check_times(values: np.ndarray, wheel: str) -> None:
         raise BadInputError(f"wheel {wheel}, event {int(back[0]) + 1}: time_s goes back in time")
 
 
+def mdf_version(head: bytes) -> str:
+    """The format an MDF file records: ``mdf3`` or ``mdf4``, from its ID block's version."""
+    return "mdf3" if head[8:9] in (b"2", b"3") else "mdf4"
+
+
 def _read_mdf(
     path: Path, limits: IngestLimits, channel_map: Mapping[str, str] | None = None
-) -> dict[str, np.ndarray]:
+) -> tuple[str, dict[str, np.ndarray]]:
     from asammdf import MDF  # heavy import, only for MDF uploads
 
     # The file is ours to open and close: asammdf leaves its own handle open when a damaged
@@ -506,7 +513,7 @@ def _read_mdf(
         # Raised outside the handler: the failed object (and the frames holding it) must not
         # live on in the new error's context.
         if failure is not None:
-            raise BadInputError(f"not a readable MDF4 file: {failure}")
+            raise BadInputError(f"not a readable MDF file: {failure}")
         try:
             return _mdf_channels(mdf, limits, channel_map)
         except (BadInputError, TooLargeError):
@@ -515,35 +522,87 @@ def _read_mdf(
             failure = _without_paths(exc, path)
         finally:
             mdf.close()
-        raise BadInputError(f"not a readable MDF4 file: {failure}")
+        raise BadInputError(f"not a readable MDF file: {failure}")
 
 
 def _mdf_channels(
     mdf, limits: IngestLimits, channel_map: Mapping[str, str] | None
-) -> dict[str, np.ndarray]:
+) -> tuple[str, dict[str, np.ndarray]]:
+    """Each mapped wheel's events, MDF 3.x or 4.x, from one channel group per wheel or one for
+    all. A channel of integers is the wheel's counter. Where the counter is absent, the times
+    of the tooth events are the group's time master (the ECU's clock, in seconds): when the map
+    names the master itself, or names a channel of non-integer values (an event marker or a
+    physical value) whose master is time. Invalid samples (MDF4's invalidation bits: a wheel
+    that did not fire in a record of a shared group) are left out by asammdf."""
+    what = f"MDF {mdf.version} file"
+    resolved = channels.resolve(list(mdf.channels_db), channel_map, what=what)
+    kinds: dict[str, str] = {}
+    wheels_in_group: dict[int, list[str]] = {}
     out = {}
-    for wheel, name in channels.resolve(list(mdf.channels_db), channel_map).items():
+    for wheel, name in resolved.items():
         about = name if name == wheel else f"{name} ({wheel})"
         if len(mdf.channels_db[name]) > 1:
-            raise BadInputError(f"MDF4 file has {len(mdf.channels_db[name])} channels named {name}")
-        group_index, _ = mdf.channels_db[name][0]
+            raise BadInputError(f"{what} has {len(mdf.channels_db[name])} channels named {name}")
+        group_index, channel_index = mdf.channels_db[name][0]
+        wheels_in_group.setdefault(group_index, []).append(wheel)
         group = mdf.groups[group_index].channel_group
         if group.cycles_nr > limits.max_events_per_wheel:
             raise _too_many_events(wheel, int(group.cycles_nr), limits)
-        unpacked = group.cycles_nr * (group.samples_byte_nr + group.invalidation_bytes_nr)
+        record_bytes = group.samples_byte_nr + getattr(group, "invalidation_bytes_nr", 0)
+        unpacked = group.cycles_nr * record_bytes
         if unpacked > limits.max_decompressed_bytes:
             raise TooLargeError(
-                f"MDF4 channel {about} unpacks to {unpacked / 2**20:,.0f} MB, more than the "
+                f"MDF channel {about} unpacks to {unpacked / 2**20:,.0f} MB, more than the "
                 f"limit of {limits.max_decompressed_bytes / 2**20:,.0f} MB "
                 "(TPMS_MAX_DECOMPRESSED_MB)"
             )
-        samples = np.asarray(mdf.get(name, raw=True).samples)
-        if samples.dtype.kind not in "iu":
-            raise BadInputError(
-                f"MDF4 channel {about} must hold integer counter values, not {samples.dtype}"
-            )
-        out[wheel] = samples.astype(np.int64)
-    return out
+        master_index = mdf.masters_db.get(group_index)
+        if channel_index == master_index:
+            kinds[wheel], values = "time_s", _mdf_master_times(mdf, group_index, about)
+        else:
+            signal = mdf.get(name, group=group_index, index=channel_index, raw=True)
+            samples = np.asarray(signal.samples)
+            if samples.dtype.kind in "iu":
+                kinds[wheel], values = "counter", samples.astype(np.int64)
+            elif samples.dtype.kind in "fb" and master_index is not None:
+                _mdf_master_times(mdf, group_index, about)  # a time master, not an angle
+                kinds[wheel] = "time_s"
+                values = np.asarray(signal.timestamps, dtype=np.float64)
+            else:
+                raise BadInputError(
+                    f"MDF channel {about} must hold integer counter values, not {samples.dtype}"
+                    ", or have a time master"
+                )
+        out[wheel] = values
+    if len(set(kinds.values())) > 1:
+        counted = ", ".join(w for w, k in kinds.items() if k == "counter")
+        timed = ", ".join(w for w, k in kinds.items() if k == "time_s")
+        raise BadInputError(
+            f"{what}: wheels {counted} have counters but {timed} only event times; a drive's "
+            "wheels must all be one or the other"
+        )
+    for wheels in wheels_in_group.values():
+        if len(wheels) > 1 and kinds[wheels[0]] == "counter":
+            # One group for several wheels, without invalidation bits (MDF 3.x, or a logger
+            # that holds the last value): a record repeats the counters of the wheels that did
+            # not fire, and a repeated value is no new tooth event.
+            for wheel in wheels:
+                values = out[wheel]
+                if values.size:
+                    out[wheel] = values[np.concatenate(([True], values[1:] != values[:-1]))]
+    return next(iter(kinds.values())), out
+
+
+def _mdf_master_times(mdf, group_index: int, about: str) -> np.ndarray:
+    """A group's master channel in seconds; refused when it is not time (an angle, a count)."""
+    master = mdf.groups[group_index].channels[mdf.masters_db[group_index]]
+    # sync_type 1 is time in both versions; MDF 3.x has no sync type and only time masters.
+    if getattr(master, "sync_type", 1) != 1:
+        raise BadInputError(
+            f"MDF channel {about}: its group's master {master.name!r} is not time "
+            f"(sync type {master.sync_type}), so it cannot give the tooth events' times"
+        )
+    return np.asarray(mdf.get_master(group_index), dtype=np.float64)
 
 
 def to_npz(values: np.ndarray, *, counter_bits: int | None) -> bytes:

@@ -32,8 +32,8 @@ UPLOAD_FORM_SCHEMA = {
         "file": {
             "type": "string",
             "format": "binary",
-            "description": "CSV (plain, gzip, bzip2 or zstd), Parquet or MDF4 drive log (the "
-            "format is read from the content)",
+            "description": "CSV (plain, gzip, bzip2 or zstd), Parquet or MDF (3.x, 4.x) "
+            "drive log (the format is read from the content)",
         },
         "label": {"type": "string", "maxLength": 500, "pattern": NO_NUL},
         "started_at": {
@@ -137,7 +137,7 @@ class UploadFields:
             if "\x00" in value:  # PostgreSQL's text cannot hold it, and nobody types it
                 raise BadInputError(f"{name}: must not contain NUL characters")
         if form.file is None:
-            raise BadInputError("file: a file part is required (CSV, Parquet or MDF4)")
+            raise BadInputError("file: a file part is required (CSV, Parquet or MDF)")
         label = form.fields.get("label")
         if label is not None and len(label) > 500:
             raise BadInputError("label: at most 500 characters")

@@ -52,7 +52,7 @@ def matches(pattern: str, names: Sequence[str]) -> list[str]:
 
 
 def resolve(
-    names: Sequence[str], channel_map: Mapping[str, str] | None, what: str = "MDF4 file"
+    names: Sequence[str], channel_map: Mapping[str, str] | None, what: str = "MDF file"
 ) -> dict[str, str]:
     """wheel -> the file's channel for it. Refused: a pattern matching several channels, two
     wheels on one channel, or no wheel matching at all (with the channels that look like

@@ -105,7 +105,7 @@ export function vehicleEditor(vehicle, onChange) {
     clock: el("input", { id: "vehicle-clock", type: "number", step: "any", min: 0, value: vehicle.clock_period_s * 1e6 }),
     bits: el("input", { id: "vehicle-bits", type: "number", min: 2, max: 62, value: vehicle.counter_bits }),
   };
-  // Which channel of a logger's MDF4 file is which wheel: a name, or a regular expression.
+  // Which channel of a logger's MDF file is which wheel: a name, or a regular expression.
   const channels = Object.fromEntries(WHEELS.map((w) => [w, el("input", {
     id: `vehicle-channel-${w}`, maxlength: 200, value: (vehicle.channel_map || {})[w] ?? "",
     placeholder: `e.g. .*_${w}$` })]));

@@ -8,7 +8,7 @@ export function uploadBox(vehicleId, onChange) {
   const list = el("div", { id: "uploads" });
   const input = el("input", { type: "file", multiple: true, id: "file-input" });
   const zone = el("div", { class: "dropzone", id: "dropzone" },
-    el("label", { for: "file-input" }, "Drop drive logs here (CSV, also .gz/.bz2/.zst, Parquet, MDF4), or choose files: "), input);
+    el("label", { for: "file-input" }, "Drop drive logs here (CSV, also .gz/.bz2/.zst, Parquet, MDF .mf4/.mdf/.dat), or choose files: "), input);
   // What the test engineer knows of the drive(s) about to be uploaded; applies to each file of
   // the next drop, and can be edited on each drive's page afterwards.
   const label = el("input", { id: "upload-label", maxlength: 500, placeholder: "e.g. 70 % RL, highway" });

@@ -52,23 +52,84 @@ def parquet_bytes(drive, column: str = "counter") -> bytes:
     return buffer.getvalue()
 
 
-def mdf_bytes(drive, tmp_path, names: dict[str, str] | None = None) -> bytes:
-    """An MDF4 file as a logger writes it: a channel group per wheel, each on its own event
-    times; channels named as `names` says (wheel -> channel name), by default FL, FR, ..."""
+def mdf_bytes(
+    drive,
+    tmp_path,
+    names: dict[str, str] | None = None,
+    *,
+    version: str = "4.10",
+    one_group: bool = False,
+    compression: int = 0,
+) -> bytes:
+    """An MDF file as a logger writes it, built by asammdf: by default MDF 4.10 with a channel
+    group per wheel, each on its own event times; channels named as `names` says (wheel ->
+    channel name), by default FL, FR, ... `one_group`: every wheel in one group on the merged
+    event times; in MDF 4 a record marks the wheels that did not fire with invalidation bits,
+    MDF 3 has none and holds their last value. `compression`: asammdf's data-block
+    compression (0 none, 1 deflate, 2 transposed deflate; MDF 4 only)."""
     from asammdf import MDF, Signal
 
-    mdf = MDF(version="4.10")
+    mdf = MDF(version=version)
+    channel = {wheel: (names or {}).get(wheel, wheel) for wheel in drive.wheels}
+    if one_group:
+        fired = np.concatenate([np.full(w.counter.size, n) for n, w in drive.wheels.items()])
+        t_s = np.concatenate([w.event_t_s for w in drive.wheels.values()])
+        order = np.argsort(t_s, kind="stable")
+        fired, t_s = fired[order], t_s[order]
+        signals = []
+        for wheel_name, wheel in drive.wheels.items():
+            mine = fired == wheel_name
+            # Each record holds the wheel's latest counter (its first before it has fired).
+            latest = np.maximum(np.cumsum(mine) - 1, 0)
+            counter = wheel.counter.astype(np.uint16)[latest]
+            invalid = None if version < "4" else ~mine
+            signals.append(
+                Signal(counter, t_s, name=channel[wheel_name], invalidation_bits=invalid)
+            )
+        mdf.append(signals, comment="all wheels")
+    else:
+        for wheel_name, wheel in drive.wheels.items():
+            # One channel group per wheel, with that wheel's own event times as its master.
+            mdf.append(
+                [
+                    Signal(
+                        wheel.counter.astype(np.uint16), wheel.event_t_s, name=channel[wheel_name]
+                    )
+                ],
+                comment=f"wheel {wheel_name}",
+            )
+    saved = mdf.save(
+        tmp_path / ("drive.mdf" if version < "4" else "drive.mf4"),
+        overwrite=True,
+        compression=compression,
+    )
+    mdf.close()
+    return saved.read_bytes()
+
+
+def mdf_time_master_bytes(drive, tmp_path, *, version: str = "4.10") -> bytes:
+    """An MDF file without counters: a group per wheel whose master is the ECU's time of each
+    tooth event (``ECU_time_FL``, s), beside a physical channel (``ToothPeriod_FL``, s)."""
+    from asammdf import MDF, Signal
+
+    mdf = MDF(version=version)
     for wheel_name, wheel in drive.wheels.items():
-        channel = (names or {}).get(wheel_name, wheel_name)
-        # One channel group per wheel, with that wheel's own event times as its master.
+        period_s = np.diff(wheel.event_t_s, prepend=wheel.event_t_s[0]).astype(np.float32)
         mdf.append(
-            [Signal(wheel.counter.astype(np.uint16), wheel.event_t_s, name=channel)],
+            [
+                Signal(
+                    period_s,
+                    wheel.event_t_s,
+                    name=f"ToothPeriod_{wheel_name}",
+                    unit="s",
+                    master_metadata=(f"ECU_time_{wheel_name}", 1),
+                )
+            ],
             comment=f"wheel {wheel_name}",
         )
-    path = tmp_path / "drive.mf4"
-    mdf.save(path, overwrite=True)
+    saved = mdf.save(tmp_path / ("ecu.mdf" if version < "4" else "ecu.mf4"), overwrite=True)
     mdf.close()
-    return path.read_bytes()
+    return saved.read_bytes()
 
 
 def scenario_parquet(vehicle, scenario, seed: int) -> bytes:

@@ -35,7 +35,7 @@ def many(prefix: str, n: int = 400, start: int = 0) -> list[str]:
 
 BAD = {
     "empty": (b"", 422, "file is empty"),
-    "binary": (b"\x89PNG\r\n\x1a\n\x00\x00\x00", 422, "not CSV, Parquet or MDF4"),
+    "binary": (b"\x89PNG\r\n\x1a\n\x00\x00\x00", 422, "not CSV, Parquet or MDF"),
     "no wheel column": (lines("axle,counter", "FL,1"), 422, "needs a 'wheel' column"),
     "no value column": (lines("wheel,speed", "FL,1"), 422, "exactly one of 'counter' or 'time_s'"),
     "header only": (lines("wheel,counter"), 422, "header but no events"),
@@ -90,7 +90,7 @@ BAD = {
         "row 300, column wheel: unknown wheel 'front'",
     ),
     "corrupt parquet": (b"PAR1" + b"\x00" * 100, 422, "not a readable Parquet file"),
-    "corrupt mdf": (b"MDF     4.10    " + b"\x00" * 200, 422, "not a readable MDF4 file"),
+    "corrupt mdf": (b"MDF     4.10    " + b"\x00" * 200, 422, "not a readable MDF file"),
 }
 
 

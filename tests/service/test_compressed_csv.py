@@ -60,6 +60,23 @@ def test_errors_name_the_line_of_the_decompressed_text(tmp_path, drive_csv):
         parse(path)
 
 
+@pytest.mark.parametrize(
+    ("bad_line", "message"),
+    [
+        (b"XX,100", r"^line 501, column wheel: unknown wheel 'XX'"),
+        (b"FL,70000", r"^line 501, column counter: 70000 is outside \[0, 2\*\*16\)"),
+    ],
+)
+def test_checks_on_the_parsed_values_name_the_line_too(tmp_path, drive_csv, bad_line, message):
+    # Defect: these checks said "row 500" for a compressed CSV (they knew only plain "csv").
+    lines = drive_csv.split(b"\n")
+    lines[500] = bad_line
+    path = tmp_path / "bad.csv.zst"
+    path.write_bytes(compressed(b"\n".join(lines), "zstd"))
+    with pytest.raises(BadInputError, match=message):
+        parse(path)
+
+
 def test_a_truncated_or_wrong_payload_is_a_clear_refusal(tmp_path, drive_csv):
     cut = tmp_path / "cut.csv.gz"
     cut.write_bytes(compressed(drive_csv, "gzip")[:4000])
