@@ -1,80 +1,207 @@
 import { me } from "./session.js";
 import { api, el, STATUS, statusBadge } from "./util.js";
 import { pressureInputs } from "./manage.js";
+import { isLeftover, isZip, zipEntries } from "./zip.js";
 
-// Drag-and-drop upload of one or many files, a progress bar per file while it uploads, then the
-// drive's live status until done or failed (with the server's reason).
+// A campaign's uploads run a few at a time: dozens at once would only share the same link and
+// the server's two parsers, and a zip's entries are unpacked only when their turn comes.
+const UPLOADS_AT_ONCE = 2;
+
+// Drag-and-drop upload of files, folders or zips of drive logs: a row per drive with a progress
+// bar while it uploads, then the drive's live status until done or failed (with the server's
+// reason), and a summary of the whole campaign saying which files failed and why.
 export function uploadBox(vehicleId, onChange) {
   const list = el("div", { id: "uploads" });
+  const summary = el("div", { id: "upload-summary", class: "card", hidden: true });
   const input = el("input", { type: "file", multiple: true, id: "file-input" });
+  const folder = el("input", { type: "file", webkitdirectory: true, id: "folder-input" });
   const zone = el("div", { class: "dropzone", id: "dropzone" },
-    el("label", { for: "file-input" }, "Drop drive logs here (CSV, also .gz/.bz2/.zst, Parquet, MDF .mf4/.mdf/.dat), or choose files: "), input);
+    el("p", {}, "Drop drive logs, a campaign's folder or a zip of drives here (CSV, also .gz/.bz2/.zst, "
+      + "Parquet, MDF .mf4/.mdf/.dat), or choose them:"),
+    el("div", { class: "pickers" },
+      el("label", {}, "Files or zips ", input), el("label", {}, "A folder ", folder)));
   // What the test engineer knows of the drive(s) about to be uploaded; applies to each file of
   // the next drop, and can be edited on each drive's page afterwards.
   const label = el("input", { id: "upload-label", maxlength: 500, placeholder: "e.g. 70 % RL, highway" });
   const started = el("input", { id: "upload-started", type: "datetime-local" });
   const pressures = pressureInputs("upload");
+  const nameAsLabel = el("input", { id: "upload-label-from-name", type: "checkbox" });
   const meta = el("details", { class: "manage", id: "upload-meta" },
     el("summary", {}, "Label, start time and measured pressures for the next upload"),
     el("div", { class: "inline card" }, el("label", {}, "Label", label), el("label", {}, "Started", started),
       pressures.table,
       el("p", { class: "muted" }, "Filled in fields go with every file of the next drop or choice; leave the label ",
         "empty to keep each file's own name out of it.")));
+  const waiting = [];
+  let running = 0;
   zone.addEventListener("dragover", (e) => { e.preventDefault(); zone.classList.add("over"); });
   zone.addEventListener("dragleave", () => zone.classList.remove("over"));
   zone.addEventListener("drop", (e) => {
     e.preventDefault();
     zone.classList.remove("over");
-    for (const file of e.dataTransfer.files) send(file);
+    // The entries must be taken now: the browser empties the drop's data after this handler.
+    const entries = [...e.dataTransfer.items].map((item) => item.webkitGetAsEntry && item.webkitGetAsEntry());
+    if (entries.every(Boolean)) { for (const entry of entries) addEntry(entry); } else addFiles(e.dataTransfer.files);
   });
-  input.addEventListener("change", () => { for (const file of input.files) send(file); input.value = ""; });
+  input.addEventListener("change", () => { addFiles(input.files); input.value = ""; });
+  folder.addEventListener("change", () => { addFiles(folder.files); folder.value = ""; });
 
-  async function send(file) {
-    const { csrf_token: csrf } = await me();
-    const bar = el("progress", { max: 100, value: 0 });
-    const state = el("span", {}, "uploading…");
-    const row = el("div", { class: "upload-row", "data-file": file.name }, el("span", {}, file.name), bar, state);
-    list.append(row);
-    const request = new XMLHttpRequest();
-    request.open("POST", `/api/vehicles/${vehicleId}/drives`);
-    if (csrf) request.setRequestHeader("X-CSRF-Token", csrf);
-    request.upload.addEventListener("progress", (e) => {
-      if (e.lengthComputable) bar.value = (100 * e.loaded) / e.total;
-    });
-    request.addEventListener("load", () => {
-      let body = {};
-      try { body = JSON.parse(request.responseText); } catch { /* not JSON */ }
-      if (request.status >= 400) {
-        bar.value = 0;
-        state.replaceChildren(el("span", { class: "error" }, body.detail || `error ${request.status}`));
-        row.dataset.state = "rejected";
-        return;
-      }
-      bar.value = 100;
-      watch(body.id, state, row, request.status === 200);
-    });
-    request.addEventListener("error", () => state.replaceChildren(el("span", { class: "error" }, "network error")));
-    const form = new FormData();
-    form.append("file", file);
-    if (label.value.trim()) form.append("label", label.value.trim());
-    if (started.value) form.append("started_at", started.value);
+  // What the next drop or choice goes up with, fixed now (the fields may change meanwhile).
+  function formFields() {
+    const fields = {};
+    if (label.value.trim()) fields.label = label.value.trim();
+    if (started.value) fields.started_at = started.value;
     const measured = pressures.value();
-    if (measured) form.append("pressures_kpa", JSON.stringify(measured));
-    request.send(form);
+    if (measured) fields.pressures_kpa = JSON.stringify(measured);
+    return fields;
   }
 
-  async function watch(driveId, state, row, existing) {
+  function addFiles(files) {
+    const fields = formFields();
+    // In path order, so a campaign's rows read like its folder.
+    const byPath = [...files].map((file) => [file.webkitRelativePath || file.name, file])
+      .sort(([a], [b]) => a.localeCompare(b));
+    for (const [path, file] of byPath) if (!isLeftover(path)) addFile(file, path, fields);
+  }
+
+  // A dropped folder, walked recursively (a directory reader hands out its entries in batches).
+  async function addEntry(entry, fields = formFields()) {
+    if (isLeftover(entry.fullPath.replace(/^\//, ""))) return;
+    if (entry.isFile) {
+      entry.file((file) => addFile(file, entry.fullPath.replace(/^\//, ""), fields));
+      return;
+    }
+    const reader = entry.createReader();
+    const children = [];
+    for (;;) {
+      const batch = await new Promise((resolve, reject) => reader.readEntries(resolve, reject));
+      if (!batch.length) break;
+      children.push(...batch);
+    }
+    children.sort((a, b) => a.name.localeCompare(b.name));
+    for (const child of children) await addEntry(child, fields);
+  }
+
+  async function addFile(file, path, fields) {
+    if (!isZip(file)) { enqueue({ path, name: file.name, size: file.size, open: async () => file }, fields); return; }
+    let entries;
+    try {
+      entries = await zipEntries(file);
+    } catch (error) {
+      const row = addRow(path);
+      refuse(row, error.message);
+      return;
+    }
+    if (!entries.length) refuse(addRow(path), "the zip holds no files");
+    for (const entry of entries) {
+      const name = entry.path.split("/").pop();
+      enqueue({ path: `${path}/${entry.path}`, name, size: entry.size, open: entry.open }, fields);
+    }
+  }
+
+  function addRow(path) {
+    const bar = el("progress", { max: 100, value: 0 });
+    const state = el("span", {}, "waiting");
+    const row = el("div", { class: "upload-row", "data-file": path, "data-state": "waiting" },
+      el("span", { class: "upload-name", title: path }, path), bar, state);
+    row.bar = bar;
+    row.state = state;
+    list.append(row);
+    summarise();
+    return row;
+  }
+
+  function refuse(row, reason) {
+    row.bar.value = 0;
+    row.state.replaceChildren(el("span", { class: "error" }, reason));
+    row.dataset.reason = reason;
+    setState(row, "rejected");
+  }
+
+  function setState(row, state) {
+    row.dataset.state = state;
+    summarise();
+  }
+
+  function enqueue(item, fields) {
+    waiting.push({ item, fields, row: addRow(item.path) });
+    pump();
+  }
+
+  function pump() {
+    while (running < UPLOADS_AT_ONCE && waiting.length) {
+      const job = waiting.shift();
+      running++;
+      send(job).finally(() => { running--; pump(); });
+    }
+  }
+
+  async function send({ item, fields, row }) {
+    let blob;
+    try {
+      blob = await item.open();
+    } catch (error) {
+      refuse(row, error.message);
+      return;
+    }
+    const { csrf_token: csrf } = await me();
+    row.state.replaceChildren("uploading…");
+    setState(row, "uploading");
+    const form = new FormData();
+    form.append("file", blob, item.name);
+    for (const [key, value] of Object.entries(fields)) form.append(key, value);
+    if (nameAsLabel.checked && !fields.label) form.append("label", item.name);
+    await new Promise((resolve) => {
+      const request = new XMLHttpRequest();
+      request.open("POST", `/api/vehicles/${vehicleId}/drives`);
+      if (csrf) request.setRequestHeader("X-CSRF-Token", csrf);
+      request.upload.addEventListener("progress", (e) => {
+        if (e.lengthComputable) row.bar.value = (100 * e.loaded) / e.total;
+      });
+      request.addEventListener("load", () => {
+        let body = {};
+        try { body = JSON.parse(request.responseText); } catch { /* not JSON */ }
+        if (request.status >= 400) {
+          refuse(row, body.detail || `error ${request.status}`);
+        } else {
+          row.bar.value = 100;
+          watch(body.id, row, request.status === 200);
+        }
+        resolve();
+      });
+      request.addEventListener("error", () => { refuse(row, "network error"); resolve(); });
+      request.send(form);
+    });
+  }
+
+  // The campaign so far: how many files are where, and each failure with its reason.
+  function summarise() {
+    const rows = [...list.querySelectorAll(".upload-row")];
+    const count = (states) => rows.filter((r) => states.includes(r.dataset.state)).length;
+    const failed = rows.filter((r) => r.dataset.state === "rejected" || r.dataset.state === STATUS.failed);
+    const done = count([STATUS.done]);
+    const pending = rows.length - done - failed.length;
+    summary.hidden = rows.length < 2;
+    summary.replaceChildren(
+      el("strong", {}, `${rows.length} files: ${done} done, ${pending} in progress, ${failed.length} failed`),
+      failed.length ? el("ul", { class: "upload-failures" }, failed.map((r) =>
+        el("li", {}, el("code", {}, r.dataset.file), ": ", r.dataset.reason || ""))) : "");
+  }
+
+  async function watch(driveId, row, existing) {
     const link = el("a", { href: `/drives/${driveId}` }, `drive ${driveId}`);
     for (;;) {
       const drive = await api(`/api/drives/${driveId}`);
       const note = existing ? " (already uploaded)" : "";
-      state.replaceChildren(link, " ", statusBadge(drive.status), note,
+      row.state.replaceChildren(link, " ", statusBadge(drive.status), note,
         drive.status === STATUS.failed ? el("div", { class: "error" }, drive.error) : "");
-      row.dataset.state = drive.status;
+      if (drive.status === STATUS.failed) row.dataset.reason = drive.error || "failed";
+      setState(row, drive.status);
       if (drive.status === STATUS.done || drive.status === STATUS.failed) { onChange(); return; }
       await new Promise((resolve) => setTimeout(resolve, 700));
     }
   }
 
-  return el("div", {}, meta, zone, list);
+  const options = el("p", {}, el("label", {}, nameAsLabel, " Label each drive with its file name (where no label is filled in)"));
+  return el("div", {}, meta, zone, options, summary, list);
 }

@@ -1,0 +1,113 @@
+"""A campaign through the vehicle page: a folder or a zip of drives, a row and a status per
+drive, one bad file stopping nothing, and a summary naming what failed and why."""
+
+from __future__ import annotations
+
+import zipfile
+
+from tests.e2e.conftest import SCREENSHOTS, open_page
+from tests.service.drive_files import compressed, csv_bytes, parquet_bytes, simulated, v70
+
+
+def new_vehicle(svc) -> int:
+    with svc.client() as api:
+        return api.post("/api/vehicles", json=v70()).json()["id"]
+
+
+def drive_labels(svc, vehicle_id: int) -> dict[str, str]:
+    with svc.client() as api:
+        drives = api.get("/api/drives", params={"vehicle_id": vehicle_id}).json()
+    return {d["original_filename"]: d["label"] for d in drives}
+
+
+def wait_until_settled(page, count: int) -> str:
+    """The summary once every one of `count` rows has ended; returns its text."""
+    page.wait_for_function(
+        """(n) => {
+            const rows = [...document.querySelectorAll('#uploads .upload-row')];
+            return rows.length === n && rows.every(r => ['done', 'failed', 'rejected']
+                .includes(r.dataset.state));
+        }""",
+        arg=count,
+        timeout=240_000,
+    )
+    return page.locator("#upload-summary").inner_text()
+
+
+def test_a_folder_with_one_bad_file_uploads_the_rest_and_names_the_bad_one(fleet, page, tmp_path):
+    svc, _ = fleet
+    vehicle_id = new_vehicle(svc)
+    campaign = tmp_path / "campaign"
+    (campaign / "day1").mkdir(parents=True)
+    (campaign / "day2").mkdir()
+    (campaign / "day1" / "a.csv").write_bytes(csv_bytes(simulated(seconds=15.0, seed=131)))
+    (campaign / "day1" / "b.csv").write_bytes(b"wheel,counter\nFL,12\nFL,banana\n")
+    (campaign / "day2" / "c.parquet").write_bytes(parquet_bytes(simulated(seconds=15.0, seed=132)))
+    (campaign / ".DS_Store").write_bytes(b"\x00\x00\x00\x01Bud1")  # a copy's leftover
+    open_page(page, svc.url + f"/vehicles/{vehicle_id}")
+    page.check("#upload-label-from-name")
+    page.set_input_files("#folder-input", str(campaign))
+
+    summary = wait_until_settled(page, 3)
+    assert summary.startswith("3 files: 2 done, 0 in progress, 1 failed"), summary
+    assert "campaign/day1/b.csv: line 3, column counter: 'banana' is not an integer" in summary
+    rows = page.locator("#uploads .upload-row")
+    files = {rows.nth(i).get_attribute("data-file") for i in range(rows.count())}
+    assert files == {"campaign/day1/a.csv", "campaign/day1/b.csv", "campaign/day2/c.parquet"}
+    assert page.get_attribute("[data-file='campaign/day2/c.parquet']", "data-state") == "done"
+    assert drive_labels(svc, vehicle_id) == {"a.csv": "a.csv", "c.parquet": "c.parquet"}
+    SCREENSHOTS.mkdir(parents=True, exist_ok=True)
+    page.locator("#upload-summary").scroll_into_view_if_needed()
+    page.screenshot(path=str(SCREENSHOTS / "campaign-upload.png"))
+    unexpected = [e for e in page.console_errors if "status of 422" not in e]
+    assert unexpected == [], page.console_errors
+
+
+def test_a_zip_of_drives_goes_up_entry_by_entry_and_a_damaged_entry_is_named(fleet, page, tmp_path):
+    svc, _ = fleet
+    vehicle_id = new_vehicle(svc)
+    archive = tmp_path / "campaign.zip"
+    damaged_text = csv_bytes(simulated(seconds=15.0, seed=135))
+    with zipfile.ZipFile(archive, "w") as zf:
+        zf.writestr(
+            "runs/d.csv", csv_bytes(simulated(seconds=15.0, seed=133)), zipfile.ZIP_DEFLATED
+        )
+        # Stored, and written with zip64 headers as archivers do for files over 4 GB.
+        with zf.open("runs/e.csv.gz", "w", force_zip64=True) as member:
+            member.write(compressed(csv_bytes(simulated(seconds=15.0, seed=134)), "gzip"))
+        zf.writestr("runs/f.csv", damaged_text, zipfile.ZIP_STORED)
+        zf.writestr("runs/notes.txt", b"tire pressures checked cold\n", zipfile.ZIP_DEFLATED)
+        zf.writestr("__MACOSX/runs/._d.csv", b"\x00\x05\x16\x07", zipfile.ZIP_STORED)
+    # One flipped byte inside f.csv's stored data: only the zip's CRC-32 can tell.
+    data = bytearray(archive.read_bytes())
+    at = data.index(damaged_text[:64]) + 5000
+    data[at] ^= 0x01
+    archive.write_bytes(bytes(data))
+    with zipfile.ZipFile(archive) as zf:
+        assert zf.testzip() == "runs/f.csv", "the flipped byte is in f.csv"
+
+    open_page(page, svc.url + f"/vehicles/{vehicle_id}")
+    page.set_input_files("#file-input", str(archive))
+
+    summary = wait_until_settled(page, 4)
+    assert summary.startswith("4 files: 2 done, 0 in progress, 2 failed"), summary
+    assert "campaign.zip/runs/f.csv: damaged in the zip (its size or CRC-32 does not match)" in (
+        summary
+    )
+    assert "campaign.zip/runs/notes.txt: " in summary, summary
+    for name in ("d.csv", "e.csv.gz"):
+        state = page.get_attribute(f"[data-file='campaign.zip/runs/{name}']", "data-state")
+        assert state == "done", (name, state)
+    assert set(drive_labels(svc, vehicle_id)) == {"d.csv", "e.csv.gz"}
+
+
+def test_a_file_named_zip_that_is_none_is_refused_on_its_row(fleet, page, tmp_path):
+    svc, _ = fleet
+    vehicle_id = new_vehicle(svc)
+    fake = tmp_path / "export.zip"
+    fake.write_bytes(b"wheel,counter\nFL,1\n")
+    open_page(page, svc.url + f"/vehicles/{vehicle_id}")
+    page.set_input_files("#file-input", str(fake))
+    page.wait_for_selector("[data-file='export.zip'][data-state=rejected]", timeout=30_000)
+    reason = page.locator("[data-file='export.zip'] .error").inner_text()
+    assert reason == "not a zip archive (no end of central directory)", reason
