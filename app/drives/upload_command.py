@@ -1,7 +1,7 @@
 """`python -m app upload --vehicle ID [--label-from-filename] PATH...`: send drive logs (files,
-or folders of them) to a running server, a progress bar per file, then each drive's URL and
-final status. One refused or failed file does not stop the others; the exit status is 1 if
-any did not end `done`.
+folders of them, or zips of them: each member its own drive, as on the vehicle page) to a
+running server, a progress bar per file, then each drive's URL and final status. One refused
+or failed file does not stop the others; the exit status is 1 if any did not end `done`.
 
 A client of the REST API like any script: it needs a token (`--token`, or `TPMS_TOKEN`) of an
 engineer or admin, and the server's address (`--server`, or `TPMS_SERVER`).
@@ -14,7 +14,11 @@ import io
 import os
 import sys
 import time
-from collections.abc import Iterator
+import zipfile
+from collections.abc import Callable, Iterator
+from contextlib import AbstractContextManager, contextmanager
+from dataclasses import dataclass
+from functools import partial
 from pathlib import Path
 from typing import BinaryIO
 
@@ -40,6 +44,17 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--timeout", type=float, default=1800.0, help="per drive, s")
 
 
+@dataclass(frozen=True)
+class Upload:
+    """One drive log to send: `shown` as the user named it (a zip's member as
+    ``campaign.zip/runs/a.csv``), `name` the file name the server records."""
+
+    shown: str
+    name: str
+    size: int
+    open: Callable[[], AbstractContextManager[BinaryIO]]
+
+
 def files_of(paths: list[Path]) -> Iterator[Path]:
     """The files named, and the files in the folders named (sorted, recursively, without
     hidden ones: a folder of a campaign's drives as a logger or a copy left it)."""
@@ -52,6 +67,42 @@ def files_of(paths: list[Path]) -> Iterator[Path]:
 
 def _hidden(path: Path, folder: Path) -> bool:
     return any(part.startswith(".") for part in path.relative_to(folder).parts)
+
+
+def _leftover(member: str) -> bool:
+    """A zip member that is no drive: a folder, or an OS's or a copy's leftovers."""
+    parts = member.split("/")
+    return member.endswith("/") or any(p.startswith(".") or p == "__MACOSX" for p in parts)
+
+
+def _file(path: Path) -> BinaryIO:
+    return path.open("rb")
+
+
+@contextmanager
+def _member(path: Path, member: zipfile.ZipInfo) -> Iterator[BinaryIO]:
+    with zipfile.ZipFile(path) as archive, archive.open(member) as fh:
+        yield fh  # type: ignore[misc]
+
+
+def uploads_of(path: Path) -> list[Upload]:
+    """A file as one upload, or a zip (by its name, as the page decides) as one per member;
+    raises `zipfile.BadZipFile` for a .zip that is not one. A member is checked against its
+    CRC-32 while it is read, so a damaged one breaks its own upload off, not the others."""
+    if path.suffix.lower() != ".zip":
+        return [Upload(str(path), path.name, path.stat().st_size, partial(_file, path))]
+    with zipfile.ZipFile(path) as archive:
+        members = [m for m in archive.infolist() if not _leftover(m.filename)]
+
+    return [
+        Upload(
+            f"{path}/{m.filename}",
+            m.filename.rsplit("/", 1)[-1],
+            m.file_size,
+            partial(_member, path, m),
+        )
+        for m in members
+    ]
 
 
 class _Progress(io.RawIOBase):
@@ -87,50 +138,67 @@ def run(args: argparse.Namespace) -> int:
         return 2
     base = args.server.rstrip("/")
     headers = {"Authorization": f"Bearer {args.token}"}
-    drives: list[tuple[Path, int]] = []
+    drives: list[tuple[str, int]] = []
     failures = 0
     with httpx.Client(base_url=base, headers=headers, timeout=600.0) as api:
         for path in files:
-            data = {"label": path.name} if args.label_from_filename else {}
-            with (
-                path.open("rb") as fh,
-                tqdm(
-                    total=path.stat().st_size,
-                    desc=path.name[:40],
-                    unit="B",
-                    unit_scale=True,
-                    file=sys.stderr,
-                    leave=False,
-                ) as bar,
-            ):
-                try:
-                    response = api.post(
-                        f"/api/vehicles/{args.vehicle}/drives",
-                        files={"file": (path.name, io.BufferedReader(_Progress(fh, bar)))},
-                        data=data,
-                    )
-                except httpx.HTTPError as exc:
-                    response = None
-                    reason = f"the server could not be reached: {exc}"
-            if response is not None and response.status_code in (200, 202):
-                drive_id = response.json()["id"]
-                again = " (these bytes were uploaded before)" if response.status_code == 200 else ""
-                print(f"{path}: {base}/drives/{drive_id}{again}", flush=True)
-                drives.append((path, drive_id))
-            else:
-                if response is not None:
-                    reason = f"{response.status_code} {_detail(response)}"
-                print(f"{path}: refused: {reason}", flush=True)
+            try:
+                uploads = uploads_of(path)
+            except zipfile.BadZipFile as exc:
+                print(f"{path}: refused: not a readable zip archive: {exc}", flush=True)
                 failures += 1
+                continue
+            for upload in uploads:
+                drive_id = _send(api, upload, args)
+                if drive_id is None:
+                    failures += 1
+                else:
+                    drives.append((upload.shown, drive_id))
         if args.no_wait:
             return 1 if failures else 0
-        for path, drive_id in drives:
+        for shown, drive_id in drives:
             status, error = _wait(api, drive_id, args.timeout)
             print(
-                f"{path}: drive {drive_id} {status}" + (f": {error}" if error else ""), flush=True
+                f"{shown}: drive {drive_id} {status}" + (f": {error}" if error else ""), flush=True
             )
             failures += status != "done"
     return 1 if failures else 0
+
+
+def _send(api: httpx.Client, upload: Upload, args: argparse.Namespace) -> int | None:
+    """Upload one drive log with a progress bar; prints its URL or why it was refused."""
+    data = {"label": upload.name} if args.label_from_filename else {}
+    response = None
+    with (
+        upload.open() as fh,
+        tqdm(
+            total=upload.size,
+            desc=upload.name[:40],
+            unit="B",
+            unit_scale=True,
+            file=sys.stderr,
+            leave=False,
+        ) as bar,
+    ):
+        try:
+            response = api.post(
+                f"/api/vehicles/{args.vehicle}/drives",
+                files={"file": (upload.name, io.BufferedReader(_Progress(fh, bar)))},
+                data=data,
+            )
+        except httpx.HTTPError as exc:
+            reason = f"the server could not be reached: {exc}"
+        except zipfile.BadZipFile as exc:  # a member's CRC-32, found at its end
+            reason = f"damaged in the zip: {exc}"
+    if response is not None and response.status_code in (200, 202):
+        drive_id = int(response.json()["id"])
+        again = " (these bytes were uploaded before)" if response.status_code == 200 else ""
+        print(f"{upload.shown}: {args.server.rstrip('/')}/drives/{drive_id}{again}", flush=True)
+        return drive_id
+    if response is not None:
+        reason = f"{response.status_code} {_detail(response)}"
+    print(f"{upload.shown}: refused: {reason}", flush=True)
+    return None
 
 
 def _wait(api: httpx.Client, drive_id: int, timeout_s: float) -> tuple[str, str | None]:
