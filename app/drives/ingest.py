@@ -213,12 +213,15 @@ def parse_drive_file(
             if kind == "counter":
                 _check_mdf_counter(values, wheel, counter_bits)
     else:
-        batches = (
-            _csv_batches(path, arriving, file_format, limits)
+        table = (
+            _csv_table(path, arriving, file_format, limits, channel_map)
             if is_csv
-            else _parquet_batches(path, limits)
+            else _parquet_table(path, limits, channel_map)
         )
-        kind, wheels = _split_batches(batches, is_csv, counter_bits, limits)
+        if table.wide:
+            kind, wheels = "counter", _split_wide(table, is_csv, counter_bits, limits)
+        else:
+            kind, wheels = _split_batches(table, is_csv, counter_bits, limits, channel_map)
     for wheel, values in wheels.items():
         if kind == "time_s":
             _check_times(values, wheel)
@@ -256,12 +259,24 @@ def _check_duration(
         )
 
 
-def _csv_batches(
+@dataclass
+class _Table:
+    """A CSV's or Parquet file's events as batches. Long: columns ``wheel`` and the value
+    column (`value_column`, counter or time_s). Wide (`wide`: wheel -> the file's column): a
+    counter column per wheel, as a logger's export writes one, renamed to the wheels."""
+
+    batches: Iterator[pa.RecordBatch]
+    value_column: str
+    wide: dict[str, str]
+
+
+def _csv_table(
     path: Path,
     arriving: Arriving | None = None,
     file_format: str = "csv",
     limits: IngestLimits | None = None,
-) -> Iterator[pa.RecordBatch]:
+    channel_map: Mapping[str, str] | None = None,
+) -> _Table:
     def opened() -> BinaryIO:
         return _open_content(path, arriving, file_format, limits or IngestLimits())
 
@@ -271,29 +286,71 @@ def _csv_batches(
     names = [c.strip().strip('"') for c in header.split(",")]  # headers may be quoted
     if not header:
         raise BadInputError("file is empty")
-    value_column = _value_column(names, "CSV header")
-    types = {
-        # A dictionary column: the parser keeps each distinct wheel name once, so telling the
-        # wheels apart costs a lookup of four names, not a string operation on every row.
-        "wheel": pa.dictionary(pa.int32(), pa.string()),
-        value_column: pa.int64() if value_column == "counter" else pa.float64(),
-    }
-    try:
-        with opened() as source:
-            reader = pa_csv.open_csv(
-                source,
-                read_options=pa_csv.ReadOptions(use_threads=True, block_size=CSV_BLOCK_BYTES),
-                parse_options=pa_csv.ParseOptions(newlines_in_values=False),
-                convert_options=pa_csv.ConvertOptions(
-                    column_types=types, include_columns=["wheel", value_column]
-                ),
+    value_column, wide = _layout(names, "CSV header", channel_map)
+    if wide:
+        # Counters with empty cells where a wheel had no event in that row.
+        types: dict[str, pa.DataType] = {column: pa.int64() for column in wide.values()}
+    else:
+        types = {
+            # A dictionary column: the parser keeps each distinct wheel name once, so telling
+            # the wheels apart costs a lookup of four names, not a string operation per row.
+            "wheel": pa.dictionary(pa.int32(), pa.string()),
+            value_column: pa.int64() if value_column == "counter" else pa.float64(),
+        }
+    columns = list(types)
+
+    def batches() -> Iterator[pa.RecordBatch]:
+        try:
+            with opened() as source:
+                reader = pa_csv.open_csv(
+                    source,
+                    read_options=pa_csv.ReadOptions(use_threads=True, block_size=CSV_BLOCK_BYTES),
+                    parse_options=pa_csv.ParseOptions(newlines_in_values=False),
+                    convert_options=pa_csv.ConvertOptions(
+                        column_types=types, include_columns=columns
+                    ),
+                )
+                for batch in reader:
+                    yield _renamed(batch.select(columns), wide)
+        except pa.ArrowInvalid as exc:
+            if arriving is not None:
+                arriving.wait_complete()  # the bad line may not have arrived yet
+            checked = (
+                dict.fromkeys(wide.values(), "counter") if wide else {value_column: value_column}
             )
-            for batch in reader:
-                yield batch.select(["wheel", value_column])
-    except pa.ArrowInvalid as exc:
-        if arriving is not None:
-            arriving.wait_complete()  # the bad line may not have arrived yet
-        raise BadInputError(_locate_csv_error(opened, names, value_column, str(exc))) from None
+            message = _locate_csv_error(opened, names, checked, bool(wide), str(exc))
+            raise BadInputError(message) from None
+
+    return _Table(batches(), value_column, wide)
+
+
+def _renamed(batch: pa.RecordBatch, wide: dict[str, str]) -> pa.RecordBatch:
+    if not wide:
+        return batch
+    return pa.RecordBatch.from_arrays(batch.columns, names=list(wide))
+
+
+def _layout(
+    names: list[str], where: str, channel_map: Mapping[str, str] | None
+) -> tuple[str, dict[str, str]]:
+    """Long (``wheel`` and ``counter`` or ``time_s``: the value column, no wide map) or wide
+    (no ``wheel`` column, and columns the channel map names: "counter" and wheel -> column)."""
+    if "wheel" in names:
+        return _value_column(names, where), {}
+    mapping = channel_map or channels.DEFAULT_CHANNEL_MAP
+    if not any(channels.matches(pattern, names) for pattern in mapping.values()):
+        shown = ", ".join(f"{w}: {p!r}" for w, p in mapping.items())
+        message = (
+            f"{where} needs a 'wheel' column beside 'counter' or 'time_s', or a counter column "
+            f"per wheel named as the vehicle's channel_map says ({shown}); found "
+            f"{_quote_names(names)}"
+        )
+        likely = channels.likely_channels(names)
+        if likely:
+            guess = ", ".join(f'"{w}": "{n}"' for w, n in likely.items())
+            message += f". Likely wheels: set the vehicle's channel_map to {{{guess}}}"
+        raise BadInputError(message)
+    return "counter", channels.resolve(names, channel_map, what=where)
 
 
 def _value_column(names: list[str], where: str) -> str:
@@ -316,11 +373,16 @@ def _quote_names(names: list[str], max_names: int = 10, max_chars: int = 40) -> 
 
 
 def _locate_csv_error(
-    opened: Callable[[], BinaryIO], names: list[str], value_column: str, message: str
+    opened: Callable[[], BinaryIO],
+    names: list[str],
+    checked: dict[str, str],
+    empty_ok: bool,
+    message: str,
 ) -> str:
-    """Turn pyarrow's row-less message into one naming the first bad line and column."""
+    """Turn pyarrow's row-less message into one naming the first bad line and column.
+    `checked`: column -> what it holds (counter or time_s); `empty_ok`: a wide file's cells
+    are empty where a wheel had no event."""
     n_fields = len(names)
-    col_index = names.index(value_column)
     line_no = 1
     with opened() as fh:
         fh.readline()
@@ -332,29 +394,39 @@ def _locate_csv_error(
             fields = text.split(",")
             if len(fields) != n_fields:
                 return f"line {line_no}: expected {n_fields} fields, got {len(fields)}"
-            value = fields[col_index].strip()[:40]
-            try:
-                number = float(value) if value_column == "time_s" else int(value)
-            except ValueError:
-                kind = "an integer" if value_column == "counter" else "a number"
-                return f"line {line_no}, column {value_column}: {value!r} is not {kind}"
-            if value_column == "time_s" and not np.isfinite(number):
-                return f"line {line_no}, column time_s: {value!r} is not finite"
+            for column, kind in checked.items():
+                value = fields[names.index(column)].strip()[:40]
+                if not value and empty_ok:
+                    continue
+                try:
+                    number = float(value) if kind == "time_s" else int(value)
+                except ValueError:
+                    wanted = "an integer" if kind == "counter" else "a number"
+                    return f"line {line_no}, column {column}: {value!r} is not {wanted}"
+                if kind == "time_s" and not np.isfinite(number):
+                    return f"line {line_no}, column {column}: {value!r} is not finite"
     return f"not a readable CSV file: {message}"
 
 
-def _parquet_batches(path: Path, limits: IngestLimits) -> Iterator[pa.RecordBatch]:
+def _parquet_table(
+    path: Path, limits: IngestLimits, channel_map: Mapping[str, str] | None = None
+) -> _Table:
     try:
         reader = pq.ParquetFile(path)
+        if "wheel" in reader.schema_arrow.names:
+            # The wheel labels as a dictionary, as the CSV parser gives them: a few distinct
+            # strings and an index per row, never a string per row.
+            reader.close()
+            reader = pq.ParquetFile(path, read_dictionary=["wheel"])
         meta = reader.metadata
     except (pa.ArrowInvalid, OSError) as exc:
         raise BadInputError(f"not a readable Parquet file: {_without_paths(exc, path)}") from None
-    value_column = _value_column(reader.schema_arrow.names, "Parquet schema")
+    value_column, wide = _layout(reader.schema_arrow.names, "Parquet schema", channel_map)
     # Checked from the footer, before a byte of data is decompressed: Parquet compresses
     # repetitive columns hundreds of times over (a 360 KB file can hold 50 M events).
     # Pages' own uncompressed size understates it (dictionary and run-length encodings stay
     # packed there); in memory each row is an 8-byte number and a short string (~8 bytes).
-    columns = {"wheel", value_column}
+    columns = set(wide.values()) if wide else {"wheel", value_column}
     pages = sum(
         meta.row_group(g).column(c).total_uncompressed_size
         for g in range(meta.num_row_groups)
@@ -372,23 +444,41 @@ def _parquet_batches(path: Path, limits: IngestLimits) -> Iterator[pa.RecordBatc
             f"Parquet file has {meta.num_rows:,} rows, more than {len(WHEELS)} wheels x "
             f"{limits.max_events_per_wheel:,} tooth events (TPMS_MAX_EVENTS_PER_WHEEL)"
         )
-    wheel_type = reader.schema_arrow.field("wheel").type
+    if wide:
+        for column in wide.values():
+            column_type = reader.schema_arrow.field(column).type
+            if not pa.types.is_integer(column_type):
+                raise BadInputError(
+                    f"Parquet column {column} must be an integer counter type, not {column_type}"
+                )
+        selected = list(wide.values())
+    else:
+        _check_long_parquet(reader.schema_arrow, value_column)
+        selected = ["wheel", value_column]
+
+    def batches() -> Iterator[pa.RecordBatch]:
+        try:
+            for batch in reader.iter_batches(batch_size=PARQUET_BATCH_ROWS, columns=selected):
+                yield _renamed(batch, wide)
+        except (pa.ArrowInvalid, OSError) as exc:
+            message = _without_paths(exc, path)
+            raise BadInputError(f"not a readable Parquet file: {message}") from None
+
+    return _Table(batches(), value_column, wide)
+
+
+def _check_long_parquet(schema: pa.Schema, value_column: str) -> None:
+    wheel_type = schema.field("wheel").type
     text_type = wheel_type.value_type if pa.types.is_dictionary(wheel_type) else wheel_type
     if not (pa.types.is_string(text_type) or pa.types.is_large_string(text_type)):
         raise BadInputError(f"Parquet column wheel must be text, not {wheel_type}")
-    value_type = reader.schema_arrow.field(value_column).type
+    value_type = schema.field(value_column).type
     if value_column == "counter" and not pa.types.is_integer(value_type):
         raise BadInputError(f"Parquet column counter must be an integer type, not {value_type}")
     if value_column == "time_s" and not (
         pa.types.is_floating(value_type) or pa.types.is_integer(value_type)
     ):
         raise BadInputError(f"Parquet column time_s must be numeric, not {value_type}")
-    try:
-        yield from reader.iter_batches(
-            batch_size=PARQUET_BATCH_ROWS, columns=["wheel", value_column]
-        )
-    except (pa.ArrowInvalid, OSError) as exc:
-        raise BadInputError(f"not a readable Parquet file: {_without_paths(exc, path)}") from None
 
 
 def _without_paths(exc: Exception, path: Path) -> str:
@@ -397,62 +487,105 @@ def _without_paths(exc: Exception, path: Path) -> str:
     return message[:300]
 
 
-# Built once: `pa.array` from a Python list imports pandas on its first call (to look for
-# pandas objects), which cost the first upload after every start 0.3 s.
-_WHEEL_NAMES = pa.array(WHEELS, type=pa.string())
+# pyarrow imports pandas (asammdf's dependency) the first time it builds an array from a Python
+# list or converts one to numpy: done once here, at import, so that the first upload after every
+# start does not pay 0.3 s for it (tests/service/test_upload_stream.py).
+pa.array(list(WHEELS), type=pa.string()).to_numpy(zero_copy_only=False)
 
 
-def _wheel_codes(wheel: pa.Array) -> tuple[np.ndarray, int | None]:
-    """Each row's index into `WHEELS` (int8), and the first row whose wheel is unknown."""
-    if pa.types.is_dictionary(wheel.type):
-        names = pc.utf8_trim_whitespace(wheel.dictionary)
-        found = pc.index_in(names, value_set=_WHEEL_NAMES).fill_null(-1)
-        lookup = found.to_numpy(zero_copy_only=False).astype(np.int8)
-        codes = lookup[wheel.indices.to_numpy(zero_copy_only=False)]
-    else:
-        found = pc.index_in(pc.utf8_trim_whitespace(wheel), value_set=_WHEEL_NAMES)
-        codes = found.fill_null(-1).to_numpy(zero_copy_only=False).astype(np.int8)
+class _Labels:
+    """Which wheel each distinct label of a ``wheel`` column is: the one whose channel_map
+    entry names it (``WhlCntr_FL`` by name or ``.*_FL$``), else a label that is a wheel's own
+    name. Learnt as the labels appear, batch by batch, and held to one label per wheel."""
+
+    def __init__(self, channel_map: Mapping[str, str] | None) -> None:
+        self._map = {w: p for w, p in (channel_map or {}).items() if p != w}
+        self._code: dict[str, int] = {}
+        self._label_of: dict[int, str] = {}
+
+    def codes(self, labels: list[str]) -> np.ndarray:
+        """Each label's index into `WHEELS` (int8), -1 for an unknown one."""
+        for label in labels:
+            if label not in self._code:
+                self._code[label] = code = self._learn(label)
+                if code >= 0:
+                    if code in self._label_of:
+                        raise BadInputError(
+                            f"column wheel: labels {self._label_of[code]!r} and {label!r} are "
+                            f"both wheel {WHEELS[code]}"
+                        )
+                    self._label_of[code] = label
+        return np.array([self._code[label] for label in labels], dtype=np.int8)
+
+    def _learn(self, label: str) -> int:
+        named = [w for w, pattern in self._map.items() if channels.matches(pattern, [label])]
+        if len(named) > 1:
+            raise BadInputError(
+                f"column wheel: label {label[:40]!r} matches the channel_map of "
+                f"{' and '.join(named)}; it must name one wheel"
+            )
+        if named:
+            return WHEELS.index(named[0])
+        return WHEELS.index(label) if label in WHEELS else -1
+
+    def unknown(self, label: str, labels: list[str]) -> str:
+        """Why `label` is refused, with the map the column's wheel-like `labels` suggest."""
+        shown = label if len(label) <= 20 else label[:20] + "..."
+        expected = ", ".join(WHEELS)
+        if self._map:
+            named = ", ".join(f"{w}: {p!r}" for w, p in self._map.items())
+            expected += f" or a label the channel_map names ({named})"
+        message = f"unknown wheel {shown!r} (expected one of {expected})"
+        likely = channels.likely_channels(labels)
+        if label in likely.values():
+            guess = ", ".join(f'"{w}": "{n}"' for w, n in likely.items())
+            message += f"; set the vehicle's channel_map to {{{guess}}}"
+        return message
+
+
+def _wheel_codes(wheel: pa.Array, labels: _Labels) -> tuple[np.ndarray, int | None, list[str]]:
+    """Each row's index into `WHEELS` (int8), the first row whose wheel is unknown, and the
+    batch's distinct labels."""
+    encoded = wheel if pa.types.is_dictionary(wheel.type) else pc.dictionary_encode(wheel)
+    names = pc.utf8_trim_whitespace(encoded.dictionary).to_pylist()
+    lookup = labels.codes(names)  # a few distinct labels, however many rows
+    codes = lookup[encoded.indices.to_numpy(zero_copy_only=False)]
     unknown = np.flatnonzero(codes < 0)
-    return codes, (int(unknown[0]) if unknown.size else None)
+    return codes, (int(unknown[0]) if unknown.size else None), names
 
 
 def _split_batches(
-    batches: Iterator[pa.RecordBatch], is_csv: bool, counter_bits: int, limits: IngestLimits
+    table: _Table,
+    is_csv: bool,
+    counter_bits: int,
+    limits: IngestLimits,
+    channel_map: Mapping[str, str] | None = None,
 ) -> tuple[str, dict[str, np.ndarray]]:
-    """Per-wheel values, in each wheel's logging order, checked batch by batch: errors name the
-    file's line (CSV, plain or compressed) or row (Parquet), and a wheel over the event limit
-    stops the reading."""
+    """Per-wheel values of a long table, in each wheel's logging order, checked batch by batch:
+    errors name the file's line (CSV, plain or compressed) or row (Parquet), and a wheel over
+    the event limit stops the reading."""
     offset, where = (2, "line") if is_csv else (1, "row")  # CSV: header is line 1
+    labels = _Labels(channel_map)
     chunks: dict[str, list[np.ndarray]] = {name: [] for name in WHEELS}
     counts = np.zeros(len(WHEELS), dtype=np.int64)
     first_row = 0
-    kind = None
-    for batch in batches:
-        value_column = batch.schema.names[1]
-        kind = "counter" if value_column == "counter" else "time_s"
+    kind = "counter" if table.value_column == "counter" else "time_s"
+    for batch in table.batches:
+        value_column = table.value_column
         wheel, values = batch.column(0), batch.column(1)
         if wheel.null_count or values.null_count:
             col, column = ("wheel", wheel) if wheel.null_count else (value_column, values)
             first = int(np.flatnonzero(pc.is_null(column).to_numpy(zero_copy_only=False))[0])
             raise BadInputError(f"{where} {first_row + first + offset}, column {col}: empty value")
-        codes, unknown = _wheel_codes(wheel)
+        codes, unknown, names = _wheel_codes(wheel, labels)
         if unknown is not None:
-            bad = str(wheel[unknown].as_py())
-            shown = bad if len(bad) <= 20 else bad[:20] + "..."
-            raise BadInputError(
-                f"{where} {first_row + unknown + offset}, column wheel: unknown wheel {shown!r} "
-                f"(expected one of {', '.join(WHEELS)})"
-            )
+            bad = str(wheel[unknown].as_py()).strip()
+            why = labels.unknown(bad, names)
+            raise BadInputError(f"{where} {first_row + unknown + offset}, column wheel: {why}")
         numbers = values.to_numpy(zero_copy_only=False)
         numbers = numbers.astype(np.int64 if kind == "counter" else np.float64, copy=False)
         if kind == "counter":
-            outside = np.flatnonzero((numbers < 0) | (numbers >= (1 << counter_bits)))
-            if outside.size:
-                i = int(outside[0])
-                raise BadInputError(
-                    f"{where} {first_row + i + offset}, column counter: {int(numbers[i])} is "
-                    f"outside [0, 2**{counter_bits}) for this vehicle's {counter_bits}-bit counter"
-                )
+            _check_counter_range(numbers, counter_bits, where, first_row + offset, "counter")
         counts += np.bincount(codes, minlength=len(WHEELS))
         over = np.flatnonzero(counts > limits.max_events_per_wheel)
         if over.size:
@@ -462,15 +595,74 @@ def _split_batches(
             if picked.size:
                 chunks[name].append(picked)
         first_row += batch.num_rows
-    if kind is None or first_row == 0:
+    if first_row == 0:
         raise BadInputError("file has a header but no events")
+    return kind, _joined(chunks)
+
+
+def _check_counter_range(
+    numbers: np.ndarray, counter_bits: int, where: str, first: int, column: str
+) -> None:
+    outside = np.flatnonzero((numbers < 0) | (numbers >= (1 << counter_bits)))
+    if outside.size:
+        i = int(outside[0])
+        raise BadInputError(
+            f"{where} {first + i}, column {column}: {int(numbers[i])} is outside "
+            f"[0, 2**{counter_bits}) for this vehicle's {counter_bits}-bit counter"
+        )
+
+
+def _joined(chunks: dict[str, list[np.ndarray]]) -> dict[str, np.ndarray]:
     wheels = {}
     for name in WHEELS:
         if chunks[name]:
             parts = chunks.pop(name)
             wheels[name] = parts[0] if len(parts) == 1 else np.concatenate(parts)
             del parts
-    return kind, wheels
+    return wheels
+
+
+def _split_wide(
+    table: _Table, is_csv: bool, counter_bits: int, limits: IngestLimits
+) -> dict[str, np.ndarray]:
+    """Per-wheel counters of a wide table (a column per wheel). An empty cell is no event; a
+    value repeating the wheel's previous one is none either: an export onto one time base
+    (asammdf's "single time base", a logger's shared record) holds the last value of the
+    wheels that did not fire."""
+    offset, where = (2, "line") if is_csv else (1, "row")
+    chunks: dict[str, list[np.ndarray]] = {name: [] for name in WHEELS}
+    counts = dict.fromkeys(table.wide, 0)
+    previous: dict[str, int | None] = dict.fromkeys(table.wide, None)
+    first_row = 0
+    for batch in table.batches:
+        for wheel, column in zip(table.wide, batch.columns, strict=True):
+            valid = pc.is_valid(column).to_numpy(zero_copy_only=False)
+            numbers = column.fill_null(0).to_numpy(zero_copy_only=False).astype(np.int64)
+            _check_counter_range(
+                numbers, counter_bits, where, first_row + offset, table.wide[wheel]
+            )
+            values = numbers[valid]
+            if values.size:
+                before = previous[wheel]
+                fresh = np.empty(values.size, dtype=bool)
+                fresh[0] = before is None or values[0] != before
+                np.not_equal(values[1:], values[:-1], out=fresh[1:])
+                previous[wheel] = int(values[-1])
+                values = values[fresh]
+            counts[wheel] += values.size
+            if counts[wheel] > limits.max_events_per_wheel:
+                raise _too_many_events(wheel, counts[wheel], limits)
+            if values.size:
+                chunks[wheel].append(values)
+        first_row += batch.num_rows
+    if first_row == 0:
+        raise BadInputError("file has a header but no events")
+    wheels = _joined(chunks)
+    if not wheels:
+        raise BadInputError(
+            "every counter cell is empty: " + ", ".join(table.wide.values()) + " hold no events"
+        )
+    return wheels
 
 
 def _check_mdf_counter(values: np.ndarray, wheel: str, bits: int) -> None:
