@@ -105,7 +105,8 @@ export function vehicleEditor(vehicle, onChange) {
     clock: el("input", { id: "vehicle-clock", type: "number", step: "any", min: 0, value: vehicle.clock_period_s * 1e6 }),
     bits: el("input", { id: "vehicle-bits", type: "number", min: 2, max: 62, value: vehicle.counter_bits }),
   };
-  // Which channel of a logger's MDF file is which wheel: a name, or a regular expression.
+  // Which channel of a logger's file is which wheel (an MDF channel, a CSV/Parquet column or
+  // wheel label): a name, or a regular expression.
   const channels = Object.fromEntries(WHEELS.map((w) => [w, el("input", {
     id: `vehicle-channel-${w}`, maxlength: 200, value: (vehicle.channel_map || {})[w] ?? "",
     placeholder: `e.g. .*_${w}$` })]));
@@ -117,7 +118,9 @@ export function vehicleEditor(vehicle, onChange) {
     field("Counter bits", inputs.bits),
     ...WHEELS.map((w) => field(`${w} channel`, channels[w])),
     el("button", { type: "submit" }, "Save vehicle"), remove, note,
-    el("p", { class: "muted" }, "A changed ABS spec applies to drives processed afterwards: reprocess the old ones."));
+    el("p", { class: "muted" }, "Channels: the name, or a regular expression matching exactly one, of each wheel's ",
+      "counter in the logger's files (an MDF channel, a CSV or Parquet column, or a wheel column's label); ",
+      "empty for the wheel's own name. A changed ABS spec applies to drives processed afterwards: reprocess the old ones."));
   form.addEventListener("submit", async (event) => {
     event.preventDefault();
     const body = {
