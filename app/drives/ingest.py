@@ -46,6 +46,8 @@ from app.vehicles import channels
 
 PARQUET_MAGIC = b"PAR1"
 MDF_MAGIC = b"MDF     "
+# An MDF 4 file its logger did not finalise (power lost mid-drive); asammdf reads and finalises it.
+UNFINISHED_MDF_MAGIC = b"UnFinMF "
 # Compressed CSV: the codec pyarrow decompresses it with, and the format name a drive records.
 COMPRESSED_CSV = {
     b"\x1f\x8b": ("gzip", "csv.gz"),
@@ -151,6 +153,8 @@ def detect_format(
         return "parquet"
     if head.startswith(MDF_MAGIC):
         return mdf_version(head)
+    if head.startswith(UNFINISHED_MDF_MAGIC):
+        return "mdf4"
     for magic, (_, file_format) in COMPRESSED_CSV.items():
         if head.startswith(magic):
             _check_compressed_csv(path, arriving, file_format, limits or IngestLimits())
@@ -175,7 +179,7 @@ def _check_compressed_csv(
     """A compressed file must hold text: Parquet and MDF compress inside themselves."""
     with _open_content(path, arriving, file_format, limits) as fh:
         head = fh.read(4096)
-    if head.startswith((PARQUET_MAGIC, MDF_MAGIC)):
+    if head.startswith((PARQUET_MAGIC, MDF_MAGIC, UNFINISHED_MDF_MAGIC)):
         inner = "Parquet" if head.startswith(PARQUET_MAGIC) else "MDF"
         raise BadInputError(
             f"file is a compressed {inner} file: upload the {inner} file itself (it compresses "
@@ -765,6 +769,8 @@ def _mdf_channels(
                     f"MDF channel {about} must hold integer counter values, not {samples.dtype}"
                     ", or have a time master"
                 )
+        if values.size > limits.max_events_per_wheel:  # an unfinalised file's counts lag
+            raise _too_many_events(wheel, int(values.size), limits)
         out[wheel] = values
     if len(set(kinds.values())) > 1:
         counted = ", ".join(w for w, k in kinds.items() if k == "counter")

@@ -60,6 +60,15 @@ def test_every_layout_gives_the_logged_counters(
     assert_counters_of(parsed, drive)
 
 
+def test_a_file_its_logger_did_not_finalise_is_read(tmp_path, drive):
+    # What a logger leaves when the power goes mid-drive: the ID block still says "UnFinMF ".
+    data = bytearray(mdf_bytes(drive, tmp_path))
+    data[:8] = b"UnFinMF "
+    parsed = parse(tmp_path, bytes(data))
+    assert parsed.file_format == "mdf4"
+    assert_counters_of(parsed, drive)
+
+
 @pytest.mark.parametrize("version", ["4.10", "3.30"])
 def test_without_counters_the_ecu_time_master_gives_the_event_times(tmp_path, drive, version):
     data = mdf_time_master_bytes(drive, tmp_path, version=version)
