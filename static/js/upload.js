@@ -103,7 +103,7 @@ export function uploadBox(vehicleId, onChange) {
     const bar = el("progress", { max: 100, value: 0 });
     const state = el("span", {}, "waiting");
     const row = el("div", { class: "upload-row", "data-file": path, "data-state": "waiting" },
-      el("span", { class: "upload-name", title: path }, path), bar, state);
+      uploadName(path), bar, state);
     row.bar = bar;
     row.state = state;
     list.append(row);
@@ -204,4 +204,11 @@ export function uploadBox(vehicleId, onChange) {
 
   const options = el("p", {}, el("label", {}, nameAsLabel, " Label each drive with its file name (where no label is filled in)"));
   return el("div", {}, meta, zone, options, summary, list);
+}
+
+// A row's file: its name first (what tells drives apart), then the folder or zip it came from.
+function uploadName(path) {
+  const cut = path.lastIndexOf("/");
+  return el("span", { class: "upload-name", title: path }, el("span", {}, path.slice(cut + 1)),
+    cut > 0 ? el("small", { class: "muted" }, path.slice(0, cut)) : "");
 }
