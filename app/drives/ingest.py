@@ -46,6 +46,7 @@ from app.vehicles import channels
 
 PARQUET_MAGIC = b"PAR1"
 MDF_MAGIC = b"MDF     "
+ZIP_MAGIC = (b"PK\x03\x04", b"PK\x05\x06")  # a zip's first entry, or an empty zip
 # An MDF 4 file its logger did not finalise (power lost mid-drive); asammdf reads and finalises it.
 UNFINISHED_MDF_MAGIC = b"UnFinMF "
 # Compressed CSV: the codec pyarrow decompresses it with, and the format name a drive records.
@@ -155,6 +156,12 @@ def detect_format(
         return mdf_version(head)
     if head.startswith(UNFINISHED_MDF_MAGIC):
         return "mdf4"
+    if head.startswith(ZIP_MAGIC):
+        # One upload is one drive; a campaign's zip is unpacked by its client, entry by entry.
+        raise BadInputError(
+            "file is a zip archive: a drive is one file; the vehicle page and "
+            "`python -m app upload` send a zip's files as a drive each"
+        )
     for magic, (_, file_format) in COMPRESSED_CSV.items():
         if head.startswith(magic):
             _check_compressed_csv(path, arriving, file_format, limits or IngestLimits())

@@ -36,6 +36,7 @@ def many(prefix: str, n: int = 400, start: int = 0) -> list[str]:
 BAD = {
     "empty": (b"", 422, "file is empty"),
     "binary": (b"\x89PNG\r\n\x1a\n\x00\x00\x00", 422, "not CSV, Parquet or MDF"),
+    "zip": (b"PK\x03\x04\x14\x00" + bytes(40), 422, "file is a zip archive: a drive is one file"),
     "no wheel column": (lines("axle,counter", "FL,1"), 422, "needs a 'wheel' column"),
     "no value column": (lines("wheel,speed", "FL,1"), 422, "exactly one of 'counter' or 'time_s'"),
     "header only": (lines("wheel,counter"), 422, "header but no events"),
