@@ -21,17 +21,20 @@ def drive_labels(svc, vehicle_id: int) -> dict[str, str]:
 
 
 def wait_until_settled(page, count: int) -> str:
-    """The summary once every one of `count` rows has ended; returns its text."""
+    """The summary once every row has ended; returns its text. A zip's rows all appear at once
+    (when its directory is read), a folder's at once when it is chosen."""
     page.wait_for_function(
-        """(n) => {
+        """() => {
             const rows = [...document.querySelectorAll('#uploads .upload-row')];
-            return rows.length === n && rows.every(r => ['done', 'failed', 'rejected']
+            return rows.length > 0 && rows.every(r => ['done', 'failed', 'rejected']
                 .includes(r.dataset.state));
         }""",
-        arg=count,
         timeout=240_000,
     )
-    return page.locator("#upload-summary").inner_text()
+    rows = page.locator("#uploads .upload-row").count()
+    summary = page.locator("#upload-summary").inner_text()
+    assert rows == count, f"{rows} rows, not {count}: {summary}"
+    return summary
 
 
 def test_a_folder_with_one_bad_file_uploads_the_rest_and_names_the_bad_one(fleet, page, tmp_path):
@@ -63,16 +66,22 @@ def test_a_folder_with_one_bad_file_uploads_the_rest_and_names_the_bad_one(fleet
     assert unexpected == [], page.console_errors
 
 
-def test_a_zip_of_drives_goes_up_entry_by_entry_and_a_damaged_entry_is_named(fleet, page, tmp_path):
+def test_a_zip_of_drives_goes_up_entry_by_entry_and_a_damaged_entry_is_named(
+    fleet, page, tmp_path, monkeypatch
+):
     svc, _ = fleet
     vehicle_id = new_vehicle(svc)
     archive = tmp_path / "campaign.zip"
+    # zip64 as an archiver writes it past 4 GB or 65535 entries: every size and offset over
+    # these limits moves to the zip64 extra fields and the directory's end to a zip64 record.
+    monkeypatch.setattr(zipfile, "ZIP64_LIMIT", 1000)
+    monkeypatch.setattr(zipfile, "ZIP_FILECOUNT_LIMIT", 2)
     damaged_text = csv_bytes(simulated(seconds=15.0, seed=135))
     with zipfile.ZipFile(archive, "w") as zf:
         zf.writestr(
             "runs/d.csv", csv_bytes(simulated(seconds=15.0, seed=133)), zipfile.ZIP_DEFLATED
         )
-        # Stored, and written with zip64 headers as archivers do for files over 4 GB.
+        # Stored, with a zip64 local header too.
         with zf.open("runs/e.csv.gz", "w", force_zip64=True) as member:
             member.write(compressed(csv_bytes(simulated(seconds=15.0, seed=134)), "gzip"))
         zf.writestr("runs/f.csv", damaged_text, zipfile.ZIP_STORED)
@@ -85,6 +94,7 @@ def test_a_zip_of_drives_goes_up_entry_by_entry_and_a_damaged_entry_is_named(fle
     archive.write_bytes(bytes(data))
     with zipfile.ZipFile(archive) as zf:
         assert zf.testzip() == "runs/f.csv", "the flipped byte is in f.csv"
+    assert b"PK\x06\x06" in data[-200:], "the archive ends with a zip64 directory record"
 
     open_page(page, svc.url + f"/vehicles/{vehicle_id}")
     page.set_input_files("#file-input", str(archive))
