@@ -222,7 +222,7 @@ def parse_drive_file(
         kind, wheels = _read_mdf(path, limits, channel_map)
         for wheel, values in wheels.items():
             if kind == "counter":
-                _check_mdf_counter(values, wheel, counter_bits)
+                _check_counter_range(values, counter_bits, f"channel {wheel}, sample", 0, "counter")
     else:
         table = (
             _csv_table(path, arriving, file_format, limits, channel_map)
@@ -614,6 +614,8 @@ def _split_batches(
 def _check_counter_range(
     numbers: np.ndarray, counter_bits: int, where: str, first: int, column: str
 ) -> None:
+    """Refuse a counter outside the vehicle's range, naming ``{where} {first + i}`` (a line,
+    a row, an MDF channel's sample) and the column."""
     outside = np.flatnonzero((numbers < 0) | (numbers >= (1 << counter_bits)))
     if outside.size:
         i = int(outside[0])
@@ -654,12 +656,7 @@ def _split_wide(
             )
             values = numbers[valid]
             if values.size:
-                before = previous[wheel]
-                fresh = np.empty(values.size, dtype=bool)
-                fresh[0] = before is None or values[0] != before
-                np.not_equal(values[1:], values[:-1], out=fresh[1:])
-                previous[wheel] = int(values[-1])
-                values = values[fresh]
+                values, previous[wheel] = _without_held(values, previous[wheel]), int(values[-1])
             counts[wheel] += values.size
             if counts[wheel] > limits.max_events_per_wheel:
                 raise _too_many_events(wheel, counts[wheel], limits)
@@ -676,14 +673,14 @@ def _split_wide(
     return wheels
 
 
-def _check_mdf_counter(values: np.ndarray, wheel: str, bits: int) -> None:
-    bad = np.flatnonzero((values < 0) | (values >= (1 << bits)))
-    if bad.size:
-        i = int(bad[0])
-        raise BadInputError(
-            f"channel {wheel}, sample {i}, column counter: {int(values[i])} is outside "
-            f"[0, 2**{bits}) for this vehicle's {bits}-bit counter"
-        )
+def _without_held(values: np.ndarray, before: int | None = None) -> np.ndarray:
+    """`values` without those repeating the one before (the last of the previous batch:
+    `before`): in a record shared by several wheels, a held counter is no new tooth event."""
+    fresh = np.empty(values.size, dtype=bool)
+    if values.size:
+        fresh[0] = before is None or values[0] != before
+        np.not_equal(values[1:], values[:-1], out=fresh[1:])
+    return values[fresh]
 
 
 def _check_times(values: np.ndarray, wheel: str) -> None:
@@ -792,9 +789,7 @@ def _mdf_channels(
             # that holds the last value): a record repeats the counters of the wheels that did
             # not fire, and a repeated value is no new tooth event.
             for wheel in wheels:
-                values = out[wheel]
-                if values.size:
-                    out[wheel] = values[np.concatenate(([True], values[1:] != values[:-1]))]
+                out[wheel] = _without_held(out[wheel])
     return next(iter(kinds.values())), out
 
 

@@ -57,20 +57,21 @@ class Upload:
 
 def files_of(paths: list[Path]) -> Iterator[Path]:
     """The files named, and the files in the folders named (sorted, recursively, without
-    hidden ones: a folder of a campaign's drives as a logger or a copy left it)."""
+    leftovers: a folder of a campaign's drives as a logger or a copy left it)."""
     for path in paths:
         if path.is_dir():
-            yield from sorted(f for f in path.rglob("*") if f.is_file() and not _hidden(f, path))
+            yield from sorted(
+                f
+                for f in path.rglob("*")
+                if f.is_file() and not _leftover(f.relative_to(path).as_posix())
+            )
         else:
             yield path
 
 
-def _hidden(path: Path, folder: Path) -> bool:
-    return any(part.startswith(".") for part in path.relative_to(folder).parts)
-
-
 def _leftover(member: str) -> bool:
-    """A zip member that is no drive: a folder, or an OS's or a copy's leftovers."""
+    """A folder's file or a zip's member that is no drive: a folder, or an OS's or a copy's
+    leftovers (hidden files, ``__MACOSX/``), as the vehicle page skips them."""
     parts = member.split("/")
     return member.endswith("/") or any(p.startswith(".") or p == "__MACOSX" for p in parts)
 

@@ -46,29 +46,30 @@ export function uploadBox(vehicleId, onChange) {
   input.addEventListener("change", () => { addFiles(input.files); input.value = ""; });
   folder.addEventListener("change", () => { addFiles(folder.files); folder.value = ""; });
 
-  // What the next drop or choice goes up with, fixed now (the fields may change meanwhile).
-  function formFields() {
+  // What the next drop or choice goes up with, fixed now (the fields may change meanwhile):
+  // the form fields, and whether each file's name is to be its label.
+  function uploadOptions() {
     const fields = {};
     if (label.value.trim()) fields.label = label.value.trim();
     if (started.value) fields.started_at = started.value;
     const measured = pressures.value();
     if (measured) fields.pressures_kpa = JSON.stringify(measured);
-    return fields;
+    return { fields, nameAsLabel: nameAsLabel.checked && !fields.label };
   }
 
   function addFiles(files) {
-    const fields = formFields();
+    const options = uploadOptions();
     // In path order, so a campaign's rows read like its folder.
     const byPath = [...files].map((file) => [file.webkitRelativePath || file.name, file])
       .sort(([a], [b]) => a.localeCompare(b));
-    for (const [path, file] of byPath) if (!isLeftover(path)) addFile(file, path, fields);
+    for (const [path, file] of byPath) if (!isLeftover(path)) addFile(file, path, options);
   }
 
   // A dropped folder, walked recursively (a directory reader hands out its entries in batches).
-  async function addEntry(entry, fields = formFields()) {
+  async function addEntry(entry, options = uploadOptions()) {
     if (isLeftover(entry.fullPath.replace(/^\//, ""))) return;
     if (entry.isFile) {
-      entry.file((file) => addFile(file, entry.fullPath.replace(/^\//, ""), fields));
+      entry.file((file) => addFile(file, entry.fullPath.replace(/^\//, ""), options));
       return;
     }
     const reader = entry.createReader();
@@ -79,11 +80,11 @@ export function uploadBox(vehicleId, onChange) {
       children.push(...batch);
     }
     children.sort((a, b) => a.name.localeCompare(b.name));
-    for (const child of children) await addEntry(child, fields);
+    for (const child of children) await addEntry(child, options);
   }
 
-  async function addFile(file, path, fields) {
-    if (!isZip(file)) { enqueue({ path, name: file.name, size: file.size, open: async () => file }, fields); return; }
+  async function addFile(file, path, options) {
+    if (!isZip(file)) { enqueue({ path, name: file.name, open: async () => file }, options); return; }
     let entries;
     try {
       entries = await zipEntries(file);
@@ -95,7 +96,7 @@ export function uploadBox(vehicleId, onChange) {
     if (!entries.length) refuse(addRow(path), "the zip holds no files");
     for (const entry of entries) {
       const name = entry.path.split("/").pop();
-      enqueue({ path: `${path}/${entry.path}`, name, size: entry.size, open: entry.open }, fields);
+      enqueue({ path: `${path}/${entry.path}`, name, open: entry.open }, options);
     }
   }
 
@@ -123,8 +124,8 @@ export function uploadBox(vehicleId, onChange) {
     summarise();
   }
 
-  function enqueue(item, fields) {
-    waiting.push({ item, fields, row: addRow(item.path) });
+  function enqueue(item, options) {
+    waiting.push({ item, options, row: addRow(item.path) });
     pump();
   }
 
@@ -136,7 +137,7 @@ export function uploadBox(vehicleId, onChange) {
     }
   }
 
-  async function send({ item, fields, row }) {
+  async function send({ item, options, row }) {
     let blob;
     try {
       blob = await item.open();
@@ -149,8 +150,8 @@ export function uploadBox(vehicleId, onChange) {
     setState(row, "uploading");
     const form = new FormData();
     form.append("file", blob, item.name);
-    for (const [key, value] of Object.entries(fields)) form.append(key, value);
-    if (nameAsLabel.checked && !fields.label) form.append("label", item.name);
+    for (const [key, value] of Object.entries(options.fields)) form.append(key, value);
+    if (options.nameAsLabel) form.append("label", item.name);
     await new Promise((resolve) => {
       const request = new XMLHttpRequest();
       request.open("POST", `/api/vehicles/${vehicleId}/drives`);

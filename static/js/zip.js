@@ -29,7 +29,7 @@ export function isLeftover(path) {
   return path.split("/").some((part) => part.startsWith(".") || part === "__MACOSX");
 }
 
-// [{ path, size, open() -> Promise<Blob> }] for the archive's files (folders and leftovers
+// [{ path, open() -> Promise<Blob> }] for the archive's files (folders and leftovers
 // left out). Throws an Error saying why when `file` is not a readable zip.
 export async function zipEntries(file) {
   const tailLength = Math.min(file.size, 22 + MAX_COMMENT);
@@ -85,7 +85,6 @@ export async function zipEntries(file) {
     if (path.endsWith("/") || isLeftover(path)) continue;
     entries.push({
       path,
-      size: unpacked,
       open: () => openEntry(file, { path, flags, method, crc, packed, unpacked, local }),
     });
   }
