@@ -35,8 +35,8 @@ import numpy as np
 
 from app.pipeline import process_wheel
 from app.pipeline._report import emit
-from app.pipeline.calibration import ToothErrorPrior, pool_tooth_errors
-from app.pipeline.detection import DetectionConfig, WheelTrack, assess, learn_nominal
+from app.pipeline.detection import DetectionConfig, assess
+from app.pipeline.nominal import learn_nominal
 from app.pipeline.scenarios import (
     CALIBRATION,
     VEHICLES,
@@ -47,6 +47,8 @@ from app.pipeline.scenarios import (
     nominal_scenarios,
 )
 from app.pipeline.simulate import simulate_drive
+from app.pipeline.tooth_errors import ToothErrorPrior, pool_tooth_errors
+from app.pipeline.tracks import WheelTrack
 
 
 @dataclass(frozen=True)

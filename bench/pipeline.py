@@ -25,11 +25,11 @@ import numpy as np
 
 from app.pipeline import WheelConfig, process_wheel
 from app.pipeline._report import emit
-from app.pipeline.calibration import estimate_tooth_errors
 from app.pipeline.events import timeline_from_counter
 from app.pipeline.interpolation import UniformSignal, speed_on_grid
 from app.pipeline.interpolation import power_gain as interpolation_power_gain
 from app.pipeline.simulate import TESTVEHICLE_1, DriveScenario, WheelSetup, simulate_drive
+from app.pipeline.tooth_errors import estimate_tooth_errors
 from app.pipeline.tracking import resonance_track
 
 
@@ -145,7 +145,7 @@ def stage_times(counter: np.ndarray, repeats: int) -> list[tuple[str, float]]:
 
     stages = [
         ("counter -> times, segments (events.py)", events),
-        ("tooth errors (calibration.py)", tooth_errors),
+        ("tooth errors (tooth_errors.py)", tooth_errors),
         ("corrected speed on the 240 Hz grid (interpolation.py)", speed),
         ("resonance track: high-pass, periodograms, Whittle fits (tracking.py)", track),
     ]

@@ -1,17 +1,18 @@
-"""Calibration and pressure-loss detection: learn each tire's nominal, then judge drives against it.
+"""Pressure-loss detection: judge drives against each tire's learned nominal
+(`app.pipeline.nominal`), with sequential tests that carry their state from drive to drive.
 
 An indirect TPMS cannot measure pressure; it learns each tire's resonance at a known-good
 pressure (the driver's "calibrate" button, section 5.3.4) and warns when a wheel falls away from
-it. What moves a wheel's resonance track, and how this module tells them apart:
+it. What moves a wheel's resonance track, and how the detector tells them apart:
 
 * **Noise.** Each estimate has a standard error (the Fisher information of its fit, ~0.2 Hz).
   Neighbouring estimates share 4 of their 5 blocks (`TrackConfig`: 2-s blocks, 10-s window), so
   their errors are correlated: a sum over n estimates carries the information of n / 5. Every
   log-likelihood step is weighted by 1 / `estimates_per_window` for that reason; without it a
   CUSUM counts the same evidence five times and raises false alarms on every mildly bad minute.
-* **Speed.** The resonance depends a little on speed. The calibration fits the slope where its
-  drives span enough speeds to show one; otherwise the slope's uncertainty widens the allowance
-  with the distance from the calibrated speed.
+* **Speed.** The resonance depends a little on speed. The nominal carries a slope where its
+  drives spanned enough speeds to show one; otherwise the slope's uncertainty widens the
+  allowance with the distance from the calibrated speed.
 * **The day.** Temperature, load and wear move all four tires together, by up to ±0.3 Hz. That
   *common mode* cannot be told from a slow loss in all four tires, so the absolute test (wheel vs
   its calibrated value) allows it: it warns only beyond `common_drift_hz` plus the calibration's
@@ -40,23 +41,18 @@ calibration, as in a car.
 
 from __future__ import annotations
 
-from collections.abc import Mapping, Sequence
-from dataclasses import asdict, dataclass, field
+from collections.abc import Sequence
+from dataclasses import dataclass, field
 from enum import StrEnum
-from typing import Any
+from typing import Literal
 
 import numpy as np
 from numpy.typing import NDArray
 
 from app.pipeline import _validation as check
+from app.pipeline.nominal import Nominal, WheelNominal
+from app.pipeline.tracks import RADIUS_SIGN, DriveTracks, WheelTrack, radius_epsilon
 from app.pipeline.vehicle import WHEELS, speed_kmh
-
-# The sign with which each wheel's loss moves eq. (5.2)'s eps: a soft FL or RR raises it.
-RADIUS_SIGN = {"FL": 1.0, "FR": -1.0, "RL": -1.0, "RR": 1.0}
-
-
-# Per wheel of one calibration drive: its resonance estimates (Hz), their std (Hz), speeds.
-_Selection = dict[str, tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]]
 
 
 class Status(StrEnum):
@@ -69,503 +65,6 @@ class Status(StrEnum):
 
 
 OK, WARNING, UNKNOWN, UNCALIBRATED = Status.OK, Status.WARNING, Status.UNKNOWN, Status.UNCALIBRATED
-
-
-@dataclass(frozen=True)
-class WheelTrack:
-    """What the detector reads of one wheel of one drive (all stored by the worker).
-
-    Attributes
-    ----------
-    t_s, resonance_hz, std_hz, speed_rad_s : ndarray, shape (n,)
-        The resonance track: window centres (s since the drive's start), estimates, their
-        standard errors and the mean wheel speed of each window.
-    profile_t_s, profile_speed_rad_s : ndarray, shape (m,)
-        The wheel's speed profile (10 Hz, valid driving only), for the wheel-radius indicator.
-    """
-
-    t_s: NDArray[np.float64]
-    resonance_hz: NDArray[np.float64]
-    std_hz: NDArray[np.float64]
-    speed_rad_s: NDArray[np.float64]
-    profile_t_s: NDArray[np.float64] = field(default_factory=lambda: np.zeros(0))
-    profile_speed_rad_s: NDArray[np.float64] = field(default_factory=lambda: np.zeros(0))
-
-    def __post_init__(self) -> None:
-        n = np.asarray(self.t_s).size
-        for name in ("resonance_hz", "std_hz", "speed_rad_s"):
-            if np.asarray(getattr(self, name)).size != n:
-                raise ValueError(f"WheelTrack.{name} must have as many entries as t_s ({n})")
-        if np.asarray(self.profile_t_s).size != np.asarray(self.profile_speed_rad_s).size:
-            raise ValueError("WheelTrack.profile_t_s and profile_speed_rad_s differ in length")
-
-    @property
-    def end_s(self) -> float:
-        ends = [float(self.t_s[-1]) if self.t_s.size else 0.0]
-        if self.profile_t_s.size:
-            ends.append(float(self.profile_t_s[-1]))
-        return max(ends)
-
-
-DriveTracks = Mapping[str, WheelTrack]
-
-
-# ----------------------------------------------------------------------------------------------
-# Calibration
-# ----------------------------------------------------------------------------------------------
-
-
-@dataclass(frozen=True)
-class CalibrationConfig:
-    """What a calibration needs of its drives.
-
-    Attributes
-    ----------
-    min_speed_kmh : float
-        Estimates below this speed are not used: little road excitation, few teeth per sample.
-    min_driving_s : float
-        Each wheel of each drive needs this much driving with estimates above `min_speed_kmh`:
-        two minutes give a nominal good to ~0.05 Hz (150 blocks of ~0.45 Hz each).
-    min_speed_spread_kmh : float
-        The speed slope is fitted only when the drives' speeds (within each drive) spread at
-        least this much; otherwise the data does not show one.
-    slope_min_t : float
-        A fitted slope is kept only when it is this many standard errors from zero.
-    wheel_tolerance_hz : float
-        Two drives may disagree this much about a wheel *relative to the other wheels* (plus 3
-        standard errors) before one of them is refused as not at nominal pressure.
-    common_tolerance_hz : float
-        ...and this much about all wheels together: two days' drift (±0.3 Hz each) and margin.
-    block_s, estimates_per_window : float
-        The track's block spacing and window / block (`TrackConfig`), for the correlation of
-        neighbouring estimates.
-    """
-
-    min_speed_kmh: float = 30.0
-    min_driving_s: float = 120.0
-    min_speed_spread_kmh: float = 10.0
-    slope_min_t: float = 2.0
-    wheel_tolerance_hz: float = 0.3
-    common_tolerance_hz: float = 0.8
-    block_s: float = 2.0
-    estimates_per_window: float = 5.0
-
-
-class CalibrationError(ValueError):
-    """A calibration refused; `drive_index` points at the drive to blame, when one is."""
-
-    def __init__(self, message: str, drive_index: int | None = None) -> None:
-        super().__init__(message)
-        self.drive_index = drive_index
-
-
-@dataclass(frozen=True)
-class WheelNominal:
-    """One wheel's learned nominal.
-
-    Attributes
-    ----------
-    resonance_hz : float
-        Nominal resonance at `reference_speed_kmh`.
-    resonance_hz_std : float
-        Spread of single estimates about the nominal line (what one estimate scatters by).
-    resonance_hz_se : float
-        Standard error of `resonance_hz` itself (within-drive noise, correlation, and the scatter
-        between drives when there are several).
-    speed_slope_hz_per_kmh : float
-        dF/dv used (0 when the data showed none); `speed_slope_se` its standard error (None when
-        the speeds did not spread enough to fit one).
-    reference_speed_kmh : float
-    noise_scale : float
-        RMS of the residuals in units of their reported standard errors: > 1 means the track's
-        standard errors are optimistic for this wheel, and the detector widens them.
-    driving_s : float
-        Driving behind the nominal (estimates above the minimum speed x block length).
-    speed_range_kmh : (float, float)
-        5th and 95th percentile of the speeds behind it.
-    """
-
-    resonance_hz: float
-    resonance_hz_std: float
-    resonance_hz_se: float
-    speed_slope_hz_per_kmh: float
-    speed_slope_se: float | None
-    reference_speed_kmh: float
-    noise_scale: float
-    driving_s: float
-    n_estimates: int
-    speed_range_kmh: tuple[float, float]
-
-
-@dataclass(frozen=True)
-class RadiusNominal:
-    """Eq. (5.2)'s eps at nominal pressure, its scatter per 2-s block and its standard error."""
-
-    epsilon: float
-    epsilon_std: float
-    epsilon_se: float
-    n_blocks: int
-
-
-@dataclass(frozen=True)
-class Nominal:
-    """A calibration's learned values, for every wheel it saw."""
-
-    wheels: dict[str, WheelNominal]
-    radius: RadiusNominal | None
-    rolling_radius_m: float
-
-    def to_dict(self) -> dict[str, Any]:
-        return {
-            "wheels": {w: asdict(n) for w, n in self.wheels.items()},
-            "radius": asdict(self.radius) if self.radius is not None else None,
-            "rolling_radius_m": self.rolling_radius_m,
-        }
-
-    @classmethod
-    def from_dict(cls, data: Mapping[str, Any]) -> Nominal:
-        wheels = {}
-        for w, n in data["wheels"].items():
-            values = dict(n)
-            values["speed_range_kmh"] = tuple(values["speed_range_kmh"])
-            wheels[w] = WheelNominal(**values)
-        radius = RadiusNominal(**data["radius"]) if data.get("radius") else None
-        return cls(wheels=wheels, radius=radius, rolling_radius_m=float(data["rolling_radius_m"]))
-
-
-@dataclass(frozen=True)
-class _DriveWheelFit:
-    nominal_hz: float  # at the pooled reference speed
-    se_hz: float
-
-
-def learn_nominal(
-    drives: Sequence[DriveTracks],
-    *,
-    names: Sequence[str],
-    rolling_radius_m: float,
-    config: CalibrationConfig | None = None,
-) -> Nominal:
-    """Learn each wheel's nominal resonance, its spread and speed slope from drives at nominal.
-
-    Parameters
-    ----------
-    drives : sequence of dict wheel -> WheelTrack
-        Drives taken at nominal pressure.
-    names : sequence of str
-        How to name each drive in an error ("drive 7").
-    rolling_radius_m : float
-        Converts wheel speeds to km/h; stored with the result, which is in its km/h.
-    config : CalibrationConfig, optional
-
-    Returns
-    -------
-    Nominal
-
-    Raises
-    ------
-    CalibrationError
-        When a drive has too little driving above the minimum speed on a wheel, or the drives
-        disagree with each other beyond what noise and the day-to-day drift allow; the message
-        names the drive and the wheel.
-    """
-    config = config or CalibrationConfig()
-    rolling_radius_m = check.positive(rolling_radius_m, "rolling_radius_m")
-    if not drives:
-        raise CalibrationError("a calibration needs at least one drive")
-    if len(names) != len(drives):
-        raise ValueError("names must name every drive")
-    overlap = config.estimates_per_window
-    selected: list[_Selection] = []
-    for index, drive in enumerate(drives):
-        if not drive:
-            raise CalibrationError(f"{names[index]} has no processed wheel", index)
-        per_wheel = {}
-        for wheel, track in drive.items():
-            v = speed_kmh(track.speed_rad_s, rolling_radius_m)
-            keep = (v >= config.min_speed_kmh) & np.isfinite(track.resonance_hz)
-            driving_s = int(keep.sum()) * config.block_s
-            if driving_s < config.min_driving_s:
-                raise CalibrationError(
-                    f"{names[index]}: {wheel} has only {driving_s:.0f} s of resonance estimates "
-                    f"above {config.min_speed_kmh:g} km/h; a stable nominal needs "
-                    f"{config.min_driving_s:g} s",
-                    index,
-                )
-            per_wheel[wheel] = (track.resonance_hz[keep], track.std_hz[keep], v[keep])
-        selected.append(per_wheel)
-
-    wheels = sorted({w for d in selected for w in d}, key=WHEELS.index)
-    nominals: dict[str, WheelNominal] = {}
-    fits: dict[str, dict[int, _DriveWheelFit]] = {}
-    data = {wheel: _WheelData.of(wheel, selected) for wheel in wheels}
-    slopes = _speed_slopes(data, config, overlap)
-    for wheel in wheels:
-        nominals[wheel], fits[wheel] = _fit_wheel(data[wheel], *slopes[wheel], config, overlap)
-    _check_consistency(fits, names, config)
-    return Nominal(
-        wheels=nominals,
-        radius=_learn_radius(drives, rolling_radius_m, config),
-        rolling_radius_m=rolling_radius_m,
-    )
-
-
-@dataclass(frozen=True)
-class _WheelData:
-    """One wheel's calibration estimates, per drive, with their weighted within-drive sums."""
-
-    drives: list[int]
-    f: list[NDArray[np.float64]]
-    s: list[NDArray[np.float64]]
-    v: list[NDArray[np.float64]]
-    means_f: list[float]
-    means_v: list[float]
-    v_ref: float
-    sxx: float
-    sxy: float
-    spread_kmh: float
-
-    @classmethod
-    def of(cls, wheel: str, selected: list[_Selection]) -> _WheelData:
-        idx = [d for d, per in enumerate(selected) if wheel in per]
-        f = [selected[d][wheel][0] for d in idx]
-        s = [np.maximum(selected[d][wheel][1], 1e-3) for d in idx]
-        v = [selected[d][wheel][2] for d in idx]
-        w = [1.0 / si**2 for si in s]
-        w_total = float(sum(wi.sum() for wi in w))
-        means_v = [float(np.sum(wi * vi) / wi.sum()) for wi, vi in zip(w, v, strict=True)]
-        means_f = [float(np.sum(wi * fi) / wi.sum()) for wi, fi in zip(w, f, strict=True)]
-        sxx = sum(
-            float(np.sum(wi * (vi - mv) ** 2)) for wi, vi, mv in zip(w, v, means_v, strict=True)
-        )
-        sxy = sum(
-            float(np.sum(wi * (vi - mv) * (fi - mf)))
-            for wi, vi, fi, mv, mf in zip(w, v, f, means_v, means_f, strict=True)
-        )
-        v_ref = float(sum(np.sum(wi * vi) for wi, vi in zip(w, v, strict=True)) / w_total)
-        return cls(idx, f, s, v, means_f, means_v, v_ref, sxx, sxy, float(np.sqrt(sxx / w_total)))
-
-
-def _speed_slopes(
-    data: dict[str, _WheelData], config: CalibrationConfig, overlap: float
-) -> dict[str, tuple[float, float | None]]:
-    """Each wheel's speed slope and its standard error (before the noise scale).
-
-    The slope is a property of the tire type, so one slope pooled over all wheels is fitted
-    first; a wheel keeps its own only when it differs from the pooled one by more than 3
-    standard errors (a different tire). Slopes fitted wheel by wheel scatter by their noise, and
-    that scatter would be a differential error at speeds far from the calibration's.
-    """
-    fitted = {w: d for w, d in data.items() if d.spread_kmh >= config.min_speed_spread_kmh}
-    if not fitted:
-        return {w: (0.0, None) for w in data}
-    pooled = sum(d.sxy for d in fitted.values()) / sum(d.sxx for d in fitted.values())
-    pooled_se = float(np.sqrt(overlap / sum(d.sxx for d in fitted.values())))
-    out: dict[str, tuple[float, float | None]] = {}
-    for wheel, d in data.items():
-        if wheel not in fitted:
-            out[wheel] = (0.0, None)
-            continue
-        own, own_se = d.sxy / d.sxx, float(np.sqrt(overlap / d.sxx))
-        if abs(own - pooled) > 3 * np.hypot(own_se, pooled_se):
-            out[wheel] = (own, own_se)
-        else:
-            out[wheel] = (pooled, pooled_se)
-    return out
-
-
-def _fit_wheel(
-    d: _WheelData,
-    slope: float,
-    slope_se: float | None,
-    config: CalibrationConfig,
-    overlap: float,
-) -> tuple[WheelNominal, dict[int, _DriveWheelFit]]:
-    """One intercept per drive (its day) with the given speed slope; the noise scale from the
-    residuals; the nominal as the precision-weighted mean of the drives'."""
-    residuals = [
-        fi - mf - slope * (vi - mv)
-        for fi, vi, mf, mv in zip(d.f, d.v, d.means_f, d.means_v, strict=True)
-    ]
-    n = sum(fi.size for fi in d.f)
-    dof = max(n - len(d.drives) - (slope_se is not None), 1)
-    chi2 = sum(float(np.sum((r / si) ** 2)) for r, si in zip(residuals, d.s, strict=True))
-    noise_scale = float(np.sqrt(chi2 / dof))
-    inflate = max(noise_scale, 1.0)
-    if slope_se is not None:
-        slope_se *= inflate
-        if abs(slope) < config.slope_min_t * slope_se:
-            slope = 0.0  # no slope the data can vouch for; its uncertainty stays in slope_se
-            residuals = [fi - mf for fi, mf in zip(d.f, d.means_f, strict=True)]
-    per_drive = {}
-    for index, si, mf, mv in zip(d.drives, d.s, d.means_f, d.means_v, strict=True):
-        per_drive[index] = _DriveWheelFit(
-            nominal_hz=mf - slope * (mv - d.v_ref),
-            se_hz=float(inflate * np.sqrt(overlap / np.sum(1.0 / si**2))),
-        )
-    values = np.array([p.nominal_hz for p in per_drive.values()])
-    ses = np.array([p.se_hz for p in per_drive.values()])
-    weights = 1.0 / ses**2
-    nominal = float(np.sum(weights * values) / weights.sum())
-    se2 = 1.0 / weights.sum()
-    if values.size > 1:
-        # Drives on different days scatter more than their noise: the day's drift.
-        between = float(np.var(values, ddof=1)) - float(np.mean(ses**2))
-        se2 += max(between, 0.0) / values.size
-    all_v = np.concatenate(d.v)
-    all_r = np.concatenate(residuals)
-    return (
-        WheelNominal(
-            resonance_hz=round(nominal, 4),
-            resonance_hz_std=round(float(np.sqrt(np.sum(all_r**2) / dof)), 4),
-            resonance_hz_se=round(float(np.sqrt(se2)), 4),
-            speed_slope_hz_per_kmh=round(float(slope), 6),
-            speed_slope_se=None if slope_se is None else round(slope_se, 6),
-            reference_speed_kmh=round(d.v_ref, 2),
-            noise_scale=round(noise_scale, 3),
-            driving_s=float(n * config.block_s),
-            n_estimates=int(n),
-            speed_range_kmh=(
-                round(float(np.percentile(all_v, 5)), 1),
-                round(float(np.percentile(all_v, 95)), 1),
-            ),
-        ),
-        per_drive,
-    )
-
-
-def _check_consistency(
-    fits: dict[str, dict[int, _DriveWheelFit]],
-    names: Sequence[str],
-    config: CalibrationConfig,
-) -> None:
-    """Refuse drives that cannot all have been at nominal pressure."""
-    drives = sorted({d for per in fits.values() for d in per})
-    if len(drives) < 2:
-        return
-    # Common mode: each drive's mean over its wheels.
-    common = {}
-    for d in drives:
-        vals = [fits[w][d].nominal_hz for w in fits if d in fits[w]]
-        ses = [fits[w][d].se_hz for w in fits if d in fits[w]]
-        common[d] = (float(np.mean(vals)), float(np.sqrt(np.sum(np.square(ses)))) / len(ses))
-    lo = min(drives, key=lambda d: common[d][0])
-    hi = max(drives, key=lambda d: common[d][0])
-    gap = common[hi][0] - common[lo][0]
-    allowed = config.common_tolerance_hz + 3 * np.hypot(common[hi][1], common[lo][1])
-    if gap > allowed:
-        blame = lo  # a loss lowers the resonance: the lower drive is the suspect
-        raise CalibrationError(
-            f"{names[lo]} and {names[hi]} disagree by {gap:.2f} Hz on all wheels together "
-            f"(day-to-day drift allows {allowed:.2f} Hz): were all tires of {names[blame]} at "
-            "nominal pressure, and the same tires?",
-            blame,
-        )
-    # Differential: each wheel against its drive's other wheels. One soft tire also shifts the
-    # others' differentials (by a third of its own), so the worst disagreement is reported.
-    worst_case: tuple[float, str, int] | None = None
-    for wheel, per in fits.items():
-        others = [w for w in fits if w != wheel]
-        diffs = {}
-        for d, fit in per.items():
-            ref = [fits[o][d].nominal_hz for o in others if d in fits[o]]
-            if not ref:
-                continue
-            ref_se = [fits[o][d].se_hz for o in others if d in fits[o]]
-            se = float(np.hypot(fit.se_hz, np.sqrt(np.sum(np.square(ref_se))) / len(ref_se)))
-            diffs[d] = (fit.nominal_hz - float(np.mean(ref)), se)
-        if len(diffs) < 2:
-            continue
-        keys = list(diffs)
-        if len(keys) == 2:
-            a, b = keys
-            gap = abs(diffs[a][0] - diffs[b][0])
-            allowed = config.wheel_tolerance_hz + 3 * np.hypot(diffs[a][1], diffs[b][1])
-            blame = a if diffs[a][0] < diffs[b][0] else b
-            message = (
-                f"{names[a]} and {names[b]} disagree on {wheel} by {gap:.2f} Hz relative to "
-                f"the other wheels (allowed {allowed:.2f} Hz): was {wheel} of {names[blame]} "
-                "at nominal pressure?"
-            )
-        else:
-            values = np.array([x for x, _ in diffs.values()])
-            centre = float(np.median(values))
-            blame = keys[int(np.argmax(np.abs(values - centre)))]
-            gap = abs(diffs[blame][0] - centre)
-            allowed = config.wheel_tolerance_hz + 3 * diffs[blame][1]
-            message = (
-                f"{names[blame]}: {wheel} sits {diffs[blame][0] - centre:+.2f} Hz from the "
-                f"other drives relative to the other wheels (allowed ±{allowed:.2f} Hz): was it "
-                "at nominal pressure?"
-            )
-        if gap > allowed and (worst_case is None or gap / allowed > worst_case[0]):
-            worst_case = (gap / allowed, message, blame)
-    if worst_case is not None:
-        raise CalibrationError(worst_case[1], worst_case[2])
-
-
-# ----------------------------------------------------------------------------------------------
-# The wheel-radius indicator, eq. (5.2)
-# ----------------------------------------------------------------------------------------------
-
-
-def radius_epsilon(
-    drive: DriveTracks, *, block_s: float = 2.0, min_speed_rad_s: float = 0.0
-) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """Eq. (5.2) per block of `block_s`: ``w_FL / w_FR - w_RL / w_RR`` from mean wheel speeds.
-
-    Returns block centres (s) and eps, for blocks that all four wheels cover fully (a profile
-    sample every 0.1 s) at `min_speed_rad_s` or faster; empty arrays without all four wheels.
-    """
-    if any(w not in drive or drive[w].profile_t_s.size == 0 for w in WHEELS):
-        return np.zeros(0), np.zeros(0)
-    end = min(drive[w].profile_t_s[-1] for w in WHEELS)
-    n_blocks = int(end // block_s) + 1  # a partial last block fails the coverage test below
-    if n_blocks <= 0:
-        return np.zeros(0), np.zeros(0)
-    means = np.empty((4, n_blocks))
-    full = np.ones(n_blocks, dtype=bool)
-    for i, w in enumerate(WHEELS):
-        t = drive[w].profile_t_s
-        b = np.floor(t / block_s).astype(np.int64)
-        inside = b < n_blocks
-        counts = np.bincount(b[inside], minlength=n_blocks)
-        sums = np.bincount(
-            b[inside], weights=drive[w].profile_speed_rad_s[inside], minlength=n_blocks
-        )
-        step = float(np.median(np.diff(t))) if t.size > 1 else block_s
-        full &= counts >= 0.9 * block_s / step
-        means[i] = sums / np.maximum(counts, 1)
-    full &= means.min(axis=0) >= max(min_speed_rad_s, 1e-6)
-    fl, fr, rl, rr = means[:, full]
-    t_s = np.asarray((np.flatnonzero(full) + 0.5) * block_s, dtype=np.float64)
-    return t_s, fl / fr - rl / rr
-
-
-def _learn_radius(
-    drives: Sequence[DriveTracks], rolling_radius_m: float, config: CalibrationConfig
-) -> RadiusNominal | None:
-    min_rad_s = config.min_speed_kmh / 3.6 / rolling_radius_m
-    per_drive = [
-        radius_epsilon(d, block_s=config.block_s, min_speed_rad_s=min_rad_s)[1] for d in drives
-    ]
-    per_drive = [e for e in per_drive if e.size >= 10]
-    if not per_drive:
-        return None
-    means = np.array([e.mean() for e in per_drive])
-    within = np.concatenate([e - e.mean() for e in per_drive])
-    std = float(np.sqrt(np.mean(within**2)))
-    se = std / np.sqrt(within.size)
-    if means.size > 1:
-        se = float(np.hypot(se, np.std(means, ddof=1) / np.sqrt(means.size)))
-    return RadiusNominal(
-        epsilon=float(means.mean()), epsilon_std=std, epsilon_se=se, n_blocks=int(within.size)
-    )
-
-
-# ----------------------------------------------------------------------------------------------
-# Assessment
-# ----------------------------------------------------------------------------------------------
 
 
 @dataclass(frozen=True)
@@ -613,6 +112,9 @@ class DetectionConfig:
         Wheel-radius blocks slower than this are skipped.
     fuse_radius : bool
         Fuse the wheel-radius evidence into the relative test (it is reported either way).
+    recovered_fraction : float
+        A wheel that warned is said to have recovered when both its statistics are below this
+        fraction of `threshold` (the evidence has gone; the warning still stands).
     """
 
     common_drift_hz: float = 0.35
@@ -633,6 +135,7 @@ class DetectionConfig:
     radius_shift: float = 1e-3
     min_speed_kmh: float = 30.0
     fuse_radius: bool = True
+    recovered_fraction: float = 0.1
 
     def __post_init__(self) -> None:
         for name in (
@@ -648,6 +151,7 @@ class DetectionConfig:
             "min_std_hz",
             "recent_s",
             "radius_shift",
+            "recovered_fraction",
         ):
             check.positive(getattr(self, name), name)
 
@@ -663,10 +167,11 @@ class Alarm:
 
 
 @dataclass(frozen=True)
-class Test:
-    """One sequential test of one wheel: its deviation over the recent driving (Hz, or eps for
-    the radius), that deviation's standard error, the CUSUM statistic at the end and its peak,
-    and the alarm, if any."""
+class CusumResult:
+    """The result of one sequential test of one wheel: its deviation over the recent driving
+    (Hz, or eps for the radius), that deviation's standard error, the CUSUM statistic at the end
+    and its peak, the alarm (when the statistic first reached the threshold), and the number of
+    steps behind it."""
 
     deviation: float | None
     deviation_std: float | None
@@ -676,7 +181,7 @@ class Test:
     n: int
 
     @classmethod
-    def empty(cls) -> Test:
+    def empty(cls) -> CusumResult:
         return cls(None, None, 0.0, 0.0, None, 0)
 
 
@@ -685,19 +190,25 @@ class WheelVerdict:
     """A wheel's judgement.
 
     `deviation_hz` is the absolute deviation from the calibrated nominal (speed-adjusted) over
-    the recent driving; `warning` the earlier of the absolute and the (fused) relative alarm.
-    `radius_only` is what the wheel-radius test would say alone (informational: it cannot tell
-    FL from RR).
+    the recent driving; `warning` the earlier of the absolute and the (fused) relative alarm,
+    and `warned_by` which of the two it was. `recovered`: the warning stands (it latches until
+    the next calibration) but both statistics have fallen below `recovered_fraction` of the
+    threshold, as when the tire was re-inflated. `radius` is the wheel-radius test's evidence
+    (eq. 5.2): reported, fused into the relative test as confirmation, never a verdict on its
+    own, because it cannot tell FL from RR; its `alarm` says only where it alone would have
+    crossed the threshold.
     """
 
     status: Status
     deviation_hz: float | None
     deviation_std_hz: float | None
     warning: Alarm | None
-    absolute: Test
-    relative: Test
-    radius: Test | None
+    absolute: CusumResult
+    relative: CusumResult
+    radius: CusumResult | None
     n_estimates: int
+    warned_by: Literal["absolute", "relative"] | None = None
+    recovered: bool = False
 
 
 @dataclass(frozen=True)
@@ -730,9 +241,9 @@ class _Series:
         self.deviation.append(dev)
         self.variance.append(var)
 
-    def test(self, threshold: float, recent_s: float, overlap: float, end_s: float) -> Test:
+    def test(self, threshold: float, recent_s: float, overlap: float, end_s: float) -> CusumResult:
         if not self.t_cum or sum(x.size for x in self.t_cum) == 0:
-            return Test.empty()
+            return CusumResult.empty()
         t = np.concatenate(self.t_cum)
         order = np.argsort(t, kind="stable")
         t = t[order]
@@ -753,7 +264,7 @@ class _Series:
         n = int(recent.sum())
         mean = float(np.mean(dev[recent]))
         std = float(np.sqrt(np.mean(var[recent]) * min(1.0, overlap / n)))
-        return Test(mean, std, float(stat[-1]), float(stat.max()), alarm, int(t.size))
+        return CusumResult(mean, std, float(stat[-1]), float(stat.max()), alarm, int(t.size))
 
 
 def cusum(steps: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -809,81 +320,13 @@ def assess(
         and time it started, and the three tests behind it.
     """
     config = config or DetectionConfig()
-    weight = 1.0 / config.estimates_per_window
-    radius_m = nominal.rolling_radius_m
     present = sorted({w for d in drives for w in d}, key=WHEELS.index)
-    absolute = {w: _Series() for w in present}
-    relative = {w: _Series() for w in present}
-    radius = {w: _Series() for w in present}
+    evidence = _Evidence.of(present)
     offset = 0.0
-    half_window = config.window_s / 2
     for d, drive in enumerate(drives):
-        grid: dict[str, tuple[NDArray[np.int64], NDArray[np.float64], NDArray[np.float64]]] = {}
-        for wheel, track in drive.items():
-            cal = nominal.wheels.get(wheel)
-            if cal is None or track.t_s.size == 0:
-                continue
-            dev, std, allowance = _deviation(track, cal, radius_m, config)
-            info_t = track.t_s + half_window  # when the estimate's data is all in
-            step = _llr_step(dev, std, allowance, config.absolute_shift_hz, config, weight)
-            absolute[wheel].add(d, offset, info_t, step, dev, std**2)
-            grid[wheel] = (
-                np.rint((track.t_s - config.block_s / 2) / config.block_s).astype(np.int64),
-                dev,
-                std**2,
-            )
-        rel_steps = _relative(grid, nominal, config, weight)
-        rad = _radius_steps(drive, nominal, config)
-        for wheel, (bins, dev, var, step) in rel_steps.items():
-            info_t = np.asarray((bins + 0.5) * config.block_s + half_window, dtype=np.float64)
-            extra = np.zeros(step.size)
-            if rad is not None and config.fuse_radius:
-                rad_bins, rad_step = rad[0], rad[1][wheel]
-                pos = np.clip(np.searchsorted(rad_bins, bins), 0, rad_bins.size - 1)
-                r = np.where(rad_bins[pos] == bins, rad_step[pos], 0.0)
-                # Confirmation only: never more than the resonance evidence, never alone.
-                extra = np.clip(r, 0.0, np.maximum(step, 0.0))
-            relative[wheel].add(d, offset, info_t, step + extra, dev, var)
-        if rad is not None:
-            rad_bins, rad_steps, eps_dev, eps_var = rad
-            for wheel in present:
-                if wheel in rad_steps:
-                    t = (rad_bins + 0.5) * config.block_s
-                    radius[wheel].add(
-                        d, offset, t, rad_steps[wheel], RADIUS_SIGN[wheel] * eps_dev, eps_var
-                    )
+        evidence.add_drive(d, offset, drive, nominal, config)
         offset += max((t.end_s for t in drive.values()), default=0.0)
-
-    h = config.threshold
-    verdicts = {}
-    for wheel in present:
-        if wheel not in nominal.wheels:
-            empty = Test.empty()
-            verdicts[wheel] = WheelVerdict(UNCALIBRATED, None, None, None, empty, empty, None, 0)
-            continue
-        a = absolute[wheel].test(h, config.recent_s, config.estimates_per_window, offset)
-        rel = relative[wheel].test(h, config.recent_s, config.estimates_per_window, offset)
-        rad_test = (
-            radius[wheel].test(h, config.recent_s, 1.0, offset) if radius[wheel].t_cum else None
-        )
-        alarms = [x for x in (a.alarm, rel.alarm) if x is not None]
-        warning = min(alarms, key=lambda x: x.cumulative_s) if alarms else None
-        if warning is not None:
-            status = WARNING
-        elif a.n < config.min_estimates:
-            status = UNKNOWN
-        else:
-            status = OK
-        verdicts[wheel] = WheelVerdict(
-            status=status,
-            deviation_hz=None if a.deviation is None else round(a.deviation, 3),
-            deviation_std_hz=None if a.deviation_std is None else round(a.deviation_std, 3),
-            warning=warning,
-            absolute=a,
-            relative=rel,
-            radius=rad_test,
-            n_estimates=a.n,
-        )
+    verdicts = {w: _verdict(w, evidence, nominal, config, offset) for w in present}
     statuses = [v.status for v in verdicts.values()]
     if not verdicts:
         overall = UNKNOWN
@@ -899,7 +342,98 @@ def assess(
         wheels=verdicts,
         driving_s=round(offset, 1),
         common_mode_hz=round(float(np.mean(devs)), 3) if devs else None,
-        threshold=h,
+        threshold=config.threshold,
+    )
+
+
+@dataclass
+class _Evidence:
+    """Each wheel's three tests' steps so far, drive after drive (one cumulative drive)."""
+
+    absolute: dict[str, _Series]
+    relative: dict[str, _Series]
+    radius: dict[str, _Series]
+
+    @classmethod
+    def of(cls, wheels: Sequence[str]) -> _Evidence:
+        return cls(*({w: _Series() for w in wheels} for _ in range(3)))
+
+    def add_drive(
+        self, d: int, offset: float, drive: DriveTracks, nominal: Nominal, config: DetectionConfig
+    ) -> None:
+        """Drive `d` (starting `offset` s into the judged driving): every wheel's steps."""
+        weight = 1.0 / config.estimates_per_window
+        half_window = config.window_s / 2
+        grid: dict[str, tuple[NDArray[np.int64], NDArray[np.float64], NDArray[np.float64]]] = {}
+        for wheel, track in drive.items():
+            cal = nominal.wheels.get(wheel)
+            if cal is None or track.t_s.size == 0:
+                continue
+            dev, std, allowance = _deviation(track, cal, nominal.rolling_radius_m, config)
+            info_t = track.t_s + half_window  # when the estimate's data is all in
+            step = _llr_step(dev, std, allowance, config.absolute_shift_hz, config, weight)
+            self.absolute[wheel].add(d, offset, info_t, step, dev, std**2)
+            bins = np.rint((track.t_s - config.block_s / 2) / config.block_s).astype(np.int64)
+            grid[wheel] = (bins, dev, std**2)
+        rad = _radius_steps(drive, nominal, config)
+        for wheel, (bins, dev, var, step) in _relative(grid, nominal, config, weight).items():
+            info_t = np.asarray((bins + 0.5) * config.block_s + half_window, dtype=np.float64)
+            extra = np.zeros(step.size)
+            if rad is not None and config.fuse_radius:
+                rad_bins, rad_step = rad[0], rad[1][wheel]
+                pos = np.clip(np.searchsorted(rad_bins, bins), 0, rad_bins.size - 1)
+                r = np.where(rad_bins[pos] == bins, rad_step[pos], 0.0)
+                # Confirmation only: never more than the resonance evidence, never alone.
+                extra = np.clip(r, 0.0, np.maximum(step, 0.0))
+            self.relative[wheel].add(d, offset, info_t, step + extra, dev, var)
+        if rad is not None:
+            rad_bins, rad_steps, eps_dev, eps_var = rad
+            t = (rad_bins + 0.5) * config.block_s
+            for wheel in self.radius:
+                if wheel in rad_steps:
+                    signed = RADIUS_SIGN[wheel] * eps_dev
+                    self.radius[wheel].add(d, offset, t, rad_steps[wheel], signed, eps_var)
+
+
+def _verdict(
+    wheel: str, evidence: _Evidence, nominal: Nominal, config: DetectionConfig, end_s: float
+) -> WheelVerdict:
+    """A wheel's verdict from its tests at the end of the judged driving."""
+    if wheel not in nominal.wheels:
+        empty = CusumResult.empty()
+        return WheelVerdict(UNCALIBRATED, None, None, None, empty, empty, None, 0)
+    h, recent_s, overlap = config.threshold, config.recent_s, config.estimates_per_window
+    a = evidence.absolute[wheel].test(h, recent_s, overlap, end_s)
+    rel = evidence.relative[wheel].test(h, recent_s, overlap, end_s)
+    radius = evidence.radius[wheel]
+    rad_test = radius.test(h, recent_s, 1.0, end_s) if radius.t_cum else None
+    tests: tuple[tuple[Alarm | None, Literal["absolute", "relative"]], ...] = (
+        (a.alarm, "absolute"),
+        (rel.alarm, "relative"),
+    )
+    alarms = [(alarm, name) for alarm, name in tests if alarm is not None]
+    # The earlier alarm; on a tie the absolute test's (min keeps the first of equals).
+    warning, warned_by = (
+        min(alarms, key=lambda pair: pair[0].cumulative_s) if alarms else (None, None)
+    )
+    if warning is not None:
+        status = WARNING
+    elif a.n < config.min_estimates:
+        status = UNKNOWN
+    else:
+        status = OK
+    return WheelVerdict(
+        status=status,
+        deviation_hz=None if a.deviation is None else round(a.deviation, 3),
+        deviation_std_hz=None if a.deviation_std is None else round(a.deviation_std, 3),
+        warning=warning,
+        absolute=a,
+        relative=rel,
+        radius=rad_test,
+        n_estimates=a.n,
+        warned_by=warned_by,
+        recovered=warning is not None
+        and max(a.statistic, rel.statistic) < config.recovered_fraction * h,
     )
 
 

@@ -19,7 +19,7 @@ from numpy.typing import NDArray
 
 from app.pipeline import _validation as check
 from app.pipeline._kernels import kernel_ratio, kernel_sums, speed_kernel_sums
-from app.pipeline.calibration import corrected_speed_rad_s
+from app.pipeline.tooth_errors import corrected_speed_rad_s
 
 METHODS = ("linear", "oversampled_linear", "kernel", "filter")
 

@@ -232,10 +232,10 @@ def forgetting_filter_check(realizations: int) -> list[str]:
 
 def simulated_drives() -> list[str]:
     """The product-level goals on simulated drives: tooth errors, harmonics, track bias."""
-    from app.pipeline.calibration import corrected_speed_rad_s
     from app.pipeline.interpolation import interpolate_kernel
     from app.pipeline.simulate import DriveScenario, Leg, WheelSetup, simulate_drive
     from app.pipeline.spectra import periodogram
+    from app.pipeline.tooth_errors import corrected_speed_rad_s
     from app.pipeline.wheel import process_wheel
 
     lines = [

@@ -289,7 +289,7 @@ class SimulatedWheel:
     event_t_s : ndarray, shape (n_events,)
         True event times, seconds from the start of the drive.
     tooth_errors_rad : ndarray, shape (teeth,)
-        True delta_i (convention of `app.pipeline.calibration`, tooth offset 0).
+        True delta_i (convention of `app.pipeline.tooth_errors`, tooth offset 0).
     truth_t_s, resonance_hz, pressure_fraction : ndarray, shape (n_truth,)
         True resonance (pole angle, 4.15) and pressure on a 10 Hz grid.
     missing_events : ndarray of int

@@ -11,11 +11,6 @@ import numpy as np
 from numpy.typing import NDArray
 
 from app.pipeline import _validation as check
-from app.pipeline.calibration import (
-    AC_METHODS,
-    ToothErrorPrior,
-    estimate_tooth_errors,
-)
 from app.pipeline.events import (
     EventTimeline,
     SegmentationConfig,
@@ -25,6 +20,11 @@ from app.pipeline.events import (
 from app.pipeline.interpolation import METHODS as INTERPOLATION_METHODS
 from app.pipeline.interpolation import UniformSignal, speed_on_grid
 from app.pipeline.interpolation import power_gain as interpolation_power_gain
+from app.pipeline.tooth_errors import (
+    AC_METHODS,
+    ToothErrorPrior,
+    estimate_tooth_errors,
+)
 from app.pipeline.tracking import ResonanceTrack, TrackConfig, resonance_track
 
 # Bumped whenever a change can alter any stored result, so the service knows what to reprocess.
@@ -83,7 +83,7 @@ class WheelResult:
     Attributes
     ----------
     tooth_errors_rad, tooth_error_std_rad : ndarray, shape (teeth,)
-        Estimated tooth errors (convention in `app.pipeline.calibration`) and standard errors.
+        Estimated tooth errors (convention in `app.pipeline.tooth_errors`) and standard errors.
     resonance_t_s, resonance_hz, resonance_std_hz, resonance_speed_rad_s : ndarray
         The track: time, estimate, standard error, and mean wheel speed of each estimate.
     resonance_bandwidth_hz : ndarray
@@ -268,7 +268,7 @@ def _process_timeline(
     return WheelResult(
         teeth=teeth,
         tooth_errors_rad=estimate.tooth_errors_rad,
-        tooth_error_std_rad=estimate.std_error_rad,
+        tooth_error_std_rad=estimate.tooth_error_std_rad,
         resonance_t_s=track.t_s,
         resonance_hz=track.resonance_hz,
         resonance_std_hz=track.std_hz,

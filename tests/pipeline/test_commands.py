@@ -4,9 +4,13 @@ import subprocess
 import sys
 
 import numpy as np
+import pytest
 
 from app.pipeline.resonance import ar2_downsampled_hz, estimate_resonance
 from app.pipeline.simulate import M1, simulate_ar_model
+
+# Each test runs a command in a process of its own: seconds, not milliseconds.
+pytestmark = pytest.mark.slow
 
 
 def run(*args):
@@ -64,7 +68,7 @@ def test_bench_reports_rate_ratio_and_memory():
     stages = [line for line in out.splitlines() if line.startswith("| ") and " ms | " in line]
     assert [row.split("(")[1].split(")")[0] for row in stages] == [
         "events.py",
-        "calibration.py",
+        "tooth_errors.py",
         "interpolation.py",
         "tracking.py",
     ], out

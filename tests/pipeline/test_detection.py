@@ -1,3 +1,5 @@
+"""Judging drives against a nominal (app/pipeline/detection.py): the CUSUM tests."""
+
 from dataclasses import replace
 
 import numpy as np
@@ -9,79 +11,14 @@ from app.pipeline.detection import (
     UNCALIBRATED,
     UNKNOWN,
     WARNING,
-    CalibrationError,
     DetectionConfig,
-    Nominal,
-    WheelTrack,
     _llr_step,
     assess,
     cusum,
-    learn_nominal,
-    radius_epsilon,
 )
+from app.pipeline.nominal import Nominal, learn_nominal
 from app.pipeline.vehicle import WHEELS
-
-RADIUS_M = 0.31
-NOMINAL = {"FL": 45.2, "FR": 44.9, "RL": 45.5, "RR": 45.0}
-
-
-def kmh_to_rad_s(v_kmh):
-    return np.asarray(v_kmh, dtype=float) / 3.6 / RADIUS_M
-
-
-def track(
-    f_hz,
-    seconds=300.0,
-    seed=0,
-    std_hz=0.2,
-    speed_kmh=80.0,
-    speed_factor=1.0,
-    block_s=2.0,
-    window=5,
-):
-    """A track like the pipeline's: one estimate per 2-s block, each the mean of the window's
-    5 blocks (so neighbours share 4/5 of their noise), with its standard error; and a 10 Hz
-    speed profile. `f_hz` and `speed_kmh` may be functions of time."""
-    rng = np.random.default_rng(seed)
-    n = int(seconds / block_s)
-    t = (np.arange(n) + 0.5) * block_s
-    blocks = rng.normal(0.0, std_hz * np.sqrt(window), n + window - 1)
-    noise = np.convolve(blocks, np.ones(window) / window, mode="valid")
-    v = speed_kmh(t) if callable(speed_kmh) else np.full(n, speed_kmh)
-    f = (f_hz(t) if callable(f_hz) else np.full(n, f_hz)) + noise
-    profile_t = np.arange(0.05, seconds, 0.1)
-    profile_v = speed_kmh(profile_t) if callable(speed_kmh) else np.full(profile_t.size, speed_kmh)
-    return WheelTrack(
-        t_s=t,
-        resonance_hz=f,
-        std_hz=np.full(n, std_hz),
-        speed_rad_s=kmh_to_rad_s(v),
-        profile_t_s=profile_t,
-        profile_speed_rad_s=kmh_to_rad_s(profile_v) * speed_factor,
-    )
-
-
-def drive(seed=0, shift=None, drift=0.0, seconds=300.0, slope=-0.005, speed_kmh=None, **kw):
-    """Four wheels at their nominal (+ the day's drift, + a speed slope), `shift` per wheel."""
-    shift = shift or {}
-    speed = speed_kmh or (lambda t: 80 + 25 * np.sin(2 * np.pi * t / 200))
-    out = {}
-    for i, wheel in enumerate(WHEELS):
-        base = NOMINAL[wheel] + drift
-
-        def f(t, base=base, wheel=wheel):
-            s = shift.get(wheel, 0.0)
-            change = s(t) if callable(s) else s
-            v = speed(t) if callable(speed) else speed
-            return base + slope * (v - 80) + change
-
-        out[wheel] = track(f, seconds=seconds, seed=seed * 10 + i, speed_kmh=speed, **kw)
-    return out
-
-
-@pytest.fixture(scope="module")
-def nominal():
-    return learn_nominal([drive(seed=1)], names=["drive 1"], rolling_radius_m=RADIUS_M)
+from tests.pipeline.tracks_helpers import RADIUS_M, drive
 
 
 def test_cusum_is_pages_recursion():
@@ -107,63 +44,6 @@ def test_llr_step_known_answer_and_clipping():
     # ...and however precise it claims to be, at most threshold / min_alarm_steps.
     precise = _llr_step(np.array([-100.0]), np.array([1e-3]), 0.0, 1.0, config, weight=1.0)
     assert precise[0] == pytest.approx(2.0)
-
-
-def test_calibration_learns_nominal_spread_and_slope(nominal):
-    for wheel, cal in nominal.wheels.items():
-        at_ref = NOMINAL[wheel] - 0.005 * (cal.reference_speed_kmh - 80)
-        assert abs(cal.resonance_hz - at_ref) < 3 * cal.resonance_hz_se + 1e-3, wheel
-        assert 0.02 < cal.resonance_hz_se < 0.1, "5 min: good to ~0.05 Hz"
-        assert cal.speed_slope_se is not None
-        assert abs(cal.speed_slope_hz_per_kmh + 0.005) < 3 * cal.speed_slope_se, wheel
-        assert 0.7 < cal.noise_scale < 1.3, "standard errors honest: scale ~1"
-        assert cal.resonance_hz_std == pytest.approx(0.2, rel=0.3), "the single-estimate spread"
-        assert cal.driving_s == pytest.approx(300.0, abs=2.0)
-    assert nominal.radius is not None and abs(nominal.radius.epsilon) < 1e-9
-
-
-def test_a_constant_speed_shows_no_slope():
-    flat = learn_nominal([drive(seed=2, speed_kmh=90.0)], names=["d"], rolling_radius_m=RADIUS_M)
-    for cal in flat.wheels.values():
-        assert cal.speed_slope_hz_per_kmh == 0.0 and cal.speed_slope_se is None
-        assert cal.reference_speed_kmh == pytest.approx(90.0)
-
-
-def test_calibration_refusals_name_the_drive_and_wheel():
-    short = drive(seed=3, seconds=60.0)
-    with pytest.raises(CalibrationError, match=r"drive 8: FL has only 60 s .* needs 120 s") as e:
-        learn_nominal([drive(seed=1), short], names=["drive 7", "drive 8"], rolling_radius_m=0.31)
-    assert e.value.drive_index == 1
-    slow = drive(seed=3, speed_kmh=20.0)
-    with pytest.raises(CalibrationError, match="above 30 km/h"):
-        learn_nominal([slow], names=["drive 9"], rolling_radius_m=RADIUS_M)
-    soft = drive(seed=4, shift={"RL": -2.0})  # RL was at 80 %
-    with pytest.raises(CalibrationError, match=r"disagree on RL by 2\.\d\d Hz") as e:
-        learn_nominal([drive(seed=1), soft], names=["drive 7", "drive 8"], rolling_radius_m=0.31)
-    assert "was RL of drive 8 at nominal pressure" in str(e.value)
-    three = [drive(seed=1), drive(seed=5), drive(seed=6, shift={"FR": -1.5})]
-    with pytest.raises(CalibrationError, match=r"drive 6: FR sits -1\.\d\d Hz") as e:
-        learn_nominal(three, names=["drive 4", "drive 5", "drive 6"], rolling_radius_m=0.31)
-    assert e.value.drive_index == 2
-    low_day = drive(seed=4, drift=-1.5)  # all four tires low: a drift no day explains
-    with pytest.raises(CalibrationError, match="on all wheels together"):
-        learn_nominal([drive(seed=1), low_day], names=["a", "b"], rolling_radius_m=RADIUS_M)
-    with pytest.raises(CalibrationError, match="at least one drive"):
-        learn_nominal([], names=[], rolling_radius_m=RADIUS_M)
-    with pytest.raises(ValueError, match="rolling_radius_m"):
-        learn_nominal([drive(seed=1)], names=["a"], rolling_radius_m=0.0)
-
-
-def test_two_days_calibrate_together_and_average_the_day(nominal):
-    days = [drive(seed=1, drift=0.25), drive(seed=7, drift=-0.25)]
-    both = learn_nominal(days, names=["a", "b"], rolling_radius_m=RADIUS_M)
-    for wheel, cal in both.wheels.items():
-        assert abs(cal.resonance_hz - nominal.wheels[wheel].resonance_hz) < 0.15
-        assert cal.resonance_hz_se > 0.1, "the day-to-day scatter is part of its uncertainty"
-
-
-def test_nominal_round_trips_through_a_dict(nominal):
-    assert Nominal.from_dict(nominal.to_dict()) == nominal
 
 
 def test_nominal_days_do_not_warn(nominal):
@@ -262,22 +142,8 @@ def test_drives_judged_together_carry_the_evidence_over(nominal):
     assert result.driving_s == pytest.approx(320.0, abs=1.0)
 
 
-def test_radius_epsilon_is_eq_5_2_exactly():
-    tracks = {
-        w: track(45.0, seconds=20.0, speed_factor=factor)
-        for w, factor in zip(WHEELS, (1.002, 1.0, 0.999, 1.0), strict=True)
-    }
-    t, eps = radius_epsilon(tracks)
-    assert t.size == 10
-    assert_allclose(eps, 1.002 - 0.999, rtol=1e-9, err_msg="w_FL/w_FR - w_RL/w_RR")
-    del tracks["RR"]
-    assert radius_epsilon(tracks)[1].size == 0, "needs all four wheels"
-
-
 def test_bad_configs_and_tracks():
     with pytest.raises(ValueError, match="threshold"):
         DetectionConfig(threshold=0.0)
-    with pytest.raises(ValueError, match="std_hz must have as many entries"):
-        WheelTrack(np.zeros(3), np.zeros(3), np.zeros(2), np.zeros(3))
     with pytest.raises(ValueError, match="names must name every drive"):
         learn_nominal([drive(seed=1)], names=[], rolling_radius_m=RADIUS_M)

@@ -72,7 +72,7 @@ def test_standstill_is_cut_out_as_below_minimum_speed():
     assert [(s.start, s.stop) for s in tl.segments] == [(0, 4000), (4000, 8000)]
     # An instant stop leaves one interval of unknown length. Its wrapped reading is usually
     # below the minimum speed; by chance it can pass for lost teeth, which the tooth-error
-    # estimate re-checks (tests/pipeline/test_calibration.py).
+    # estimate re-checks (tests/pipeline/test_tooth_errors.py).
     assert len(tl.dropped) == 1
     assert tl.dropped[0].reason in {BELOW_MINIMUM_SPEED, MISSING_TOOTH_EVENTS, IMPLAUSIBLE_JUMP}
     assert tl.dropped[0].first_event == tl.dropped[0].last_event == 4000

@@ -2,7 +2,6 @@ import numpy as np
 import pytest
 from numpy.testing import assert_allclose
 
-from app.pipeline.calibration import corrected_speed_rad_s
 from app.pipeline.interpolation import (
     METHODS,
     epanechnikov,
@@ -14,6 +13,7 @@ from app.pipeline.interpolation import (
     power_gain,
 )
 from app.pipeline.simulate import InterpolationSignal, simulate_interpolation_signal
+from app.pipeline.tooth_errors import corrected_speed_rad_s
 
 
 def irregular_events(n=4000, seed=0):

@@ -7,7 +7,12 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 import app
+
+# Each test runs a command in a process of its own: seconds, not milliseconds.
+pytestmark = pytest.mark.slow
 
 SOURCE = Path(app.__file__).parent
 

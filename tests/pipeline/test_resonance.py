@@ -15,6 +15,7 @@ from app.pipeline.resonance import (
     yule_walker_ar2,
 )
 from app.pipeline.simulate import M1, M2, simulate_ar_model
+from tests.pipeline.references import statsmodels_reference
 
 FS = 240.0
 N = 8192
@@ -50,11 +51,9 @@ def test_yule_walker_on_a_noiseless_tone_finds_the_tone():
 
 
 def test_yule_walker_equals_statsmodels():
-    from statsmodels.regression.linear_model import yule_walker
-
-    y = simulate_ar_model(M1, n_samples=N, lambda_v=20.0, seed=3)
-    rho, _ = yule_walker(y, order=2, method="mle", demean=False, result_object=False)
-    assert_allclose(yule_walker_ar2(y), -rho, rtol=1e-10, err_msg="(4.21) vs statsmodels")
+    ref = statsmodels_reference.stored()["yule_walker"]
+    y = statsmodels_reference.signal(ref)
+    assert_allclose(yule_walker_ar2(y), -np.array(ref["rho"]), rtol=1e-10, err_msg="(4.21)")
 
 
 def test_raw_ar2_matches_the_analytic_bias_of_figure_4_5(mc_data):
@@ -121,14 +120,25 @@ def test_auto_standard_error_is_calibrated(mc_data):
 
 
 def test_arma22_matches_statsmodels():
-    from statsmodels.tsa.arima.model import ARIMA
+    ref = statsmodels_reference.stored()["arma22"]
+    ours = fit_arma22(statsmodels_reference.signal(ref), fs_hz=FS)
+    # Prediction-error fit vs statsmodels' exact maximum likelihood on the same 4096 samples.
+    assert ours.resonance_hz == pytest.approx(ref["resonance_hz"], abs=0.05), "PEM vs exact ML"
+    # The first MA coefficient: statsmodels' theta_1 and our b_1 share one sign convention.
+    assert ours.b[0] == pytest.approx(ref["maparams"][0], abs=0.05)
 
-    y = simulate_ar_model(M1, n_samples=4096, lambda_v=20.0, seed=5)
-    ours = fit_arma22(y, fs_hz=FS)
-    ref = ARIMA(y - y.mean(), order=(2, 0, 2), trend="n").fit()
-    ref_hz = ar2_pole_frequency_hz(-ref.arparams[0], -ref.arparams[1], FS)
-    assert ours.resonance_hz == pytest.approx(ref_hz, abs=0.05), "PEM vs exact ML"
-    assert ours.b[0] == pytest.approx(-ref.maparams[0] * -1, abs=0.05)
+
+@pytest.mark.slow
+def test_the_stored_statsmodels_references_are_what_statsmodels_computes():
+    fresh, stored = statsmodels_reference.compute(), statsmodels_reference.stored()
+    for case in ("yule_walker", "arma22"):
+        for key, value in stored[case].items():
+            if isinstance(value, list):
+                assert_allclose(fresh[case][key], value, rtol=1e-6, err_msg=f"{case}.{key}")
+            elif isinstance(value, str):
+                assert fresh[case][key] == value, (case, key)
+            else:
+                assert fresh[case][key] == pytest.approx(value, rel=1e-6), (case, key)
 
 
 def test_arma22_is_unbiased_table_4_2():

@@ -2,7 +2,6 @@ import numpy as np
 import pytest
 from numpy.testing import assert_array_equal
 
-from app.pipeline.calibration import circular_correlation
 from app.pipeline.simulate import (
     M1,
     M2,
@@ -15,6 +14,7 @@ from app.pipeline.simulate import (
     simulate_drive,
     speed_profile_kmh,
 )
+from app.pipeline.tooth_errors import circular_correlation
 
 
 def short_scenario(**kwargs):

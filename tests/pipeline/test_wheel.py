@@ -129,7 +129,7 @@ def test_bad_config():
 
 
 def test_a_calibrated_ring_is_the_start_of_a_later_drive():
-    from app.pipeline.calibration import ToothErrorPrior
+    from app.pipeline.tooth_errors import ToothErrorPrior
 
     ring = {"FL": WheelSetup(ring_seed=9)}
     first = simulate_drive(DriveScenario(legs=[Leg(120, 70), Leg(120, 100)], wheels=ring), seed=1)

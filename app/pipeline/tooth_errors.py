@@ -41,7 +41,7 @@ class ToothErrorEstimate:
         Estimated ``delta_i``, radians; sums to zero.
     samples_per_tooth : ndarray of int, shape (teeth,)
         Revolutions that contributed to each tooth's estimate.
-    std_error_rad : ndarray, shape (teeth,)
+    tooth_error_std_rad : ndarray, shape (teeth,)
         Standard error of each (batch) estimate from the scatter of its measurements; NaN for the
         recursive methods, whose effective memory is set by the forgetting factor instead.
     history_rad : ndarray, shape (n_revolutions, teeth)
@@ -59,7 +59,7 @@ class ToothErrorEstimate:
 
     tooth_errors_rad: NDArray[np.float64]
     samples_per_tooth: NDArray[np.int64]
-    std_error_rad: NDArray[np.float64]
+    tooth_error_std_rad: NDArray[np.float64]
     method: str
     tooth_offsets: tuple[int, ...] = ()
     history_rad: NDArray[np.float64] = field(default_factory=lambda: np.empty((0, 0)))
@@ -73,22 +73,24 @@ class ToothErrorPrior:
 
     Attributes
     ----------
-    tooth_errors_rad, std_error_rad : ndarray, shape (teeth,)
+    tooth_errors_rad, tooth_error_std_rad : ndarray, shape (teeth,)
         The errors and their standard errors, radians.
     floor_rad : float
-        Added in quadrature to `std_error_rad`: how much a ring's errors may have moved since
+        Added in quadrature to `tooth_error_std_rad`: how much a ring's errors may have moved since
         (temperature, a sensor re-fitted). It keeps a long drive's own data in charge.
     """
 
     tooth_errors_rad: NDArray[np.float64]
-    std_error_rad: NDArray[np.float64]
+    tooth_error_std_rad: NDArray[np.float64]
     floor_rad: float = 5e-6
 
     def __post_init__(self) -> None:
         errors = check.as_float_1d(self.tooth_errors_rad, "prior.tooth_errors_rad", min_length=2)
-        std = check.as_float_1d(self.std_error_rad, "prior.std_error_rad", min_length=2)
+        std = check.as_float_1d(self.tooth_error_std_rad, "prior.tooth_error_std_rad", min_length=2)
         if errors.shape != std.shape:
-            raise ValueError("prior.tooth_errors_rad and prior.std_error_rad differ in length")
+            raise ValueError(
+                "prior.tooth_errors_rad and prior.tooth_error_std_rad differ in length"
+            )
         if (std < 0).any() or self.floor_rad <= 0:
             raise ValueError("prior standard errors must be >= 0 and floor_rad > 0")
 
@@ -314,7 +316,7 @@ def _batch_estimate(blocks: list[_Block], shifts: list[int], teeth: int) -> Toot
     return ToothErrorEstimate(
         tooth_errors_rad=delta,
         samples_per_tooth=counts,
-        std_error_rad=np.sqrt(var / counts),
+        tooth_error_std_rad=np.sqrt(var / counts),
         method="batch",
     )
 
@@ -330,15 +332,15 @@ def _combine_with_prior(own: ToothErrorEstimate, prior: ToothErrorPrior) -> Toot
         return own
     shift = int(order[0])
     prior_delta = np.roll(np.asarray(prior.tooth_errors_rad, dtype=np.float64), -shift)
-    prior_var = np.roll(np.asarray(prior.std_error_rad, dtype=np.float64), -shift) ** 2
+    prior_var = np.roll(np.asarray(prior.tooth_error_std_rad, dtype=np.float64), -shift) ** 2
     prior_var = prior_var + prior.floor_rad**2
-    own_var = np.maximum(own.std_error_rad**2, 1e-30)
+    own_var = np.maximum(own.tooth_error_std_rad**2, 1e-30)
     weight = (1.0 / own_var) / (1.0 / own_var + 1.0 / prior_var)
     delta = weight * own.tooth_errors_rad + (1.0 - weight) * prior_delta
     return replace(
         own,
         tooth_errors_rad=delta - delta.mean(),  # sum(delta) == 0 again (2.39)
-        std_error_rad=np.sqrt(1.0 / (1.0 / own_var + 1.0 / prior_var)),
+        tooth_error_std_rad=np.sqrt(1.0 / (1.0 / own_var + 1.0 / prior_var)),
         prior_shift=shift,
     )
 
@@ -346,7 +348,7 @@ def _combine_with_prior(own: ToothErrorEstimate, prior: ToothErrorPrior) -> Toot
 def pool_tooth_errors(
     estimates: Sequence[tuple[NDArray[np.float64], NDArray[np.float64]]],
 ) -> tuple[NDArray[np.float64], NDArray[np.float64]]:
-    """One ring's tooth errors from several drives, each ``(tooth_errors_rad, std_error_rad)``.
+    """One ring's tooth errors from several drives, each ``(errors, standard errors)`` in rad.
 
     Drives number the teeth from wherever their log began, so each pattern is first lined up
     with the most precise one by circular correlation; then each tooth is the precision-weighted
@@ -359,9 +361,9 @@ def pool_tooth_errors(
         (correlation below 0.5): not the same ring, or a wrong tooth count.
     """
     if not estimates:
-        raise ValueError("estimates must hold at least one (tooth_errors_rad, std_error_rad)")
+        raise ValueError("estimates must hold at least one (tooth_errors_rad, tooth_error_std_rad)")
     errors = [check.as_float_1d(e, "tooth_errors_rad", min_length=2) for e, _ in estimates]
-    stds = [check.as_float_1d(s, "std_error_rad", min_length=2) for _, s in estimates]
+    stds = [check.as_float_1d(s, "tooth_error_std_rad", min_length=2) for _, s in estimates]
     if len({e.size for e in errors} | {s.size for s in stds}) != 1:
         raise ValueError("every tooth-error estimate must have the same number of teeth")
     ref = int(np.argmin([np.nanmean(s**2) for s in stds]))
@@ -414,7 +416,7 @@ def _recursive_estimate(
     return ToothErrorEstimate(
         tooth_errors_rad=history[-1].copy(),
         samples_per_tooth=np.full(teeth, n_rev, dtype=np.int64),
-        std_error_rad=np.full(teeth, np.nan),
+        tooth_error_std_rad=np.full(teeth, np.nan),
         method=method,
         history_rad=history,
     )

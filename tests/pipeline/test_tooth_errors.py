@@ -2,7 +2,11 @@ import numpy as np
 import pytest
 from numpy.testing import assert_allclose
 
-from app.pipeline.calibration import (
+from app.pipeline.events import Segment, timeline_from_counter
+from app.pipeline.interpolation import interpolate_kernel
+from app.pipeline.simulate import DriveScenario, Leg, Nuisances, WheelSetup, simulate_drive
+from app.pipeline.spectra import periodogram
+from app.pipeline.tooth_errors import (
     ToothErrorPrior,
     circular_correlation,
     corrected_speed_rad_s,
@@ -11,10 +15,6 @@ from app.pipeline.calibration import (
     pool_tooth_errors,
     revolution_speed_rad_s,
 )
-from app.pipeline.events import Segment, timeline_from_counter
-from app.pipeline.interpolation import interpolate_kernel
-from app.pipeline.simulate import DriveScenario, Leg, Nuisances, WheelSetup, simulate_drive
-from app.pipeline.spectra import periodogram
 from tests.pipeline.helpers import (
     event_times_constant_acceleration,
     event_times_constant_speed,
@@ -133,7 +133,7 @@ def test_simulated_drive_tooth_errors_within_two_percent_after_two_minutes():
     )
     assert rel < 0.02, f"tooth errors off by {rel:.2%} after 2 minutes"
     # The reported standard errors are honest: the errors are within ~4 sigma.
-    z = (est.tooth_errors_rad - wheel.tooth_errors_rad) / est.std_error_rad
+    z = (est.tooth_errors_rad - wheel.tooth_errors_rad) / est.tooth_error_std_rad
     assert np.abs(z).max() < 5, np.abs(z).max()
 
 
@@ -271,7 +271,7 @@ def test_a_prior_makes_a_short_drive_as_good_as_a_long_one():
     long_wheel, long_tl = ring_drive(0, 1, legs=[Leg(100, 60), Leg(100, 100), Leg(100, 80)])
     calibration = estimate_tooth_errors(long_tl.t_s, teeth=TEETH, segments=long_tl.segments)
     long_error = relative_error(calibration.tooth_errors_rad, long_wheel.tooth_errors_rad)
-    prior = ToothErrorPrior(calibration.tooth_errors_rad, calibration.std_error_rad)
+    prior = ToothErrorPrior(calibration.tooth_errors_rad, calibration.tooth_error_std_rad)
     wheel, tl = ring_drive(15.0, 4)
     own = estimate_tooth_errors(tl.t_s, teeth=TEETH, segments=tl.segments)
     helped = estimate_tooth_errors(tl.t_s, teeth=TEETH, segments=tl.segments, prior=prior)
@@ -281,7 +281,7 @@ def test_a_prior_makes_a_short_drive_as_good_as_a_long_one():
     assert helped_error < 0.5 * own_error, (own_error, helped_error)
     assert helped_error < 2 * long_error + 0.005, "about as good as the long calibration drive"
     assert abs(helped.tooth_errors_rad.sum()) < 1e-15, "sum(delta) == 0 (2.39) still holds"
-    assert (helped.std_error_rad < own.std_error_rad).all()
+    assert (helped.tooth_error_std_rad < own.tooth_error_std_rad).all()
 
 
 def test_a_long_drive_overrules_a_prior_that_is_wrong():

@@ -1,0 +1,265 @@
+"""The product's verdict on a drive or a vehicle: per wheel a status and the reason for it, and
+one sentence for the whole, on either of two bases.
+
+* **Against a calibration** (`judge_against_nominal`): the detector of `app.pipeline.detection`
+  on the drives since the calibration, with its alarms and evidence turned into words.
+* **Against the other wheels** (`judge_wheels_against_each_other`): a vehicle without a
+  calibration has no nominal, so each wheel's mean resonance on one drive is compared with the
+  median of the others. That finds one soft tire, never an equal loss on all four.
+
+Every threshold and every message of the verdict is written here once; the API serves the
+result and the pages only display it.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass, field
+from enum import StrEnum
+
+import numpy as np
+
+from app.pipeline.detection import (
+    OK,
+    UNCALIBRATED,
+    UNKNOWN,
+    WARNING,
+    Alarm,
+    DetectionConfig,
+    Status,
+    WheelVerdict,
+    assess,
+)
+from app.pipeline.nominal import Nominal
+from app.pipeline.tracks import DriveTracks
+from app.pipeline.vehicle import WHEELS
+
+# Without a calibration a wheel this far below the median of the other wheels' mean resonance
+# stands out: about 15 % of pressure at -0.1 Hz / %, well beyond the 0.3-0.5 Hz that tires of
+# one set differ by at equal pressure (Table 5.3 and the demo's scatter).
+RELATIVE_LOW_HZ = 1.5
+
+SPEC_REASON = "not judged: the declared ABS spec does not fit this drive (see its warnings)"
+NO_CALIBRATION = "no calibration yet: calibrate the vehicle from drives at nominal pressure"
+RELATIVE_RULE = (
+    "Until then a tire only stands out against the other wheels of the same drive: more than "
+    f"{RELATIVE_LOW_HZ:g} Hz below their median. A loss in all four tires cannot show this way."
+)
+
+
+class Basis(StrEnum):
+    """What a verdict judged against."""
+
+    CALIBRATION = "calibration"  # the vehicle's active calibration record
+    OTHER_WHEELS = "other_wheels"  # no calibration: each wheel against the others of its drive
+
+
+@dataclass(frozen=True)
+class WheelJudgement:
+    """One wheel's verdict.
+
+    `deviation_hz` is from the calibrated nominal over the recent driving (basis calibration),
+    or from the median of the other wheels' means (basis other_wheels); `warning` when and on
+    which drive (an index into the judged drives) a warning started; `evidence` the detector's
+    tests behind a verdict against a calibration.
+    """
+
+    status: Status
+    reason: str | None
+    deviation_hz: float | None = None
+    deviation_std_hz: float | None = None
+    warning: Alarm | None = None
+    evidence: WheelVerdict | None = None
+
+
+@dataclass(frozen=True)
+class Judgement:
+    """A drive's or a vehicle's verdict: overall status, basis, one sentence, notes, wheels."""
+
+    status: Status
+    basis: Basis
+    summary: str
+    wheels: dict[str, WheelJudgement]
+    notes: list[str] = field(default_factory=list)
+    driving_s: float = 0.0
+    common_mode_hz: float | None = None
+
+    @property
+    def low_wheels(self) -> list[str]:
+        return [w for w, v in self.wheels.items() if v.status == WARNING]
+
+
+def judge_against_nominal(
+    drives: Sequence[DriveTracks],
+    nominal: Nominal,
+    *,
+    config: DetectionConfig,
+    cumulative: bool = False,
+    unjudged_wheels: Sequence[str] = (),
+) -> Judgement:
+    """The detector's verdict on `drives` (in time order, judged as one cumulative drive).
+
+    Parameters
+    ----------
+    drives : sequence of dict wheel -> WheelTrack
+        The drives to judge; empty when none can be (then every wheel is "unknown").
+    nominal : Nominal
+        The calibration's learned values.
+    config : DetectionConfig
+    cumulative : bool
+        Whether the drives are a vehicle's since its calibration (the summary says so).
+    unjudged_wheels : sequence of str
+        Wheels of drives left out because their declared ABS spec does not fit: "unknown" with
+        that reason, where no judged drive has the wheel.
+    """
+    result = assess(drives, nominal, config=config)
+    wheels = {w: _against_nominal(w, v, nominal, config) for w, v in result.wheels.items()}
+    for wheel in unjudged_wheels:
+        wheels.setdefault(wheel, WheelJudgement(UNKNOWN, SPEC_REASON))
+    status = result.status if drives else UNKNOWN
+    wheels = _in_wheel_order(wheels)
+    return Judgement(
+        status=status,
+        basis=Basis.CALIBRATION,
+        summary=_summary(status, wheels, cumulative=cumulative),
+        wheels=wheels,
+        driving_s=result.driving_s,
+        common_mode_hz=result.common_mode_hz,
+    )
+
+
+def judge_wheels_against_each_other(
+    resonance_hz_means: Mapping[str, float | None], *, spec_fits: bool = True
+) -> Judgement:
+    """A drive without a calibration to judge by: each wheel's mean resonance against the
+    median of the other wheels' (`RELATIVE_LOW_HZ`).
+
+    Parameters
+    ----------
+    resonance_hz_means : dict wheel -> float or None
+        Each processed wheel's mean resonance over the drive (None: no estimates).
+    spec_fits : bool
+        False when the declared ABS spec does not fit the drive: its numbers are not a tire's,
+        so nothing is judged.
+
+    Examples
+    --------
+    >>> j = judge_wheels_against_each_other({"FL": 45.0, "FR": 45.2, "RL": 44.9, "RR": 43.1})
+    >>> j.status.value, j.low_wheels, j.wheels["RR"].deviation_hz
+    ('warning', ['RR'], -1.9)
+    """
+    notes = [RELATIVE_RULE]
+    present = _in_wheel_order(dict(resonance_hz_means))
+    if not spec_fits:
+        wheels = {w: WheelJudgement(UNKNOWN, SPEC_REASON) for w in present}
+        summary = "Not judged: the declared ABS spec does not fit this drive."
+        return Judgement(UNKNOWN, Basis.OTHER_WHEELS, summary, wheels, notes)
+    wheels = {}
+    for wheel, mean_hz in present.items():
+        others = [m for o, m in present.items() if o != wheel and m is not None]
+        if mean_hz is None or not others:
+            why = "no resonance estimates on this wheel" if mean_hz is None else None
+            wheels[wheel] = WheelJudgement(UNKNOWN, why or "no other wheel to compare with")
+            continue
+        below_hz = float(np.median(others)) - mean_hz
+        low = below_hz > RELATIVE_LOW_HZ
+        reason = (
+            f"{abs(below_hz):.2f} Hz {'below' if below_hz > 0 else 'above'} the median of the "
+            "other wheels" + (": probably lower pressure" if low else "")
+        )
+        # To 1e-6 Hz: the pages show it to 0.01 Hz, as they did when they computed it.
+        deviation_hz = round(-below_hz, 6)
+        wheels[wheel] = WheelJudgement(WARNING if low else OK, reason, deviation_hz=deviation_hz)
+    judged = [v for v in wheels.values() if v.status != UNKNOWN]
+    lows = [w for w, v in wheels.items() if v.status == WARNING]
+    if len(judged) < 2:
+        status = UNKNOWN
+        summary = (
+            "Too few resonance estimates to compare the wheels: the drive was too slow or too "
+            "short."
+        )
+    elif lows:
+        status = WARNING
+        summary = (
+            f"{', '.join(lows)} {'sits' if len(lows) == 1 else 'sit'} more than "
+            f"{RELATIVE_LOW_HZ:g} Hz below the other wheels: probably lower pressure."
+        )
+    else:
+        status = OK
+        summary = (
+            f"No wheel sits more than {RELATIVE_LOW_HZ:g} Hz below the others (an equal loss on "
+            "all four would not show)."
+        )
+    return Judgement(status, Basis.OTHER_WHEELS, summary, wheels, notes)
+
+
+def nothing_to_judge(*, calibrated: bool, why: str) -> Judgement:
+    """A vehicle with no drive its verdict could come from (yet)."""
+    basis = Basis.CALIBRATION if calibrated else Basis.OTHER_WHEELS
+    notes = [why] if calibrated else [NO_CALIBRATION, why]
+    status = UNKNOWN if calibrated else UNCALIBRATED
+    summary = (
+        "No processed drive since the calibration to judge yet."
+        if calibrated
+        else "Not calibrated yet, and no processed drive to compare the wheels on."
+    )
+    return Judgement(status, basis, summary, {}, notes)
+
+
+def _against_nominal(
+    wheel: str, verdict: WheelVerdict, nominal: Nominal, config: DetectionConfig
+) -> WheelJudgement:
+    cal = nominal.wheels.get(wheel)
+    reason = None
+    if verdict.status == WARNING and cal is not None:
+        which = (
+            "relative to the other wheels"
+            if verdict.warned_by == "relative"
+            else "against its calibrated value"
+        )
+        reason = f"low pressure detected {which}"
+        if verdict.recovered:
+            # The warning latches (as in a car) but the evidence has gone: say so.
+            reason += (
+                f"; its resonance has come back since ({verdict.deviation_hz:+.2f} Hz over the "
+                "recent driving): if the tire was re-inflated, calibrate again to clear it"
+            )
+        else:
+            reason = (
+                f"{-(verdict.deviation_hz or 0):.2f} Hz below its calibrated "
+                f"{cal.resonance_hz:.2f} Hz; " + reason
+            )
+    elif verdict.status == UNKNOWN:
+        reason = (
+            f"too few resonance estimates ({verdict.n_estimates}) to judge: the drive was too "
+            "short or slower than the ~30 km/h the estimator needs"
+        )
+    elif verdict.status == UNCALIBRATED:
+        reason = "the active calibration has no record of this wheel"
+    elif verdict.status == OK and cal is not None:
+        reason = f"within the allowance of its calibrated {cal.resonance_hz:.2f} Hz"
+    return WheelJudgement(
+        status=verdict.status,
+        reason=reason,
+        deviation_hz=verdict.deviation_hz,
+        deviation_std_hz=verdict.deviation_std_hz,
+        warning=verdict.warning,
+        evidence=verdict,
+    )
+
+
+def _summary(status: Status, wheels: Mapping[str, WheelJudgement], *, cumulative: bool) -> str:
+    scope = "Since the calibration" if cumulative else "On this drive"
+    low = [w for w, v in wheels.items() if v.status == WARNING]
+    if low:
+        return (
+            f"{scope}, {', '.join(low)} {'has' if len(low) == 1 else 'have'} lost pressure "
+            "(resonance below the calibrated value)."
+        )
+    if status == UNKNOWN:
+        return f"{scope}, not every wheel could be judged (see why on each wheel)."
+    return f"{scope}, every tire is within the allowance of its calibrated resonance."
+
+
+def _in_wheel_order(wheels: dict) -> dict:
+    return dict(sorted(wheels.items(), key=lambda kv: WHEELS.index(kv[0])))

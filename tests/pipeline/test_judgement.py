@@ -1,0 +1,168 @@
+"""The verdict and its words (app/pipeline/judgement.py), on both bases."""
+
+import numpy as np
+import pytest
+
+from app.pipeline.detection import OK, UNCALIBRATED, UNKNOWN, WARNING, DetectionConfig
+from app.pipeline.judgement import (
+    NO_CALIBRATION,
+    RELATIVE_LOW_HZ,
+    RELATIVE_RULE,
+    SPEC_REASON,
+    Basis,
+    judge_against_nominal,
+    judge_wheels_against_each_other,
+    nothing_to_judge,
+)
+from app.pipeline.vehicle import WHEELS
+from tests.pipeline.tracks_helpers import drive
+
+CONFIG = DetectionConfig()
+
+
+def test_without_a_calibration_a_wheel_is_judged_against_the_median_of_the_others():
+    means = {"RR": 43.0, "FL": 45.0, "FR": 45.4, "RL": 44.6}
+    judged = judge_wheels_against_each_other(means)
+    assert judged.basis == Basis.OTHER_WHEELS and list(judged.wheels) == list(WHEELS)
+    assert judged.status == WARNING and judged.low_wheels == ["RR"]
+    # RR: the median of 45.0, 45.4, 44.6 is 45.0, so it sits 2.0 Hz below.
+    assert judged.wheels["RR"].deviation_hz == pytest.approx(-2.0, abs=1e-9)
+    assert judged.wheels["RR"].reason == (
+        "2.00 Hz below the median of the other wheels: probably lower pressure"
+    )
+    # FR: the median of 45.0, 44.6, 43.0 is 44.6: 0.8 Hz above.
+    assert judged.wheels["FR"].reason == "0.80 Hz above the median of the other wheels"
+    assert judged.summary == (
+        f"RR sits more than {RELATIVE_LOW_HZ:g} Hz below the other wheels: probably lower pressure."
+    )
+    assert judged.notes == [RELATIVE_RULE] and f"{RELATIVE_LOW_HZ:g} Hz" in RELATIVE_RULE
+
+
+@pytest.mark.parametrize(
+    ("below_hz", "status"),
+    [(RELATIVE_LOW_HZ - 0.01, OK), (RELATIVE_LOW_HZ + 0.01, WARNING)],
+    ids=["just-inside", "just-beyond"],
+)
+def test_the_relative_threshold_is_strict(below_hz, status):
+    judged = judge_wheels_against_each_other({"FL": 45.0, "FR": 45.0, "RL": 45.0 - below_hz})
+    assert judged.wheels["RL"].status == status, below_hz
+    assert judged.wheels["FL"].status == OK
+
+
+def test_an_even_number_of_others_takes_the_middle_of_the_two():
+    judged = judge_wheels_against_each_other({"FL": 44.0, "FR": 46.0, "RL": 42.2})
+    # RL against FL and FR: median 45.0, 2.8 below; FL against 46.0 and 42.2: median 44.1.
+    assert judged.wheels["RL"].deviation_hz == pytest.approx(-2.8)
+    assert judged.wheels["FL"].deviation_hz == pytest.approx(-0.1)
+
+
+def test_wheels_without_estimates_or_partners_are_unknown():
+    judged = judge_wheels_against_each_other({"FL": None, "FR": 45.0, "RL": 44.8, "RR": None})
+    assert judged.wheels["FL"].status == UNKNOWN
+    assert judged.wheels["FL"].reason == "no resonance estimates on this wheel"
+    assert judged.wheels["FR"].status == OK and judged.status == OK
+    alone = judge_wheels_against_each_other({"FL": 45.0})
+    assert alone.status == UNKNOWN and alone.wheels["FL"].reason == "no other wheel to compare with"
+    assert alone.summary.startswith("Too few resonance estimates to compare the wheels")
+
+
+def test_a_drive_whose_spec_does_not_fit_is_not_judged():
+    judged = judge_wheels_against_each_other({"FL": 30.0, "FR": 45.0}, spec_fits=False)
+    assert judged.status == UNKNOWN
+    assert {w.reason for w in judged.wheels.values()} == {SPEC_REASON}
+    assert judged.summary == "Not judged: the declared ABS spec does not fit this drive."
+
+
+def test_nothing_to_judge_says_why_on_both_bases():
+    calibrated = nothing_to_judge(calibrated=True, why="no processed drive since the calibration")
+    assert calibrated.status == UNKNOWN and calibrated.basis == Basis.CALIBRATION
+    bare = nothing_to_judge(calibrated=False, why="no processed drive yet")
+    assert bare.status == UNCALIBRATED and bare.notes == [NO_CALIBRATION, "no processed drive yet"]
+
+
+def test_a_loss_in_one_tire_is_said_with_its_size_and_which_test_found_it(nominal):
+    # -1 Hz (10 %) in FR on a +0.3 Hz day: within the absolute allowance, so only the relative
+    # test (wheel vs the others, which cancels the day) can find it.
+    judged = judge_against_nominal(
+        [drive(seed=23, shift={"FR": -1.0}, drift=0.3)], nominal, config=CONFIG
+    )
+    fr = judged.wheels["FR"]
+    assert judged.basis == Basis.CALIBRATION and judged.low_wheels == ["FR"]
+    assert fr.evidence is not None and fr.warning == fr.evidence.warning
+    assert fr.evidence.absolute.alarm is None and fr.evidence.warned_by == "relative"
+    assert not fr.evidence.recovered
+    calibrated_hz = nominal.wheels["FR"].resonance_hz
+    assert fr.reason == (
+        f"{-fr.deviation_hz:.2f} Hz below its calibrated {calibrated_hz:.2f} Hz; low pressure "
+        "detected relative to the other wheels"
+    )
+    assert judged.summary == (
+        "On this drive, FR has lost pressure (resonance below the calibrated value)."
+    )
+    ok = judged.wheels["FL"]
+    assert ok.status == OK
+    assert ok.reason == (
+        f"within the allowance of its calibrated {nominal.wheels['FL'].resonance_hz:.2f} Hz"
+    )
+
+
+def test_on_a_tie_the_absolute_test_is_named(nominal):
+    # A 2 Hz step on a +0.3 Hz day crosses both thresholds; the earlier (or, on a tie, the
+    # absolute) one is the warning, and the reason names it.
+    step = {"RL": lambda t: np.where(t >= 100, -2.0, 0.0)}
+    judged = judge_against_nominal(
+        [drive(seed=21, shift=step, drift=0.3, seconds=600.0)], nominal, config=CONFIG
+    )
+    evidence = judged.wheels["RL"].evidence
+    first = min(
+        (evidence.relative.alarm.cumulative_s, "relative"),
+        (evidence.absolute.alarm.cumulative_s, "absolute"),
+        key=lambda pair: (pair[0], pair[1] != "absolute"),
+    )[1]
+    assert evidence.warned_by == first
+    words = {"absolute": "against its calibrated value", "relative": "relative to the other wheels"}
+    assert judged.wheels["RL"].reason.endswith(words[first])
+
+
+def test_a_loss_on_all_four_is_found_against_the_calibrated_values(nominal):
+    judged = judge_against_nominal(
+        [drive(seed=22, shift=dict.fromkeys(WHEELS, -2.0), drift=-0.3)],
+        nominal,
+        config=CONFIG,
+        cumulative=True,
+    )
+    assert judged.low_wheels == list(WHEELS)
+    assert {w.evidence.warned_by for w in judged.wheels.values()} == {"absolute"}
+    assert all(w.reason.endswith("against its calibrated value") for w in judged.wheels.values())
+    assert judged.summary.startswith("Since the calibration, FL, FR, RL, RR have lost pressure")
+
+
+def test_a_warning_stays_after_re_inflation_and_says_the_evidence_has_gone(nominal):
+    # 3 minutes 2 Hz low, then 15 minutes back at nominal: the warning latches, as in a car.
+    low = {"FR": lambda t: np.where(t < 180, -2.0, 0.0)}
+    judged = judge_against_nominal(
+        [drive(seed=41, shift=low, seconds=1080.0)], nominal, config=CONFIG
+    )
+    fr = judged.wheels["FR"]
+    assert fr.status == WARNING and fr.evidence.recovered, (
+        fr.evidence.absolute.statistic,
+        fr.evidence.relative.statistic,
+    )
+    assert "its resonance has come back since" in fr.reason
+    assert fr.reason.endswith("if the tire was re-inflated, calibrate again to clear it")
+    still_low = judge_against_nominal(
+        [drive(seed=41, shift={"FR": -2.0}, seconds=600.0)], nominal, config=CONFIG
+    )
+    assert not still_low.wheels["FR"].evidence.recovered
+
+
+def test_unjudged_drives_and_short_drives_say_why(nominal):
+    judged = judge_against_nominal([], nominal, config=CONFIG, unjudged_wheels=["FL", "RR"])
+    assert judged.status == UNKNOWN
+    assert {w: v.reason for w, v in judged.wheels.items()} == {"FL": SPEC_REASON, "RR": SPEC_REASON}
+    short = judge_against_nominal([drive(seed=24, seconds=6.0)], nominal, config=CONFIG)
+    assert short.status == UNKNOWN
+    assert short.wheels["FL"].reason.startswith("too few resonance estimates (")
+    assert (
+        short.summary == "On this drive, not every wheel could be judged (see why on each wheel)."
+    )
