@@ -17,21 +17,18 @@ from __future__ import annotations
 import argparse
 import time
 from collections.abc import Sequence
+from typing import TYPE_CHECKING
 
-import numpy as np
-
-from app.pipeline import process_wheel
-from app.pipeline.simulate import (
-    TESTVEHICLE_1,
-    DriveScenario,
-    Leg,
-    WheelSetup,
-    simulate_drive,
-)
+# The pipeline (numpy, scipy, numba) is imported by the commands that run it: `users`,
+# `upload` and `migrate` start in a fraction of the time.
+if TYPE_CHECKING:
+    from app.pipeline.simulate import DriveScenario
 
 
 def demo_scenario() -> DriveScenario:
     """Ten minutes of mixed driving with a stop; the rear-left tire is at 70 % and FR deflates."""
+    from app.pipeline.simulate import TESTVEHICLE_1, DriveScenario, Leg, WheelSetup
+
     return DriveScenario(
         legs=[Leg(120, 60), Leg(150, 100), Leg(20, 0), Leg(150, 80), Leg(160, 120)],
         wheels={
@@ -45,6 +42,11 @@ def demo_scenario() -> DriveScenario:
 
 
 def run_simulation(seed: int) -> int:
+    import numpy as np
+
+    from app.pipeline import process_wheel
+    from app.pipeline.simulate import simulate_drive
+
     scenario = demo_scenario()
     spec = scenario.abs_spec
     started = time.perf_counter()

@@ -16,8 +16,7 @@ from fastapi.responses import JSONResponse, RedirectResponse, Response
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
 from app.audit.router import router as audit_router
-from app.auth.deps import Public, SignInRequiredError, Viewer
-from app.auth.ratelimit import RateLimiter
+from app.auth.deps import Public, SignInRequiredError, Viewer, route_table
 from app.auth.router import router as auth_router
 from app.calibrations.router import router as calibrations_router
 from app.core.config import Settings
@@ -25,6 +24,7 @@ from app.core.db import Database
 from app.core.deps import AppContext
 from app.core.errors import DomainError
 from app.core.openapi import allowed_methods, truthful_openapi
+from app.core.ratelimit import RateLimiter
 from app.core.security import SecurityHeaders
 from app.drives import storage
 from app.drives.router import router as drives_router
@@ -73,11 +73,22 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         redoc_url=None,
     )
 
-    app.openapi = lambda: truthful_openapi(app)  # type: ignore[method-assign]  # FastAPI's documented hook
+    app.openapi = lambda: truthful_openapi(app, route_table)  # type: ignore[method-assign]  # FastAPI's documented hook
+    _add_error_handlers(app)
+    _add_meta_routes(app)
+    app.include_router(auth_router)
+    app.include_router(audit_router)
+    app.include_router(vehicles_router)
+    app.include_router(drives_router)
+    app.include_router(calibrations_router)
+    app.include_router(pages_router)  # last: it ends with the catch-all "page not found"
+    _add_middleware(app, settings)
+    return app
 
-    @app.get("/openapi.json", include_in_schema=False)
-    def openapi_schema(_: Viewer) -> JSONResponse:
-        return JSONResponse(app.openapi())
+
+def _add_error_handlers(app: FastAPI) -> None:
+    """Every error as ``{"detail": "<one sentence>"}`` with its status (a page's 403 as the
+    page, a page that needs a sign-in as the way to it)."""
 
     @app.exception_handler(StarletteHTTPException)
     async def http_error(request: Request, exc: StarletteHTTPException) -> JSONResponse:
@@ -118,6 +129,14 @@ def create_app(settings: Settings | None = None) -> FastAPI:
             problems.append(f"{where}: {err.get('msg')}" if where else str(err.get("msg")))
         return JSONResponse({"detail": "; ".join(problems)}, status_code=422)
 
+
+def _add_meta_routes(app: FastAPI) -> None:
+    """The schema (for signed-in users) and the health checks."""
+
+    @app.get("/openapi.json", include_in_schema=False)
+    def openapi_schema(_: Viewer) -> JSONResponse:
+        return JSONResponse(app.openapi())
+
     @app.get("/api/health", tags=["meta"])
     def health(_: Viewer) -> dict[str, str]:
         return {"status": "ok", "pipeline_version": PIPELINE_VERSION}
@@ -134,12 +153,8 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         body = worker_health.report(ctx.db, request.app.state.job_queue, ctx.settings)
         return JSONResponse(body, status_code=200 if body["status"] == "ok" else 503)
 
-    app.include_router(auth_router)
-    app.include_router(audit_router)
-    app.include_router(vehicles_router)
-    app.include_router(drives_router)
-    app.include_router(calibrations_router)
-    app.include_router(pages_router)  # last: it ends with the catch-all "page not found"
+
+def _add_middleware(app: FastAPI, settings: Settings) -> None:
     # JSON series and plotly.js shrink 3-5x; labs often sit behind slow links.
     # Level 5, not Starlette's 9: on long JSON series of numbers level 9 cost 395 ms against
     # 12 ms for a 20 % larger body (a spectrogram of 0.5 MB).
@@ -154,7 +169,6 @@ def create_app(settings: Settings | None = None) -> FastAPI:
             expose_headers=["X-Total-Count", "Retry-After"],
         )
     app.add_middleware(SecurityHeaders)
-    return app
 
 
 def is_page_request(request: Request) -> bool:

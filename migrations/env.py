@@ -5,12 +5,7 @@ from __future__ import annotations
 from alembic import context
 from sqlalchemy import create_engine
 
-import app.audit.models
-import app.auth.models
-import app.calibrations.models
-import app.drives.models
-import app.vehicles.models
-import app.worker.models  # noqa: F401
+import app.models  # noqa: F401  (every table)
 from app.core.config import Settings
 from app.core.db import Base
 

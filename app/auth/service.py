@@ -18,7 +18,7 @@ from datetime import datetime, timedelta
 from app.audit import service as audit
 from app.auth import passwords, repository
 from app.auth.models import ApiToken, LoginSession, User
-from app.auth.roles import ROLES, Actor, Role, Via
+from app.auth.roles import Actor, Role, Via
 from app.core.config import Settings
 from app.core.db import Database, utcnow
 from app.core.errors import (
@@ -49,13 +49,6 @@ def normalise_name(name: str) -> str:
             "name: 1-64 letters, digits, '.', '_', '@' or '-', starting with a letter or digit"
         )
     return value
-
-
-def parse_role(value: str) -> Role:
-    try:
-        return Role(value)
-    except ValueError:
-        raise BadInputError(f"role: must be one of {', '.join(ROLES)}, got {value!r}") from None
 
 
 def _digest(secret: str) -> str:

@@ -8,9 +8,8 @@ activation row.
 from __future__ import annotations
 
 from collections.abc import Sequence
+from dataclasses import asdict
 from typing import Any
-
-import numpy as np
 
 from app.audit import service as audit
 from app.auth.roles import Actor
@@ -21,18 +20,11 @@ from app.core.config import Settings
 from app.core.db import Database
 from app.core.errors import BadInputError, ConflictError, found
 from app.drives import repository as drives_repository
-from app.drives import service as drives
 from app.drives.models import Drive, DriveStatus
+from app.drives.results import StoredWheel
 from app.pipeline import PIPELINE_VERSION
-from app.pipeline.calibration import pool_tooth_errors
-from app.pipeline.detection import (
-    CalibrationConfig,
-    CalibrationError,
-    DriveTracks,
-    Nominal,
-    WheelTrack,
-    learn_nominal,
-)
+from app.pipeline.nominal import Nominal, NominalConfig, NominalError, learn_nominal
+from app.pipeline.tooth_errors import ToothErrorPrior, pool_tooth_errors
 from app.vehicles import service as vehicles
 from app.vehicles.models import Vehicle
 
@@ -40,95 +32,47 @@ from app.vehicles.models import Vehicle
 PRESSURE_TOLERANCE = 0.05
 
 
-# What the detector reads of a wheel's stored results.
-TRACK_KEYS = (
-    "resonance_t_s",
-    "resonance_hz",
-    "resonance_std_hz",
-    "resonance_speed_rad_s",
-    "speed_t_s",
-    "speed_rad_s",
-)
-
-
-def tracks_of(arrays: dict[str, dict[str, np.ndarray]]) -> DriveTracks:
-    """A drive's stored per-wheel results as the detector reads them."""
-    return {
-        wheel: WheelTrack(
-            t_s=a["resonance_t_s"],
-            resonance_hz=a["resonance_hz"],
-            std_hz=a["resonance_std_hz"],
-            speed_rad_s=a["resonance_speed_rad_s"],
-            profile_t_s=a["speed_t_s"],
-            profile_speed_rad_s=a["speed_rad_s"],
-        )
-        for wheel, a in arrays.items()
-    }
-
-
 def create(
     *, db: Database, settings: Settings, actor: Actor, vehicle_id: int, data: CalibrationCreate
 ) -> CalibrationRead:
-    """Learn a calibration from done nominal drives of the vehicle; it becomes the active one."""
+    """Learn a calibration from done nominal drives of the vehicle; it becomes the active one.
+
+    One transaction: the drives are read and the record written in the same snapshot, so a
+    drive deleted or reprocessed meanwhile cannot end up learned half."""
     if len(set(data.drive_ids)) != len(data.drive_ids):
         raise BadInputError("drive_ids: each drive may be named only once")
-    with db.read_session() as session:
-        vehicle = vehicles.get(session=session, vehicle_id=vehicle_id)
-        found = drives_repository.get_many(session, data.drive_ids)
-    chosen = [_usable_drive(found.get(i), i, vehicle) for i in data.drive_ids]
-    arrays = drives.result_arrays(
-        db=db,
-        drive_ids=data.drive_ids,
-        keys=(*TRACK_KEYS, "tooth_errors_rad", "tooth_error_std_rad"),
-    )
-    for drive in chosen:
-        if not arrays.get(drive.id):
-            raise ConflictError(f"drive {drive.id} has no processed wheel to calibrate from")
-    radius_m, _ = vehicle.effective_rolling_radius()
-    names = [f"drive {d.id}" for d in chosen]
-    try:
-        nominal = learn_nominal(
-            [tracks_of(arrays[d.id]) for d in chosen],
-            names=names,
-            rolling_radius_m=radius_m,
-            config=CalibrationConfig(
-                min_speed_kmh=settings.calibration_min_speed_kmh,
-                min_driving_s=settings.calibration_min_driving_s,
-            ),
-        )
-    except CalibrationError as exc:  # too little driving, or drives that disagree
-        raise ConflictError(str(exc)) from None
-    tooth_errors = {}
-    for wheel in nominal.wheels:
-        estimates = [
-            (arrays[d.id][wheel]["tooth_errors_rad"], arrays[d.id][wheel]["tooth_error_std_rad"])
-            for d in chosen
-            if wheel in arrays[d.id]
-        ]
-        try:
-            errors, std = pool_tooth_errors(estimates)
-        except ValueError as exc:
-            raise ConflictError(
-                f"{wheel}: the drives' tooth-error patterns do not match ({exc}); were they all "
-                "taken with this vehicle's ABS ring?"
-            ) from None
-        tooth_errors[wheel] = {
-            "tooth_errors_rad": [float(x) for x in errors],
-            "std_error_rad": [float(x) for x in std],
-        }
-    record = Calibration(
-        vehicle_id=vehicle_id,
-        note=data.note,
-        drive_ids=list(data.drive_ids),
-        sources=[_source(d) for d in chosen],
-        teeth=vehicle.teeth,
-        clock_period_s=vehicle.clock_period_s,
-        rolling_radius_m=radius_m,
-        pipeline_version=PIPELINE_VERSION,
-        nominal=nominal.to_dict(),
-        tooth_errors=tooth_errors,
-    )
     with db.write_session() as session:
+        vehicle = vehicles.get(session=session, vehicle_id=vehicle_id)
+        existing = drives_repository.get_many(session, data.drive_ids)
+        chosen = [_usable_drive(existing.get(i), i, vehicle) for i in data.drive_ids]
+        stored = drives_repository.stored_results(session, data.drive_ids)
+        for drive in chosen:
+            if not stored.get(drive.id):
+                raise ConflictError(f"drive {drive.id} has no processed wheel to calibrate from")
+        radius_m, _ = vehicle.effective_rolling_radius()
+        try:
+            nominal = learn_nominal(
+                [{w: s.wheel_track() for w, s in stored[d.id].items()} for d in chosen],
+                names=[f"drive {d.id}" for d in chosen],
+                rolling_radius_m=radius_m,
+                config=NominalConfig(
+                    min_speed_kmh=settings.calibration_min_speed_kmh,
+                    min_driving_s=settings.calibration_min_driving_s,
+                ),
+            )
+        except NominalError as exc:  # too little driving, or drives that disagree
+            raise ConflictError(str(exc)) from None
+        record = Calibration(
+            vehicle_id=vehicle_id,
+            note=data.note,
+            drive_ids=list(data.drive_ids),
+            sources=[_source(d) for d in chosen],
+            teeth=vehicle.teeth,
+            clock_period_s=vehicle.clock_period_s,
+            rolling_radius_m=radius_m,
+            pipeline_version=PIPELINE_VERSION,
+        )
+        record.learned(nominal, _pooled_tooth_errors(nominal, chosen, stored))
         previous = repository.active_id(session, vehicle_id)
         repository.add(session, record)
         repository.activate(session, record)
@@ -146,6 +90,26 @@ def create(
             },
         )
     return to_read(record, active_id=record.id)
+
+
+def _pooled_tooth_errors(
+    nominal: Nominal, chosen: Sequence[Drive], stored: dict[int, dict[str, StoredWheel]]
+) -> dict[str, ToothErrorPrior]:
+    """Each wheel's tooth errors pooled over the calibration's drives."""
+    pooled = {}
+    for wheel in nominal.wheels:
+        estimates = [
+            (t.tooth_errors_rad, t.tooth_error_std_rad)
+            for t in (stored[d.id][wheel].tooth_errors for d in chosen if wheel in stored[d.id])
+        ]
+        try:
+            pooled[wheel] = ToothErrorPrior(*pool_tooth_errors(estimates))
+        except ValueError as exc:
+            raise ConflictError(
+                f"{wheel}: the drives' tooth-error patterns do not match ({exc}); were they all "
+                "taken with this vehicle's ABS ring?"
+            ) from None
+    return pooled
 
 
 def _usable_drive(drive: Drive | None, drive_id: int, vehicle: Vehicle) -> Drive:
@@ -188,10 +152,11 @@ def _source(drive: Drive) -> dict[str, Any]:
 
 
 def to_read(record: Calibration, *, active_id: int | None) -> CalibrationRead:
-    nominal = Nominal.from_dict(record.nominal)
+    nominal = record.learned_nominal()
+    priors = record.tooth_error_priors()
     wheels = {}
     for wheel, n in nominal.wheels.items():
-        teeth = record.tooth_errors.get(wheel, {})
+        prior = priors.get(wheel)
         wheels[wheel] = CalibrationWheel(
             resonance_hz=n.resonance_hz,
             resonance_hz_std=n.resonance_hz_std,
@@ -203,10 +168,10 @@ def to_read(record: Calibration, *, active_id: int | None) -> CalibrationRead:
             noise_scale=n.noise_scale,
             driving_s=n.driving_s,
             n_estimates=n.n_estimates,
-            tooth_errors_rad=teeth.get("tooth_errors_rad", []),
-            tooth_error_std_rad=teeth.get("std_error_rad", []),
+            tooth_errors_rad=[] if prior is None else prior.tooth_errors_rad.tolist(),
+            tooth_error_std_rad=[] if prior is None else prior.tooth_error_std_rad.tolist(),
         )
-    radius = record.nominal.get("radius")
+    radius = None if nominal.radius is None else asdict(nominal.radius)
     return CalibrationRead(
         id=record.id,
         vehicle_id=record.vehicle_id,
@@ -267,5 +232,4 @@ def active(*, db: Database, vehicle_id: int) -> Calibration | None:
 
 
 def _get(session: Any, calibration_id: int) -> Calibration:
-    record = found(repository.get(session, calibration_id), "calibration", calibration_id)
-    return record
+    return found(repository.get(session, calibration_id), "calibration", calibration_id)

@@ -4,13 +4,9 @@ from __future__ import annotations
 
 from functools import cached_property
 from pathlib import Path
-from typing import TYPE_CHECKING
 
 from pydantic import field_validator, model_validator
 from pydantic_settings import BaseSettings, SettingsConfigDict
-
-if TYPE_CHECKING:
-    from app.drives.ingest import IngestLimits
 
 
 class Settings(BaseSettings):
@@ -193,16 +189,6 @@ class Settings(BaseSettings):
     @property
     def max_upload_bytes(self) -> int:
         return self.max_upload_mb * 1024 * 1024
-
-    @property
-    def ingest_limits(self) -> IngestLimits:
-        from app.drives.ingest import IngestLimits  # the parser's own type; no import cycle
-
-        return IngestLimits(
-            max_events_per_wheel=self.max_events_per_wheel,
-            max_duration_s=self.max_drive_duration_s,
-            max_decompressed_bytes=self.max_decompressed_mb * 1024 * 1024,
-        )
 
     def prepare_dirs(self) -> None:
         self.data_dir.mkdir(parents=True, exist_ok=True)

@@ -7,9 +7,9 @@ from typing import Annotated, Protocol
 
 from fastapi import Depends, Path, Query, Request
 
-from app.auth.ratelimit import RateLimiter
 from app.core.config import Settings
 from app.core.db import MAX_ID, Database
+from app.core.ratelimit import RateLimiter
 
 
 class DriveQueue(Protocol):

@@ -12,12 +12,15 @@ codes our handlers give; both are corrected here, once for every operation:
 from __future__ import annotations
 
 import re
+from collections.abc import Callable, Iterable
 from typing import Any
 
 from fastapi import FastAPI
 from fastapi.openapi.utils import get_openapi
 
-from app.auth.deps import route_table
+# (path template, method, the role it needs: a name, "public" or None)
+RouteRoles = Iterable[tuple[str, str, object]]
+
 
 ERROR_SCHEMA = {
     "title": "Error",
@@ -32,7 +35,10 @@ def _error(description: str) -> dict[str, Any]:
     return {"description": description, "content": {"application/json": {"schema": ERROR_REF}}}
 
 
-def truthful_openapi(app: FastAPI) -> dict[str, Any]:
+def truthful_openapi(app: FastAPI, roles: Callable[[FastAPI], RouteRoles]) -> dict[str, Any]:
+    """The app's schema as it behaves: our error body, and each operation's required role
+    (`roles`: (path, method, role) of every route, `app.auth.deps.route_table`) with the 401
+    and 403 it can answer."""
     if app.openapi_schema:
         return app.openapi_schema
     schema = get_openapi(title=app.title, version=app.version, routes=app.routes)
@@ -40,7 +46,7 @@ def truthful_openapi(app: FastAPI) -> dict[str, Any]:
     components.pop("HTTPValidationError", None)
     components.pop("ValidationError", None)
     components["Error"] = ERROR_SCHEMA
-    access = {(path, method.lower()): role for path, method, role in route_table(app)}
+    access = {(path, method.lower()): role for path, method, role in roles(app)}
     for path, operations in schema.get("paths", {}).items():
         for method, operation in operations.items():
             responses = operation.setdefault("responses", {})

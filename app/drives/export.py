@@ -20,10 +20,8 @@ import pyarrow as pa
 import pyarrow.csv as pa_csv
 import pyarrow.parquet as pq
 
-from app.drives.presenters import RESONANCE_KEYS, TOOTH_ERROR_KEYS
+from app.drives.results import StoredWheel
 from app.pipeline.vehicle import speed_kmh
-
-RESULT_KEYS = RESONANCE_KEYS + TOOTH_ERROR_KEYS  # with the uniform speed, all an export reads
 
 FORMATS = {
     # format: (file extension, media type)
@@ -60,34 +58,30 @@ class DriveExport:
 
 
 def collect(
-    drive_id: int, about: dict[str, str], arrays: dict[str, dict[str, np.ndarray]], radius_m: float
+    drive_id: int, about: dict[str, str], stored: dict[str, StoredWheel], radius_m: float
 ) -> DriveExport:
-    """The export's content from a drive's unpacked results (with their uniform speed)."""
+    """The export's content from a drive's stored results (read with their uniform speed)."""
     wheels = {}
-    for wheel, a in arrays.items():
-        fs_hz = float(a["uniform_fs_hz"][0])
-        grid = [
-            t0 + np.arange(n) / fs_hz
-            for t0, n in zip(a["uniform_t0_s"], a["uniform_lengths"], strict=True)
-        ]
-        speed = a["uniform_speed_rad_s"].astype(np.float64)
+    for wheel, s in stored.items():
+        track, teeth, uniform = s.track, s.tooth_errors, s.uniform
+        speed = uniform.uniform_speed_rad_s.astype(np.float64)
         wheels[wheel] = {
             "resonance": {
-                "t_s": a["resonance_t_s"],
-                "resonance_hz": a["resonance_hz"],
-                "resonance_std_hz": a["resonance_std_hz"],
-                "speed_rad_s": a["resonance_speed_rad_s"],
-                "speed_kmh": speed_kmh(a["resonance_speed_rad_s"], radius_m),
+                "t_s": track.resonance_t_s,
+                "resonance_hz": track.resonance_hz,
+                "resonance_std_hz": track.resonance_std_hz,
+                "speed_rad_s": track.resonance_speed_rad_s,
+                "speed_kmh": speed_kmh(track.resonance_speed_rad_s, radius_m),
             },
             "speed": {
-                "t_s": np.concatenate(grid) if grid else np.zeros(0),
+                "t_s": uniform.t_s(),
                 "speed_rad_s": speed,
                 "speed_kmh": speed_kmh(speed, radius_m),
             },
             "tooth_errors": {
-                "tooth": np.arange(a["tooth_errors_rad"].size),
-                "tooth_error_rad": a["tooth_errors_rad"],
-                "tooth_error_std_rad": a["tooth_error_std_rad"],
+                "tooth": np.arange(teeth.tooth_errors_rad.size),
+                "tooth_error_rad": teeth.tooth_errors_rad,
+                "tooth_error_std_rad": teeth.tooth_error_std_rad,
             },
         }
     return DriveExport(drive_id=drive_id, about=about, wheels=wheels)

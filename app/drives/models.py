@@ -19,9 +19,11 @@ from sqlalchemy import (
 )
 from sqlalchemy.orm import Mapped, mapped_column, relationship
 
-from app.calibrations import models as _calibrations  # noqa: F401  (the table a drive refers to)
 from app.core.db import Base, utcnow
 from app.vehicles import models as _vehicles  # noqa: F401  (the table a drive refers to)
+
+# A drive's label: what the column holds, the API accepts and the pages let one type.
+LABEL_MAX_CHARS = 500
 
 
 class DriveStatus(StrEnum):
@@ -54,7 +56,7 @@ class Drive(Base):
     vehicle_id: Mapped[int] = mapped_column(
         ForeignKey("vehicle.id", ondelete="CASCADE"), index=True
     )
-    label: Mapped[str | None] = mapped_column(String(500), nullable=True)
+    label: Mapped[str | None] = mapped_column(String(LABEL_MAX_CHARS), nullable=True)
     started_at: Mapped[datetime | None] = mapped_column(DateTime, nullable=True)
     pressures_kpa: Mapped[dict[str, Any] | None] = mapped_column(JSON, nullable=True)
     original_filename: Mapped[str] = mapped_column(String(500))

@@ -3,7 +3,6 @@ series of the plots, dB, CSV). Pure functions of what the service returns; no da
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -11,14 +10,9 @@ from fastapi.responses import PlainTextResponse
 
 from app.core.responses import ArrayJSONResponse
 from app.drives.models import Drive
+from app.drives.results import StoredWheel
 from app.drives.schemas import DriveRead, WheelSummary
 from app.pipeline.vehicle import speed_kmh
-
-# What each view reads of the stored results (the rest of the blob is not unpacked).
-RESONANCE_KEYS = ("resonance_t_s", "resonance_hz", "resonance_std_hz", "resonance_speed_rad_s")
-SPEED_KEYS = ("speed_t_s", "speed_rad_s")
-TOOTH_ERROR_KEYS = ("tooth_errors_rad", "tooth_error_std_rad")
-PERIODOGRAM_KEYS = ("spectrum_freqs_hz", "spectrum_raw_psd", "spectrum_corrected_psd")
 
 
 def drive_read(drive: Drive) -> DriveRead:
@@ -94,80 +88,81 @@ def decimate(
 
 
 def _thinned(
-    arrays: dict[str, dict[str, np.ndarray]],
-    time_key: str,
-    columns: Callable[[dict[str, np.ndarray]], dict[str, np.ndarray]],
+    columns: dict[str, tuple[np.ndarray, dict[str, np.ndarray]]],
     *,
     t0_s: float | None,
     t1_s: float | None,
     max_points: int,
 ) -> tuple[dict[str, dict[str, np.ndarray]], bool]:
+    """Each wheel's (time, named series) thinned to the window."""
     wheels, decimated = {}, False
-    for wheel, a in arrays.items():
-        wheels[wheel], thinned = decimate(
-            a[time_key], columns(a), t0_s=t0_s, t1_s=t1_s, max_points=max_points
-        )
+    for wheel, (t, series) in columns.items():
+        wheels[wheel], thinned = decimate(t, series, t0_s=t0_s, t1_s=t1_s, max_points=max_points)
         decimated |= thinned
     return wheels, decimated
 
 
 def resonance_series(
-    arrays: dict[str, dict[str, np.ndarray]], radius_m: float, **window: Any
+    stored: dict[str, StoredWheel], radius_m: float, **window: Any
 ) -> tuple[dict[str, dict[str, np.ndarray]], bool]:
     """Each wheel's resonance track (Hz, its std, the speed in rad/s and km/h), thinned to
     `window` (t0_s, t1_s, max_points of `decimate`)."""
-    return _thinned(
-        arrays,
-        "resonance_t_s",
-        lambda a: {
-            "f_hz": a["resonance_hz"],
-            "std_hz": a["resonance_std_hz"],
-            "speed_rad_s": a["resonance_speed_rad_s"],
-            "speed_kmh": speed_kmh(a["resonance_speed_rad_s"], radius_m),
-        },
-        **window,
-    )
+    columns = {}
+    for wheel, s in stored.items():
+        track = s.track
+        columns[wheel] = (
+            track.resonance_t_s,
+            {
+                "f_hz": track.resonance_hz,
+                "std_hz": track.resonance_std_hz,
+                "speed_rad_s": track.resonance_speed_rad_s,
+                "speed_kmh": speed_kmh(track.resonance_speed_rad_s, radius_m),
+            },
+        )
+    return _thinned(columns, **window)
 
 
 def speed_series(
-    arrays: dict[str, dict[str, np.ndarray]], radius_m: float, **window: Any
+    stored: dict[str, StoredWheel], radius_m: float, **window: Any
 ) -> tuple[dict[str, dict[str, np.ndarray]], bool]:
     """Each wheel's speed profile in rad/s and km/h, thinned to `window`."""
-    return _thinned(
-        arrays,
-        "speed_t_s",
-        lambda a: {
-            "speed_rad_s": a["speed_rad_s"],
-            "speed_kmh": speed_kmh(a["speed_rad_s"], radius_m),
-        },
-        **window,
-    )
+    columns = {
+        wheel: (
+            s.speed.speed_t_s,
+            {
+                "speed_rad_s": s.speed.speed_rad_s,
+                "speed_kmh": speed_kmh(s.speed.speed_rad_s, radius_m),
+            },
+        )
+        for wheel, s in stored.items()
+    }
+    return _thinned(columns, **window)
 
 
-def tooth_error_series(arrays: dict[str, dict[str, np.ndarray]]) -> dict[str, dict[str, Any]]:
+def tooth_error_series(stored: dict[str, StoredWheel]) -> dict[str, dict[str, Any]]:
     return {
         wheel: {
-            "tooth_errors_rad": a["tooth_errors_rad"].tolist(),
-            "std_error_rad": a["tooth_error_std_rad"].tolist(),
+            "tooth_errors_rad": s.tooth_errors.tooth_errors_rad.tolist(),
+            "tooth_error_std_rad": s.tooth_errors.tooth_error_std_rad.tolist(),
         }
-        for wheel, a in arrays.items()
+        for wheel, s in stored.items()
     }
 
 
-def periodogram_series(arrays: dict[str, dict[str, np.ndarray]]) -> dict[str, dict[str, Any]]:
+def periodogram_series(stored: dict[str, StoredWheel]) -> dict[str, dict[str, Any]]:
     """The raw and corrected average spectra in dB (floored at -300 dB), to 0.01 dB."""
-    wheels = {}
-    for wheel, a in arrays.items():
-        db = {
-            k: np.round(10 * np.log10(np.maximum(a[k], 1e-30)), 2).tolist()
-            for k in ("spectrum_raw_psd", "spectrum_corrected_psd")
+
+    def db(psd: np.ndarray) -> list[float]:
+        return np.round(10 * np.log10(np.maximum(psd, 1e-30)), 2).tolist()
+
+    return {
+        wheel: {
+            "f_hz": np.round(s.spectra.spectrum_freqs_hz, 3).tolist(),
+            "raw_db": db(s.spectra.spectrum_raw_psd),
+            "corrected_db": db(s.spectra.spectrum_corrected_psd),
         }
-        wheels[wheel] = {
-            "f_hz": np.round(a["spectrum_freqs_hz"], 3).tolist(),
-            "raw_db": db["spectrum_raw_psd"],
-            "corrected_db": db["spectrum_corrected_psd"],
-        }
-    return wheels
+        for wheel, s in stored.items()
+    }
 
 
 def series_response(

@@ -15,7 +15,7 @@ from __future__ import annotations
 from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Protocol
+from typing import TYPE_CHECKING, Protocol
 
 import anyio
 from python_multipart.multipart import MultipartParser, parse_options_header
@@ -24,6 +24,9 @@ from starlette.requests import Request
 from app.core.config import Settings
 from app.core.errors import BadInputError, TooLargeError
 from app.drives.storage import GrowingFile, IncomingFile, ReceivedFile
+
+if TYPE_CHECKING:  # python-multipart declares its callbacks' type for checkers only
+    from python_multipart.multipart import MultipartCallbacks
 
 FILE_FIELD = "file"
 MAX_FIELD_BYTES = 64 * 1024  # a label or a pressure table, never megabytes
@@ -54,6 +57,97 @@ def _too_large(settings: Settings) -> TooLargeError:
     return TooLargeError(f"file is larger than the limit of {settings.max_upload_mb} MB")
 
 
+class _PartReader:
+    """python-multipart's callbacks for one upload form: the file part goes to its temporary
+    file (through `buffer`), every other part into `form.fields` as bounded text."""
+
+    def __init__(self, settings: Settings, parse: Callable[[Path, GrowingFile], Parsing] | None):
+        self.settings = settings
+        self.parse = parse
+        self.form = UploadForm()
+        self.incoming: IncomingFile | None = None
+        self.buffer = bytearray()  # file bytes not yet written
+        self._name = ""  # the current part's form field name
+        self._headers: dict[bytes, bytes] = {}
+        self._header = b""
+        self._value = b""
+        self._text = bytearray()
+
+    def callbacks(self) -> MultipartCallbacks:
+        return {
+            "on_part_begin": self._part_begin,
+            "on_header_field": self._header_field,
+            "on_header_value": self._header_value,
+            "on_header_end": self._header_end,
+            "on_headers_finished": self._headers_finished,
+            "on_part_data": self._part_data,
+            "on_part_end": self._part_end,
+        }
+
+    @property
+    def in_file(self) -> bool:
+        return self._name == FILE_FIELD and self.incoming is not None
+
+    def _part_begin(self) -> None:
+        self._headers = {}
+
+    def _header_field(self, data: bytes, start: int, end: int) -> None:
+        self._header += data[start:end]
+
+    def _header_value(self, data: bytes, start: int, end: int) -> None:
+        self._value += data[start:end]
+
+    def _header_end(self) -> None:
+        self._headers[self._header.lower()] = self._value
+        self._header, self._value = b"", b""
+
+    def _headers_finished(self) -> None:
+        _, options = parse_options_header(self._headers.get(b"content-disposition", b""))
+        self._name = options.get(b"name", b"").decode("utf-8", "replace")
+        self._text.clear()
+        if self._name == FILE_FIELD and b"filename" in options:
+            if self.incoming is not None:
+                raise BadInputError("the form has more than one 'file' part")
+            self.form.filename = options[b"filename"].decode("utf-8", "replace")
+            self.incoming = IncomingFile(self.settings)
+            if self.parse is not None:
+                self.form.parsing = self.parse(self.incoming.path, self.incoming.growing)
+
+    def _part_data(self, data: bytes, start: int, end: int) -> None:
+        if self.in_file:
+            self.buffer.extend(data[start:end])
+            return
+        self._text.extend(data[start:end])
+        if len(self._text) > MAX_FIELD_BYTES:
+            raise BadInputError(
+                f"form field {self._name[:40]!r} is longer than {MAX_FIELD_BYTES} bytes"
+            )
+
+    def _part_end(self) -> None:
+        if self.in_file:
+            return
+        if self._name in self.form.fields:
+            raise BadInputError(f"form field {self._name[:40]!r} is given twice")
+        try:
+            self.form.fields[self._name] = self._text.decode("utf-8")
+        except UnicodeDecodeError:
+            raise BadInputError(f"form field {self._name[:40]!r} is not UTF-8 text") from None
+
+    async def flush(self) -> None:
+        """Write the buffered file bytes (off the event loop)."""
+        if self.incoming is not None and self.buffer:
+            data = bytes(self.buffer)
+            self.buffer.clear()
+            await anyio.to_thread.run_sync(self.incoming.write, data)
+
+    def raise_early_refusal(self) -> None:
+        """A limit the parse has passed (events per wheel, duration) ends the upload now, not
+        after the rest of the body."""
+        early = self.form.parsing.failed() if self.form.parsing is not None else None
+        if isinstance(early, BadInputError | TooLargeError):
+            raise early
+
+
 async def receive_form(
     request: Request,
     settings: Settings,
@@ -71,74 +165,8 @@ async def receive_form(
     declared = request.headers.get("content-length")
     if declared is not None and declared.isdigit() and int(declared) > limit:
         raise _too_large(settings)  # answered before the body is read
-
-    form = UploadForm()
-    state: dict = {"name": None, "filename": None, "header": b"", "value": b"", "headers": {}}
-    incoming: IncomingFile | None = None
-    buffer = bytearray()
-    text = bytearray()
-
-    def on_part_begin() -> None:
-        state["headers"] = {}
-
-    def on_header_field(data: bytes, start: int, end: int) -> None:
-        state["header"] += data[start:end]
-
-    def on_header_value(data: bytes, start: int, end: int) -> None:
-        state["value"] += data[start:end]
-
-    def on_header_end() -> None:
-        state["headers"][state["header"].lower()] = state["value"]
-        state["header"], state["value"] = b"", b""
-
-    def on_headers_finished() -> None:
-        nonlocal incoming
-        _disposition, options = parse_options_header(
-            state["headers"].get(b"content-disposition", b"")
-        )
-        name = options.get(b"name", b"").decode("utf-8", "replace")
-        state["name"] = name
-        text.clear()
-        if name == FILE_FIELD and b"filename" in options:
-            if incoming is not None:
-                raise BadInputError("the form has more than one 'file' part")
-            form.filename = options[b"filename"].decode("utf-8", "replace")
-            incoming = IncomingFile(settings)
-            if parse is not None:
-                form.parsing = parse(incoming.path, incoming.growing)
-
-    def on_part_data(data: bytes, start: int, end: int) -> None:
-        if state["name"] == FILE_FIELD and incoming is not None:
-            buffer.extend(data[start:end])
-        else:
-            text.extend(data[start:end])
-            if len(text) > MAX_FIELD_BYTES:
-                raise BadInputError(
-                    f"form field {state['name'][:40]!r} is longer than {MAX_FIELD_BYTES} bytes"
-                )
-
-    def on_part_end() -> None:
-        name = state["name"]
-        if name != FILE_FIELD or incoming is None:
-            if name in form.fields:
-                raise BadInputError(f"form field {name[:40]!r} is given twice")
-            try:
-                form.fields[name] = text.decode("utf-8")
-            except UnicodeDecodeError:
-                raise BadInputError(f"form field {name[:40]!r} is not UTF-8 text") from None
-
-    parser = MultipartParser(
-        params[b"boundary"],
-        callbacks={
-            "on_part_begin": on_part_begin,
-            "on_header_field": on_header_field,
-            "on_header_value": on_header_value,
-            "on_header_end": on_header_end,
-            "on_headers_finished": on_headers_finished,
-            "on_part_data": on_part_data,
-            "on_part_end": on_part_end,
-        },
-    )
+    reader = _PartReader(settings, parse)
+    parser = MultipartParser(params[b"boundary"], callbacks=reader.callbacks())
     received = 0
     try:
         async for chunk in request.stream():
@@ -151,26 +179,17 @@ async def receive_form(
                 raise
             except Exception as exc:  # python-multipart's parse errors
                 raise BadInputError(f"the multipart body is malformed: {exc}") from None
-            if incoming is not None and len(buffer) >= WRITE_BUFFER_BYTES:
-                data = bytes(buffer)
-                buffer.clear()
-                await anyio.to_thread.run_sync(incoming.write, data)
-                # A limit the parse has passed (events per wheel, duration) ends the upload
-                # now, not after the rest of the body.
-                if form.parsing is not None:
-                    early = form.parsing.failed()
-                    if isinstance(early, BadInputError | TooLargeError):
-                        raise early
+            if len(reader.buffer) >= WRITE_BUFFER_BYTES:
+                await reader.flush()
+                reader.raise_early_refusal()
         parser.finalize()
-        if incoming is not None:
-            if buffer:
-                await anyio.to_thread.run_sync(incoming.write, bytes(buffer))
-                buffer.clear()
-            form.file = incoming.finish()
+        await reader.flush()
+        if reader.incoming is not None:
+            reader.form.file = reader.incoming.finish()
     except BaseException:
-        if incoming is not None:
-            incoming.discard()  # a parse waiting for more bytes ends at once
-        if form.parsing is not None:
-            await anyio.to_thread.run_sync(form.parsing.wait)
+        if reader.incoming is not None:
+            reader.incoming.discard()  # a parse waiting for more bytes ends at once
+        if reader.form.parsing is not None:
+            await anyio.to_thread.run_sync(reader.form.parsing.wait)
         raise
-    return form
+    return reader.form

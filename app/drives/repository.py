@@ -3,12 +3,16 @@
 from __future__ import annotations
 
 from collections.abc import Sequence
+from dataclasses import dataclass
 from datetime import datetime
+from typing import Any
 
-from sqlalchemy import delete, func, or_, select
+from sqlalchemy import Update, delete, func, or_, select, update
 from sqlalchemy.orm import Session, selectinload, undefer
 
+from app.core.db import rows_changed
 from app.drives.models import Drive, DriveStatus, DriveWheel
+from app.drives.results import StoredWheel
 
 
 def get(session: Session, drive_id: int, *, with_wheels: bool = False) -> Drive | None:
@@ -24,17 +28,18 @@ def get_many(session: Session, drive_ids: Sequence[int]) -> dict[int, Drive]:
     return {d.id: d for d in session.scalars(query)}
 
 
-def results_for(session: Session, drive_ids: Sequence[int]) -> dict[int, dict[str, bytes]]:
-    """The small results blob of every processed wheel of these drives, one query."""
+def stored_results(session: Session, drive_ids: Sequence[int]) -> dict[int, dict[str, StoredWheel]]:
+    """The stored results of every processed wheel of these drives (without the uniform
+    speed), one query."""
     rows = session.execute(
         select(DriveWheel.drive_id, DriveWheel.wheel, DriveWheel.results)
         .where(DriveWheel.drive_id.in_(list(drive_ids)), DriveWheel.results.is_not(None))
         .order_by(DriveWheel.drive_id, DriveWheel.wheel)
     )
-    out: dict[int, dict[str, bytes]] = {}
+    out: dict[int, dict[str, StoredWheel]] = {}
     for drive_id, wheel, blob in rows:
         if blob is not None:  # the query already says so; the column type does not
-            out.setdefault(drive_id, {})[wheel] = blob
+            out.setdefault(drive_id, {})[wheel] = StoredWheel(blob)
     return out
 
 
@@ -126,3 +131,106 @@ def stale_jobs(
         )
         .with_for_update(skip_locked=True)
     ).all()
+
+
+# ----------------------------------------------------------------------------------------------
+# The worker's claim on a drive. Every statement that changes a claimed drive names the claim
+# generation it holds, so a worker that lost its claim (the drive was deleted, reprocessed or
+# handed to another worker meanwhile) changes nothing.
+# ----------------------------------------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Taken:
+    vehicle_id: int
+    generation: int
+
+
+def claim(
+    session: Session, drive_id: int, *, now: datetime, stale_before: datetime
+) -> Taken | None:
+    """Take the drive if it is queued, or processing under a worker silent since
+    `stale_before`; None when it is done, failed, deleted, or a live worker has it.
+
+    One conditional UPDATE takes the drive or finds it taken, so two workers (or a worker and
+    a duplicate wake-up) never both hold it, on SQLite and on PostgreSQL alike: a
+    read-then-write lets both read "queued" on PostgreSQL."""
+    taken = session.execute(
+        update(Drive)
+        .where(
+            Drive.id == drive_id,
+            or_(
+                Drive.status == DriveStatus.queued,
+                (Drive.status == DriveStatus.processing)
+                & or_(Drive.heartbeat_at.is_(None), Drive.heartbeat_at < stale_before),
+            ),
+        )
+        .values(
+            status=DriveStatus.processing,
+            attempts=Drive.attempts + 1,
+            claim_generation=Drive.claim_generation + 1,
+            heartbeat_at=now,
+            error=None,
+        )
+        .returning(Drive.vehicle_id, Drive.claim_generation)
+        .execution_options(synchronize_session=False)
+    ).one_or_none()
+    return None if taken is None else Taken(taken.vehicle_id, taken.claim_generation)
+
+
+def _held(drive_id: int, generation: int) -> Update:
+    return update(Drive).where(
+        Drive.id == drive_id,
+        Drive.claim_generation == generation,
+        Drive.status == DriveStatus.processing,
+    )
+
+
+def heartbeat(session: Session, drive_id: int, generation: int, *, now: datetime) -> None:
+    session.execute(_held(drive_id, generation).values(heartbeat_at=now))
+
+
+def hand_back(session: Session, drive_id: int, generation: int, *, now: datetime) -> bool:
+    """Queue the drive again under a new generation; whether the claim was still held."""
+    return bool(
+        rows_changed(
+            session,
+            _held(drive_id, generation)
+            .values(
+                status=DriveStatus.queued,
+                claim_generation=Drive.claim_generation + 1,
+                # This attempt did not die: it should not count towards the attempts allowed.
+                attempts=Drive.attempts - 1,
+                queued_at=now,
+            )
+            .execution_options(synchronize_session=False),
+        )
+    )
+
+
+def store_outcome(
+    session: Session,
+    drive_id: int,
+    generation: int,
+    *,
+    drive_values: dict[str, Any],
+    wheel_values: dict[str, dict[str, Any]],
+) -> bool:
+    """Write a job's results while its claim is held (checked by the statement that writes);
+    whether it was."""
+    held = rows_changed(
+        session,
+        _held(drive_id, generation)
+        .values(**drive_values)
+        .execution_options(synchronize_session=False),
+    )
+    if held != 1:
+        return False
+    for wheel, values in wheel_values.items():
+        session.execute(
+            update(DriveWheel)
+            .where(DriveWheel.drive_id == drive_id, DriveWheel.wheel == wheel)
+            .values(**values)
+            .execution_options(synchronize_session=False)
+        )
+    return True

@@ -1,61 +1,20 @@
 from __future__ import annotations
 
-import json
-from dataclasses import dataclass
-from datetime import datetime
 from functools import partial
 from typing import Annotated, Any, Literal
 
 from fastapi import APIRouter, Query, Request, Response, status
 from fastapi.concurrency import run_in_threadpool
 from fastapi.responses import FileResponse, JSONResponse
-from pydantic import TypeAdapter, ValidationError
 
 from app.auth.deps import Admin, Engineer, Viewer
 from app.core.deps import TOTAL_HEADER, Context, Id, IdQuery, Paging
-from app.core.errors import BadInputError
 from app.core.responses import ArrayJSONResponse
-from app.core.types import NO_NUL
-from app.drives import export, presenters, receive, results, service, storage
+from app.drives import export, presenters, receive, service, spectrogram, storage, upload_form
 from app.drives.schemas import DriveCreated, DriveRead, DriveUpdate, WheelSeries
 from app.pipeline.vehicle import WheelName
-from app.vehicles.channels import check_channel_map
 
 router = APIRouter(tags=["drives"])
-MAX_CHANNEL_MAP_CHARS = 2000  # an upload's channel_map form field
-
-
-UPLOAD_FORM_SCHEMA = {
-    "type": "object",
-    "required": ["file"],
-    "properties": {
-        "file": {
-            "type": "string",
-            "format": "binary",
-            "description": "CSV (plain, gzip, bzip2 or zstd), Parquet or MDF (3.x, 4.x) "
-            "drive log (the format is read from the content)",
-        },
-        "label": {"type": "string", "maxLength": 500, "pattern": NO_NUL},
-        "started_at": {
-            "type": "string",
-            "format": "date-time",
-            "description": "when the drive started; with a zone it is stored in UTC",
-        },
-        "pressures_kpa": {
-            "type": "string",
-            "maxLength": service.MAX_PRESSURES_CHARS,
-            "pattern": NO_NUL,
-            "description": 'JSON, e.g. {"FL": 230} or {"FL": {"before": 230, "after": 205}}',
-        },
-        "channel_map": {
-            "type": "string",
-            "maxLength": MAX_CHANNEL_MAP_CHARS,
-            "pattern": NO_NUL,
-            "description": 'JSON, e.g. {"FL": ".*_FL$"}: this file\'s channels instead of the '
-            "vehicle's channel_map",
-        },
-    },
-}
 
 
 @router.post(
@@ -69,7 +28,7 @@ UPLOAD_FORM_SCHEMA = {
     openapi_extra={
         "requestBody": {
             "required": True,
-            "content": {"multipart/form-data": {"schema": UPLOAD_FORM_SCHEMA}},
+            "content": {"multipart/form-data": {"schema": upload_form.SCHEMA}},
         }
     },
 )
@@ -85,7 +44,7 @@ async def upload_drive(vehicle_id: Id, request: Request, ctx: Context, actor: En
         request, ctx.settings, parse=partial(service.ParseInProgress, parser)
     )
     try:
-        fields = UploadFields.parse(form)  # refuses a form without a file part
+        fields = upload_form.UploadFields.parse(form)  # refuses a form without a file part
         assert form.file is not None
         parsing = form.parsing if isinstance(form.parsing, service.ParseInProgress) else None
         drive, created = await run_in_threadpool(
@@ -117,56 +76,6 @@ async def upload_drive(vehicle_id: Id, request: Request, ctx: Context, actor: En
     return JSONResponse(
         DriveCreated(id=drive.id, status=drive.status).model_dump(), status_code=202
     )
-
-
-@dataclass(frozen=True)
-class UploadFields:
-    label: str | None
-    started_at: datetime | None
-    pressures_kpa: dict[str, Any] | None
-    channel_map: dict[str, str] | None
-
-    @classmethod
-    def parse(cls, form: receive.UploadForm) -> UploadFields:
-        """The text fields, validated as the schema above says; errors name the field."""
-        known = {"label", "started_at", "pressures_kpa", "channel_map", "file"}
-        unknown = sorted(set(form.fields) - known)
-        if unknown:
-            raise BadInputError(f"unknown form field {unknown[0][:40]!r}")
-        for name, value in form.fields.items():
-            if "\x00" in value:  # PostgreSQL's text cannot hold it, and nobody types it
-                raise BadInputError(f"{name}: must not contain NUL characters")
-        if form.file is None:
-            raise BadInputError("file: a file part is required (CSV, Parquet or MDF)")
-        label = form.fields.get("label")
-        if label is not None and len(label) > 500:
-            raise BadInputError("label: at most 500 characters")
-        label = (label or "").strip() or None
-        started_at = None
-        if text := form.fields.get("started_at", "").strip():
-            try:
-                started_at = _DATETIME.validate_python(text)
-            except ValidationError:
-                raise BadInputError(
-                    "started_at: not a date-time (e.g. 2026-12-05T07:30:00+01:00)"
-                ) from None
-        pressures = service.parse_pressures(form.fields.get("pressures_kpa"))
-        return cls(label, started_at, pressures, _channel_map(form.fields.get("channel_map")))
-
-
-def _channel_map(text: str | None) -> dict[str, str] | None:
-    if text is None or not text.strip():
-        return None
-    if len(text) > MAX_CHANNEL_MAP_CHARS:
-        raise BadInputError(f"channel_map is longer than {MAX_CHANNEL_MAP_CHARS} characters")
-    try:
-        value = json.loads(text)
-    except (json.JSONDecodeError, RecursionError):
-        raise BadInputError('channel_map is not a JSON object like {"FL": ".*_FL$"}') from None
-    return check_channel_map(value)
-
-
-_DATETIME = TypeAdapter(datetime)
 
 
 @router.get(
@@ -218,11 +127,10 @@ def get_resonance(
     max_points: Annotated[int, Query(ge=10, le=100_000)] = 5000,
     fmt: Format = "json",
 ) -> Any:
-    arrays = service.wheel_arrays(db=ctx.db, drive_id=drive_id, keys=presenters.RESONANCE_KEYS)
-    radius_m = service.rolling_radius_m(db=ctx.db, drive_id=drive_id)
+    stored = service.drive_results(db=ctx.db, drive_id=drive_id)
     wheels, decimated = presenters.resonance_series(
-        arrays,
-        radius_m,
+        stored.wheels,
+        stored.rolling_radius_m,
         t0_s=t0_s,
         t1_s=t1_s,
         max_points=presenters.full_resolution(fmt, max_points),
@@ -242,11 +150,10 @@ def get_speed(
     max_points: Annotated[int, Query(ge=10, le=100_000)] = 4000,
     fmt: Format = "json",
 ) -> Any:
-    arrays = service.wheel_arrays(db=ctx.db, drive_id=drive_id, keys=presenters.SPEED_KEYS)
-    radius_m = service.rolling_radius_m(db=ctx.db, drive_id=drive_id)
+    stored = service.drive_results(db=ctx.db, drive_id=drive_id)
     wheels, decimated = presenters.speed_series(
-        arrays,
-        radius_m,
+        stored.wheels,
+        stored.rolling_radius_m,
         t0_s=t0_s,
         t1_s=t1_s,
         max_points=presenters.full_resolution(fmt, max_points),
@@ -256,8 +163,8 @@ def get_speed(
 
 @router.get("/api/drives/{drive_id}/tooth_errors", response_model=WheelSeries)
 def get_tooth_errors(drive_id: Id, ctx: Context, _: Viewer) -> WheelSeries:
-    arrays = service.wheel_arrays(db=ctx.db, drive_id=drive_id, keys=presenters.TOOTH_ERROR_KEYS)
-    return WheelSeries(wheels=presenters.tooth_error_series(arrays))
+    stored = service.drive_results(db=ctx.db, drive_id=drive_id)
+    return WheelSeries(wheels=presenters.tooth_error_series(stored.wheels))
 
 
 @router.get("/api/drives/{drive_id}/spectrogram", response_model=dict[str, Any])
@@ -268,7 +175,7 @@ def get_spectrogram(
     wheel: WheelName = "FL",
     t0_s: Window = None,
     t1_s: WindowEnd = None,
-    max_columns: Annotated[int, Query(ge=10, le=5000)] = results.DEFAULT_COLUMNS,
+    max_columns: Annotated[int, Query(ge=10, le=5000)] = spectrogram.DEFAULT_COLUMNS,
     encoding: Annotated[
         Literal["json", "u8"],
         Query(description="u8: power as base64 bytes (power_db_u8, _offset, _step), for plots"),
@@ -276,22 +183,16 @@ def get_spectrogram(
 ) -> ArrayJSONResponse:
     # A window whose end is not after its start is empty, as a slice is: no columns, not an
     # error (the schema cannot say that t1_s must exceed t0_s, so it must not be refused).
-    # The default view is stored with the results; other views (and drives processed before
-    # it was stored) need the 240 Hz speed.
-    default_view = t0_s is None and t1_s is None and max_columns == results.DEFAULT_COLUMNS
-    arrays = None
-    if default_view:
-        arrays = service.wheel_arrays(
-            db=ctx.db, drive_id=drive_id, wheel=wheel, keys=results.STORED_VIEW_KEYS
-        )
-    if arrays is None or "spectrogram_db_q" not in arrays[wheel]:
-        arrays = service.wheel_arrays(db=ctx.db, drive_id=drive_id, wheel=wheel, uniform=True)
-    body = {
-        "wheel": wheel,
-        **results.spectrogram(
-            arrays[wheel], t0_s=t0_s, t1_s=t1_s, max_columns=max_columns, encoding=encoding
-        ),
-    }
+    body = service.spectrogram(
+        db=ctx.db,
+        drive_id=drive_id,
+        wheel=wheel,
+        t0_s=t0_s,
+        t1_s=t1_s,
+        max_columns=max_columns,
+        encoding=encoding,
+    )
+    body = {"wheel": wheel, **body}
     # Up to ~10^6 numbers: serialise the arrays directly, not through FastAPI's encoder.
     return ArrayJSONResponse(body)
 
@@ -299,8 +200,8 @@ def get_spectrogram(
 @router.get("/api/drives/{drive_id}/periodogram", response_model=WheelSeries)
 def get_periodogram(drive_id: Id, ctx: Context, _: Viewer) -> WheelSeries:
     """Average spectra of the raw (2.15) and the corrected (2.59) speed, dB, 0-120 Hz."""
-    arrays = service.wheel_arrays(db=ctx.db, drive_id=drive_id, keys=presenters.PERIODOGRAM_KEYS)
-    return WheelSeries(wheels=presenters.periodogram_series(arrays))
+    stored = service.drive_results(db=ctx.db, drive_id=drive_id)
+    return WheelSeries(wheels=presenters.periodogram_series(stored.wheels))
 
 
 @router.get(

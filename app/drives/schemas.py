@@ -6,7 +6,7 @@ from typing import Annotated, Any
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from app.core.types import Text, UtcDateTime, numbers_only
-from app.drives.models import DriveStatus
+from app.drives.models import LABEL_MAX_CHARS, DriveStatus
 from app.pipeline.vehicle import WheelName
 
 
@@ -76,7 +76,7 @@ class DriveUpdate(BaseModel):
 
     model_config = ConfigDict(extra="forbid")
 
-    label: Text | None = Field(default=None, max_length=500)
+    label: Text | None = Field(default=None, max_length=LABEL_MAX_CHARS)
     started_at: datetime | None = None
     pressures_kpa: dict[WheelName, Kpa | PressurePair] | None = Field(
         default=None, description='{"FL": 230} or {"FL": {"before": 230, "after": 205}}, kPa'

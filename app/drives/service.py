@@ -1,58 +1,39 @@
 """Drive use cases: upload, read, reprocess, delete, and the result views.
 
-Services never commit (the `Database` session blocks do); every write goes through here and is
-recorded in the audit trail in its own transaction.
+Services never commit (the `Database` session blocks do): each use case opens one session, and
+one transaction where it writes, so it reads one snapshot. Every write goes through here and is
+recorded in the audit trail inside the transaction of the change it records.
 """
 
 from __future__ import annotations
 
 import dataclasses
-import json
 import threading
 from collections.abc import Callable, Sequence
 from concurrent.futures import Future
 from dataclasses import dataclass
 from datetime import datetime
 from pathlib import Path
-from typing import Any, BinaryIO
+from typing import Any, BinaryIO, Literal
 
 import numpy as np
 from sqlalchemy.exc import IntegrityError
+from sqlalchemy.orm import Session
 
 from app.audit import service as audit
 from app.auth.roles import Actor
 from app.core.config import Settings
 from app.core.db import Database, as_stored_time, utcnow
 from app.core.errors import BadInputError, ConflictError, NotFoundError, found
-from app.drives import export, ingest, repository, results, storage
+from app.drives import export, ingest, repository, storage
+from app.drives import spectrogram as spectrogram_views
 from app.drives.models import Drive, DriveStatus, DriveWheel
+from app.drives.results import StoredWheel
 from app.pipeline.events import SegmentationConfig
 from app.vehicles import service as vehicles
 from app.vehicles.models import Vehicle
 
 Enqueue = Callable[[int], object]  # a wake-up; what it returns is the queue's business
-
-
-# Four wheels with before/after are ~100 characters; anything much longer is not pressures.
-MAX_PRESSURES_CHARS = 2000
-
-
-def parse_pressures(text: str | None) -> dict[str, Any] | None:
-    """``{"FL": 230, ...}`` or ``{"FL": {"before": 230, "after": 205}, ...}`` in kPa, as the
-    text of a form field."""
-    if text is None or not text.strip():
-        return None
-    if len(text) > MAX_PRESSURES_CHARS:
-        raise BadInputError(f"pressures_kpa is longer than {MAX_PRESSURES_CHARS} characters")
-    try:
-        value = json.loads(text)
-    except json.JSONDecodeError as exc:
-        raise BadInputError(
-            f"pressures_kpa is not valid JSON: {exc.msg} at column {exc.colno}"
-        ) from None
-    except RecursionError:
-        raise BadInputError("pressures_kpa is nested too deeply") from None
-    return check_pressures(value)
 
 
 def check_pressures(value: Any) -> dict[str, Any] | None:
@@ -137,10 +118,14 @@ def upload_parser(*, db: Database, settings: Settings, vehicle_id: int) -> Uploa
     """The parser for uploads to a vehicle; 404 for an unknown vehicle, so an upload to one is
     refused before its body is read."""
     with db.read_session() as session:
-        vehicle = vehicles.get(session=session, vehicle_id=vehicle_id)
-        spec = (vehicle.teeth, vehicle.counter_bits, vehicle.clock_period_s)
-        channel_map = vehicle.channel_map
-    return UploadParser(vehicle_id, spec, settings.ingest_limits, channel_map)
+        return _upload_parser(session, settings, vehicle_id)
+
+
+def _upload_parser(session: Session, settings: Settings, vehicle_id: int) -> UploadParser:
+    vehicle = vehicles.get(session=session, vehicle_id=vehicle_id)
+    spec = (vehicle.teeth, vehicle.counter_bits, vehicle.clock_period_s)
+    limits = ingest.IngestLimits.from_settings(settings)
+    return UploadParser(vehicle_id, spec, limits, vehicle.channel_map)
 
 
 def upload(
@@ -195,34 +180,28 @@ def store_received(
     `parsing`: the parse begun while the body streamed in; used when the vehicle's spec is
     still the one it was begun with, else the file is parsed again. `channel_map`: this
     upload's own, instead of the vehicle's."""
+    # One snapshot before the parse (the vehicle as it is now, and whether these bytes are
+    # stored already), one transaction after it; none is held while the file is parsed.
     try:
-        parser = upload_parser(db=db, settings=settings, vehicle_id=vehicle_id)
-        if channel_map is not None:
-            parser = dataclasses.replace(parser, channel_map=channel_map)
+        with db.read_session() as session:
+            parser = _upload_parser(session, settings, vehicle_id)
+            existing = repository.by_hash(session, vehicle_id, received.sha256)
     except BaseException:
         storage.discard(received)
         raise
+    if channel_map is not None:
+        parser = dataclasses.replace(parser, channel_map=channel_map)
+    if existing is not None:
+        storage.discard(received)
+        return existing, False
     bits = parser.spec[1]
     kept = False
     try:
-        with db.read_session() as session:
-            existing = repository.by_hash(session, vehicle_id, received.sha256)
-        if existing is not None:
-            storage.discard(received)
-            return existing, False
         if parsing is not None and parsing.parser == parser:
             parsed = parsing.result()
         else:
             parsed = parser(received.temp_path)
-        rows = [
-            DriveWheel(
-                wheel=wheel,
-                events=int(values.size),
-                raw_kind=parsed.kind,
-                raw=ingest.to_npz(values, counter_bits=bits if parsed.kind == "counter" else None),
-            )
-            for wheel, values in sorted(parsed.wheels.items())
-        ]
+        rows = _wheel_rows(parsed, counter_bits=bits)
         storage.originals(settings).keep(received)
         kept = True
         drive = Drive(
@@ -238,24 +217,7 @@ def store_received(
             queued_at=utcnow(),
         )
         try:
-            with db.write_session() as session:
-                repository.add(session, drive, rows)
-                audit.record(
-                    session,
-                    actor,
-                    "drive.upload",
-                    object_type="drive",
-                    object_id=drive.id,
-                    vehicle_id=vehicle_id,
-                    details={
-                        "file": drive.original_filename,
-                        "bytes": drive.file_size,
-                        "sha256": drive.content_sha256,
-                        "label": label,
-                        "started_at": drive.started_at,
-                        "pressures_kpa": pressures_kpa,
-                    },
-                )
+            _insert(db, actor, drive, rows)
         except IntegrityError:
             # The same bytes arrived twice at once; the other request stored them.
             with db.read_session() as session:
@@ -270,6 +232,41 @@ def store_received(
         raise
     enqueue(drive.id)  # after commit; a lost wake-up is re-sent by the reaper
     return drive, True
+
+
+def _wheel_rows(parsed: ingest.ParsedDrive, *, counter_bits: int) -> list[DriveWheel]:
+    bits = counter_bits if parsed.kind == "counter" else None
+    return [
+        DriveWheel(
+            wheel=wheel,
+            events=int(values.size),
+            raw_kind=parsed.kind,
+            raw=ingest.to_npz(values, counter_bits=bits),
+        )
+        for wheel, values in sorted(parsed.wheels.items())
+    ]
+
+
+def _insert(db: Database, actor: Actor, drive: Drive, rows: list[DriveWheel]) -> None:
+    """The new drive, its wheels and its audit record, in one transaction."""
+    with db.write_session() as session:
+        repository.add(session, drive, rows)
+        audit.record(
+            session,
+            actor,
+            "drive.upload",
+            object_type="drive",
+            object_id=drive.id,
+            vehicle_id=drive.vehicle_id,
+            details={
+                "file": drive.original_filename,
+                "bytes": drive.file_size,
+                "sha256": drive.content_sha256,
+                "label": drive.label,
+                "started_at": drive.started_at,
+                "pressures_kpa": drive.pressures_kpa,
+            },
+        )
 
 
 def delete_vehicle(*, db: Database, settings: Settings, actor: Actor, vehicle_id: int) -> None:
@@ -383,32 +380,69 @@ def original_file(*, db: Database, settings: Settings, drive_id: int) -> tuple[P
     return path, drive.original_filename
 
 
-def wheel_arrays(
-    *,
-    db: Database,
-    drive_id: int,
-    wheel: str | None = None,
-    uniform: bool = False,
-    keys: Sequence[str] | None = None,
-) -> dict[str, dict[str, np.ndarray]]:
-    """Unpacked results per wheel (one wheel if given; only `keys` if given; with its uniform
-    corrected speed if `uniform`); ConflictError while the drive is not done."""
+@dataclass(frozen=True)
+class DriveResults:
+    """A done drive's stored results per wheel, read in one snapshot with what shows them."""
+
+    drive: Drive
+    vehicle: Vehicle
+    wheels: dict[str, StoredWheel]
+
+    @property
+    def rolling_radius_m(self) -> float:
+        """The radius its speeds are shown in km/h with (its vehicle's)."""
+        return self.vehicle.effective_rolling_radius()[0]
+
+
+def drive_results(
+    *, db: Database, drive_id: int, wheel: str | None = None, uniform: bool = False
+) -> DriveResults:
+    """The drive's stored results (one wheel if given; with the uniform corrected speed if
+    `uniform`); ConflictError while the drive is not done."""
     if wheel is not None and wheel not in ingest.WHEELS:
         raise BadInputError(f"wheel must be one of {', '.join(ingest.WHEELS)}, got {wheel!r}")
     with db.read_session() as session:
         drive = found(repository.get(session, drive_id), "drive", drive_id)
         require_done(drive, "results exist once it is done")
-        out = {}
-        for row in repository.wheels(session, drive_id, wheel=wheel, with_uniform=uniform):
-            if row.results is None:
-                continue
-            arrays = results.unpack(row.results, keys)
-            if uniform and row.uniform is not None:
-                arrays |= results.unpack(row.uniform)
-            out[row.wheel] = arrays
-    if wheel is not None and wheel not in out:
+        vehicle = vehicles.get(session=session, vehicle_id=drive.vehicle_id)
+        stored = {
+            row.wheel: StoredWheel(row.results, row.uniform if uniform else None)
+            for row in repository.wheels(session, drive_id, wheel=wheel, with_uniform=uniform)
+            if row.results is not None
+        }
+    if wheel is not None and wheel not in stored:
         raise NotFoundError(f"drive {drive_id} has no results for wheel {wheel}")
-    return out
+    return DriveResults(drive, vehicle, stored)
+
+
+def spectrogram(
+    *,
+    db: Database,
+    drive_id: int,
+    wheel: str,
+    t0_s: float | None,
+    t1_s: float | None,
+    max_columns: int,
+    encoding: Literal["json", "u8"],
+) -> dict[str, Any]:
+    """A wheel's spectrogram body: the view stored with the results when that is the one asked
+    for, else computed from the 240 Hz speed (read only then: it is most of the row)."""
+    if t0_s is None and t1_s is None and max_columns == spectrogram_views.DEFAULT_COLUMNS:
+        view = drive_results(db=db, drive_id=drive_id, wheel=wheel).wheels[wheel].spectrogram_view
+        if view is not None:  # drives processed before it was stored have none
+            quantized = (float(view.spectrogram_db_min[0]), view.spectrogram_db_q)
+            return spectrogram_views.body(
+                view.spectrogram_t_s, view.spectrogram_f_hz, quantized=quantized, encoding=encoding
+            )
+    uniform = drive_results(db=db, drive_id=drive_id, wheel=wheel, uniform=True).wheels[wheel]
+    t, f, power_db = spectrogram_views.columns(
+        uniform.uniform.segments(),
+        uniform.uniform.fs_hz,
+        t0_s=t0_s,
+        t1_s=t1_s,
+        max_columns=max_columns,
+    )
+    return spectrogram_views.body(t, f, power_db=power_db, encoding=encoding)
 
 
 def require_done(drive: Drive, what: str) -> None:
@@ -420,41 +454,12 @@ def require_done(drive: Drive, what: str) -> None:
         raise ConflictError(detail)
 
 
-def with_vehicle(*, db: Database, drive_id: int) -> tuple[Drive, Vehicle]:
-    """The drive (without its wheel rows) and its vehicle, or NotFound."""
-    with db.read_session() as session:
-        drive = found(repository.get(session, drive_id), "drive", drive_id)
-        return drive, vehicles.get(session=session, vehicle_id=drive.vehicle_id)
-
-
 def export_file(*, db: Database, drive_id: int, file_format: str) -> tuple[bytes, str, str]:
     """The drive's results as one file (`app.drives.export`): content, file name, media type."""
-    drive, vehicle = with_vehicle(db=db, drive_id=drive_id)
-    arrays = wheel_arrays(db=db, drive_id=drive_id, uniform=True, keys=export.RESULT_KEYS)
-    radius_m = vehicle.effective_rolling_radius()[0]
-    fs_hz = next((float(a["uniform_fs_hz"][0]) for a in arrays.values()), None)
-    about = export.about(drive, vehicle, radius_m, fs_hz)
-    content = export.render(export.collect(drive_id, about, arrays, radius_m), file_format)
+    stored = drive_results(db=db, drive_id=drive_id, uniform=True)
+    radius_m = stored.rolling_radius_m
+    fs_hz = next((s.uniform.fs_hz for s in stored.wheels.values()), None)
+    about = export.about(stored.drive, stored.vehicle, radius_m, fs_hz)
+    content = export.render(export.collect(drive_id, about, stored.wheels, radius_m), file_format)
     extension, media_type = export.FORMATS[file_format]
     return content, f"drive-{drive_id}.{extension}", media_type
-
-
-def rolling_radius_m(*, db: Database, drive_id: int) -> float:
-    """The rolling radius the drive's speeds are shown in km/h with (its vehicle's)."""
-    _, vehicle = with_vehicle(db=db, drive_id=drive_id)
-    return vehicle.effective_rolling_radius()[0]
-
-
-def result_arrays(
-    *, db: Database, drive_ids: Sequence[int], keys: Sequence[str] | None = None
-) -> dict[int, dict[str, dict]]:
-    """Unpacked small results (track, speed profile, tooth errors; only `keys` if given) per
-    drive and wheel."""
-    with db.read_session() as session:
-        blobs = repository.results_for(session, drive_ids)
-    return {d: {w: results.unpack(b, keys) for w, b in per.items()} for d, per in blobs.items()}
-
-
-def wheel_names(*, db: Database, drive_id: int) -> list[str]:
-    with db.read_session() as session:
-        return repository.wheel_names(session, drive_id)

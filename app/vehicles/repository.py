@@ -39,3 +39,10 @@ def add(session: Session, vehicle: Vehicle) -> Vehicle:
 def delete(session: Session, vehicle: Vehicle) -> None:
     session.delete(vehicle)
     session.flush()
+
+
+def others(session: Session, vehicle_id: int) -> Sequence[Vehicle]:
+    """Every vehicle but this one, oldest first."""
+    return session.scalars(
+        select(Vehicle).where(Vehicle.id != vehicle_id).order_by(Vehicle.id)
+    ).all()

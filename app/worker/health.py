@@ -6,11 +6,9 @@ from __future__ import annotations
 import time
 from datetime import timedelta
 
-from sqlalchemy import func, select, text
-
 from app.core.config import Settings
 from app.core.db import Database, utcnow
-from app.worker.models import WorkerBeat
+from app.worker import repository
 from app.worker.queue import JobQueue
 
 
@@ -30,15 +28,9 @@ def report(db: Database, queue: JobQueue, settings: Settings) -> dict:
 
     def database() -> dict:
         with db.read_session() as session:
-            session.execute(text("SELECT 1"))
             live_after = utcnow() - timedelta(seconds=settings.stale_after_s)
-            alive, last = session.execute(
-                select(
-                    func.count().filter(WorkerBeat.seen_at >= live_after),
-                    func.max(WorkerBeat.seen_at),
-                )
-            ).one()
-        workers["alive"] = int(alive)
+            alive, last = repository.liveness(session, live_after=live_after)
+        workers["alive"] = alive
         workers["last_heartbeat_at"] = last.isoformat() + "Z" if last else None
         workers["last_heartbeat_age_s"] = (
             round((utcnow() - last).total_seconds(), 1) if last else None

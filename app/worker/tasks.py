@@ -8,30 +8,30 @@ import threading
 import time
 from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from datetime import timedelta
 from typing import TypeVar
 
 import numpy as np
-from sqlalchemy import or_, select, update
 from sqlalchemy.exc import InterfaceError, OperationalError
 
 from app.calibrations import repository as calibrations
 from app.core.config import Settings
-from app.core.db import Database, rows_changed, utcnow
+from app.core.db import Database, utcnow
 from app.core.logs import drive_context, in_this_context
 from app.drives import ingest, repository, results
-from app.drives.models import Drive, DriveStatus, DriveWheel
+from app.drives.models import DriveStatus
+from app.drives.results import WheelSummaryColumns
 from app.pipeline import (
     PIPELINE_VERSION,
     WheelResult,
     process_wheel,
     process_wheel_times,
 )
-from app.pipeline.calibration import ToothErrorPrior
 from app.pipeline.speccheck import KNOWN_SPECS, SpecCheck, check_drive_spec
+from app.pipeline.tooth_errors import ToothErrorPrior
 from app.pipeline.vehicle import DEFAULT_ROLLING_RADIUS_M, AbsSpec
-from app.vehicles.models import Vehicle
+from app.vehicles import repository as vehicles
 from app.worker.isolation import JobLimitError, run_limited
 
 log = logging.getLogger(__name__)
@@ -103,51 +103,73 @@ class Claim:
     candidates: dict[str, AbsSpec] = field(default_factory=dict)
 
 
+@dataclass(frozen=True)
+class WheelOutcome:
+    """What a job found for one wheel: its blobs and summary, or why it failed."""
+
+    error: str | None = None
+    results: bytes | None = None
+    uniform: bytes | None = None
+    summary: WheelSummaryColumns | None = None
+    pattern_teeth: int | None = None
+
+    def columns(self) -> dict[str, object]:
+        """The wheel row's columns (a failed wheel clears what an earlier run stored)."""
+        summary = (
+            asdict(self.summary)
+            if self.summary is not None
+            else {
+                "valid_fraction": 0.0,
+                "resonance_hz_mean": None,
+                "resonance_hz_std": None,
+                "line_estimates": None,
+                "dropped": None,
+            }
+        )
+        return {
+            "error": self.error,
+            "results": self.results,
+            "uniform": self.uniform,
+            "pattern_teeth": self.pattern_teeth,
+            **summary,
+        }
+
+
+@dataclass(frozen=True)
+class Outcome:
+    """What became of a job: the drive's status, its error, each wheel, the duration (s) and
+    the ABS-spec warnings."""
+
+    status: DriveStatus
+    error: str | None
+    wheels: dict[str, WheelOutcome] = field(default_factory=dict)
+    duration_s: float | None = None
+    warnings: tuple[str, ...] = ()
+
+    @classmethod
+    def failed(cls, error: str) -> Outcome:
+        return cls(DriveStatus.failed, error)
+
+
 def claim(db: Database, settings: Settings, drive_id: int) -> Claim | None:
     """Take the drive if nobody live holds it; None when there is nothing to do."""
     now = utcnow()
-    stale_before = now - timedelta(seconds=settings.stale_after_s)
     with db.write_session() as session:
-        # One conditional UPDATE takes the drive or finds it taken, so two workers (or a worker
-        # and a duplicate wake-up) never both hold it, on SQLite and on PostgreSQL alike: a
-        # read-then-write lets both read "queued" on PostgreSQL.
-        taken = session.execute(
-            update(Drive)
-            .where(
-                Drive.id == drive_id,
-                or_(
-                    Drive.status == DriveStatus.queued,
-                    (Drive.status == DriveStatus.processing)
-                    & or_(Drive.heartbeat_at.is_(None), Drive.heartbeat_at < stale_before),
-                ),
-            )
-            .values(
-                status=DriveStatus.processing,
-                attempts=Drive.attempts + 1,
-                claim_generation=Drive.claim_generation + 1,
-                heartbeat_at=now,
-                error=None,
-            )
-            .returning(Drive.vehicle_id, Drive.claim_generation)
-            .execution_options(synchronize_session=False)
-        ).one_or_none()
+        taken = repository.claim(
+            session, drive_id, now=now, stale_before=now - timedelta(seconds=settings.stale_after_s)
+        )
         if taken is None:
             return None  # done, failed, deleted, or a live worker has it
-        vehicle = session.get(Vehicle, taken.vehicle_id)
+        vehicle = vehicles.get(session, taken.vehicle_id)
         assert vehicle is not None  # foreign key
         calibration_id = calibrations.active_id(session, vehicle.id)
         record = calibrations.get(session, calibration_id) if calibration_id else None
         priors = {}
         if record is not None and record.teeth == vehicle.teeth:
-            priors = {
-                wheel: ToothErrorPrior(
-                    np.asarray(t["tooth_errors_rad"]), np.asarray(t["std_error_rad"])
-                )
-                for wheel, t in record.tooth_errors.items()
-            }
+            priors = record.tooth_error_priors()
         # The lab's own vehicles first: "like Volvo V70 #1" says what to do (upload it there).
         candidates: dict[str, AbsSpec] = {}
-        for other in session.scalars(select(Vehicle).where(Vehicle.id != vehicle.id)):
+        for other in vehicles.others(session, vehicle.id):
             spec = AbsSpec(other.teeth, other.clock_period_s, other.counter_bits)
             if spec not in candidates.values():
                 candidates[f"like {other.name}"] = spec
@@ -156,7 +178,7 @@ def claim(db: Database, settings: Settings, drive_id: int) -> Claim | None:
                 candidates[label] = spec
         return Claim(
             drive_id,
-            taken.claim_generation,
+            taken.generation,
             vehicle.teeth,
             vehicle.clock_period_s,
             vehicle.counter_bits,
@@ -172,15 +194,7 @@ def _heartbeat(db: Database, claim_: Claim, every_s: float, stop: threading.Even
     while not stop.wait(every_s):
         try:
             with db.write_session() as session:
-                session.execute(
-                    update(Drive)
-                    .where(
-                        Drive.id == claim_.drive_id,
-                        Drive.claim_generation == claim_.generation,
-                        Drive.status == DriveStatus.processing,
-                    )
-                    .values(heartbeat_at=utcnow())
-                )
+                repository.heartbeat(session, claim_.drive_id, claim_.generation, now=utcnow())
         except Exception as exc:  # keep beating: a database restart is not the job's end
             if not failing:
                 log.warning("heartbeat failed, still trying: %s", exc)
@@ -213,7 +227,7 @@ def _process_drive(db: Database, settings: Settings, drive_id: int) -> str:
     beat.start()
     try:
         try:
-            outcome, error, per_wheel, duration, warnings = run_limited(
+            outcome = run_limited(
                 compute_alone,
                 (settings, claimed),
                 timeout_s=settings.job_timeout_s,
@@ -221,29 +235,13 @@ def _process_drive(db: Database, settings: Settings, drive_id: int) -> str:
             )
         except JobLimitError as exc:
             log.warning("failed: %s", exc)
-            outcome, error, per_wheel, duration, warnings = (
-                DriveStatus.failed,
-                str(exc),
-                {},
-                None,
-                [],
-            )
+            outcome = Outcome.failed(str(exc))
         except Exception as exc:  # anything unexpected still ends the job as failed, never stuck
             log.exception("failed")
-            outcome, error, per_wheel, duration = (
-                DriveStatus.failed,
-                f"internal error: {exc}",
-                {},
-                None,
-            )
-            warnings = []
+            outcome = Outcome.failed(f"internal error: {exc}")
         # The heartbeat goes on while the results are written: a write retried through a
         # database restart must not look like a dead worker.
-        return with_retries(
-            settings,
-            "storing results",
-            lambda: store(db, claimed, outcome, error, per_wheel, duration, warnings),
-        )
+        return with_retries(settings, "storing results", lambda: store(db, claimed, outcome))
     finally:
         stop.set()
         beat.join()
@@ -257,79 +255,37 @@ def hand_back(db: Database, enqueue: Callable[[int], object]) -> int:
     handed = []
     for held in HELD.take_all():
         with db.write_session() as session:
-            back = rows_changed(
-                session,
-                update(Drive)
-                .where(
-                    Drive.id == held.drive_id,
-                    Drive.claim_generation == held.generation,
-                    Drive.status == DriveStatus.processing,
-                )
-                .values(
-                    status=DriveStatus.queued,
-                    claim_generation=Drive.claim_generation + 1,
-                    # This attempt did not die: it should not count towards MAX_ATTEMPTS.
-                    attempts=Drive.attempts - 1,
-                    queued_at=utcnow(),
-                )
-                .execution_options(synchronize_session=False),
-            )
-        if back:
-            handed.append(held.drive_id)
+            if repository.hand_back(session, held.drive_id, held.generation, now=utcnow()):
+                handed.append(held.drive_id)
     for drive_id in handed:
         enqueue(drive_id)
     return len(handed)
 
 
-def store(
-    db: Database,
-    claimed: Claim,
-    outcome: str,
-    error: str | None,
-    per_wheel: dict[str, dict],
-    duration: float | None,
-    warnings: list[str],
-) -> str:
+def store(db: Database, claimed: Claim, outcome: Outcome) -> str:
     """Write a job's results; "superseded" (and nothing written) unless `claimed` is still the
     drive's current claim."""
-    drive_id = claimed.drive_id
+    done = outcome.status == DriveStatus.done
     with db.write_session() as session:
-        # Written only by the holder of the current claim, checked by the statement that
-        # writes: a drive deleted, reprocessed or re-queued meanwhile keeps its own state.
-        held = rows_changed(
+        held = repository.store_outcome(
             session,
-            update(Drive)
-            .where(
-                Drive.id == drive_id,
-                Drive.claim_generation == claimed.generation,
-                Drive.status == DriveStatus.processing,
-            )
-            .values(
-                status=outcome,
-                error=error,
-                duration_s=duration,
-                warnings=warnings or None,
-                tooth_error_calibration_id=claimed.calibration_id
-                if outcome == DriveStatus.done
-                else None,
-                pipeline_version=PIPELINE_VERSION,
-                heartbeat_at=utcnow(),
-            )
-            .execution_options(synchronize_session=False),
+            claimed.drive_id,
+            claimed.generation,
+            drive_values={
+                "status": outcome.status,
+                "error": outcome.error,
+                "duration_s": outcome.duration_s,
+                "warnings": list(outcome.warnings) or None,
+                "tooth_error_calibration_id": claimed.calibration_id if done else None,
+                "pipeline_version": PIPELINE_VERSION,
+                "heartbeat_at": utcnow(),
+            },
+            wheel_values={w: row.columns() for w, row in outcome.wheels.items()},
         )
-        if held != 1:
-            return "superseded"
-        for wheel, values in per_wheel.items():
-            session.execute(
-                update(DriveWheel)
-                .where(DriveWheel.drive_id == drive_id, DriveWheel.wheel == wheel)
-                .values(**values)
-                .execution_options(synchronize_session=False)
-            )
-    return outcome
+    return outcome.status if held else "superseded"
 
 
-def compute_alone(settings: Settings, claimed: Claim) -> tuple:
+def compute_alone(settings: Settings, claimed: Claim) -> Outcome:
     """`compute` in a process of its own (`app.worker.isolation`), on its own connections."""
     db = Database.from_settings(settings)
     try:
@@ -339,12 +295,9 @@ def compute_alone(settings: Settings, claimed: Claim) -> tuple:
         db.dispose()
 
 
-def compute(
-    db: Database, claimed: Claim, settings: Settings | None = None
-) -> tuple[str, str | None, dict[str, dict], float | None, list[str]]:
-    """The pipeline on every wheel of a claimed drive: (outcome, error, per-wheel column values,
-    duration in s, spec warnings). Reads only; `store` writes. With `settings`, the read
-    retries through a database outage as the claim and the write do."""
+def compute(db: Database, claimed: Claim, settings: Settings | None = None) -> Outcome:
+    """The pipeline on every wheel of a claimed drive. Reads only; `store` writes. With
+    `settings`, the read retries through a database outage as the claim and the write do."""
 
     def read() -> list[tuple[str, str, bytes]]:
         with db.read_session() as session:
@@ -352,9 +305,6 @@ def compute(
             return [(w.wheel, w.raw_kind, w.raw) for w in wheels]
 
     rows = read() if settings is None else with_retries(settings, "reading its events", read)
-    per_wheel: dict[str, dict] = {}
-    durations = []
-    failures = []
     counters: dict[str, np.ndarray] = {}
 
     def one(wheel: str, kind: str, raw: bytes) -> tuple[WheelResult, tuple[bytes, bytes]]:
@@ -377,39 +327,28 @@ def compute(
     # Wheels are independent and the heavy kernels release the GIL: use both cores.
     with ThreadPoolExecutor(max_workers=min(len(rows), os.cpu_count() or 1) or 1) as pool:
         futures = {wheel: pool.submit(one, wheel, kind, raw) for wheel, kind, raw in rows}
-    processed = {}
+    wheels: dict[str, WheelOutcome] = {}
+    processed: dict[str, WheelResult] = {}
+    failures = []
     for wheel, future in futures.items():
         try:
             res, (small, uniform) = future.result()
         except ValueError as exc:
             failures.append(f"{wheel}: {exc}")
-            per_wheel[wheel] = {
-                "error": str(exc),
-                "results": None,
-                "uniform": None,
-                "valid_fraction": 0.0,
-                "resonance_hz_mean": None,
-                "resonance_hz_std": None,
-                "dropped": None,
-                "pattern_teeth": None,
-                "line_estimates": None,
-            }
+            wheels[wheel] = WheelOutcome(error=str(exc))
             continue
         processed[wheel] = res
-        durations.append(res.duration_s)
-        per_wheel[wheel] = {
-            "error": None,
-            "results": small,
-            "uniform": uniform,
-            **results.summary(res),
-        }
-    if len(failures) == len(rows):
-        return DriveStatus.failed, "; ".join(failures), per_wheel, None, []
+        wheels[wheel] = WheelOutcome(
+            results=small, uniform=uniform, summary=WheelSummaryColumns.of(res)
+        )
+    if not processed:
+        return Outcome(DriveStatus.failed, "; ".join(failures), wheels)
     check = _check_spec(claimed, processed, counters)
     for wheel, teeth in check.pattern_teeth.items():
-        per_wheel[wheel]["pattern_teeth"] = teeth
+        wheels[wheel] = replace(wheels[wheel], pattern_teeth=teeth)
     error = ("some wheels could not be processed: " + "; ".join(failures)) if failures else None
-    return DriveStatus.done, error, per_wheel, max(durations), list(check.warnings)
+    duration = max(r.duration_s for r in processed.values())
+    return Outcome(DriveStatus.done, error, wheels, duration, tuple(check.warnings))
 
 
 def _check_spec(

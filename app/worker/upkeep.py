@@ -17,11 +17,9 @@ import time
 import uuid
 from datetime import timedelta
 
-from sqlalchemy import delete, update
-
 from app.core.config import Settings
-from app.core.db import Database, rows_changed, utcnow
-from app.worker.models import WorkerBeat
+from app.core.db import Database, utcnow
+from app.worker import repository
 from app.worker.queue import JobQueue
 from app.worker.tasks import reap
 
@@ -92,23 +90,13 @@ class Upkeep:
     def _beat(self) -> None:
         now = utcnow()
         with self.db.write_session() as session:
-            updated = rows_changed(
-                session, update(WorkerBeat).where(WorkerBeat.name == self.name).values(seen_at=now)
+            repository.beat(
+                session,
+                name=self.name,
+                threads=self.worker_threads,
+                now=now,
+                forget_before=now - FORGET_WORKERS_AFTER,
             )
-            if not updated:
-                session.add(
-                    WorkerBeat(
-                        name=self.name,
-                        host=socket.gethostname()[:200],
-                        pid=os.getpid(),
-                        threads=self.worker_threads,
-                        started_at=now,
-                        seen_at=now,
-                    )
-                )
-                session.execute(
-                    delete(WorkerBeat).where(WorkerBeat.seen_at < now - FORGET_WORKERS_AFTER)
-                )
 
     def forget(self) -> None:
         """A worker stopping cleanly removes its row: /healthz then counts only live ones."""
@@ -117,4 +105,4 @@ class Upkeep:
 
     def _delete_beat(self) -> None:
         with self.db.write_session() as session:
-            session.execute(delete(WorkerBeat).where(WorkerBeat.name == self.name))
+            repository.forget(session, name=self.name)

@@ -73,9 +73,9 @@ def test_a_reprocess_during_a_run_leaves_only_the_new_claim_able_to_write(world)
     new = tasks.claim(db, settings, drive_id)
     assert new is not None and attempts(db, drive_id) == 1, "reprocess reset attempts: no token"
     assert new.generation > old.generation
-    assert tasks.store(db, old, *old_results) == "superseded"
+    assert tasks.store(db, old, old_results) == "superseded"
     assert status(db, drive_id) == ("processing", False, False), "nothing written"
-    assert tasks.store(db, new, *tasks.compute(db, new)) == "done"
+    assert tasks.store(db, new, tasks.compute(db, new)) == "done"
     assert status(db, drive_id) == ("done", True, True)
 
 
@@ -87,7 +87,7 @@ def test_a_deleted_drive_is_never_written_and_its_id_is_not_given_out_again(worl
     drives.delete(db=db, settings=settings, actor=TESTER, drive_id=first)
     second = upload(83)
     assert second > first, "ids are never reused"
-    assert tasks.store(db, held, *computed) == "superseded"
+    assert tasks.store(db, held, computed) == "superseded"
     assert status(db, second)[0] == "queued", "the new drive keeps its own state"
 
 
@@ -100,7 +100,7 @@ def test_a_reaped_claim_cannot_write_after_its_worker_wakes_up(world):
     # A reaper for which every heartbeat is stale (bypassing the settings' own check).
     impatient = settings.model_copy(update={"stale_after_s": 0.0})
     assert tasks.reap(db, impatient, requeued.append) == 1 and requeued == [drive_id]
-    assert tasks.store(db, stalled, *computed) == "superseded"
+    assert tasks.store(db, stalled, computed) == "superseded"
     assert status(db, drive_id)[0] == "queued"
 
 

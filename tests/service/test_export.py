@@ -60,7 +60,7 @@ def check_against_api(drive, wheel: str, series: dict[str, dict[str, np.ndarray]
         assert_allclose(res[column], api_res[api_column], atol=5e-6, err_msg=f"{wheel} {column}")
     tooth, api_tooth = series["tooth_errors"], drive["tooth"][wheel]
     assert_allclose(tooth["tooth_error_rad"], api_tooth["tooth_errors_rad"], rtol=1e-12)
-    assert_allclose(tooth["tooth_error_std_rad"], api_tooth["std_error_rad"], rtol=1e-12)
+    assert_allclose(tooth["tooth_error_std_rad"], api_tooth["tooth_error_std_rad"], rtol=1e-12)
     assert tooth["tooth"].tolist() == list(range(48))
     # The 240 Hz speed: the means of its blocks of 24 samples are the API's 10 Hz profile.
     speed, profile = series["speed"], drive["profile"][wheel]

@@ -4,6 +4,7 @@ import numpy as np
 from numpy.testing import assert_allclose
 
 from app.drives import presenters
+from app.drives.results import Spectra, StoredWheel, to_blob
 
 
 def test_decimate_averages_groups_and_drops_what_is_not_finite():
@@ -19,14 +20,12 @@ def test_decimate_averages_groups_and_drops_what_is_not_finite():
 
 
 def test_periodogram_in_db_with_a_floor():
-    arrays = {
-        "FL": {
-            "spectrum_freqs_hz": np.array([0.0, 1.23456]),
-            "spectrum_raw_psd": np.array([1.0, 100.0]),
-            "spectrum_corrected_psd": np.array([0.0, 0.001]),
-        }
-    }
-    out = presenters.periodogram_series(arrays)["FL"]
+    spectra = Spectra(
+        spectrum_freqs_hz=np.array([0.0, 1.23456]),
+        spectrum_corrected_psd=np.array([0.0, 0.001]),
+        spectrum_raw_psd=np.array([1.0, 100.0]),
+    )
+    out = presenters.periodogram_series({"FL": StoredWheel(to_blob(spectra))})["FL"]
     assert out == {"f_hz": [0.0, 1.235], "raw_db": [0.0, 20.0], "corrected_db": [-300.0, -30.0]}
 
 

@@ -35,6 +35,9 @@ from tests.service.drive_files import parquet_bytes, simulated, v70
 from tests.service.test_limits import job_server
 from tests.service.test_worker import upload
 
+# Real servers, workers, PostgreSQL and Redis, restarted under them.
+pytestmark = pytest.mark.service
+
 TESTER = Actor.local("test", Via.cli)  # the actor its changes are recorded as
 
 FOUR_WHEELS = ("FL", "FR", "RL", "RR")
@@ -277,9 +280,9 @@ def test_a_claim_and_a_result_write_wait_for_the_database_to_come_back(
         back = outage(2.0)  # the job's read of the raw events waits too (bench.faults found it)
         computed = tasks.compute_alone(settings, held)
         back.join()
-        assert computed[0] == "done", computed[1]
+        assert computed.status == "done", computed.error
         back = outage(2.0)
-        stored = tasks.with_retries(settings, "store", lambda: tasks.store(db, held, *computed))
+        stored = tasks.with_retries(settings, "store", lambda: tasks.store(db, held, computed))
         back.join()
         assert stored == "done"
         with db.read_session() as session:

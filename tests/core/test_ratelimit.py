@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import pytest
 
-from app.auth.ratelimit import RateLimiter
+from app.core.ratelimit import RateLimiter
 
 
 class Clock:
