@@ -1,6 +1,7 @@
 """The import rules a newcomer can rely on, checked on every import statement (nested ones too)."""
 
 import ast
+import re
 from pathlib import Path
 
 import pytest
@@ -45,13 +46,74 @@ def test_the_pipeline_is_pure_numpy_and_scipy():
 @pytest.mark.parametrize(
     ("package", "forbidden"),
     [
-        ("core", ("app.worker",)),  # the queue is handed in where the app is built (app.main)
+        # core is below every domain: the queue, the route roles and the ingest limits are
+        # handed in or built where they are used (app.main, app.drives.ingest).
+        ("core", ("app.worker", "app.auth", "app.drives", "app.vehicles", "app.calibrations")),
         ("vehicles", ("app.drives", "app.calibrations")),  # drives build on vehicles, not back
         ("audit", ("app.drives", "app.vehicles", "app.calibrations", "app.worker")),
+        ("drives", ("app.calibrations", "app.worker")),  # calibrations learn from drives
+        ("calibrations", ("app.worker",)),
     ],
 )
 def test_layers_point_one_way(package, forbidden):
     assert not offenders(package, forbidden), offenders(package, forbidden)
+
+
+def test_the_worker_runs_no_sql_of_its_own():
+    # Its queries live in the repositories (app/drives/repository.py for the claim,
+    # app/worker/repository.py for its heartbeat row), next to every other query.
+    sql = re.compile(r"\b(select|update|delete|insert|text)\(|session\.(execute|add|scalars?)\b")
+    for module in sorted((APP / "worker").glob("*.py")):
+        if module.name != "repository.py":
+            found = sql.search(module.read_text())
+            assert not found, f"{module.relative_to(APP.parent)} runs SQL: {found and found[0]}"
+
+
+JS = APP.parent / "static" / "js"
+
+
+def js_imports(path: Path) -> set[str]:
+    return set(re.findall(r'^import [^;]*? from "\./([\w-]+\.js)";', path.read_text(), re.M))
+
+
+def test_the_browser_modules_import_in_no_circle():
+    graph = {p.name: js_imports(p) for p in JS.glob("*.js")}
+
+    def reaches(start: str, goal: str, seen: set[str]) -> bool:
+        for nxt in graph.get(start, ()):
+            if nxt == goal or (nxt not in seen and reaches(nxt, goal, seen | {nxt})):
+                return True
+        return False
+
+    circles = sorted(name for name in graph if reaches(name, name, {name}))
+    assert not circles, f"modules that import themselves through others: {circles}"
+    assert graph["dom.js"] == set(), "dom.js is the bottom: it imports nothing"
+
+
+# What judging in the browser would look like: making a verdict (a status or a reason of one's
+# own), a threshold in Hz, or comparing a wheel with the others' median.
+JUDGING = {
+    "builds a verdict": re.compile(r"status:\s*(VERDICT\.|\"(ok|warning|unknown|uncalibrated)\")"),
+    "writes a reason": re.compile(r"\breason:\s*[`\"]"),
+    "holds a threshold": re.compile(r"_(LOW|HIGH|THRESHOLD)(_HZ)?\s*=\s*[\d.]+"),
+    "compares with the median": re.compile(r"median", re.I),
+}
+
+
+def test_the_pages_only_display_the_servers_verdict():
+    found = {
+        f"{p.name}: {what}"
+        for p in JS.glob("*.js")
+        for what, pattern in JUDGING.items()
+        if pattern.search(p.read_text())
+    }
+    assert not found, found
+
+
+def test_the_judging_rules_would_be_caught():
+    # The patterns above find the rule this test suite once let live in pressure.js.
+    old_rule = 'const RELATIVE_LOW_HZ = 1.5; wheels[w] = { status: "unknown", reason: `x` }; median'
+    assert all(pattern.search(old_rule) for pattern in JUDGING.values())
 
 
 def test_routers_never_open_a_session():
@@ -111,6 +173,7 @@ print("\n".join(failed) or "ok")
 """
 
 
+@pytest.mark.slow  # every module of app/ imported in a fresh process.
 def test_the_app_imports_nothing_that_only_the_dev_extra_installs():
     # A plain `pip install .` as seen from inside this environment: every module that only the
     # dev extra brings (its requirements' closure minus the runtime's) refuses to import, then

@@ -4,8 +4,9 @@ import json
 import re
 from pathlib import Path
 
-from app.drives.models import DriveStatus
+from app.drives.models import LABEL_MAX_CHARS, DriveStatus
 from app.pipeline.detection import Status
+from app.pipeline.judgement import Basis
 from app.pipeline.vehicle import WHEELS
 
 UTIL_JS = (Path(__file__).resolve().parents[1] / "static" / "js" / "util.js").read_text()
@@ -29,6 +30,18 @@ def frozen_object(name: str) -> dict[str, str]:
 
 def test_verdicts_are_the_servers():
     assert frozen_object("VERDICT") == {s.value: s.value for s in Status}
+
+
+def test_verdict_bases_are_the_servers():
+    assert frozen_object("BASIS") == {b.value: b.value for b in Basis}
+
+
+def test_the_label_limit_is_the_servers():
+    found = re.search(r"export const LABEL_MAX_CHARS = (\d+);", UTIL_JS)
+    assert found and int(found.group(1)) == LABEL_MAX_CHARS
+    scripts = (Path(__file__).resolve().parents[1] / "static" / "js").glob("*.js")
+    spelled = [p.name for p in scripts if f"maxlength: {LABEL_MAX_CHARS}" in p.read_text()]
+    assert not spelled, f"use LABEL_MAX_CHARS in {spelled}"
 
 
 def test_no_page_spells_a_status_out():

@@ -1,5 +1,7 @@
-"""Judging drives against the vehicle's active calibration: one drive, or the vehicle's drives
-since it was calibrated, as one cumulative drive (`app.pipeline.detection.assess`).
+"""Judging drives: one drive, the vehicle's drives since its active calibration as one
+cumulative drive, or every drive on its own. The rules are `app.pipeline.judgement`'s; this
+module reads what they need (each use case in one read session, so one snapshot) and serves
+the verdict as the API shows it.
 
 Nothing is reprocessed and nothing is stored: every call reads the stored tracks and the
 calibration active now, so recalibrating or rolling back re-judges every drive at once.
@@ -10,67 +12,88 @@ from __future__ import annotations
 from collections.abc import Sequence
 from datetime import datetime
 
-from app.calibrations import service as calibrations
+from sqlalchemy.orm import Session
+
+from app.calibrations import repository
 from app.calibrations.models import Calibration
-from app.calibrations.schemas import Alarm as AlarmRead
-from app.calibrations.schemas import AssessmentRead, TestRead, WheelAssessment
-from app.core.db import Database
-from app.drives import repository as drives_repository
-from app.drives import service as drives
-from app.drives.models import Drive, DriveStatus
-from app.pipeline.detection import (
-    OK,
-    UNCALIBRATED,
-    UNKNOWN,
-    WARNING,
-    Alarm,
-    DetectionConfig,
-    Nominal,
-    Status,
-    Test,
-    WheelVerdict,
-    assess,
+from app.calibrations.schemas import (
+    AlarmRead,
+    AssessmentRead,
+    CusumRead,
+    RadiusEvidenceRead,
+    RadiusIndicator,
+    ResonanceIndicators,
+    WheelAssessment,
+    WheelIndicators,
 )
-from app.pipeline.vehicle import WHEELS
+from app.core.db import Database
+from app.core.errors import found
+from app.drives import repository as drives_repository
+from app.drives.models import Drive, DriveStatus
+from app.drives.service import require_done
+from app.pipeline.detection import Alarm, CusumResult, DetectionConfig
+from app.pipeline.judgement import (
+    NO_CALIBRATION,
+    Judgement,
+    WheelJudgement,
+    judge_against_nominal,
+    judge_wheels_against_each_other,
+    nothing_to_judge,
+)
+from app.pipeline.nominal import Nominal
 from app.vehicles import service as vehicles
+from app.vehicles.models import Vehicle
 
 DETECTION = DetectionConfig()
-SPEC_REASON = "not judged: the declared ABS spec does not fit this drive (see its warnings)"
 
 
 def drive_assessment(*, db: Database, drive_id: int) -> AssessmentRead:
-    """One drive judged against the vehicle's active calibration."""
-    drive, vehicle = drives.with_vehicle(db=db, drive_id=drive_id)
-    drives.require_done(drive, "it can be assessed once it is done")
-    record = calibrations.active(db=db, vehicle_id=vehicle.id)
-    if record is None:
-        return _uncalibrated([drive.id], drives.wheel_names(db=db, drive_id=drive.id))
-    return _judge(db, record, [drive], vehicle_teeth=vehicle.teeth)
+    """One drive judged against the vehicle's active calibration, or wheel against wheel."""
+    with db.read_session() as session:
+        drive = found(drives_repository.get(session, drive_id, with_wheels=True), "drive", drive_id)
+        require_done(drive, "it can be assessed once it is done")
+        vehicle = vehicles.get(session=session, vehicle_id=drive.vehicle_id)
+        record = _active(session, vehicle.id)
+        if record is None:
+            return _read(_wheel_against_wheel(drive), None, [drive.id])
+        return _against(session, record, vehicle, [drive], cumulative=False)
 
 
 def vehicle_status(*, db: Database, vehicle_id: int) -> AssessmentRead:
-    """The vehicle's drives since its active calibration, judged as one cumulative drive."""
+    """The vehicle's tires now: its drives since the active calibration judged as one
+    cumulative drive; without a calibration, its latest processed drive wheel against wheel."""
     with db.read_session() as session:
         vehicle = vehicles.get(session=session, vehicle_id=vehicle_id)
-        everything, _ = drives_repository.list_drives(session, vehicle_id)
-    record = calibrations.active(db=db, vehicle_id=vehicle_id)
-    if record is None:
-        return _uncalibrated([], sorted({w.wheel for d in everything for w in d.wheels}))
-    sources = {s["drive_id"]: s for s in record.sources}
-    # The calibration's own drives fix where "since" starts, as they were when it was made.
-    starts = [datetime.fromisoformat(s["started_at"] or s["created_at"]) for s in sources.values()]
-    since = max(starts)
-    later = sorted(
-        (d for d in everything if d.id not in sources and _when(d) > since),
-        key=lambda d: (_when(d), d.id),
-    )
-    done = [d for d in later if d.status == DriveStatus.done]
-    result = _judge(db, record, done, vehicle_teeth=vehicle.teeth)
-    result.pending_drive_ids = [
-        d.id for d in later if d.status in (DriveStatus.queued, DriveStatus.processing)
-    ]
-    if not done:
-        result.notes.append("no processed drive since the calibration")
+        everything = sorted(
+            drives_repository.list_drives(session, vehicle_id)[0], key=lambda d: (_when(d), d.id)
+        )
+        record = _active(session, vehicle_id)
+        if record is None:
+            done = [d for d in everything if d.status == DriveStatus.done]
+            if not done:
+                return _read(
+                    nothing_to_judge(calibrated=False, why="no processed drive yet"), None, []
+                )
+            result = _read(_wheel_against_wheel(done[-1]), None, [done[-1].id])
+            result.notes.insert(0, NO_CALIBRATION)
+            return result
+        sources = {s["drive_id"]: s for s in record.sources}
+        # The calibration's own drives fix where "since" starts, as they were when it was made.
+        since = max(
+            datetime.fromisoformat(s["started_at"] or s["created_at"]) for s in sources.values()
+        )
+        later = [d for d in everything if d.id not in sources and _when(d) > since]
+        done = [d for d in later if d.status == DriveStatus.done]
+        pending = [d.id for d in later if d.status in (DriveStatus.queued, DriveStatus.processing)]
+        if not done:
+            result = _read(
+                nothing_to_judge(calibrated=True, why="no processed drive since the calibration"),
+                record,
+                [],
+            )
+        else:
+            result = _against(session, record, vehicle, done, cumulative=True)
+    result.pending_drive_ids = pending
     return result
 
 
@@ -79,84 +102,101 @@ def vehicle_drive_assessments(*, db: Database, vehicle_id: int) -> dict[int, Ass
     with db.read_session() as session:
         vehicle = vehicles.get(session=session, vehicle_id=vehicle_id)
         everything, _ = drives_repository.list_drives(session, vehicle_id)
-    done = [d for d in everything if d.status == DriveStatus.done]
-    record = calibrations.active(db=db, vehicle_id=vehicle_id)
-    if record is None:
-        return {d.id: _uncalibrated([d.id], [w.wheel for w in d.wheels]) for d in done}  # listed
-    arrays = drives.result_arrays(
-        db=db, drive_ids=[d.id for d in done], keys=calibrations.TRACK_KEYS
-    )
-    return {d.id: _judge(db, record, [d], vehicle_teeth=vehicle.teeth, arrays=arrays) for d in done}
+        done = [d for d in everything if d.status == DriveStatus.done]
+        record = _active(session, vehicle_id)
+        if record is None:
+            return {d.id: _read(_wheel_against_wheel(d), None, [d.id]) for d in done}
+        stored = drives_repository.stored_results(session, [d.id for d in done if not d.warnings])
+        return {
+            d.id: _against(session, record, vehicle, [d], cumulative=False, stored=stored)
+            for d in done
+        }
+
+
+def _active(session: Session, vehicle_id: int) -> Calibration | None:
+    calibration_id = repository.active_id(session, vehicle_id)
+    return None if calibration_id is None else repository.get(session, calibration_id)
 
 
 def _when(drive: Drive) -> datetime:
     return drive.started_at or drive.created_at
 
 
-def _uncalibrated(drive_ids: list[int], wheels: Sequence[str]) -> AssessmentRead:
-    reason = "no calibration yet: calibrate the vehicle from drives at nominal pressure"
-    return AssessmentRead(
-        status=UNCALIBRATED,
-        calibration_id=None,
-        drive_ids=drive_ids,
-        driving_s=0.0,
-        common_mode_hz=None,
-        notes=[reason],
-        wheels={w: _unjudged(UNCALIBRATED, reason) for w in sorted(set(wheels), key=WHEELS.index)},
-    )
+def _wheel_against_wheel(drive: Drive) -> Judgement:
+    means = {w.wheel: w.resonance_hz_mean for w in drive.wheels}
+    return judge_wheels_against_each_other(means, spec_fits=not drive.warnings)
 
 
-def _unjudged(status: Status, reason: str) -> WheelAssessment:
-    """A wheel there is nothing to judge with, and why."""
-    return WheelAssessment(
-        status=status,
-        deviation_hz=None,
-        deviation_std_hz=None,
-        warning_at_s=None,
-        reason=reason,
-        indicators={},
-    )
-
-
-def _judge(
-    db: Database,
+def _against(
+    session: Session,
     record: Calibration,
+    vehicle: Vehicle,
     judged: Sequence[Drive],
     *,
-    vehicle_teeth: int,
-    arrays: dict | None = None,
+    cumulative: bool,
+    stored: dict | None = None,
 ) -> AssessmentRead:
-    nominal = Nominal.from_dict(record.nominal)
-    notes = []
-    if record.teeth != vehicle_teeth:
-        notes.append(
-            f"the active calibration was learned with {record.teeth} teeth; the vehicle now "
-            f"declares {vehicle_teeth}: recalibrate"
-        )
+    """`judged` (done drives in time order, with their wheel rows) against the calibration."""
     usable = [d for d in judged if not d.warnings]
     skipped = [d for d in judged if d.warnings]
-    for d in skipped:
-        notes.append(f"drive {d.id} is not judged: its declared ABS spec does not fit its data")
-    if arrays is None:
-        arrays = drives.result_arrays(
-            db=db, drive_ids=[d.id for d in usable], keys=calibrations.TRACK_KEYS
+    if stored is None:
+        stored = drives_repository.stored_results(session, [d.id for d in usable])
+    tracks = [{w: s.wheel_track() for w, s in stored.get(d.id, {}).items()} for d in usable]
+    nominal = record.learned_nominal()
+    judgement = judge_against_nominal(
+        tracks,
+        nominal,
+        config=DETECTION,
+        cumulative=cumulative,
+        unjudged_wheels=[w.wheel for d in skipped for w in d.wheels],
+    )
+    notes = []
+    if record.teeth != vehicle.teeth:
+        notes.append(
+            f"the active calibration was learned with {record.teeth} teeth; the vehicle now "
+            f"declares {vehicle.teeth}: recalibrate"
         )
-    tracks = [calibrations.tracks_of(arrays.get(d.id, {})) for d in usable]
-    result = assess(tracks, nominal, config=DETECTION)
-    ids = [d.id for d in usable]
-    wheels = {w: _wheel(w, v, nominal, ids) for w, v in result.wheels.items()}
-    for d in skipped:
-        for wheel in drives.wheel_names(db=db, drive_id=d.id):
-            wheels.setdefault(wheel, _unjudged(UNKNOWN, SPEC_REASON))
-    status = result.status if usable else UNKNOWN
+    notes += [
+        f"drive {d.id} is not judged: its declared ABS spec does not fit its data" for d in skipped
+    ]
+    result = _read(judgement, record, [d.id for d in judged], alarm_ids=[d.id for d in usable])
+    result.notes = notes + result.notes
+    for wheel, verdict in result.wheels.items():
+        verdict.indicators = _indicators(
+            wheel, judgement.wheels[wheel], nominal, [d.id for d in usable]
+        )
+    return result
+
+
+def _read(
+    judgement: Judgement,
+    record: Calibration | None,
+    drive_ids: list[int],
+    *,
+    alarm_ids: Sequence[int] = (),
+) -> AssessmentRead:
+    wheels = {}
+    for wheel, verdict in judgement.wheels.items():
+        warning = _alarm(verdict.warning, alarm_ids)
+        wheels[wheel] = WheelAssessment(
+            status=verdict.status,
+            deviation_hz=verdict.deviation_hz,
+            deviation_std_hz=verdict.deviation_std_hz,
+            warning_at_s=None if warning is None else warning.at_s,
+            warning_drive_id=None if warning is None else warning.drive_id,
+            reason=verdict.reason,
+            indicators=None,
+        )
     return AssessmentRead(
-        status=status,
-        calibration_id=record.id,
-        drive_ids=[d.id for d in judged],
-        driving_s=result.driving_s,
-        common_mode_hz=result.common_mode_hz,
-        notes=notes,
-        wheels=dict(sorted(wheels.items(), key=lambda kv: WHEELS.index(kv[0]))),
+        status=judgement.status,
+        basis=judgement.basis,
+        summary=judgement.summary,
+        calibration_id=None if record is None else record.id,
+        drive_ids=drive_ids,
+        driving_s=judgement.driving_s,
+        common_mode_hz=judgement.common_mode_hz,
+        notes=list(judgement.notes),
+        wheels=wheels,
     )
 
 
@@ -168,12 +208,10 @@ def _alarm(alarm: Alarm | None, ids: Sequence[int]) -> AlarmRead | None:
     )
 
 
-def _test(test: Test | None, ids: Sequence[int], digits: int = 3) -> TestRead | None:
-    if test is None:
-        return None
-    return TestRead(
-        deviation=None if test.deviation is None else round(test.deviation, digits),
-        deviation_std=None if test.deviation_std is None else round(test.deviation_std, digits),
+def _cusum(test: CusumResult, ids: Sequence[int]) -> CusumRead:
+    return CusumRead(
+        deviation=None if test.deviation is None else round(test.deviation, 3),
+        deviation_std=None if test.deviation_std is None else round(test.deviation_std, 3),
         statistic=round(test.statistic, 2),
         peak=round(test.peak, 2),
         alarm=_alarm(test.alarm, ids),
@@ -181,76 +219,37 @@ def _test(test: Test | None, ids: Sequence[int], digits: int = 3) -> TestRead | 
     )
 
 
-def _wheel(
-    wheel: str, verdict: WheelVerdict, nominal: Nominal, ids: Sequence[int]
-) -> WheelAssessment:
+def _indicators(
+    wheel: str, verdict: WheelJudgement, nominal: Nominal, ids: Sequence[int]
+) -> WheelIndicators | None:
+    """The detector's evidence behind a wheel's verdict (none for a verdict without it)."""
+    evidence = verdict.evidence
+    if evidence is None:
+        return None
     cal = nominal.wheels.get(wheel)
-    warning = _alarm(verdict.warning, ids)
-    reason = None
-    if verdict.status == WARNING and cal is not None:
-        which = (
-            "relative to the other wheels"
-            if (
-                verdict.relative.alarm is not None
-                and (
-                    verdict.absolute.alarm is None
-                    or verdict.relative.alarm.cumulative_s < verdict.absolute.alarm.cumulative_s
-                )
-            )
-            else "against its calibrated value"
-        )
-        reason = f"low pressure detected {which}"
-        recovered = max(verdict.absolute.statistic, verdict.relative.statistic) < (
-            0.1 * DETECTION.threshold
-        )
-        if recovered:
-            # The warning latches (as in a car) but the evidence has gone: say so.
-            reason += (
-                f"; its resonance has come back since ({verdict.deviation_hz:+.2f} Hz over the "
-                "recent driving): if the tire was re-inflated, calibrate again to clear it"
-            )
-        else:
-            reason = (
-                f"{-(verdict.deviation_hz or 0):.2f} Hz below its calibrated "
-                f"{cal.resonance_hz:.2f} Hz; " + reason
-            )
-    elif verdict.status == UNKNOWN:
-        reason = (
-            f"too few resonance estimates ({verdict.n_estimates}) to judge: the drive was too "
-            "short or slower than the ~30 km/h the estimator needs"
-        )
-    elif verdict.status == UNCALIBRATED:
-        reason = "the active calibration has no record of this wheel"
-    elif verdict.status == OK and cal is not None:
-        reason = f"within the allowance of its calibrated {cal.resonance_hz:.2f} Hz"
-    indicators = {
-        "resonance": {
-            "calibrated_hz": None if cal is None else cal.resonance_hz,
-            "calibrated_std_hz": None if cal is None else cal.resonance_hz_std,
-            "reference_speed_kmh": None if cal is None else cal.reference_speed_kmh,
-            "speed_slope_hz_per_kmh": None if cal is None else cal.speed_slope_hz_per_kmh,
-            "threshold": DETECTION.threshold,
-            "absolute": _test(verdict.absolute, ids),
-            "relative": _test(verdict.relative, ids),
-        },
-        "wheel_radius": None
-        if verdict.radius is None
-        else {
-            "epsilon_evidence": _test(verdict.radius, ids, digits=6),
-            "fused": DETECTION.fuse_radius,
-            "note": (
-                "eq. (5.2) eps deviation signed for this wheel (positive: this wheel or its "
-                "diagonal partner turns faster, i.e. rolls on a smaller radius); it cannot tell "
-                "diagonal partners apart, so it only confirms the resonance test"
+    radius = evidence.radius
+    return WheelIndicators(
+        resonance=ResonanceIndicators(
+            calibrated_hz=None if cal is None else cal.resonance_hz,
+            calibrated_std_hz=None if cal is None else cal.resonance_hz_std,
+            reference_speed_kmh=None if cal is None else cal.reference_speed_kmh,
+            speed_slope_hz_per_kmh=None if cal is None else cal.speed_slope_hz_per_kmh,
+            threshold=DETECTION.threshold,
+            absolute=_cusum(evidence.absolute, ids),
+            relative=_cusum(evidence.relative, ids),
+        ),
+        wheel_radius=None
+        if radius is None
+        else RadiusIndicator(
+            epsilon_evidence=RadiusEvidenceRead(
+                deviation=None if radius.deviation is None else round(radius.deviation, 6),
+                deviation_std=None
+                if radius.deviation_std is None
+                else round(radius.deviation_std, 6),
+                statistic=round(radius.statistic, 2),
+                peak=round(radius.peak, 2),
+                n=radius.n,
             ),
-        },
-    }
-    return WheelAssessment(
-        status=verdict.status,
-        deviation_hz=verdict.deviation_hz,
-        deviation_std_hz=verdict.deviation_std_hz,
-        warning_at_s=None if warning is None else warning.at_s,
-        warning_drive_id=None if warning is None else warning.drive_id,
-        reason=reason,
-        indicators=indicators,
+            fused=DETECTION.fuse_radius,
+        ),
     )

@@ -7,6 +7,7 @@ from pydantic import BaseModel, ConfigDict, Field, field_validator
 from app.core.db import MAX_ID
 from app.core.types import Text, UtcDateTime
 from app.pipeline.detection import Status
+from app.pipeline.judgement import Basis
 
 
 class CalibrationCreate(BaseModel):
@@ -72,33 +73,96 @@ class CalibrationRead(BaseModel):
     )
 
 
-class Alarm(BaseModel):
-    drive_id: int
+class AlarmRead(BaseModel):
+    """Where a test's statistic first reached its threshold."""
+
+    drive_id: int = Field(description="the drive it happened on")
     at_s: float = Field(description="seconds into that drive")
     cumulative_s: float = Field(description="seconds into the judged sequence of drives")
 
 
-class TestRead(BaseModel):
-    deviation: float | None
+class CusumRead(BaseModel):
+    """One of the detector's two sequential tests (CUSUM) of a wheel's resonance."""
+
+    deviation: float | None = Field(
+        description="Hz over the recent driving: from the calibrated nominal (absolute test), "
+        "or from the mean of the other wheels at the same moment (relative test)"
+    )
+    deviation_std: float | None = Field(description="standard error of deviation, Hz")
+    statistic: float = Field(description="the CUSUM statistic at the end of the judged driving")
+    peak: float = Field(description="its largest value over the judged driving")
+    alarm: AlarmRead | None = Field(
+        description="where it first reached the threshold; the wheel's warning is the earlier "
+        "of the two tests' alarms"
+    )
+    n: int = Field(description="estimates behind the test")
+
+
+class ResonanceIndicators(BaseModel):
+    """The resonance tests behind a verdict against a calibration."""
+
+    calibrated_hz: float | None = Field(description="the wheel's nominal at reference_speed_kmh")
+    calibrated_std_hz: float | None = Field(description="spread of single estimates about it")
+    reference_speed_kmh: float | None
+    speed_slope_hz_per_kmh: float | None
+    threshold: float = Field(description="the CUSUM alarm level both tests are held to")
+    absolute: CusumRead
+    relative: CusumRead
+
+
+class RadiusEvidenceRead(BaseModel):
+    """Eq. (5.2)'s wheel-radius comparison as evidence for this wheel. It has no alarm of its
+    own: it cannot tell diagonal partners apart, so it never decides a verdict."""
+
+    deviation: float | None = Field(
+        description="eps deviation from the calibration, signed for this wheel (positive: this "
+        "wheel or its diagonal partner turns faster, i.e. rolls on a smaller radius)"
+    )
     deviation_std: float | None
-    statistic: float
+    statistic: float = Field(description="what its own CUSUM reached, for comparison only")
     peak: float
-    alarm: Alarm | None
-    n: int
+    n: int = Field(description="2-s blocks behind it")
+
+
+class RadiusIndicator(BaseModel):
+    epsilon_evidence: RadiusEvidenceRead
+    fused: bool = Field(
+        description="whether it adds to the relative test as confirmation (never more than the "
+        "resonance evidence, never alone)"
+    )
+
+
+class WheelIndicators(BaseModel):
+    """The detector's evidence behind a verdict against a calibration."""
+
+    resonance: ResonanceIndicators
+    wheel_radius: RadiusIndicator | None = Field(
+        description="absent without all four wheels' speed profiles or a calibrated eps"
+    )
 
 
 class WheelAssessment(BaseModel):
     status: Status
-    deviation_hz: float | None = Field(description="from the calibrated nominal, recent driving")
+    deviation_hz: float | None = Field(
+        description="Hz over the recent driving: from the calibrated nominal (basis "
+        "calibration), or from the median of the other wheels' means (basis other_wheels)"
+    )
     deviation_std_hz: float | None
     warning_at_s: float | None = Field(description="seconds into the drive the warning started")
     warning_drive_id: int | None = None
     reason: str | None = Field(default=None, description="why the status is what it is")
-    indicators: dict[str, Any]
+    indicators: WheelIndicators | None = Field(
+        default=None, description="the detector's evidence; only for basis calibration"
+    )
 
 
 class AssessmentRead(BaseModel):
     status: Status
+    basis: Basis = Field(
+        description="what the verdict judged against: the active calibration, or (without "
+        "one) each wheel against the other wheels of the same drive"
+    )
+    summary: str = Field(description="the verdict in one sentence")
     calibration_id: int | None
     drive_ids: list[int]
     driving_s: float

@@ -41,7 +41,7 @@ async function route() {
   }
   setMain(el("h1", {}, "Page not found"), el("p", {}, el("a", { href: "/" }, "Back to the fleet")));
   document.body.dataset.ready = "true";
-  performance.mark("page-ready");  // python -m app.pagebench's baseline: the shell alone
+  performance.mark("page-ready");  // python -m bench.pages's baseline: the shell alone
 }
 
 route();

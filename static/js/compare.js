@@ -1,4 +1,4 @@
-import { api, el, plot, plotText, pressureState, setMain, STATUS, VERDICT, WHEEL_COLORS, WHEELS } from "./util.js";
+import { api, BASIS, el, plot, plotText, pressureState, setMain, STATUS, WHEEL_COLORS, WHEELS } from "./util.js";
 
 // Five drives overlaid stay apart: a qualitative palette (Tableau 10).
 const DRIVE_COLORS = ["#4e79a7", "#f28e2b", "#e15759", "#76b7b2", "#59a14f", "#edc948", "#b07aa1",
@@ -27,7 +27,7 @@ export async function comparePage() {
   }));
   const deviation = (d, w) => {
     const a = verdicts.get(d.id);
-    return a && a.wheels[w] && a.status !== VERDICT.uncalibrated ? a.wheels[w].deviation_hz : null;
+    return a && a.wheels[w] && a.basis === BASIS.calibration ? a.wheels[w].deviation_hz : null;
   };
   const spread = el("div", { class: "plot", id: "plot-spread" });
   const overlay = el("div", { class: "plot", id: "plot-overlay" });
@@ -62,7 +62,7 @@ export async function comparePage() {
                boxpoints: "all", jitter: 0.4, pointpos: 0, marker: { color: WHEEL_COLORS[w] },
                text: rows.map((d) => plotText(`drive ${d.id}: ${d.label || ""}`)) };
     });
-    const skipped = byDeviation ? done.filter((d) => verdicts.get(d.id)?.status === VERDICT.uncalibrated).length : 0;
+    const skipped = byDeviation ? done.filter((d) => verdicts.get(d.id)?.basis !== BASIS.calibration).length : 0;
     spreadNote.textContent = byDeviation
       ? "Deviation of each wheel's resonance from its vehicle's active calibration (recent driving of each drive): " +
         "below about -0.6 Hz a tire has lost pressure, and a vehicle with all four tires low stands out as a whole." +

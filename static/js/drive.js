@@ -1,5 +1,5 @@
-import { api, el, fmt, panel, plot, setMain, STATUS, statusBadge, VERDICT, WHEEL_COLORS, WHEELS, when } from "./util.js";
-import { relativeVerdicts, summary, verdictTable } from "./pressure.js";
+import { api, BASIS, el, fmt, panel, plot, setMain, STATUS, statusBadge, VERDICT, WHEEL_COLORS, WHEELS, when } from "./util.js";
+import { calibrateHint, verdictTable } from "./pressure.js";
 import { driveEditor } from "./manage.js";
 import { historyPanel } from "./history.js";
 
@@ -100,7 +100,7 @@ export async function drivePage(driveId) {
         el("p", { class: "error", role: "alert" }, `The assessment could not be loaded: ${a.error.message}`));
       return null;
     }
-    pressure.replaceChildren(...pressureCard(a, drive, vehicle.id));
+    pressure.replaceChildren(...pressureCard(a, vehicle.id));
     return a;
   }
 
@@ -182,7 +182,7 @@ export async function drivePage(driveId) {
     return panel(nodes.teeth, "tooth errors", async () => {
       const t = (await fixed.teeth).wheels[w];
       await plot(nodes.teeth, [{ type: "bar", x: t.tooth_errors_rad.map((_, i) => i), y: t.tooth_errors_rad.map((v) => v * 1e3),
-        error_y: { type: "data", array: t.std_error_rad.map((v) => v * 1e3), visible: true }, name: `${w} tooth errors`,
+        error_y: { type: "data", array: t.tooth_error_std_rad.map((v) => v * 1e3), visible: true }, name: `${w} tooth errors`,
         marker: { color: WHEEL_COLORS[w] } }],
         { title: { text: `Estimated tooth errors, ${w} (eq. 2.57)` }, xaxis: { title: { text: "tooth index" } },
           yaxis: { title: { text: "tooth error (mrad)" } } }, {}, about("tooth-errors", w));
@@ -221,7 +221,7 @@ export async function drivePage(driveId) {
       await Promise.all([stale.speed ? drawSpeed() : moveAxis(nodes.speed),
         stale.resonance ? resonance : moveAxis(nodes.resonance), drawSpectrogram(resonance)]);
       linkHover(nodes.speed, nodes.resonance);
-      performance.mark("zoom-drawn");  // read by python -m app.pagebench
+      performance.mark("zoom-drawn");  // read by python -m bench.pages
       document.body.dataset.zoomed = window_ ? "true" : "false";
     });
   }
@@ -386,19 +386,13 @@ function warningMarks(assessment, anyEstimates, time) {
 
 // What the drive says about its tires: against the calibration when there is one, else wheel
 // against wheel, and which of the two it is.
-function pressureCard(assessment, drive, vehicleId) {
-  if (assessment.status === VERDICT.uncalibrated) {
-    const relative = relativeVerdicts(drive);
-    return [el("b", {}, "Tire pressure (no calibration: wheels compared with each other)"),
-      el("p", { class: `summary state-${relative.status}`, id: "drive-summary" }, relative.summary),
-      verdictTable(relative),
-      el("p", { class: "muted" }, summary(assessment, { vehicleId }),
-        " Until then a tire only stands out against the other wheels of this drive: more than 1.5 Hz below ",
-        "their median. A loss in all four tires cannot show this way.")];
-  }
-  const parts = [el("b", {}, `Tire pressure vs calibration #${assessment.calibration_id}`),
-    el("p", { class: `summary state-${assessment.status}`, id: "drive-summary" }, summary(assessment)),
+function pressureCard(assessment, vehicleId) {
+  const calibrated = assessment.basis === BASIS.calibration;
+  const parts = [el("b", {}, calibrated ? `Tire pressure vs calibration #${assessment.calibration_id}`
+      : "Tire pressure (no calibration: wheels compared with each other)"),
+    el("p", { class: `summary state-${assessment.status}`, id: "drive-summary" }, assessment.summary),
     verdictTable(assessment)];
+  if (!calibrated) parts.push(el("p", { class: "muted" }, calibrateHint(vehicleId)));
   for (const text of assessment.notes || []) parts.push(el("p", { class: "muted" }, text));
   return parts;
 }

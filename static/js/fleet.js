@@ -1,5 +1,5 @@
-import { api, el, fmt, setMain, STATUS, statusBadge, VERDICT, WHEELS, when } from "./util.js";
-import { relativeVerdicts, wheelChip, wheelChips } from "./pressure.js";
+import { api, BASIS, el, fmt, setMain, STATUS, statusBadge, when } from "./util.js";
+import { wheelChips } from "./pressure.js";
 
 export async function fleetPage() {
   document.title = "Fleet · TPMS";
@@ -12,13 +12,9 @@ export async function fleetPage() {
   const rows = vehicles.map((v) => {
     const own = byVehicle.get(v.id) || [];
     const last = own[own.length - 1];
-    const lastDone = [...own].reverse().find((d) => d.status === STATUS.done);
     const active = own.filter((d) => d.status === STATUS.queued || d.status === STATUS.processing).length;
     const status = statuses.get(v.id);
-    const chips = status.status !== VERDICT.uncalibrated
-      ? [...wheelChips(status), el("div", { class: "muted" }, `vs calibration #${status.calibration_id}, `,
-          `${status.drive_ids.length} drive(s) since`)]
-      : relativeChips(lastDone);
+    const chips = tireChips(status);
     return el("tr", { "data-vehicle": v.id },
       el("td", {}, el("a", { href: `/vehicles/${v.id}` }, v.name)),
       el("td", {}, `${v.teeth} teeth, ${fmt(v.clock_period_s * 1e6, 2)} µs, ${v.counter_bits} bit`),
@@ -41,8 +37,8 @@ export async function fleetPage() {
   setMain(el("h1", {}, "Fleet"), table,
     el("p", { class: "muted" }, "Tire pressure now: each wheel judged against the vehicle's active calibration, over ",
       "all drives since it (deviation in Hz of resonance; low means pressure lost). A vehicle without a calibration ",
-      "can only be compared wheel against wheel on its last drive: a red chip sits more than 1.5 Hz below the ",
-      "others, and a loss in all four tires cannot show there."),
+      "can only be compared wheel against wheel on its last drive (a chip's tooltip says how far it sits from ",
+      "the others), and a loss in all four tires cannot show there."),
     addVehicleForm());
 }
 
@@ -79,11 +75,13 @@ function addVehicleForm() {
   return el("div", { class: "needs-admin" }, el("h2", {}, "Add a vehicle"), form);
 }
 
-// Without a calibration the only reference is the other wheels of the same drive (the rule of
-// pressure.relativeVerdicts, as on the drive page); an equal loss on all four cannot show.
-function relativeChips(lastDone) {
-  if (!lastDone) return [el("span", { class: "muted" }, "no processed drive yet")];
-  const judged = relativeVerdicts(lastDone);
-  return [...WHEELS.filter((w) => judged.wheels[w]).map((w) => wheelChip(w, judged.wheels[w])),
-    el("div", { class: "muted" }, "not calibrated: wheels vs each other, last drive")];
+// The server's verdict on the vehicle's tires now, and what it was judged against.
+function tireChips(status) {
+  if (!status.drive_ids.length && status.basis !== BASIS.calibration) {
+    return [el("span", { class: "muted" }, "no processed drive yet")];
+  }
+  const basis = status.basis === BASIS.calibration
+    ? `vs calibration #${status.calibration_id}, ${status.drive_ids.length} drive(s) since`
+    : "not calibrated: wheels vs each other, last drive";
+  return [...wheelChips(status), el("div", { class: "muted" }, basis)];
 }

@@ -1,6 +1,6 @@
 // Edit, reprocess and delete, for drives and vehicles. Every change goes through the REST API;
 // a delete asks first.
-import { api, el, WHEELS } from "./util.js";
+import { api, el, LABEL_MAX_CHARS, WHEELS } from "./util.js";
 
 function field(label, input) {
   return el("label", {}, label, input);
@@ -50,7 +50,7 @@ export function pressureInputs(prefix, pressures = null) {
 }
 
 export function driveEditor(drive, vehicle, onChange) {
-  const label = el("input", { id: "edit-label", value: drive.label || "", maxlength: 500 });
+  const label = el("input", { id: "edit-label", value: drive.label || "", maxlength: LABEL_MAX_CHARS });
   const started = el("input", { id: "edit-started", type: "datetime-local", value: localValue(drive.started_at) });
   const pressures = pressureInputs("edit", drive.pressures_kpa);
   const note = message();

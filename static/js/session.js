@@ -1,7 +1,7 @@
 // Who is signed in, asked once per page. Every change the page makes sends the session's CSRF
 // token (util.api, the upload form); elements marked .needs-engineer / .needs-admin are hidden
 // from lower roles (the server refuses them anyway).
-import { el } from "./util.js";
+import { el } from "./dom.js";
 
 const ROLES = ["viewer", "engineer", "admin"];
 let current = null;

@@ -1,5 +1,5 @@
 import { me } from "./session.js";
-import { api, el, STATUS, statusBadge } from "./util.js";
+import { api, el, LABEL_MAX_CHARS, STATUS, statusBadge } from "./util.js";
 import { pressureInputs } from "./manage.js";
 import { isLeftover, isZip, zipEntries } from "./zip.js";
 
@@ -22,7 +22,7 @@ export function uploadBox(vehicleId, onChange) {
       el("label", {}, "Files or zips ", input), el("label", {}, "A folder ", folder)));
   // What the test engineer knows of the drive(s) about to be uploaded; applies to each file of
   // the next drop, and can be edited on each drive's page afterwards.
-  const label = el("input", { id: "upload-label", maxlength: 500, placeholder: "e.g. 70 % RL, highway" });
+  const label = el("input", { id: "upload-label", maxlength: LABEL_MAX_CHARS, placeholder: "e.g. 70 % RL, highway" });
   const started = el("input", { id: "upload-started", type: "datetime-local" });
   const pressures = pressureInputs("upload");
   const nameAsLabel = el("input", { id: "upload-label-from-name", type: "checkbox" });

@@ -1,21 +1,8 @@
-// Small DOM and API helpers. Text always goes in as text nodes, never as HTML: vehicle names and
-// labels are typed by users.
+// Small API and page helpers, and the server's names.
+import { el } from "./dom.js";
 import { me, signIn } from "./session.js";
 
-export function el(tag, attrs = {}, ...children) {
-  const node = document.createElement(tag);
-  for (const [key, value] of Object.entries(attrs || {})) {
-    if (value === undefined || value === null || value === false) continue;
-    if (key === "class") node.className = value;
-    else if (key.startsWith("on")) node.addEventListener(key.slice(2), value);
-    else node.setAttribute(key, value === true ? "" : String(value));
-  }
-  for (const child of children.flat()) {
-    if (child === null || child === undefined || child === false) continue;
-    node.append(child instanceof Node ? child : document.createTextNode(String(child)));
-  }
-  return node;
-}
+export { el };
 
 export async function api(path, options = {}) {
   const method = (options.method || "GET").toUpperCase();
@@ -38,7 +25,8 @@ export async function api(path, options = {}) {
 }
 
 // The server's definitions (app/pipeline/vehicle.py WHEELS, app/drives/models.py DriveStatus,
-// app/pipeline/detection.py Status); tests/test_ui_constants.py keeps these equal to them.
+// app/pipeline/detection.py Status, app/pipeline/judgement.py Basis, a drive label's length);
+// tests/test_ui_constants.py keeps these equal to them.
 export const WHEELS = ["FL", "FR", "RL", "RR"];
 export const STATUS = Object.freeze({
   queued: "queued", processing: "processing", done: "done", failed: "failed",
@@ -46,6 +34,8 @@ export const STATUS = Object.freeze({
 export const VERDICT = Object.freeze({
   ok: "ok", warning: "warning", unknown: "unknown", uncalibrated: "uncalibrated",
 });
+export const BASIS = Object.freeze({ calibration: "calibration", other_wheels: "other_wheels" });
+export const LABEL_MAX_CHARS = 500;  // app/drives/models.py
 export const WHEEL_COLORS = { FL: "#1f77b4", FR: "#ff7f0e", RL: "#2ca02c", RR: "#d62728" };
 
 export function fmt(value, digits = 2) {
@@ -82,7 +72,7 @@ export function plot(node, traces, layout, extra = {}, about = null) {
   const turn = drawQueue.then(async () => {
     await window.plotlyReady;
     const drawn = await Plotly.react(node, traces, plotLayout(layout, about), plotConfig(about, extra));
-    performance.mark(`plot-drawn:${node.id}`);  // read by python -m app.pagebench
+    performance.mark(`plot-drawn:${node.id}`);  // read by python -m bench.pages
     return drawn;
   });
   drawQueue = turn.catch(() => {}).then(nextPaint);

@@ -1,5 +1,5 @@
-import { api, el, fmt, plot, plotText, setMain, STATUS, statusBadge, VERDICT, WHEELS, when } from "./util.js";
-import { relativeVerdicts, summary, verdictTable, wheelChip } from "./pressure.js";
+import { api, BASIS, el, fmt, plot, plotText, setMain, STATUS, statusBadge, WHEELS, when } from "./util.js";
+import { calibrateHint, verdictTable, wheelChip } from "./pressure.js";
 import { vehicleEditor } from "./manage.js";
 import { uploadBox } from "./upload.js";
 import { historyPanel } from "./history.js";
@@ -37,8 +37,10 @@ export async function vehiclePage(vehicleId) {
   async function renderStatus() {
     const status = await api(`/api/vehicles/${vehicleId}/status`);
     const parts = [el("b", {}, "Tire pressure since the calibration"),
-      el("p", { class: `summary state-${status.status}`, id: "vehicle-summary" }, summary(status, { cumulative: true }))];
-    if (status.status !== VERDICT.uncalibrated) {
+      status.basis === BASIS.calibration
+        ? el("p", { class: `summary state-${status.status}`, id: "vehicle-summary" }, status.summary)
+        : el("p", { class: "summary state-uncalibrated", id: "vehicle-summary" }, calibrateHint())];
+    if (status.basis === BASIS.calibration) {
       parts.push(verdictTable(status, { driveLinks: true }),
         el("p", { class: "muted" }, `Judged as one drive: ${status.drive_ids.length} drive(s) recorded after `,
           `the calibration's drives, in time order (${fmt(status.driving_s / 60, 0)} min of driving)`,
@@ -143,7 +145,7 @@ export async function vehiclePage(vehicleId) {
           el("button", { type: "button", class: "sort", "data-sort-button": key,
             onclick: () => { sort = { key, dir: sort.key === key ? -sort.dir : 1 }; render();
                              tableHolder.querySelector(`[data-sort-button=${key}]`)?.focus(); } }, title))));
-      const calibrated = Object.values(assessments).some((a) => a.status !== VERDICT.uncalibrated);
+      const calibrated = Object.values(assessments).some((a) => a.basis === BASIS.calibration);
       header.push(el("th", { scope: "col" }, calibrated ? "Tire state vs calibration" : "Tire state (wheel vs wheel: not calibrated)"),
         el("th", { scope: "col" }, "Mean resonance per wheel (Hz)"), el("th", { scope: "col" }, "Pressures (kPa)"));
       tableHolder.replaceChildren(el("div", { class: "scroll" }, el("table", {}, el("thead", {}, el("tr", {}, header)),
@@ -233,11 +235,11 @@ export async function vehiclePage(vehicleId) {
   await reload();
 }
 
-// Each drive's tires: vs the calibration, else wheel vs wheel (saying so in the header).
+// Each drive's tires as the server judged them: vs the calibration, else wheel vs wheel (the
+// header says which).
 function stateChips(drive, verdict) {
-  if (drive.status !== STATUS.done) return "—";
-  const judged = verdict && verdict.status !== VERDICT.uncalibrated ? verdict : relativeVerdicts(drive);
-  return WHEELS.filter((w) => judged.wheels[w]).map((w) => wheelChip(w, judged.wheels[w]));
+  if (drive.status !== STATUS.done || !verdict) return "—";
+  return WHEELS.filter((w) => verdict.wheels[w]).map((w) => wheelChip(w, verdict.wheels[w]));
 }
 
 function sortValue(d, key) {

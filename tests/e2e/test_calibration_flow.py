@@ -31,6 +31,8 @@ def calibrating(tmp_path_factory) -> Iterator[tuple[Service, dict]]:
             ("cal2", CALIBRATION, 2, "2026-12-02", vehicle),
             ("low", Scenario("RL low", {"RL": 0.2}, duration_s=180.0), 3, "2026-12-03", vehicle),
             ("bare_drive", Scenario("nominal", duration_s=60.0), 4, "2026-12-03", bare),
+            # Before bare_drive: the fleet's "last drive" of the bare vehicle stays nominal.
+            ("bare_low", Scenario("RL low", {"RL": 0.25}, duration_s=60.0), 5, "2026-12-02", bare),
         ):
             r = api.post(
                 f"/api/vehicles/{target['id']}/drives",
@@ -38,7 +40,7 @@ def calibrating(tmp_path_factory) -> Iterator[tuple[Service, dict]]:
                 data={
                     "label": key,
                     "started_at": f"{day}T09:00:00",
-                    "pressures_kpa": json.dumps({"RL": 176 if key == "low" else 220}),
+                    "pressures_kpa": json.dumps({"RL": 176 if key.endswith("low") else 220}),
                 },
             )
             ids[key] = r.json()["id"]
@@ -127,6 +129,40 @@ def test_drive_page_shows_the_reference_band_and_where_the_warning_started(calib
     shapes = page.evaluate("document.getElementById('plot-resonance').layout.shapes")
     assert [s["x0"] for s in shapes] == [verdict["wheels"]["RL"]["warning_at_s"]]
     page.screenshot(path=str(SCREENSHOTS / "drive-warning.png"), full_page=True)
+    assert page.console_errors == [], page.console_errors
+
+
+def shown_verdict(page) -> dict:
+    """What the drive page's pressure card shows: the summary and, per wheel, state and why."""
+    page.wait_for_selector("#drive-summary")
+    wheels = {}
+    for row in page.locator("#assessment tr[data-wheel]").all():
+        chip = row.locator(".chip")
+        wheels[row.get_attribute("data-wheel")] = {
+            "status": chip.get_attribute("data-state"),
+            "reason": row.locator("td.reason").inner_text(),
+        }
+    return {"summary": page.inner_text("#drive-summary"), "wheels": wheels}
+
+
+@pytest.mark.parametrize("drive", ["bare_low", "low"], ids=["not-calibrated", "calibrated"])
+def test_the_page_shows_the_verdict_the_api_gives(calibrating, page, drive):
+    svc, ids = calibrating
+    ensure_calibrated(svc, ids)
+    with svc.client() as api:
+        verdict = api.get(f"/api/drives/{ids[drive]}/assessment").json()
+    open_page(page, svc.url + f"/drives/{ids[drive]}")
+    shown = shown_verdict(page)
+    expected = {
+        "summary": verdict["summary"],
+        "wheels": {
+            w: {"status": v["status"], "reason": v["reason"]} for w, v in verdict["wheels"].items()
+        },
+    }
+    assert shown == expected
+    # Both drives have RL 25 % / 20 % low: the verdict is a warning on RL alone, on either basis.
+    assert verdict["basis"] == ("other_wheels" if drive == "bare_low" else "calibration")
+    assert [w for w, v in verdict["wheels"].items() if v["status"] == "warning"] == ["RL"]
     assert page.console_errors == [], page.console_errors
 
 

@@ -89,14 +89,21 @@ def fleet(service):
     return vehicle, other, ids
 
 
-def test_before_any_calibration_everything_is_uncalibrated(api, fleet):
+def test_before_any_calibration_the_wheels_are_judged_against_each_other(api, fleet):
     _, other, ids = fleet
     body = api.get(f"/api/drives/{ids['elsewhere']}/assessment").json()
-    assert body["status"] == "uncalibrated" and body["calibration_id"] is None
+    assert body["basis"] == "other_wheels" and body["calibration_id"] is None
+    assert body["status"] == "ok", "a nominal drive: no wheel stands out"
+    assert body["summary"].startswith("No wheel sits more than 1.5 Hz below the others")
     assert set(body["wheels"]) == {"FL", "FR", "RL", "RR"}
-    assert {w["status"] for w in body["wheels"].values()} == {"uncalibrated"}
+    for wheel, verdict in body["wheels"].items():
+        assert verdict["status"] == "ok" and verdict["indicators"] is None, wheel
+        assert verdict["reason"].endswith("the median of the other wheels"), verdict
+        assert abs(verdict["deviation_hz"]) < 1.5
     status = api.get(f"/api/vehicles/{other['id']}/status").json()
-    assert status["status"] == "uncalibrated"
+    assert status["basis"] == "other_wheels" and status["drive_ids"] == [ids["elsewhere"]]
+    assert status["wheels"] == body["wheels"], "the vehicle's tires now: its latest drive's"
+    assert status["notes"][0].startswith("no calibration yet")
     assert api.get(f"/api/vehicles/{other['id']}/calibrations").json() == []
 
 

@@ -1,0 +1,45 @@
+// Pure display helpers of the pages: numbers, names, ranges and how a verdict is shown.
+import { strict as assert } from "node:assert";
+import { test } from "node:test";
+
+import { estimateRange } from "../../static/js/drive.js";
+import { chipParts, perMille, STATE_TEXT } from "../../static/js/pressure.js";
+import { BASIS, fileName, fmt, plotText, VERDICT, when } from "../../static/js/util.js";
+
+test("a chip shows the server's state, deviation and reason, and judges nothing", () => {
+  const verdict = { status: "warning", deviation_hz: -1.234, reason: "1.23 Hz below ..." };
+  assert.deepEqual(chipParts("RR", verdict), { state: "warning", text: "RR low -1.23 Hz", title: "1.23 Hz below ..." });
+  assert.deepEqual(chipParts("FL", { status: "ok", deviation_hz: 0.2, reason: null }),
+    { state: "ok", text: "FL ok +0.20 Hz", title: "ok" });
+  assert.equal(chipParts("FR", null).state, "unknown", "no verdict: unknown, not ok");
+  assert.equal(chipParts("FR", { status: "uncalibrated", deviation_hz: null }).text, "FR not calibrated");
+  assert.deepEqual(Object.keys(STATE_TEXT).sort(), Object.values(VERDICT).sort(), "a word for every state");
+  assert.deepEqual(Object.values(BASIS), ["calibration", "other_wheels"]);
+});
+
+test("per mille to 0.1, signed, with no negative zero", () => {
+  assert.equal(perMille(0.00123), "+1.2 ‰");
+  assert.equal(perMille(-0.00049), "-0.5 ‰");
+  assert.equal(perMille(-0.00001), "0.0 ‰");
+});
+
+test("numbers, times and names for files", () => {
+  assert.equal(fmt(1.005, 1), "1.0");
+  assert.equal(fmt(null), "—");
+  assert.equal(fmt(Number.NaN), "—");
+  assert.equal(when("2026-12-18T09:05:31.123"), "2026-12-18 09:05");
+  assert.equal(when(null), "—");
+  assert.equal(plotText("<b>&</b>"), "&lt;b&gt;&amp;&lt;/b&gt;");
+  assert.equal(fileName({ vehicle: "Volvo V70 #1", drive: 7, plot: "resonance", wheel: "RR" }),
+    "Volvo_V70_1-drive7-resonance-RR");
+  assert.ok(fileName({ vehicle: "x".repeat(300), plot: "speed" }).length <= 120);
+});
+
+test("the resonance range holds every estimate and band, padded by at least 0.5 Hz", () => {
+  const resonance = { wheels: { FL: { f_hz: [44.0, 45.0] }, RR: { f_hz: [43.0] } } };
+  const bands = [{ y: [44.5, 46.0] }];
+  assert.deepEqual(estimateRange(resonance, ["FL", "RR"], bands), { range: [42.5, 46.5] });
+  const wide = { wheels: { FL: { f_hz: [0, 100] } } };
+  assert.deepEqual(estimateRange(wide, ["FL"], []), { range: [-5, 105] }, "5 % of a wide range");
+  assert.deepEqual(estimateRange({ wheels: { FL: { f_hz: [] } } }, ["FL"], []), {}, "nothing to show");
+});
