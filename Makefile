@@ -4,7 +4,7 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: run test lint reproduce bench clean browser backends vendor
+.PHONY: run test test-fast test-js lint reproduce bench clean browser backends vendor
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -16,8 +16,22 @@ run: $(STAMP)
 	$(PY) -m app demo
 	$(PY) -m app serve
 
-test: lint browser backends
-	$(PY) -m pytest
+# The whole suite on SQLite and on PostgreSQL + Redis, in parallel: each pytest-xdist worker
+# starts its own servers on ports of its own (bench/localbackends.free_port). Test modules stay
+# whole on one worker (--dist loadfile), so a module's fixtures start once. A missing backend
+# fails here instead of skipping.
+TEST_WORKERS ?= 4
+test: lint browser backends test-js
+	TPMS_REQUIRE_BACKENDS=1 $(PY) -m pytest -n $(TEST_WORKERS) --dist loadfile --durations=25
+
+# The inner loop: pure and in-process tests only (no e2e, service, postgres or slow marker),
+# under a minute; the PostgreSQL tests skip, saying why, where the backends are not installed.
+test-fast: $(STAMP) test-js
+	$(PY) -m pytest -n 2 -m "not (e2e or service or postgres or slow)"
+
+# The browser modules' pure functions, with node's own test runner.
+test-js:
+	node --test tests/js/
 
 # The same checks run as pre-commit hooks (.pre-commit-config.yaml; tests/test_lint_config.py).
 lint: $(STAMP)

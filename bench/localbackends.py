@@ -23,10 +23,32 @@ from pathlib import Path
 POSTGRES_USER = "postgres"  # Debian's package creates it; initdb refuses to run as root
 
 
+# Under pytest-xdist each worker takes ports from a block of its own, below Linux's ephemeral
+# range (32768+), so a port one worker found free cannot be taken by another worker's server (or
+# an outgoing connection) before its own server binds it.
+PORTS_PER_WORKER = 1000
+FIRST_WORKER_PORT = 20000
+_next_port: dict[str, int] = {}
+
+
 def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
+    worker = os.environ.get("PYTEST_XDIST_WORKER", "")  # "gw0", "gw1", ...
+    if not worker.startswith("gw"):
+        with socket.socket() as s:
+            s.bind(("127.0.0.1", 0))
+            return int(s.getsockname()[1])
+    first = FIRST_WORKER_PORT + int(worker[2:]) * PORTS_PER_WORKER
+    for _ in range(PORTS_PER_WORKER):
+        # Round the block, never straight back to a port a stopped server just let go of.
+        port = _next_port.get(worker, first)
+        _next_port[worker] = first + (port + 1 - first) % PORTS_PER_WORKER
+        with socket.socket() as s:
+            try:
+                s.bind(("127.0.0.1", port))
+            except OSError:
+                continue
+            return port
+    raise RuntimeError(f"no free port in {worker}'s block {first}-{first + PORTS_PER_WORKER - 1}")
 
 
 def _postgres_bindir() -> Path:

@@ -5,7 +5,6 @@ from __future__ import annotations
 import os
 import secrets
 import signal
-import socket
 import subprocess
 import sys
 import time
@@ -15,6 +14,8 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import httpx
+
+from bench.localbackends import free_port
 
 # Headless Chromium as the benchmarks and end-to-end tests run it. Without the
 # background-networking flags it keeps dialling Google on this closed network.
@@ -40,12 +41,6 @@ def wait_for_js(page, expression: str, timeout_ms: float = 30_000) -> None:
         if time.monotonic() > deadline:
             raise TimeoutError(f"still false after {timeout_ms:.0f} ms: {expression}")
         page.wait_for_timeout(50)
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return int(s.getsockname()[1])
 
 
 @dataclass(frozen=True)

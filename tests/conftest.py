@@ -1,14 +1,27 @@
-"""Fixtures every test package may use: the backends a service runs on.
+"""Fixtures every test package may use: the backends a service runs on; and the tiers.
+
+Tiers (markers, `make test-fast` runs what has none of them):
+
+* ``e2e``: a real browser against a real server (everything under tests/e2e);
+* ``service``: starts real server or worker processes (a test that uses the `service` or
+  `fresh_service` fixture is marked by itself; modules that start them otherwise say so);
+* ``postgres``: needs the PostgreSQL and Redis servers (the `postgres+redis` backend, or the
+  `backends` fixture), marked by itself;
+* ``slow``: in-process, but seconds each (a subprocess of its own, a benchmark, a fuzzer).
 
 The service tests run once per backend: SQLite files (one machine), and PostgreSQL + Redis
-(scaled out), each a real server started for the session (`tests.backends`). A test that is
+(scaled out), each a real server started for the session (`bench.localbackends`). A test that is
 about SQLite itself says so with ``@pytest.mark.parametrize("backend", ["sqlite"],
 indirect=True)``.
 """
 
 from __future__ import annotations
 
+import importlib.util
+import os
+import shutil
 from collections.abc import Iterator
+from pathlib import Path
 
 import pytest
 
@@ -18,8 +31,74 @@ SQLITE = "sqlite"
 POSTGRES_REDIS = "postgres+redis"
 
 
+TIERS = ("e2e", "service", "postgres", "slow")
+SERVICE_FIXTURES = {"service", "fresh_service"}
+TESTS = Path(__file__).resolve().parent
+
+
+# The modules that take longest (minutes, under pytest-xdist), run first: `make test` hands
+# whole modules to its workers in collection order, and one of these started last would run
+# alone at the end while the other workers idle.
+LONGEST_FIRST = (
+    "service/test_worker.py",
+    "service/test_scale_out.py",
+    "service/test_commands.py",
+    "service/test_openapi_conformance.py",
+    "service/test_limits.py",
+    "service/test_user_commands.py",
+    "pipeline/test_commands.py",
+    "service/test_calibrations_api.py",
+    "service/test_access.py",
+    "pipeline/test_kernel_cache.py",
+    "service/test_upload_command.py",
+    "service/test_logging.py",
+    "service/test_audit.py",
+)
+
+
+def _run_order(item: pytest.Item) -> tuple[int, int]:
+    """Every SQLite test before every PostgreSQL one, as pytest orders them itself (the session's
+    server for one backend stops before the other's starts, once); within each, the longest
+    modules first."""
+    params = getattr(getattr(item, "callspec", None), "params", {})
+    backend = 1 if params.get("backend") == POSTGRES_REDIS else 0
+    path = Path(str(item.fspath)).resolve()
+    for rank, module in enumerate(LONGEST_FIRST):
+        if path == TESTS / module:
+            return backend, rank
+    return backend, len(LONGEST_FIRST) + (0 if item.get_closest_marker("service") else 1)
+
+
+def pytest_collection_modifyitems(config: pytest.Config, items: list[pytest.Item]) -> None:
+    for item in items:
+        path = Path(str(item.fspath)).resolve()
+        fixtures = set(getattr(item, "fixturenames", ()))
+        params = getattr(getattr(item, "callspec", None), "params", {})
+        if TESTS / "e2e" in path.parents:
+            item.add_marker(pytest.mark.e2e)
+            item.add_marker(pytest.mark.service)
+        if (fixtures - set(params)) & SERVICE_FIXTURES:
+            item.add_marker(pytest.mark.service)
+        if params.get("backend") == POSTGRES_REDIS or "backends" in fixtures:
+            item.add_marker(pytest.mark.postgres)
+    items.sort(key=_run_order)  # stable: within a rank, the order pytest collected
+
+
 @pytest.fixture(scope="session")
 def backends() -> Iterator[Backends]:
+    missing = [m for m in ("psycopg", "redis") if importlib.util.find_spec(m) is None]
+    missing += [p for p in ("redis-server", "runuser") if shutil.which(p) is None]
+    if not list(Path("/usr/lib/postgresql").glob("*/bin/initdb")):
+        missing.append("initdb")
+    if missing:
+        why = (
+            f"the postgres+redis tests need {', '.join(missing)}: `pip install -e "
+            "'.[dev,postgres,redis]'` and `make backends` (Debian's postgresql, redis-server)"
+        )
+        # `make test` sets it: there a missing backend is a failure, never a quiet skip.
+        if os.environ.get("TPMS_REQUIRE_BACKENDS") == "1":
+            pytest.fail(why)
+        pytest.skip(why)
     servers = Backends.start()
     yield servers
     servers.stop()

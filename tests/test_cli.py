@@ -1,6 +1,11 @@
 import subprocess
 import sys
 
+import pytest
+
+# Each test runs a command in a process of its own: seconds, not milliseconds.
+pytestmark = pytest.mark.slow
+
 
 def test_simulate_prints_every_wheel_and_the_under_inflated_one_sits_low():
     out = subprocess.run(

@@ -3,6 +3,7 @@
 import re
 from pathlib import Path
 
+import pytest
 import yaml
 
 REPO = Path(__file__).resolve().parents[1]
@@ -31,6 +32,7 @@ def test_make_test_lints_first_and_lint_type_checks():
     assert ".venv/bin/python -m mypy" in lint_recipe(), "lint runs the type checker"
 
 
+@pytest.mark.slow  # pytest collects app/ again in a process of its own.
 def test_the_docstring_examples_are_collected_as_tests():
     import subprocess
     import sys

@@ -13,6 +13,9 @@ from app.core.db import MAX_ID
 from tests.service.conftest import make_service, wait_for
 from tests.service.drive_files import csv_bytes, simulated, v70
 
+# Hostile requests to a real server.
+pytestmark = pytest.mark.service
+
 
 @pytest.fixture(scope="module")
 def good_csv():

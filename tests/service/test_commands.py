@@ -12,7 +12,13 @@ from app.drives.models import DriveStatus
 from tests.conftest import SQLITE
 from tests.service.conftest import REPO
 
+# Each test runs the app's commands in processes of their own.
+pytestmark = pytest.mark.service
 
+
+# `make run` seeds the demo on SQLite; the scaled-out deployment (docker-compose.yml) never
+# runs it, so it is not run on PostgreSQL + Redis (the service tests cover that backend).
+@pytest.mark.parametrize("backend", [SQLITE], indirect=True)
 def test_demo_fleet_is_calibrated_and_warns_where_a_tire_is_soft(fresh_service):
     for _ in range(2):
         again = subprocess.run(
@@ -44,7 +50,7 @@ def test_demo_fleet_is_calibrated_and_warns_where_a_tire_is_soft(fresh_service):
         leak = api.get(f"/api/vehicles/{vehicles['Volvo V40 #2']['id']}/status").json()
         assert {w for w, v in leak["wheels"].items() if v["status"] == "warning"} == {"FR"}
         none = api.get(f"/api/vehicles/{vehicles['Volvo V40 #4 (not calibrated)']['id']}/status")
-        assert none.json()["status"] == "uncalibrated"
+        assert none.json()["basis"] == "other_wheels" and none.json()["calibration_id"] is None
 
 
 def test_service_benchmark_runs():

@@ -21,6 +21,9 @@ from app.core.errors import BadInputError, TooLargeError
 from app.drives import ingest
 from app.pipeline.vehicle import WHEELS
 
+# Property-based fuzzing: hundreds of generated files per test.
+pytestmark = pytest.mark.slow
+
 FUZZ = settings(
     max_examples=150,
     deadline=None,  # timed below, per example, against the 10 s goal with a margin
@@ -30,6 +33,7 @@ FUZZ = settings(
 LIMITS = ingest.IngestLimits(
     max_events_per_wheel=50_000, max_duration_s=3600.0, max_decompressed_bytes=8 << 20
 )
+
 MAX_SECONDS = 5.0
 
 

@@ -19,6 +19,9 @@ from tests.service.conftest import make_service, wait_for
 from tests.service.drive_files import parquet_bytes, simulated, v70
 from tests.service.test_bad_input import lines, stored_files
 
+# Each test starts a server (with a worker) held to small limits.
+pytestmark = pytest.mark.service
+
 EVENT_LIMIT = 1_000_000
 
 

@@ -7,8 +7,13 @@ import subprocess
 import sys
 import zipfile
 
+import pytest
+
 from tests.service.conftest import REPO
 from tests.service.drive_files import compressed, csv_bytes, parquet_bytes, simulated, v70
+
+# python -m app upload against a real server.
+pytestmark = pytest.mark.service
 
 
 def upload(service, vehicle_id: int, *paths) -> subprocess.CompletedProcess:

@@ -14,6 +14,9 @@ from tests.service.conftest import make_service, wait_for
 from tests.service.drive_files import csv_bytes, simulated, v70
 from tests.service.test_bad_input import parquet, stored_files
 
+# Raw sockets against a real server.
+pytestmark = pytest.mark.service
+
 BOUNDARY = "tpmsboundary"
 
 
@@ -217,6 +220,7 @@ import sys
 from pathlib import Path
 import app.main  # what a web process has imported once it serves
 from app.drives import ingest
+
 before = set(sys.modules)
 for path in sys.argv[1:]:
     ingest.parse_drive_file(Path(path), counter_bits=16, min_events=192)

@@ -10,6 +10,9 @@ import pytest
 from tests.service.conftest import make_service, wait_for
 from tests.service.drive_files import parquet_bytes, simulated, v70
 
+# Each test starts servers and workers, and kills some.
+pytestmark = pytest.mark.service
+
 
 def upload(api, vehicle_id, data, name="d.parquet"):
     response = api.post(f"/api/vehicles/{vehicle_id}/drives", files={"file": (name, data)})

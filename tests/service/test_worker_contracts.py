@@ -27,6 +27,9 @@ from app.worker import isolation, tasks
 from tests.service.drive_files import parquet_bytes, simulated, v70
 from tests.service.test_limits import job_server
 
+# A real worker process's job, heartbeat and reaper.
+pytestmark = pytest.mark.service
+
 TESTER = Actor.local("test", Via.cli)  # the actor its changes are recorded as
 
 HEARTBEAT_S, STALE_S = 0.2, 1.0
