@@ -21,7 +21,10 @@ run: $(STAMP)
 # whole on one worker (--dist loadfile), so a module's fixtures start once. A missing backend
 # fails here instead of skipping.
 TEST_WORKERS ?= 4
+# numba's cache is filled first (python -m app.pipeline.warmup): in a fresh clone every server's
+# worker would otherwise compile the kernels itself, a dozen at once.
 test: lint browser backends test-js
+	$(PY) -m app.pipeline.warmup >/dev/null
 	TPMS_REQUIRE_BACKENDS=1 $(PY) -m pytest -n $(TEST_WORKERS) --dist loadfile --durations=25
 
 # The inner loop: pure and in-process tests only (no e2e, service, postgres or slow marker),
