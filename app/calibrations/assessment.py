@@ -107,8 +107,11 @@ def vehicle_drive_assessments(*, db: Database, vehicle_id: int) -> dict[int, Ass
         if record is None:
             return {d.id: _read(_wheel_against_wheel(d), None, [d.id]) for d in done}
         stored = drives_repository.stored_results(session, [d.id for d in done if not d.warnings])
+        nominal = record.learned_nominal()  # once, not per drive
         return {
-            d.id: _against(session, record, vehicle, [d], cumulative=False, stored=stored)
+            d.id: _against(
+                session, record, vehicle, [d], cumulative=False, stored=stored, nominal=nominal
+            )
             for d in done
         }
 
@@ -135,6 +138,7 @@ def _against(
     *,
     cumulative: bool,
     stored: dict | None = None,
+    nominal: Nominal | None = None,
 ) -> AssessmentRead:
     """`judged` (done drives in time order, with their wheel rows) against the calibration."""
     usable = [d for d in judged if not d.warnings]
@@ -142,7 +146,7 @@ def _against(
     if stored is None:
         stored = drives_repository.stored_results(session, [d.id for d in usable])
     tracks = [{w: s.wheel_track() for w, s in stored.get(d.id, {}).items()} for d in usable]
-    nominal = record.learned_nominal()
+    nominal = nominal or record.learned_nominal()
     judgement = judge_against_nominal(
         tracks,
         nominal,

@@ -191,8 +191,19 @@ class WheelSummaryColumns:
     valid_fraction: float
     resonance_hz_mean: float | None
     resonance_hz_std: float | None
-    line_estimates: int
-    dropped: list[dict[str, Any]]
+    line_estimates: int | None
+    dropped: list[dict[str, Any]] | None
+
+    @classmethod
+    def unprocessed(cls) -> WheelSummaryColumns:
+        """A wheel that failed: what an earlier run stored of it is cleared."""
+        return cls(
+            valid_fraction=0.0,
+            resonance_hz_mean=None,
+            resonance_hz_std=None,
+            line_estimates=None,
+            dropped=None,
+        )
 
     @classmethod
     def of(cls, result: WheelResult) -> WheelSummaryColumns:

@@ -115,23 +115,13 @@ class WheelOutcome:
 
     def columns(self) -> dict[str, object]:
         """The wheel row's columns (a failed wheel clears what an earlier run stored)."""
-        summary = (
-            asdict(self.summary)
-            if self.summary is not None
-            else {
-                "valid_fraction": 0.0,
-                "resonance_hz_mean": None,
-                "resonance_hz_std": None,
-                "line_estimates": None,
-                "dropped": None,
-            }
-        )
+        summary = self.summary or WheelSummaryColumns.unprocessed()
         return {
             "error": self.error,
             "results": self.results,
             "uniform": self.uniform,
             "pattern_teeth": self.pattern_teeth,
-            **summary,
+            **asdict(summary),
         }
 
 

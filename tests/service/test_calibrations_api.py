@@ -140,6 +140,14 @@ def test_calibration_create_list_show_and_judge(api, fleet):
     indicators = rl["wheels"]["RL"]["indicators"]
     assert indicators["resonance"]["absolute"]["alarm"]["drive_id"] == ids["rl"]
     assert indicators["wheel_radius"]["epsilon_evidence"]["deviation"] > 0.001
+    # The radius evidence never decides a verdict, so it carries no alarm; an ok wheel shows
+    # none anywhere (it had one on ok wheels of an uneven load, which a client showed as one).
+    for verdict in (*nominal["wheels"].values(), *rl["wheels"].values()):
+        radius = verdict["indicators"]["wheel_radius"]
+        assert radius is None or "alarm" not in radius["epsilon_evidence"]
+        if verdict["status"] == "ok":
+            tests = verdict["indicators"]["resonance"]
+            assert tests["absolute"]["alarm"] is None and tests["relative"]["alarm"] is None
     four = api.get(f"/api/drives/{ids['four']}/assessment").json()
     assert {w for w, v in four["wheels"].items() if v["status"] == "warning"} == set(NOMINAL_KPA)
 
