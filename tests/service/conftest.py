@@ -80,7 +80,9 @@ class Service:
         if not worker:
             args.append("--no-worker")
         self.procs.append(self._spawn(args, "server"))
-        deadline = time.monotonic() + 60
+        # Generous: under the parallel suite a start (imports, migrations) competes with three
+        # other workers' for two cores, and 60 s was once not enough.
+        deadline = time.monotonic() + 180
         while time.monotonic() < deadline:
             try:
                 if httpx.get(self.url + "/healthz", timeout=1).status_code == 200:
@@ -138,15 +140,34 @@ def make_service(data_dir: Path, **env: str) -> Service:
     return Service(data_dir=data_dir, env=full_env)
 
 
+# One server with an embedded worker per backend for the whole session; tests make their own
+# vehicles. Not one parametrized fixture: pytest tears such a fixture down whenever the next test
+# has the other parameter, which under `--dist loadfile` is at every module - a server per module
+# and backend, nine CPU seconds each, a quarter of the suite's starts.
 @pytest.fixture(scope="session")
-def service(tmp_path_factory, backend, request) -> Iterator[Service]:
-    """One server with an embedded worker per backend for the whole session; tests make their
-    own vehicles."""
-    env = {} if backend == SQLITE else request.getfixturevalue("backends").env()
-    svc = make_service(tmp_path_factory.mktemp("service"), **env)
-    svc.start_server()
-    yield svc
-    svc.stop()
+def sqlite_service(tmp_path_factory) -> Iterator[Service]:
+    svc = make_service(tmp_path_factory.mktemp("service"))
+    yield from _running(svc)
+
+
+@pytest.fixture(scope="session")
+def postgres_service(tmp_path_factory, backends) -> Iterator[Service]:
+    svc = make_service(tmp_path_factory.mktemp("service"), **backends.env())
+    yield from _running(svc)  # stopped before its PostgreSQL and Redis: it was started after
+
+
+def _running(svc: Service) -> Iterator[Service]:
+    try:
+        svc.start_server()
+        yield svc
+    finally:
+        svc.stop()
+
+
+@pytest.fixture(scope="session")
+def service(backend, request) -> Service:
+    """The session's server on `backend`."""
+    return request.getfixturevalue("sqlite_service" if backend == SQLITE else "postgres_service")
 
 
 @pytest.fixture
