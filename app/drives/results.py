@@ -13,15 +13,16 @@ from __future__ import annotations
 import io
 from dataclasses import dataclass, fields
 from functools import cached_property
-from typing import Any, TypeVar
+from typing import TYPE_CHECKING, Any, TypeVar
 
 import numpy as np
 from numpy.typing import NDArray
 
 from app.drives import spectrogram
-from app.pipeline import WheelResult
-from app.pipeline.spectra import first_seconds, uncorrected_signals, welch_spectrum
 from app.pipeline.tracks import WheelTrack
+
+if TYPE_CHECKING:
+    from app.pipeline import WheelResult
 
 # Spectra from the first 5 minutes of valid driving: 150 averaged 4-s windows show every
 # tooth-error harmonic, and a long drive does not pay a second interpolation of all its events.
@@ -227,6 +228,10 @@ class WheelSummaryColumns:
 
 def pack(result: WheelResult) -> tuple[bytes, bytes]:
     """One wheel's results as its two blobs (small results, uniform speed)."""
+    # Imported here: only the worker packs, and the web, which only reads parts, then starts
+    # without scipy.signal (a second of every web process's and command's start).
+    from app.pipeline.spectra import first_seconds, uncorrected_signals, welch_spectrum
+
     fs_hz = result.uniform[0].fs_hz if result.uniform else 240.0
     corrected = welch_spectrum(first_seconds(list(result.uniform), SPECTRUM_SECONDS))
     raw = welch_spectrum(

@@ -10,8 +10,6 @@ from typing import Any, Literal
 
 import numpy as np
 
-from app.pipeline.spectra import segment_periodograms
-
 # Columns of the spectrogram the drive page asks for first; the worker stores that view.
 DEFAULT_COLUMNS = 400
 DB_STEP = 0.5  # dB per step of a quantized spectrogram: finer than a heatmap's colours show
@@ -73,6 +71,10 @@ def columns(
     samples whose windows centre inside [t0_s, t1_s] are transformed, so a zoom into a long drive
     costs what the zoomed range costs.
     """
+    # Imported on the first spectrogram a process draws, not when the web starts: the pipeline's
+    # spectra module brings scipy.signal, a second of CPU in every web process and command.
+    from app.pipeline import spectra
+
     fs = float(fs_hz)
     columns_t, columns_p = [], []
     freqs = np.zeros(0)
@@ -101,7 +103,7 @@ def columns(
         if not finite.all():
             idx = np.flatnonzero(finite)
             seg = np.interp(np.arange(seg.size), idx, seg[idx])
-        freqs, psd = segment_periodograms(seg, fs_hz=fs, nperseg=nperseg, step=step)
+        freqs, psd = spectra.segment_periodograms(seg, fs_hz=fs, nperseg=nperseg, step=step)
         power = psd.T
         starts = np.arange(psd.shape[0]) * step
         times = (starts + nperseg / 2) / fs

@@ -48,7 +48,7 @@ if TYPE_CHECKING:
 _HOMES = {
     "estimate_resonance": "app.pipeline.resonance",
     "fit_resonance": "app.pipeline.whittle",
-    "PIPELINE_VERSION": "app.pipeline.wheel",
+    "PIPELINE_VERSION": "app.pipeline.version",
     "WheelConfig": "app.pipeline.wheel",
     "WheelResult": "app.pipeline.wheel",
     "process_wheel": "app.pipeline.wheel",

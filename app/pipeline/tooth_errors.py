@@ -21,7 +21,6 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field, replace
 
 import numpy as np
-import scipy.signal
 from numpy.typing import NDArray
 
 from app.pipeline import _validation as check
@@ -403,6 +402,10 @@ def _recursive_estimate(
     if not rows:
         raise ValueError("t_s has too few valid events: no complete revolution in any segment")
     measurements = -np.concatenate(rows, axis=0)  # each row: one measurement of delta per tooth
+    # Imported here: the web pools calibrations' tooth errors with this module and would
+    # otherwise load scipy.signal (a second of CPU) at every start.
+    import scipy.signal
+
     if method == "rls":
         # Exponentially weighted mean: theta_n = sum(l^(n-j) m_j) / sum(l^(n-j)), which is what
         # scalar RLS with forgetting l computes from a diffuse start.

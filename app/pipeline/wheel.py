@@ -26,9 +26,7 @@ from app.pipeline.tooth_errors import (
     estimate_tooth_errors,
 )
 from app.pipeline.tracking import ResonanceTrack, TrackConfig, resonance_track
-
-# Bumped whenever a change can alter any stored result, so the service knows what to reprocess.
-PIPELINE_VERSION = "1.1.1"
+from app.pipeline.version import PIPELINE_VERSION
 
 
 @dataclass(frozen=True)

@@ -2,7 +2,7 @@
 
 huey's SQLite and Redis storages delete a task when a worker dequeues it, so a worker killed
 mid-task loses it. The queue is therefore only a wake-up call: the job's state lives in the app
-database (`Drive.status`, `heartbeat_at`, `claim_generation`), and `app.worker.tasks.reap`
+database (`Drive.status`, `heartbeat_at`, `claim_generation`), and `app.worker.reaper.reap`
 queues again whatever a dead worker held. Tasks take a drive id and nothing else.
 
 A wake-up the queue refuses (Redis down) is kept in memory and sent again by the process's

@@ -35,7 +35,6 @@ from app.vehicles import repository as vehicles
 from app.worker.isolation import JobLimitError, run_limited
 
 log = logging.getLogger(__name__)
-MAX_ATTEMPTS = 3
 T = TypeVar("T")
 
 
@@ -352,30 +351,3 @@ def _check_spec(
         counters={w: c for w, c in counters.items() if w in processed} or None,
         candidates=claimed.candidates,
     )
-
-
-def reap(db: Database, settings: Settings, enqueue) -> int:
-    """Queue again the drives whose worker died, or whose wake-up was lost; give up after
-    `MAX_ATTEMPTS` deaths. Returns how many drives were queued again."""
-    now = utcnow()
-    stale = timedelta(seconds=settings.stale_after_s)
-    requeue = []
-    with db.write_session() as session:
-        for drive in repository.stale_jobs(
-            session, processing_before=now - stale, queued_before=now - 5 * stale
-        ):
-            if drive.status == DriveStatus.processing:
-                drive.claim_generation += 1  # the stalled worker, if it wakes, cannot write
-            if drive.status == DriveStatus.processing and drive.attempts >= MAX_ATTEMPTS:
-                drive.status = DriveStatus.failed
-                drive.error = (
-                    f"gave up after {drive.attempts} attempts: the worker stopped "
-                    "responding each time (out of memory or killed?)"
-                )
-                continue
-            drive.status = DriveStatus.queued
-            drive.queued_at = now
-            requeue.append(drive.id)
-    for drive_id in requeue:
-        enqueue(drive_id)
-    return len(requeue)

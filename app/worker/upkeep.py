@@ -1,6 +1,6 @@
 """The chores every web and worker process does beside its main work, in one thread.
 
-* Reap: queue again the drives whose worker died (`tasks.reap`). It runs in web processes too,
+* Reap: queue again the drives whose worker died (`reaper.reap`). It runs in web processes too,
   so drives are recovered even while no worker runs or every worker has crashed; reaps in many
   processes are safe because each row is taken under a lock (`repository.stale_jobs`).
 * Send the wake-ups the queue refused (`JobQueue.send_owed`).
@@ -21,7 +21,7 @@ from app.core.config import Settings
 from app.core.db import Database, utcnow
 from app.worker import repository
 from app.worker.queue import JobQueue
-from app.worker.tasks import reap
+from app.worker.reaper import reap
 
 log = logging.getLogger(__name__)
 FORGET_WORKERS_AFTER = timedelta(days=1)

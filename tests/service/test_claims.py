@@ -14,7 +14,7 @@ from app.drives import repository
 from app.drives import service as drives
 from app.vehicles import service as vehicles
 from app.vehicles.schemas import VehicleCreate
-from app.worker import tasks
+from app.worker import reaper, tasks
 from tests.service.drive_files import parquet_bytes, simulated, v70
 
 TESTER = Actor.local("test", Via.cli)  # the actor its changes are recorded as
@@ -99,7 +99,7 @@ def test_a_reaped_claim_cannot_write_after_its_worker_wakes_up(world):
     requeued: list[int] = []
     # A reaper for which every heartbeat is stale (bypassing the settings' own check).
     impatient = settings.model_copy(update={"stale_after_s": 0.0})
-    assert tasks.reap(db, impatient, requeued.append) == 1 and requeued == [drive_id]
+    assert reaper.reap(db, impatient, requeued.append) == 1 and requeued == [drive_id]
     assert tasks.store(db, stalled, computed) == "superseded"
     assert status(db, drive_id)[0] == "queued"
 

@@ -27,7 +27,7 @@ from app.drives import service as drives
 from app.drives.models import Drive
 from app.vehicles import service as vehicles
 from app.vehicles.schemas import VehicleCreate
-from app.worker import tasks
+from app.worker import reaper, tasks
 from bench.localbackends import Backends
 from tests.conftest import POSTGRES_REDIS, SQLITE
 from tests.service.conftest import REPO, make_service, wait_for
@@ -109,11 +109,11 @@ def test_concurrent_reapers_queue_each_stale_drive_again_exactly_once(tmp_path, 
             woken: list[int] = []
             barrier = threading.Barrier(4)
 
-            def reaper(woken=woken, barrier=barrier):
+            def reap_once(woken=woken, barrier=barrier):
                 barrier.wait()
-                tasks.reap(db, settings, woken.append)
+                reaper.reap(db, settings, woken.append)
 
-            threads = [threading.Thread(target=reaper) for _ in range(4)]
+            threads = [threading.Thread(target=reap_once) for _ in range(4)]
             for t in threads:
                 t.start()
             for t in threads:
@@ -133,7 +133,8 @@ def test_a_worker_told_to_stop_hands_its_drive_back_at_once(fresh_service):
     fresh_service.start_server(worker=False)
     with fresh_service.client() as api:
         vehicle = api.post("/api/vehicles", json=v70()).json()
-        long_drive = simulated(seconds=1200.0, seed=24, wheels=FOUR_WHEELS)
+        # Long enough (seconds of work) to be caught mid-drive; the stop lands within 10 ms.
+        long_drive = simulated(seconds=300.0, seed=24, wheels=FOUR_WHEELS)
         drive_id = upload(api, vehicle["id"], parquet_bytes(long_drive), "long.parquet")
         worker = fresh_service.start_worker()
         deadline = time.monotonic() + 60

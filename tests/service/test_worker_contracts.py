@@ -23,7 +23,7 @@ from app.drives import service as drives
 from app.drives.models import Drive
 from app.vehicles import service as vehicles
 from app.vehicles.schemas import VehicleCreate, VehicleUpdate
-from app.worker import isolation, tasks
+from app.worker import isolation, reaper, tasks
 from tests.service.drive_files import parquet_bytes, simulated, v70
 from tests.service.test_limits import job_server
 
@@ -91,7 +91,7 @@ def test_a_job_longer_than_stale_after_s_keeps_its_heartbeat_and_is_never_reaped
         deadline = time.monotonic() + 3 * STALE_S
         while time.monotonic() < deadline:
             time.sleep(HEARTBEAT_S)
-            tasks.reap(db, settings, requeued.append)
+            reaper.reap(db, settings, requeued.append)
             row = drive_row(db, drive.id)
             assert row.status == "processing", f"the running job lost its drive: {row.status}"
             beats.append(row.heartbeat_at)
@@ -106,7 +106,7 @@ def test_a_job_longer_than_stale_after_s_keeps_its_heartbeat_and_is_never_reaped
 
 
 @pytest.mark.parametrize(
-    ("attempts", "expected"), [(tasks.MAX_ATTEMPTS - 1, "queued"), (tasks.MAX_ATTEMPTS, "failed")]
+    ("attempts", "expected"), [(reaper.MAX_ATTEMPTS - 1, "queued"), (reaper.MAX_ATTEMPTS, "failed")]
 )
 def test_the_reaper_gives_up_exactly_after_max_attempts_deaths(world, attempts, expected):
     db, settings = world
@@ -119,7 +119,7 @@ def test_the_reaper_gives_up_exactly_after_max_attempts_deaths(world, attempts, 
             .values(status="processing", attempts=attempts, heartbeat_at=dead_since)
         )
     requeued: list[int] = []
-    tasks.reap(db, settings, requeued.append)
+    reaper.reap(db, settings, requeued.append)
     row = drive_row(db, drive.id)
     assert row.status == expected, f"after {attempts} deaths: {row.status}"
     assert requeued == ([drive.id] if expected == "queued" else []), requeued
