@@ -140,32 +140,43 @@ def drive_parquet(vehicle: DemoVehicle, drive: DemoDrive, seed: int) -> bytes:
 
 
 def seed_demo(settings: Settings, enqueue) -> list[int]:
-    """Create, process and calibrate the fleet (idempotent: existing vehicles, identical drives
-    and existing calibrations are kept)."""
+    """Create, process and calibrate the fleet (idempotent: existing vehicles, their demo drives
+    (by file name) and existing calibrations are kept)."""
     db = Database.from_settings(settings)
     drive_ids = []
     try:
         for v_index, vehicle in enumerate(FLEET):
             vehicle_id = _vehicle(db, vehicle)
             learn_from = []
+            # A drive stored by an earlier run is not simulated again (a second of CPU each):
+            # every `make run` seeds, and only the first should wait for it.
+            stored = {
+                d.original_filename: d.id
+                for d in drives.list_drives(db=db, vehicle_id=vehicle_id)[0]
+            }
             for d_index, drive in enumerate(vehicle.drives):
-                pressures = _measured_kpa(vehicle, drive.scenario)
-                row, _ = drives.upload(
-                    db=db,
-                    settings=settings,
-                    actor=DEMO,
-                    enqueue=enqueue,
-                    vehicle_id=vehicle_id,
-                    source=io.BytesIO(drive_parquet(vehicle, drive, seed=100 * v_index + d_index)),
-                    filename=f"demo-{v_index + 1}-{d_index + 1}.parquet",
-                    label=drive.label,
-                    started_at=drive.started_at,
-                    pressures_kpa=pressures,
-                )
-                process_drive(db, settings, row.id)  # here, so calibrations can follow
-                drive_ids.append(row.id)
+                filename = f"demo-{v_index + 1}-{d_index + 1}.parquet"
+                drive_id = stored.get(filename)
+                if drive_id is None:
+                    seed = 100 * v_index + d_index
+                    drive_id = drives.upload(
+                        db=db,
+                        settings=settings,
+                        actor=DEMO,
+                        enqueue=enqueue,
+                        vehicle_id=vehicle_id,
+                        source=io.BytesIO(drive_parquet(vehicle, drive, seed=seed)),
+                        filename=filename,
+                        label=drive.label,
+                        started_at=drive.started_at,
+                        pressures_kpa=_measured_kpa(vehicle, drive.scenario),
+                    )[0].id
+                # Here, so calibrations can follow (a drive already done is skipped; one an
+                # interrupted run left queued is processed now).
+                process_drive(db, settings, drive_id)
+                drive_ids.append(drive_id)
                 if drive.calibrate:
-                    learn_from.append(row.id)
+                    learn_from.append(drive_id)
             with db.read_session() as session:
                 calibrated = calibration_repo.active_id(session, vehicle_id) is not None
             if learn_from and not calibrated:
