@@ -18,8 +18,11 @@ indirect=True)``.
 from __future__ import annotations
 
 import importlib.util
+import json
 import os
+import resource
 import shutil
+import time
 from collections.abc import Iterator
 from pathlib import Path
 
@@ -115,3 +118,28 @@ def backend_env(backend, request) -> dict[str, str]:
     if backend == SQLITE:
         return {}
     return request.getfixturevalue("backends").env()
+
+
+# `TPMS_SUITE_CPU=<file>`: one JSON line per test with the CPU seconds it cost, its own and its
+# reaped child processes' (servers, workers, CLIs), for bench/suite_cpu.py's ranking. The suite's
+# cost is CPU on a 2-core machine, not wall time, which other tests stretch.
+_CPU_LOG = os.environ.get("TPMS_SUITE_CPU")
+
+
+def _cpu_s() -> float:
+    own, children = (
+        resource.getrusage(w) for w in (resource.RUSAGE_SELF, resource.RUSAGE_CHILDREN)
+    )
+    return own.ru_utime + own.ru_stime + children.ru_utime + children.ru_stime
+
+
+@pytest.hookimpl(hookwrapper=True)
+def pytest_runtest_protocol(item, nextitem):
+    if not _CPU_LOG:
+        yield
+        return
+    cpu0, wall0 = _cpu_s(), time.monotonic()
+    yield
+    line = {"test": item.nodeid, "cpu_s": _cpu_s() - cpu0, "wall_s": time.monotonic() - wall0}
+    with open(_CPU_LOG, "a") as log:
+        log.write(json.dumps(line) + "\n")

@@ -219,7 +219,7 @@ def test_a_drive_over_the_time_limit_is_stopped_once_and_the_worker_goes_on(tmp_
             while api.get("/healthz").json()["workers"]["alive"] < 1:
                 assert time.monotonic() < deadline, "the worker never came up"
                 time.sleep(0.05)
-            long_drive = simulated(seconds=1200.0, seed=54, wheels=("FL", "FR", "RL", "RR"))
+            long_drive = simulated(seconds=300.0, seed=54, wheels=("FL", "FR", "RL", "RR"))
             stuck_id = post(api, vehicle["id"], "stuck.parquet", parquet_bytes(long_drive))
             stuck_id = stuck_id.json()["id"]
             while not (jobs := job_children(server_pid)):

@@ -36,7 +36,8 @@ def test_drives_wait_in_the_queue_until_a_worker_starts(fresh_service):
 
 def test_killed_worker_mid_drive_is_recovered_and_nothing_is_lost(fresh_service):
     fresh_service.start_server(worker=False)
-    long_drive = simulated(seconds=1200.0, seed=22, wheels=("FL", "FR", "RL", "RR"))
+    # Long enough (seconds of work) to be caught mid-drive; the kill lands within 10 ms.
+    long_drive = simulated(seconds=300.0, seed=22, wheels=("FL", "FR", "RL", "RR"))
     short_drive = simulated(seconds=15.0, seed=23)
     with fresh_service.client() as api:
         vehicle = api.post("/api/vehicles", json=v70()).json()
