@@ -220,51 +220,169 @@ class Assessment:
     threshold: float
 
 
-@dataclass
-class _Series:
-    """One test's steps in time order, with their time stamps."""
+def _empty() -> NDArray[np.float64]:
+    return np.zeros(0)
 
-    t_cum: list[NDArray[np.float64]] = field(default_factory=list)
-    drive: list[NDArray[np.int64]] = field(default_factory=list)
-    t_drive: list[NDArray[np.float64]] = field(default_factory=list)
-    step: list[NDArray[np.float64]] = field(default_factory=list)
-    deviation: list[NDArray[np.float64]] = field(default_factory=list)
-    variance: list[NDArray[np.float64]] = field(default_factory=list)
 
-    def add(
-        self, d: int, offset: float, t: NDArray, step: NDArray, dev: NDArray, var: NDArray
-    ) -> None:
-        self.t_cum.append(offset + t)
-        self.drive.append(np.full(t.size, d, dtype=np.int64))
-        self.t_drive.append(t)
-        self.step.append(step)
-        self.deviation.append(dev)
-        self.variance.append(var)
+@dataclass(frozen=True, eq=False)
+class CusumState:
+    """One sequential test of one wheel after the driving judged so far: the CUSUM statistic,
+    its peak, its first alarm and its number of steps; and the steps that may still fall in the
+    recent driving its deviation is the mean of (their cumulative time, deviation and variance),
+    at most `DetectionConfig.recent_s` of them. Small and bounded, whatever the history."""
 
-    def test(self, threshold: float, recent_s: float, overlap: float, end_s: float) -> CusumResult:
-        if not self.t_cum or sum(x.size for x in self.t_cum) == 0:
-            return CusumResult.empty()
-        t = np.concatenate(self.t_cum)
-        order = np.argsort(t, kind="stable")
-        t = t[order]
-        step = np.concatenate(self.step)[order]
-        stat = cusum(step)
-        alarm = None
-        hit = np.flatnonzero(stat >= threshold)
-        if hit.size:
-            k = order[hit[0]]
+    statistic: float = 0.0
+    peak: float = 0.0
+    alarm: Alarm | None = None
+    n: int = 0
+    recent_t_s: NDArray[np.float64] = field(default_factory=_empty)
+    recent_deviation: NDArray[np.float64] = field(default_factory=_empty)
+    recent_variance: NDArray[np.float64] = field(default_factory=_empty)
+
+    def after(
+        self,
+        steps: _DriveSteps,
+        *,
+        drive_index: int,
+        offset_s: float,
+        end_s: float,
+        config: DetectionConfig,
+    ) -> CusumState:
+        """The state once drive `drive_index`'s steps (`offset_s` into the judged driving,
+        which now ends at `end_s`) have been added, in their time order."""
+        if steps.t_s.size == 0:
+            return self
+        order = np.argsort(steps.t_s, kind="stable")
+        t_drive = steps.t_s[order]
+        t = offset_s + t_drive
+        # Page's recursion from where the last drive left it: g = C - min(0, min C), C = g0 + sum.
+        c = self.statistic + np.cumsum(steps.step[order])
+        stat = c - np.minimum(np.minimum.accumulate(c), 0.0)
+        alarm = self.alarm
+        hit = np.flatnonzero(stat >= config.threshold)
+        if alarm is None and hit.size:
             alarm = Alarm(
-                drive_index=int(np.concatenate(self.drive)[k]),
-                at_s=round(float(np.concatenate(self.t_drive)[k]), 1),
+                drive_index=drive_index,
+                at_s=round(float(t_drive[hit[0]]), 1),
                 cumulative_s=round(float(t[hit[0]]), 1),
             )
-        dev = np.concatenate(self.deviation)[order]
-        var = np.concatenate(self.variance)[order]
-        recent = t >= min(end_s, t[-1]) - recent_s
+        t_all = np.concatenate((self.recent_t_s, t))
+        dev_all = np.concatenate((self.recent_deviation, steps.deviation[order]))
+        var_all = np.concatenate((self.recent_variance, steps.variance[order]))
+        # Later drives only move the cut later, so what is cut now is never recent again.
+        keep = t_all >= _recent_from(t_all, end_s, config)
+        return CusumState(
+            statistic=float(stat[-1]),
+            peak=max(self.peak, float(stat.max())),
+            alarm=alarm,
+            n=self.n + int(t.size),
+            recent_t_s=t_all[keep],
+            recent_deviation=dev_all[keep],
+            recent_variance=var_all[keep],
+        )
+
+    def result(self, end_s: float, *, overlap: float, config: DetectionConfig) -> CusumResult:
+        """The test's result at the end (`end_s`) of the judged driving."""
+        if self.n == 0:
+            return CusumResult.empty()
+        recent = self.recent_t_s >= _recent_from(self.recent_t_s, end_s, config)
         n = int(recent.sum())
-        mean = float(np.mean(dev[recent]))
-        std = float(np.sqrt(np.mean(var[recent]) * min(1.0, overlap / n)))
-        return CusumResult(mean, std, float(stat[-1]), float(stat.max()), alarm, int(t.size))
+        mean = float(np.mean(self.recent_deviation[recent]))
+        std = float(np.sqrt(np.mean(self.recent_variance[recent]) * min(1.0, overlap / n)))
+        return CusumResult(mean, std, self.statistic, self.peak, self.alarm, self.n)
+
+
+def _recent_from(t_s: NDArray[np.float64], end_s: float, config: DetectionConfig) -> float:
+    """Where the recent driving starts: `recent_s` before the end (or before the last step,
+    where a drive's last estimates are dated after its end)."""
+    return min(end_s, float(t_s.max())) - config.recent_s
+
+
+@dataclass(frozen=True)
+class _DriveSteps:
+    """One test's steps on one drive: time in the drive (s), LLR step, deviation, variance."""
+
+    t_s: NDArray[np.float64]
+    step: NDArray[np.float64]
+    deviation: NDArray[np.float64]
+    variance: NDArray[np.float64]
+
+
+@dataclass(frozen=True, eq=False)
+class WheelState:
+    """A wheel's three tests after the driving judged so far; `radius` is None until a drive
+    had the four wheels eq. (5.2) needs."""
+
+    absolute: CusumState = field(default_factory=CusumState)
+    relative: CusumState = field(default_factory=CusumState)
+    radius: CusumState | None = None
+
+
+@dataclass(frozen=True, eq=False)
+class DetectorState:
+    """The detector after `drives` drives judged as one cumulative drive of `driving_s` seconds,
+    as a car carries it across ignition cycles: fold drives in with `after`, read the verdict
+    with `assessment`. `assess` is that fold from the start; a vehicle's stored state after
+    each drive lets the next drive continue it without reading any earlier track."""
+
+    drives: int = 0
+    driving_s: float = 0.0
+    wheels: dict[str, WheelState] = field(default_factory=dict)
+
+    def after(
+        self, drive: DriveTracks, nominal: Nominal, config: DetectionConfig | None = None
+    ) -> DetectorState:
+        """The state once `drive` (the next drive in time order) has been judged."""
+        config = config or DetectionConfig()
+        end_s = self.driving_s + max((t.end_s for t in drive.values()), default=0.0)
+        absolute, relative, radius = _drive_steps(drive, nominal, config)
+
+        def advance(state: CusumState, steps: _DriveSteps | None) -> CusumState:
+            if steps is None:
+                return state
+            return state.after(
+                steps,
+                drive_index=self.drives,
+                offset_s=self.driving_s,
+                end_s=end_s,
+                config=config,
+            )
+
+        wheels = {}
+        for wheel in sorted(set(self.wheels) | set(drive), key=WHEELS.index):
+            old = self.wheels.get(wheel, WheelState())
+            rad = radius.get(wheel)
+            wheels[wheel] = WheelState(
+                absolute=advance(old.absolute, absolute.get(wheel)),
+                relative=advance(old.relative, relative.get(wheel)),
+                radius=old.radius if rad is None else advance(old.radius or CusumState(), rad),
+            )
+        return DetectorState(drives=self.drives + 1, driving_s=end_s, wheels=wheels)
+
+    def assessment(self, nominal: Nominal, config: DetectionConfig | None = None) -> Assessment:
+        """The verdict on the driving judged so far."""
+        config = config or DetectionConfig()
+        verdicts = {
+            w: _verdict(w, state, nominal, config, self.driving_s)
+            for w, state in self.wheels.items()
+        }
+        statuses = [v.status for v in verdicts.values()]
+        if not verdicts:
+            overall = UNKNOWN
+        elif WARNING in statuses:
+            overall = WARNING
+        elif UNKNOWN in statuses or UNCALIBRATED in statuses:
+            overall = UNKNOWN
+        else:
+            overall = OK
+        devs = [v.deviation_hz for v in verdicts.values() if v.deviation_hz is not None]
+        return Assessment(
+            status=overall,
+            wheels=verdicts,
+            driving_s=round(self.driving_s, 1),
+            common_mode_hz=round(float(np.mean(devs)), 3) if devs else None,
+            threshold=config.threshold,
+        )
 
 
 def cusum(steps: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -320,93 +438,63 @@ def assess(
         and time it started, and the three tests behind it.
     """
     config = config or DetectionConfig()
-    present = sorted({w for d in drives for w in d}, key=WHEELS.index)
-    evidence = _Evidence.of(present)
-    offset = 0.0
-    for d, drive in enumerate(drives):
-        evidence.add_drive(d, offset, drive, nominal, config)
-        offset += max((t.end_s for t in drive.values()), default=0.0)
-    verdicts = {w: _verdict(w, evidence, nominal, config, offset) for w in present}
-    statuses = [v.status for v in verdicts.values()]
-    if not verdicts:
-        overall = UNKNOWN
-    elif WARNING in statuses:
-        overall = WARNING
-    elif UNKNOWN in statuses or UNCALIBRATED in statuses:
-        overall = UNKNOWN
-    else:
-        overall = OK
-    devs = [v.deviation_hz for v in verdicts.values() if v.deviation_hz is not None]
-    return Assessment(
-        status=overall,
-        wheels=verdicts,
-        driving_s=round(offset, 1),
-        common_mode_hz=round(float(np.mean(devs)), 3) if devs else None,
-        threshold=config.threshold,
-    )
+    state = DetectorState()
+    for drive in drives:
+        state = state.after(drive, nominal, config)
+    return state.assessment(nominal, config)
 
 
-@dataclass
-class _Evidence:
-    """Each wheel's three tests' steps so far, drive after drive (one cumulative drive)."""
-
-    absolute: dict[str, _Series]
-    relative: dict[str, _Series]
-    radius: dict[str, _Series]
-
-    @classmethod
-    def of(cls, wheels: Sequence[str]) -> _Evidence:
-        return cls(*({w: _Series() for w in wheels} for _ in range(3)))
-
-    def add_drive(
-        self, d: int, offset: float, drive: DriveTracks, nominal: Nominal, config: DetectionConfig
-    ) -> None:
-        """Drive `d` (starting `offset` s into the judged driving): every wheel's steps."""
-        weight = 1.0 / config.estimates_per_window
-        half_window = config.window_s / 2
-        grid: dict[str, tuple[NDArray[np.int64], NDArray[np.float64], NDArray[np.float64]]] = {}
-        for wheel, track in drive.items():
-            cal = nominal.wheels.get(wheel)
-            if cal is None or track.t_s.size == 0:
-                continue
-            dev, std, allowance = _deviation(track, cal, nominal.rolling_radius_m, config)
-            info_t = track.t_s + half_window  # when the estimate's data is all in
-            step = _llr_step(dev, std, allowance, config.absolute_shift_hz, config, weight)
-            self.absolute[wheel].add(d, offset, info_t, step, dev, std**2)
-            bins = np.rint((track.t_s - config.block_s / 2) / config.block_s).astype(np.int64)
-            grid[wheel] = (bins, dev, std**2)
-        rad = _radius_steps(drive, nominal, config)
-        for wheel, (bins, dev, var, step) in _relative(grid, nominal, config, weight).items():
-            info_t = np.asarray((bins + 0.5) * config.block_s + half_window, dtype=np.float64)
-            extra = np.zeros(step.size)
-            if rad is not None and config.fuse_radius:
-                rad_bins, rad_step = rad[0], rad[1][wheel]
-                pos = np.clip(np.searchsorted(rad_bins, bins), 0, rad_bins.size - 1)
-                r = np.where(rad_bins[pos] == bins, rad_step[pos], 0.0)
-                # Confirmation only: never more than the resonance evidence, never alone.
-                extra = np.clip(r, 0.0, np.maximum(step, 0.0))
-            self.relative[wheel].add(d, offset, info_t, step + extra, dev, var)
-        if rad is not None:
-            rad_bins, rad_steps, eps_dev, eps_var = rad
-            t = (rad_bins + 0.5) * config.block_s
-            for wheel in self.radius:
-                if wheel in rad_steps:
-                    signed = RADIUS_SIGN[wheel] * eps_dev
-                    self.radius[wheel].add(d, offset, t, rad_steps[wheel], signed, eps_var)
+def _drive_steps(
+    drive: DriveTracks, nominal: Nominal, config: DetectionConfig
+) -> tuple[dict[str, _DriveSteps], dict[str, _DriveSteps], dict[str, _DriveSteps]]:
+    """One drive's steps of each wheel's absolute, (fused) relative and wheel-radius test."""
+    weight = 1.0 / config.estimates_per_window
+    half_window = config.window_s / 2
+    absolute, relative, radius = {}, {}, {}
+    grid: dict[str, tuple[NDArray[np.int64], NDArray[np.float64], NDArray[np.float64]]] = {}
+    for wheel, track in drive.items():
+        cal = nominal.wheels.get(wheel)
+        if cal is None or track.t_s.size == 0:
+            continue
+        dev, std, allowance = _deviation(track, cal, nominal.rolling_radius_m, config)
+        info_t = track.t_s + half_window  # when the estimate's data is all in
+        step = _llr_step(dev, std, allowance, config.absolute_shift_hz, config, weight)
+        absolute[wheel] = _DriveSteps(info_t, step, dev, std**2)
+        bins = np.rint((track.t_s - config.block_s / 2) / config.block_s).astype(np.int64)
+        grid[wheel] = (bins, dev, std**2)
+    rad = _radius_steps(drive, nominal, config)
+    for wheel, (bins, dev, var, step) in _relative(grid, nominal, config, weight).items():
+        info_t = np.asarray((bins + 0.5) * config.block_s + half_window, dtype=np.float64)
+        extra = np.zeros(step.size)
+        if rad is not None and config.fuse_radius:
+            rad_bins, rad_step = rad[0], rad[1][wheel]
+            pos = np.clip(np.searchsorted(rad_bins, bins), 0, rad_bins.size - 1)
+            r = np.where(rad_bins[pos] == bins, rad_step[pos], 0.0)
+            # Confirmation only: never more than the resonance evidence, never alone.
+            extra = np.clip(r, 0.0, np.maximum(step, 0.0))
+        relative[wheel] = _DriveSteps(info_t, step + extra, dev, var)
+    if rad is not None:
+        rad_bins, rad_steps, eps_dev, eps_var = rad
+        t = np.asarray((rad_bins + 0.5) * config.block_s, dtype=np.float64)
+        for wheel, steps in rad_steps.items():
+            signed = np.asarray(RADIUS_SIGN[wheel] * eps_dev, dtype=np.float64)
+            radius[wheel] = _DriveSteps(t, steps, signed, eps_var)
+    return absolute, relative, radius
 
 
 def _verdict(
-    wheel: str, evidence: _Evidence, nominal: Nominal, config: DetectionConfig, end_s: float
+    wheel: str, state: WheelState, nominal: Nominal, config: DetectionConfig, end_s: float
 ) -> WheelVerdict:
     """A wheel's verdict from its tests at the end of the judged driving."""
     if wheel not in nominal.wheels:
         empty = CusumResult.empty()
         return WheelVerdict(UNCALIBRATED, None, None, None, empty, empty, None, 0)
-    h, recent_s, overlap = config.threshold, config.recent_s, config.estimates_per_window
-    a = evidence.absolute[wheel].test(h, recent_s, overlap, end_s)
-    rel = evidence.relative[wheel].test(h, recent_s, overlap, end_s)
-    radius = evidence.radius[wheel]
-    rad_test = radius.test(h, recent_s, 1.0, end_s) if radius.t_cum else None
+    h, overlap = config.threshold, config.estimates_per_window
+    a = state.absolute.result(end_s, overlap=overlap, config=config)
+    rel = state.relative.result(end_s, overlap=overlap, config=config)
+    rad_test = (
+        None if state.radius is None else state.radius.result(end_s, overlap=1.0, config=config)
+    )
     tests: tuple[tuple[Alarm | None, Literal["absolute", "relative"]], ...] = (
         (a.alarm, "absolute"),
         (rel.alarm, "relative"),

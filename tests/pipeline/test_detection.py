@@ -12,6 +12,8 @@ from app.pipeline.detection import (
     UNKNOWN,
     WARNING,
     DetectionConfig,
+    DetectorState,
+    _drive_steps,
     _llr_step,
     assess,
     cusum,
@@ -140,6 +142,55 @@ def test_drives_judged_together_carry_the_evidence_over(nominal):
     assert alarm is not None and alarm.drive_index == 1
     assert alarm.at_s < 30 and alarm.cumulative_s == pytest.approx(120.0 + alarm.at_s, abs=0.2)
     assert result.driving_s == pytest.approx(320.0, abs=1.0)
+
+
+def test_the_state_carried_from_drive_to_drive_is_one_pass_over_all_their_steps(nominal):
+    """The fold (what a vehicle's stored state continues) against the one-pass recursion over
+    every drive's steps laid end to end, each drive's in time order."""
+    config = DetectionConfig(recent_s=90.0)
+    drives = [drive(seed=60 + i, seconds=70.0, shift={"RL": -0.3 * i}) for i in range(6)]
+    state = DetectorState()
+    for one in drives:
+        state = state.after(one, nominal, config)
+    offsets = np.cumsum([0.0] + [max(t.end_s for t in d.values()) for d in drives])
+    for wheel in WHEELS:
+        for test in ("absolute", "relative"):
+            t, step, dev = [], [], []
+            for k, one in enumerate(drives):
+                steps = _drive_steps(one, nominal, config)[test == "relative"][wheel]
+                order = np.argsort(steps.t_s, kind="stable")
+                t.append(offsets[k] + steps.t_s[order])
+                step.append(steps.step[order])
+                dev.append(steps.deviation[order])
+            t, step, dev = (np.concatenate(x) for x in (t, step, dev))
+            g = cusum(step)
+            carried = getattr(state.wheels[wheel], test)
+            where = f"{wheel} {test}"
+            assert_allclose(carried.statistic, g[-1], rtol=1e-12, err_msg=where)
+            assert_allclose(carried.peak, g.max(), rtol=1e-12, err_msg=where)
+            assert carried.n == t.size, where
+            hit = np.flatnonzero(g >= config.threshold)
+            if hit.size:
+                assert carried.alarm.cumulative_s == round(float(t[hit[0]]), 1), where
+            else:
+                assert carried.alarm is None, where
+            result = carried.result(state.driving_s, overlap=5.0, config=config)
+            recent = t >= min(offsets[-1], t.max()) - config.recent_s
+            assert_allclose(result.deviation, dev[recent].mean(), rtol=1e-12, err_msg=where)
+    assert state.drives == len(drives) and state.driving_s == pytest.approx(offsets[-1])
+
+
+def test_the_carried_state_stays_small_however_long_the_history(nominal):
+    config = DetectionConfig()
+    state = DetectorState()
+    for i in range(30):
+        state = state.after(drive(seed=90 + i, seconds=100.0), nominal, config)
+    # At most `recent_s` of steps (one per 2-s block), plus the last window's late-dated ones.
+    most = config.recent_s / config.block_s + config.window_s / config.block_s + 1
+    for wheel, wheel_state in state.wheels.items():
+        for test in (wheel_state.absolute, wheel_state.relative, wheel_state.radius):
+            assert test.recent_t_s.size <= most, (wheel, test.recent_t_s.size)
+            assert test.n > 1000, "every step counted, none kept"
 
 
 def test_bad_configs_and_tracks():
