@@ -41,7 +41,7 @@ calibration, as in a car.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass, field
 from enum import StrEnum
 from typing import Literal
@@ -281,6 +281,33 @@ class CusumState:
             recent_variance=var_all[keep],
         )
 
+    def to_arrays(self, prefix: str) -> dict[str, NDArray]:
+        alarm = self.alarm
+        return {
+            f"{prefix}.scalars": np.array([self.statistic, self.peak, float(self.n)]),
+            f"{prefix}.alarm": np.array(
+                [] if alarm is None else [alarm.drive_index, alarm.at_s, alarm.cumulative_s]
+            ),
+            f"{prefix}.recent": np.stack(
+                (self.recent_t_s, self.recent_deviation, self.recent_variance)
+            ),
+        }
+
+    @classmethod
+    def from_arrays(cls, arrays: Mapping[str, NDArray], prefix: str) -> CusumState:
+        statistic, peak, n = arrays[f"{prefix}.scalars"].tolist()
+        alarm = arrays[f"{prefix}.alarm"].tolist()
+        t_s, deviation, variance = arrays[f"{prefix}.recent"]
+        return cls(
+            statistic=statistic,
+            peak=peak,
+            alarm=Alarm(int(alarm[0]), alarm[1], alarm[2]) if alarm else None,
+            n=int(n),
+            recent_t_s=t_s.copy(),
+            recent_deviation=deviation.copy(),
+            recent_variance=variance.copy(),
+        )
+
     def result(self, end_s: float, *, overlap: float, config: DetectionConfig) -> CusumResult:
         """The test's result at the end (`end_s`) of the judged driving."""
         if self.n == 0:
@@ -358,6 +385,32 @@ class DetectorState:
                 radius=old.radius if rad is None else advance(old.radius or CusumState(), rad),
             )
         return DetectorState(drives=self.drives + 1, driving_s=end_s, wheels=wheels)
+
+    def to_arrays(self) -> dict[str, NDArray]:
+        """The state as named arrays (to store it; `from_arrays` reads it back exactly)."""
+        arrays = {"drives": np.array([self.drives, self.driving_s])}
+        for wheel, state in self.wheels.items():
+            arrays |= state.absolute.to_arrays(f"{wheel}.absolute")
+            arrays |= state.relative.to_arrays(f"{wheel}.relative")
+            if state.radius is not None:
+                arrays |= state.radius.to_arrays(f"{wheel}.radius")
+        return arrays
+
+    @classmethod
+    def from_arrays(cls, arrays: Mapping[str, NDArray]) -> DetectorState:
+        drives, driving_s = arrays["drives"].tolist()
+        present = {name.split(".")[0] for name in arrays if name != "drives"}
+        wheels = {
+            wheel: WheelState(
+                absolute=CusumState.from_arrays(arrays, f"{wheel}.absolute"),
+                relative=CusumState.from_arrays(arrays, f"{wheel}.relative"),
+                radius=CusumState.from_arrays(arrays, f"{wheel}.radius")
+                if f"{wheel}.radius.scalars" in arrays
+                else None,
+            )
+            for wheel in sorted(present, key=WHEELS.index)
+        }
+        return cls(drives=int(drives), driving_s=driving_s, wheels=wheels)
 
     def assessment(self, nominal: Nominal, config: DetectionConfig | None = None) -> Assessment:
         """The verdict on the driving judged so far."""

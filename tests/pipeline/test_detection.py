@@ -193,6 +193,29 @@ def test_the_carried_state_stays_small_however_long_the_history(nominal):
             assert test.n > 1000, "every step counted, none kept"
 
 
+def test_a_state_read_back_from_its_arrays_continues_exactly_as_the_original(nominal):
+    config = DetectionConfig()
+    first = [
+        drive(seed=120, shift={"RR": -2.0}),
+        {k: v for k, v in drive(seed=121).items() if k != "RL"},
+    ]
+    later = [drive(seed=122, shift={"FR": -1.5}), drive(seed=123, seconds=40.0)]
+    state = DetectorState()
+    for one in first:
+        state = state.after(one, nominal, config)
+    arrays = {name: np.array(a) for name, a in state.to_arrays().items()}  # as stored, copied
+    restored = DetectorState.from_arrays(arrays)
+    assert restored.to_arrays().keys() == state.to_arrays().keys()
+    for one in later:
+        state, restored = (s.after(one, nominal, config) for s in (state, restored))
+    assert repr(restored.assessment(nominal, config)) == repr(state.assessment(nominal, config))
+    verdict = restored.assessment(nominal, config)
+    assert verdict.wheels["RR"].warning.drive_index == 0, "the alarm before the store is kept"
+    assert verdict.wheels["FR"].warning.drive_index == 2, "and one after it is raised"
+    empty = DetectorState.from_arrays(DetectorState().to_arrays())
+    assert empty.drives == 0 and empty.wheels == {}
+
+
 def test_bad_configs_and_tracks():
     with pytest.raises(ValueError, match="threshold"):
         DetectionConfig(threshold=0.0)
