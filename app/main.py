@@ -28,6 +28,7 @@ from app.core.ratelimit import RateLimiter
 from app.core.security import SecurityHeaders
 from app.drives import storage
 from app.drives.router import router as drives_router
+from app.fleet.router import router as fleet_router
 from app.pages import router as pages_router
 from app.pages import shell
 from app.pipeline import PIPELINE_VERSION
@@ -81,6 +82,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.include_router(vehicles_router)
     app.include_router(drives_router)
     app.include_router(calibrations_router)
+    app.include_router(fleet_router)
     app.include_router(pages_router)  # last: it ends with the catch-all "page not found"
     _add_middleware(app, settings)
     return app

@@ -59,6 +59,28 @@ def get_page(
 
 
 Paging = Annotated[Page, Depends(get_page)]
+
+DEFAULT_PAGE = 100
+
+
+@dataclass(frozen=True)
+class BoundedPage:
+    """`?limit=&offset=` of a list that is never served whole (issue 21: every list will be)."""
+
+    limit: int
+    offset: int
+
+
+def get_bounded_page(
+    limit: Annotated[
+        int, Query(ge=1, le=MAX_PAGE, description=f"at most this many (default {DEFAULT_PAGE})")
+    ] = DEFAULT_PAGE,
+    offset: Annotated[int, Query(ge=0, le=MAX_ID, description="skip this many first")] = 0,
+) -> BoundedPage:
+    return BoundedPage(limit, offset)
+
+
+DefaultPaging = Annotated[BoundedPage, Depends(get_bounded_page)]
 TOTAL_HEADER = {
     "X-Total-Count": {
         "description": "how many items the whole list has",

@@ -1,32 +1,28 @@
-import { api, BASIS, el, fmt, setMain, STATUS, statusBadge, when } from "./util.js";
+import { api, apiPage, BASIS, el, fmt, setMain, statusBadge, when } from "./util.js";
 import { wheelChips } from "./pressure.js";
+
+// One request per page of vehicles, whatever the fleet's size (GET /api/fleet).
+const PAGE = 100;
 
 export async function fleetPage() {
   document.title = "Fleet · TPMS";
-  const [vehicles, drives] = await Promise.all([api("/api/vehicles"), api("/api/drives")]);
-  const statuses = new Map(await Promise.all(vehicles.map(async (v) =>
-    [v.id, await api(`/api/vehicles/${v.id}/status`)])));
-  const byVehicle = new Map(vehicles.map((v) => [v.id, []]));
-  for (const d of drives) byVehicle.get(d.vehicle_id)?.push(d);
+  const offset = Math.max(0, Math.floor(Number(new URLSearchParams(location.search).get("offset"))) || 0);
+  const { items: fleet, total } = await apiPage(`/api/fleet?limit=${PAGE}&offset=${offset}`);
 
-  const rows = vehicles.map((v) => {
-    const own = byVehicle.get(v.id) || [];
-    const last = own[own.length - 1];
-    const active = own.filter((d) => d.status === STATUS.queued || d.status === STATUS.processing).length;
-    const status = statuses.get(v.id);
-    const chips = tireChips(status);
+  const rows = fleet.map(({ vehicle: v, drives, last_drive: last, status }) => {
+    const active = drives.queued + drives.processing;
     return el("tr", { "data-vehicle": v.id },
       el("td", {}, el("a", { href: `/vehicles/${v.id}` }, v.name)),
       el("td", {}, `${v.teeth} teeth, ${fmt(v.clock_period_s * 1e6, 2)} µs, ${v.counter_bits} bit`),
       el("td", {}, v.tire || "—"),
-      el("td", {}, String(own.length), active ? el("span", { class: "muted" }, ` (${active} processing)`) : ""),
+      el("td", {}, String(drives.total), active ? el("span", { class: "muted" }, ` (${active} processing)`) : ""),
       el("td", {}, last ? [el("a", { href: `/drives/${last.id}` }, last.label || `drive ${last.id}`), " ",
         statusBadge(last.status), el("div", { class: "muted" }, when(last.started_at || last.created_at))] : "—"),
-      el("td", {}, chips),
+      el("td", {}, tireChips(status)),
     );
   });
 
-  const table = vehicles.length
+  const table = total
     ? el("div", { class: "scroll" }, el("table", { id: "fleet" },
         el("thead", {}, el("tr", {}, ...["Vehicle", "ABS", "Tire", "Drives", "Last drive",
           "Tire pressure now"].map((h) => el("th", { scope: "col" }, h)))),
@@ -34,12 +30,22 @@ export async function fleetPage() {
     : el("div", { class: "empty" }, "No vehicles yet. Add one below, then drop its drive logs on its page ",
         "(or run ", el("code", {}, "python -m app demo"), " for a simulated fleet).");
 
-  setMain(el("h1", {}, "Fleet"), table,
+  setMain(el("h1", {}, "Fleet"), table, pager(offset, fleet.length, total),
     el("p", { class: "muted" }, "Tire pressure now: each wheel judged against the vehicle's active calibration, over ",
       "all drives since it (deviation in Hz of resonance; low means pressure lost). A vehicle without a calibration ",
       "can only be compared wheel against wheel on its last drive (a chip's tooltip says how far it sits from ",
       "the others), and a loss in all four tires cannot show there."),
     addVehicleForm());
+}
+
+// "vehicles 101-200 of 512" with links to the neighbouring pages, when there is more than one.
+function pager(offset, shown, total) {
+  if (total <= PAGE && offset === 0) return "";
+  const link = (to, text) => el("a", { href: `/?offset=${to}` }, text);
+  return el("p", { class: "muted", id: "fleet-pages" },
+    offset > 0 ? [link(Math.max(0, offset - PAGE), "« previous"), " "] : "",
+    `vehicles ${shown ? offset + 1 : 0}–${offset + shown} of ${total}`,
+    offset + shown < total ? [" ", link(offset + PAGE, "next »")] : "");
 }
 
 function addVehicleForm() {

@@ -5,6 +5,16 @@ import { me, signIn } from "./session.js";
 export { el };
 
 export async function api(path, options = {}) {
+  return (await request(path, options)).body;
+}
+
+// A page of a list endpoint: its items, and how long the whole list is (X-Total-Count).
+export async function apiPage(path) {
+  const { body, response } = await request(path);
+  return { items: body, total: Number(response.headers.get("X-Total-Count")) };
+}
+
+async function request(path, options = {}) {
   const method = (options.method || "GET").toUpperCase();
   if (method !== "GET" && method !== "HEAD") {
     const { csrf_token: csrf } = await me();
@@ -21,7 +31,7 @@ export async function api(path, options = {}) {
     error.status = response.status;
     throw error;
   }
-  return body;
+  return { body, response };
 }
 
 // The server's definitions (app/pipeline/vehicle.py WHEELS, app/drives/models.py DriveStatus,

@@ -232,3 +232,38 @@ def test_assets_are_served_locally_and_compressed(fleet, asset):
             assert "content-encoding" not in plain.headers, "a client without gzip gets the file"
             assert plain.content == r.content, "the same script either way (httpx decodes gzip)"
             assert b"Plotly" in plain.content[:2000]
+
+
+def test_the_fleet_page_asks_the_same_at_3_and_at_103_vehicles_and_pages_them(tmp_path, page):
+    """Issue 21: its requests do not grow with the fleet (it asked for every drive, then one
+    status per vehicle); past 100 vehicles it shows them a page at a time."""
+    svc = make_service(tmp_path / "data")
+    svc.start_server(worker=False)
+    try:
+        open_page(page, svc.url + "/")  # signed in before anything is counted
+        asked: list[str] = []
+        page.on("request", lambda r: "/api/" in r.url and asked.append(r.url.split("?")[0]))
+        counts = {}
+        with svc.client() as api:
+            for size in (3, 103):
+                while len(api.get("/api/vehicles").json()) < size:
+                    assert api.post("/api/vehicles", json=v70()).status_code == 201
+                asked.clear()
+                page.goto(svc.url + "/")
+                page.wait_for_selector("#fleet tbody tr")
+                page.wait_for_load_state("networkidle")
+                counts[size] = sorted(asked)
+                shown = page.locator("#fleet tbody tr").count()
+                assert shown == min(size, 100), (size, shown)
+        assert counts[3] == counts[103], counts
+        assert counts[103].count(svc.url + "/api/fleet") == 1, counts
+        assert page.locator("#fleet-pages").inner_text() == "vehicles 1\u2013100 of 103 next »"
+        page.click("#fleet-pages a")
+        page.wait_for_url("**/?offset=100")
+        page.wait_for_selector("#fleet tbody tr")
+        assert page.locator("#fleet tbody tr").count() == 3
+        pages = page.locator("#fleet-pages").inner_text()
+        assert pages == "« previous vehicles 101\u2013103 of 103", pages
+        assert page.console_errors == [], page.console_errors
+    finally:
+        svc.stop()

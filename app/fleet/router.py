@@ -1,0 +1,31 @@
+from __future__ import annotations
+
+from typing import Annotated
+
+from fastapi import APIRouter, Query, Response
+
+from app.auth.deps import Viewer
+from app.core.deps import TOTAL_HEADER, Context, DefaultPaging
+from app.fleet import service
+from app.fleet.repository import FleetSort
+from app.fleet.schemas import FleetVehicleRead
+
+router = APIRouter(tags=["fleet"])
+
+
+@router.get(
+    "/api/fleet", response_model=list[FleetVehicleRead], responses={200: {"headers": TOTAL_HEADER}}
+)
+def fleet(
+    ctx: Context,
+    response: Response,
+    page: DefaultPaging,
+    _: Viewer,
+    sort: Annotated[
+        FleetSort, Query(description='"name", "id" (creation) or "last_drive"; "-" descending')
+    ] = "name",
+) -> list[FleetVehicleRead]:
+    """The fleet, a page at a time: per vehicle its drive counts, latest drive and tires now."""
+    rows, total = service.fleet_page(db=ctx.db, sort=sort, limit=page.limit, offset=page.offset)
+    response.headers["X-Total-Count"] = str(total)
+    return rows

@@ -1,0 +1,40 @@
+"""The fleet summary as the API serves it: one row per vehicle."""
+
+from __future__ import annotations
+
+from pydantic import BaseModel, Field
+
+from app.calibrations.schemas import AssessmentRead
+from app.core.types import UtcDateTime
+from app.drives.models import DriveStatus
+from app.vehicles.schemas import VehicleRead
+
+
+class DriveCounts(BaseModel):
+    total: int
+    queued: int
+    processing: int
+    done: int
+    failed: int
+
+    @classmethod
+    def of(cls, by_status: dict[str, int]) -> DriveCounts:
+        counts = {s.value: by_status.get(s.value, 0) for s in DriveStatus}
+        return cls(total=sum(counts.values()), **counts)
+
+
+class LastDrive(BaseModel):
+    id: int
+    label: str | None
+    status: DriveStatus
+    started_at: UtcDateTime | None
+    created_at: UtcDateTime
+
+
+class FleetVehicleRead(BaseModel):
+    vehicle: VehicleRead
+    drives: DriveCounts
+    last_drive: LastDrive | None = Field(
+        description="the latest drive by when it was driven (its start, else its upload)"
+    )
+    status: AssessmentRead = Field(description="the tires now, as /api/vehicles/{id}/status")
