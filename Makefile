@@ -19,9 +19,10 @@ run: $(STAMP)
 # The whole suite on SQLite and on PostgreSQL + Redis, in parallel: each pytest-xdist worker
 # starts its own servers on ports of its own (bench/localbackends.free_port). Test modules stay
 # whole on one worker (--dist loadfile), so a module's fixtures start once. A missing backend
-# fails here instead of skipping. Six workers on two cores: much of a service test waits for its
-# processes (13:47 here, against 15:32 with four; CONTRIBUTING.md says how to see what costs).
-TEST_WORKERS ?= 6
+# fails here instead of skipping. Four workers on two cores: much of a service test waits for its
+# processes. Six measured no better on a fresh clone (16:34 against 15:32 with four; one run
+# each), and the suite is CPU-bound: CONTRIBUTING.md says how to see what costs.
+TEST_WORKERS ?= 4
 # numba's cache is filled first (python -m app.pipeline.warmup): in a fresh clone every server's
 # worker would otherwise compile the kernels itself, a dozen at once.
 test: lint browser backends test-js
