@@ -48,11 +48,25 @@ def test_the_pipeline_is_pure_numpy_and_scipy():
     [
         # core is below every domain: the queue, the route roles and the ingest limits are
         # handed in or built where they are used (app.main, app.drives.ingest).
-        ("core", ("app.worker", "app.auth", "app.drives", "app.vehicles", "app.calibrations")),
-        ("vehicles", ("app.drives", "app.calibrations")),  # drives build on vehicles, not back
-        ("audit", ("app.drives", "app.vehicles", "app.calibrations", "app.worker")),
-        ("drives", ("app.calibrations", "app.worker")),  # calibrations learn from drives
-        ("calibrations", ("app.worker",)),
+        (
+            "core",
+            (
+                "app.worker",
+                "app.auth",
+                "app.drives",
+                "app.vehicles",
+                "app.calibrations",
+                "app.fleet",
+            ),
+        ),
+        ("vehicles", ("app.drives", "app.calibrations", "app.fleet")),  # drives build on vehicles
+        ("audit", ("app.drives", "app.vehicles", "app.calibrations", "app.worker", "app.fleet")),
+        (
+            "drives",
+            ("app.calibrations", "app.worker", "app.fleet"),
+        ),  # calibrations learn from drives
+        ("calibrations", ("app.worker", "app.fleet")),  # the fleet summary sits above them all
+        ("worker", ("app.fleet",)),
     ],
 )
 def test_layers_point_one_way(package, forbidden):
