@@ -100,9 +100,19 @@ def wait_until(predicate, timeout=30.0, what="condition"):
         time.sleep(0.05)
 
 
-def embedded_worker(server_pid: int) -> int:
-    wait_until(lambda: len(children(server_pid)) == 1, what="the embedded worker")
-    return children(server_pid)[0]
+def embedded_worker(server_pid: int, other_than: int | None = None) -> int:
+    """The server's one live child, once there is one (and it is not `other_than`).
+
+    /proc is read once per poll: between two reads the worker may die or be replaced,
+    and a test that read it twice failed in CI on exactly that race."""
+    found: list[int] = []
+
+    def one_new_child() -> bool:
+        found[:] = [pid for pid in children(server_pid) if pid != other_than and alive(pid)]
+        return len(found) == 1
+
+    wait_until(one_new_child, what="the embedded worker")
+    return found[0]
 
 
 def test_serve_restarts_its_worker_when_it_dies_and_says_why(fresh_service):
@@ -110,7 +120,7 @@ def test_serve_restarts_its_worker_when_it_dies_and_says_why(fresh_service):
     server = fresh_service.procs[0]
     first = embedded_worker(server.pid)
     os.kill(first, signal.SIGKILL)  # as the kernel's OOM killer would
-    wait_until(lambda: children(server.pid) and children(server.pid)[0] != first, what="restart")
+    embedded_worker(server.pid, other_than=first)  # the restart
     with fresh_service.client() as api:
         vehicle = api.post("/api/vehicles", json=v70()).json()
         drive_id = upload(api, vehicle["id"], parquet_bytes(simulated(seconds=12.0, seed=24)))
