@@ -9,5 +9,6 @@ import app.audit.models
 import app.auth.models
 import app.calibrations.models
 import app.drives.models
+import app.judgements.models
 import app.vehicles.models
 import app.worker.models  # noqa: F401

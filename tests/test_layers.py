@@ -56,15 +56,18 @@ def test_the_pipeline_is_pure_numpy_and_scipy():
                 "app.drives",
                 "app.vehicles",
                 "app.calibrations",
+                "app.judgements",
                 "app.fleet",
             ),
         ),
-        ("vehicles", ("app.drives", "app.calibrations", "app.fleet")),  # drives build on vehicles
+        ("vehicles", ("app.drives", "app.calibrations", "app.judgements", "app.fleet")),
         ("audit", ("app.drives", "app.vehicles", "app.calibrations", "app.worker", "app.fleet")),
         (
             "drives",
-            ("app.calibrations", "app.worker", "app.fleet"),
+            ("app.calibrations", "app.judgements", "app.worker", "app.fleet"),
         ),  # calibrations learn from drives
+        # The stored judgement is below the verdict's presentation (calibrations.assessment).
+        ("judgements", ("app.calibrations.assessment", "app.worker", "app.fleet")),
         ("calibrations", ("app.worker", "app.fleet")),  # the fleet summary sits above them all
         ("worker", ("app.fleet",)),
     ],

@@ -1,16 +1,16 @@
 """Judging drives: one drive, the vehicle's drives since its active calibration as one
 cumulative drive, or every drive on its own. The rules are `app.pipeline.judgement`'s; this
-module reads what they need (each use case in one read session, so one snapshot) and serves
-the verdict as the API shows it.
+module reads what they need (each use case in one read session) and serves the verdict as the
+API shows it.
 
-Nothing is reprocessed and nothing is stored: every call reads the stored tracks and the
-calibration active now, so recalibrating or rolling back re-judges every drive at once.
+A vehicle's status comes from its stored judgement (`app.judgements`): the detector's state
+after its latest judged drive, not a new run over every track. A single drive, or every drive
+on its own, is still judged from its tracks against the calibration active now.
 """
 
 from __future__ import annotations
 
-from collections.abc import Sequence
-from datetime import datetime
+from collections.abc import Callable, Sequence
 
 from sqlalchemy.orm import Session
 
@@ -31,20 +31,20 @@ from app.core.errors import found
 from app.drives import repository as drives_repository
 from app.drives.models import Drive, DriveStatus
 from app.drives.service import require_done
-from app.pipeline.detection import Alarm, CusumResult, DetectionConfig
+from app.judgements import service as judgements
+from app.judgements.service import DETECTION
+from app.pipeline.detection import Alarm, CusumResult, DetectorState
 from app.pipeline.judgement import (
     NO_CALIBRATION,
     Judgement,
     WheelJudgement,
-    judge_against_nominal,
+    judge_state,
     judge_wheels_against_each_other,
     nothing_to_judge,
 )
 from app.pipeline.nominal import Nominal
 from app.vehicles import service as vehicles
 from app.vehicles.models import Vehicle
-
-DETECTION = DetectionConfig()
 
 
 def drive_assessment(*, db: Database, drive_id: int) -> AssessmentRead:
@@ -59,41 +59,89 @@ def drive_assessment(*, db: Database, drive_id: int) -> AssessmentRead:
         return _against(session, record, vehicle, [drive], cumulative=False)
 
 
-def vehicle_status(*, db: Database, vehicle_id: int) -> AssessmentRead:
+def vehicle_status(
+    *, db: Database, vehicle_id: int, wake: Callable[[int], object] | None = None
+) -> AssessmentRead:
     """The vehicle's tires now: its drives since the active calibration judged as one
-    cumulative drive; without a calibration, its latest processed drive wheel against wheel."""
+    cumulative drive; without a calibration, its latest processed drive wheel against wheel.
+
+    When the stored judgement is behind, `wake` (the queue's) asks a worker to store it; when
+    it is further behind than a request may catch up itself, the verdict is of the drives
+    judged so far and `rejudging_drives` says how many wait."""
     with db.read_session() as session:
-        vehicle = vehicles.get(session=session, vehicle_id=vehicle_id)
-        everything = sorted(
-            drives_repository.list_drives(session, vehicle_id)[0], key=lambda d: (_when(d), d.id)
+        record = _active(session, vehicle_id)
+        if record is not None:
+            vehicle = vehicles.get(session=session, vehicle_id=vehicle_id)
+            result, unstored = _status_against(session, record, vehicle)
+            if unstored and wake is not None:
+                wake(vehicle_id)
+            return result
+        vehicles.get(session=session, vehicle_id=vehicle_id)
+        done = [
+            ref
+            for ref in drives_repository.drive_refs(session, vehicle_id)
+            if ref.status == DriveStatus.done
+        ]
+        if not done:
+            return _read(nothing_to_judge(calibrated=False, why="no processed drive yet"), None, [])
+        latest = drives_repository.get(session, done[-1].id, with_wheels=True)
+        assert latest is not None  # read in this session
+        result = _read(_wheel_against_wheel(latest), None, [latest.id])
+        result.notes.insert(0, NO_CALIBRATION)
+        return result
+
+
+def _status_against(
+    session: Session, record: Calibration, vehicle: Vehicle
+) -> tuple[AssessmentRead, int]:
+    """The status from the stored judgement, and how many drives of it are not stored yet."""
+    judged = judgements.judged_drives(session, record)
+    if not judged.usable and not judged.skipped:
+        result = _read(
+            nothing_to_judge(calibrated=True, why="no processed drive since the calibration"),
+            record,
+            [],
         )
+        result.pending_drive_ids = judged.pending
+        return result, 0
+    standing = judgements.standing(session, record, judged)
+    usable_ids = [ref.id for ref in judged.usable]
+    counted = set(usable_ids[: standing.judged]) | {ref.id for ref in judged.skipped}
+    skipped_wheels = drives_repository.wheel_names_of(session, [r.id for r in judged.skipped])
+    result = _against_state(
+        record,
+        vehicle,
+        standing.state,
+        judged_ids=[i for i in judged.ids if i in counted],
+        usable_ids=usable_ids[: standing.judged],
+        skipped=skipped_wheels,
+        cumulative=True,
+    )
+    result.pending_drive_ids = judged.pending
+    result.rejudging_drives = standing.behind
+    if standing.behind:
+        result.notes.insert(
+            0,
+            f"re-judging {standing.behind} drive{'s' if standing.behind != 1 else ''} under the "
+            f"active calibration: this verdict is of the {standing.judged} judged so far",
+        )
+    return result, standing.unstored
+
+
+def reference_status(*, db: Database, vehicle_id: int) -> AssessmentRead:
+    """The vehicle's status as the detector finds it run again over every track since the
+    active calibration: what the stored judgement must equal (the tests', the benchmarks')."""
+    with db.read_session() as session:
         record = _active(session, vehicle_id)
         if record is None:
-            done = [d for d in everything if d.status == DriveStatus.done]
-            if not done:
-                return _read(
-                    nothing_to_judge(calibrated=False, why="no processed drive yet"), None, []
-                )
-            result = _read(_wheel_against_wheel(done[-1]), None, [done[-1].id])
-            result.notes.insert(0, NO_CALIBRATION)
-            return result
-        sources = {s["drive_id"]: s for s in record.sources}
-        # The calibration's own drives fix where "since" starts, as they were when it was made.
-        since = max(
-            datetime.fromisoformat(s["started_at"] or s["created_at"]) for s in sources.values()
-        )
-        later = [d for d in everything if d.id not in sources and _when(d) > since]
-        done = [d for d in later if d.status == DriveStatus.done]
-        pending = [d.id for d in later if d.status in (DriveStatus.queued, DriveStatus.processing)]
-        if not done:
-            result = _read(
-                nothing_to_judge(calibrated=True, why="no processed drive since the calibration"),
-                record,
-                [],
-            )
-        else:
-            result = _against(session, record, vehicle, done, cumulative=True)
-    result.pending_drive_ids = pending
+            raise ValueError(f"vehicle {vehicle_id} has no calibration to judge against")
+        vehicle = vehicles.get(session=session, vehicle_id=vehicle_id)
+        judged = judgements.judged_drives(session, record)
+        if not judged.ids:
+            raise ValueError(f"vehicle {vehicle_id}: no processed drive since the calibration")
+        by_id = drives_repository.get_many(session, judged.ids)
+        result = _against(session, record, vehicle, [by_id[i] for i in judged.ids], cumulative=True)
+    result.pending_drive_ids = judged.pending
     return result
 
 
@@ -121,10 +169,6 @@ def _active(session: Session, vehicle_id: int) -> Calibration | None:
     return None if calibration_id is None else repository.get(session, calibration_id)
 
 
-def _when(drive: Drive) -> datetime:
-    return drive.started_at or drive.created_at
-
-
 def _wheel_against_wheel(drive: Drive) -> Judgement:
     means = {w.wheel: w.resonance_hz_mean for w in drive.wheels}
     return judge_wheels_against_each_other(means, spec_fits=not drive.warnings)
@@ -140,19 +184,48 @@ def _against(
     stored: dict | None = None,
     nominal: Nominal | None = None,
 ) -> AssessmentRead:
-    """`judged` (done drives in time order, with their wheel rows) against the calibration."""
+    """`judged` (done drives in time order, with their wheel rows) against the calibration,
+    from their tracks."""
     usable = [d for d in judged if not d.warnings]
-    skipped = [d for d in judged if d.warnings]
     if stored is None:
         stored = drives_repository.stored_results(session, [d.id for d in usable])
-    tracks = [{w: s.wheel_track() for w, s in stored.get(d.id, {}).items()} for d in usable]
     nominal = nominal or record.learned_nominal()
-    judgement = judge_against_nominal(
-        tracks,
+    state = DetectorState()
+    for d in usable:
+        tracks = {w: s.wheel_track() for w, s in stored.get(d.id, {}).items()}
+        state = state.after(tracks, nominal, DETECTION)
+    return _against_state(
+        record,
+        vehicle,
+        state,
+        judged_ids=[d.id for d in judged],
+        usable_ids=[d.id for d in usable],
+        skipped={d.id: [w.wheel for w in d.wheels] for d in judged if d.warnings},
+        cumulative=cumulative,
+        nominal=nominal,
+    )
+
+
+def _against_state(
+    record: Calibration,
+    vehicle: Vehicle,
+    state: DetectorState,
+    *,
+    judged_ids: list[int],
+    usable_ids: list[int],
+    skipped: dict[int, list[str]],
+    cumulative: bool,
+    nominal: Nominal | None = None,
+) -> AssessmentRead:
+    """The verdict of a detector in `state` after the drives `usable_ids` (in order; its alarms
+    name them by index), with the drives `skipped` (id -> wheels) left out for their spec."""
+    nominal = nominal or record.learned_nominal()
+    judgement = judge_state(
+        state,
         nominal,
         config=DETECTION,
         cumulative=cumulative,
-        unjudged_wheels=[w.wheel for d in skipped for w in d.wheels],
+        unjudged_wheels=[w for wheels in skipped.values() for w in wheels],
     )
     notes = []
     if record.teeth != vehicle.teeth:
@@ -161,14 +234,13 @@ def _against(
             f"declares {vehicle.teeth}: recalibrate"
         )
     notes += [
-        f"drive {d.id} is not judged: its declared ABS spec does not fit its data" for d in skipped
+        f"drive {drive_id} is not judged: its declared ABS spec does not fit its data"
+        for drive_id in skipped
     ]
-    result = _read(judgement, record, [d.id for d in judged], alarm_ids=[d.id for d in usable])
+    result = _read(judgement, record, judged_ids, alarm_ids=usable_ids)
     result.notes = notes + result.notes
     for wheel, verdict in result.wheels.items():
-        verdict.indicators = _indicators(
-            wheel, judgement.wheels[wheel], nominal, [d.id for d in usable]
-        )
+        verdict.indicators = _indicators(wheel, judgement.wheels[wheel], nominal, usable_ids)
     return result
 
 

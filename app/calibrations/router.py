@@ -20,7 +20,12 @@ def create_calibration(
 ) -> CalibrationRead:
     """Learn each wheel's nominal from done drives at nominal pressure; it becomes active."""
     return service.create(
-        db=ctx.db, settings=ctx.settings, actor=actor, vehicle_id=vehicle_id, data=data
+        db=ctx.db,
+        settings=ctx.settings,
+        actor=actor,
+        vehicle_id=vehicle_id,
+        data=data,
+        rejudge=ctx.queue.rejudge,
     )
 
 
@@ -38,7 +43,9 @@ def get_calibration(calibration_id: Id, ctx: Context, _: Viewer) -> CalibrationR
 @router.post("/api/calibrations/{calibration_id}/activate", response_model=CalibrationRead)
 def activate_calibration(calibration_id: Id, ctx: Context, actor: Engineer) -> CalibrationRead:
     """Make this the vehicle's active calibration (roll back to it, or forward again)."""
-    return service.activate(db=ctx.db, actor=actor, calibration_id=calibration_id)
+    return service.activate(
+        db=ctx.db, actor=actor, calibration_id=calibration_id, rejudge=ctx.queue.rejudge
+    )
 
 
 @router.get("/api/drives/{drive_id}/assessment", response_model=AssessmentRead)
@@ -50,7 +57,9 @@ def get_drive_assessment(drive_id: Id, ctx: Context, _: Viewer) -> AssessmentRea
 @router.get("/api/vehicles/{vehicle_id}/status", response_model=AssessmentRead)
 def get_vehicle_status(vehicle_id: Id, ctx: Context, _: Viewer) -> AssessmentRead:
     """The drives since the active calibration, in time order, judged as one cumulative drive."""
-    return assessment.vehicle_status(db=ctx.db, vehicle_id=vehicle_id)
+    return assessment.vehicle_status(
+        db=ctx.db, vehicle_id=vehicle_id, wake=ctx.queue.remind_rejudge
+    )
 
 
 @router.get("/api/vehicles/{vehicle_id}/assessments", response_model=dict[int, AssessmentRead])

@@ -168,5 +168,11 @@ class AssessmentRead(BaseModel):
     driving_s: float
     common_mode_hz: float | None = Field(description="mean deviation of all wheels (the day)")
     pending_drive_ids: list[int] = Field(default_factory=list)
+    rejudging_drives: int = Field(
+        default=0,
+        description="drives since the calibration not judged yet under it and today's "
+        "detection settings (after a recalibration, a rollback, a late upload or a delete): "
+        "the verdict is of the drives before them, and a worker is judging them now",
+    )
     notes: list[str] = Field(default_factory=list)
     wheels: dict[str, WheelAssessment]

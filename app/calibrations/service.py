@@ -7,7 +7,7 @@ activation row.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from dataclasses import asdict
 from typing import Any
 
@@ -28,14 +28,23 @@ from app.pipeline.tooth_errors import ToothErrorPrior, pool_tooth_errors
 from app.vehicles import service as vehicles
 from app.vehicles.models import Vehicle
 
+Rejudge = Callable[[int], object]  # a vehicle's re-judging wake-up (the queue's)
+
 # Measured pressures further than this from the vehicle's nominal are not a calibration drive.
 PRESSURE_TOLERANCE = 0.05
 
 
 def create(
-    *, db: Database, settings: Settings, actor: Actor, vehicle_id: int, data: CalibrationCreate
+    *,
+    db: Database,
+    settings: Settings,
+    actor: Actor,
+    vehicle_id: int,
+    data: CalibrationCreate,
+    rejudge: Rejudge | None = None,
 ) -> CalibrationRead:
-    """Learn a calibration from done nominal drives of the vehicle; it becomes the active one.
+    """Learn a calibration from done nominal drives of the vehicle; it becomes the active one,
+    and `rejudge` (the queue's) has a worker judge the drives since under it.
 
     One transaction: the drives are read and the record written in the same snapshot, so a
     drive deleted or reprocessed meanwhile cannot end up learned half."""
@@ -89,6 +98,8 @@ def create(
                 "active": [previous, record.id],
             },
         )
+    if rejudge is not None:
+        rejudge(vehicle_id)  # after commit, so the worker sees the record
     return to_read(record, active_id=record.id)
 
 
@@ -205,8 +216,11 @@ def get(*, db: Database, calibration_id: int) -> CalibrationRead:
     return to_read(record, active_id=active)
 
 
-def activate(*, db: Database, actor: Actor, calibration_id: int) -> CalibrationRead:
-    """Make this record the vehicle's active calibration (a roll-back, or forward again)."""
+def activate(
+    *, db: Database, actor: Actor, calibration_id: int, rejudge: Rejudge | None = None
+) -> CalibrationRead:
+    """Make this record the vehicle's active calibration (a roll-back, or forward again); a
+    judgement still stored under it is valid again at once, `rejudge` brings it up to date."""
     with db.write_session() as session:
         record = _get(session, calibration_id)
         previous = repository.active_id(session, record.vehicle_id)
@@ -221,6 +235,8 @@ def activate(*, db: Database, actor: Actor, calibration_id: int) -> CalibrationR
                 vehicle_id=record.vehicle_id,
                 details={"active": [previous, record.id]},
             )
+    if rejudge is not None and previous != record.id:
+        rejudge(record.vehicle_id)
     return to_read(record, active_id=record.id)
 
 

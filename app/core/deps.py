@@ -18,6 +18,14 @@ class DriveQueue(Protocol):
 
     def enqueue(self, drive_id: int) -> bool: ...
 
+    def rejudge(self, vehicle_id: int) -> bool:
+        """Ask a worker to store the vehicle's judgement from where it stopped being valid."""
+        ...
+
+    def remind_rejudge(self, vehicle_id: int) -> bool:
+        """`rejudge`, at most every few seconds per vehicle (status views ask for it)."""
+        ...
+
 
 @dataclass
 class AppContext:

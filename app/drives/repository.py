@@ -43,6 +43,52 @@ def stored_results(session: Session, drive_ids: Sequence[int]) -> dict[int, dict
     return out
 
 
+@dataclass(frozen=True)
+class DriveRef:
+    """What judging needs to know of a drive before it reads any track: its place in time,
+    its state, whether its declared ABS spec fits, and which processing it is on."""
+
+    id: int
+    when: datetime  # started_at, or the upload time for a drive without one
+    status: str
+    spec_fits: bool
+    generation: int
+
+
+def drive_refs(session: Session, vehicle_id: int) -> list[DriveRef]:
+    """Every drive of the vehicle in time order ((when, id)), from its columns alone."""
+    rows = session.execute(
+        select(
+            Drive.id,
+            Drive.started_at,
+            Drive.created_at,
+            Drive.status,
+            Drive.warnings,
+            Drive.claim_generation,
+        ).where(Drive.vehicle_id == vehicle_id)
+    )
+    refs = [
+        DriveRef(drive_id, started or created, status, not warnings, generation)
+        for drive_id, started, created, status, warnings, generation in rows
+    ]
+    return sorted(refs, key=lambda ref: (ref.when, ref.id))
+
+
+def wheel_names_of(session: Session, drive_ids: Sequence[int]) -> dict[int, list[str]]:
+    """The wheels of each of these drives, one query."""
+    out: dict[int, list[str]] = {drive_id: [] for drive_id in drive_ids}
+    query = select(DriveWheel.drive_id, DriveWheel.wheel).where(
+        DriveWheel.drive_id.in_(list(drive_ids))
+    )
+    for drive_id, wheel in session.execute(query.order_by(DriveWheel.drive_id, DriveWheel.wheel)):
+        out[drive_id].append(wheel)
+    return out
+
+
+def vehicle_of(session: Session, drive_id: int) -> int | None:
+    return session.scalar(select(Drive.vehicle_id).where(Drive.id == drive_id))
+
+
 def wheel_names(session: Session, drive_id: int) -> list[str]:
     query = select(DriveWheel.wheel).where(DriveWheel.drive_id == drive_id)
     return list(session.scalars(query.order_by(DriveWheel.wheel)))

@@ -104,7 +104,9 @@ def update_drive(drive_id: Id, data: DriveUpdate, ctx: Context, actor: Engineer)
     """Edit a drive's label, start time or measured pressures."""
     changes = data.model_dump(exclude_unset=True)
     return presenters.drive_read(
-        service.update(db=ctx.db, actor=actor, drive_id=drive_id, changes=changes)
+        service.update(
+            db=ctx.db, actor=actor, drive_id=drive_id, changes=changes, rejudge=ctx.queue.rejudge
+        )
     )
 
 
@@ -262,5 +264,7 @@ def delete_vehicle(vehicle_id: Id, ctx: Context, actor: Admin) -> Response:
 
 @router.delete("/api/drives/{drive_id}", status_code=status.HTTP_204_NO_CONTENT)
 def delete_drive(drive_id: Id, ctx: Context, actor: Admin) -> Response:
-    service.delete(db=ctx.db, settings=ctx.settings, actor=actor, drive_id=drive_id)
+    service.delete(
+        db=ctx.db, settings=ctx.settings, actor=actor, drive_id=drive_id, rejudge=ctx.queue.rejudge
+    )
     return Response(status_code=status.HTTP_204_NO_CONTENT)

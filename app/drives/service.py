@@ -303,9 +303,17 @@ def list_drives(
         return repository.list_drives(session, vehicle_id, limit=limit, offset=offset)
 
 
-def update(*, db: Database, actor: Actor, drive_id: int, changes: dict[str, Any]) -> Drive:
+def update(
+    *,
+    db: Database,
+    actor: Actor,
+    drive_id: int,
+    changes: dict[str, Any],
+    rejudge: Enqueue | None = None,
+) -> Drive:
     """Change a drive's metadata (label, start time, measured pressures): pressures are often
-    measured after the drive. The results do not depend on them; nothing is reprocessed."""
+    measured after the drive. The results do not depend on them; nothing is reprocessed. A new
+    start time moves the drive among the vehicle's: `rejudge` has its judgement redone."""
     if "pressures_kpa" in changes:
         changes = changes | {"pressures_kpa": check_pressures(changes["pressures_kpa"])}
     if "label" in changes and changes["label"] is not None:
@@ -327,6 +335,9 @@ def update(*, db: Database, actor: Actor, drive_id: int, changes: dict[str, Any]
                 vehicle_id=drive.vehicle_id,
                 details=changed,
             )
+        vehicle_id = drive.vehicle_id
+    if rejudge is not None and "started_at" in changes:
+        rejudge(vehicle_id)
     return get(db=db, drive_id=drive_id)
 
 
@@ -354,11 +365,20 @@ def reprocess(*, db: Database, enqueue: Enqueue, actor: Actor, drive_id: int) ->
     return drive
 
 
-def delete(*, db: Database, settings: Settings, actor: Actor, drive_id: int) -> None:
-    """Delete the drive and, if no other drive has the same bytes, its original file."""
+def delete(
+    *,
+    db: Database,
+    settings: Settings,
+    actor: Actor,
+    drive_id: int,
+    rejudge: Enqueue | None = None,
+) -> None:
+    """Delete the drive and, if no other drive has the same bytes, its original file; `rejudge`
+    has the vehicle's judgement redone without it."""
     with db.write_session() as session:
         drive = found(repository.get(session, drive_id), "drive", drive_id)
         sha = drive.content_sha256
+        vehicle_id = drive.vehicle_id
         audit.record(
             session,
             actor,
@@ -370,6 +390,8 @@ def delete(*, db: Database, settings: Settings, actor: Actor, drive_id: int) -> 
         )
         repository.remove(session, drive)
     _forget_file_if_unused(db, settings, sha)
+    if rejudge is not None:
+        rejudge(vehicle_id)
 
 
 def original_file(*, db: Database, settings: Settings, drive_id: int) -> tuple[Path, str]:

@@ -26,6 +26,8 @@ def fleet(
     ] = "name",
 ) -> list[FleetVehicleRead]:
     """The fleet, a page at a time: per vehicle its drive counts, latest drive and tires now."""
-    rows, total = service.fleet_page(db=ctx.db, sort=sort, limit=page.limit, offset=page.offset)
+    rows, total = service.fleet_page(
+        db=ctx.db, sort=sort, limit=page.limit, offset=page.offset, wake=ctx.queue.remind_rejudge
+    )
     response.headers["X-Total-Count"] = str(total)
     return rows

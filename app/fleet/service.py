@@ -3,6 +3,8 @@ verdict on its tires now, so the fleet page needs one request whatever the fleet
 
 from __future__ import annotations
 
+from collections.abc import Callable
+
 from app.calibrations import assessment
 from app.core.db import Database
 from app.core.errors import NotFoundError
@@ -13,7 +15,12 @@ from app.vehicles.schemas import VehicleRead
 
 
 def fleet_page(
-    *, db: Database, sort: FleetSort, limit: int, offset: int
+    *,
+    db: Database,
+    sort: FleetSort,
+    limit: int,
+    offset: int,
+    wake: Callable[[int], object] | None = None,
 ) -> tuple[list[FleetVehicleRead], int]:
     """A page of the fleet in `sort` order, and how many vehicles there are in all."""
     with db.read_session() as session:
@@ -33,10 +40,9 @@ def fleet_page(
         ]
     page = []
     for vehicle, drive_counts, last_drive in rows:
-        # Until issue 21's stored judgement, each verdict is worked out here, one per vehicle
-        # of the page (bounded by the page, not the fleet).
+        # Each verdict is its vehicle's stored judgement (a few small queries and one state).
         try:
-            status = assessment.vehicle_status(db=db, vehicle_id=vehicle.id)
+            status = assessment.vehicle_status(db=db, vehicle_id=vehicle.id, wake=wake)
         except NotFoundError:
             continue  # deleted since the page was read
         page.append(

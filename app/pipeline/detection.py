@@ -41,8 +41,9 @@ calibration, as in a car.
 
 from __future__ import annotations
 
+import hashlib
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import asdict, dataclass, field
 from enum import StrEnum
 from typing import Literal
 
@@ -65,6 +66,10 @@ class Status(StrEnum):
 
 
 OK, WARNING, UNKNOWN, UNCALIBRATED = Status.OK, Status.WARNING, Status.UNKNOWN, Status.UNCALIBRATED
+
+# Bumped whenever `DetectorState.after` or its stored arrays change meaning: every stored state
+# is then judged again (it is part of `DetectionConfig.key`).
+DETECTOR_STATE_VERSION = 1
 
 
 @dataclass(frozen=True)
@@ -154,6 +159,18 @@ class DetectionConfig:
             "recovered_fraction",
         ):
             check.positive(getattr(self, name), name)
+
+    @property
+    def key(self) -> str:
+        """Names these settings and the fold's rules (`DETECTOR_STATE_VERSION`): states stored
+        under one key are valid exactly for the detector it names.
+
+        >>> DetectionConfig().key == DetectionConfig().key != DetectionConfig(threshold=9).key
+        True
+        """
+        fields = ",".join(f"{name}={value!r}" for name, value in sorted(asdict(self).items()))
+        digest = hashlib.sha256(f"{DETECTOR_STATE_VERSION};{fields}".encode()).hexdigest()
+        return f"{DETECTOR_STATE_VERSION}-{digest[:16]}"
 
 
 @dataclass(frozen=True)

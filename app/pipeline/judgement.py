@@ -26,9 +26,9 @@ from app.pipeline.detection import (
     WARNING,
     Alarm,
     DetectionConfig,
+    DetectorState,
     Status,
     WheelVerdict,
-    assess,
 )
 from app.pipeline.nominal import Nominal
 from app.pipeline.tracks import DriveTracks
@@ -112,11 +112,29 @@ def judge_against_nominal(
         Wheels of drives left out because their declared ABS spec does not fit: "unknown" with
         that reason, where no judged drive has the wheel.
     """
-    result = assess(drives, nominal, config=config)
+    state = DetectorState()
+    for drive in drives:
+        state = state.after(drive, nominal, config)
+    return judge_state(
+        state, nominal, config=config, cumulative=cumulative, unjudged_wheels=unjudged_wheels
+    )
+
+
+def judge_state(
+    state: DetectorState,
+    nominal: Nominal,
+    *,
+    config: DetectionConfig,
+    cumulative: bool = False,
+    unjudged_wheels: Sequence[str] = (),
+) -> Judgement:
+    """The verdict of a detector that has judged `state.drives` drives (a stored state, or the
+    fold of `judge_against_nominal`): the same words whichever way the state was reached."""
+    result = state.assessment(nominal, config)
     wheels = {w: _against_nominal(w, v, nominal, config) for w, v in result.wheels.items()}
     for wheel in unjudged_wheels:
         wheels.setdefault(wheel, WheelJudgement(UNKNOWN, SPEC_REASON))
-    status = result.status if drives else UNKNOWN
+    status = result.status if state.drives else UNKNOWN
     wheels = _in_wheel_order(wheels)
     return Judgement(
         status=status,

@@ -8,12 +8,17 @@ queues again whatever a dead worker held. Tasks take a drive id and nothing else
 A wake-up the queue refuses (Redis down) is kept in memory and sent again by the process's
 upkeep (`app.worker.upkeep`); if the process dies first, the reaper finds the drive still
 queued. Either way the upload that caused it has been committed and is answered 202.
+
+A second task takes a vehicle id: re-judge it (`app.judgements.service.rejudge`). Its state is
+the stored judgement itself, so a lost one costs nothing but time: the next status view that
+finds the judgement behind sends another.
 """
 
 from __future__ import annotations
 
 import logging
 import threading
+import time
 from collections.abc import Callable
 
 from huey import Huey, RedisHuey, SqliteHuey
@@ -21,6 +26,10 @@ from huey import Huey, RedisHuey, SqliteHuey
 from app.core.config import Settings
 
 TASK_NAME = "process_drive"
+REJUDGE_TASK_NAME = "rejudge_vehicle"
+# A vehicle's re-judging wake-up is sent at most this often by one process: every status view
+# of a vehicle being re-judged asks for it.
+REJUDGE_EVERY_S = 5.0
 log = logging.getLogger(__name__)
 
 
@@ -44,17 +53,56 @@ def make_huey(settings: Settings) -> Huey:
 class JobQueue:
     """Enqueue side (web) and, given a handler, the consumer side (worker) of one huey queue."""
 
-    def __init__(self, settings: Settings, handler: Callable[[int], None] | None = None) -> None:
+    def __init__(
+        self,
+        settings: Settings,
+        handler: Callable[[int], None] | None = None,
+        rejudge_handler: Callable[[int], None] | None = None,
+    ) -> None:
         self.huey = make_huey(settings)
         self._owed: set[int] = set()
         self._lock = threading.Lock()
+        self._rejudge_sent: dict[int, float] = {}
 
         def process_drive(drive_id: int) -> None:
             if handler is None:  # the web process never runs tasks
                 raise RuntimeError("this process has no worker")
             handler(drive_id)
 
+        def rejudge_vehicle(vehicle_id: int) -> None:
+            if rejudge_handler is None:
+                raise RuntimeError("this process has no worker")
+            rejudge_handler(vehicle_id)
+
         self._task = self.huey.task(name=TASK_NAME)(process_drive)
+        self._rejudge_task = self.huey.task(name=REJUDGE_TASK_NAME)(rejudge_vehicle)
+
+    def remind_rejudge(self, vehicle_id: int) -> bool:
+        """`rejudge`, unless this process sent one for the vehicle in the last
+        `REJUDGE_EVERY_S`: every view of a vehicle whose judgement is behind asks for it."""
+        now = time.monotonic()
+        with self._lock:
+            if now - self._rejudge_sent.get(vehicle_id, -REJUDGE_EVERY_S) < REJUDGE_EVERY_S:
+                return False
+            if len(self._rejudge_sent) > 10_000:  # forget the old ones, not the fleet
+                self._rejudge_sent = {
+                    v: t for v, t in self._rejudge_sent.items() if now - t < REJUDGE_EVERY_S
+                }
+        return self.rejudge(vehicle_id)
+
+    def rejudge(self, vehicle_id: int) -> bool:
+        """Ask a worker to bring the vehicle's stored judgement up to date (after a change
+        to its drives or calibration); False when the queue refuses it."""
+        with self._lock:
+            self._rejudge_sent[vehicle_id] = time.monotonic()
+        try:
+            self._rejudge_task(vehicle_id)
+        except Exception as exc:  # as enqueue: the next status view asks again
+            log.warning(
+                "queue unreachable, vehicle %s will be re-judged later: %s", vehicle_id, exc
+            )
+            return False
+        return True
 
     def enqueue(self, drive_id: int) -> bool:
         """Send a wake-up; False (and kept for `send_owed`) when the queue refuses it."""

@@ -12,7 +12,7 @@ from app.core.logs import drive_context
 from app.worker import isolation
 from app.worker.queue import JobQueue
 from app.worker.supervisor import exit_with_parent
-from app.worker.tasks import hand_back, process_drive
+from app.worker.tasks import hand_back, process_drive, rejudge_vehicle
 from app.worker.upkeep import Upkeep
 
 log = logging.getLogger(__name__)
@@ -30,7 +30,12 @@ def run_worker(settings: Settings, *, parent_pid: int | None = None) -> None:
         with drive_context(drive_id):
             log.info("%s", process_drive(db, settings, drive_id))
 
-    queue = JobQueue(settings, handler=handle)
+    def handle_rejudge(vehicle_id: int) -> None:
+        judged = rejudge_vehicle(db, settings, vehicle_id)
+        if judged:
+            log.info("vehicle %s: %d drive(s) judged", vehicle_id, judged)
+
+    queue = JobQueue(settings, handler=handle, rejudge_handler=handle_rejudge)
     upkeep = Upkeep(db, settings, queue, worker_threads=settings.workers)
     upkeep.start()
     # huey backs its polling off to 10 s when idle; an upload should not wait that long.

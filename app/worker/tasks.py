@@ -22,6 +22,7 @@ from app.core.logs import drive_context, in_this_context
 from app.drives import ingest, repository, results
 from app.drives.models import DriveStatus
 from app.drives.results import WheelSummaryColumns
+from app.judgements import service as judgements
 from app.pipeline import (
     PIPELINE_VERSION,
     WheelResult,
@@ -230,11 +231,32 @@ def _process_drive(db: Database, settings: Settings, drive_id: int) -> str:
             outcome = Outcome.failed(f"internal error: {exc}")
         # The heartbeat goes on while the results are written: a write retried through a
         # database restart must not look like a dead worker.
-        return with_retries(settings, "storing results", lambda: store(db, claimed, outcome))
+        result = with_retries(settings, "storing results", lambda: store(db, claimed, outcome))
     finally:
         stop.set()
         beat.join()
         HELD.remove(claimed)
+    if result != "superseded":
+        # The drive joins (or leaves) the vehicle's judgement now, not at the next view.
+        vehicle_id = with_retries(settings, "judging", lambda: _vehicle_of(db, drive_id))
+        if vehicle_id is not None:
+            rejudge_vehicle(db, settings, vehicle_id)
+    return result
+
+
+def rejudge_vehicle(db: Database, settings: Settings, vehicle_id: int) -> int:
+    """Bring the vehicle's stored judgement up to date; how many drives were judged. A failure
+    is logged, not raised: the judgement stays behind, and the next status view asks again."""
+    try:
+        return with_retries(settings, "judging", lambda: judgements.rejudge(db, vehicle_id))
+    except Exception:
+        log.exception("vehicle %s: re-judging failed", vehicle_id)
+        return 0
+
+
+def _vehicle_of(db: Database, drive_id: int) -> int | None:
+    with db.read_session() as session:
+        return repository.vehicle_of(session, drive_id)
 
 
 def hand_back(db: Database, enqueue: Callable[[int], object]) -> int:

@@ -89,5 +89,7 @@ function tireChips(status) {
   const basis = status.basis === BASIS.calibration
     ? `vs calibration #${status.calibration_id}, ${status.drive_ids.length} drive(s) since`
     : "not calibrated: wheels vs each other, last drive";
-  return [...wheelChips(status), el("div", { class: "muted" }, basis)];
+  const rejudging = status.rejudging_drives
+    ? [el("div", { class: "muted rejudging" }, `re-judging ${status.rejudging_drives} drive(s)…`)] : [];
+  return [...wheelChips(status), el("div", { class: "muted" }, basis), ...rejudging];
 }

@@ -48,6 +48,8 @@ export async function vehiclePage(vehicleId) {
     }
     for (const text of status.notes || []) parts.push(el("p", { class: "muted" }, text));
     statusCard.replaceChildren(...parts);
+    // A worker is judging drives again (a recalibration, a late upload): show its result.
+    if (status.rejudging_drives && document.contains(statusCard)) setTimeout(renderStatus, 2000);
   }
 
   async function renderCalibrations() {

@@ -184,6 +184,18 @@ def fresh_service(tmp_path, backend_env) -> Iterator[Service]:
     svc.stop()
 
 
+def settled_status(client: httpx.Client, vehicle_id: int, timeout=120.0) -> dict:
+    """The vehicle's status once its stored judgement has caught up (`rejudging_drives` 0): a
+    drive dated before others, or a recalibration, is judged by the worker after it is done."""
+    deadline = time.monotonic() + timeout
+    while True:
+        body = client.get(f"/api/vehicles/{vehicle_id}/status").json()
+        if not body["rejudging_drives"]:
+            return body
+        assert time.monotonic() < deadline, f"still re-judging after {timeout} s: {body}"
+        time.sleep(0.1)
+
+
 def wait_for(client: httpx.Client, drive_id: int, statuses=("done", "failed"), timeout=120.0):
     deadline = time.monotonic() + timeout
     while time.monotonic() < deadline:

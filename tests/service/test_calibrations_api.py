@@ -5,7 +5,7 @@ import json
 import pytest
 
 from app.pipeline.scenarios import CALIBRATION, VEHICLES, Scenario, loss_scenarios
-from tests.service.conftest import wait_for
+from tests.service.conftest import settled_status, wait_for
 from tests.service.drive_files import scenario_parquet, vehicle_body
 
 V70 = VEHICLES[0]
@@ -100,7 +100,7 @@ def test_before_any_calibration_the_wheels_are_judged_against_each_other(api, fl
         assert verdict["status"] == "ok" and verdict["indicators"] is None, wheel
         assert verdict["reason"].endswith("the median of the other wheels"), verdict
         assert abs(verdict["deviation_hz"]) < 1.5
-    status = api.get(f"/api/vehicles/{other['id']}/status").json()
+    status = settled_status(api, other["id"])
     assert status["basis"] == "other_wheels" and status["drive_ids"] == [ids["elsewhere"]]
     assert status["wheels"] == body["wheels"], "the vehicle's tires now: its latest drive's"
     assert status["notes"][0].startswith("no calibration yet")
@@ -183,7 +183,7 @@ def test_recalibration_and_rollback_rejudge_stored_drives(api, fleet):
 def test_vehicle_status_judges_the_drives_since_the_calibration_in_time_order(api, fleet):
     vehicle, _, ids = fleet
     first_calibration(api, vehicle, ids)
-    status = api.get(f"/api/vehicles/{vehicle['id']}/status").json()
+    status = settled_status(api, vehicle["id"])
     # After the calibration drives (Dec 1): the nominal day (Dec 2), then the RL drive (Dec 3),
     # then the drives without a start time (upload time, today). Not the Nov 30 drive.
     assert status["drive_ids"][:2] == [ids["nominal"], ids["rl"]]
@@ -307,7 +307,7 @@ def test_a_latched_warning_says_when_the_tire_has_come_back(api, fleet):
         started_at="2026-12-04T08:00:00",
     )
     assert wait_for(api, later)["status"] == "done"
-    status = api.get(f"/api/vehicles/{vehicle['id']}/status").json()
+    status = settled_status(api, vehicle["id"])
     rl = status["wheels"]["RL"]
     assert rl["status"] == "warning" and rl["warning_drive_id"] == ids["rl"], "latched"
     assert "has come back since" in rl["reason"] and "calibrate again" in rl["reason"], rl

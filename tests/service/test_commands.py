@@ -10,7 +10,7 @@ import sqlalchemy
 from app.core.config import Settings
 from app.drives.models import DriveStatus
 from tests.conftest import SQLITE
-from tests.service.conftest import REPO
+from tests.service.conftest import REPO, settled_status
 
 # Each test runs the app's commands in processes of their own.
 pytestmark = pytest.mark.service
@@ -45,9 +45,9 @@ def test_demo_fleet_is_calibrated_and_warns_where_a_tire_is_soft(fresh_service):
         assert {w for w, v in verdict["wheels"].items() if v["status"] == "warning"} == {"RL"}
         one = api.get(f"/api/vehicles/{vehicles['Volvo V70 #1']['id']}/calibrations").json()
         assert len(one) == 1, "running demo twice does not calibrate twice"
-        four = api.get(f"/api/vehicles/{vehicles['Volvo V70 #3']['id']}/status").json()
+        four = settled_status(api, vehicles["Volvo V70 #3"]["id"])
         assert {v["status"] for v in four["wheels"].values()} == {"warning"}
-        leak = api.get(f"/api/vehicles/{vehicles['Volvo V40 #2']['id']}/status").json()
+        leak = settled_status(api, vehicles["Volvo V40 #2"]["id"])
         assert {w for w, v in leak["wheels"].items() if v["status"] == "warning"} == {"FR"}
         none = api.get(f"/api/vehicles/{vehicles['Volvo V40 #4 (not calibrated)']['id']}/status")
         assert none.json()["basis"] == "other_wheels" and none.json()["calibration_id"] is None

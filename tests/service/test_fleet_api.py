@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import pytest
 
+from tests.service.conftest import settled_status
 from tests.service.drive_files import parquet_bytes, simulated, v70
 
 
@@ -50,7 +51,7 @@ def test_each_vehicle_comes_with_its_counts_latest_drive_and_verdict(fleet):
     assert alpha["last_drive"]["id"] == driven_last["id"], "the latest driven, not uploaded"
     assert rows[1]["last_drive"] is None and rows[1]["drives"]["total"] == 0
     for row in rows:
-        own = api.get(f"/api/vehicles/{row['vehicle']['id']}/status").json()
+        own = settled_status(api, row["vehicle"]["id"])
         assert row["status"] == own, "the same verdict as the vehicle's own status"
         assert row["vehicle"] == api.get(f"/api/vehicles/{row['vehicle']['id']}").json()
 

@@ -1,0 +1,85 @@
+"""Every query of the stored judgements."""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+from sqlalchemy import delete, select
+from sqlalchemy.orm import Session
+
+from app.judgements.models import DriveJudgement
+from app.vehicles.models import Vehicle
+
+
+@dataclass(frozen=True)
+class ChainLink:
+    """One stored row without its state: what its validity is checked on."""
+
+    id: int  # never reused: a row replaced meanwhile is told from the one first read
+    position: int
+    drive_id: int
+    drive_generation: int
+
+
+def chain(session: Session, calibration_id: int, settings_key: str) -> list[ChainLink]:
+    """The stored rows of one (calibration, settings), in position order; metadata only."""
+    rows = session.execute(
+        select(
+            DriveJudgement.id,
+            DriveJudgement.position,
+            DriveJudgement.drive_id,
+            DriveJudgement.drive_generation,
+        )
+        .where(
+            DriveJudgement.calibration_id == calibration_id,
+            DriveJudgement.settings_key == settings_key,
+        )
+        .order_by(DriveJudgement.position)
+    )
+    return [ChainLink(*row) for row in rows]
+
+
+def state_of(session: Session, link: ChainLink) -> bytes | None:
+    """The stored state of the row `link` was read from; None once that row has been replaced."""
+    return session.scalar(select(DriveJudgement.state).where(DriveJudgement.id == link.id))
+
+
+def lock_vehicle(session: Session, vehicle_id: int) -> None:
+    """Serialise re-judging one vehicle: PostgreSQL locks its row until the transaction ends
+    (SQLite's write transactions are serial already, and ignore FOR UPDATE)."""
+    session.execute(select(Vehicle.id).where(Vehicle.id == vehicle_id).with_for_update())
+
+
+def replace_from(
+    session: Session,
+    *,
+    vehicle_id: int,
+    calibration_id: int,
+    settings_key: str,
+    position: int,
+    links: Sequence[tuple[int, int, int, bytes]],
+) -> None:
+    """Drop the rows from `position` on and store `links` in their place: (position, drive id,
+    drive generation, state) each, the first at `position`."""
+    session.execute(
+        delete(DriveJudgement).where(
+            DriveJudgement.calibration_id == calibration_id,
+            DriveJudgement.settings_key == settings_key,
+            DriveJudgement.position >= position,
+        )
+    )
+    session.flush()
+    session.add_all(
+        DriveJudgement(
+            vehicle_id=vehicle_id,
+            calibration_id=calibration_id,
+            settings_key=settings_key,
+            position=at,
+            drive_id=drive_id,
+            drive_generation=generation,
+            state=state,
+        )
+        for at, drive_id, generation, state in links
+    )
+    session.flush()

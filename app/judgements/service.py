@@ -1,0 +1,234 @@
+"""A vehicle's judgement kept, not recomputed: the detector's state after each of its drives
+since the active calibration, stored per (calibration, detection settings) as a chain in drive
+order (`DriveJudgement`).
+
+* Which drives are judged, and in what order, is decided here once (`judged_drives`), from the
+  drives' columns alone.
+* `standing` reads the verdict's state: the last stored row that is still valid, plus at most
+  `INLINE_DRIVES` drives after it folded in memory (a drive just processed, before the worker
+  has stored its row). Further behind, it says how many drives wait to be judged again.
+* `rejudge` (the worker's) stores the chain from its first invalid row on, in chunks of
+  `CHUNK_DRIVES` drives, so memory stays bounded and the pages can show progress.
+
+A row is valid while the drives before it, and it, are still the judged drives in that order,
+each on the processing it was judged on. Any change (a new drive, one dated before others, a
+delete, a reprocess, a new start time, a recalibration, a rollback, new settings) therefore
+invalidates exactly the rows it affects, and nothing has to announce it: the next `standing`
+finds the chain behind, and the worker is woken to catch up.
+"""
+
+from __future__ import annotations
+
+import io
+import logging
+from collections.abc import Sequence
+from dataclasses import dataclass
+from datetime import datetime
+
+import numpy as np
+from sqlalchemy.orm import Session
+
+from app.calibrations import repository as calibrations
+from app.calibrations.models import Calibration
+from app.core.db import Database
+from app.drives import repository as drives
+from app.drives.models import DriveStatus
+from app.drives.repository import DriveRef
+from app.judgements import repository
+from app.judgements.repository import ChainLink
+from app.pipeline.detection import DetectionConfig, DetectorState
+
+log = logging.getLogger(__name__)
+
+DETECTION = DetectionConfig()
+# A request folds at most this many drives past the stored chain itself (~20 ms each per
+# drive-hour); further behind, it shows the verdict so far and the worker catches up.
+INLINE_DRIVES = 4
+# The worker stores the chain this many drives at a time: bounded memory, visible progress.
+CHUNK_DRIVES = 25
+
+
+@dataclass(frozen=True)
+class JudgedDrives:
+    """A vehicle's drives since its active calibration, in time order: those the detector
+    judges (`usable`), done drives whose declared ABS spec does not fit (`skipped`), and those
+    still queued or processing (`pending`)."""
+
+    usable: list[DriveRef]
+    skipped: list[DriveRef]
+    pending: list[int]
+
+    @property
+    def ids(self) -> list[int]:
+        """Every judged or skipped drive, in time order."""
+        return [ref.id for ref in sorted(self.usable + self.skipped, key=_order)]
+
+
+@dataclass(frozen=True)
+class Standing:
+    """The detector's state over the first `judged` of the usable drives; `behind` more wait
+    to be judged again by the worker; `unstored` of the judged ones were folded in memory,
+    past the stored chain (the worker should store them)."""
+
+    state: DetectorState
+    judged: int
+    behind: int
+    unstored: int = 0
+
+
+def judged_drives(session: Session, record: Calibration) -> JudgedDrives:
+    """The drives after the calibration's own (as they were when it was made: its sources fix
+    where "since" starts, even after one of them is deleted)."""
+    sources = {s["drive_id"]: s for s in record.sources}
+    since = max(
+        datetime.fromisoformat(s["started_at"] or s["created_at"]) for s in sources.values()
+    )
+    later = [
+        ref
+        for ref in drives.drive_refs(session, record.vehicle_id)
+        if ref.id not in sources and ref.when > since
+    ]
+    done = [ref for ref in later if ref.status == DriveStatus.done]
+    return JudgedDrives(
+        usable=[ref for ref in done if ref.spec_fits],
+        skipped=[ref for ref in done if not ref.spec_fits],
+        pending=[
+            ref.id for ref in later if ref.status in (DriveStatus.queued, DriveStatus.processing)
+        ],
+    )
+
+
+def valid_prefix(links: Sequence[ChainLink], usable: Sequence[DriveRef]) -> int:
+    """How many stored rows, from the first, still describe the drives judged now."""
+    for position, (link, ref) in enumerate(zip(links, usable, strict=False)):
+        if (link.position, link.drive_id, link.drive_generation) != (
+            position,
+            ref.id,
+            ref.generation,
+        ):
+            return position
+    return min(len(links), len(usable))
+
+
+def standing(
+    session: Session,
+    record: Calibration,
+    judged: JudgedDrives,
+    *,
+    config: DetectionConfig = DETECTION,
+    inline: int = INLINE_DRIVES,
+) -> Standing:
+    """The state behind the vehicle's verdict now (see the module's docstring)."""
+    usable = judged.usable
+    for _ in range(3):  # a row replaced between two reads: read the chain again
+        links = repository.chain(session, record.id, config.key)
+        valid = valid_prefix(links, usable)
+        state = DetectorState()
+        if valid:
+            blob = repository.state_of(session, links[valid - 1])
+            if blob is None:
+                continue
+            state = state_from_blob(blob)
+        break
+    else:  # the worker rewrites this chain faster than we can read it: judge from the start
+        valid, state = 0, DetectorState()
+    behind = len(usable) - valid
+    if 0 < behind <= inline:
+        state = _fold(session, record, state, usable[valid:], config)
+        return Standing(state, len(usable), 0, unstored=behind)
+    return Standing(state, valid, behind, unstored=behind)
+
+
+def rejudge(db: Database, vehicle_id: int, *, config: DetectionConfig = DETECTION) -> int:
+    """Store the vehicle's chain under its active calibration from its first invalid row on;
+    how many drives were judged. Safe to run in many workers at once: each chunk is written
+    only if the drives and rows it continues from are still what it read."""
+    judged_total = 0
+    conflicts = 0
+    while conflicts < 5:
+        with db.read_session() as session:
+            calibration_id = calibrations.active_id(session, vehicle_id)
+            if calibration_id is None:
+                return judged_total
+            record = calibrations.get(session, calibration_id)
+            assert record is not None  # foreign key
+            judged = judged_drives(session, record)
+            links = repository.chain(session, record.id, config.key)
+            valid = valid_prefix(links, judged.usable)
+            if valid == len(judged.usable) and len(links) == valid:
+                return judged_total
+            state = DetectorState()
+            if valid:
+                blob = repository.state_of(session, links[valid - 1])
+                if blob is None:
+                    conflicts += 1
+                    continue
+                state = state_from_blob(blob)
+            batch = judged.usable[valid : valid + CHUNK_DRIVES]
+            stored = drives.stored_results(session, [ref.id for ref in batch])
+        nominal = record.learned_nominal()
+        rows = []
+        for position, ref in enumerate(batch, start=valid):
+            tracks = {w: s.wheel_track() for w, s in stored.get(ref.id, {}).items()}
+            state = state.after(tracks, nominal, config)
+            rows.append((position, ref.id, ref.generation, state_to_blob(state)))
+        with db.write_session() as session:
+            repository.lock_vehicle(session, vehicle_id)
+            now_active = calibrations.active_id(session, vehicle_id)
+            now_judged = judged_drives(session, record) if now_active == record.id else None
+            now_links = repository.chain(session, record.id, config.key)
+            unchanged = (
+                now_judged is not None
+                and [link.id for link in now_links[:valid]] == [link.id for link in links[:valid]]
+                and valid_prefix(now_links, now_judged.usable) >= valid
+                and now_judged.usable[valid : valid + len(batch)] == batch
+            )
+            if unchanged:
+                repository.replace_from(
+                    session,
+                    vehicle_id=vehicle_id,
+                    calibration_id=record.id,
+                    settings_key=config.key,
+                    position=valid,
+                    links=rows,
+                )
+        if unchanged:
+            judged_total += len(batch)
+            conflicts = 0
+        else:
+            conflicts += 1
+    log.warning(
+        "vehicle %s: its drives kept changing while judged; left for the next wake-up", vehicle_id
+    )
+    return judged_total
+
+
+def state_to_blob(state: DetectorState) -> bytes:
+    buffer = io.BytesIO()
+    np.savez_compressed(buffer, **state.to_arrays())  # type: ignore[arg-type]  # names, not flags
+    return buffer.getvalue()
+
+
+def state_from_blob(blob: bytes) -> DetectorState:
+    with np.load(io.BytesIO(blob), allow_pickle=False) as arrays:
+        return DetectorState.from_arrays({name: arrays[name] for name in arrays.files})
+
+
+def _fold(
+    session: Session,
+    record: Calibration,
+    state: DetectorState,
+    refs: Sequence[DriveRef],
+    config: DetectionConfig,
+) -> DetectorState:
+    stored = drives.stored_results(session, [ref.id for ref in refs])
+    nominal = record.learned_nominal()
+    for ref in refs:
+        state = state.after(
+            {w: s.wheel_track() for w, s in stored.get(ref.id, {}).items()}, nominal, config
+        )
+    return state
+
+
+def _order(ref: DriveRef) -> tuple[datetime, int]:
+    return (ref.when, ref.id)
