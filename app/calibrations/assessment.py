@@ -30,6 +30,7 @@ from app.core.db import Database
 from app.core.errors import found
 from app.drives import repository as drives_repository
 from app.drives.models import Drive, DriveStatus
+from app.drives.repository import DriveRef
 from app.drives.service import require_done
 from app.judgements import service as judgements
 from app.judgements.service import DETECTION
@@ -145,23 +146,49 @@ def reference_status(*, db: Database, vehicle_id: int) -> AssessmentRead:
     return result
 
 
-def vehicle_drive_assessments(*, db: Database, vehicle_id: int) -> dict[int, AssessmentRead]:
-    """Every done drive of the vehicle, each judged on its own (for tables and comparisons)."""
+def vehicle_drive_assessments(
+    *,
+    db: Database,
+    vehicle_id: int,
+    limit: int,
+    offset: int = 0,
+    wake: Callable[[int], object] | None = None,
+) -> tuple[dict[int, AssessmentRead], int]:
+    """The done drives of a page of the vehicle's drives (oldest first, as `GET /api/drives`
+    pages them), each judged on its own, and how many drives the vehicle has. Against a
+    calibration each comes from its stored single judgement; one missing (just processed,
+    or the vehicle just recalibrated) is judged here, and `wake` asks a worker to store it."""
     with db.read_session() as session:
         vehicle = vehicles.get(session=session, vehicle_id=vehicle_id)
-        everything, _ = drives_repository.list_drives(session, vehicle_id)
-        done = [d for d in everything if d.status == DriveStatus.done]
+        page, total = drives_repository.list_drives(session, vehicle_id, limit=limit, offset=offset)
+        done = [d for d in page if d.status == DriveStatus.done]
         record = _active(session, vehicle_id)
         if record is None:
-            return {d.id: _read(_wheel_against_wheel(d), None, [d.id]) for d in done}
-        stored = drives_repository.stored_results(session, [d.id for d in done if not d.warnings])
-        nominal = record.learned_nominal()  # once, not per drive
-        return {
-            d.id: _against(
-                session, record, vehicle, [d], cumulative=False, stored=stored, nominal=nominal
+            return {d.id: _read(_wheel_against_wheel(d), None, [d.id]) for d in done}, total
+        refs = [
+            DriveRef(
+                d.id, d.started_at or d.created_at, d.status, not d.warnings, d.claim_generation
             )
             for d in done
-        }
+        ]
+        states, judged_now = judgements.single_states(session, record, refs)
+    nominal = record.learned_nominal()  # once, not per drive
+    verdicts = {}
+    for d in done:
+        alone = d.id in states
+        verdicts[d.id] = _against_state(
+            record,
+            vehicle,
+            states.get(d.id, DetectorState()),
+            judged_ids=[d.id],
+            usable_ids=[d.id] if alone else [],
+            skipped={} if alone else {d.id: [w.wheel for w in d.wheels]},
+            cumulative=False,
+            nominal=nominal,
+        )
+    if judged_now and wake is not None:
+        wake(vehicle_id)
+    return verdicts, total
 
 
 def _active(session: Session, vehicle_id: int) -> Calibration | None:

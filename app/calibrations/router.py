@@ -1,11 +1,11 @@
 from __future__ import annotations
 
-from fastapi import APIRouter, status
+from fastapi import APIRouter, Response, status
 
 from app.auth.deps import Engineer, Viewer
 from app.calibrations import assessment, service
 from app.calibrations.schemas import AssessmentRead, CalibrationCreate, CalibrationRead
-from app.core.deps import Context, Id
+from app.core.deps import TOTAL_HEADER, Context, DefaultPaging, Id
 
 router = APIRouter(tags=["calibrations"])
 
@@ -62,7 +62,23 @@ def get_vehicle_status(vehicle_id: Id, ctx: Context, _: Viewer) -> AssessmentRea
     )
 
 
-@router.get("/api/vehicles/{vehicle_id}/assessments", response_model=dict[int, AssessmentRead])
-def list_drive_assessments(vehicle_id: Id, ctx: Context, _: Viewer) -> dict[int, AssessmentRead]:
-    """Every done drive of the vehicle, each judged on its own, by drive id."""
-    return assessment.vehicle_drive_assessments(db=ctx.db, vehicle_id=vehicle_id)
+@router.get(
+    "/api/vehicles/{vehicle_id}/assessments",
+    response_model=dict[int, AssessmentRead],
+    responses={200: {"headers": TOTAL_HEADER}},
+)
+def list_drive_assessments(
+    vehicle_id: Id, ctx: Context, response: Response, page: DefaultPaging, _: Viewer
+) -> dict[int, AssessmentRead]:
+    """The done drives among a page of the vehicle's drives (the page `GET /api/drives?
+    vehicle_id=` gives for the same limit and offset), each judged on its own, by drive id;
+    `X-Total-Count` counts all the vehicle's drives."""
+    verdicts, total = assessment.vehicle_drive_assessments(
+        db=ctx.db,
+        vehicle_id=vehicle_id,
+        limit=page.limit,
+        offset=page.offset,
+        wake=ctx.queue.remind_rejudge,
+    )
+    response.headers["X-Total-Count"] = str(total)
+    return verdicts

@@ -2,7 +2,7 @@ from __future__ import annotations
 
 from datetime import datetime
 
-from sqlalchemy import DateTime, ForeignKey, Integer, LargeBinary, String, UniqueConstraint
+from sqlalchemy import JSON, DateTime, ForeignKey, Integer, LargeBinary, String, UniqueConstraint
 from sqlalchemy.orm import Mapped, mapped_column
 
 from app.core.db import Base, utcnow
@@ -36,5 +36,31 @@ class DriveJudgement(Base):
     drive_id: Mapped[int] = mapped_column(ForeignKey("drive.id", ondelete="CASCADE"), index=True)
     drive_generation: Mapped[int] = mapped_column(Integer)
     # `DetectorState.to_arrays` as a compressed npz: some tens of kB, whatever the history.
+    state: Mapped[bytes] = mapped_column(LargeBinary, deferred=True)
+    judged_at: Mapped[datetime] = mapped_column(DateTime, default=utcnow)
+
+
+class SingleJudgement(Base):
+    """One drive judged on its own against a calibration, under one set of detection settings:
+    the detector's state after that drive alone (for the drive tables) and each wheel's
+    deviation from the calibration (for the fleet comparison, without reading any state).
+    Valid while the drive is on the processing it was judged on (`drive_generation`)."""
+
+    __tablename__ = "single_judgement"
+    __table_args__ = (
+        UniqueConstraint("drive_id", "calibration_id", "settings_key"),
+        {"sqlite_autoincrement": True},
+    )
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    vehicle_id: Mapped[int] = mapped_column(
+        ForeignKey("vehicle.id", ondelete="CASCADE"), index=True
+    )
+    calibration_id: Mapped[int] = mapped_column(ForeignKey("calibration.id", ondelete="CASCADE"))
+    settings_key: Mapped[str] = mapped_column(String(40))
+    drive_id: Mapped[int] = mapped_column(ForeignKey("drive.id", ondelete="CASCADE"))
+    drive_generation: Mapped[int] = mapped_column(Integer)
+    # wheel -> deviation from the calibration over the drive's recent driving (Hz) or null
+    deviation_hz: Mapped[dict[str, float | None]] = mapped_column(JSON)
     state: Mapped[bytes] = mapped_column(LargeBinary, deferred=True)
     judged_at: Mapped[datetime] = mapped_column(DateTime, default=utcnow)

@@ -8,7 +8,7 @@ from dataclasses import dataclass
 from sqlalchemy import delete, select
 from sqlalchemy.orm import Session
 
-from app.judgements.models import DriveJudgement
+from app.judgements.models import DriveJudgement, SingleJudgement
 from app.vehicles.models import Vehicle
 
 
@@ -81,5 +81,77 @@ def replace_from(
             state=state,
         )
         for at, drive_id, generation, state in links
+    )
+    session.flush()
+
+
+@dataclass(frozen=True)
+class StoredSingle:
+    """A drive's stored judgement on its own, without its state."""
+
+    id: int
+    drive_id: int
+    drive_generation: int
+    deviation_hz: dict[str, float | None]
+
+
+def singles(
+    session: Session, calibration_id: int, settings_key: str, drive_ids: Sequence[int]
+) -> dict[int, StoredSingle]:
+    """The stored single-drive judgements of these drives, by drive id (metadata only)."""
+    rows = session.execute(
+        select(
+            SingleJudgement.id,
+            SingleJudgement.drive_id,
+            SingleJudgement.drive_generation,
+            SingleJudgement.deviation_hz,
+        ).where(
+            SingleJudgement.calibration_id == calibration_id,
+            SingleJudgement.settings_key == settings_key,
+            SingleJudgement.drive_id.in_(list(drive_ids)),
+        )
+    )
+    return {row.drive_id: StoredSingle(*row) for row in rows}
+
+
+def single_states(session: Session, single_ids: Sequence[int]) -> dict[int, bytes]:
+    """The states of these stored single judgements, by their row id."""
+    rows = session.execute(
+        select(SingleJudgement.id, SingleJudgement.state).where(
+            SingleJudgement.id.in_(list(single_ids))
+        )
+    )
+    return {row_id: state for row_id, state in rows}
+
+
+def replace_singles(
+    session: Session,
+    *,
+    vehicle_id: int,
+    calibration_id: int,
+    settings_key: str,
+    judged: Sequence[tuple[int, int, dict[str, float | None], bytes]],
+) -> None:
+    """Store (drive id, drive generation, deviations, state) for each drive, in place of what
+    was stored for it under this calibration and settings."""
+    session.execute(
+        delete(SingleJudgement).where(
+            SingleJudgement.calibration_id == calibration_id,
+            SingleJudgement.settings_key == settings_key,
+            SingleJudgement.drive_id.in_([drive_id for drive_id, *_ in judged]),
+        )
+    )
+    session.flush()
+    session.add_all(
+        SingleJudgement(
+            vehicle_id=vehicle_id,
+            calibration_id=calibration_id,
+            settings_key=settings_key,
+            drive_id=drive_id,
+            drive_generation=generation,
+            deviation_hz=deviations,
+            state=state,
+        )
+        for drive_id, generation, deviations, state in judged
     )
     session.flush()

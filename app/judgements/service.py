@@ -140,6 +140,98 @@ def standing(
 
 
 def rejudge(db: Database, vehicle_id: int, *, config: DetectionConfig = DETECTION) -> int:
+    """Bring the vehicle's stored judgements under its active calibration up to date: its
+    chain, then each drive's own; how many drives were judged."""
+    return _rejudge_chain(db, vehicle_id, config) + _judge_singles(db, vehicle_id, config)
+
+
+def single_states(
+    session: Session,
+    record: Calibration,
+    refs: Sequence[DriveRef],
+    *,
+    config: DetectionConfig = DETECTION,
+) -> tuple[dict[int, DetectorState], int]:
+    """Each of these done drives judged on its own (those whose spec fits): the stored state
+    where it is valid, else judged now (the caller bounds `refs`: a page); and how many had
+    to be judged now (the worker should store them)."""
+    usable = [ref for ref in refs if ref.status == DriveStatus.done and ref.spec_fits]
+    stored = repository.singles(session, record.id, config.key, [ref.id for ref in usable])
+    valid = {
+        ref.id: stored[ref.id].id
+        for ref in usable
+        if ref.id in stored and stored[ref.id].drive_generation == ref.generation
+    }
+    blobs = repository.single_states(session, list(valid.values()))
+    states = {
+        drive_id: state_from_blob(blobs[row_id])
+        for drive_id, row_id in valid.items()
+        if row_id in blobs
+    }
+    missing = [ref for ref in usable if ref.id not in states]
+    if missing:
+        tracks = drives.stored_results(session, [ref.id for ref in missing])
+        nominal = record.learned_nominal()
+        for ref in missing:
+            drive = {w: s.wheel_track() for w, s in tracks.get(ref.id, {}).items()}
+            states[ref.id] = DetectorState().after(drive, nominal, config)
+    return states, len(missing)
+
+
+def _judge_singles(db: Database, vehicle_id: int, config: DetectionConfig) -> int:
+    """Store each done drive's own judgement where it is missing or out of date, a chunk at a
+    time; a drive reprocessed meanwhile is stored on the next wake-up."""
+    judged_total = 0
+    while True:
+        with db.read_session() as session:
+            calibration_id = calibrations.active_id(session, vehicle_id)
+            if calibration_id is None:
+                return judged_total
+            record = calibrations.get(session, calibration_id)
+            assert record is not None  # foreign key
+            usable = [
+                ref
+                for ref in drives.drive_refs(session, vehicle_id)
+                if ref.status == DriveStatus.done and ref.spec_fits
+            ]
+            stored = repository.singles(session, record.id, config.key, [r.id for r in usable])
+            batch = [
+                ref
+                for ref in usable
+                if ref.id not in stored or stored[ref.id].drive_generation != ref.generation
+            ][:CHUNK_DRIVES]
+            if not batch:
+                return judged_total
+            tracks = drives.stored_results(session, [ref.id for ref in batch])
+        nominal = record.learned_nominal()
+        rows = []
+        for ref in batch:
+            drive = {w: s.wheel_track() for w, s in tracks.get(ref.id, {}).items()}
+            state = DetectorState().after(drive, nominal, config)
+            verdicts = state.assessment(nominal, config).wheels
+            deviations = {w: v.deviation_hz for w, v in verdicts.items()}
+            rows.append((ref.id, ref.generation, deviations, state_to_blob(state)))
+        with db.write_session() as session:
+            repository.lock_vehicle(session, vehicle_id)
+            now = {r.id: r for r in drives.drive_refs(session, vehicle_id)}
+            # Only drives still on the processing that was read, under the same calibration.
+            still = [row for row, ref in zip(rows, batch, strict=True) if now.get(ref.id) == ref]
+            if calibrations.active_id(session, vehicle_id) != record.id:
+                still = []
+            if still:
+                repository.replace_singles(
+                    session,
+                    vehicle_id=vehicle_id,
+                    calibration_id=record.id,
+                    settings_key=config.key,
+                    judged=still,
+                )
+        if not still:
+            return judged_total
+        judged_total += len(still)
+
+
+def _rejudge_chain(db: Database, vehicle_id: int, config: DetectionConfig) -> int:
     """Store the vehicle's chain under its active calibration from its first invalid row on;
     how many drives were judged. Safe to run in many workers at once: each chunk is written
     only if the drives and rows it continues from are still what it read."""

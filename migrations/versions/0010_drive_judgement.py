@@ -1,9 +1,11 @@
-"""drive_judgement: the detector's state after each judged drive, per calibration and settings
+"""drive_judgement, single_judgement: the detector's state after each judged drive (a vehicle's
+chain) and after each drive alone, per calibration and settings
 
 A vehicle's status was the detector run again over every track since the calibration on every
 view; it is now the last row of a chain that the worker extends when a drive is processed and
-re-folds when the drives, the calibration or the settings change. Nothing is filled in here:
-the first status view of a vehicle finds its chain empty and asks the worker for it.
+re-folds when the drives, the calibration or the settings change. The drive tables and the
+fleet comparison read each drive's own verdict from single_judgement the same way. Nothing is
+filled in here: the first view of a vehicle finds its judgement missing and asks the worker.
 
 Revision ID: 0010
 Revises: 0009
@@ -64,9 +66,52 @@ def upgrade() -> None:
     op.create_index(
         op.f("ix_drive_judgement_drive_id"), "drive_judgement", ["drive_id"], unique=False
     )
+    op.create_table(
+        "single_judgement",
+        sa.Column("id", sa.Integer(), nullable=False),
+        sa.Column("vehicle_id", sa.Integer(), nullable=False),
+        sa.Column("calibration_id", sa.Integer(), nullable=False),
+        sa.Column("settings_key", sa.String(length=40), nullable=False),
+        sa.Column("drive_id", sa.Integer(), nullable=False),
+        sa.Column("drive_generation", sa.Integer(), nullable=False),
+        sa.Column("deviation_hz", sa.JSON(), nullable=False),
+        sa.Column("state", sa.LargeBinary(), nullable=False),
+        sa.Column("judged_at", sa.DateTime(), nullable=False),
+        sa.ForeignKeyConstraint(
+            ["calibration_id"],
+            ["calibration.id"],
+            name=op.f("fk_single_judgement_calibration_id_calibration"),
+            ondelete="CASCADE",
+        ),
+        sa.ForeignKeyConstraint(
+            ["drive_id"],
+            ["drive.id"],
+            name=op.f("fk_single_judgement_drive_id_drive"),
+            ondelete="CASCADE",
+        ),
+        sa.ForeignKeyConstraint(
+            ["vehicle_id"],
+            ["vehicle.id"],
+            name=op.f("fk_single_judgement_vehicle_id_vehicle"),
+            ondelete="CASCADE",
+        ),
+        sa.PrimaryKeyConstraint("id", name=op.f("pk_single_judgement")),
+        sa.UniqueConstraint(
+            "drive_id",
+            "calibration_id",
+            "settings_key",
+            name=op.f("uq_single_judgement_drive_id_calibration_id_settings_key"),
+        ),
+        sqlite_autoincrement=True,
+    )
+    op.create_index(
+        op.f("ix_single_judgement_vehicle_id"), "single_judgement", ["vehicle_id"], unique=False
+    )
 
 
 def downgrade() -> None:
+    op.drop_index(op.f("ix_single_judgement_vehicle_id"), table_name="single_judgement")
+    op.drop_table("single_judgement")
     op.drop_index(op.f("ix_drive_judgement_drive_id"), table_name="drive_judgement")
     op.drop_index(op.f("ix_drive_judgement_vehicle_id"), table_name="drive_judgement")
     op.drop_table("drive_judgement")

@@ -1,8 +1,11 @@
-import { api, BASIS, el, fmt, plot, plotText, setMain, STATUS, statusBadge, WHEELS, when } from "./util.js";
+import { api, apiPage, BASIS, el, fmt, plot, plotText, setMain, STATUS, statusBadge, WHEELS, when } from "./util.js";
 import { calibrateHint, verdictTable, wheelChip } from "./pressure.js";
 import { vehicleEditor } from "./manage.js";
 import { uploadBox } from "./upload.js";
 import { historyPanel } from "./history.js";
+
+// The drive table shows a page of the vehicle's drives (oldest first, the newest page first).
+const PAGE = 100;
 
 export async function vehiclePage(vehicleId) {
   const vehicle = await api(`/api/vehicles/${vehicleId}`);
@@ -23,15 +26,44 @@ export async function vehiclePage(vehicleId) {
   const selected = new Set();
   let drives = [];
   let assessments = {};
+  let total = 0;
   let sort = { key: "id", dir: 1 };
+  const asked = new URLSearchParams(location.search).get("offset");
+  // null: the newest page, wherever it starts once the total is known.
+  let offset = asked === null ? null : Math.max(0, Math.floor(Number(asked)) || 0);
+  const pagerHolder = el("div", { id: "drive-pages" });
+
+  async function fetchPage(at) {
+    const range = `vehicle_id=${vehicleId}&limit=${PAGE}&offset=${at}`;
+    const [page, verdicts] = await Promise.all([
+      apiPage(`/api/drives?${range}`),
+      api(`/api/vehicles/${vehicleId}/assessments?limit=${PAGE}&offset=${at}`),
+    ]);
+    return { page, verdicts };
+  }
 
   async function reload() {
-    [drives, assessments] = await Promise.all([
-      api(`/api/drives?vehicle_id=${vehicleId}`),
-      api(`/api/vehicles/${vehicleId}/assessments`),
-    ]);
+    let at = offset ?? 0;
+    let { page, verdicts } = await fetchPage(at);
+    if (offset === null && page.total > PAGE) {  // land on the newest drives
+      at = Math.floor((page.total - 1) / PAGE) * PAGE;
+      ({ page, verdicts } = await fetchPage(at));
+    }
+    drives = page.items;
+    total = page.total;
+    assessments = verdicts;
+    pagerHolder.replaceChildren(drivePager(at, drives.length, total));
     render();
     await Promise.all([renderStatus(), renderCalibrations()]);
+  }
+
+  function drivePager(at, shown, all) {
+    if (all <= PAGE) return "";
+    const link = (to, text) => el("a", { href: `/vehicles/${vehicleId}?offset=${to}#drives` }, text);
+    return el("p", { class: "muted" },
+      at > 0 ? [link(Math.max(0, at - PAGE), "« older"), " "] : "",
+      `drives ${shown ? at + 1 : 0}–${at + shown} of ${all} (filter and sort apply to this page)`,
+      at + shown < all ? [" ", link(at + PAGE, "newer »")] : "");
   }
 
   async function renderStatus() {
@@ -133,7 +165,7 @@ export async function vehiclePage(vehicleId) {
       const va = sortValue(a, sort.key), vb = sortValue(b, sort.key);
       return (va > vb ? 1 : va < vb ? -1 : 0) * sort.dir;
     });
-    if (!drives.length) {
+    if (!total) {
       tableHolder.replaceChildren(el("div", { class: "empty" },
         "No drives yet: drop drive logs on the box above."));
     } else if (!shown.length) {
@@ -230,6 +262,7 @@ export async function vehiclePage(vehicleId) {
     el("div", { class: "inline calibrate needs-engineer" }, calibrateButton, note, calibrateMessage),
     el("p", { class: "muted needs-engineer" }, "To calibrate, tick drives taken at nominal pressure (two minutes or more above ",
       "30 km/h each; they must agree with each other) and press the button. The new record becomes active."),
+    pagerHolder,
     tableHolder,
     el("h2", {}, "History"),
     historyPanel(`/api/vehicles/${vehicleId}/history`),

@@ -78,11 +78,43 @@ def assert_stored_equals_fresh(api, db, vehicle_id, what):
             record.learned_nominal(),
             judgements.DETECTION,
         )
+    _assert_singles_equal_fresh(api, db, vehicle_id, what)
     want, got = folded.to_arrays(), last.to_arrays()
     assert sorted(got) == sorted(want), f"{what}: stored arrays {sorted(got)}"
     for name in want:
         np.testing.assert_array_equal(got[name], want[name], err_msg=f"{what}: {name}")
     return served
+
+
+def _assert_singles_equal_fresh(api, db, vehicle_id, what):
+    """Each drive's own verdict, as the drive table reads it (stored), equals the drive judged
+    again from its tracks; and the worker has stored every one."""
+    deadline = time.monotonic() + 60
+    while True:
+        with db.read_session() as session:
+            record = calibrations.get(session, calibrations.active_id(session, vehicle_id))
+            refs = [
+                r
+                for r in judgements.drives.drive_refs(session, vehicle_id)
+                if r.status == "done" and r.spec_fits
+            ]
+            kept = stored.singles(
+                session, record.id, judgements.DETECTION.key, [r.id for r in refs]
+            )
+        if all(r.id in kept and kept[r.id].drive_generation == r.generation for r in refs):
+            break
+        assert time.monotonic() < deadline, f"{what}: the worker did not store every single"
+        time.sleep(0.1)
+    listed = api.get(f"/api/vehicles/{vehicle_id}/assessments")
+    assert listed.status_code == 200, listed.text
+    assert int(listed.headers["X-Total-Count"]) >= len(refs)
+    verdicts = listed.json()
+    assert sorted(int(i) for i in verdicts) == sorted(r.id for r in refs), what
+    for drive_id, verdict in verdicts.items():
+        fresh = assessment.drive_assessment(db=db, drive_id=int(drive_id)).model_dump(mode="json")
+        assert verdict == fresh, f"{what}: drive {drive_id} alone"
+        deviations = {w: v["deviation_hz"] for w, v in verdict["wheels"].items()}
+        assert kept[int(drive_id)].deviation_hz == deviations, f"{what}: drive {drive_id}"
 
 
 def test_the_stored_judgement_equals_a_fresh_one_after_every_kind_of_change(api, db):
