@@ -166,7 +166,7 @@ def run(
         drain_started = time.monotonic()
         with served.client(timeout=60) as client:
             while time.monotonic() - drain_started < 600:
-                drives = client.get("/api/drives").json()
+                drives = _every_drive(client)
                 if all(d["status"] in ("done", "failed") for d in drives):
                     break
                 time.sleep(0.5)
@@ -232,6 +232,16 @@ def main(argv: Sequence[str] | None = None) -> int:
     emit(report, args.output)
     ok = "Errors: **0**" in report and "duplicated: **0**" in report and "lost: **0**" in report
     return 0 if ok else 1
+
+
+def _every_drive(client) -> list[dict]:
+    """Every drive, a page of 1000 at a time (the list is paged by default)."""
+    drives: list[dict] = []
+    while True:
+        page = client.get("/api/drives", params={"limit": 1000, "offset": len(drives)})
+        drives += page.json()
+        if len(drives) >= int(page.headers["X-Total-Count"]) or not page.json():
+            return drives
 
 
 if __name__ == "__main__":

@@ -325,7 +325,7 @@ def _wait_judged(
 
 def _wait_fleet_judged(api: httpx.Client, db: Database, drives: int) -> None:
     """Until every vehicle's judgement is stored (one status view each asks for it)."""
-    vehicles = api.get("/api/vehicles").json()
+    vehicles = api.get("/api/vehicles", params={"limit": 1000}).json()
     for vehicle in vehicles:
         api.get(f"/api/vehicles/{vehicle['id']}/status")
     deadline = time.monotonic() + 3600

@@ -113,7 +113,9 @@ JUDGING = {
     "builds a verdict": re.compile(r"status:\s*(VERDICT\.|\"(ok|warning|unknown|uncalibrated)\")"),
     "writes a reason": re.compile(r"\breason:\s*[`\"]"),
     "holds a threshold": re.compile(r"_(LOW|HIGH|THRESHOLD)(_HZ)?\s*=\s*[\d.]+"),
-    "compares with the median": re.compile(r"median", re.I),
+    # Computing one (a call, or a variable of one); the boxes' `median:` the server sends is
+    # only drawn.
+    "compares with the median": re.compile(r"\bmedian\w*\s*(\(|=[^=>])", re.I),
 }
 
 
@@ -129,7 +131,10 @@ def test_the_pages_only_display_the_servers_verdict():
 
 def test_the_judging_rules_would_be_caught():
     # The patterns above find the rule this test suite once let live in pressure.js.
-    old_rule = 'const RELATIVE_LOW_HZ = 1.5; wheels[w] = { status: "unknown", reason: `x` }; median'
+    old_rule = (
+        'const RELATIVE_LOW_HZ = 1.5; wheels[w] = { status: "unknown", reason: `x` }; '
+        "const median = others.sort()[1];"
+    )
     assert all(pattern.search(old_rule) for pattern in JUDGING.values())
 
 

@@ -11,7 +11,7 @@ from app.audit import service
 from app.audit.schemas import AuditEventRead
 from app.auth.deps import Admin, Viewer
 from app.core.db import MAX_ID, as_stored_time
-from app.core.deps import TOTAL_HEADER, Context, Id, Paging
+from app.core.deps import TOTAL_HEADER, Context, DefaultPaging, Id
 from app.core.errors import BadInputError
 from app.core.types import NO_NUL
 
@@ -50,7 +50,7 @@ def parse_time(name: str, text: str | None) -> datetime | None:
 def list_audit(
     ctx: Context,
     response: Response,
-    page: Paging,
+    page: DefaultPaging,
     _: Admin,
     actor: Annotated[
         str | None, Query(max_length=64, pattern=NO_NUL, description="user name or id")

@@ -47,33 +47,14 @@ IdQuery = Annotated[int | None, Query(ge=1, le=MAX_ID)]
 
 
 MAX_PAGE = 1000
-
-
-@dataclass(frozen=True)
-class Page:
-    """`?limit=&offset=` of a list; no limit: the whole list. The total is in `X-Total-Count`."""
-
-    limit: int | None
-    offset: int
-
-
-def get_page(
-    limit: Annotated[
-        int | None, Query(ge=1, le=MAX_PAGE, description="at most this many (all when omitted)")
-    ] = None,
-    offset: Annotated[int, Query(ge=0, le=MAX_ID, description="skip this many first")] = 0,
-) -> Page:
-    return Page(limit, offset)
-
-
-Paging = Annotated[Page, Depends(get_page)]
-
 DEFAULT_PAGE = 100
 
 
 @dataclass(frozen=True)
 class BoundedPage:
-    """`?limit=&offset=` of a list that is never served whole (issue 21: every list will be)."""
+    """`?limit=&offset=` of a list: every list is served a page at a time (`DEFAULT_PAGE`
+    unless asked, at most `MAX_PAGE`), whatever the fleet's size; its total is in
+    `X-Total-Count`."""
 
     limit: int
     offset: int

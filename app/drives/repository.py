@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
-from datetime import datetime
+from datetime import datetime, timedelta
 from typing import Any
 
 from sqlalchemy import Update, delete, func, or_, select, update
@@ -13,6 +13,7 @@ from sqlalchemy.orm import Session, selectinload, undefer
 from app.core.db import rows_changed
 from app.drives.models import Drive, DriveStatus, DriveWheel
 from app.drives.results import StoredWheel
+from app.vehicles.models import Vehicle
 
 
 def get(session: Session, drive_id: int, *, with_wheels: bool = False) -> Drive | None:
@@ -100,17 +101,80 @@ def by_hash(session: Session, vehicle_id: int, sha256: str) -> Drive | None:
     ).first()
 
 
+@dataclass(frozen=True)
+class DriveFilter:
+    """Which drives a list shows: one vehicle's, in one status, matching a search (a day or
+    month "2026-12-04" / "2026-12" of when it was driven, else a piece of its label or its
+    vehicle's name, in any case)."""
+
+    vehicle_id: int | None = None
+    status: str | None = None
+    search: str | None = None
+    newest_first: bool = False
+
+    def clauses(self) -> list[Any]:
+        where: list[Any] = []
+        if self.vehicle_id is not None:
+            where.append(Drive.vehicle_id == self.vehicle_id)
+        if self.status is not None:
+            where.append(Drive.status == self.status)
+        if self.search:
+            text = self.search.strip()
+            day = _as_period(text)
+            if day is not None:
+                driven = func.coalesce(Drive.started_at, Drive.created_at)
+                where += [driven >= day[0], driven < day[1]]
+            else:
+                pattern = (
+                    "%"
+                    + text.lower().replace("\\", "\\\\").replace("%", "\\%").replace("_", "\\_")
+                    + "%"
+                )
+                names = select(Vehicle.id).where(
+                    func.lower(Vehicle.name).like(pattern, escape="\\")
+                )
+                where.append(
+                    or_(
+                        func.lower(Drive.label).like(pattern, escape="\\"),
+                        Drive.vehicle_id.in_(names),
+                    )
+                )
+        return where
+
+
+def _as_period(text: str) -> tuple[datetime, datetime] | None:
+    """[start, end) of "YYYY-MM-DD" or "YYYY-MM", else None."""
+    for fmt, months in (("%Y-%m-%d", 0), ("%Y-%m", 1)):
+        try:
+            start = datetime.strptime(text, fmt)
+        except ValueError:
+            continue
+        if months:
+            end = start.replace(year=start.year + start.month // 12, month=start.month % 12 + 1)
+        else:
+            end = start + timedelta(days=1)
+        return start, end
+    return None
+
+
 def list_drives(
-    session: Session, vehicle_id: int | None, *, limit: int | None = None, offset: int = 0
+    session: Session,
+    vehicle_id: int | None,
+    *,
+    limit: int | None = None,
+    offset: int = 0,
+    which: DriveFilter | None = None,
 ) -> tuple[Sequence[Drive], int]:
-    """A page of drives, oldest first, and how many there are in all."""
-    where = [] if vehicle_id is None else [Drive.vehicle_id == vehicle_id]
+    """A page of drives, oldest first (or newest, as `which` says), and how many there are."""
+    which = which or DriveFilter()
+    where = DriveFilter(vehicle_id, which.status, which.search).clauses()
+    order = Drive.id.desc() if which.newest_first else Drive.id
     total = session.scalar(select(func.count()).select_from(Drive).where(*where)) or 0
     query = (
         select(Drive)
         .options(selectinload(Drive.wheels))
         .where(*where)
-        .order_by(Drive.id)
+        .order_by(order)
         .offset(offset)
         .limit(limit)
     )

@@ -8,9 +8,11 @@ from fastapi.concurrency import run_in_threadpool
 from fastapi.responses import FileResponse, JSONResponse
 
 from app.auth.deps import Admin, Engineer, Viewer
-from app.core.deps import TOTAL_HEADER, Context, Id, IdQuery, Paging
+from app.core.deps import TOTAL_HEADER, Context, DefaultPaging, Id, IdQuery
 from app.core.responses import ArrayJSONResponse
 from app.drives import export, presenters, receive, service, spectrogram, storage, upload_form
+from app.drives.models import DriveStatus
+from app.drives.repository import DriveFilter
 from app.drives.schemas import DriveCreated, DriveRead, DriveUpdate, WheelSeries
 from app.pipeline.vehicle import WheelName
 
@@ -84,11 +86,33 @@ async def upload_drive(vehicle_id: Id, request: Request, ctx: Context, actor: En
     responses={200: {"headers": TOTAL_HEADER}, 404: {"description": "no such vehicle"}},
 )
 def list_drives(
-    ctx: Context, response: Response, page: Paging, _: Viewer, vehicle_id: IdQuery = None
+    ctx: Context,
+    response: Response,
+    page: DefaultPaging,
+    _: Viewer,
+    vehicle_id: IdQuery = None,
+    status: Annotated[DriveStatus | None, Query(description="only drives in this status")] = None,
+    q: Annotated[
+        str | None,
+        Query(
+            max_length=200,
+            description='a day or month driven ("2026-12-04", "2026-12"), else a piece of the '
+            "label or the vehicle's name (any case)",
+        ),
+    ] = None,
+    order: Annotated[
+        Literal["oldest", "newest"], Query(description="oldest first (upload order), or newest")
+    ] = "oldest",
 ) -> list[DriveRead]:
-    """Drives, oldest first; all, or one vehicle's; a page with `limit`/`offset`."""
+    """Drives, oldest first; all, or one vehicle's, or those matching `status` and `q`; a
+    page with `limit`/`offset` (100 unless asked), the count of all matches in
+    `X-Total-Count`."""
     drives, total = service.list_drives(
-        db=ctx.db, vehicle_id=vehicle_id, limit=page.limit, offset=page.offset
+        db=ctx.db,
+        vehicle_id=vehicle_id,
+        limit=page.limit,
+        offset=page.offset,
+        which=DriveFilter(status=status, search=q, newest_first=order == "newest"),
     )
     response.headers["X-Total-Count"] = str(total)
     return [presenters.drive_read(d) for d in drives]

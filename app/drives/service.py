@@ -294,13 +294,19 @@ def get(*, db: Database, drive_id: int) -> Drive:
 
 
 def list_drives(
-    *, db: Database, vehicle_id: int | None, limit: int | None = None, offset: int = 0
+    *,
+    db: Database,
+    vehicle_id: int | None,
+    limit: int | None = None,
+    offset: int = 0,
+    which: repository.DriveFilter | None = None,
 ) -> tuple[Sequence[Drive], int]:
-    """A page of all drives, or of one vehicle's, oldest first; and the total."""
+    """A page of all drives, or of one vehicle's, oldest first, of those `which` lets
+    through; and how many it lets through."""
     with db.read_session() as session:
         if vehicle_id is not None:
             vehicles.get(session=session, vehicle_id=vehicle_id)
-        return repository.list_drives(session, vehicle_id, limit=limit, offset=offset)
+        return repository.list_drives(session, vehicle_id, limit=limit, offset=offset, which=which)
 
 
 def update(

@@ -5,12 +5,15 @@ so a page costs the same at 5 vehicles and at 500."""
 from __future__ import annotations
 
 from collections.abc import Sequence
+from dataclasses import dataclass
 from typing import Literal
 
 from sqlalchemy import func, select
 from sqlalchemy.orm import Session
 
-from app.drives.models import Drive
+from app.calibrations.models import CalibrationActivation
+from app.drives.models import Drive, DriveStatus, DriveWheel
+from app.judgements.models import SingleJudgement
 from app.vehicles.models import Vehicle
 
 FleetSort = Literal["name", "-name", "id", "-id", "last_drive", "-last_drive"]
@@ -71,3 +74,85 @@ def latest_drives(session: Session, vehicle_ids: Sequence[int]) -> dict[int, Dri
         select(Drive).join(latest, latest.c.id == Drive.id).where(latest.c.rank == 1)
     )
     return {d.vehicle_id: d for d in drives}
+
+
+@dataclass(frozen=True)
+class DriveWheelValue:
+    """One wheel of one done drive, with what the fleet comparison groups and plots it by."""
+
+    drive_id: int
+    vehicle_id: int
+    wheel: str
+    resonance_hz_mean: float | None
+    pressures_kpa: dict | None
+    deviation_hz: float | None  # from the vehicle's active calibration, when judged and stored
+    calibrated: bool
+    judged: bool  # its single judgement under the active calibration is stored
+
+
+def done_wheel_values(session: Session, settings_key: str) -> list[DriveWheelValue]:
+    """Every wheel of every done drive of the fleet, in three statements whatever its size: the
+    wheels, the vehicles' active calibrations and their stored single judgements (valid only
+    for the drive's current processing)."""
+    latest = (
+        select(
+            CalibrationActivation.vehicle_id,
+            func.max(CalibrationActivation.id).label("activation_id"),
+        )
+        .group_by(CalibrationActivation.vehicle_id)
+        .subquery()
+    )
+    active = dict(
+        session.execute(
+            select(CalibrationActivation.vehicle_id, CalibrationActivation.calibration_id).join(
+                latest, latest.c.activation_id == CalibrationActivation.id
+            )
+        ).all()
+    )
+    stored = {
+        drive_id: deviations
+        for drive_id, vehicle_id, calibration_id, deviations in session.execute(
+            select(
+                SingleJudgement.drive_id,
+                SingleJudgement.vehicle_id,
+                SingleJudgement.calibration_id,
+                SingleJudgement.deviation_hz,
+            )
+            .join(Drive, Drive.id == SingleJudgement.drive_id)
+            .where(
+                SingleJudgement.settings_key == settings_key,
+                Drive.status == DriveStatus.done,
+                SingleJudgement.drive_generation == Drive.claim_generation,
+            )
+        )
+        if active.get(vehicle_id) == calibration_id
+    }
+    rows = session.execute(
+        select(
+            Drive.id,
+            Drive.vehicle_id,
+            Drive.pressures_kpa,
+            Drive.warnings,
+            DriveWheel.wheel,
+            DriveWheel.resonance_hz_mean,
+        )
+        .join(DriveWheel, DriveWheel.drive_id == Drive.id)
+        .where(Drive.status == DriveStatus.done)
+        .order_by(Drive.id, DriveWheel.wheel)
+    )
+    out = []
+    for drive_id, vehicle_id, pressures, warnings, wheel, mean_hz in rows:
+        deviations = None if warnings else stored.get(drive_id)
+        out.append(
+            DriveWheelValue(
+                drive_id=drive_id,
+                vehicle_id=vehicle_id,
+                wheel=wheel,
+                resonance_hz_mean=mean_hz,
+                pressures_kpa=pressures,
+                deviation_hz=None if deviations is None else deviations.get(wheel),
+                calibrated=vehicle_id in active,
+                judged=deviations is not None,
+            )
+        )
+    return out

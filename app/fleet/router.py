@@ -8,7 +8,8 @@ from app.auth.deps import Viewer
 from app.core.deps import TOTAL_HEADER, Context, DefaultPaging
 from app.fleet import service
 from app.fleet.repository import FleetSort
-from app.fleet.schemas import FleetVehicleRead
+from app.fleet.schemas import FleetVehicleRead, SpreadRead
+from app.fleet.service import SpreadGroup, SpreadMetric
 
 router = APIRouter(tags=["fleet"])
 
@@ -31,3 +32,22 @@ def fleet(
     )
     response.headers["X-Total-Count"] = str(total)
     return rows
+
+
+@router.get("/api/fleet/spread", response_model=SpreadRead)
+def fleet_spread(
+    ctx: Context,
+    _: Viewer,
+    group_by: Annotated[SpreadGroup, Query(description='"vehicle", "tire" or "pressure"')] = (
+        "vehicle"
+    ),
+    metric: Annotated[
+        SpreadMetric,
+        Query(description='"deviation" (from the calibration) or "resonance" (the mean)'),
+    ] = "deviation",
+) -> SpreadRead:
+    """Every done drive of the fleet, per group and wheel, as box statistics (one request,
+    the same size at 5 vehicles and at 500)."""
+    return service.spread(
+        db=ctx.db, group_by=group_by, metric=metric, wake=ctx.queue.remind_rejudge
+    )

@@ -38,3 +38,32 @@ class FleetVehicleRead(BaseModel):
         description="the latest drive by when it was driven (its start, else its upload)"
     )
     status: AssessmentRead = Field(description="the tires now, as /api/vehicles/{id}/status")
+
+
+class SpreadBox(BaseModel):
+    """One box of the fleet comparison: one group's values of one wheel (Tukey's box: the
+    whiskers end at the furthest values within 1.5 interquartile ranges of the box)."""
+
+    group: str
+    wheel: str
+    n: int
+    mean: float
+    q1: float
+    median: float
+    q3: float
+    lower_fence: float
+    upper_fence: float
+    outliers: list[float] = Field(description="values beyond the fences (at most 100)")
+
+
+class SpreadRead(BaseModel):
+    group_by: str
+    metric: str
+    boxes: list[SpreadBox]
+    drives: int = Field(description="done drives in the fleet")
+    not_calibrated: int = Field(description="done drives of vehicles without a calibration")
+    not_judged: int = Field(
+        description="done drives of calibrated vehicles whose own verdict is not stored yet "
+        "(just processed, or the vehicle just recalibrated: a worker is judging them), or "
+        "whose declared ABS spec does not fit"
+    )

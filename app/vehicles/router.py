@@ -3,7 +3,7 @@ from __future__ import annotations
 from fastapi import APIRouter, Response, status
 
 from app.auth.deps import Admin, Viewer
-from app.core.deps import TOTAL_HEADER, Context, Id, Paging
+from app.core.deps import TOTAL_HEADER, Context, DefaultPaging, Id
 from app.vehicles import service
 from app.vehicles.schemas import VehicleCreate, VehicleRead, VehicleUpdate
 
@@ -16,8 +16,10 @@ def create_vehicle(data: VehicleCreate, ctx: Context, actor: Admin) -> VehicleRe
 
 
 @router.get("", response_model=list[VehicleRead], responses={200: {"headers": TOTAL_HEADER}})
-def list_vehicles(ctx: Context, response: Response, page: Paging, _: Viewer) -> list[VehicleRead]:
-    """Vehicles, oldest first; a page with `limit`/`offset`."""
+def list_vehicles(
+    ctx: Context, response: Response, page: DefaultPaging, _: Viewer
+) -> list[VehicleRead]:
+    """Vehicles, oldest first; a page with `limit`/`offset` (100 unless asked)."""
     found, total = service.list_all(db=ctx.db, limit=page.limit, offset=page.offset)
     response.headers["X-Total-Count"] = str(total)
     return [VehicleRead.of(v) for v in found]

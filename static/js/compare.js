@@ -1,73 +1,81 @@
-import { api, BASIS, el, plot, plotText, pressureState, setMain, STATUS, WHEEL_COLORS, WHEELS } from "./util.js";
+import { api, apiPage, el, plot, plotText, setMain, WHEEL_COLORS, WHEELS } from "./util.js";
 
 // Five drives overlaid stay apart: a qualitative palette (Tableau 10).
 const DRIVE_COLORS = ["#4e79a7", "#f28e2b", "#e15759", "#76b7b2", "#59a14f", "#edc948", "#b07aa1",
   "#ff9da7", "#9c755f", "#bab0ac"];
 
+// The picker offers this many drives at a time: the newest, or those the search finds.
+const PICK = 50;
+
 export async function comparePage() {
   document.title = "Compare · TPMS";
-  const [vehicles, drives] = await Promise.all([api("/api/vehicles"), api("/api/drives")]);
-  const vehicleById = new Map(vehicles.map((v) => [v.id, v]));
-  const done = drives.filter((d) => d.status === STATUS.done);
-  if (!done.length) {
+  // One request each, the same size at 5 vehicles and at 500: the server groups the drives.
+  const [first, vehiclePage] = await Promise.all([
+    api("/api/fleet/spread?group_by=vehicle&metric=deviation"),
+    api("/api/vehicles?limit=1000"),
+  ]);
+  if (!first.drives) {
     setMain(el("h1", {}, "Fleet comparison"),
       el("div", { class: "empty" }, "No processed drives yet: upload drives on a vehicle's page."));
     return;
   }
+  const vehicleById = new Map(vehiclePage.map((v) => [v.id, v]));
   const group = el("select", { id: "group-by" }, [["vehicle", "vehicle"], ["tire", "tire"],
     ["pressure", "pressure state"]].map(([v, t]) => el("option", { value: v }, t)));
   const metric = el("select", { id: "metric" }, [["deviation", "deviation from calibration"],
     ["resonance", "mean resonance"]].map(([v, t]) => el("option", { value: v }, t)));
-  // Each drive judged against its vehicle's active calibration, one request per vehicle.
-  const verdicts = new Map();
-  await Promise.all(vehicles.map(async (v) => {
-    for (const [id, a] of Object.entries(await api(`/api/vehicles/${v.id}/assessments`))) {
-      verdicts.set(Number(id), a);
-    }
-  }));
-  const deviation = (d, w) => {
-    const a = verdicts.get(d.id);
-    return a && a.wheels[w] && a.basis === BASIS.calibration ? a.wheels[w].deviation_hz : null;
-  };
   const spread = el("div", { class: "plot", id: "plot-spread" });
   const overlay = el("div", { class: "plot", id: "plot-overlay" });
-  const describe = (d) => `#${d.id} ${vehicleById.get(d.vehicle_id)?.name || ""} · ${d.label || ""} · ` +
-    `${(d.started_at || d.created_at).slice(0, 10)}`;
-  const picker = el("select", { id: "drive-picker", multiple: true, size: 8, "aria-label": "drives to overlay" },
-    done.map((d) => el("option", { value: d.id }, describe(d))));
-  for (const option of [...picker.options].slice(0, 2)) option.selected = true;
+  const describe = (d) => `#${d.id} ${vehicleById.get(d.vehicle_id)?.name || `vehicle ${d.vehicle_id}`} · ` +
+    `${d.label || ""} · ${(d.started_at || d.created_at).slice(0, 10)}`;
+  const picker = el("select", { id: "drive-picker", multiple: true, size: 8, "aria-label": "drives to overlay" });
+  const pickerNote = el("p", { class: "muted", id: "picker-note" });
   const search = el("input", { id: "drive-search", type: "search", placeholder: "search drives: vehicle, label, date",
                                "aria-label": "search drives" });
+  let shownDrives = new Map();
+  async function fillPicker(text, { selectFirst = false } = {}) {
+    const query = `/api/drives?status=done&order=newest&limit=${PICK}` + (text ? `&q=${encodeURIComponent(text)}` : "");
+    const { items, total } = await apiPage(query);
+    const kept = [...picker.selectedOptions].map((o) => shownDrives.get(Number(o.value))).filter(Boolean);
+    const rows = [...kept, ...items.filter((d) => !kept.some((k) => k.id === d.id))];
+    shownDrives = new Map(rows.map((d) => [d.id, d]));
+    picker.replaceChildren(...rows.map((d) => el("option", { value: d.id, selected: kept.includes(d) }, describe(d))));
+    if (selectFirst) for (const option of [...picker.options].slice(0, 2)) option.selected = true;
+    pickerNote.textContent = total > items.length
+      ? `The newest ${items.length} of ${total} matching drives; search to find others.` : "";
+  }
+  let searching;
   search.addEventListener("input", () => {
-    const text = search.value.trim().toLowerCase();
-    for (const option of picker.options) option.hidden = Boolean(text) && !option.text.toLowerCase().includes(text);
+    clearTimeout(searching);
+    searching = setTimeout(() => fillPicker(search.value.trim()), 250);
   });
   const overlayWheel = el("select", { id: "overlay-wheel", "aria-label": "wheel to overlay" },
     WHEELS.map((w) => el("option", { value: w }, w)));
 
-  // Vehicles are told apart by id (names are unique now, but the id is what stays).
-  function groupOf(d, wheel) {
-    const v = vehicleById.get(d.vehicle_id);
-    if (group.value === "tire") return plotText(v?.tire || "unknown tire");
-    if (group.value === "pressure") return pressureState(d, v, wheel);
-    return plotText(`${v?.name || "vehicle"} (#${d.vehicle_id})`);
-  }
-
-  function drawSpread() {
-    const byDeviation = metric.value === "deviation";
-    const value = (d, w) => (byDeviation ? deviation(d, w) : d.wheels[w]?.resonance_hz_mean);
+  let latest = first;
+  async function drawSpread() {
+    const asked = `group_by=${group.value}&metric=${metric.value}`;
+    const body = latest && latest.group_by === group.value && latest.metric === metric.value
+      ? latest : await api(`/api/fleet/spread?${asked}`);
+    latest = body;
+    const byDeviation = body.metric === "deviation";
     const traces = WHEELS.map((w) => {
-      const rows = done.filter((d) => d.wheels[w] && value(d, w) != null);
-      return { type: "box", name: w, x: rows.map((d) => groupOf(d, w)), y: rows.map((d) => value(d, w)),
-               boxpoints: "all", jitter: 0.4, pointpos: 0, marker: { color: WHEEL_COLORS[w] },
-               text: rows.map((d) => plotText(`drive ${d.id}: ${d.label || ""}`)) };
+      const boxes = body.boxes.filter((b) => b.wheel === w);
+      return { type: "box", name: w, x: boxes.map((b) => plotText(b.group)), q1: boxes.map((b) => b.q1),
+               median: boxes.map((b) => b.median), q3: boxes.map((b) => b.q3), mean: boxes.map((b) => b.mean),
+               lowerfence: boxes.map((b) => b.lower_fence), upperfence: boxes.map((b) => b.upper_fence),
+               marker: { color: WHEEL_COLORS[w] },
+               text: boxes.map((b) => plotText(`${b.n} drive(s)`)), hoverinfo: "y+text" };
     });
-    const skipped = byDeviation ? done.filter((d) => verdicts.get(d.id)?.basis !== BASIS.calibration).length : 0;
+    const left = [];
+    if (byDeviation && body.not_calibrated) left.push(`${body.not_calibrated} drive(s) of vehicles without a calibration are not shown.`);
+    if (byDeviation && body.not_judged) left.push(`${body.not_judged} drive(s) not judged yet or not judged for their ABS spec.`);
     spreadNote.textContent = byDeviation
       ? "Deviation of each wheel's resonance from its vehicle's active calibration (recent driving of each drive): " +
-        "below about -0.6 Hz a tire has lost pressure, and a vehicle with all four tires low stands out as a whole." +
-        (skipped ? ` ${skipped} drive(s) of vehicles without a calibration are not shown.` : "")
-      : "Mean resonance of each wheel over each drive; vehicles and tires differ by a few Hz at nominal pressure.";
+        "below about -0.6 Hz a tire has lost pressure, and a vehicle with all four tires low stands out as a whole. " +
+        `Boxes over ${body.drives} drive(s): median, quartiles, whiskers to 1.5 interquartile ranges. ` + left.join(" ")
+      : `Mean resonance of each wheel over each of ${body.drives} drive(s); vehicles and tires differ by a few Hz ` +
+        "at nominal pressure.";
     plot(spread, traces, { title: { text: byDeviation ? "Deviation from calibration per drive, by group and wheel"
       : "Mean resonance per drive, by group and wheel" }, boxmode: "group",
       xaxis: { title: { text: group.options[group.selectedIndex].text } },
@@ -83,7 +91,7 @@ export async function comparePage() {
     tracks.forEach((track, i) => {
       const r = track.wheels[w];
       if (!r) return;
-      const d = done.find((x) => x.id === ids[i]);
+      const d = shownDrives.get(ids[i]);
       traces.push({ type: "scatter", mode: "lines", x: r.t_s, y: r.f_hz, name: plotText(describe(d)),
                     line: { color: DRIVE_COLORS[i % DRIVE_COLORS.length], width: 1.5 } });
     });
@@ -102,8 +110,8 @@ export async function comparePage() {
     el("div", { class: "inline" }, el("label", {}, "Show ", metric), " ", el("label", {}, " grouped by ", group)),
     spread, spreadNote,
     el("h2", {}, "Overlay"), el("p", { class: "muted" }, "Select two or more drives (Ctrl/⌘-click)."),
-    el("div", { class: "inline" }, search, el("label", {}, " wheel ", overlayWheel)),
+    el("div", { class: "inline" }, search, el("label", {}, " wheel ", overlayWheel)), pickerNote,
     el("div", { class: "grid" }, picker, overlay));
-  drawSpread();
+  await Promise.all([drawSpread(), fillPicker("", { selectFirst: true })]);
   await drawOverlay();
 }

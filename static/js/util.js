@@ -145,13 +145,3 @@ export function setMain(...children) {
   return main;
 }
 
-// A wheel's measured state on a drive: under-inflated below 90 % of the vehicle's nominal
-// pressure (the lower of before and after: a leak ends lower), unknown without a measurement.
-export function pressureState(drive, vehicle, wheel) {
-  const nominal = vehicle && vehicle.nominal_pressure_kpa;
-  const measured = drive.pressures_kpa && drive.pressures_kpa[wheel];
-  if (!measured || !nominal) return "unknown";
-  const values = [measured.before, measured.after].filter((v) => v !== undefined && v !== null);
-  if (!values.length) return "unknown";
-  return Math.min(...values) < 0.9 * nominal ? "under-inflated" : "nominal";
-}

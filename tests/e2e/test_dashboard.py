@@ -1,3 +1,5 @@
+import html
+
 import numpy as np
 import pytest
 
@@ -141,16 +143,29 @@ def test_compare_page_groups_the_fleet_and_overlays_drives(fleet, page):
     wait_for_js(page, "document.getElementById('plot-overlay').data")
     assert "without a calibration are not shown" in page.inner_text("#spread-note")
     page.select_option("#metric", "resonance")
-    page.wait_for_timeout(300)
+    wait_for_js(
+        page,
+        "document.getElementById('plot-spread').layout.title.text.startsWith('Mean resonance')",
+    )
     boxes = {b["name"]: b for b in plot_data(page, "plot-spread")}
     assert set(boxes) == {"FL", "FR", "RL", "RR"}
     with svc.client() as api:
-        done = [d for d in api.get("/api/drives").json() if d["status"] == "done"]
+        listed = api.get("/api/drives", params={"status": "done", "limit": 1000})
+        done = listed.json()
+        assert int(listed.headers["X-Total-Count"]) == len(done)
+        names = {v["id"]: v["name"] for v in api.get("/api/vehicles").json()}
     for wheel, box in boxes.items():
-        expected = sorted(
-            d["wheels"][wheel]["resonance_hz_mean"] for d in done if wheel in d["wheels"]
-        )
-        assert sorted(box["y"]) == pytest.approx(expected), wheel
+        for k, group in enumerate(box["x"]):
+            label = html.unescape(group)  # plotText's escaping: user text drawn as text
+            means = [
+                d["wheels"][wheel]["resonance_hz_mean"]
+                for d in done
+                if wheel in d["wheels"]
+                and f"{names[d['vehicle_id']]} (#{d['vehicle_id']})" == label
+            ]
+            q1, median, q3 = np.percentile(means, [25, 50, 75])
+            got = (box["q1"][k], box["median"][k], box["q3"][k])
+            assert got == pytest.approx((q1, median, q3)), f"{wheel} {group}: the server's box"
     ticks = set(
         page.eval_on_selector_all("#plot-spread .xtick text", "ns => ns.map(n => n.textContent)")
     )

@@ -253,12 +253,55 @@ def test_lists_are_paginated_with_a_total(api, vehicle):
     rest = api.get("/api/drives", params={"vehicle_id": vehicle["id"], "limit": 2, "offset": 2})
     assert [d["id"] for d in rest.json()] == ids[2:] and rest.headers["X-Total-Count"] == "3"
     whole = api.get("/api/drives", params={"vehicle_id": vehicle["id"]})
-    assert [d["id"] for d in whole.json()] == ids, "no limit: the whole list"
+    assert [d["id"] for d in whole.json()] == ids, "no limit: the first 100"
     everyone = api.get("/api/vehicles")
-    assert int(everyone.headers["X-Total-Count"]) == len(everyone.json())
-    last = api.get("/api/vehicles", params={"limit": 1, "offset": len(everyone.json()) - 1})
+    total = int(everyone.headers["X-Total-Count"])
+    assert len(everyone.json()) == min(total, 100), "a page of 100 unless asked"
+    last = api.get("/api/vehicles", params={"limit": 1, "offset": total - 1})
     assert [v["id"] for v in last.json()] == [vehicle["id"]]
     for bad in ({"limit": 0}, {"limit": 1001}, {"offset": -1}):
         response = api.get("/api/drives", params=bad)
         assert response.status_code == 422, (bad, response.text)
         assert next(iter(bad)) in response.json()["detail"]
+
+
+def test_drives_are_found_by_status_label_vehicle_name_and_day_newest_first(api):
+    vehicle = api.post("/api/vehicles", json=v70(name="Filter Falcon")).json()
+    other = api.post("/api/vehicles", json=v70(name="filter other")).json()
+    made = {}
+    for label, when, seed, where in (
+        ("Morning 100%", "2026-11-30T23:30:00", 94, vehicle),
+        ("evening 50_percent", "2026-12-04T18:00:00", 95, vehicle),
+        ("morning", "2026-12-04T07:00:00", 96, other),
+    ):
+        data = {"label": label, "started_at": when}
+        made[label] = upload(
+            api, where["id"], f"{seed}.csv", csv_bytes(simulated(8.0, seed=seed)), **data
+        ).json()["id"]
+    for drive_id in made.values():
+        assert wait_for(api, drive_id)["status"] == "done"
+
+    def found(**params):
+        listed = api.get("/api/drives", params={"limit": 1000} | params)
+        assert listed.status_code == 200, listed.text
+        ids = [d["id"] for d in listed.json()]
+        assert int(listed.headers["X-Total-Count"]) == len(ids)
+        return [i for i in ids if i in made.values()]
+
+    assert found(q="MORNING") == [made["Morning 100%"], made["morning"]], "label, any case"
+    assert found(q="falcon") == [made["Morning 100%"], made["evening 50_percent"]], "vehicle"
+    assert found(q="2026-12-04") == [made["evening 50_percent"], made["morning"]], "the day"
+    assert found(q="2026-11") == [made["Morning 100%"]], "the month"
+    assert found(q="100%") == [made["Morning 100%"]], "% is a character, not a wildcard"
+    assert found(q="50_") == [made["evening 50_percent"]], "_ too"
+    assert found(q="morning", order="newest") == [made["morning"], made["Morning 100%"]]
+    assert found(q="morning", status="queued") == []
+    assert found(q="morning", status="done", vehicle_id=other["id"]) == [made["morning"]]
+    for bad, name in (
+        ({"status": "finished"}, "status"),
+        ({"q": "x" * 201}, "q"),
+        ({"order": "up"}, "order"),
+    ):
+        response = api.get("/api/drives", params=bad)
+        assert response.status_code == 422, (bad, response.text)
+        assert name in response.text

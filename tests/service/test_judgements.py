@@ -159,3 +159,19 @@ def test_the_stored_judgement_equals_a_fresh_one_after_every_kind_of_change(api,
     status = assert_stored_equals_fresh(api, db, vid, "a rollback")
     assert status["calibration_id"] == first.json()["id"]
     assert status["drive_ids"] == [day[1], day[2], day[0], low]
+
+    spread = api.get("/api/fleet/spread", params={"group_by": "vehicle", "metric": "deviation"})
+    assert spread.status_code == 200, spread.text
+    boxes = {b["wheel"]: b for b in spread.json()["boxes"] if b["group"] == f"judged V70 (#{vid})"}
+    verdicts = api.get(f"/api/vehicles/{vid}/assessments").json()
+    assert set(boxes) == {"FL", "FR", "RL", "RR"}
+    for wheel, box in boxes.items():
+        values = [
+            v["wheels"][wheel]["deviation_hz"]
+            for v in verdicts.values()
+            if v["wheels"][wheel]["deviation_hz"] is not None
+        ]
+        want = np.percentile(values, [25, 50, 75])
+        got = [box["q1"], box["median"], box["q3"]]
+        np.testing.assert_allclose(got, want, rtol=0, atol=1e-9, err_msg=f"{wheel}: the box")
+        assert box["n"] == len(values) and min(values) <= box["lower_fence"], wheel
