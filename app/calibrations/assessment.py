@@ -44,6 +44,7 @@ from app.pipeline.judgement import (
     nothing_to_judge,
 )
 from app.pipeline.nominal import Nominal
+from app.vehicles import repository as vehicles_repository
 from app.vehicles import service as vehicles
 from app.vehicles.models import Vehicle
 
@@ -70,55 +71,95 @@ def vehicle_status(
     it is further behind than a request may catch up itself, the verdict is of the drives
     judged so far and `rejudging_drives` says how many wait."""
     with db.read_session() as session:
-        record = _active(session, vehicle_id)
-        if record is not None:
-            vehicle = vehicles.get(session=session, vehicle_id=vehicle_id)
-            result, unstored = _status_against(session, record, vehicle)
-            if unstored and wake is not None:
-                wake(vehicle_id)
-            return result
-        vehicles.get(session=session, vehicle_id=vehicle_id)
-        done = [
-            ref
-            for ref in drives_repository.drive_refs(session, vehicle_id)
-            if ref.status == DriveStatus.done
-        ]
-        if not done:
-            return _read(nothing_to_judge(calibrated=False, why="no processed drive yet"), None, [])
-        latest = drives_repository.get(session, done[-1].id, with_wheels=True)
-        assert latest is not None  # read in this session
-        result = _read(_wheel_against_wheel(latest), None, [latest.id])
-        result.notes.insert(0, NO_CALIBRATION)
-        return result
+        vehicle = vehicles.get(session=session, vehicle_id=vehicle_id)
+        return _statuses(session, [vehicle], wake)[vehicle_id]
 
 
-def _status_against(
-    session: Session, record: Calibration, vehicle: Vehicle
-) -> tuple[AssessmentRead, int]:
-    """The status from the stored judgement, and how many drives of it are not stored yet."""
-    judged = judgements.judged_drives(session, record)
-    if not judged.usable and not judged.skipped:
-        result = _read(
-            nothing_to_judge(calibrated=True, why="no processed drive since the calibration"),
-            record,
-            [],
+def vehicle_statuses(
+    *, db: Database, vehicle_ids: Sequence[int], wake: Callable[[int], object] | None = None
+) -> dict[int, AssessmentRead]:
+    """`vehicle_status` of each of these vehicles (one deleted meanwhile is left out), in a
+    fixed number of queries for all of them: a page of the fleet."""
+    with db.read_session() as session:
+        found_vehicles = vehicles_repository.get_many(session, vehicle_ids)
+        return _statuses(session, found_vehicles, wake)
+
+
+def _statuses(
+    session: Session, of: Sequence[Vehicle], wake: Callable[[int], object] | None
+) -> dict[int, AssessmentRead]:
+    ids = [v.id for v in of]
+    records = repository.active_records(session, ids)
+    refs = drives_repository.drive_refs_of(session, ids)
+    judged = {
+        records[v.id].id: (
+            records[v.id],
+            judgements.judged_drives(session, records[v.id], refs[v.id]),
         )
-        result.pending_drive_ids = judged.pending
-        return result, 0
-    standing = judgements.standing(session, record, judged)
+        for v in of
+        if v.id in records
+    }
+    standings = judgements.standings(
+        session, {cid: pair for cid, pair in judged.items() if pair[1].ids}
+    )
+    skipped = drives_repository.wheel_names_of(
+        session, [r.id for _, j in judged.values() for r in j.skipped]
+    )
+    latest = {
+        v.id: done[-1].id
+        for v in of
+        if v.id not in records and (done := [r for r in refs[v.id] if r.status == DriveStatus.done])
+    }
+    latest_drives = drives_repository.get_many(session, list(latest.values()))
+    out = {}
+    for vehicle in of:
+        record = records.get(vehicle.id)
+        if record is None:
+            drive = latest_drives.get(latest.get(vehicle.id, -1))
+            if drive is None:
+                why = "no processed drive yet"
+                out[vehicle.id] = _read(nothing_to_judge(calibrated=False, why=why), None, [])
+                continue
+            result = _read(_wheel_against_wheel(drive), None, [drive.id])
+            result.notes.insert(0, NO_CALIBRATION)
+            out[vehicle.id] = result
+            continue
+        drives_now = judged[record.id][1]
+        standing = standings.get(record.id)
+        if standing is None:
+            result = _read(
+                nothing_to_judge(calibrated=True, why="no processed drive since the calibration"),
+                record,
+                [],
+            )
+        else:
+            result = _from_standing(record, vehicle, drives_now, standing, skipped)
+            if standing.unstored and wake is not None:
+                wake(vehicle.id)
+        result.pending_drive_ids = drives_now.pending
+        out[vehicle.id] = result
+    return out
+
+
+def _from_standing(
+    record: Calibration,
+    vehicle: Vehicle,
+    judged: judgements.JudgedDrives,
+    standing: judgements.Standing,
+    skipped_wheels: dict[int, list[str]],
+) -> AssessmentRead:
+    """The status from the stored judgement's standing."""
     usable_ids = [ref.id for ref in judged.usable]
     counted = set(usable_ids[: standing.judged]) | {ref.id for ref in judged.skipped}
-    skipped_wheels = drives_repository.wheel_names_of(session, [r.id for r in judged.skipped])
     result = _against_state(
         record,
         vehicle,
         standing.state,
         judged_ids=[i for i in judged.ids if i in counted],
         usable_ids=usable_ids[: standing.judged],
-        skipped=skipped_wheels,
+        skipped={r.id: skipped_wheels.get(r.id, []) for r in judged.skipped},
         cumulative=True,
     )
-    result.pending_drive_ids = judged.pending
     result.rejudging_drives = standing.behind
     if standing.behind:
         result.notes.insert(
@@ -126,7 +167,7 @@ def _status_against(
             f"re-judging {standing.behind} drive{'s' if standing.behind != 1 else ''} under the "
             f"active calibration: this verdict is of the {standing.judged} judged so far",
         )
-    return result, standing.unstored
+    return result
 
 
 def reference_status(*, db: Database, vehicle_id: int) -> AssessmentRead:

@@ -4,7 +4,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 
-from sqlalchemy import select
+from sqlalchemy import func, select
 from sqlalchemy.orm import Session
 
 from app.calibrations.models import Calibration, CalibrationActivation
@@ -31,6 +31,20 @@ def active_id(session: Session, vehicle_id: int) -> int | None:
         .order_by(CalibrationActivation.id.desc())
         .limit(1)
     ).first()
+
+
+def active_records(session: Session, vehicle_ids: Sequence[int]) -> dict[int, Calibration]:
+    """Each of these vehicles' active calibration (those that have one), two queries."""
+    latest = (
+        select(func.max(CalibrationActivation.id))
+        .where(CalibrationActivation.vehicle_id.in_(list(vehicle_ids)))
+        .group_by(CalibrationActivation.vehicle_id)
+    )
+    ids = session.scalars(
+        select(CalibrationActivation.calibration_id).where(CalibrationActivation.id.in_(latest))
+    ).all()
+    records = session.scalars(select(Calibration).where(Calibration.id.in_(list(ids))))
+    return {record.vehicle_id: record for record in records}
 
 
 def add(session: Session, calibration: Calibration) -> Calibration:

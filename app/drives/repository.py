@@ -58,21 +58,30 @@ class DriveRef:
 
 def drive_refs(session: Session, vehicle_id: int) -> list[DriveRef]:
     """Every drive of the vehicle in time order ((when, id)), from its columns alone."""
+    return drive_refs_of(session, [vehicle_id])[vehicle_id]
+
+
+def drive_refs_of(session: Session, vehicle_ids: Sequence[int]) -> dict[int, list[DriveRef]]:
+    """`drive_refs` of each of these vehicles, one query."""
     rows = session.execute(
         select(
+            Drive.vehicle_id,
             Drive.id,
             Drive.started_at,
             Drive.created_at,
             Drive.status,
             Drive.warnings,
             Drive.claim_generation,
-        ).where(Drive.vehicle_id == vehicle_id)
+        ).where(Drive.vehicle_id.in_(list(vehicle_ids)))
     )
-    refs = [
-        DriveRef(drive_id, started or created, status, not warnings, generation)
-        for drive_id, started, created, status, warnings, generation in rows
-    ]
-    return sorted(refs, key=lambda ref: (ref.when, ref.id))
+    refs: dict[int, list[DriveRef]] = {vehicle_id: [] for vehicle_id in vehicle_ids}
+    for vehicle_id, drive_id, started, created, status, warnings, generation in rows:
+        refs[vehicle_id].append(
+            DriveRef(drive_id, started or created, status, not warnings, generation)
+        )
+    for listed in refs.values():
+        listed.sort(key=lambda ref: (ref.when, ref.id))
+    return refs
 
 
 def wheel_names_of(session: Session, drive_ids: Sequence[int]) -> dict[int, list[str]]:

@@ -10,7 +10,6 @@ import numpy as np
 
 from app.calibrations import assessment
 from app.core.db import Database
-from app.core.errors import NotFoundError
 from app.fleet import repository
 from app.fleet.repository import DriveWheelValue, FleetSort
 from app.fleet.schemas import DriveCounts, FleetVehicleRead, LastDrive, SpreadBox, SpreadRead
@@ -44,18 +43,17 @@ def fleet_page(
             )
             for v in vehicles
         ]
-    page = []
-    for vehicle, drive_counts, last_drive in rows:
-        # Each verdict is its vehicle's stored judgement (a few small queries and one state).
-        try:
-            status = assessment.vehicle_status(db=db, vehicle_id=vehicle.id, wake=wake)
-        except NotFoundError:
-            continue  # deleted since the page was read
-        page.append(
-            FleetVehicleRead(
-                vehicle=vehicle, drives=drive_counts, last_drive=last_drive, status=status
-            )
+    # Each verdict is its vehicle's stored judgement, read for the whole page at once.
+    statuses = assessment.vehicle_statuses(
+        db=db, vehicle_ids=[vehicle.id for vehicle, _, _ in rows], wake=wake
+    )
+    page = [
+        FleetVehicleRead(
+            vehicle=vehicle, drives=drive_counts, last_drive=last_drive, status=statuses[vehicle.id]
         )
+        for vehicle, drive_counts, last_drive in rows
+        if vehicle.id in statuses  # not deleted since the page was read
+    ]
     return page, total
 
 

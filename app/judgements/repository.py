@@ -24,25 +24,46 @@ class ChainLink:
 
 def chain(session: Session, calibration_id: int, settings_key: str) -> list[ChainLink]:
     """The stored rows of one (calibration, settings), in position order; metadata only."""
+    return chains(session, [calibration_id], settings_key)[calibration_id]
+
+
+def chains(
+    session: Session, calibration_ids: Sequence[int], settings_key: str
+) -> dict[int, list[ChainLink]]:
+    """`chain` of each of these calibrations, one query."""
     rows = session.execute(
         select(
+            DriveJudgement.calibration_id,
             DriveJudgement.id,
             DriveJudgement.position,
             DriveJudgement.drive_id,
             DriveJudgement.drive_generation,
         )
         .where(
-            DriveJudgement.calibration_id == calibration_id,
+            DriveJudgement.calibration_id.in_(list(calibration_ids)),
             DriveJudgement.settings_key == settings_key,
         )
-        .order_by(DriveJudgement.position)
+        .order_by(DriveJudgement.calibration_id, DriveJudgement.position)
     )
-    return [ChainLink(*row) for row in rows]
+    out: dict[int, list[ChainLink]] = {calibration_id: [] for calibration_id in calibration_ids}
+    for calibration_id, *link in rows:
+        out[calibration_id].append(ChainLink(*link))
+    return out
 
 
 def state_of(session: Session, link: ChainLink) -> bytes | None:
     """The stored state of the row `link` was read from; None once that row has been replaced."""
-    return session.scalar(select(DriveJudgement.state).where(DriveJudgement.id == link.id))
+    return states_of(session, [link]).get(link.id)
+
+
+def states_of(session: Session, links: Sequence[ChainLink]) -> dict[int, bytes]:
+    """The stored states of these rows, by row id (a row replaced meanwhile is missing)."""
+    rows = session.execute(
+        select(DriveJudgement.id, DriveJudgement.state).where(
+            DriveJudgement.id.in_([link.id for link in links])
+        )
+    )
+    return {row_id: state for row_id, state in rows}
 
 
 def lock_vehicle(session: Session, vehicle_id: int) -> None:

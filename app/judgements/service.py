@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import io
 import logging
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from datetime import datetime
 
@@ -76,16 +76,19 @@ class Standing:
     unstored: int = 0
 
 
-def judged_drives(session: Session, record: Calibration) -> JudgedDrives:
+def judged_drives(
+    session: Session, record: Calibration, refs: Sequence[DriveRef] | None = None
+) -> JudgedDrives:
     """The drives after the calibration's own (as they were when it was made: its sources fix
-    where "since" starts, even after one of them is deleted)."""
+    where "since" starts, even after one of them is deleted); `refs`: the vehicle's drives,
+    when the caller has read them already."""
     sources = {s["drive_id"]: s for s in record.sources}
     since = max(
         datetime.fromisoformat(s["started_at"] or s["created_at"]) for s in sources.values()
     )
     later = [
         ref
-        for ref in drives.drive_refs(session, record.vehicle_id)
+        for ref in (drives.drive_refs(session, record.vehicle_id) if refs is None else refs)
         if ref.id not in sources and ref.when > since
     ]
     done = [ref for ref in later if ref.status == DriveStatus.done]
@@ -132,6 +135,43 @@ def standing(
         break
     else:  # the worker rewrites this chain faster than we can read it: judge from the start
         valid, state = 0, DetectorState()
+    return _caught_up(session, record, judged, state, valid, config, inline)
+
+
+def standings(
+    session: Session,
+    judged: Mapping[int, tuple[Calibration, JudgedDrives]],
+    *,
+    config: DetectionConfig = DETECTION,
+    inline: int = INLINE_DRIVES,
+) -> dict[int, Standing]:
+    """`standing` of many vehicles (by calibration id), in two queries for all of them: a
+    page of the fleet costs the same as one vehicle, plus a state per vehicle."""
+    links = repository.chains(session, list(judged), config.key)
+    valid = {cid: valid_prefix(links[cid], drives_.usable) for cid, (_, drives_) in judged.items()}
+    blobs = repository.states_of(session, [links[cid][n - 1] for cid, n in valid.items() if n])
+    out = {}
+    for cid, (record, drives_) in judged.items():
+        n = valid[cid]
+        if n and links[cid][n - 1].id not in blobs:  # replaced since the chains were read
+            out[cid] = standing(session, record, drives_, config=config, inline=inline)
+            continue
+        state = state_from_blob(blobs[links[cid][n - 1].id]) if n else DetectorState()
+        out[cid] = _caught_up(session, record, drives_, state, n, config, inline)
+    return out
+
+
+def _caught_up(
+    session: Session,
+    record: Calibration,
+    judged: JudgedDrives,
+    state: DetectorState,
+    valid: int,
+    config: DetectionConfig,
+    inline: int,
+) -> Standing:
+    """The standing from the stored state after `valid` drives, folding up to `inline` more."""
+    usable = judged.usable
     behind = len(usable) - valid
     if 0 < behind <= inline:
         state = _fold(session, record, state, usable[valid:], config)

@@ -14,6 +14,12 @@ def get(session: Session, vehicle_id: int) -> Vehicle | None:
     return session.get(Vehicle, vehicle_id)
 
 
+def get_many(session: Session, vehicle_ids: Sequence[int]) -> list[Vehicle]:
+    """The vehicles that exist among these, in the order asked."""
+    found = {v.id: v for v in session.scalars(select(Vehicle).where(Vehicle.id.in_(vehicle_ids)))}
+    return [found[i] for i in vehicle_ids if i in found]
+
+
 def by_name(session: Session, name: str) -> Vehicle | None:
     """The vehicle of that name, ignoring case."""
     return session.scalars(
