@@ -261,7 +261,7 @@ def test_the_fleet_page_asks_the_same_at_3_and_at_103_vehicles_and_pages_them(tm
         counts = {}
         with svc.client() as api:
             for size in (3, 103):
-                while len(api.get("/api/vehicles").json()) < size:
+                while int(api.get("/api/vehicles").headers["X-Total-Count"]) < size:
                     assert api.post("/api/vehicles", json=v70()).status_code == 201
                 asked.clear()
                 page.goto(svc.url + "/")
