@@ -91,8 +91,10 @@ def sign_in(page: Page, svc: Service, role: str = "admin") -> None:
 
 
 def plot_data(page: Page, node_id: str) -> list[dict]:
-    """The traces plotly holds in the page, as plain lists."""
+    """The traces plotly holds in the page, as plain lists (a box's precomputed statistics
+    too)."""
     script = """(id) => document.getElementById(id).data.map(t => ({
         name: t.name, type: t.type, x: Array.from(t.x || []), y: Array.from(t.y || []),
-        z: t.z ? t.z.length : 0}))"""
+        z: t.z ? t.z.length : 0, q1: Array.from(t.q1 || []), median: Array.from(t.median || []),
+        q3: Array.from(t.q3 || [])}))"""
     return page.evaluate(script, node_id)
