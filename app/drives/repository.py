@@ -7,7 +7,19 @@ from dataclasses import dataclass
 from datetime import datetime, timedelta
 from typing import Any
 
-from sqlalchemy import Update, delete, func, or_, select, update
+from sqlalchemy import (
+    Boolean,
+    DateTime,
+    String,
+    Update,
+    cast,
+    delete,
+    func,
+    or_,
+    select,
+    type_coerce,
+    update,
+)
 from sqlalchemy.orm import Session, selectinload, undefer
 
 from app.core.db import rows_changed
@@ -62,25 +74,26 @@ def drive_refs(session: Session, vehicle_id: int) -> list[DriveRef]:
 
 
 def drive_refs_of(session: Session, vehicle_ids: Sequence[int]) -> dict[int, list[DriveRef]]:
-    """`drive_refs` of each of these vehicles, one query."""
-    rows = session.execute(
+    """`drive_refs` of each of these vehicles, one query. A vehicle's status reads this for its
+    whole history on every view, so the database orders the rows and says whether the spec
+    fits (no warnings), and the rows skip the ORM: ~1 us a drive instead of ~10."""
+    when = func.coalesce(Drive.started_at, Drive.created_at)
+    no_warnings = or_(Drive.warnings.is_(None), cast(Drive.warnings, String).in_(("null", "[]")))
+    rows = session.connection().execute(
         select(
             Drive.vehicle_id,
             Drive.id,
-            Drive.started_at,
-            Drive.created_at,
+            type_coerce(when, DateTime),
             Drive.status,
-            Drive.warnings,
+            type_coerce(no_warnings, Boolean),
             Drive.claim_generation,
-        ).where(Drive.vehicle_id.in_(list(vehicle_ids)))
+        )
+        .where(Drive.vehicle_id.in_(list(vehicle_ids)))
+        .order_by(Drive.vehicle_id, when, Drive.id)
     )
     refs: dict[int, list[DriveRef]] = {vehicle_id: [] for vehicle_id in vehicle_ids}
-    for vehicle_id, drive_id, started, created, status, warnings, generation in rows:
-        refs[vehicle_id].append(
-            DriveRef(drive_id, started or created, status, not warnings, generation)
-        )
-    for listed in refs.values():
-        listed.sort(key=lambda ref: (ref.when, ref.id))
+    for vehicle_id, drive_id, driven, status, fits, generation in rows:
+        refs[vehicle_id].append(DriveRef(drive_id, driven, status, bool(fits), generation))
     return refs
 
 

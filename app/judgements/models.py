@@ -35,6 +35,10 @@ class DriveJudgement(Base):
     position: Mapped[int] = mapped_column(Integer)
     drive_id: Mapped[int] = mapped_column(ForeignKey("drive.id", ondelete="CASCADE"), index=True)
     drive_generation: Mapped[int] = mapped_column(Integer)
+    # A digest of (drive id, generation) of this row and every row before it: equal to the
+    # digest of the judged drives now, the whole chain up to here is valid, read from this row
+    # alone (`app.judgements.service.prefix_digests`).
+    prefix_digest: Mapped[str] = mapped_column(String(32))
     # `DetectorState.to_arrays` as a compressed npz: some tens of kB, whatever the history.
     state: Mapped[bytes] = mapped_column(LargeBinary, deferred=True)
     judged_at: Mapped[datetime] = mapped_column(DateTime, default=utcnow)

@@ -5,7 +5,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 from dataclasses import dataclass
 
-from sqlalchemy import delete, select
+from sqlalchemy import delete, func, select
 from sqlalchemy.orm import Session
 
 from app.judgements.models import DriveJudgement, SingleJudgement
@@ -30,8 +30,9 @@ def chain(session: Session, calibration_id: int, settings_key: str) -> list[Chai
 def chains(
     session: Session, calibration_ids: Sequence[int], settings_key: str
 ) -> dict[int, list[ChainLink]]:
-    """`chain` of each of these calibrations, one query."""
-    rows = session.execute(
+    """`chain` of each of these calibrations, one query (past the ORM: a status reads the
+    whole chain on every view)."""
+    rows = session.connection().execute(
         select(
             DriveJudgement.calibration_id,
             DriveJudgement.id,
@@ -49,6 +50,38 @@ def chains(
     for calibration_id, *link in rows:
         out[calibration_id].append(ChainLink(*link))
     return out
+
+
+def last_links(
+    session: Session, calibration_ids: Sequence[int], settings_key: str
+) -> dict[int, tuple[ChainLink, str]]:
+    """Each chain's last row and its prefix digest, one query (calibrations with no row are
+    missing)."""
+    last = (
+        select(DriveJudgement.calibration_id, func.max(DriveJudgement.position).label("at"))
+        .where(
+            DriveJudgement.calibration_id.in_(list(calibration_ids)),
+            DriveJudgement.settings_key == settings_key,
+        )
+        .group_by(DriveJudgement.calibration_id)
+        .subquery()
+    )
+    rows = session.execute(
+        select(
+            DriveJudgement.calibration_id,
+            DriveJudgement.id,
+            DriveJudgement.position,
+            DriveJudgement.drive_id,
+            DriveJudgement.drive_generation,
+            DriveJudgement.prefix_digest,
+        ).join(
+            last,
+            (last.c.calibration_id == DriveJudgement.calibration_id)
+            & (last.c.at == DriveJudgement.position)
+            & (DriveJudgement.settings_key == settings_key),
+        )
+    )
+    return {cid: (ChainLink(*link), digest) for cid, *link, digest in rows}
 
 
 def state_of(session: Session, link: ChainLink) -> bytes | None:
@@ -79,10 +112,10 @@ def replace_from(
     calibration_id: int,
     settings_key: str,
     position: int,
-    links: Sequence[tuple[int, int, int, bytes]],
+    links: Sequence[tuple[int, int, int, str, bytes]],
 ) -> None:
     """Drop the rows from `position` on and store `links` in their place: (position, drive id,
-    drive generation, state) each, the first at `position`."""
+    drive generation, prefix digest, state) each, the first at `position`."""
     session.execute(
         delete(DriveJudgement).where(
             DriveJudgement.calibration_id == calibration_id,
@@ -99,9 +132,10 @@ def replace_from(
             position=at,
             drive_id=drive_id,
             drive_generation=generation,
+            prefix_digest=digest,
             state=state,
         )
-        for at, drive_id, generation, state in links
+        for at, drive_id, generation, digest, state in links
     )
     session.flush()
 

@@ -19,8 +19,10 @@ finds the chain behind, and the worker is woken to catch up.
 
 from __future__ import annotations
 
-import io
+import hashlib
+import json
 import logging
+import zlib
 from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from datetime import datetime
@@ -113,6 +115,23 @@ def valid_prefix(links: Sequence[ChainLink], usable: Sequence[DriveRef]) -> int:
     return min(len(links), len(usable))
 
 
+def prefix_digests(usable: Sequence[DriveRef]) -> list[str]:
+    """For each position, a digest of the judged drives up to and including it (ids and
+    processing generations, in order): a stored row whose digest equals the one at its
+    position has a valid chain up to it.
+
+    >>> from datetime import datetime
+    >>> a, b = (DriveRef(i, datetime(2026, 1, i), "done", True, 1) for i in (1, 2))
+    >>> prefix_digests([a, b])[0] == prefix_digests([a])[0] != prefix_digests([b, a])[1]
+    True
+    """
+    digests, running = [], hashlib.sha256()
+    for ref in usable:
+        running.update(f"{ref.id}:{ref.generation};".encode())
+        digests.append(running.copy().hexdigest()[:32])
+    return digests
+
+
 def standing(
     session: Session,
     record: Calibration,
@@ -122,20 +141,9 @@ def standing(
     inline: int = INLINE_DRIVES,
 ) -> Standing:
     """The state behind the vehicle's verdict now (see the module's docstring)."""
-    usable = judged.usable
-    for _ in range(3):  # a row replaced between two reads: read the chain again
-        links = repository.chain(session, record.id, config.key)
-        valid = valid_prefix(links, usable)
-        state = DetectorState()
-        if valid:
-            blob = repository.state_of(session, links[valid - 1])
-            if blob is None:
-                continue
-            state = state_from_blob(blob)
-        break
-    else:  # the worker rewrites this chain faster than we can read it: judge from the start
-        valid, state = 0, DetectorState()
-    return _caught_up(session, record, judged, state, valid, config, inline)
+    return standings(session, {record.id: (record, judged)}, config=config, inline=inline)[
+        record.id
+    ]
 
 
 def standings(
@@ -145,19 +153,34 @@ def standings(
     config: DetectionConfig = DETECTION,
     inline: int = INLINE_DRIVES,
 ) -> dict[int, Standing]:
-    """`standing` of many vehicles (by calibration id), in two queries for all of them: a
-    page of the fleet costs the same as one vehicle, plus a state per vehicle."""
-    links = repository.chains(session, list(judged), config.key)
-    valid = {cid: valid_prefix(links[cid], drives_.usable) for cid, (_, drives_) in judged.items()}
-    blobs = repository.states_of(session, [links[cid][n - 1] for cid, n in valid.items() if n])
+    """`standing` of many vehicles (by calibration id). Each chain's last row says by its
+    digest whether the whole chain is still valid (the common case, read in one query for all
+    vehicles); only a chain that is not is read row by row to find where it stops being so."""
+    last = repository.last_links(session, list(judged), config.key)
+    found: dict[int, ChainLink | None] = {}
+    for cid, (_, drives_) in judged.items():
+        if cid not in last:
+            found[cid] = None
+            continue
+        link, digest = last[cid]
+        digests = prefix_digests(drives_.usable[: link.position + 1])
+        if len(digests) == link.position + 1 and digests[-1] == digest:
+            found[cid] = link
+    stale = [cid for cid in judged if cid not in found]
+    for cid, links in repository.chains(session, stale, config.key).items():
+        valid = valid_prefix(links, judged[cid][1].usable)
+        found[cid] = links[valid - 1] if valid else None
+    blobs = repository.states_of(session, [link for link in found.values() if link is not None])
     out = {}
     for cid, (record, drives_) in judged.items():
-        n = valid[cid]
-        if n and links[cid][n - 1].id not in blobs:  # replaced since the chains were read
-            out[cid] = standing(session, record, drives_, config=config, inline=inline)
-            continue
-        state = state_from_blob(blobs[links[cid][n - 1].id]) if n else DetectorState()
-        out[cid] = _caught_up(session, record, drives_, state, n, config, inline)
+        kept = found[cid]
+        if kept is None:
+            state, valid = DetectorState(), 0
+        elif kept.id in blobs:
+            state, valid = state_from_blob(blobs[kept.id]), kept.position + 1
+        else:  # replaced since it was read: the worker is re-judging; judge from the start
+            state, valid = DetectorState(), 0
+        out[cid] = _caught_up(session, record, drives_, state, valid, config, inline)
     return out
 
 
@@ -299,11 +322,12 @@ def _rejudge_chain(db: Database, vehicle_id: int, config: DetectionConfig) -> in
             batch = judged.usable[valid : valid + CHUNK_DRIVES]
             stored = drives.stored_results(session, [ref.id for ref in batch])
         nominal = record.learned_nominal()
+        digests = prefix_digests(judged.usable[: valid + len(batch)])
         rows = []
         for position, ref in enumerate(batch, start=valid):
             tracks = {w: s.wheel_track() for w, s in stored.get(ref.id, {}).items()}
             state = state.after(tracks, nominal, config)
-            rows.append((position, ref.id, ref.generation, state_to_blob(state)))
+            rows.append((position, ref.id, ref.generation, digests[position], state_to_blob(state)))
         with db.write_session() as session:
             repository.lock_vehicle(session, vehicle_id)
             now_active = calibrations.active_id(session, vehicle_id)
@@ -335,15 +359,33 @@ def _rejudge_chain(db: Database, vehicle_id: int, config: DetectionConfig) -> in
     return judged_total
 
 
+# A stored state: this magic, the length of a JSON index (4 bytes, little-endian), the index
+# ({name: shape}, in order), then every array's float64 values, zlib-compressed. One buffer,
+# not an .npz: a status reads one state on every view, and np.load of 37 zipped arrays (their
+# CRCs and literal_eval'd headers) took 7 ms of a 15-ms status.
+STATE_FORMAT = b"TPMSDS1"
+
+
 def state_to_blob(state: DetectorState) -> bytes:
-    buffer = io.BytesIO()
-    np.savez_compressed(buffer, **state.to_arrays())  # type: ignore[arg-type]  # names, not flags
-    return buffer.getvalue()
+    arrays = {name: np.asarray(a, dtype=np.float64) for name, a in state.to_arrays().items()}
+    index = json.dumps({name: list(a.shape) for name, a in arrays.items()}).encode()
+    body = b"".join(np.ascontiguousarray(a).tobytes() for a in arrays.values())
+    return STATE_FORMAT + len(index).to_bytes(4, "little") + index + zlib.compress(body, 6)
 
 
 def state_from_blob(blob: bytes) -> DetectorState:
-    with np.load(io.BytesIO(blob), allow_pickle=False) as arrays:
-        return DetectorState.from_arrays({name: arrays[name] for name in arrays.files})
+    if not blob.startswith(STATE_FORMAT):
+        raise ValueError("not a stored detector state")
+    at = len(STATE_FORMAT)
+    size = int.from_bytes(blob[at : at + 4], "little")
+    index = json.loads(blob[at + 4 : at + 4 + size])
+    values = np.frombuffer(zlib.decompress(blob[at + 4 + size :]), dtype=np.float64)
+    arrays, start = {}, 0
+    for name, shape in index.items():
+        count = int(np.prod(shape, dtype=np.int64))
+        arrays[name] = values[start : start + count].reshape(shape)
+        start += count
+    return DetectorState.from_arrays(arrays)
 
 
 def _fold(

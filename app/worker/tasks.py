@@ -238,25 +238,29 @@ def _process_drive(db: Database, settings: Settings, drive_id: int) -> str:
         HELD.remove(claimed)
     if result != "superseded":
         # The drive joins (or leaves) the vehicle's judgement now, not at the next view.
-        vehicle_id = with_retries(settings, "judging", lambda: _vehicle_of(db, drive_id))
-        if vehicle_id is not None:
-            rejudge_vehicle(db, settings, vehicle_id)
+        rejudge_vehicle(db, settings, drive_id=drive_id)
     return result
 
 
-def rejudge_vehicle(db: Database, settings: Settings, vehicle_id: int) -> int:
-    """Bring the vehicle's stored judgement up to date; how many drives were judged. A failure
-    is logged, not raised: the judgement stays behind, and the next status view asks again."""
+def rejudge_vehicle(
+    db: Database, settings: Settings, vehicle_id: int | None = None, *, drive_id: int = 0
+) -> int:
+    """Bring the stored judgement of the vehicle (or of the drive's vehicle) up to date; how
+    many drives were judged. A failure is logged, not raised: the drive's own job is done, the
+    judgement stays behind, and the next status view asks for it again."""
+
+    def work() -> int:
+        target = vehicle_id
+        if target is None:
+            with db.read_session() as session:
+                target = repository.vehicle_of(session, drive_id)
+        return 0 if target is None else judgements.rejudge(db, target)
+
     try:
-        return with_retries(settings, "judging", lambda: judgements.rejudge(db, vehicle_id))
+        return with_retries(settings, "judging", work)
     except Exception:
-        log.exception("vehicle %s: re-judging failed", vehicle_id)
+        log.exception("re-judging failed (vehicle %s, drive %s)", vehicle_id, drive_id or "-")
         return 0
-
-
-def _vehicle_of(db: Database, drive_id: int) -> int | None:
-    with db.read_session() as session:
-        return repository.vehicle_of(session, drive_id)
 
 
 def hand_back(db: Database, enqueue: Callable[[int], object]) -> int:

@@ -31,6 +31,7 @@ def upgrade() -> None:
         sa.Column("position", sa.Integer(), nullable=False),
         sa.Column("drive_id", sa.Integer(), nullable=False),
         sa.Column("drive_generation", sa.Integer(), nullable=False),
+        sa.Column("prefix_digest", sa.String(length=32), nullable=False),
         sa.Column("state", sa.LargeBinary(), nullable=False),
         sa.Column("judged_at", sa.DateTime(), nullable=False),
         sa.ForeignKeyConstraint(
