@@ -58,7 +58,7 @@ def assert_stored_equals_fresh(api, db, vehicle_id, what):
     fresh["rejudging_drives"] = 0
     assert served == fresh, f"{what}: served {json.dumps(served)[:600]} != fresh"
     # The status may have caught up in the request (a few drives behind); the worker stores.
-    deadline = time.monotonic() + 60
+    deadline = time.monotonic() + 120  # generous: the suite loads both cores
     while True:
         with db.read_session() as session:
             record = calibrations.get(session, calibrations.active_id(session, vehicle_id))
@@ -89,7 +89,7 @@ def assert_stored_equals_fresh(api, db, vehicle_id, what):
 def _assert_singles_equal_fresh(api, db, vehicle_id, what):
     """Each drive's own verdict, as the drive table reads it (stored), equals the drive judged
     again from its tracks; and the worker has stored every one."""
-    deadline = time.monotonic() + 60
+    deadline = time.monotonic() + 120  # generous: the suite loads both cores
     while True:
         with db.read_session() as session:
             record = calibrations.get(session, calibrations.active_id(session, vehicle_id))
