@@ -9,13 +9,14 @@ without the raw events and the 240 Hz speed, which judging never reads) under ne
 and start times. The worker judges the copies as it would real drives.
 
 1. **One vehicle's history**: its status (`GET /api/vehicles/{id}/status`, from the stored
-   judgement) at each size of `--drives`, median of `--rounds`, with the web process' RSS; and,
+   judgement) and the vehicle page's drive table (its newest page of drives and their
+   verdicts) at each size of `--drives`, median of `--rounds`, with the web process' RSS; and,
    in the same run, the detector run again over every track as every status request did
    before (`assessment.reference_status`, in this process): the baseline, as a ratio. Then
    the time the worker takes to judge the whole history again (its chain dropped).
 2. **A fleet** of each size of `--vehicles` x 20 five-minute drives: `GET /api/fleet` (a page
    of 100) and the fleet page in headless Chromium until its table is filled, with the number
-   of requests it made.
+   of requests it made; and /compare's boxes over the whole fleet (`GET /api/fleet/spread`).
 """
 
 from __future__ import annotations
@@ -75,9 +76,9 @@ def _history(data_dir: Path, sizes: list[int], minutes: float, rounds: int) -> l
     out = [
         f"## One vehicle's history ({minutes:g}-min drives)",
         "",
-        "| drives | drive-hours | status (stored judgement) | web RSS after | detector over "
-        "every track (before) | ratio |",
-        "|---|---|---|---|---|---|",
+        "| drives | drive-hours | status (stored judgement) | the drive table's newest page "
+        "(drives + verdicts) | web RSS after | detector over every track (before) | ratio |",
+        "|---|---|---|---|---|---|---|",
     ]
     with local_server(data_dir) as served, served.client(timeout=600) as api:
         vehicle_id, template = _calibrated_vehicle(api, data_dir, minutes)
@@ -90,9 +91,19 @@ def _history(data_dir: Path, sizes: list[int], minutes: float, rounds: int) -> l
             _copy_drives(db, template, vehicle_id, size - have, start_index=have)
             have = size
             _wait_judged(api, db, vehicle_id, size)
-            fast, slow = [], []
+            fast, slow, table = [], [], []
+            newest = {"vehicle_id": vehicle_id, "limit": 100, "offset": max(0, size - 100)}
+            window = {"limit": 100, "offset": newest["offset"]}
             for _ in range(rounds):
                 fast.append(_timed(lambda: api.get(f"/api/vehicles/{vehicle_id}/status")))
+                table.append(
+                    _timed(lambda p=newest: api.get("/api/drives", params=p))
+                    + _timed(
+                        lambda p=window: api.get(
+                            f"/api/vehicles/{vehicle_id}/assessments", params=p
+                        )
+                    )
+                )
                 if size <= 100 or len(slow) < 2:  # the baseline is seconds at 1000 drives
                     slow.append(
                         _timed(lambda: assessment.reference_status(db=db, vehicle_id=vehicle_id))
@@ -101,6 +112,7 @@ def _history(data_dir: Path, sizes: list[int], minutes: float, rounds: int) -> l
             base = statistics.median(slow)
             out.append(
                 f"| {size} | {size * minutes / 60:.0f} | {1000 * stored_s[size]:.1f} ms | "
+                f"{1000 * statistics.median(table):.0f} ms | "
                 f"{_rss_mb(pid):.0f} MB | {base:.2f} s | {base / stored_s[size]:.0f}x |"
             )
         first, last = sizes[0], sizes[-1]
@@ -132,8 +144,8 @@ def _fleet(data_dir: Path, sizes: list[int], rounds: int) -> list[str]:
         "## A fleet (vehicles x 20 five-minute drives)",
         "",
         "| vehicles | drives | `GET /api/fleet` (100 a page) | fleet page, table filled | "
-        "its requests |",
-        "|---|---|---|---|---|",
+        "its requests | `GET /api/fleet/spread` (/compare's boxes) |",
+        "|---|---|---|---|---|---|",
     ]
     with local_server(data_dir) as served, served.client(timeout=600) as api:
         vehicle_id, template = _calibrated_vehicle(api, data_dir, 5.0)
@@ -155,9 +167,14 @@ def _fleet(data_dir: Path, sizes: list[int], rounds: int) -> list[str]:
                     seconds, n = _fleet_page(browser, served)
                     page_s.append(seconds)
                     requests.append(n)
+                spread_s = [
+                    _timed(lambda: api.get("/api/fleet/spread", params={"group_by": "pressure"}))
+                    for _ in range(rounds)
+                ]
                 out.append(
                     f"| {size} | {20 * size} | {statistics.median(api_s):.2f} s | "
-                    f"{statistics.median(page_s):.2f} s | {max(requests)} |"
+                    f"{statistics.median(page_s):.2f} s | {max(requests)} | "
+                    f"{statistics.median(spread_s):.2f} s |"
                 )
             browser.close()
         db.dispose()
