@@ -115,7 +115,7 @@ export async function vehiclePage(vehicleId) {
           "Speed dependence", "State"].map((h) => el("th", { scope: "col" }, h)))),
         el("tbody", {}, rows))),
       el("p", { class: "muted" }, "Records never change. Activating an older one rolls back to it; every drive is ",
-        "judged again against the active record at once, without reprocessing."));
+        "judged again against the active record, without reprocessing (a long history by a worker: the status says so meanwhile)."));
   }
 
   async function activate(calibrationId) {
