@@ -29,9 +29,11 @@ import time
 from collections.abc import Sequence
 from datetime import datetime, timedelta
 from pathlib import Path
+from typing import cast
 
 import httpx
 import sqlalchemy as sa
+from sqlalchemy.engine import CursorResult
 
 from app.calibrations import assessment
 from app.core.config import Settings
@@ -91,7 +93,9 @@ def _history(data_dir: Path, sizes: list[int], minutes: float, rounds: int) -> l
             _copy_drives(db, template, vehicle_id, size - have, start_index=have)
             have = size
             _wait_judged(api, db, vehicle_id, size)
-            fast, slow, table = [], [], []
+            fast: list[float] = []
+            slow: list[float] = []
+            table: list[float] = []
             newest = {"vehicle_id": vehicle_id, "limit": 100, "offset": max(0, size - 100)}
             window = {"limit": 100, "offset": newest["offset"]}
             for _ in range(rounds):
@@ -257,7 +261,7 @@ def _copy_drives(db: Database, template: int, vehicle_id: int, n: int, *, start_
                 "started_at": row["started_at"] + timedelta(days=k),
             }
             del copy["id"]
-            new_id = session.execute(drive.insert().values(**copy)).inserted_primary_key[0]
+            new_id = _insert(session, drive, copy)
             session.execute(
                 wheel.insert(),
                 [
@@ -307,16 +311,15 @@ def _copy_vehicles(db: Database, source: int, n: int) -> None:
             v = {k: val for k, val in vehicle.items() if k != "id"} | {
                 "name": f"scale {secrets.token_hex(4)}"
             }
-            vid = session.execute(tables["vehicle"].insert().values(**v)).inserted_primary_key[0]
+            vid = _insert(session, tables["vehicle"], v)
             c = {k: val for k, val in calibration.items() if k != "id"} | {"vehicle_id": vid}
-            cid = session.execute(tables["calibration"].insert().values(**c)).inserted_primary_key[
-                0
-            ]
+            cid = _insert(session, tables["calibration"], c)
             session.execute(
                 tables["calibration_activation"]
                 .insert()
                 .values(vehicle_id=vid, calibration_id=cid, activated_at=datetime.now())
             )
+        assert template is not None  # the source vehicle has its drives
         _copy_drives(db, template, vid, len(drive_ids) + 1, start_index=1)
 
 
@@ -356,6 +359,14 @@ def _wait_fleet_judged(api: httpx.Client, db: Database, drives: int) -> None:
         time.sleep(1.0)
         for vehicle in vehicles:  # a reminder per vehicle, throttled by the server
             api.get(f"/api/vehicles/{vehicle['id']}/status")
+
+
+def _insert(session, table: sa.Table, values: dict) -> int:
+    """Insert one row; its new id."""
+    result = cast(CursorResult, session.execute(table.insert().values(**values)))
+    key = result.inserted_primary_key
+    assert key is not None  # an INSERT of one row
+    return int(key[0])
 
 
 def _timed(call) -> float:
