@@ -14,6 +14,7 @@ from app.auth.roles import ROLES, Role
 from app.core.config import Settings
 from app.core.security import CONTENT_SECURITY_POLICY
 from app.main import create_app
+from tests.conftest import SQLITE
 from tests.service.conftest import wait_for
 from tests.service.drive_files import parquet_bytes, simulated, v70
 
@@ -130,6 +131,10 @@ def request(client: httpx.Client, method: str, url: str) -> httpx.Response:
 GUARDED = [(p, m, a) for p, m, a in routes() if a not in (None, "public")]
 
 
+# On SQLite only: who may call a route is decided by the app before any query of the route
+# runs, the same on either backend; tokens, sessions and users on PostgreSQL have the tests
+# below. (The matrix is ~700 requests a backend; the suite's cost is CPU.)
+@pytest.mark.parametrize("backend", [SQLITE], indirect=True)
 @pytest.mark.parametrize(
     ("path", "method", "needed"), GUARDED, ids=[f"{m} {p}" for p, m, _ in GUARDED]
 )

@@ -7,6 +7,7 @@ import time
 
 import pytest
 
+from tests.conftest import SQLITE
 from tests.service.conftest import make_service, wait_for
 from tests.service.drive_files import parquet_bytes, simulated, v70
 
@@ -64,6 +65,9 @@ def test_killed_worker_mid_drive_is_recovered_and_nothing_is_lost(fresh_service)
         assert sorted(d["id"] for d in drives) == sorted([first, second]), "none lost or doubled"
 
 
+@pytest.mark.parametrize(
+    "backend", [SQLITE], indirect=True
+)  # process supervision: no backend in it
 @pytest.mark.parametrize("bad", ["ftp://queue", "redis"])
 def test_a_bad_queue_url_is_refused_at_start(fresh_service, bad):
     fresh_service.env["TPMS_QUEUE_URL"] = bad
@@ -115,6 +119,9 @@ def embedded_worker(server_pid: int, other_than: int | None = None) -> int:
     return found[0]
 
 
+@pytest.mark.parametrize(
+    "backend", [SQLITE], indirect=True
+)  # process supervision: no backend in it
 def test_serve_restarts_its_worker_when_it_dies_and_says_why(fresh_service):
     fresh_service.start_server()
     server = fresh_service.procs[0]
@@ -129,6 +136,9 @@ def test_serve_restarts_its_worker_when_it_dies_and_says_why(fresh_service):
     assert "embedded worker killed by SIGKILL; starting another" in log
 
 
+@pytest.mark.parametrize(
+    "backend", [SQLITE], indirect=True
+)  # process supervision: no backend in it
 @pytest.mark.parametrize("how", [signal.SIGTERM, signal.SIGINT, signal.SIGKILL])
 def test_stopping_serve_stops_its_worker(fresh_service, how):
     fresh_service.start_server()
@@ -139,6 +149,9 @@ def test_stopping_serve_stops_its_worker(fresh_service, how):
     wait_until(lambda: not alive(worker), timeout=30, what="the worker to stop with serve")
 
 
+@pytest.mark.parametrize(
+    "backend", [SQLITE], indirect=True
+)  # process supervision: no backend in it
 def test_serve_gives_up_with_status_1_when_its_worker_keeps_dying(fresh_service):
     fresh_service.start_server()
     server = fresh_service.procs[0]
