@@ -64,7 +64,7 @@ def _run(args: argparse.Namespace, db: Database, actor: Actor) -> int:
     command = args.users_command
     if command == "list":
         print(f"{'id':>4}  {'name':<24} {'role':<9} state")
-        for user in service.list_users(db=db):
+        for user in service.list_users(db=db)[0]:
             state = "disabled" if user.disabled else "active"
             if user.password_hash is None:
                 state += ", no password"

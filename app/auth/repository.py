@@ -5,7 +5,7 @@ from __future__ import annotations
 from collections.abc import Sequence
 from datetime import datetime
 
-from sqlalchemy import select, update
+from sqlalchemy import func, select, update
 from sqlalchemy.orm import Session
 
 from app.auth.models import ApiToken, LoginSession, User
@@ -20,8 +20,13 @@ def user_by_name(session: Session, name: str) -> User | None:
     return session.scalar(select(User).where(User.name == name))
 
 
-def users(session: Session) -> Sequence[User]:
-    return session.scalars(select(User).order_by(User.id)).all()
+def users(
+    session: Session, *, limit: int | None = None, offset: int = 0
+) -> tuple[Sequence[User], int]:
+    """A page of users, oldest first, and how many there are."""
+    total = session.scalar(select(func.count()).select_from(User)) or 0
+    query = select(User).order_by(User.id).offset(offset).limit(limit)
+    return session.scalars(query).all(), total
 
 
 def token(session: Session, token_id: int) -> ApiToken | None:
@@ -37,11 +42,14 @@ def token_with_owner(session: Session, token_hash: str) -> tuple[ApiToken, User]
     return None if row is None else (row[0], row[1])
 
 
-def tokens(session: Session, user_id: int | None) -> Sequence[ApiToken]:
-    query = select(ApiToken).order_by(ApiToken.id)
-    if user_id is not None:
-        query = query.where(ApiToken.user_id == user_id)
-    return session.scalars(query).all()
+def tokens(
+    session: Session, user_id: int | None, *, limit: int | None = None, offset: int = 0
+) -> tuple[Sequence[ApiToken], int]:
+    """A page of one user's tokens (None: everyone's), oldest first, and how many there are."""
+    where = [] if user_id is None else [ApiToken.user_id == user_id]
+    total = session.scalar(select(func.count()).select_from(ApiToken).where(*where)) or 0
+    query = select(ApiToken).where(*where).order_by(ApiToken.id).offset(offset).limit(limit)
+    return session.scalars(query).all(), total
 
 
 def touch_token(session: Session, token_id: int, at: datetime) -> None:

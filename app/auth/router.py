@@ -19,7 +19,7 @@ from app.auth.schemas import (
     UserUpdate,
 )
 from app.core.db import MAX_ID
-from app.core.deps import Context, Id
+from app.core.deps import TOTAL_HEADER, Context, DefaultPaging, Id
 
 router = APIRouter(tags=["access"])
 
@@ -84,17 +84,25 @@ def me(request: Request, response: Response, actor: Viewer) -> Me:
     )
 
 
-@router.get("/api/tokens", response_model=list[TokenRead])
+@router.get(
+    "/api/tokens", response_model=list[TokenRead], responses={200: {"headers": TOTAL_HEADER}}
+)
 def list_tokens(
     ctx: Context,
+    response: Response,
+    page: DefaultPaging,
     actor: Viewer,
     user_id: Annotated[
         int | None,
         Query(ge=0, le=MAX_ID, description="admins: this user's tokens; 0: everyone's"),
     ] = None,
 ) -> list[TokenRead]:
-    """Your API tokens (never their secrets), revoked ones included."""
-    return [TokenRead.of(t) for t in service.list_tokens(db=ctx.db, actor=actor, user_id=user_id)]
+    """Your API tokens (never their secrets), revoked ones included; 100 a page unless asked."""
+    tokens, total = service.list_tokens(
+        db=ctx.db, actor=actor, user_id=user_id, limit=page.limit, offset=page.offset
+    )
+    response.headers["X-Total-Count"] = str(total)
+    return [TokenRead.of(t) for t in tokens]
 
 
 @router.post(
@@ -126,9 +134,12 @@ def revoke_token(token_id: Id, ctx: Context, actor: Viewer) -> Response:
     return Response(status_code=status.HTTP_204_NO_CONTENT)
 
 
-@router.get("/api/users", response_model=list[UserRead])
-def list_users(ctx: Context, _: Admin) -> list[UserRead]:
-    return [UserRead.of(u) for u in service.list_users(db=ctx.db)]
+@router.get("/api/users", response_model=list[UserRead], responses={200: {"headers": TOTAL_HEADER}})
+def list_users(ctx: Context, response: Response, page: DefaultPaging, _: Admin) -> list[UserRead]:
+    """Users, oldest first; 100 a page unless asked."""
+    users, total = service.list_users(db=ctx.db, limit=page.limit, offset=page.offset)
+    response.headers["X-Total-Count"] = str(total)
+    return [UserRead.of(u) for u in users]
 
 
 @router.post("/api/users", status_code=status.HTTP_201_CREATED, response_model=UserRead)

@@ -92,9 +92,12 @@ def create_user(
     return user
 
 
-def list_users(*, db: Database) -> Sequence[User]:
+def list_users(
+    *, db: Database, limit: int | None = None, offset: int = 0
+) -> tuple[Sequence[User], int]:
+    """A page of users (all without `limit`: the CLI's list), and how many there are."""
     with db.read_session() as session:
-        return repository.users(session)
+        return repository.users(session, limit=limit, offset=offset)
 
 
 def get_user(*, db: Database, user_id: int) -> User:
@@ -239,15 +242,23 @@ def create_token(
     return NewToken(token, secret)
 
 
-def list_tokens(*, db: Database, actor: Actor, user_id: int | None = None) -> Sequence[ApiToken]:
-    """The actor's own tokens; an admin may ask for one user's (`user_id`) or, with 0, all."""
+def list_tokens(
+    *,
+    db: Database,
+    actor: Actor,
+    user_id: int | None = None,
+    limit: int | None = None,
+    offset: int = 0,
+) -> tuple[Sequence[ApiToken], int]:
+    """A page of the actor's own tokens; an admin may ask for one user's (`user_id`) or, with
+    0, all; and how many there are."""
     if user_id is not None and user_id != actor.user_id and not actor.role.covers(Role.admin):
         raise ForbiddenError("only an admin may list another user's tokens")
     if user_id is None and actor.user_id is None:
-        return []  # the bootstrap token has no tokens of its own
+        return [], 0  # the bootstrap token has no tokens of its own
     owner = actor.user_id if user_id is None else (user_id or None)  # 0: everyone's
     with db.read_session() as session:
-        return repository.tokens(session, owner)
+        return repository.tokens(session, owner, limit=limit, offset=offset)
 
 
 def revoke_token(*, db: Database, actor: Actor, token_id: int) -> ApiToken:

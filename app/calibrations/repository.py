@@ -14,13 +14,14 @@ def get(session: Session, calibration_id: int) -> Calibration | None:
     return session.get(Calibration, calibration_id)
 
 
-def list_for_vehicle(session: Session, vehicle_id: int) -> Sequence[Calibration]:
-    """Newest first."""
-    return session.scalars(
-        select(Calibration)
-        .where(Calibration.vehicle_id == vehicle_id)
-        .order_by(Calibration.id.desc())
-    ).all()
+def list_for_vehicle(
+    session: Session, vehicle_id: int, *, limit: int | None = None, offset: int = 0
+) -> tuple[Sequence[Calibration], int]:
+    """A page of the vehicle's records, newest first, and how many it has."""
+    where = Calibration.vehicle_id == vehicle_id
+    total = session.scalar(select(func.count()).select_from(Calibration).where(where)) or 0
+    query = select(Calibration).where(where).order_by(Calibration.id.desc())
+    return session.scalars(query.offset(offset).limit(limit)).all(), total
 
 
 def active_id(session: Session, vehicle_id: int) -> int | None:

@@ -29,10 +29,20 @@ def create_calibration(
     )
 
 
-@router.get("/api/vehicles/{vehicle_id}/calibrations", response_model=list[CalibrationRead])
-def list_calibrations(vehicle_id: Id, ctx: Context, _: Viewer) -> list[CalibrationRead]:
-    """The vehicle's calibration history, newest first."""
-    return list(service.list_for_vehicle(db=ctx.db, vehicle_id=vehicle_id))
+@router.get(
+    "/api/vehicles/{vehicle_id}/calibrations",
+    response_model=list[CalibrationRead],
+    responses={200: {"headers": TOTAL_HEADER}},
+)
+def list_calibrations(
+    vehicle_id: Id, ctx: Context, response: Response, page: DefaultPaging, _: Viewer
+) -> list[CalibrationRead]:
+    """The vehicle's calibration history, newest first; 100 a page unless asked."""
+    records, total = service.list_for_vehicle(
+        db=ctx.db, vehicle_id=vehicle_id, limit=page.limit, offset=page.offset
+    )
+    response.headers["X-Total-Count"] = str(total)
+    return records
 
 
 @router.get("/api/calibrations/{calibration_id}", response_model=CalibrationRead)

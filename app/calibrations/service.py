@@ -200,13 +200,18 @@ def to_read(record: Calibration, *, active_id: int | None) -> CalibrationRead:
     )
 
 
-def list_for_vehicle(*, db: Database, vehicle_id: int) -> Sequence[CalibrationRead]:
-    """The vehicle's calibration history, newest first, the active one marked."""
+def list_for_vehicle(
+    *, db: Database, vehicle_id: int, limit: int | None = None, offset: int = 0
+) -> tuple[list[CalibrationRead], int]:
+    """A page of the vehicle's calibration history, newest first, the active one marked; and
+    how many records it has."""
     with db.read_session() as session:
         vehicles.get(session=session, vehicle_id=vehicle_id)
         active = repository.active_id(session, vehicle_id)
-        records = repository.list_for_vehicle(session, vehicle_id)
-    return [to_read(r, active_id=active) for r in records]
+        records, total = repository.list_for_vehicle(
+            session, vehicle_id, limit=limit, offset=offset
+        )
+    return [to_read(r, active_id=active) for r in records], total
 
 
 def get(*, db: Database, calibration_id: int) -> CalibrationRead:

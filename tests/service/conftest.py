@@ -69,7 +69,8 @@ class Service:
         """A new API token of the `role` user (`user`)."""
         name, _ = self.user(role)
         with self.client() as api:
-            user_id = next(u["id"] for u in api.get("/api/users").json() if u["name"] == name)
+            users = api.get("/api/users", params={"limit": 1000}).json()
+            user_id = next(u["id"] for u in users if u["name"] == name)
             made = api.post("/api/tokens", json={"name": "test", "user_id": user_id})
             assert made.status_code == 201, made.text
             return made.json()["token"]

@@ -98,7 +98,7 @@ def objects(service):
         drive = wait_for(api, upload.json()["id"])
         user_id = api.get("/api/auth/me").json()["id"]
         tokens = {str(role): service.token(str(role)) for role in ROLES}
-        users = {u["name"]: u["id"] for u in api.get("/api/users").json()}
+        users = {u["name"]: u["id"] for u in api.get("/api/users", params={"limit": 1000}).json()}
         token_id = api.get("/api/tokens", params={"user_id": 0}).json()[0]["id"]
     assert user_id is None, "the set-up acts as the bootstrap token"
     return {

@@ -31,7 +31,9 @@ def test_the_trail_holds_exactly_the_changes_the_test_made(fresh_service):
     fresh_service.user("viewer")
     admin, engineer, viewer = (fresh_service.token(r) for r in ("admin", "engineer", "viewer"))
     with fresh_service.client() as bootstrap:
-        users = {u["name"]: u["id"] for u in bootstrap.get("/api/users").json()}
+        users = {
+            u["name"]: u["id"] for u in bootstrap.get("/api/users", params={"limit": 1000}).json()
+        }
         setup = bootstrap.get("/api/audit").json()
     started = datetime.now(UTC).replace(tzinfo=None).isoformat()
     assert [e["action"] for e in reversed(setup)] == [

@@ -259,6 +259,22 @@ def test_lists_are_paginated_with_a_total(api, vehicle):
     assert len(everyone.json()) == min(total, 100), "a page of 100 unless asked"
     last = api.get("/api/vehicles", params={"limit": 1, "offset": total - 1})
     assert [v["id"] for v in last.json()] == [vehicle["id"]]
+    api.post(
+        "/api/users",
+        json={"name": f"pager-{vehicle['id']}", "role": "viewer", "password": "a long password 1"},
+    )
+    for path in (
+        "/api/users",
+        "/api/tokens?user_id=0",
+        f"/api/vehicles/{vehicle['id']}/calibrations",
+        "/api/audit",
+    ):
+        listed = api.get(path)
+        assert listed.status_code == 200, (path, listed.text)
+        total = int(listed.headers["X-Total-Count"])
+        assert len(listed.json()) == min(total, 100), path
+        one = api.get(path, params={"limit": 1})
+        assert len(one.json()) == min(total, 1) and one.headers["X-Total-Count"] == str(total), path
     for bad in ({"limit": 0}, {"limit": 1001}, {"offset": -1}):
         response = api.get("/api/drives", params=bad)
         assert response.status_code == 422, (bad, response.text)
