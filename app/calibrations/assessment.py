@@ -55,7 +55,7 @@ def drive_assessment(*, db: Database, drive_id: int) -> AssessmentRead:
         drive = found(drives_repository.get(session, drive_id, with_wheels=True), "drive", drive_id)
         require_done(drive, "it can be assessed once it is done")
         vehicle = vehicles.get(session=session, vehicle_id=drive.vehicle_id)
-        record = _active(session, vehicle.id)
+        record = repository.active(session, vehicle.id)
         if record is None:
             return _read(_wheel_against_wheel(drive), None, [drive.id])
         return _against(session, record, vehicle, [drive], cumulative=False)
@@ -174,7 +174,7 @@ def reference_status(*, db: Database, vehicle_id: int) -> AssessmentRead:
     """The vehicle's status as the detector finds it run again over every track since the
     active calibration: what the stored judgement must equal (the tests', the benchmarks')."""
     with db.read_session() as session:
-        record = _active(session, vehicle_id)
+        record = repository.active(session, vehicle_id)
         if record is None:
             raise ValueError(f"vehicle {vehicle_id} has no calibration to judge against")
         vehicle = vehicles.get(session=session, vehicle_id=vehicle_id)
@@ -203,7 +203,7 @@ def vehicle_drive_assessments(
         vehicle = vehicles.get(session=session, vehicle_id=vehicle_id)
         page, total = drives_repository.list_drives(session, vehicle_id, limit=limit, offset=offset)
         done = [d for d in page if d.status == DriveStatus.done]
-        record = _active(session, vehicle_id)
+        record = repository.active(session, vehicle_id)
         if record is None:
             return {d.id: _read(_wheel_against_wheel(d), None, [d.id]) for d in done}, total
         refs = [
@@ -230,11 +230,6 @@ def vehicle_drive_assessments(
     if judged_now and wake is not None:
         wake(vehicle_id)
     return verdicts, total
-
-
-def _active(session: Session, vehicle_id: int) -> Calibration | None:
-    calibration_id = repository.active_id(session, vehicle_id)
-    return None if calibration_id is None else repository.get(session, calibration_id)
 
 
 def _wheel_against_wheel(drive: Drive) -> Judgement:

@@ -34,6 +34,12 @@ def active_id(session: Session, vehicle_id: int) -> int | None:
     ).first()
 
 
+def active(session: Session, vehicle_id: int) -> Calibration | None:
+    """The vehicle's active calibration record, if it has one."""
+    calibration_id = active_id(session, vehicle_id)
+    return None if calibration_id is None else get(session, calibration_id)
+
+
 def active_records(session: Session, vehicle_ids: Sequence[int]) -> dict[int, Calibration]:
     """Each of these vehicles' active calibration (those that have one), two queries."""
     latest = (

@@ -248,8 +248,7 @@ def activate(
 def active(*, db: Database, vehicle_id: int) -> Calibration | None:
     """The vehicle's active calibration record, if it has one."""
     with db.read_session() as session:
-        calibration_id = repository.active_id(session, vehicle_id)
-        return None if calibration_id is None else repository.get(session, calibration_id)
+        return repository.active(session, vehicle_id)
 
 
 def _get(session: Any, calibration_id: int) -> Calibration:

@@ -4,7 +4,7 @@ order (`DriveJudgement`).
 
 * Which drives are judged, and in what order, is decided here once (`judged_drives`), from the
   drives' columns alone.
-* `standing` reads the verdict's state: the last stored row that is still valid, plus at most
+* `standings` reads the verdict's state: the last stored row that is still valid, plus at most
   `INLINE_DRIVES` drives after it folded in memory (a drive just processed, before the worker
   has stored its row). Further behind, it says how many drives wait to be judged again.
 * `rejudge` (the worker's) stores the chain from its first invalid row on, in chunks of
@@ -13,7 +13,7 @@ order (`DriveJudgement`).
 A row is valid while the drives before it, and it, are still the judged drives in that order,
 each on the processing it was judged on. Any change (a new drive, one dated before others, a
 delete, a reprocess, a new start time, a recalibration, a rollback, new settings) therefore
-invalidates exactly the rows it affects, and nothing has to announce it: the next `standing`
+invalidates exactly the rows it affects, and nothing has to announce it: the next `standings`
 finds the chain behind, and the worker is woken to catch up.
 """
 
@@ -132,20 +132,6 @@ def prefix_digests(usable: Sequence[DriveRef]) -> list[str]:
     return digests
 
 
-def standing(
-    session: Session,
-    record: Calibration,
-    judged: JudgedDrives,
-    *,
-    config: DetectionConfig = DETECTION,
-    inline: int = INLINE_DRIVES,
-) -> Standing:
-    """The state behind the vehicle's verdict now (see the module's docstring)."""
-    return standings(session, {record.id: (record, judged)}, config=config, inline=inline)[
-        record.id
-    ]
-
-
 def standings(
     session: Session,
     judged: Mapping[int, tuple[Calibration, JudgedDrives]],
@@ -153,7 +139,8 @@ def standings(
     config: DetectionConfig = DETECTION,
     inline: int = INLINE_DRIVES,
 ) -> dict[int, Standing]:
-    """`standing` of many vehicles (by calibration id). Each chain's last row says by its
+    """The state behind each vehicle's verdict now (by calibration id; see the module's
+    docstring). Each chain's last row says by its
     digest whether the whole chain is still valid (the common case, read in one query for all
     vehicles); only a chain that is not is read row by row to find where it stops being so."""
     last = repository.last_links(session, list(judged), config.key)
@@ -247,11 +234,9 @@ def _judge_singles(db: Database, vehicle_id: int, config: DetectionConfig) -> in
     judged_total = 0
     while True:
         with db.read_session() as session:
-            calibration_id = calibrations.active_id(session, vehicle_id)
-            if calibration_id is None:
+            record = calibrations.active(session, vehicle_id)
+            if record is None:
                 return judged_total
-            record = calibrations.get(session, calibration_id)
-            assert record is not None  # foreign key
             usable = [
                 ref
                 for ref in drives.drive_refs(session, vehicle_id)
@@ -302,11 +287,9 @@ def _rejudge_chain(db: Database, vehicle_id: int, config: DetectionConfig) -> in
     conflicts = 0
     while conflicts < 5:
         with db.read_session() as session:
-            calibration_id = calibrations.active_id(session, vehicle_id)
-            if calibration_id is None:
+            record = calibrations.active(session, vehicle_id)
+            if record is None:
                 return judged_total
-            record = calibrations.get(session, calibration_id)
-            assert record is not None  # foreign key
             judged = judged_drives(session, record)
             links = repository.chain(session, record.id, config.key)
             valid = valid_prefix(links, judged.usable)

@@ -152,8 +152,7 @@ def claim(db: Database, settings: Settings, drive_id: int) -> Claim | None:
             return None  # done, failed, deleted, or a live worker has it
         vehicle = vehicles.get(session, taken.vehicle_id)
         assert vehicle is not None  # foreign key
-        calibration_id = calibrations.active_id(session, vehicle.id)
-        record = calibrations.get(session, calibration_id) if calibration_id else None
+        record = calibrations.active(session, vehicle.id)
         priors = {}
         if record is not None and record.teeth == vehicle.teeth:
             priors = record.tooth_error_priors()
