@@ -98,6 +98,7 @@ def serve(host: str, port: int, with_worker: bool) -> int:
 
     from app.core import logs, migrate
     from app.core.config import Settings
+    from app.core.memory import limit_malloc_arenas
     from app.main import SERVE_PID_ENV
     from app.worker.supervisor import EmbeddedWorker
 
@@ -109,6 +110,8 @@ def serve(host: str, port: int, with_worker: bool) -> int:
         raise SystemExit(0)
 
     signal.signal(signal.SIGTERM, stop_on_term)
+    # Before uvicorn's threads, and inherited by its web processes and the embedded worker.
+    limit_malloc_arenas()
     settings = Settings()
     migrate.upgrade(settings)
     config = uvicorn.Config(

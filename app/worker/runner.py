@@ -9,6 +9,7 @@ from app.core import migrate
 from app.core.config import Settings
 from app.core.db import Database
 from app.core.logs import drive_context
+from app.core.memory import limit_malloc_arenas
 from app.worker import isolation
 from app.worker.queue import JobQueue
 from app.worker.supervisor import exit_with_parent
@@ -22,6 +23,7 @@ def run_worker(settings: Settings, *, parent_pid: int | None = None) -> None:
     """`parent_pid`: the `serve` process that embeds this worker; the worker exits with it."""
     if parent_pid is not None:
         exit_with_parent(parent_pid)
+    limit_malloc_arenas()  # before the consumer's threads; the job processes inherit it
     migrate.upgrade(settings)
     isolation.prepare(settings.job_memory_mb)
     db = Database.from_settings(settings)

@@ -177,7 +177,10 @@ def test_a_drive_over_the_memory_limit_fails_once_and_the_worker_goes_on(tmp_pat
     1-h 4-wheel drive at 130 km/h (3.2 M events a wheel) adds ~140 MB per wheel in flight: ~400
     MB when both threads' wheels peak together, ~270 MB when they happen not to overlap. The
     limit sits between with room both ways; at 80 km/h and 250 MB (before) the non-overlapping
-    order fit under the limit and a loaded CI machine passed the drive."""
+    order fit under the limit and a loaded CI machine passed the drive. Measured before the
+    worker capped malloc arenas at two (app.core.memory), which its jobs inherit: the threads now
+    share one arena, which lowers both figures, and the short drives still fit and the heavy one
+    still does not."""
     svc = make_service(tmp_path / "data", TPMS_JOB_MEMORY_MB="200")
     svc.start_server()
     try:

@@ -188,6 +188,9 @@ def test_serve_runs_several_web_processes_and_they_all_end_with_it(tmp_path, how
         wait_until(lambda: len(web_processes(server.pid)) == 2, what="two web processes")
         web = web_processes(server.pid)
         worker = next(p for p in children(server.pid) if p not in web)
+        for pid in [*web, worker]:  # app.core.memory: capped in serve, inherited at exec
+            with open(f"/proc/{pid}/environ", "rb") as fh:
+                assert b"MALLOC_ARENA_MAX=2" in fh.read().split(b"\0"), f"process {pid}"
         with svc.client() as api:  # every request answered, whichever process takes it
             vehicle = api.post("/api/vehicles", json=v70()).json()
             drive_id = upload(api, vehicle["id"], parquet_bytes(simulated(seconds=12.0, seed=25)))
