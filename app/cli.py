@@ -172,9 +172,11 @@ def build_parser() -> argparse.ArgumentParser:
     p_sim.add_argument("--seed", type=int, default=7)
     from app.auth import commands as user_commands
     from app.drives import upload_command
+    from app.reprocessing import command as reprocess_command
 
     user_commands.add_parser(sub)
     upload_command.add_parser(sub)
+    reprocess_command.add_parser(sub)
     return parser
 
 
@@ -208,6 +210,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         from app.auth import commands as user_commands
 
         return user_commands.run(args, settings)
+    if args.command == "reprocess":
+        from app.reprocessing import command as reprocess_command
+        from app.worker.queue import JobQueue
+
+        return reprocess_command.run(args, settings, JobQueue(settings).enqueue)
     if args.command == "demo":
         from app.demo import ensure_demo_admin, seed_demo
         from app.worker.queue import JobQueue

@@ -32,6 +32,7 @@ from app.fleet.router import router as fleet_router
 from app.pages import router as pages_router
 from app.pages import shell
 from app.pipeline import PIPELINE_VERSION
+from app.reprocessing.router import router as reprocessing_router
 from app.vehicles.router import router as vehicles_router
 from app.worker import health as worker_health
 from app.worker.queue import JobQueue
@@ -83,6 +84,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.include_router(drives_router)
     app.include_router(calibrations_router)
     app.include_router(fleet_router)
+    app.include_router(reprocessing_router)
     app.include_router(pages_router)  # last: it ends with the catch-all "page not found"
     _add_middleware(app, settings)
     return app

@@ -10,5 +10,6 @@ import app.auth.models
 import app.calibrations.models
 import app.drives.models
 import app.judgements.models
+import app.reprocessing.models
 import app.vehicles.models
 import app.worker.models  # noqa: F401

@@ -58,17 +58,20 @@ def test_the_pipeline_is_pure_numpy_and_scipy():
                 "app.calibrations",
                 "app.judgements",
                 "app.fleet",
+                "app.reprocessing",
             ),
         ),
         ("vehicles", ("app.drives", "app.calibrations", "app.judgements", "app.fleet")),
         ("audit", ("app.drives", "app.vehicles", "app.calibrations", "app.worker", "app.fleet")),
         (
             "drives",
-            ("app.calibrations", "app.judgements", "app.worker", "app.fleet"),
+            ("app.calibrations", "app.judgements", "app.worker", "app.fleet", "app.reprocessing"),
         ),  # calibrations learn from drives
         # The stored judgement is below the verdict's presentation (calibrations.assessment).
         ("judgements", ("app.calibrations.assessment", "app.worker", "app.fleet")),
-        ("calibrations", ("app.worker", "app.fleet")),  # the fleet summary sits above them all
+        ("calibrations", ("app.worker", "app.fleet", "app.reprocessing")),
+        # A run queues drives and reads the drive table; the worker keeps runs going.
+        ("reprocessing", ("app.worker", "app.fleet", "app.calibrations", "app.judgements")),
         ("worker", ("app.fleet",)),
     ],
 )

@@ -366,3 +366,24 @@ def store_outcome(
             .execution_options(synchronize_session=False)
         )
     return True
+
+
+def queue_again(session: Session, drive_ids: Sequence[int], *, now: datetime) -> list[int]:
+    """Queue the finished ones of these drives again, as a single reprocess does (a worker on
+    the old claim can no longer write); the ids that were queued."""
+    if not drive_ids:
+        return []
+    queued = session.scalars(
+        update(Drive)
+        .where(Drive.id.in_(drive_ids), Drive.status.in_((DriveStatus.done, DriveStatus.failed)))
+        .values(
+            status=DriveStatus.queued,
+            error=None,
+            attempts=0,
+            claim_generation=Drive.claim_generation + 1,
+            queued_at=now,
+        )
+        .returning(Drive.id)
+        .execution_options(synchronize_session=False)
+    )
+    return sorted(queued)

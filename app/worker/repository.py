@@ -44,3 +44,11 @@ def liveness(session: Session, *, live_after: datetime) -> tuple[int, datetime |
         select(func.count().filter(WorkerBeat.seen_at >= live_after), func.max(WorkerBeat.seen_at))
     ).one()
     return int(alive), last
+
+
+def live_threads(session: Session, *, live_after: datetime) -> int:
+    """Worker threads of the processes that beat since `live_after`, on every machine."""
+    query = select(func.coalesce(func.sum(WorkerBeat.threads), 0)).where(
+        WorkerBeat.seen_at >= live_after
+    )
+    return int(session.scalar(query) or 0)

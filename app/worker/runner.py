@@ -11,6 +11,7 @@ from app.core.db import Database
 from app.core.logs import drive_context
 from app.core.memory import limit_malloc_arenas
 from app.worker import isolation
+from app.worker.fanout import advance_runs
 from app.worker.queue import JobQueue
 from app.worker.supervisor import exit_with_parent
 from app.worker.tasks import hand_back, process_drive, rejudge_vehicle
@@ -31,6 +32,10 @@ def run_worker(settings: Settings, *, parent_pid: int | None = None) -> None:
     def handle(drive_id: int) -> None:
         with drive_context(drive_id):
             log.info("%s", process_drive(db, settings, drive_id))
+        try:  # the drive may be a reprocess run's: send the run's next one
+            advance_runs(db, settings, queue.enqueue)
+        except Exception:  # the upkeep tries again; this drive's job is done
+            log.exception("reprocessing: could not send the next drives")
 
     def handle_rejudge(vehicle_id: int) -> None:
         judged = rejudge_vehicle(db, settings, vehicle_id)

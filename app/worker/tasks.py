@@ -32,6 +32,7 @@ from app.pipeline import (
 from app.pipeline.speccheck import KNOWN_SPECS, SpecCheck, check_drive_spec
 from app.pipeline.tooth_errors import ToothErrorPrior
 from app.pipeline.vehicle import DEFAULT_ROLLING_RADIUS_M, AbsSpec
+from app.reprocessing import service as reprocessing
 from app.vehicles import repository as vehicles
 from app.worker.isolation import JobLimitError, run_limited
 
@@ -235,10 +236,20 @@ def _process_drive(db: Database, settings: Settings, drive_id: int) -> str:
         stop.set()
         beat.join()
         HELD.remove(claimed)
-    if result != "superseded":
+    if result != "superseded" and not _judging_waits(db, drive_id):
         # The drive joins (or leaves) the vehicle's judgement now, not at the next view.
         rejudge_vehicle(db, settings, drive_id=drive_id)
     return result
+
+
+def _judging_waits(db: Database, drive_id: int) -> bool:
+    """Whether a reprocess run has more of this vehicle's drives to do: the last of them
+    judges the vehicle, once (each would invalidate the chain from its place on)."""
+    try:
+        return reprocessing.judging_deferred(db, drive_id)
+    except Exception:  # judging at once is never wrong, only slower
+        log.exception("could not tell whether a reprocess run waits; judging now")
+        return False
 
 
 def rejudge_vehicle(

@@ -4,6 +4,8 @@
   so drives are recovered even while no worker runs or every worker has crashed; reaps in many
   processes are safe because each row is taken under a lock (`repository.stale_jobs`).
 * Send the wake-ups the queue refused (`JobQueue.send_owed`).
+* Keep bulk reprocess runs going (`fanout.advance_runs`): a run asked for while no worker ran,
+  or left behind by a restart, goes on from its rows.
 * Workers only: refresh this process's `WorkerBeat`, which `/healthz` reports.
 """
 
@@ -20,6 +22,7 @@ from datetime import timedelta
 from app.core.config import Settings
 from app.core.db import Database, utcnow
 from app.worker import repository
+from app.worker.fanout import advance_runs
 from app.worker.queue import JobQueue
 from app.worker.reaper import reap
 
@@ -57,6 +60,7 @@ class Upkeep:
             # At start (a restart after a crash finds its own stale jobs) and then periodically.
             self._next_reap = time.monotonic() + self.settings.stale_after_s / 3
             self._chore("reaper", self._reap)
+            self._chore("reprocessing", self._advance_runs)
 
     def _run(self) -> None:
         while True:
@@ -82,6 +86,10 @@ class Upkeep:
         n = reap(self.db, self.settings, self.queue.enqueue)
         if n:
             log.warning("queued %d drive(s) again whose worker had stopped", n)
+
+    def _advance_runs(self) -> None:
+        if sent := advance_runs(self.db, self.settings, self.queue.enqueue):
+            log.info("reprocessing: queued %d more drive(s)", sent)
 
     def _send_owed(self) -> None:
         if self.queue.owed and (sent := self.queue.send_owed()):

@@ -3,6 +3,7 @@ import { calibrateHint, verdictTable, wheelChip } from "./pressure.js";
 import { vehicleEditor } from "./manage.js";
 import { uploadBox } from "./upload.js";
 import { historyPanel } from "./history.js";
+import { reprocessPanel } from "./reprocess.js";
 
 // The drive table shows a page of the vehicle's drives (oldest first, the newest page first).
 const PAGE = 100;
@@ -254,6 +255,7 @@ export async function vehiclePage(vehicleId) {
         el("span", { class: "muted" }, ` (${vehicle.rolling_radius_source})`)),
     ),
     vehicleEditor(vehicle, () => vehiclePage(vehicleId)),
+    reprocessPanel(vehicleId, reload),
     statusCard,
     calibrationCard,
     el("div", { class: "needs-engineer" }, el("h2", {}, "Upload drives"), uploadBox(vehicleId, reload)),

@@ -124,6 +124,22 @@ def test_upload_with_metadata_edit_reprocess_and_delete_from_the_pages(fleet, pa
     page.wait_for_url(f"**/vehicles/{ids['other']}")
     with svc.client() as api:
         assert api.get(f"/api/drives/{drive_id}").status_code == 404
+        others = api.get("/api/drives", params={"vehicle_id": ids["other"]}).json()
+
+    # After a pipeline update or a corrected ABS spec: every drive again, with its progress.
+    page.click("#reprocess-all")
+    wait_for_js(
+        page,
+        "document.querySelector('#reprocess-progress').textContent.startsWith('Reprocessed:')",
+        timeout_ms=180_000,
+    )
+    total = len([d for d in others if d["status"] in ("done", "failed")])
+    assert page.inner_text("#reprocess-progress").startswith(
+        f"Reprocessed: {total} of {total} drive"
+    ), page.inner_text("#reprocess-progress")
+    with svc.client() as api:
+        runs = api.get("/api/reprocess", params={"vehicle_id": ids["other"]}).json()
+        assert runs[0]["state"] == "done" and runs[0]["total"] == total, runs
 
 
 def test_vehicle_rename_clash_is_explained_and_a_vehicle_can_be_deleted(fleet, page):

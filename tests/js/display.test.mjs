@@ -4,6 +4,7 @@ import { test } from "node:test";
 
 import { estimateRange } from "../../static/js/drive.js";
 import { chipParts, perMille, STATE_TEXT } from "../../static/js/pressure.js";
+import { runText } from "../../static/js/reprocess.js";
 import { BASIS, fileName, fmt, plotText, VERDICT, when } from "../../static/js/util.js";
 
 test("a chip shows the server's state, deviation and reason, and judges nothing", () => {
@@ -42,4 +43,14 @@ test("the resonance range holds every estimate and band, padded by at least 0.5 
   const wide = { wheels: { FL: { f_hz: [0, 100] } } };
   assert.deepEqual(estimateRange(wide, ["FL"], []), { range: [-5, 105] }, "5 % of a wide range");
   assert.deepEqual(estimateRange({ wheels: { FL: { f_hz: [] } } }, ["FL"], []), {}, "nothing to show");
+});
+
+test("a reprocess run's line counts finished drives and says only what applies", () => {
+  const run = { state: "running", total: 120, done: 38, failed: 2, in_flight: 4, cancelled: 0, remaining_s: 290 };
+  assert.equal(runText(run), "Reprocessing: 40 of 120 drives done, 2 failed, 4 in flight, about 5 min left.");
+  assert.equal(runText({ ...run, state: "done", done: 120, failed: 0, in_flight: 0, remaining_s: null }),
+    "Reprocessed: 120 of 120 drives done.");
+  assert.equal(runText({ state: "cancelling", total: 1, done: 0, failed: 0, in_flight: 1, cancelled: 0, remaining_s: null }),
+    "Cancelled; finishing the drives in flight: 0 of 1 drive done, 1 in flight.");
+  assert.equal(runText({ ...run, remaining_s: 30 }).endsWith("under a minute left."), true);
 });

@@ -45,13 +45,15 @@ def test_every_route_declares_its_access_and_only_the_login_and_health_are_publi
 def policy(path: str, method: str) -> Role:
     """The issue's roles as rules (not a list of routes): a viewer reads everything; an engineer
     also uploads, edits drive metadata, reprocesses and manages calibrations; an admin also
-    manages users, vehicles (their ABS spec) and deletes, and reads the audit log. Everyone
-    manages their own tokens and session."""
+    manages users, vehicles (their ABS spec), deletes, reprocesses the whole fleet, and reads
+    the audit log. Everyone manages their own tokens and session."""
     if path.startswith(("/api/users", "/api/audit", "/audit")):
         return Role.admin
     if path.startswith(("/api/tokens", "/api/auth/")):
         return Role.viewer
     if method == "DELETE":
+        return Role.admin
+    if method == "POST" and path == "/api/reprocess":  # every drive of the fleet
         return Role.admin
     if method in ("POST", "PATCH") and re.fullmatch(r"/api/vehicles(/\{vehicle_id\})?", path):
         return Role.admin
