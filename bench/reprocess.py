@@ -82,17 +82,23 @@ def main(argv: Sequence[str] | None = None) -> int:
             f"{median_s / (drives * args.drive_minutes / 60):.2f} s | "
             f"{busy[workers]:.2f} of {os.cpu_count()} |"
         )
+    cores = os.cpu_count() or 1
+    core_s = {w: busy[w] * (one if w == 1 else two) for w in (1, 2)}
+    floor = core_s[2] / cores / one  # every core busy with the work two workers needed
     lines += [
         "",
         f"**Two workers take {two / one:.2f} of the time of one.** One worker process already "
-        "runs a drive's four wheels on two threads (the pipeline's kernels release the GIL), so "
-        f"it keeps {busy[1]:.2f} of the 2 cores busy; what it leaves idle is the serial part of "
+        f"keeps {busy[1]:.2f} of the {cores} cores busy: its job runs a drive's four wheels on "
+        "two threads (the pipeline's kernels release the GIL), and only the serial parts of "
         "each job (the claim, reading the raw events, the one transaction that stores the "
-        "results, the next wake-up), which a second process overlaps with its own pipeline. On "
-        "two cores the bound is the cores: the best a second worker could do is "
-        f"{busy[1] / 2:.2f} of the time (all of the cores busy). On a machine with more cores "
-        "the same run scales with the worker processes (a window of 2 drives per live worker "
-        "thread, `app.reprocessing.service.window_for`).",
+        "results, the next wake-up) leave a core idle. A second process fills those gaps "
+        f"({busy[2]:.2f} of {cores} busy). The run needs {core_s[1]:.0f} core-seconds with "
+        f"one worker and {core_s[2]:.0f} with two, so here the cores are the limit: with "
+        f"every core busy no number of workers could go below {floor:.2f} of one worker's "
+        "time. The goal of 0.6 needs a machine where one worker leaves more than 40 % of the "
+        "cores idle (4 cores and more): there the window, two drives per live worker thread "
+        "(`app.reprocessing.service.window_for`), keeps every worker process on every machine "
+        "busy.",
         "",
     ]
     emit("\n".join(lines), args.output)
