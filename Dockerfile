@@ -13,7 +13,7 @@ WORKDIR /app
 # Dependencies first, so a code change does not reinstall numpy, scipy and numba.
 COPY pyproject.toml README.md ./
 RUN mkdir app && touch app/__init__.py \
-    && pip install '.[postgres,redis]' \
+    && pip install '.[postgres,redis,s3]' \
     && pip uninstall -y tpms-dashboard && rm -r app \
     && useradd --create-home --uid 10001 tpms \
     && mkdir -p /data && chown tpms /data

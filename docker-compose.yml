@@ -4,9 +4,10 @@
 #   docker compose up -d --scale worker=4         # more workers (any number, any time)
 #   docker compose up -d --scale web=3 && docker compose restart proxy
 #
-# Every app container is the same image (Dockerfile) with another command. Originals of the
-# uploads live on the shared `uploads` volume, mounted at TPMS_DATA_DIR in web and worker
-# alike, so any web replica serves any drive's file. Set TPMS_POSTGRES_PASSWORD in the
+# Every app container is the same image (Dockerfile) with another command. The originals of
+# the uploads live in MinIO (TPMS_BLOB_URL, an S3-compatible object store every replica
+# reaches), so any web replica serves any drive's file; the `uploads` volume at TPMS_DATA_DIR
+# holds only uploads still arriving. Set TPMS_POSTGRES_PASSWORD and TPMS_MINIO_PASSWORD in the
 # environment or an .env file beside this file for anything but a trial.
 #
 # The first admin (prints a password and an API token):
@@ -23,6 +24,12 @@ x-app: &app
     TPMS_DATABASE_URL: postgresql+psycopg://tpms:${TPMS_POSTGRES_PASSWORD:-tpms}@postgres:5432/tpms
     TPMS_QUEUE_URL: redis://redis:6379/0
     TPMS_QUEUE_NAME: tpms
+    TPMS_BLOB_URL: s3://tpms/blobs
+    # boto3's own settings: the MinIO endpoint and its credentials.
+    AWS_ENDPOINT_URL: http://minio:9000
+    AWS_ACCESS_KEY_ID: tpms
+    AWS_SECRET_ACCESS_KEY: ${TPMS_MINIO_PASSWORD:-tpms-minio}
+    AWS_DEFAULT_REGION: us-east-1
     TPMS_DB_POOL_SIZE: "5"
     TPMS_DB_MAX_OVERFLOW: "10"
     TPMS_WORKERS: "1"
@@ -35,6 +42,8 @@ x-app: &app
     postgres:
       condition: service_healthy
     redis:
+      condition: service_healthy
+    minio:
       condition: service_healthy
     migrate:
       condition: service_completed_successfully
@@ -69,7 +78,24 @@ services:
       timeout: 5s
       retries: 30
 
-  # Once, before any web server or worker starts (they would also migrate, under a lock).
+  # The blob store: originals of the uploads (the app creates its bucket).
+  minio:
+    image: minio/minio:RELEASE.2025-04-22T22-12-26Z
+    restart: unless-stopped
+    command: ["server", "/data", "--console-address", ":9001"]
+    environment:
+      MINIO_ROOT_USER: tpms
+      MINIO_ROOT_PASSWORD: ${TPMS_MINIO_PASSWORD:-tpms-minio}
+    volumes:
+      - blobdata:/data
+    healthcheck:
+      test: ["CMD", "mc", "ready", "local"]
+      interval: 2s
+      timeout: 5s
+      retries: 30
+
+  # Once, before any web server or worker starts (they would also migrate, under a lock); it
+  # also moves a data directory's originals of the layout before the blob store into it.
   migrate:
     <<: *app
     restart: "no"
@@ -78,6 +104,8 @@ services:
       postgres:
         condition: service_healthy
       redis:
+        condition: service_healthy
+      minio:
         condition: service_healthy
 
   web:
@@ -134,4 +162,5 @@ configs:
 volumes:
   pgdata:
   redisdata:
+  blobdata:
   uploads:

@@ -206,6 +206,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     from app.core import migrate
 
     migrate.upgrade(settings)
+    if args.command == "migrate":
+        from app.drives import storage
+
+        moved = storage.migrate_layout(settings)
+        print(f"database at the newest schema; {moved} original upload(s) moved to the blob store")
+        return 0
     if args.command == "users":
         from app.auth import commands as user_commands
 

@@ -1,9 +1,10 @@
-"""Throwaway PostgreSQL and Redis servers for the tests and benchmarks, on loopback.
+"""Throwaway PostgreSQL, Redis and S3 servers for the tests and benchmarks, on loopback.
 
-Each is a real server (Debian's `postgresql` and `redis-server` packages) in a temporary
+Each is a real server (Debian's `postgresql` and `redis-server` packages, moto's S3 server
+mode) in a temporary
 directory on a free port, started once per test session and removed after it. Tests take a
-database and a queue name of their own from them (`Backends.new_database`,
-`Backends.new_queue_name`), so no two services share state. `make test` only installs the
+database, a queue name and a bucket of their own from them (`Backends.env`), so no two
+services share state. `make test` only installs the
 packages (`make backends`); starting them is the tests' job.
 """
 
@@ -14,8 +15,10 @@ import os
 import shutil
 import socket
 import subprocess
+import sys
 import tempfile
 import time
+import urllib.request
 import uuid
 from dataclasses import dataclass
 from pathlib import Path
@@ -154,9 +157,57 @@ class RedisServer:
 
 
 @dataclass
+class S3Server:
+    """An S3-compatible endpoint over HTTP: moto's server mode (no MinIO server installs
+    here; docker-compose.yml runs MinIO). Its objects live in its memory."""
+
+    root: Path
+    port: int = 0
+    proc: subprocess.Popen | None = None
+
+    @property
+    def url(self) -> str:
+        return f"http://127.0.0.1:{self.port}"
+
+    def start(self) -> None:
+        self.port = self.port or free_port()
+        args = [sys.executable, "-m", "moto.server", "-H", "127.0.0.1", "-p", str(self.port)]
+        with (self.root / "s3.log").open("ab") as log:
+            self.proc = subprocess.Popen(args, stdout=log, stderr=subprocess.STDOUT)
+        deadline = time.monotonic() + 60
+        while time.monotonic() < deadline:
+            try:
+                with urllib.request.urlopen(self.url + "/moto-api/", timeout=1):
+                    return
+            except OSError:
+                if self.proc.poll() is not None:
+                    break
+                time.sleep(0.1)
+        raise RuntimeError(f"moto's S3 server did not come up; see {self.root / 's3.log'}")
+
+    def env(self) -> dict[str, str]:
+        """A bucket of its own (the app creates it) and boto3's settings for this endpoint."""
+        return {
+            "TPMS_BLOB_URL": f"s3://tpms-{uuid.uuid4().hex[:12]}/blobs",
+            "AWS_ENDPOINT_URL": self.url,
+            "AWS_ACCESS_KEY_ID": "test",
+            "AWS_SECRET_ACCESS_KEY": "test",
+            "AWS_DEFAULT_REGION": "us-east-1",
+        }
+
+    def stop(self) -> None:
+        if self.proc is not None and self.proc.poll() is None:
+            self.proc.kill()
+            self.proc.wait()
+
+
+@dataclass
 class Backends:
+    """PostgreSQL, Redis and an S3 endpoint: the scaled-out deployment's backends."""
+
     postgres: PostgresServer
     redis: RedisServer
+    s3: S3Server
     root: Path | None = None
 
     @classmethod
@@ -165,10 +216,14 @@ class Backends:
         root.chmod(0o755)  # mkdtemp's 0700 keeps the postgres user out
         (root / "pg").mkdir()
         (root / "redis").mkdir()
-        backends = cls(PostgresServer(root / "pg"), RedisServer(root / "redis"), root)
+        (root / "s3").mkdir()
+        backends = cls(
+            PostgresServer(root / "pg"), RedisServer(root / "redis"), S3Server(root / "s3"), root
+        )
         try:
             backends.postgres.start()
             backends.redis.start()
+            backends.s3.start()
         except BaseException:
             backends.stop()
             raise
@@ -187,9 +242,11 @@ class Backends:
             "TPMS_DATABASE_URL": self.new_database(),
             "TPMS_QUEUE_URL": self.redis.url,
             "TPMS_QUEUE_NAME": self.new_queue_name(),
+            **self.s3.env(),
         }
 
     def stop(self) -> None:
+        self.s3.stop()
         self.redis.stop()
         self.postgres.stop()
         if self.root is not None:

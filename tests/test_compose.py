@@ -33,8 +33,8 @@ def command_of(service: str) -> list[str]:
 
 
 def test_the_compose_file_has_the_scaled_out_topology():
-    assert {"postgres", "redis", "migrate", "web", "worker"} <= set(SERVICES), set(SERVICES)
-    for name in ("postgres", "redis"):
+    assert {"postgres", "redis", "minio", "migrate", "web", "worker"} <= set(SERVICES)
+    for name in ("postgres", "redis", "minio"):
         assert SERVICES[name]["healthcheck"]["test"], f"{name} has no health check"
         volumes = [v.split(":")[0] for v in SERVICES[name]["volumes"]]
         assert all(v in COMPOSE["volumes"] for v in volumes), f"{name}: {volumes} not declared"
@@ -42,7 +42,7 @@ def test_the_compose_file_has_the_scaled_out_topology():
         service = SERVICES[name]
         assert service["build"] == ".", f"{name} is not built from the Dockerfile"
         needs = service["depends_on"]
-        for backend in ("postgres", "redis"):
+        for backend in ("postgres", "redis", "minio"):
             assert needs[backend]["condition"] == "service_healthy", (name, needs)
         if name != "migrate":
             assert needs["migrate"]["condition"] == "service_completed_successfully", name
@@ -76,20 +76,33 @@ def test_each_command_is_one_the_cli_accepts(service):
 
 @pytest.mark.parametrize("service", APP_SERVICES)
 def test_every_setting_the_compose_file_gives_is_a_real_setting(service):
-    known = {f"TPMS_{name.upper()}" for name in Settings.model_fields}
+    known = {f"TPMS_{name.upper()}" for name in Settings.model_fields} | BOTO3_SETTINGS
     given = set(SERVICES[service]["environment"])
     assert given <= known, f"not settings of the app: {sorted(given - known)}"
     resolved = {
         key.removeprefix("TPMS_").lower(): re.sub(r"\$\{(\w+):-([^}]*)\}", r"\2", value)
         for key, value in SERVICES[service]["environment"].items()
+        if key.startswith("TPMS_")
     }
     settings = Settings(**resolved)  # the values validate, too
     assert settings.sqlalchemy_url.startswith("postgresql+psycopg://"), settings.sqlalchemy_url
+    assert settings.blob_url and settings.blob_url.startswith("s3://"), "originals in MinIO"
+    endpoint = SERVICES[service]["environment"]["AWS_ENDPOINT_URL"]
+    assert endpoint.startswith("http://minio:"), endpoint
+
+
+# What boto3 reads itself (the blob store's endpoint and credentials), beside TPMS_*.
+BOTO3_SETTINGS = {
+    "AWS_ENDPOINT_URL",
+    "AWS_ACCESS_KEY_ID",
+    "AWS_SECRET_ACCESS_KEY",
+    "AWS_DEFAULT_REGION",
+}
 
 
 def test_the_dockerfile_installs_the_backends_and_ships_what_the_app_reads():
     dockerfile = (REPO / "Dockerfile").read_text()
-    assert "'.[postgres,redis]'" in dockerfile, "the image needs psycopg and redis"
+    assert "'.[postgres,redis,s3]'" in dockerfile, "the image needs psycopg, redis and boto3"
     for needed in ("app", "migrations", "static", "alembic.ini"):
         assert re.search(rf"^COPY {re.escape(needed)}\b", dockerfile, re.M), needed
         assert (REPO / needed).exists(), needed

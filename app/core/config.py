@@ -21,6 +21,11 @@ class Settings(BaseSettings):
     queue_url : str, optional
         ``redis://...`` for a Redis-backed queue shared by many machines; default an SQLite
         queue file in `data_dir` (one machine).
+    blob_url : str, optional
+        Where the original uploads live (`app.core.blobs`): unset, ``<data_dir>/blobs``;
+        ``s3://bucket/prefix`` an S3-compatible object store shared by every machine (MinIO in
+        docker-compose.yml), reached with boto3's own settings (``AWS_ENDPOINT_URL``,
+        ``AWS_ACCESS_KEY_ID``, ...).
     queue_name : str
         The queue's name (its Redis keys): deployments sharing one Redis use different names.
     db_pool_size, db_max_overflow : int
@@ -89,6 +94,7 @@ class Settings(BaseSettings):
     data_dir: Path = Path("./data")
     database_url: str | None = None
     queue_url: str | None = None
+    blob_url: str | None = None
     queue_name: str = "tpms"
     db_pool_size: int = 5
     db_max_overflow: int = 10
@@ -155,6 +161,15 @@ class Settings(BaseSettings):
     def _queue_name(cls, value: str) -> str:
         if not value or len(value) > 100 or not all(c.isalnum() or c in "-_." for c in value):
             raise ValueError("must be 1-100 letters, digits, '-', '_' or '.'")
+        return value
+
+    @field_validator("blob_url")
+    @classmethod
+    def _blob_url(cls, value: str | None) -> str | None:
+        if value is None or not value.strip():
+            return None
+        if not value.startswith("s3://") or len(value) <= len("s3://") or value[5] == "/":
+            raise ValueError("must be s3://bucket[/prefix] (unset: the data directory)")
         return value
 
     @field_validator("bootstrap_token")

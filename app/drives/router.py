@@ -2,10 +2,11 @@ from __future__ import annotations
 
 from functools import partial
 from typing import Annotated, Any, Literal
+from urllib.parse import quote
 
 from fastapi import APIRouter, Query, Request, Response, status
 from fastapi.concurrency import run_in_threadpool
-from fastapi.responses import FileResponse, JSONResponse
+from fastapi.responses import JSONResponse, StreamingResponse
 
 from app.auth.deps import Admin, Engineer, Viewer
 from app.core.deps import TOTAL_HEADER, Context, DefaultPaging, Id, IdQuery
@@ -260,10 +261,31 @@ def export_drive(
     )
 
 
-@router.get("/api/drives/{drive_id}/file")
-def get_file(drive_id: Id, ctx: Context, _: Viewer) -> FileResponse:
-    path, name = service.original_file(db=ctx.db, settings=ctx.settings, drive_id=drive_id)
-    return FileResponse(path, filename=name, media_type="application/octet-stream")
+@router.get(
+    "/api/drives/{drive_id}/file",
+    response_class=StreamingResponse,
+    responses={200: {"content": {"application/octet-stream": {}}}},
+)
+def get_file(drive_id: Id, ctx: Context, _: Viewer) -> StreamingResponse:
+    """The upload byte for byte, as it was sent (stored compressed, streamed back whole)."""
+    original = service.original_file(db=ctx.db, settings=ctx.settings, drive_id=drive_id)
+    return StreamingResponse(
+        original.chunks(),
+        media_type="application/octet-stream",
+        headers={
+            "Content-Length": str(original.size),
+            "Content-Disposition": attachment(original.filename),
+        },
+    )
+
+
+def attachment(filename: str) -> str:
+    """A Content-Disposition naming the download as Starlette's FileResponse does (RFC 6266:
+    a name beyond plain ASCII goes as UTF-8 in ``filename*``)."""
+    quoted = quote(filename)
+    if quoted != filename:
+        return f"attachment; filename*=utf-8''{quoted}"
+    return f'attachment; filename="{filename}"'
 
 
 @router.post(

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 import dataclasses
 import threading
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterator, Sequence
 from concurrent.futures import Future
 from dataclasses import dataclass
 from datetime import datetime
@@ -400,12 +400,29 @@ def delete(
         rejudge(vehicle_id)
 
 
-def original_file(*, db: Database, settings: Settings, drive_id: int) -> tuple[Path, str]:
+def original_file(*, db: Database, settings: Settings, drive_id: int) -> OriginalFile:
+    """The drive's upload as it was sent, streamed from the blob store; NotFound when the
+    store has lost it."""
     drive = get(db=db, drive_id=drive_id)
-    path = storage.originals(settings).local_path(drive.content_sha256)
-    if path is None:
+    reader = storage.originals(settings).open(drive.content_sha256)
+    if reader is None:
         raise NotFoundError(f"the original file of drive {drive_id} is missing from storage")
-    return path, drive.original_filename
+    return OriginalFile(reader, drive.original_filename, drive.file_size)
+
+
+@dataclass(frozen=True)
+class OriginalFile:
+    reader: BinaryIO
+    filename: str
+    size: int
+
+    def chunks(self) -> Iterator[bytes]:
+        """The bytes a chunk at a time; the reader is closed at the end (or when abandoned)."""
+        try:
+            while chunk := self.reader.read(storage.CHUNK_BYTES):
+                yield chunk
+        finally:
+            self.reader.close()
 
 
 @dataclass(frozen=True)

@@ -1,4 +1,5 @@
-"""Original uploads, kept byte for byte under ``data_dir/uploads`` and named by their SHA-256."""
+"""Uploads as they arrive (streamed to a temp file, hashed, size-limited), and the original
+uploads kept byte for byte in the blob store (`app.core.blobs`), named by their SHA-256."""
 
 from __future__ import annotations
 
@@ -6,13 +7,17 @@ import hashlib
 import io
 import logging
 import os
+import re
 import tempfile
 import threading
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import BinaryIO, Protocol
+from typing import BinaryIO, cast
 
+import pyarrow as pa
+
+from app.core.blobs import BlobMissingError, BlobStore, blob_store
 from app.core.config import Settings
 from app.core.errors import BadInputError, TooLargeError
 
@@ -155,49 +160,97 @@ def receive(source: BinaryIO, settings: Settings) -> ReceivedFile:
         return incoming.finish()
 
 
-class OriginalStore(Protocol):
-    """Where the original uploads live, each named by its SHA-256 (identical bytes are kept
-    once). Every web replica and worker must reach the same store; an object store would
-    implement these three calls (and serve `/file` from a stream instead of a path)."""
+ORIGINALS_PREFIX = "originals/"
+ORIGINAL_CODEC = "zstd"
 
-    def keep(self, received: ReceivedFile) -> None:
-        """Take over a received upload's temp file (a no-op if those bytes are kept already)."""
 
-    def local_path(self, sha256: str) -> Path | None:
-        """The file to send for these bytes; None when they are not (or no longer) stored."""
-
-    def delete(self, sha256: str) -> None:
-        """Forget these bytes (nothing happens if they are not stored)."""
+def original_key(sha256: str) -> str:
+    return f"{ORIGINALS_PREFIX}{sha256[:2]}/{sha256}.zst"
 
 
 @dataclass(frozen=True)
-class LocalOriginals:
-    """Originals in a directory, ``<root>/<2 hex>/<sha256>``: the data directory on one machine,
-    a volume every replica mounts when scaled out (docker-compose.yml's `uploads`)."""
+class Originals:
+    """The original uploads in the blob store, each named by its SHA-256 (identical bytes are
+    kept once, whoever uploaded them) and zstd-compressed: a CSV log shrinks to about a
+    quarter (docs/scale.md), a Parquet or MDF file stays about its size. They come back byte
+    for byte. Files of the layout before the blob store (``uploads/<2 hex>/<sha256>``,
+    uncompressed) are read where they are until `migrate_layout` has moved them."""
 
-    root: Path
+    blobs: BlobStore
+    legacy_root: Path
 
-    def _path(self, sha256: str) -> Path:
-        return self.root / sha256[:2] / sha256
+    def _legacy(self, sha256: str) -> Path:
+        return self.legacy_root / sha256[:2] / sha256
 
     def keep(self, received: ReceivedFile) -> None:
-        target = self._path(received.sha256)
-        target.parent.mkdir(parents=True, exist_ok=True)
-        if target.exists():
+        """Take over a received upload's temp file (a no-op if those bytes are kept already)."""
+        try:
+            if not self.blobs.exists(original_key(received.sha256)):
+                self._put(received.sha256, received.temp_path)
+        finally:
             received.temp_path.unlink(missing_ok=True)
-        else:
-            os.replace(received.temp_path, target)  # atomic: readers never see half a file
 
-    def local_path(self, sha256: str) -> Path | None:
-        path = self._path(sha256)
-        return path if path.exists() else None
+    def _put(self, sha256: str, path: Path) -> None:
+        fd, name = tempfile.mkstemp(prefix=f"{TEMP_PREFIX}zst-", dir=path.parent)
+        os.close(fd)
+        compressed = Path(name)
+        try:
+            with path.open("rb") as source, pa.CompressedOutputStream(name, ORIGINAL_CODEC) as out:
+                while chunk := source.read(CHUNK_BYTES):
+                    out.write(chunk)
+            self.blobs.put_file(original_key(sha256), compressed)
+        finally:
+            compressed.unlink(missing_ok=True)
+
+    def open(self, sha256: str) -> BinaryIO | None:
+        """A reader of the original bytes, streamed; None when they are not (or no longer)
+        stored. Close it."""
+        try:
+            stored = self.blobs.open(original_key(sha256))
+        except BlobMissingError:
+            legacy = self._legacy(sha256)
+            return legacy.open("rb") if legacy.is_file() else None
+        return cast(BinaryIO, pa.CompressedInputStream(stored, ORIGINAL_CODEC))
 
     def delete(self, sha256: str) -> None:
-        self._path(sha256).unlink(missing_ok=True)
+        """Forget these bytes (nothing happens if they are not stored)."""
+        self.blobs.delete(original_key(sha256))
+        self._legacy(sha256).unlink(missing_ok=True)
+
+    def migrate_layout(self) -> int:
+        """Move the originals of the layout before the blob store into it, compressed; how many
+        moved. Safe while the service runs (a reader finds each file in one place or the
+        other) and in many processes at once (a blob is put whole; a missing file is skipped)."""
+        moved = 0
+        if not self.legacy_root.is_dir():
+            return 0
+        for path in sorted(self.legacy_root.glob("??/*")):
+            sha256 = path.name
+            if not _SHA256.match(sha256) or path.parent.name != sha256[:2]:
+                continue  # a temp file, or nothing of ours
+            try:
+                if not self.blobs.exists(original_key(sha256)):
+                    self._put(sha256, path)
+                path.unlink()
+            except FileNotFoundError:  # another process moved it meanwhile
+                continue
+            moved += 1
+        return moved
 
 
-def originals(settings: Settings) -> OriginalStore:
-    return LocalOriginals(settings.uploads_dir)
+_SHA256 = re.compile(r"^[0-9a-f]{64}$")
+
+
+def originals(settings: Settings) -> Originals:
+    return Originals(blob_store(settings.data_dir, settings.blob_url), settings.uploads_dir)
+
+
+def migrate_layout(settings: Settings) -> int:
+    """`Originals.migrate_layout`, logged."""
+    moved = originals(settings).migrate_layout()
+    if moved:
+        log.warning("moved %d original upload(s) into the blob store, compressed", moved)
+    return moved
 
 
 def discard(received: ReceivedFile) -> None:

@@ -6,6 +6,7 @@ from __future__ import annotations
 import time
 from datetime import timedelta
 
+from app.core.blobs import blob_store
 from app.core.config import Settings
 from app.core.db import Database, utcnow
 from app.worker import repository
@@ -22,8 +23,9 @@ def _timed(check) -> dict:
 
 
 def report(db: Database, queue: JobQueue, settings: Settings) -> dict:
-    """`ok` is whether this web process can serve: database and queue reachable. Workers are
-    reported (a web process can accept uploads while none runs; they wait in the queue)."""
+    """`ok` is whether this web process can serve: database, queue and blob store reachable.
+    Workers are reported (a web process can accept uploads while none runs; they wait in the
+    queue)."""
     workers: dict = {}
 
     def database() -> dict:
@@ -44,6 +46,15 @@ def report(db: Database, queue: JobQueue, settings: Settings) -> dict:
             "undelivered_wakeups": len(queue.owed),
         }
 
-    checks = {"database": _timed(database), "queue": _timed(queue_check)}
+    def blobs_check() -> dict:
+        store = blob_store(settings.data_dir, settings.blob_url)
+        store.exists("healthz")  # one request to the object store (or a stat)
+        return {"backend": "s3" if settings.blob_url else "local"}
+
+    checks = {
+        "database": _timed(database),
+        "queue": _timed(queue_check),
+        "blobs": _timed(blobs_check),
+    }
     ok = all(c["ok"] for c in checks.values())
     return {"status": "ok" if ok else "unavailable", **checks, "workers": workers}

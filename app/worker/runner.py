@@ -4,12 +4,14 @@ to stop."""
 from __future__ import annotations
 
 import logging
+import threading
 
 from app.core import migrate
 from app.core.config import Settings
 from app.core.db import Database
 from app.core.logs import drive_context
 from app.core.memory import limit_malloc_arenas
+from app.drives import storage
 from app.worker import isolation
 from app.worker.fanout import advance_runs
 from app.worker.queue import JobQueue
@@ -20,12 +22,24 @@ from app.worker.upkeep import Upkeep
 log = logging.getLogger(__name__)
 
 
+def _migrate_layout(settings: Settings) -> None:
+    try:
+        storage.migrate_layout(settings)
+    except Exception:  # the next start tries again; nothing is lost meanwhile
+        log.exception("moving the originals into the blob store failed")
+
+
 def run_worker(settings: Settings, *, parent_pid: int | None = None) -> None:
     """`parent_pid`: the `serve` process that embeds this worker; the worker exits with it."""
     if parent_pid is not None:
         exit_with_parent(parent_pid)
     limit_malloc_arenas()  # before the consumer's threads; the job processes inherit it
     migrate.upgrade(settings)
+    # A data directory of the layout before the blob store is moved forward in the background:
+    # its originals are read where they are meanwhile.
+    threading.Thread(
+        target=_migrate_layout, args=(settings,), name="blob-layout", daemon=True
+    ).start()
     isolation.prepare(settings.job_memory_mb)
     db = Database.from_settings(settings)
 

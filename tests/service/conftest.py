@@ -13,10 +13,12 @@ import time
 from collections.abc import Iterator
 from dataclasses import dataclass, field
 from pathlib import Path
+from urllib.parse import urlsplit
 
 import httpx
 import pytest
 
+from app.core.blobs import BlobStore, LocalBlobs, S3Blobs
 from bench.localbackends import free_port
 from tests.conftest import SQLITE
 
@@ -183,6 +185,33 @@ def fresh_service(tmp_path, backend_env) -> Iterator[Service]:
     svc = make_service(tmp_path / "data", **backend_env)
     yield svc
     svc.stop()
+
+
+def blobs_of(service: Service) -> BlobStore:
+    """The service's blob store, opened from the test (its directory, or its bucket on the S3
+    endpoint the service's environment names)."""
+    url = service.env.get("TPMS_BLOB_URL")
+    if not url:
+        return LocalBlobs(service.data_dir / "blobs")
+    import boto3
+
+    client = boto3.client(
+        "s3",
+        endpoint_url=service.env["AWS_ENDPOINT_URL"],
+        aws_access_key_id=service.env["AWS_ACCESS_KEY_ID"],
+        aws_secret_access_key=service.env["AWS_SECRET_ACCESS_KEY"],
+        region_name=service.env["AWS_DEFAULT_REGION"],
+    )
+    parts = urlsplit(url)
+    return S3Blobs(parts.netloc, parts.path, client=client)
+
+
+def stored_files(service: Service) -> list[str]:
+    """Every original the service keeps and every file in its uploads directory (uploads
+    still arriving, and originals of the layout before the blob store)."""
+    originals = [f"blob:{k}" for k in blobs_of(service).keys("originals/")]
+    uploads = service.data_dir / "uploads"
+    return originals + sorted(str(p) for p in uploads.rglob("*") if p.is_file())
 
 
 def settled_status(client: httpx.Client, vehicle_id: int, timeout=120.0) -> dict:

@@ -10,7 +10,7 @@ import pyarrow.parquet as pq
 import pytest
 
 from app.core.db import MAX_ID
-from tests.service.conftest import make_service, wait_for
+from tests.service.conftest import make_service, stored_files, wait_for
 from tests.service.drive_files import csv_bytes, simulated, v70
 
 # Hostile requests to a real server.
@@ -96,10 +96,6 @@ BAD = {
     "corrupt parquet": (b"PAR1" + b"\x00" * 100, 422, "not a readable Parquet file"),
     "corrupt mdf": (b"MDF     4.10    " + b"\x00" * 200, 422, "not a readable MDF file"),
 }
-
-
-def stored_files(service):
-    return sorted(str(p) for p in (service.data_dir / "uploads").rglob("*") if p.is_file())
 
 
 @pytest.mark.parametrize("case", sorted(BAD))

@@ -1,9 +1,11 @@
+import hashlib
 import json
 
 import numpy as np
 import pytest
 
-from tests.service.conftest import wait_for
+from app.drives.storage import original_key
+from tests.service.conftest import stored_files, wait_for
 from tests.service.drive_files import csv_bytes, mdf_bytes, parquet_bytes, simulated, v70
 
 
@@ -117,11 +119,15 @@ def test_reprocess_and_delete(api, vehicle, service):
     response = api.post(f"/api/drives/{drive_id}/reprocess")
     assert response.status_code == 202 and response.json()["status"] == "queued"
     assert wait_for(api, drive_id)["status"] == "done"
-    files_before = sorted(p.name for p in (service.data_dir / "uploads").rglob("*") if p.is_file())
+    sha = hashlib.sha256(csv_bytes(own, "time_s")).hexdigest()
+    files_before = stored_files(service)
+    assert f"blob:{original_key(sha)}" in files_before, files_before
     assert api.delete(f"/api/drives/{drive_id}").status_code == 204
     assert api.get(f"/api/drives/{drive_id}").status_code == 404
-    files_after = sorted(p.name for p in (service.data_dir / "uploads").rglob("*") if p.is_file())
-    assert len(files_after) == len(files_before) - 1, "the original file went with the drive"
+    files_after = stored_files(service)
+    assert set(files_before) - set(files_after) == {f"blob:{original_key(sha)}"}, (
+        "the original file, and only it, went with the drive"
+    )
 
 
 @pytest.mark.parametrize(

@@ -15,9 +15,9 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
 
-from tests.service.conftest import make_service, wait_for
+from tests.service.conftest import make_service, stored_files, wait_for
 from tests.service.drive_files import parquet_bytes, simulated, v70
-from tests.service.test_bad_input import lines, stored_files
+from tests.service.test_bad_input import lines
 
 # Each test starts a server (with a worker) held to small limits.
 pytestmark = pytest.mark.service

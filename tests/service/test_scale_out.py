@@ -162,14 +162,18 @@ def test_a_worker_told_to_stop_hands_its_drive_back_at_once(fresh_service):
         assert all(w["resonance_hz_mean"] for w in done["wheels"].values())
 
 
-def test_healthz_reports_the_database_the_queue_and_the_workers(api, backend):
+def test_healthz_reports_the_database_the_queue_the_blobs_and_the_workers(api, backend):
     deadline = time.monotonic() + 30
     while (body := api.get("/healthz").json())["workers"].get("alive", 0) < 1:
         assert time.monotonic() < deadline, f"no worker heartbeat: {body}"
         time.sleep(0.2)
     assert body["status"] == "ok", body
-    expected = {SQLITE: ("sqlite", "sqlite"), POSTGRES_REDIS: ("postgresql", "redis")}[backend]
-    assert (body["database"]["backend"], body["queue"]["backend"]) == expected, body
+    expected = {
+        SQLITE: ("sqlite", "sqlite", "local"),
+        POSTGRES_REDIS: ("postgresql", "redis", "s3"),
+    }[backend]
+    reported = (body["database"]["backend"], body["queue"]["backend"], body["blobs"]["backend"])
+    assert reported == expected, body
     assert body["workers"]["last_heartbeat_age_s"] < 5, body
 
 

@@ -10,9 +10,9 @@ import time
 
 import pytest
 
-from tests.service.conftest import make_service, wait_for
+from tests.service.conftest import make_service, stored_files, wait_for
 from tests.service.drive_files import csv_bytes, simulated, v70
-from tests.service.test_bad_input import parquet, stored_files
+from tests.service.test_bad_input import parquet
 
 # Raw sockets against a real server.
 pytestmark = pytest.mark.service

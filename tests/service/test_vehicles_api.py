@@ -59,7 +59,7 @@ def test_bad_patch_changes_nothing(api):
 
 
 def test_deleting_a_vehicle_deletes_its_drives_and_their_files(api, service):
-    from tests.service.conftest import wait_for
+    from tests.service.conftest import stored_files, wait_for
     from tests.service.drive_files import csv_bytes, simulated
 
     vehicle = api.post("/api/vehicles", json=v70()).json()
@@ -68,10 +68,10 @@ def test_deleting_a_vehicle_deletes_its_drives_and_their_files(api, service):
         f"/api/vehicles/{vehicle['id']}/drives", files={"file": ("v.csv", data)}
     ).json()["id"]
     wait_for(api, drive_id)
-    files = {p.name for p in (service.data_dir / "uploads").rglob("*") if p.is_file()}
+    files = set(stored_files(service))
     assert api.delete(f"/api/vehicles/{vehicle['id']}").status_code == 204
     assert api.get(f"/api/drives/{drive_id}").status_code == 404
-    left = {p.name for p in (service.data_dir / "uploads").rglob("*") if p.is_file()}
+    left = set(stored_files(service))
     assert len(files - left) == 1, "its original upload is gone"
 
 

@@ -36,12 +36,16 @@ HEARTBEAT_S, STALE_S = 0.2, 1.0
 
 
 @pytest.fixture
-def world(tmp_path, backend_env):
+def world(tmp_path, backend_env, monkeypatch):
+    for name, value in backend_env.items():  # boto3 reads its endpoint from the environment
+        if name.startswith("AWS_"):
+            monkeypatch.setenv(name, value)
     settings = Settings(
         data_dir=tmp_path,
         heartbeat_s=HEARTBEAT_S,
         stale_after_s=STALE_S,
         database_url=backend_env.get("TPMS_DATABASE_URL"),
+        blob_url=backend_env.get("TPMS_BLOB_URL"),
     )
     migrate.upgrade(settings)
     db = Database.from_settings(settings)
@@ -135,10 +139,10 @@ def test_deleting_a_drive_keeps_an_original_another_drive_still_uses(world):
     second, _ = upload(db, settings, new_vehicle(db), data)
     assert first.id != second.id and first.content_sha256 == second.content_sha256
     drives.delete(db=db, settings=settings, actor=TESTER, drive_id=first.id)
-    path, _ = drives.original_file(db=db, settings=settings, drive_id=second.id)
-    assert path.read_bytes() == data, "the other drive's original went with the first"
+    original = drives.original_file(db=db, settings=settings, drive_id=second.id)
+    assert b"".join(original.chunks()) == data, "the other drive's original went with the first"
     drives.delete(db=db, settings=settings, actor=TESTER, drive_id=second.id)
-    assert storage.originals(settings).local_path(second.content_sha256) is None, (
+    assert storage.originals(settings).open(second.content_sha256) is None, (
         "the last drive's original is deleted with it"
     )
 
