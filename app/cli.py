@@ -207,10 +207,19 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     migrate.upgrade(settings)
     if args.command == "migrate":
-        from app.drives import storage
+        from app.core.db import Database
+        from app.drives import layout
 
-        moved = storage.migrate_layout(settings)
-        print(f"database at the newest schema; {moved} original upload(s) moved to the blob store")
+        db = Database.from_settings(settings)
+        try:
+            moved = layout.upgrade(db, settings)
+        finally:
+            db.dispose()
+        print(
+            f"database at the newest schema; moved to the blob store: {moved.originals} "
+            f"original upload(s), {moved.wheels} wheel row(s)' events and speed; "
+            f"{moved.orphans} orphaned blob(s) deleted"
+        )
         return 0
     if args.command == "users":
         from app.auth import commands as user_commands

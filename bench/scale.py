@@ -265,7 +265,7 @@ def _copy_drives(db: Database, template: int, vehicle_id: int, n: int, *, start_
             session.execute(
                 wheel.insert(),
                 [
-                    w | {"drive_id": new_id, "raw": b"", "uniform": None}
+                    w | {"drive_id": new_id, "raw": None, "uniform": None}
                     for w in ({k2: v for k2, v in w.items() if k2 != "id"} for w in wheels)
                 ],
             )

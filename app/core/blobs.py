@@ -62,6 +62,9 @@ class BlobStore(Protocol):
     def keys(self, prefix: str = "") -> Iterator[str]:
         """Every key that starts with `prefix`."""
 
+    def entries(self, prefix: str = "") -> Iterator[tuple[str, float]]:
+        """Every key that starts with `prefix`, with when it was written (epoch seconds)."""
+
 
 @dataclass(frozen=True)
 class LocalBlobs:
@@ -115,12 +118,18 @@ class LocalBlobs:
         self._path(key).unlink(missing_ok=True)
 
     def keys(self, prefix: str = "") -> Iterator[str]:
+        return (key for key, _ in self.entries(prefix))
+
+    def entries(self, prefix: str = "") -> Iterator[tuple[str, float]]:
         if not self.root.is_dir():
             return
         for path in sorted(self.root.rglob("*")):
             key = path.relative_to(self.root).as_posix()
             if path.is_file() and not path.name.startswith(".incoming-") and key.startswith(prefix):
-                yield key
+                try:
+                    yield key, path.stat().st_mtime
+                except FileNotFoundError:  # deleted meanwhile
+                    continue
 
 
 class S3Blobs:
@@ -193,12 +202,15 @@ class S3Blobs:
         self.client.delete_object(Bucket=self.bucket, Key=self._key(key))
 
     def keys(self, prefix: str = "") -> Iterator[str]:
+        return (key for key, _ in self.entries(prefix))
+
+    def entries(self, prefix: str = "") -> Iterator[tuple[str, float]]:
         pages = self.client.get_paginator("list_objects_v2").paginate(
             Bucket=self.bucket, Prefix=self.prefix + prefix
         )
         for page in pages:
             for item in page.get("Contents", []):
-                yield item["Key"][len(self.prefix) :]
+                yield item["Key"][len(self.prefix) :], item["LastModified"].timestamp()
 
 
 _stores: dict[tuple[str, str], BlobStore] = {}

@@ -92,7 +92,7 @@ class Drive(Base):
 
 class DriveWheel(Base):
     """One wheel of a drive: its raw events (to reprocess any time) and, once processed, its
-    results. Arrays are stored as .npz blobs (uncompressed: float noise barely compresses)."""
+    results (small, in the row) and its corrected speed (in the blob store)."""
 
     __tablename__ = "drive_wheel"
     __table_args__ = (UniqueConstraint("drive_id", "wheel"), {"sqlite_autoincrement": True})
@@ -111,11 +111,17 @@ class DriveWheel(Base):
     # fitted peak was a narrow line rather than a tire.
     pattern_teeth: Mapped[int | None] = mapped_column(Integer, nullable=True)
     line_estimates: Mapped[int | None] = mapped_column(Integer, nullable=True)
-    # The blobs come last, in this order (migration 0003): SQLite walks every blob stored before
-    # a column it reads. All are deferred: listing drives must not load megabytes.
+    # The raw events and the corrected speed at 240 Hz, packed in the blob store
+    # (`app.drives.storage.WheelBlobs`) under these content keys; a wheel shares a blob with
+    # any other whose content is the same.
+    raw_key: Mapped[str | None] = mapped_column(String(100), nullable=True, index=True)
+    uniform_key: Mapped[str | None] = mapped_column(String(100), nullable=True, index=True)
+    # The blobs come last, in this order (migrations 0003, 0012): SQLite walks every blob stored
+    # before a column it reads. All are deferred: listing drives must not load megabytes.
     results: Mapped[bytes | None] = mapped_column(LargeBinary, nullable=True, deferred=True)
-    # The corrected speed at 240 Hz (~3.5 MB per wheel-hour), only read for spectrograms.
+    # Rows stored before the blob store held the speed and the raw events here (.npz), until
+    # `python -m app migrate` moves them out; new rows leave both empty.
     uniform: Mapped[bytes | None] = mapped_column(LargeBinary, nullable=True, deferred=True)
-    raw: Mapped[bytes] = mapped_column(LargeBinary, deferred=True)
+    raw: Mapped[bytes | None] = mapped_column(LargeBinary, nullable=True, deferred=True)
 
     drive: Mapped[Drive] = relationship(back_populates="wheels", lazy="raise")

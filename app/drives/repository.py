@@ -238,6 +238,80 @@ def hash_in_use(session: Session, sha256: str) -> bool:
     )
 
 
+def blob_keys_in_use(session: Session, keys: Sequence[str]) -> set[str]:
+    """Those of the keys a wheel row still names (as its raw events or its speed)."""
+    if not keys:
+        return set()
+    raw = select(DriveWheel.raw_key).where(DriveWheel.raw_key.in_(keys))
+    speed = select(DriveWheel.uniform_key).where(DriveWheel.uniform_key.in_(keys))
+    return set(session.scalars(raw.union(speed)))
+
+
+@dataclass(frozen=True)
+class InlineBlobs:
+    """A wheel row that still holds its events or speed itself (stored before the blob
+    store), with what it takes to pack them."""
+
+    id: int
+    raw_kind: str
+    counter_bits: int
+    raw: bytes | None
+    uniform: bytes | None
+
+
+def wheels_with_inline_blobs(session: Session, limit: int) -> list[InlineBlobs]:
+    query = (
+        select(
+            DriveWheel.id,
+            DriveWheel.raw_kind,
+            Vehicle.counter_bits,
+            DriveWheel.raw,
+            DriveWheel.uniform,
+        )
+        .join(Drive, Drive.id == DriveWheel.drive_id)
+        .join(Vehicle, Vehicle.id == Drive.vehicle_id)
+        .where(DriveWheel.raw.is_not(None) | DriveWheel.uniform.is_not(None))
+        .order_by(DriveWheel.id)
+        .limit(limit)
+    )
+    return [InlineBlobs(*row) for row in session.execute(query)]
+
+
+def name_wheel_blobs(
+    session: Session, wheel_id: int, *, raw_key: str | None, uniform_key: str | None
+) -> int:
+    """Name the row's blobs in the store and clear its own copies; 1 when it was changed."""
+    values: dict[str, Any] = {}
+    if raw_key is not None:
+        values |= {"raw_key": raw_key, "raw": None}
+    if uniform_key is not None:
+        values |= {"uniform_key": uniform_key, "uniform": None}
+    values = values or {"uniform": None}  # a speed blob that did not read: nothing to keep
+    return rows_changed(
+        session,
+        update(DriveWheel)
+        .where(DriveWheel.id == wheel_id)
+        .values(**values)
+        .execution_options(synchronize_session=False),
+    )
+
+
+def blob_keys_of_drive(session: Session, drive_id: int) -> list[str]:
+    rows = session.execute(
+        select(DriveWheel.raw_key, DriveWheel.uniform_key).where(DriveWheel.drive_id == drive_id)
+    )
+    return [k for pair in rows for k in pair if k]
+
+
+def blob_keys_of_vehicle(session: Session, vehicle_id: int) -> list[str]:
+    rows = session.execute(
+        select(DriveWheel.raw_key, DriveWheel.uniform_key)
+        .join(Drive, Drive.id == DriveWheel.drive_id)
+        .where(Drive.vehicle_id == vehicle_id)
+    )
+    return [k for pair in rows for k in pair if k]
+
+
 def hashes_for_vehicle(session: Session, vehicle_id: int) -> list[str]:
     return list(session.scalars(select(Drive.content_sha256).where(Drive.vehicle_id == vehicle_id)))
 
@@ -347,9 +421,10 @@ def store_outcome(
     *,
     drive_values: dict[str, Any],
     wheel_values: dict[str, dict[str, Any]],
-) -> bool:
+) -> list[str] | None:
     """Write a job's results while its claim is held (checked by the statement that writes);
-    whether it was."""
+    None when it was not, else the speed blob keys the rows named before (for the caller to
+    delete once no row names them)."""
     held = rows_changed(
         session,
         _held(drive_id, generation)
@@ -357,7 +432,16 @@ def store_outcome(
         .execution_options(synchronize_session=False),
     )
     if held != 1:
-        return False
+        return None
+    replaced = [
+        k
+        for k in session.scalars(
+            select(DriveWheel.uniform_key).where(
+                DriveWheel.drive_id == drive_id, DriveWheel.wheel.in_(list(wheel_values))
+            )
+        )
+        if k
+    ]
     for wheel, values in wheel_values.items():
         session.execute(
             update(DriveWheel)
@@ -365,7 +449,7 @@ def store_outcome(
             .values(**values)
             .execution_options(synchronize_session=False)
         )
-    return True
+    return replaced
 
 
 def queue_again(session: Session, drive_ids: Sequence[int], *, now: datetime) -> list[int]:

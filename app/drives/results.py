@@ -1,9 +1,9 @@
 """What the worker stores per wheel, as typed parts with one (de)serialiser.
 
-A processed wheel row holds two blobs: the small results every view needs (`results`: the
+A processed wheel has two blobs: the small results every view needs (`results`, in its row: the
 resonance track, the speed profile, the tooth errors, the average spectra and the first view of
-the spectrogram) and the corrected speed at its uniform rate (`uniform`), which only
-spectrograms and exports read. Each part below is a frozen dataclass whose field names are the
+the spectrogram) and the corrected speed at its uniform rate (packed, in the blob store), which
+only spectrograms and exports read. Each part below is a frozen dataclass whose field names are the
 arrays' names in the blob; `StoredWheel` reads a part on first use and leaves the rest of the
 blob unread. Nothing else in the app names those arrays.
 """
@@ -18,7 +18,7 @@ from typing import TYPE_CHECKING, Any, TypeVar
 import numpy as np
 from numpy.typing import NDArray
 
-from app.drives import spectrogram
+from app.drives import packed, spectrogram
 from app.pipeline.tracks import WheelTrack
 
 if TYPE_CHECKING:
@@ -120,9 +120,25 @@ def to_blob(*parts: object) -> bytes:
     return buffer.getvalue()
 
 
+def to_packed_blob(*parts: object) -> bytes:
+    """The parts' arrays as one packed blob (`app.drives.packed`): the uniform speed, which is
+    smooth sample to sample (each value coded as its step from the one before)."""
+    arrays = {
+        f.name: (getattr(p, f.name), packed.SMOOTH)
+        for p in parts
+        for f in fields(p)  # type: ignore[arg-type]
+    }
+    return packed.pack(arrays)
+
+
 def read_part(blob: bytes, part: type[Part]) -> Part | None:
-    """One part of a blob (only its arrays are unpacked); None when the blob has none of it."""
+    """One part of a blob, .npz or packed (only its arrays are unpacked); None when the blob
+    has none of it."""
     names = [f.name for f in fields(part)]
+    if packed.is_packed(blob):
+        if not set(names) <= set(packed.names(blob)):
+            return None
+        return part(**packed.unpack(blob, names))
     with np.load(io.BytesIO(blob)) as data:
         if not all(n in data.files for n in names):
             return None
@@ -267,4 +283,4 @@ def pack(result: WheelResult) -> tuple[bytes, bytes]:
         SpeedProfile(result.speed_t_s, result.speed_rad_s),
         Spectra(corrected.freqs_hz, corrected.psd, raw.psd),
     )
-    return small, to_blob(uniform)
+    return small, to_packed_blob(uniform)

@@ -212,6 +212,7 @@ def get_spectrogram(
     # error (the schema cannot say that t1_s must exceed t0_s, so it must not be refused).
     body = service.spectrogram(
         db=ctx.db,
+        settings=ctx.settings,
         drive_id=drive_id,
         wheel=wheel,
         t0_s=t0_s,
@@ -252,7 +253,7 @@ def export_drive(
     ] = "mf4",
 ) -> Response:
     content, name, media_type = service.export_file(
-        db=ctx.db, drive_id=drive_id, file_format=file_format
+        db=ctx.db, settings=ctx.settings, drive_id=drive_id, file_format=file_format
     )
     return Response(
         content,

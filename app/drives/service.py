@@ -196,12 +196,14 @@ def store_received(
         return existing, False
     bits = parser.spec[1]
     kept = False
+    rows: list[DriveWheel] = []
     try:
         if parsing is not None and parsing.parser == parser:
             parsed = parsing.result()
         else:
             parsed = parser(received.temp_path)
-        rows = _wheel_rows(parsed, counter_bits=bits)
+        # The blobs before the rows that name them: a committed row always finds its blob.
+        rows = _wheel_rows(parsed, counter_bits=bits, blobs=storage.wheel_blobs(settings))
         storage.originals(settings).keep(received)
         kept = True
         drive = Drive(
@@ -224,27 +226,43 @@ def store_received(
                 existing = repository.by_hash(session, vehicle_id, received.sha256)
             if existing is None:
                 raise
+            forget_unused_blobs(db, settings, [r.raw_key for r in rows])
             return existing, False
     except BaseException:
         storage.discard(received)
         if kept:
             _forget_file_if_unused(db, settings, received.sha256)
+        forget_unused_blobs(db, settings, [r.raw_key for r in rows])
         raise
     enqueue(drive.id)  # after commit; a lost wake-up is re-sent by the reaper
     return drive, True
 
 
-def _wheel_rows(parsed: ingest.ParsedDrive, *, counter_bits: int) -> list[DriveWheel]:
+def _wheel_rows(
+    parsed: ingest.ParsedDrive, *, counter_bits: int, blobs: storage.WheelBlobs
+) -> list[DriveWheel]:
+    """The drive's wheel rows, their raw events put in the blob store."""
     bits = counter_bits if parsed.kind == "counter" else None
-    return [
-        DriveWheel(
-            wheel=wheel,
-            events=int(values.size),
-            raw_kind=parsed.kind,
-            raw=ingest.to_npz(values, counter_bits=bits),
-        )
-        for wheel, values in sorted(parsed.wheels.items())
-    ]
+    rows = []
+    for wheel, values in sorted(parsed.wheels.items()):
+        encoded = ingest.encode_events(values, counter_bits=bits)
+        row = DriveWheel(wheel=wheel, events=int(values.size), raw_kind=parsed.kind, raw=None)
+        row.raw_key = blobs.put(storage.EVENTS_PREFIX, encoded)
+        rows.append(row)
+    return rows
+
+
+def forget_unused_blobs(db: Database, settings: Settings, keys: Sequence[str | None]) -> None:
+    """Delete those of the wheel blobs no row names (any longer); after the commit that dropped
+    them, so a failed change keeps its blobs."""
+    wanted = {k for k in keys if k}
+    if not wanted:
+        return
+    with db.read_session() as session:
+        unused = wanted - repository.blob_keys_in_use(session, sorted(wanted))
+    blobs = storage.wheel_blobs(settings)
+    for key in sorted(unused):
+        blobs.discard(key)
 
 
 def _insert(db: Database, actor: Actor, drive: Drive, rows: list[DriveWheel]) -> None:
@@ -274,9 +292,11 @@ def delete_vehicle(*, db: Database, settings: Settings, actor: Actor, vehicle_id
     vehicle's drive has too (after the commit, so a failed delete keeps its files)."""
     with db.write_session() as session:
         hashes = repository.hashes_for_vehicle(session, vehicle_id)
+        keys = repository.blob_keys_of_vehicle(session, vehicle_id)
         vehicles.delete_in(session, actor=actor, vehicle_id=vehicle_id, drives=len(hashes))
     for sha in set(hashes):
         _forget_file_if_unused(db, settings, sha)
+    forget_unused_blobs(db, settings, keys)
 
 
 def _forget_file_if_unused(db: Database, settings: Settings, sha256: str) -> None:
@@ -379,8 +399,8 @@ def delete(
     drive_id: int,
     rejudge: Enqueue | None = None,
 ) -> None:
-    """Delete the drive and, if no other drive has the same bytes, its original file; `rejudge`
-    has the vehicle's judgement redone without it."""
+    """Delete the drive and, if no other drive has the same bytes, its original file and its
+    wheels' blobs; `rejudge` has the vehicle's judgement redone without it."""
     with db.write_session() as session:
         drive = found(repository.get(session, drive_id), "drive", drive_id)
         sha = drive.content_sha256
@@ -394,8 +414,10 @@ def delete(
             vehicle_id=drive.vehicle_id,
             details={"file": drive.original_filename, "label": drive.label, "sha256": sha},
         )
+        keys = repository.blob_keys_of_drive(session, drive_id)
         repository.remove(session, drive)
     _forget_file_if_unused(db, settings, sha)
+    forget_unused_blobs(db, settings, keys)
     if rejudge is not None:
         rejudge(vehicle_id)
 
@@ -440,21 +462,34 @@ class DriveResults:
 
 
 def drive_results(
-    *, db: Database, drive_id: int, wheel: str | None = None, uniform: bool = False
+    *,
+    db: Database,
+    drive_id: int,
+    wheel: str | None = None,
+    uniform_from: Settings | None = None,
 ) -> DriveResults:
-    """The drive's stored results (one wheel if given; with the uniform corrected speed if
-    `uniform`); ConflictError while the drive is not done."""
+    """The drive's stored results (one wheel if given; with the uniform corrected speed, read
+    from the blob store `uniform_from` names, when given); ConflictError while the drive is not
+    done."""
     if wheel is not None and wheel not in ingest.WHEELS:
         raise BadInputError(f"wheel must be one of {', '.join(ingest.WHEELS)}, got {wheel!r}")
+    with_uniform = uniform_from is not None
     with db.read_session() as session:
         drive = found(repository.get(session, drive_id), "drive", drive_id)
         require_done(drive, "results exist once it is done")
         vehicle = vehicles.get(session=session, vehicle_id=drive.vehicle_id)
-        stored = {
-            row.wheel: StoredWheel(row.results, row.uniform if uniform else None)
-            for row in repository.wheels(session, drive_id, wheel=wheel, with_uniform=uniform)
+        rows = [
+            (row.wheel, row.results, row.uniform_key, row.uniform if with_uniform else None)
+            for row in repository.wheels(session, drive_id, wheel=wheel, with_uniform=with_uniform)
             if row.results is not None
-        }
+        ]
+    blobs = storage.wheel_blobs(uniform_from) if uniform_from is not None else None
+    stored = {}
+    for name, results_blob, uniform_key, legacy_uniform in rows:
+        speed = legacy_uniform
+        if blobs is not None and uniform_key is not None:
+            speed = blobs.get(uniform_key)  # outside the transaction: megabytes, maybe remote
+        stored[name] = StoredWheel(results_blob, speed)
     if wheel is not None and wheel not in stored:
         raise NotFoundError(f"drive {drive_id} has no results for wheel {wheel}")
     return DriveResults(drive, vehicle, stored)
@@ -463,6 +498,7 @@ def drive_results(
 def spectrogram(
     *,
     db: Database,
+    settings: Settings,
     drive_id: int,
     wheel: str,
     t0_s: float | None,
@@ -479,7 +515,8 @@ def spectrogram(
             return spectrogram_views.body(
                 view.spectrogram_t_s, view.spectrogram_f_hz, quantized=quantized, encoding=encoding
             )
-    uniform = drive_results(db=db, drive_id=drive_id, wheel=wheel, uniform=True).wheels[wheel]
+    stored = drive_results(db=db, drive_id=drive_id, wheel=wheel, uniform_from=settings)
+    uniform = stored.wheels[wheel]
     t, f, power_db = spectrogram_views.columns(
         uniform.uniform.segments(),
         uniform.uniform.fs_hz,
@@ -499,9 +536,11 @@ def require_done(drive: Drive, what: str) -> None:
         raise ConflictError(detail)
 
 
-def export_file(*, db: Database, drive_id: int, file_format: str) -> tuple[bytes, str, str]:
+def export_file(
+    *, db: Database, settings: Settings, drive_id: int, file_format: str
+) -> tuple[bytes, str, str]:
     """The drive's results as one file (`app.drives.export`): content, file name, media type."""
-    stored = drive_results(db=db, drive_id=drive_id, uniform=True)
+    stored = drive_results(db=db, drive_id=drive_id, uniform_from=settings)
     radius_m = stored.rolling_radius_m
     fs_hz = next((s.uniform.fs_hz for s in stored.wheels.values()), None)
     about = export.about(stored.drive, stored.vehicle, radius_m, fs_hz)

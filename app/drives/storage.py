@@ -239,6 +239,41 @@ class Originals:
 
 
 _SHA256 = re.compile(r"^[0-9a-f]{64}$")
+EVENTS_PREFIX = "events/"  # a wheel's raw events, packed (`app.drives.ingest.encode_events`)
+UNIFORM_PREFIX = "uniform/"  # a wheel's corrected speed at 240 Hz (`results.pack_uniform`)
+
+
+def content_key(prefix: str, blob: bytes) -> str:
+    """A blob's key from its bytes: equal content is stored once, whichever rows name it."""
+    sha256 = hashlib.sha256(blob).hexdigest()
+    return f"{prefix}{sha256[:2]}/{sha256}"
+
+
+@dataclass(frozen=True)
+class WheelBlobs:
+    """The wheels' bulky arrays in the blob store, each under its content key. A key is
+    written before the row that names it is committed, and deleted only once no row names it
+    (`app.drives.service.forget_unused_blobs`), so a reader of a committed row always finds its
+    blob."""
+
+    blobs: BlobStore
+
+    def put(self, prefix: str, blob: bytes) -> str:
+        key = content_key(prefix, blob)
+        if not self.blobs.exists(key):
+            self.blobs.put(key, blob)
+        return key
+
+    def get(self, key: str) -> bytes:
+        return self.blobs.get(key)
+
+    def discard(self, key: str) -> None:
+        """Delete the blob (callers check first that no row names it)."""
+        self.blobs.delete(key)
+
+
+def wheel_blobs(settings: Settings) -> WheelBlobs:
+    return WheelBlobs(blob_store(settings.data_dir, settings.blob_url))
 
 
 def originals(settings: Settings) -> Originals:

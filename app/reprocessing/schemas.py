@@ -7,7 +7,7 @@ from typing import Literal
 from pydantic import BaseModel, ConfigDict, Field
 
 from app.core.types import UtcDateTime
-from app.reprocessing.service import RunProgress
+from app.reprocessing.service import VERSION_PATTERN, RunProgress
 
 
 class FleetReprocess(BaseModel):
@@ -17,7 +17,10 @@ class FleetReprocess(BaseModel):
     model_config = ConfigDict(extra="forbid")
 
     older_than: str | None = Field(
-        default=None, max_length=20, description='a pipeline version, e.g. "1.2.0"'
+        default=None,
+        max_length=20,
+        pattern=VERSION_PATTERN,
+        description='a pipeline version, e.g. "1.2.0"',
     )
 
 

@@ -40,7 +40,8 @@ Enqueue = Callable[[int], object]
 PER_THREAD = 2
 # Before any worker has beaten (a run asked for while none runs): what is sent at once.
 MIN_WINDOW = 2
-_VERSION = re.compile(r"^\d+(\.\d+){0,3}$")
+VERSION_PATTERN = r"^\d+(\.\d+){0,3}$"
+_VERSION = re.compile(VERSION_PATTERN)
 
 
 def window_for(live_threads: int) -> int:

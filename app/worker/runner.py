@@ -11,7 +11,7 @@ from app.core.config import Settings
 from app.core.db import Database
 from app.core.logs import drive_context
 from app.core.memory import limit_malloc_arenas
-from app.drives import storage
+from app.drives import layout
 from app.worker import isolation
 from app.worker.fanout import advance_runs
 from app.worker.queue import JobQueue
@@ -23,10 +23,13 @@ log = logging.getLogger(__name__)
 
 
 def _migrate_layout(settings: Settings) -> None:
+    db = Database.from_settings(settings)
     try:
-        storage.migrate_layout(settings)
+        layout.upgrade(db, settings)
     except Exception:  # the next start tries again; nothing is lost meanwhile
-        log.exception("moving the originals into the blob store failed")
+        log.exception("moving data into the blob store failed")
+    finally:
+        db.dispose()
 
 
 def run_worker(settings: Settings, *, parent_pid: int | None = None) -> None:

@@ -19,7 +19,7 @@ from app.calibrations import repository as calibrations
 from app.core.config import Settings
 from app.core.db import Database, utcnow
 from app.core.logs import drive_context, in_this_context
-from app.drives import ingest, repository, results
+from app.drives import ingest, repository, results, storage
 from app.drives.models import DriveStatus
 from app.drives.results import WheelSummaryColumns
 from app.judgements import service as judgements
@@ -106,21 +106,24 @@ class Claim:
 
 @dataclass(frozen=True)
 class WheelOutcome:
-    """What a job found for one wheel: its blobs and summary, or why it failed."""
+    """What a job found for one wheel: its results, the key of its speed in the blob store
+    (put there by the job) and its summary; or why it failed."""
 
     error: str | None = None
     results: bytes | None = None
-    uniform: bytes | None = None
+    uniform_key: str | None = None
     summary: WheelSummaryColumns | None = None
     pattern_teeth: int | None = None
 
     def columns(self) -> dict[str, object]:
-        """The wheel row's columns (a failed wheel clears what an earlier run stored)."""
+        """The wheel row's columns (a failed wheel clears what an earlier run stored; a speed
+        stored in the row before the blob store goes)."""
         summary = self.summary or WheelSummaryColumns.unprocessed()
         return {
             "error": self.error,
             "results": self.results,
-            "uniform": self.uniform,
+            "uniform_key": self.uniform_key,
+            "uniform": None,
             "pattern_teeth": self.pattern_teeth,
             **asdict(summary),
         }
@@ -231,7 +234,10 @@ def _process_drive(db: Database, settings: Settings, drive_id: int) -> str:
             outcome = Outcome.failed(f"internal error: {exc}")
         # The heartbeat goes on while the results are written: a write retried through a
         # database restart must not look like a dead worker.
-        result = with_retries(settings, "storing results", lambda: store(db, claimed, outcome))
+        blobs = storage.wheel_blobs(settings)
+        result = with_retries(
+            settings, "storing results", lambda: store(db, claimed, outcome, blobs=blobs)
+        )
     finally:
         stop.set()
         beat.join()
@@ -287,12 +293,15 @@ def hand_back(db: Database, enqueue: Callable[[int], object]) -> int:
     return len(handed)
 
 
-def store(db: Database, claimed: Claim, outcome: Outcome) -> str:
+def store(
+    db: Database, claimed: Claim, outcome: Outcome, *, blobs: storage.WheelBlobs | None = None
+) -> str:
     """Write a job's results; "superseded" (and nothing written) unless `claimed` is still the
-    drive's current claim."""
+    drive's current claim. With `blobs`, the speed blobs no row names after it (the replaced
+    ones, or this job's own when superseded) are deleted."""
     done = outcome.status == DriveStatus.done
     with db.write_session() as session:
-        held = repository.store_outcome(
+        replaced = repository.store_outcome(
             session,
             claimed.drive_id,
             claimed.generation,
@@ -307,7 +316,22 @@ def store(db: Database, claimed: Claim, outcome: Outcome) -> str:
             },
             wheel_values={w: row.columns() for w, row in outcome.wheels.items()},
         )
-    return outcome.status if held else "superseded"
+    if blobs is not None:
+        own = [w.uniform_key for w in outcome.wheels.values() if w.uniform_key]
+        _forget_unused(db, blobs, own if replaced is None else replaced)
+    return outcome.status if replaced is not None else "superseded"
+
+
+def _forget_unused(db: Database, blobs: storage.WheelBlobs, keys: list[str]) -> None:
+    if not keys:
+        return
+    try:
+        with db.read_session() as session:
+            unused = set(keys) - repository.blob_keys_in_use(session, keys)
+        for key in sorted(unused):
+            blobs.discard(key)
+    except Exception:  # the results are stored; an orphan blob costs only space
+        log.exception("could not delete %d replaced blob(s)", len(keys))
 
 
 def compute_alone(settings: Settings, claimed: Claim) -> Outcome:
@@ -320,20 +344,26 @@ def compute_alone(settings: Settings, claimed: Claim) -> Outcome:
         db.dispose()
 
 
-def compute(db: Database, claimed: Claim, settings: Settings | None = None) -> Outcome:
-    """The pipeline on every wheel of a claimed drive. Reads only; `store` writes. With
-    `settings`, the read retries through a database outage as the claim and the write do."""
+def compute(db: Database, claimed: Claim, settings: Settings) -> Outcome:
+    """The pipeline on every wheel of a claimed drive. Reads the database only (the read
+    retries through an outage as the claim and the write do); puts each wheel's speed in the
+    blob store, which `store` names in the rows."""
 
-    def read() -> list[tuple[str, str, bytes]]:
+    def read() -> list[tuple[str, str, bytes | None, str | None]]:
         with db.read_session() as session:
             wheels = repository.wheels(session, claimed.drive_id)
-            return [(w.wheel, w.raw_kind, w.raw) for w in wheels]
+            return [(w.wheel, w.raw_kind, w.raw, w.raw_key) for w in wheels]
 
-    rows = read() if settings is None else with_retries(settings, "reading its events", read)
+    found = with_retries(settings, "reading its events", read)
+    blobs = storage.wheel_blobs(settings)
+    # Rows stored before the blob store hold their events themselves.
+    rows = [
+        (w, kind, raw if raw is not None else blobs.get(str(key))) for w, kind, raw, key in found
+    ]
     counters: dict[str, np.ndarray] = {}
 
-    def one(wheel: str, kind: str, raw: bytes) -> tuple[WheelResult, tuple[bytes, bytes]]:
-        events = ingest.from_npz(raw)
+    def one(wheel: str, kind: str, raw: bytes) -> tuple[WheelResult, tuple[bytes, str]]:
+        events = ingest.decode_events(raw)
         prior = claimed.priors.get(wheel)
         if kind == "counter":
             counters[wheel] = events.astype(np.int64, copy=False)
@@ -347,7 +377,8 @@ def compute(db: Database, claimed: Claim, settings: Settings | None = None) -> O
         else:
             res = process_wheel_times(events, teeth=claimed.teeth, tooth_error_prior=prior)
         # Packing (spectra, the stored spectrogram view) is FFT work too: in the same thread.
-        return res, results.pack(res)
+        small, uniform = results.pack(res)
+        return res, (small, blobs.put(storage.UNIFORM_PREFIX, uniform))
 
     # Wheels are independent and the heavy kernels release the GIL: use both cores.
     with ThreadPoolExecutor(max_workers=min(len(rows), os.cpu_count() or 1) or 1) as pool:
@@ -357,14 +388,14 @@ def compute(db: Database, claimed: Claim, settings: Settings | None = None) -> O
     failures = []
     for wheel, future in futures.items():
         try:
-            res, (small, uniform) = future.result()
+            res, (small, uniform_key) = future.result()
         except ValueError as exc:
             failures.append(f"{wheel}: {exc}")
             wheels[wheel] = WheelOutcome(error=str(exc))
             continue
         processed[wheel] = res
         wheels[wheel] = WheelOutcome(
-            results=small, uniform=uniform, summary=WheelSummaryColumns.of(res)
+            results=small, uniform_key=uniform_key, summary=WheelSummaryColumns.of(res)
         )
     if not processed:
         return Outcome(DriveStatus.failed, "; ".join(failures), wheels)

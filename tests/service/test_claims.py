@@ -68,14 +68,14 @@ def test_a_reprocess_during_a_run_leaves_only_the_new_claim_able_to_write(world)
     drive_id = upload(81)
     old = tasks.claim(db, settings, drive_id)
     assert old is not None and tasks.claim(db, settings, drive_id) is None, "one holder"
-    old_results = tasks.compute(db, old)
+    old_results = tasks.compute(db, old, settings)
     drives.reprocess(db=db, enqueue=lambda _id: None, actor=TESTER, drive_id=drive_id)
     new = tasks.claim(db, settings, drive_id)
     assert new is not None and attempts(db, drive_id) == 1, "reprocess reset attempts: no token"
     assert new.generation > old.generation
     assert tasks.store(db, old, old_results) == "superseded"
     assert status(db, drive_id) == ("processing", False, False), "nothing written"
-    assert tasks.store(db, new, tasks.compute(db, new)) == "done"
+    assert tasks.store(db, new, tasks.compute(db, new, settings)) == "done"
     assert status(db, drive_id) == ("done", True, True)
 
 
@@ -83,7 +83,7 @@ def test_a_deleted_drive_is_never_written_and_its_id_is_not_given_out_again(worl
     db, settings, upload = world
     first = upload(82)
     held = tasks.claim(db, settings, first)
-    computed = tasks.compute(db, held)
+    computed = tasks.compute(db, held, settings)
     drives.delete(db=db, settings=settings, actor=TESTER, drive_id=first)
     second = upload(83)
     assert second > first, "ids are never reused"
@@ -95,7 +95,7 @@ def test_a_reaped_claim_cannot_write_after_its_worker_wakes_up(world):
     db, settings, upload = world
     drive_id = upload(84)
     stalled = tasks.claim(db, settings, drive_id)
-    computed = tasks.compute(db, stalled)
+    computed = tasks.compute(db, stalled, settings)
     requeued: list[int] = []
     # A reaper for which every heartbeat is stale (bypassing the settings' own check).
     impatient = settings.model_copy(update={"stale_after_s": 0.0})

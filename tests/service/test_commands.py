@@ -206,7 +206,9 @@ def test_upgrading_a_database_with_drives_keeps_them_and_never_reuses_ids(fresh_
         row = db.execute("SELECT drive_id, wheel, raw, valid_fraction FROM drive_wheel").fetchone()
         assert row == (5, "FL", b"\x00\xff", 0.5), "rows and blobs survive the rebuild"
         columns = [r[1] for r in db.execute("PRAGMA table_info(drive_wheel)")]
-        assert columns[-3:] == ["results", "uniform", "raw"], "blobs last (SQLite reads in order)"
+        assert columns[-5:] == ["raw_key", "uniform_key", "results", "uniform", "raw"], (
+            "blobs last (SQLite reads in order), the keys naming the blob store's just before"
+        )
         db.execute(
             "INSERT INTO vehicle (name, teeth, clock_period_s, counter_bits, created_at) "
             "VALUES ('c', 48, 4e-7, 16, '2026-12-02')"

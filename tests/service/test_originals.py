@@ -1,7 +1,9 @@
-"""The original uploads in the blob store (issue 21, part 3): compressed, byte for byte back,
-kept once per content, deleted with their last drive; and a data directory of the layout before
-the blob store (``uploads/<2 hex>/<sha256>``, uncompressed) moved forward by `migrate` while it
-keeps being served. On a directory and on a real S3 endpoint (the scaled-out backend)."""
+"""What the blob store holds (issue 21, part 3): the original uploads, compressed, byte for
+byte back, kept once per content, deleted with their last drive; each wheel's raw events and
+speed, packed, named by the rows, never orphaned; and a data directory of the layout before
+(originals at ``uploads/<2 hex>/<sha256>``, blobs in the database) moved forward by `migrate`
+while it keeps being served. On a directory and on a real S3 endpoint (the scaled-out
+backend)."""
 
 from __future__ import annotations
 
@@ -11,17 +13,20 @@ import subprocess
 import sys
 from io import BytesIO
 
+import numpy as np
 import pytest
 
 from app.auth.roles import Actor, Via
 from app.core import migrate
 from app.core.config import Settings
 from app.core.db import Database
+from app.drives import ingest, layout, results, storage
+from app.drives import repository as drive_rows
 from app.drives import service as drives
-from app.drives import storage
 from app.drives.storage import original_key
 from app.vehicles import service as vehicles
 from app.vehicles.schemas import VehicleCreate
+from app.worker import tasks
 from tests.service.conftest import REPO, blobs_of, stored_files, wait_for
 from tests.service.drive_files import csv_bytes, parquet_bytes, simulated, v70
 from tests.service.test_worker import upload
@@ -131,7 +136,7 @@ def test_a_data_dir_of_the_layout_before_the_blob_store_is_served_and_moved_forw
         timeout=120,
     )
     assert moved.returncode == 0, moved.stderr
-    assert "1 original upload(s) moved to the blob store" in moved.stdout, moved.stdout
+    assert "moved to the blob store: 1 original upload(s)" in moved.stdout, moved.stdout
     assert stored_files(svc) == [f"blob:{original_key(sha)}"], "moved, and the old file gone"
     svc.start_server()
     with svc.client() as api:
@@ -140,3 +145,94 @@ def test_a_data_dir_of_the_layout_before_the_blob_store_is_served_and_moved_forw
         assert after.headers["content-disposition"] == 'attachment; filename="old.csv"'
         assert api.delete(f"/api/drives/{drive_id}").status_code == 204
     assert stored_files(svc) == [], "deleted with its drive"
+
+
+def blob_keys(settings, prefix: str) -> list[str]:
+    return list(storage.wheel_blobs(settings).blobs.keys(prefix))
+
+
+def wheel_rows(db, drive_id: int):
+    with db.read_session() as session:
+        return [
+            (w.wheel, w.raw, w.raw_key, w.uniform, w.uniform_key)
+            for w in drive_rows.wheels(session, drive_id, with_uniform=True)
+        ]
+
+
+def test_a_wheels_events_and_speed_live_packed_in_the_store_and_go_with_the_drive(world):
+    db, settings = world
+    drive = store(db, settings, parquet_bytes(simulated(seconds=20.0, seed=404)))
+    rows = wheel_rows(db, drive.id)
+    assert all(raw is None and key.startswith("events/") for _, raw, key, _, _ in rows), rows
+    claimed = tasks.claim(db, settings, drive.id)
+    blobs = storage.wheel_blobs(settings)
+    assert tasks.store(db, claimed, tasks.compute(db, claimed, settings), blobs=blobs) == "done"
+    rows = wheel_rows(db, drive.id)
+    assert all(u is None and k.startswith("uniform/") for _, _, _, u, k in rows), rows
+    speed = drives.drive_results(db=db, drive_id=drive.id, uniform_from=settings)
+    assert all(w.uniform.uniform_speed_rad_s.size > 1000 for w in speed.wheels.values())
+    assert len(blob_keys(settings, "events/")) == len(blob_keys(settings, "uniform/")) == 2
+    drives.delete(db=db, settings=settings, actor=TESTER, drive_id=drive.id)
+    assert blob_keys(settings, "events/") == blob_keys(settings, "uniform/") == [], "orphans"
+
+
+def test_a_superseded_job_takes_its_speed_blobs_with_it(world):
+    db, settings = world
+    drive = store(db, settings, parquet_bytes(simulated(seconds=20.0, seed=405)))
+    claimed = tasks.claim(db, settings, drive.id)
+    computed = tasks.compute(db, claimed, settings)
+    assert len(blob_keys(settings, "uniform/")) == 2, "the job put them before storing"
+    drives.delete(db=db, settings=settings, actor=TESTER, drive_id=drive.id)
+    blobs = storage.wheel_blobs(settings)
+    assert tasks.store(db, claimed, computed, blobs=blobs) == "superseded"
+    assert blob_keys(settings, "uniform/") == blob_keys(settings, "events/") == []
+
+
+def test_rows_of_the_layout_before_the_blob_store_are_moved_out_and_still_process(world):
+    """Before this change a wheel row held its events as .npz and its speed as .npz itself."""
+    db, settings = world
+    data = parquet_bytes(simulated(seconds=20.0, seed=406))
+    drive = store(db, settings, data)
+    claimed = tasks.claim(db, settings, drive.id)
+    tasks.store(db, claimed, tasks.compute(db, claimed, settings))
+    stored = drives.drive_results(db=db, drive_id=drive.id, uniform_from=settings)
+    events = {}
+    with db.write_session() as session:  # back to the old layout
+        for row in drive_rows.wheels(session, drive.id, with_uniform=True):
+            events[row.wheel] = ingest.decode_events(storage.wheel_blobs(settings).get(row.raw_key))
+            speed = stored.wheels[row.wheel].uniform
+            row.raw, row.raw_key = ingest.to_npz(events[row.wheel], counter_bits=16), None
+            row.uniform, row.uniform_key = results.to_blob(speed), None
+    for key in blob_keys(settings, "events/") + blob_keys(settings, "uniform/"):
+        storage.wheel_blobs(settings).discard(key)
+    old = drives.drive_results(db=db, drive_id=drive.id, uniform_from=settings)
+    moved = layout.upgrade(db, settings)
+    assert moved.wheels == 2, moved
+    rows = wheel_rows(db, drive.id)
+    assert all(raw is None and u is None and rk and uk for _, raw, rk, u, uk in rows), rows
+    new = drives.drive_results(db=db, drive_id=drive.id, uniform_from=settings)
+    for wheel, before in old.wheels.items():
+        np.testing.assert_array_equal(
+            new.wheels[wheel].uniform.uniform_speed_rad_s,
+            before.uniform.uniform_speed_rad_s,
+            err_msg=f"{wheel}: the speed, exactly",
+        )
+        key = next(rk for w, _, rk, _, _ in rows if w == wheel)
+        back = ingest.decode_events(storage.wheel_blobs(settings).get(key))
+        np.testing.assert_array_equal(back, events[wheel], err_msg=f"{wheel}: the events")
+    assert layout.upgrade(db, settings).wheels == 0, "idempotent"
+    drives.reprocess(db=db, enqueue=lambda _id: None, actor=TESTER, drive_id=drive.id)
+    claimed = tasks.claim(db, settings, drive.id)
+    assert tasks.store(db, claimed, tasks.compute(db, claimed, settings)) == "done"
+
+
+def test_only_old_blobs_no_row_names_are_swept(world):
+    db, settings = world
+    drive = store(db, settings, parquet_bytes(simulated(seconds=12.0, seed=407)))
+    blobs = storage.wheel_blobs(settings)
+    orphan = blobs.put(storage.EVENTS_PREFIX, b"left by a killed job")
+    assert layout.sweep_orphans(db, settings) == 0, "a fresh blob may be a commit in flight"
+    assert layout.sweep_orphans(db, settings, older_than_s=-60) == 1
+    assert not blobs.blobs.exists(orphan)
+    named = [key for _, _, key, _, _ in wheel_rows(db, drive.id)]
+    assert all(blobs.blobs.exists(key) for key in named), "named blobs stay, however old"

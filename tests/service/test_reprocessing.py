@@ -65,7 +65,7 @@ class World:
         """What a worker does with a wake-up, in this process (claim, pipeline, store)."""
         claimed = tasks.claim(self.db, self.settings, drive_id)
         assert claimed is not None, f"drive {drive_id} could not be claimed"
-        return tasks.store(self.db, claimed, tasks.compute(self.db, claimed))
+        return tasks.store(self.db, claimed, tasks.compute(self.db, claimed, self.settings))
 
     def status(self, drive_id: int) -> tuple[str, int]:
         with self.db.read_session() as session:

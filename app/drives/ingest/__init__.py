@@ -41,7 +41,7 @@ from app.drives.ingest.common import (
 )
 from app.drives.ingest.csv_files import csv_table
 from app.drives.ingest.detect import CODEC_OF_FORMAT, MDF_MAGIC, detect_format, mdf_version
-from app.drives.ingest.encoding import from_npz, to_npz
+from app.drives.ingest.encoding import decode_events, encode_events, from_npz, to_npz
 from app.drives.ingest.mdf_files import read_mdf
 from app.drives.ingest.parquet_files import parquet_table
 from app.drives.ingest.tables import split_batches, split_wide
@@ -53,7 +53,9 @@ __all__ = [
     "Arriving",
     "IngestLimits",
     "ParsedDrive",
+    "decode_events",
     "detect_format",
+    "encode_events",
     "from_npz",
     "mdf_version",
     "parse_drive_file",
