@@ -61,12 +61,11 @@ def counter(bits: int) -> Coding:
 
 
 def pack(arrays: dict[str, tuple[NDArray[Any], Coding]]) -> bytes:
-    """The arrays (1-D, numeric) as one blob."""
+    """The arrays (numeric, of any shape) as one blob."""
     entries, payloads, offset = [], [], 0
     for name, (array, coding) in arrays.items():
-        values = np.ascontiguousarray(array)
-        if values.ndim != 1:
-            raise ValueError(f"{name}: only 1-D arrays are packed, got shape {values.shape}")
+        shaped = np.ascontiguousarray(array)
+        values = shaped.reshape(-1)  # an image row after row: neighbours stay neighbours
         stream, width = _encode(values, coding)
         compressed = _CODEC.compress(stream, asbytes=True) if stream else b""
         entries.append(
@@ -74,6 +73,7 @@ def pack(arrays: dict[str, tuple[NDArray[Any], Coding]]) -> bytes:
                 "name": name,
                 "dtype": values.dtype.str,
                 "n": int(values.size),
+                "shape": list(shaped.shape),
                 "order": coding.order,
                 "bits": coding.modulo_bits,
                 "width": width,
@@ -111,7 +111,7 @@ def unpack(blob: bytes, wanted: list[str] | None = None) -> dict[str, NDArray[An
             if entry["raw_bytes"]
             else b""
         )
-        out[name] = _decode(stream, entry)
+        out[name] = _decode(stream, entry).reshape(entry["shape"])
     return out
 
 

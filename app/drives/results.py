@@ -112,17 +112,19 @@ Part = TypeVar(
 
 
 def to_blob(*parts: object) -> bytes:
-    """The parts' arrays as one .npz blob."""
+    """The parts' arrays as one .npz blob: how results were stored before they were packed
+    (kept for the tests and benchmarks of data stored then)."""
     arrays = {f.name: getattr(p, f.name) for p in parts for f in fields(p)}  # type: ignore[arg-type]
-    # Uncompressed: float noise compresses poorly and zlib would cost ~0.3 s per wheel-hour.
     buffer = io.BytesIO()
     np.savez(buffer, **arrays)
     return buffer.getvalue()
 
 
 def to_packed_blob(*parts: object) -> bytes:
-    """The parts' arrays as one packed blob (`app.drives.packed`): the uniform speed, which is
-    smooth sample to sample (each value coded as its step from the one before)."""
+    """The parts' arrays as one packed blob (`app.drives.packed`): every stored series is
+    smooth from one value to the next (a time axis, a speed, a resonance track, a spectrum, a
+    spectrogram row), so each value is coded as its step from the one before. A wheel-hour's
+    results take about a quarter of their .npz bytes, and a view unpacks only its parts."""
     arrays = {
         f.name: (getattr(p, f.name), packed.SMOOTH)
         for p in parts
@@ -270,7 +272,7 @@ def pack(result: WheelResult) -> tuple[bytes, bytes]:
         uniform.segments(), fs_hz, t0_s=None, t1_s=None, max_columns=spectrogram.DEFAULT_COLUMNS
     )
     db_min, view_q = spectrogram.quantize_db(view_db)
-    small = to_blob(
+    small = to_packed_blob(
         SpectrogramView(view_t, view_f, np.array([db_min]), view_q),
         ToothErrors(result.tooth_errors_rad, result.tooth_error_std_rad),
         ResonanceTrack(

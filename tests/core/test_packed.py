@@ -57,7 +57,9 @@ def test_one_array_is_read_without_the_others_and_a_missing_one_is_named():
     assert list(packed.unpack(blob, ["y"])) == ["y"]
     with pytest.raises(KeyError, match="no array z"):
         packed.unpack(blob, ["z"])
-    with pytest.raises(ValueError, match="only 1-D arrays"):
-        packed.pack({"m": (np.zeros((2, 2)), RAW)})
+    image = np.arange(12, dtype=np.uint8).reshape(3, 4)
+    np.testing.assert_array_equal(
+        packed.unpack(packed.pack({"m": (image, SMOOTH)}))["m"], image, err_msg="2-D, as it was"
+    )
     with pytest.raises(ValueError, match="not a packed-arrays blob"):
         packed.unpack(b"PK\x03\x04 an npz")
