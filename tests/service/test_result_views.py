@@ -41,9 +41,12 @@ def test_the_blobs_hold_every_part_and_nothing_else(stored):
     parts = [stored.track, stored.speed, stored.tooth_errors, stored.spectra, stored.uniform]
     assert stored.spectrogram_view is not None
     assert stored.track.resonance_hz.size > 10 and stored.uniform.fs_hz == 240.0
-    assert results.read_part(results.to_blob(*parts[:2]), results.ToothErrors) is None, (
-        "a part a blob does not hold is absent, not half read"
-    )
+    for pack in (results.to_packed_blob, results.to_blob):  # now, and as stored before
+        assert results.read_part(pack(*parts[:2]), results.ToothErrors) is None, (
+            "a part a blob does not hold is absent, not half read"
+        )
+        back = results.read_part(pack(*parts[:2]), results.ResonanceTrack)
+        assert back is not None and np.array_equal(back.resonance_hz, stored.track.resonance_hz)
     assert (
         stored.tooth_errors.tooth_errors_rad.size
         == 48
