@@ -108,6 +108,7 @@ def objects(service):
         "drive_id": drive["id"],
         # A calibration needs minutes of driving; the refusals come before any lookup anyway.
         "calibration_id": MISSING_ID,
+        "run_id": MISSING_ID,  # likewise: a reprocess run would re-queue the drive above
         "user_id": users[service.user("viewer")[0]],
         "token_id": token_id,
         "path": "js/app.js",

@@ -36,16 +36,15 @@ HEARTBEAT_S, STALE_S = 0.2, 1.0
 
 
 @pytest.fixture
-def world(tmp_path, backend_env, monkeypatch):
-    for name, value in backend_env.items():  # boto3 reads its endpoint from the environment
-        if name.startswith("AWS_"):
-            monkeypatch.setenv(name, value)
+def world(tmp_path, backend_env):
+    # Blobs in the data directory: the jobs run in a forkserver started once per process, with
+    # the environment of then (a deployment sets boto3's endpoint before any process starts;
+    # tests/service/test_originals.py has the S3 store).
     settings = Settings(
         data_dir=tmp_path,
         heartbeat_s=HEARTBEAT_S,
         stale_after_s=STALE_S,
         database_url=backend_env.get("TPMS_DATABASE_URL"),
-        blob_url=backend_env.get("TPMS_BLOB_URL"),
     )
     migrate.upgrade(settings)
     db = Database.from_settings(settings)
