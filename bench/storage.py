@@ -6,12 +6,13 @@ A simulated 4-wheel drive of `--minutes` is uploaded as CSV (wheel,counter) to a
 127.0.0.1 and processed. Then the data directory is measured: the database (its rows, from
 SQLite's own page accounting after a VACUUM) and the blob store by kind (originals, raw events,
 speeds). The baseline, in the same run, is the same drive stored as before the blob store: the
-raw events and the speed as .npz in the database, the original as sent.
+raw events, the speed and the results as .npz in the database, the original as sent.
 """
 
 from __future__ import annotations
 
 import argparse
+import io
 import shutil
 import sqlite3
 import tempfile
@@ -20,8 +21,10 @@ from collections.abc import Sequence
 from datetime import datetime
 from pathlib import Path
 
+import numpy as np
+
 from app.core.config import Settings
-from app.drives import ingest, results, storage
+from app.drives import ingest, packed, results, storage
 from app.pipeline._report import emit
 from bench.localserver import local_server
 from bench.service import write_drive_csv
@@ -58,7 +61,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         now = _measure(data_dir)
         before = _before(data_dir, csv.stat().st_size)
     rows = [
-        ("database: results, judgements, metadata", now["db"], before["db_rest"]),
+        (
+            "database: results (packed now, .npz before), judgements, metadata",
+            now["db"],
+            before["db_rest"],
+        ),
         ("database: raw events (.npz, before)", 0.0, before["db_raw"]),
         ("database: 240 Hz speed (.npz, before)", 0.0, before["db_uniform"]),
         ("blob store: raw events, packed", now["events"], 0.0),
@@ -122,6 +129,9 @@ def _before(data_dir: Path, original_bytes: int) -> dict[str, float]:
     blobs = storage.wheel_blobs(settings)
     with sqlite3.connect(data_dir / "tpms.sqlite3") as db:
         keys = db.execute("SELECT raw_key, uniform_key FROM drive_wheel").fetchall()
+        packed_results = [r for (r,) in db.execute("SELECT results FROM drive_wheel")]
+    # The results as .npz, as they were stored before they were packed too.
+    npz_results = sum(_npz_size(r) for r in packed_results)
     raw = uniform = 0
     for raw_key, uniform_key in keys:
         events = ingest.decode_events(blobs.get(raw_key))
@@ -131,11 +141,17 @@ def _before(data_dir: Path, original_bytes: int) -> dict[str, float]:
         uniform += len(results.to_blob(speed))
     now = _measure(data_dir)
     return {
-        "db_rest": now["db"],
+        "db_rest": now["db"] - sum(len(r) for r in packed_results) + npz_results,
         "db_raw": float(raw),
         "db_uniform": float(uniform),
         "original": float(original_bytes),
     }
+
+
+def _npz_size(blob: bytes) -> int:
+    buffer = io.BytesIO()
+    np.savez(buffer, **packed.unpack(blob))  # type: ignore[arg-type]
+    return len(buffer.getvalue())
 
 
 if __name__ == "__main__":
