@@ -7,7 +7,6 @@ backend)."""
 
 from __future__ import annotations
 
-import hashlib
 import secrets
 import subprocess
 import sys
@@ -27,9 +26,10 @@ from app.drives.storage import original_key
 from app.vehicles import service as vehicles
 from app.vehicles.schemas import VehicleCreate
 from app.worker import tasks
-from tests.service.conftest import REPO, blobs_of, stored_files, wait_for
+from app.worker.queue import JobQueue
+from tests.conftest import SQLITE
+from tests.service.conftest import REPO, stored_files, wait_for
 from tests.service.drive_files import csv_bytes, parquet_bytes, simulated, v70
-from tests.service.test_worker import upload
 
 TESTER = Actor.local("test", Via.cli)
 
@@ -99,34 +99,55 @@ def test_the_same_bytes_are_kept_once_and_go_with_their_last_drive(world):
     assert list(blobs.keys("originals/")) == [], "nothing orphaned"
 
 
-def test_a_data_dir_of_the_layout_before_the_blob_store_is_served_and_moved_forward(
-    fresh_service,
-):
-    """The layout of every data directory before this change: each original uncompressed at
+def test_originals_of_the_old_layout_are_served_where_they_are_then_moved_forward(world):
+    """The layout of every data directory before the blob store: each original uncompressed at
     ``uploads/<2 hex>/<sha256>``. Made here from a drive uploaded now, its blob taken back to
     that place, as it was stored then."""
-    svc = fresh_service
-    svc.start_server()
+    db, settings = world
     data = csv_bytes(simulated(seconds=15.0, seed=403))
-    sha = hashlib.sha256(data).hexdigest()
-    with svc.client() as api:
-        car = api.post("/api/vehicles", json=v70()).json()["id"]
-        drive_id = upload(api, car, data, "old.csv")
-        assert wait_for(api, drive_id)["status"] == "done"
-    svc.stop()
-    blobs = blobs_of(svc)
-    legacy = svc.data_dir / "uploads" / sha[:2] / sha
+    drive = store(db, settings, data, "old.csv")
+    originals = storage.originals(settings)
+    legacy = settings.uploads_dir / drive.content_sha256[:2] / drive.content_sha256
     legacy.parent.mkdir(parents=True, exist_ok=True)
     legacy.write_bytes(data)
-    blobs.delete(original_key(sha))
+    originals.blobs.delete(original_key(drive.content_sha256))
+    assert read_back(db, settings, drive.id) == data, "served where it is"
+    assert layout.upgrade(db, settings).originals == 1
+    assert not legacy.exists(), "moved, not copied"
+    assert list(originals.blobs.keys("originals/")) == [original_key(drive.content_sha256)]
+    assert read_back(db, settings, drive.id) == data, "byte for byte from the blob store"
+    assert layout.upgrade(db, settings).originals == 0, "idempotent"
+
+
+# On SQLite only: the command and the server on a data directory; the moves themselves have
+# the in-process tests on both backends.
+@pytest.mark.parametrize("backend", [SQLITE], indirect=True)
+def test_migrate_moves_a_data_dir_of_the_old_layout_forward_and_the_server_serves_it(
+    fresh_service, tmp_path
+):
+    svc = fresh_service
+    settings = Settings(data_dir=svc.data_dir)
+    migrate.upgrade(settings)
+    db = Database.from_settings(settings)
+    try:
+        data = csv_bytes(simulated(seconds=15.0, seed=408))
+        drive = store(db, settings, data, "old.csv")
+        # Back to the layout before: the original in uploads/, the events in the row.
+        sha = drive.content_sha256
+        legacy = settings.uploads_dir / sha[:2] / sha
+        legacy.parent.mkdir(parents=True, exist_ok=True)
+        legacy.write_bytes(data)
+        storage.originals(settings).blobs.delete(original_key(sha))
+        with db.write_session() as session:
+            for row in drive_rows.wheels(session, drive.id):
+                blob = storage.wheel_blobs(settings).get(row.raw_key)
+                events = ingest.decode_events(blob)
+                row.raw, row.raw_key = ingest.to_npz(events, counter_bits=16), None
+        for key in blob_keys(settings, "events/"):
+            storage.wheel_blobs(settings).discard(key)
+    finally:
+        db.dispose()
     assert stored_files(svc) == [str(legacy)], "today's layout: the file, no blob"
-
-    svc.start_server(worker=False)  # no worker: nothing moves it meanwhile
-    with svc.client() as api:
-        before = api.get(f"/api/drives/{drive_id}/file")
-        assert before.status_code == 200 and before.content == data, "served where it is"
-    svc.stop()
-
     moved = subprocess.run(
         [sys.executable, "-m", "app", "migrate"],
         cwd=REPO,
@@ -136,15 +157,21 @@ def test_a_data_dir_of_the_layout_before_the_blob_store_is_served_and_moved_forw
         timeout=120,
     )
     assert moved.returncode == 0, moved.stderr
-    assert "moved to the blob store: 1 original upload(s)" in moved.stdout, moved.stdout
+    assert (
+        "moved to the blob store: 1 original upload(s), 2 wheel row(s)' events and speed"
+        in moved.stdout
+    ), moved.stdout
     assert stored_files(svc) == [f"blob:{original_key(sha)}"], "moved, and the old file gone"
+    JobQueue(settings).enqueue(drive.id)  # its upload's wake-up (the test stored it itself)
     svc.start_server()
     with svc.client() as api:
-        after = api.get(f"/api/drives/{drive_id}/file")
+        assert wait_for(api, drive.id)["status"] == "done", "processed from the moved events"
+        after = api.get(f"/api/drives/{drive.id}/file")
         assert after.content == data, "byte for byte from the blob store"
         assert after.headers["content-disposition"] == 'attachment; filename="old.csv"'
-        assert api.delete(f"/api/drives/{drive_id}").status_code == 204
+        assert api.delete(f"/api/drives/{drive.id}").status_code == 204
     assert stored_files(svc) == [], "deleted with its drive"
+    assert blob_keys(settings, "events/") == blob_keys(settings, "uniform/") == []
 
 
 def blob_keys(settings, prefix: str) -> list[str]:

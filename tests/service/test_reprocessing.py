@@ -27,6 +27,7 @@ from app.reprocessing.models import RunScope
 from app.vehicles import service as vehicles
 from app.vehicles.schemas import VehicleCreate
 from app.worker import tasks
+from tests.conftest import SQLITE
 from tests.service.conftest import settled_status, wait_for
 from tests.service.drive_files import parquet_bytes, simulated, v70
 from tests.service.test_worker import upload
@@ -214,6 +215,10 @@ def test_a_run_needs_something_to_do_and_its_arguments_in_its_scope(world):
         world.start(scope=RunScope.older_than)
 
 
+# On SQLite only: what survives the kill is rows and the drives' own claims, the same on either
+# backend; the dispatch's locking on PostgreSQL has the in-process tests above (a server
+# restart there cost two minutes of the suite).
+@pytest.mark.parametrize("backend", [SQLITE], indirect=True)
 def test_a_run_over_the_api_survives_its_worker_killed_mid_run_and_the_cli_reads_it(
     fresh_service,
 ):
@@ -226,8 +231,8 @@ def test_a_run_over_the_api_survives_its_worker_killed_mid_run_and_the_cli_reads
     with fresh_service.client() as admin, fresh_service.client(engineer) as api:
         car = admin.post("/api/vehicles", json=v70()).json()["id"]
         ids = [
-            upload(api, car, parquet_bytes(simulated(seconds=20.0, seed=370 + n)), f"{n}.parquet")
-            for n in range(8)
+            upload(api, car, parquet_bytes(simulated(seconds=12.0, seed=370 + n)), f"{n}.parquet")
+            for n in range(6)
         ]
         before = {i: wait_for(api, i) for i in ids}
         assert {d["status"] for d in before.values()} == {"done"}
@@ -237,7 +242,7 @@ def test_a_run_over_the_api_survives_its_worker_killed_mid_run_and_the_cli_reads
         started = api.post(f"/api/vehicles/{car}/reprocess")
         assert started.status_code == 202, started.text
         run = started.json()
-        assert (run["total"], run["state"]) == (8, "running"), run
+        assert (run["total"], run["state"]) == (6, "running"), run
         progress = run
         while progress["done"] < 1:
             progress = api.get(f"/api/reprocess/{run['id']}").json()
@@ -256,7 +261,7 @@ def test_a_run_over_the_api_survives_its_worker_killed_mid_run_and_the_cli_reads
         while (ended := api.get(f"/api/reprocess/{run['id']}").json())["finished_at"] is None:
             assert time.monotonic() < deadline, f"the run did not finish: {ended}"
             time.sleep(0.2)
-        assert (ended["state"], ended["done"], ended["failed"]) == ("done", 8, 0), ended
+        assert (ended["state"], ended["done"], ended["failed"]) == ("done", 6, 0), ended
         after = {i: api.get(f"/api/drives/{i}").json() for i in ids}
         assert all(d["status"] == "done" for d in after.values()), after
         assert settled_status(api, car)["rejudging_drives"] == 0
@@ -268,4 +273,4 @@ def test_a_run_over_the_api_survives_its_worker_killed_mid_run_and_the_cli_reads
         timeout=120,
     )
     assert cli.returncode == 0, cli.stderr
-    assert f"run {run['id']} (vehicle {car}) done: 8/8 done, 0 failed" in cli.stdout, cli.stdout
+    assert f"run {run['id']} (vehicle {car}) done: 6/6 done, 0 failed" in cli.stdout, cli.stdout
