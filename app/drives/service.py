@@ -10,7 +10,7 @@ from __future__ import annotations
 import dataclasses
 import threading
 from collections.abc import Callable, Iterator, Sequence
-from concurrent.futures import Future
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass
 from datetime import datetime
 from pathlib import Path
@@ -203,9 +203,9 @@ def store_received(
         else:
             parsed = parser(received.temp_path)
         # The blobs before the rows that name them: a committed row always finds its blob.
-        rows = _wheel_rows(parsed, counter_bits=bits, blobs=storage.wheel_blobs(settings))
-        storage.originals(settings).keep(received)
-        kept = True
+        rows, kept, failure = _put_blobs(parsed, received, settings, counter_bits=bits)
+        if failure is not None:
+            raise failure
         drive = Drive(
             vehicle_id=vehicle_id,
             label=label,
@@ -238,18 +238,34 @@ def store_received(
     return drive, True
 
 
-def _wheel_rows(
-    parsed: ingest.ParsedDrive, *, counter_bits: int, blobs: storage.WheelBlobs
-) -> list[DriveWheel]:
-    """The drive's wheel rows, their raw events put in the blob store."""
+def _put_blobs(
+    parsed: ingest.ParsedDrive,
+    received: storage.ReceivedFile,
+    settings: Settings,
+    *,
+    counter_bits: int,
+) -> tuple[list[DriveWheel], bool, BaseException | None]:
+    """Put the original and each wheel's packed events in the blob store, at once (packing and
+    zstd release the GIL: a 1-hour drive's four wheels and its original take the time of the
+    longest, not of all of them). Returns the wheel rows whose events are stored, whether the
+    original is, and the first failure (the caller forgets what was stored, then raises)."""
     bits = counter_bits if parsed.kind == "counter" else None
-    rows = []
-    for wheel, values in sorted(parsed.wheels.items()):
+    blobs = storage.wheel_blobs(settings)
+
+    def wheel_row(wheel: str, values: np.ndarray) -> DriveWheel:
         encoded = ingest.encode_events(values, counter_bits=bits)
         row = DriveWheel(wheel=wheel, events=int(values.size), raw_kind=parsed.kind, raw=None)
         row.raw_key = blobs.put(storage.EVENTS_PREFIX, encoded)
-        rows.append(row)
-    return rows
+        return row
+
+    wheels = sorted(parsed.wheels.items())
+    with ThreadPoolExecutor(max_workers=1 + len(wheels)) as pool:
+        keeping = pool.submit(storage.originals(settings).keep, received)
+        packing = [pool.submit(wheel_row, wheel, values) for wheel, values in wheels]
+    every: list[Future[Any]] = [keeping, *packing]
+    failures = [f.exception() for f in every if f.exception() is not None]
+    rows = [f.result() for f in packing if f.exception() is None]
+    return rows, keeping.exception() is None, failures[0] if failures else None
 
 
 def forget_unused_blobs(db: Database, settings: Settings, keys: Sequence[str | None]) -> None:
