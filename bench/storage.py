@@ -59,7 +59,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                 time.sleep(0.5)
             assert status == "done", status
         now = _measure(data_dir)
-        before = _before(data_dir, csv.stat().st_size)
+        before = _before(data_dir, csv.stat().st_size, now)
     rows = [
         (
             "database: results (packed now, .npz before), judgements, metadata",
@@ -122,7 +122,7 @@ def _measure(data_dir: Path) -> dict[str, float]:
     return sizes
 
 
-def _before(data_dir: Path, original_bytes: int) -> dict[str, float]:
+def _before(data_dir: Path, original_bytes: int, now: dict[str, float]) -> dict[str, float]:
     """The same drive as the layout before stored it: .npz in the database, the original as
     sent (the rest of the database as now)."""
     settings = Settings(data_dir=data_dir)
@@ -139,7 +139,6 @@ def _before(data_dir: Path, original_bytes: int) -> dict[str, float]:
         speed = results.read_part(blobs.get(uniform_key), results.UniformSpeed)
         assert speed is not None
         uniform += len(results.to_blob(speed))
-    now = _measure(data_dir)
     return {
         "db_rest": now["db"] - sum(len(r) for r in packed_results) + npz_results,
         "db_raw": float(raw),

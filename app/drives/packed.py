@@ -12,7 +12,7 @@ predicted from their neighbours. Each array is therefore
 3. byte-shuffled (all first bytes, then all second bytes, ...), and
 4. zstd-compressed.
 
-Measured on a simulated 10-minute wheel (docs/scale.md has the drive-hour): the counters of a
+Measured on a simulated 10-minute wheel (docs/storage.md has the drive-hour): the counters of a
 16-bit ring take 271 kB against 750 kB as .npz (the second difference is what is nearly
 constant), the 240 Hz float32 speed 282 kB against 575 kB; Parquet's DELTA_BINARY_PACKED
 and BYTE_STREAM_SPLIT with zstd came to 297 kB and 316 kB. Decoding is one pass of numpy
@@ -66,7 +66,7 @@ def pack(arrays: dict[str, tuple[NDArray[Any], Coding]]) -> bytes:
     for name, (array, coding) in arrays.items():
         shaped = np.ascontiguousarray(array)
         values = shaped.reshape(-1)  # an image row after row: neighbours stay neighbours
-        stream, width = _encode(values, coding)
+        heads, stream, width = _encode(values, coding)
         compressed = _CODEC.compress(stream, asbytes=True) if stream else b""
         entries.append(
             {
@@ -77,7 +77,7 @@ def pack(arrays: dict[str, tuple[NDArray[Any], Coding]]) -> bytes:
                 "order": coding.order,
                 "bits": coding.modulo_bits,
                 "width": width,
-                "heads": _heads(values, coding),
+                "heads": heads,
                 "raw_bytes": len(stream),
                 "at": offset,
                 "bytes": len(compressed),
@@ -151,12 +151,9 @@ def _levels(values: NDArray[Any], coding: Coding) -> tuple[list[int], NDArray[np
     return heads, levels
 
 
-def _heads(values: NDArray[Any], coding: Coding) -> list[int]:
-    return _levels(values, coding)[0]
-
-
-def _encode(values: NDArray[Any], coding: Coding) -> tuple[bytes, int]:
-    levels = _levels(values, coding)[1]
+def _encode(values: NDArray[Any], coding: Coding) -> tuple[list[int], bytes, int]:
+    """The heads, the byte stream to compress and its integer width."""
+    heads, levels = _levels(values, coding)
     if coding.order:
         signed = levels.view(np.int64)
         levels = ((signed << 1) ^ (signed >> 63)).view(np.uint64)  # zigzag
@@ -164,7 +161,7 @@ def _encode(values: NDArray[Any], coding: Coding) -> tuple[bytes, int]:
     width = next(np.dtype(t).itemsize for t in _WIDTHS if top <= np.iinfo(t).max)
     narrow = levels.astype(f"<u{width}")
     shuffled = narrow.view(np.uint8).reshape(-1, width).T
-    return np.ascontiguousarray(shuffled).tobytes(), width
+    return heads, np.ascontiguousarray(shuffled).tobytes(), width
 
 
 def _decode(stream: bytes, entry: dict[str, Any]) -> NDArray[Any]:

@@ -46,21 +46,4 @@ class ReprocessRunRead(BaseModel):
 
     @classmethod
     def of(cls, run: RunProgress) -> ReprocessRunRead:
-        return cls(
-            id=run.id,
-            scope=run.scope,
-            vehicle_id=run.vehicle_id,
-            older_than=run.older_than,
-            requested_by=run.requested_by,
-            state=run.state,
-            created_at=run.created_at,
-            cancelled_at=run.cancelled_at,
-            finished_at=run.finished_at,
-            total=run.total,
-            pending=run.pending,
-            in_flight=run.in_flight,
-            done=run.done,
-            failed=run.failed,
-            cancelled=run.cancelled,
-            remaining_s=None if run.remaining_s is None else round(run.remaining_s, 1),
-        )
+        return cls.model_validate(run, from_attributes=True)  # `state`, `remaining_s` too

@@ -100,7 +100,7 @@ class RunProgress:
         if self.finished_at is not None or self.finished == 0:
             return None
         elapsed_s = (utcnow() - self.created_at).total_seconds()
-        return elapsed_s / self.finished * (self.pending + self.in_flight)
+        return round(elapsed_s / self.finished * (self.pending + self.in_flight), 1)
 
     @classmethod
     def of(cls, run: ReprocessRun, counts: dict[str, int]) -> RunProgress:

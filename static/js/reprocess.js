@@ -62,9 +62,8 @@ export function reprocessPanel(vehicleId, onEnded) {
       line.textContent = error.message;
     }
   });
-  (async () => {
-    const active = await api(`/api/reprocess?active=true&vehicle_id=${vehicleId}&limit=1`);
-    if (active.length) follow(active[0]);
-  })();
+  api(`/api/reprocess?active=true&vehicle_id=${vehicleId}&limit=1`)
+    .then((active) => { if (active.length) follow(active[0]); })
+    .catch((error) => { line.className = "form-message error"; line.textContent = error.message; });
   return panel;
 }
