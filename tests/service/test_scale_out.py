@@ -32,7 +32,7 @@ from bench.localbackends import Backends
 from tests.conftest import POSTGRES_REDIS, SQLITE
 from tests.service.conftest import REPO, make_service, wait_for
 from tests.service.drive_files import parquet_bytes, simulated, v70
-from tests.service.test_limits import job_server
+from tests.service.test_limits import job_children, job_server
 from tests.service.test_worker import upload
 
 # Real servers, workers, PostgreSQL and Redis, restarted under them.
@@ -133,15 +133,26 @@ def test_a_worker_told_to_stop_hands_its_drive_back_at_once(fresh_service):
     fresh_service.start_server(worker=False)
     with fresh_service.client() as api:
         vehicle = api.post("/api/vehicles", json=v70()).json()
-        # Long enough (seconds of work) to be caught mid-drive; the stop lands within 10 ms.
-        long_drive = simulated(seconds=300.0, seed=24, wheels=FOUR_WHEELS)
-        drive_id = upload(api, vehicle["id"], parquet_bytes(long_drive), "long.parquet")
         worker = fresh_service.start_worker()
+        # It beats once its job server's start-up job (the warm-up) has ended: a job process
+        # seen after that is the drive's.
         deadline = time.monotonic() + 60
-        while api.get(f"/api/drives/{drive_id}").json()["status"] != "processing":
+        while api.get("/healthz").json()["workers"]["alive"] < 1:
+            assert time.monotonic() < deadline, "the worker never came up"
+            time.sleep(0.05)
+        drive = simulated(seconds=60.0, seed=24, wheels=FOUR_WHEELS)
+        drive_id = upload(api, vehicle["id"], parquet_bytes(drive), "long.parquet")
+        # Caught mid-drive for sure: its job is frozen (a drive processed in half a second
+        # was once done before a poll saw it `processing`).
+        while not (jobs := job_children(worker.pid)):
             assert time.monotonic() < deadline, "the worker never picked the drive up"
-            time.sleep(0.01)
+            time.sleep(0.005)
+        for pid in jobs:
+            os.kill(pid, signal.SIGSTOP)
+        assert api.get(f"/api/drives/{drive_id}").json()["status"] == "processing"
         os.killpg(worker.pid, signal.SIGTERM)  # the whole group, as a service manager does
+        for pid in jobs:  # the job ignores SIGTERM; once it ends, the worker can exit
+            os.kill(pid, signal.SIGCONT)
         assert worker.wait(timeout=30) == 0
         deadline = time.monotonic() + 10
         while True:  # its job server and the job's child end with it
