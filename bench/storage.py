@@ -20,11 +20,13 @@ import time
 from collections.abc import Sequence
 from datetime import datetime
 from pathlib import Path
+from typing import Any
 
 import numpy as np
+import pyarrow as pa
 
 from app.core.config import Settings
-from app.drives import ingest, packed, results, storage
+from app.drives import csvpack, ingest, packed, results, storage
 from app.pipeline._report import emit
 from bench.localserver import local_server
 from bench.service import write_drive_csv
@@ -58,8 +60,10 @@ def main(argv: Sequence[str] | None = None) -> int:
             ):
                 time.sleep(0.5)
             assert status == "done", status
+            _wait_compacted(data_dir)
         now = _measure(data_dir)
         before = _before(data_dir, csv.stat().st_size, now)
+        codec = _codec_timings(csv, Path(tmp))
     rows = [
         (
             "database: results (packed now, .npz before), judgements, metadata",
@@ -70,7 +74,11 @@ def main(argv: Sequence[str] | None = None) -> int:
         ("database: 240 Hz speed (.npz, before)", 0.0, before["db_uniform"]),
         ("blob store: raw events, packed", now["events"], 0.0),
         ("blob store: 240 Hz speed, packed", now["uniform"], 0.0),
-        ("original upload (zstd now, as sent before)", now["originals"], before["original"]),
+        (
+            "original upload (CSV columns now, as sent before)",
+            now["originals"],
+            before["original"],
+        ),
     ]
     total_now = sum(r[1] for r in rows)
     total_before = sum(r[2] for r in rows)
@@ -91,9 +99,66 @@ def main(argv: Sequence[str] | None = None) -> int:
         f"| **of which the database** | **{now['db'] / hours / MB:.1f}** | "
         f"**{(before['db_rest'] + before['db_raw'] + before['db_uniform']) / hours / MB:.1f}** |",
         "",
+        "The original is kept zstd-compressed as it arrives "
+        f"({codec['zstd_bytes'] / hours / MB:.1f} MB per drive-hour) and moved to its columns "
+        "by the worker once its drive is done (`app/drives/csvpack.py`). Seconds per drive-hour, "
+        f"median of {REPEATS} runs in this process:",
+        "",
+        "| step | CSV columns | zstd (level 3) | ratio |",
+        "|---|---:|---:|---:|",
+        *(
+            f"| {step} | {codec[k] / hours:.2f} | {codec['zstd_' + k] / hours:.2f} | "
+            f"{codec[k] / codec['zstd_' + k]:.1f} |"
+            for step, k in (("keep (pack, checked)", "pack_s"), ("read back", "unpack_s"))
+        ),
+        "",
     ]
     emit("\n".join(lines), args.output)
     return 0
+
+
+REPEATS = 3
+
+
+def _wait_compacted(data_dir: Path, timeout_s: float = 300.0) -> None:
+    """Until the worker has moved the original to its final key (just after `done`)."""
+    originals = data_dir / "blobs" / storage.ORIGINALS_PREFIX
+    deadline = time.monotonic() + timeout_s
+    while any(p.suffix == ".zst" for p in originals.rglob("*")):
+        if time.monotonic() > deadline:
+            raise SystemExit("the original was not compacted in time")
+        time.sleep(0.2)
+
+
+def _codec_timings(csv: Path, tmp: Path) -> dict[str, float]:
+    """The CSV codec against zstd on the same file: medians of `REPEATS` runs."""
+    data = csv.read_bytes()
+    zstd = pa.Codec("zstd", compression_level=3)
+    runs: dict[str, list[float]] = {}
+
+    def timed(name: str, step) -> Any:
+        started = time.perf_counter()
+        out = step()
+        runs.setdefault(name, []).append(time.perf_counter() - started)
+        return out
+
+    packed_path = tmp / "columns.bin"
+    for _ in range(REPEATS):
+        with packed_path.open("wb") as out:
+            assert timed("pack_s", lambda out=out: csvpack.pack_file(csv, out))
+        with packed_path.open("rb") as fh:
+            back = timed("unpack_s", lambda fh=fh: b"".join(csvpack.unpack(fh)))
+        assert back == data, "byte for byte"
+        compressed = timed("zstd_pack_s", lambda: zstd.compress(data, asbytes=True))
+        timed(
+            "zstd_unpack_s",
+            lambda compressed=compressed: zstd.decompress(
+                compressed, decompressed_size=len(data), asbytes=True
+            ),
+        )
+    timings = {name: float(np.median(values)) for name, values in runs.items()}
+    timings["zstd_bytes"] = float(len(compressed))
+    return timings
 
 
 def csv_mb(size: float) -> str:

@@ -78,17 +78,23 @@ def move_wheel_blobs(db: Database, settings: Settings) -> int:
 
 
 def sweep_orphans(db: Database, settings: Settings, *, older_than_s: float = ORPHAN_AFTER_S) -> int:
-    """Delete the wheel blobs no row names that are older than `older_than_s` (a job killed
-    for its limits put its speed and never stored it); how many."""
+    """Delete the blobs no row names that are older than `older_than_s`: a wheel's speed put
+    by a job killed for its limits, an original compacted while its drive was deleted. How
+    many."""
     store = storage.wheel_blobs(settings).blobs
     cutoff = time.time() - older_than_s
     deleted = 0
-    for prefix in (storage.EVENTS_PREFIX, storage.UNIFORM_PREFIX):
+    for prefix in (storage.EVENTS_PREFIX, storage.UNIFORM_PREFIX, storage.ORIGINALS_PREFIX):
         old = [key for key, modified in store.entries(prefix) if modified < cutoff]
         for start in range(0, len(old), 500):
             chunk = old[start : start + 500]
             with db.read_session() as session:
-                used = repository.blob_keys_in_use(session, chunk)
+                if prefix == storage.ORIGINALS_PREFIX:
+                    by_hash = {storage.original_hash(key): key for key in chunk}
+                    used_hashes = repository.hashes_in_use(session, sorted(by_hash))
+                    used = {key for key in chunk if storage.original_hash(key) in used_hashes}
+                else:
+                    used = repository.blob_keys_in_use(session, chunk)
             for key in chunk:
                 if key not in used:
                     store.delete(key)

@@ -238,6 +238,15 @@ def hash_in_use(session: Session, sha256: str) -> bool:
     )
 
 
+def hashes_in_use(session: Session, hashes: Sequence[str]) -> set[str]:
+    """Those of the SHA-256s some drive's original still has."""
+    if not hashes:
+        return set()
+    return set(
+        session.scalars(select(Drive.content_sha256).where(Drive.content_sha256.in_(hashes)))
+    )
+
+
 def blob_keys_in_use(session: Session, keys: Sequence[str]) -> set[str]:
     """Those of the keys a wheel row still names (as its raw events or its speed)."""
     if not keys:
@@ -350,6 +359,7 @@ def stale_jobs(
 class Taken:
     vehicle_id: int
     generation: int
+    content_sha256: str
 
 
 def claim(
@@ -378,10 +388,12 @@ def claim(
             heartbeat_at=now,
             error=None,
         )
-        .returning(Drive.vehicle_id, Drive.claim_generation)
+        .returning(Drive.vehicle_id, Drive.claim_generation, Drive.content_sha256)
         .execution_options(synchronize_session=False)
     ).one_or_none()
-    return None if taken is None else Taken(taken.vehicle_id, taken.claim_generation)
+    if taken is None:
+        return None
+    return Taken(taken.vehicle_id, taken.claim_generation, taken.content_sha256)
 
 
 def _held(drive_id: int, generation: int) -> Update:

@@ -20,6 +20,7 @@ import pyarrow as pa
 from app.core.blobs import BlobMissingError, BlobStore, blob_store
 from app.core.config import Settings
 from app.core.errors import BadInputError, TooLargeError
+from app.drives import csvpack
 
 CHUNK_BYTES = 1 << 20
 TEMP_PREFIX = "incoming-"
@@ -165,16 +166,31 @@ ORIGINAL_CODEC = "zstd"
 
 
 def original_key(sha256: str) -> str:
-    return f"{ORIGINALS_PREFIX}{sha256[:2]}/{sha256}.zst"
+    """Where the original with this SHA-256 is kept: as packed CSV columns (`app.drives.csvpack`)
+    or zstd-compressed, told apart by the blob's first bytes."""
+    return f"{ORIGINALS_PREFIX}{sha256[:2]}/{sha256}"
+
+
+def zstd_key(sha256: str) -> str:
+    """Where it is kept zstd-compressed from its upload until `Originals.compact` moves it
+    (and where every original was kept before the CSV codec)."""
+    return f"{original_key(sha256)}.zst"
+
+
+def original_hash(key: str) -> str:
+    """The SHA-256 an original's key names (either of its keys)."""
+    return key.rsplit("/", 1)[-1].removesuffix(".zst")
 
 
 @dataclass(frozen=True)
 class Originals:
     """The original uploads in the blob store, each named by its SHA-256 (identical bytes are
-    kept once, whoever uploaded them) and zstd-compressed: a CSV log shrinks to about a
-    quarter (docs/scale.md), a Parquet or MDF file stays about its size. They come back byte
-    for byte. Files of the layout before the blob store (``uploads/<2 hex>/<sha256>``,
-    uncompressed) are read where they are until `migrate_layout` has moved them."""
+    kept once, whoever uploaded them). A CSV log the codec renders back exactly is kept as its
+    columns, packed (a drive-hour in about a fifth of what zstd makes of it, docs/storage.md);
+    any other file zstd-compressed (a Parquet or MDF file stays about its size). They come
+    back byte for byte. Files of older layouts (``uploads/<2 hex>/<sha256>`` uncompressed,
+    ``originals/…/<sha256>.zst``) are read where they are until `migrate_layout` has moved
+    them."""
 
     blobs: BlobStore
     legacy_root: Path
@@ -183,14 +199,18 @@ class Originals:
         return self.legacy_root / sha256[:2] / sha256
 
     def keep(self, received: ReceivedFile) -> None:
-        """Take over a received upload's temp file (a no-op if those bytes are kept already)."""
+        """Take over a received upload's temp file, zstd-compressed (a no-op if those bytes are
+        kept already). `compact` packs it as columns later, off the upload's path."""
         try:
-            if not self.blobs.exists(original_key(received.sha256)):
-                self._put(received.sha256, received.temp_path)
+            kept = self.blobs.exists(original_key(received.sha256)) or self.blobs.exists(
+                zstd_key(received.sha256)
+            )
+            if not kept:
+                self._put_zstd(zstd_key(received.sha256), received.temp_path)
         finally:
             received.temp_path.unlink(missing_ok=True)
 
-    def _put(self, sha256: str, path: Path) -> None:
+    def _put_zstd(self, key: str, path: Path) -> None:
         fd, name = tempfile.mkstemp(prefix=f"{TEMP_PREFIX}zst-", dir=path.parent)
         os.close(fd)
         compressed = Path(name)
@@ -198,44 +218,134 @@ class Originals:
             with path.open("rb") as source, pa.CompressedOutputStream(name, ORIGINAL_CODEC) as out:
                 while chunk := source.read(CHUNK_BYTES):
                     out.write(chunk)
-            self.blobs.put_file(original_key(sha256), compressed)
+            self.blobs.put_file(key, compressed)
         finally:
             compressed.unlink(missing_ok=True)
+
+    def compact(self, sha256: str) -> bool:
+        """Move a zstd original (as an upload keeps it) to its final key: as packed columns
+        when the CSV codec renders it back exactly, else the same zstd bytes. Whether there
+        was one to move. Safe in many processes at once: the blob is put whole before the zstd
+        one goes, and a reader tries the final key first."""
+        self.legacy_root.mkdir(parents=True, exist_ok=True)
+        names = [
+            tempfile.mkstemp(prefix=f"{TEMP_PREFIX}{what}-", dir=self.legacy_root)
+            for what in ("zst", "plain", "pack")
+        ]
+        for fd, _ in names:
+            os.close(fd)
+        compressed, plain, columns = (Path(name) for _, name in names)
+        try:
+            try:
+                with self.blobs.open(zstd_key(sha256)) as stored, compressed.open("wb") as out:
+                    while chunk := stored.read(CHUNK_BYTES):
+                        out.write(chunk)
+            except BlobMissingError:  # compacted already (or deleted) by another process
+                return False
+            if not self.blobs.exists(original_key(sha256)):
+                unpacked = pa.CompressedInputStream(str(compressed), ORIGINAL_CODEC)
+                with unpacked as source, plain.open("wb") as out:
+                    while chunk := source.read(CHUNK_BYTES):
+                        out.write(chunk)
+                with columns.open("wb") as out:
+                    as_columns = csvpack.pack_file(plain, out)
+                self.blobs.put_file(original_key(sha256), columns if as_columns else compressed)
+            self.blobs.delete(zstd_key(sha256))
+            return True
+        finally:
+            for path in (compressed, plain, columns):
+                path.unlink(missing_ok=True)
+
+    def _put(self, sha256: str, path: Path) -> None:
+        """An uncompressed original (of the layout before the blob store) to its final key."""
+        fd, name = tempfile.mkstemp(prefix=f"{TEMP_PREFIX}pack-", dir=path.parent)
+        encoded = Path(name)
+        try:
+            with os.fdopen(fd, "wb") as out:
+                as_columns = csvpack.pack_file(path, out)
+            if not as_columns:
+                with (
+                    path.open("rb") as source,
+                    pa.CompressedOutputStream(name, ORIGINAL_CODEC) as out,
+                ):
+                    while chunk := source.read(CHUNK_BYTES):
+                        out.write(chunk)
+            self.blobs.put_file(original_key(sha256), encoded)
+        finally:
+            encoded.unlink(missing_ok=True)
 
     def open(self, sha256: str) -> BinaryIO | None:
         """A reader of the original bytes, streamed; None when they are not (or no longer)
         stored. Close it."""
-        try:
-            stored = self.blobs.open(original_key(sha256))
-        except BlobMissingError:
-            legacy = self._legacy(sha256)
-            return legacy.open("rb") if legacy.is_file() else None
-        return cast(BinaryIO, pa.CompressedInputStream(stored, ORIGINAL_CODEC))
+        for key in (original_key(sha256), zstd_key(sha256)):
+            try:
+                stored = self.blobs.open(key)
+            except BlobMissingError:
+                continue
+            prefix = stored.read(len(csvpack.MAGIC))
+            if csvpack.is_packed_csv(prefix):
+                return csvpack.reader(stored)
+            return cast(
+                BinaryIO, pa.CompressedInputStream(_Prefixed(prefix, stored), ORIGINAL_CODEC)
+            )
+        legacy = self._legacy(sha256)
+        return legacy.open("rb") if legacy.is_file() else None
 
     def delete(self, sha256: str) -> None:
         """Forget these bytes (nothing happens if they are not stored)."""
         self.blobs.delete(original_key(sha256))
+        self.blobs.delete(zstd_key(sha256))
         self._legacy(sha256).unlink(missing_ok=True)
 
     def migrate_layout(self) -> int:
-        """Move the originals of the layout before the blob store into it, compressed; how many
-        moved. Safe while the service runs (a reader finds each file in one place or the
-        other) and in many processes at once (a blob is put whole; a missing file is skipped)."""
+        """Move the originals of older layouts into today's: uncompressed files into the blob
+        store, zstd blobs (of the layout before the CSV codec, or an upload's whose drive was
+        not finished) to their final key; how many moved. Safe while the
+        service runs (a reader finds each original in one place or the other) and in many
+        processes at once (a blob is put whole; a missing one is skipped)."""
         moved = 0
-        if not self.legacy_root.is_dir():
-            return 0
-        for path in sorted(self.legacy_root.glob("??/*")):
-            sha256 = path.name
-            if not _SHA256.match(sha256) or path.parent.name != sha256[:2]:
-                continue  # a temp file, or nothing of ours
-            try:
-                if not self.blobs.exists(original_key(sha256)):
-                    self._put(sha256, path)
-                path.unlink()
-            except FileNotFoundError:  # another process moved it meanwhile
-                continue
-            moved += 1
+        if self.legacy_root.is_dir():
+            for path in sorted(self.legacy_root.glob("??/*")):
+                sha256 = path.name
+                if not _SHA256.match(sha256) or path.parent.name != sha256[:2]:
+                    continue  # a temp file, or nothing of ours
+                try:
+                    if not self.blobs.exists(original_key(sha256)):
+                        self._put(sha256, path)
+                    path.unlink()
+                except FileNotFoundError:  # another process moved it meanwhile
+                    continue
+                moved += 1
+        for key in sorted(self.blobs.keys(ORIGINALS_PREFIX)):
+            sha256 = original_hash(key)
+            if key == zstd_key(sha256) and _SHA256.match(sha256):
+                moved += self.compact(sha256)
         return moved
+
+
+class _Prefixed(io.RawIOBase):
+    """A stream whose first bytes were read already (to tell the encodings apart)."""
+
+    def __init__(self, prefix: bytes, rest: BinaryIO) -> None:
+        self._prefix = prefix
+        self._rest = rest
+
+    def readable(self) -> bool:
+        return True
+
+    def readinto(self, buffer) -> int:
+        if self._prefix:
+            n = min(len(buffer), len(self._prefix))
+            buffer[:n] = self._prefix[:n]
+            self._prefix = self._prefix[n:]
+            return n
+        data = self._rest.read(len(buffer))
+        buffer[: len(data)] = data
+        return len(data)
+
+    def close(self) -> None:
+        self._rest.close()
+        super().close()
 
 
 _SHA256 = re.compile(r"^[0-9a-f]{64}$")

@@ -102,6 +102,7 @@ class Claim:
     calibration_id: int | None = None
     priors: dict[str, ToothErrorPrior] = field(default_factory=dict)
     candidates: dict[str, AbsSpec] = field(default_factory=dict)
+    content_sha256: str = ""  # the original upload's, to compact it once the drive is done
 
 
 @dataclass(frozen=True)
@@ -179,6 +180,7 @@ def claim(db: Database, settings: Settings, drive_id: int) -> Claim | None:
             calibration_id=record.id if record is not None and priors else None,
             priors=priors,
             candidates=candidates,
+            content_sha256=taken.content_sha256,
         )
 
 
@@ -245,7 +247,18 @@ def _process_drive(db: Database, settings: Settings, drive_id: int) -> str:
     if result != "superseded" and not _judging_waits(db, drive_id):
         # The drive joins (or leaves) the vehicle's judgement now, not at the next view.
         rejudge_vehicle(db, settings, drive_id=drive_id)
+    compact_original(settings, claimed.content_sha256)
     return result
+
+
+def compact_original(settings: Settings, sha256: str) -> None:
+    """Keep the drive's original as columns, now that it is done (`Originals.compact`): off
+    the upload's path, which keeps it as zstd as it arrives. A failure leaves the zstd blob,
+    which serves as well, and `python -m app migrate` or the next worker start tries again."""
+    try:
+        storage.originals(settings).compact(sha256)
+    except Exception:
+        log.exception("could not compact the original upload; it stays zstd-compressed")
 
 
 def _judging_waits(db: Database, drive_id: int) -> bool:

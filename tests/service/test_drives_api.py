@@ -1,5 +1,6 @@
 import hashlib
 import json
+import time
 
 import numpy as np
 import pytest
@@ -120,8 +121,11 @@ def test_reprocess_and_delete(api, vehicle, service):
     assert response.status_code == 202 and response.json()["status"] == "queued"
     assert wait_for(api, drive_id)["status"] == "done"
     sha = hashlib.sha256(csv_bytes(own, "time_s")).hexdigest()
-    files_before = stored_files(service)
-    assert f"blob:{original_key(sha)}" in files_before, files_before
+    # The worker moves the original to its final key just after `done` (Originals.compact).
+    deadline = time.monotonic() + 60
+    while f"blob:{original_key(sha)}" not in (files_before := stored_files(service)):
+        assert time.monotonic() < deadline, files_before
+        time.sleep(0.1)
     assert api.delete(f"/api/drives/{drive_id}").status_code == 204
     assert api.get(f"/api/drives/{drive_id}").status_code == 404
     files_after = stored_files(service)

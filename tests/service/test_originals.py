@@ -19,10 +19,10 @@ from app.auth.roles import Actor, Via
 from app.core import migrate
 from app.core.config import Settings
 from app.core.db import Database
-from app.drives import ingest, layout, results, storage
+from app.drives import csvpack, ingest, layout, results, storage
 from app.drives import repository as drive_rows
 from app.drives import service as drives
-from app.drives.storage import original_key
+from app.drives.storage import original_key, zstd_key
 from app.vehicles import service as vehicles
 from app.vehicles.schemas import VehicleCreate
 from app.worker import tasks
@@ -73,17 +73,55 @@ def read_back(db, settings, drive_id: int) -> bytes:
     return b"".join(drives.original_file(db=db, settings=settings, drive_id=drive_id).chunks())
 
 
-def test_an_original_comes_back_byte_for_byte_and_a_csv_is_stored_compressed(world):
+def test_an_original_is_kept_as_zstd_then_a_done_drives_csv_as_its_columns(world):
     db, settings = world
     data = csv_bytes(simulated(seconds=30.0, seed=401))
     drive = store(db, settings, data)
-    assert read_back(db, settings, drive.id) == data
+    sha = drive.content_sha256
     blobs = storage.originals(settings).blobs
-    stored = blobs.get(original_key(drive.content_sha256))
-    assert stored[:4] == b"\x28\xb5\x2f\xfd", "a zstd frame"
-    # Counters as decimal text: zstd keeps well under half (the measured ratio is in the note).
-    assert len(stored) < 0.5 * len(data), (len(stored), len(data))
+    assert list(blobs.keys("originals/")) == [zstd_key(sha)], "as it arrived: zstd"
+    assert blobs.get(zstd_key(sha))[:4] == b"\x28\xb5\x2f\xfd", "a zstd frame"
+    assert read_back(db, settings, drive.id) == data
+    claimed = tasks.claim(db, settings, drive.id)
+    assert tasks.store(db, claimed, tasks.compute(db, claimed, settings)) == "done"
+    # What the worker does next (tests/service/test_drives_api.py sees a server's do it).
+    tasks.compact_original(settings, claimed.content_sha256)
+    assert list(blobs.keys("originals/")) == [original_key(sha)], "moved, not copied"
+    stored = blobs.get(original_key(sha))
+    assert csvpack.is_packed_csv(stored), "packed columns once the drive is done"
+    # zstd keeps about a third of counters as decimal text; the columns a twentieth (measured
+    # on a drive-hour: docs/storage.md).
+    assert len(stored) < 0.1 * len(data), (len(stored), len(data))
+    assert read_back(db, settings, drive.id) == data, "byte for byte from its columns"
+    assert not storage.originals(settings).compact(sha), "nothing left to compact"
     assert list((settings.data_dir / "uploads").rglob("*")) == [], "no temp file left"
+
+
+def test_a_file_the_csv_codec_cannot_render_exactly_keeps_its_zstd_bytes(world):
+    db, settings = world
+    data = csv_bytes(simulated(seconds=10.0, seed=409), column="time_s")  # floats
+    drive = store(db, settings, data)
+    blobs = storage.originals(settings).blobs
+    as_arrived = blobs.get(zstd_key(drive.content_sha256))
+    assert storage.originals(settings).compact(drive.content_sha256)
+    assert blobs.get(original_key(drive.content_sha256)) == as_arrived, "the same zstd bytes"
+    assert read_back(db, settings, drive.id) == data
+
+
+def test_a_zstd_original_of_the_layout_before_the_codec_is_served_then_moved(world):
+    db, settings = world
+    data = csv_bytes(simulated(seconds=15.0, seed=410))
+    drive = store(db, settings, data)
+    blobs = storage.originals(settings).blobs
+    sha = drive.content_sha256
+    assert read_back(db, settings, drive.id) == data, "served where it is"
+    assert layout.upgrade(db, settings).originals == 1
+    assert list(blobs.keys("originals/")) == [original_key(sha)], "moved, not copied"
+    assert csvpack.is_packed_csv(blobs.get(original_key(sha)))
+    assert read_back(db, settings, drive.id) == data, "byte for byte from its columns"
+    assert layout.upgrade(db, settings).originals == 0, "idempotent"
+    drives.delete(db=db, settings=settings, actor=TESTER, drive_id=drive.id)
+    assert list(blobs.keys("originals/")) == [], "deleted with its drive"
 
 
 def test_the_same_bytes_are_kept_once_and_go_with_their_last_drive(world):
@@ -92,7 +130,9 @@ def test_the_same_bytes_are_kept_once_and_go_with_their_last_drive(world):
     first = store(db, settings, data)
     second = store(db, settings, data)  # another vehicle, the same bytes
     blobs = storage.originals(settings).blobs
-    assert list(blobs.keys("originals/")) == [original_key(first.content_sha256)], "one blob"
+    assert list(blobs.keys("originals/")) == [zstd_key(first.content_sha256)], "one blob"
+    stored = blobs.get(zstd_key(first.content_sha256))
+    assert stored[:4] == b"\x28\xb5\x2f\xfd", "a Parquet file zstd-compressed"
     drives.delete(db=db, settings=settings, actor=TESTER, drive_id=first.id)
     assert read_back(db, settings, second.id) == data, "still the other drive's"
     drives.delete(db=db, settings=settings, actor=TESTER, drive_id=second.id)
@@ -110,7 +150,7 @@ def test_originals_of_the_old_layout_are_served_where_they_are_then_moved_forwar
     legacy = settings.uploads_dir / drive.content_sha256[:2] / drive.content_sha256
     legacy.parent.mkdir(parents=True, exist_ok=True)
     legacy.write_bytes(data)
-    originals.blobs.delete(original_key(drive.content_sha256))
+    originals.blobs.delete(zstd_key(drive.content_sha256))
     assert read_back(db, settings, drive.id) == data, "served where it is"
     assert layout.upgrade(db, settings).originals == 1
     assert not legacy.exists(), "moved, not copied"
@@ -137,7 +177,7 @@ def test_migrate_moves_a_data_dir_of_the_old_layout_forward_and_the_server_serve
         legacy = settings.uploads_dir / sha[:2] / sha
         legacy.parent.mkdir(parents=True, exist_ok=True)
         legacy.write_bytes(data)
-        storage.originals(settings).blobs.delete(original_key(sha))
+        storage.originals(settings).blobs.delete(zstd_key(sha))
         with db.write_session() as session:
             for row in drive_rows.wheels(session, drive.id):
                 blob = storage.wheel_blobs(settings).get(row.raw_key)
@@ -258,8 +298,13 @@ def test_only_old_blobs_no_row_names_are_swept(world):
     drive = store(db, settings, parquet_bytes(simulated(seconds=12.0, seed=407)))
     blobs = storage.wheel_blobs(settings)
     orphan = blobs.put(storage.EVENTS_PREFIX, b"left by a killed job")
+    # An original compacted while its drive was deleted (the compaction put it after the
+    # delete): no drive has its hash.
+    lost_original = original_key("ab" * 32)
+    blobs.blobs.put(lost_original, b"compacted too late")
     assert layout.sweep_orphans(db, settings) == 0, "a fresh blob may be a commit in flight"
-    assert layout.sweep_orphans(db, settings, older_than_s=-60) == 1
-    assert not blobs.blobs.exists(orphan)
+    assert layout.sweep_orphans(db, settings, older_than_s=-60) == 2
+    assert not blobs.blobs.exists(orphan) and not blobs.blobs.exists(lost_original)
     named = [key for _, _, key, _, _ in wheel_rows(db, drive.id)]
+    named.append(zstd_key(drive.content_sha256))
     assert all(blobs.blobs.exists(key) for key in named), "named blobs stay, however old"
