@@ -227,6 +227,8 @@ class Originals:
         when the CSV codec renders it back exactly, else the same zstd bytes. Whether there
         was one to move. Safe in many processes at once: the blob is put whole before the zstd
         one goes, and a reader tries the final key first."""
+        if not self.blobs.exists(zstd_key(sha256)):
+            return False  # compacted already (a reprocessed drive), or deleted
         self.legacy_root.mkdir(parents=True, exist_ok=True)
         names = [
             tempfile.mkstemp(prefix=f"{TEMP_PREFIX}{what}-", dir=self.legacy_root)
