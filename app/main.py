@@ -6,7 +6,6 @@ import logging
 import os
 from collections.abc import AsyncIterator
 from contextlib import asynccontextmanager
-from urllib.parse import quote
 
 from fastapi import FastAPI, Request
 from fastapi.exceptions import RequestValidationError
@@ -17,6 +16,7 @@ from starlette.exceptions import HTTPException as StarletteHTTPException
 
 from app.audit.router import router as audit_router
 from app.auth.deps import Public, SignInRequiredError, Viewer, route_table
+from app.auth.redirects import login_url
 from app.auth.router import router as auth_router
 from app.calibrations.router import router as calibrations_router
 from app.core.config import Settings
@@ -114,7 +114,7 @@ def _add_error_handlers(app: FastAPI) -> None:
     @app.exception_handler(SignInRequiredError)
     async def sign_in(request: Request, _exc: SignInRequiredError) -> RedirectResponse:
         target = request.url.path + (f"?{request.url.query}" if request.url.query else "")
-        return RedirectResponse(f"/login?next={quote(target, safe='')}", status_code=303)
+        return RedirectResponse(login_url(target), status_code=303)
 
     @app.exception_handler(Exception)
     async def internal_error(request: Request, exc: Exception) -> JSONResponse:

@@ -1,7 +1,7 @@
 """The browser app: one HTML shell for every page URL, its scripts, and plotly.js served locally
 (no CDN: labs are often offline). The pages talk only to the public REST API.
 
-Everything here needs a signed-in user except the login page and the two files it loads; a
+Everything here needs a signed-in user except the login page and the three files it loads; a
 signed-out browser asking for a page is sent to the login page, and back after it."""
 
 from __future__ import annotations
@@ -10,10 +10,11 @@ import posixpath
 from pathlib import Path
 
 from fastapi import APIRouter, Request
-from fastapi.responses import FileResponse, JSONResponse, Response
+from fastapi.responses import FileResponse, JSONResponse, RedirectResponse, Response
 from fastapi.staticfiles import StaticFiles
 
 from app.auth.deps import PageAdmin, PageViewer, Public, Viewer
+from app.auth.redirects import login_url, safe_next
 from app.core.openapi import allowed_methods
 
 STATIC_DIR = Path(__file__).resolve().parents[1] / "static"
@@ -42,8 +43,12 @@ def _html(name: str, status_code: int = 200) -> FileResponse:
     )
 
 
-@router.get("/login")
-def login_page(_: Public) -> FileResponse:
+@router.get("/login", response_model=None)
+def login_page(_: Public, next: str | None = None) -> FileResponse | RedirectResponse:
+    # A `next` that would leave the site is dropped before the page loads; the page's script
+    # checks again with the browser's own URL parser.
+    if next is not None and safe_next(next) != next:
+        return RedirectResponse(login_url(next), status_code=303)
     return _html("login.html")
 
 
@@ -55,6 +60,11 @@ async def login_style(request: Request, _: Public) -> Response:
 @router.get("/static/js/login.js")
 async def login_script(request: Request, _: Public) -> Response:
     return await _static.get_response("js/login.js", request.scope)
+
+
+@router.get("/static/js/next.js")
+async def login_next_script(request: Request, _: Public) -> Response:
+    return await _static.get_response("js/next.js", request.scope)
 
 
 @router.get("/static/{path:path}")

@@ -1,14 +1,10 @@
-// The login page: the only script that runs signed out. It posts JSON (a form from another site
+// The login page: the only script that runs signed out (with next.js). It posts JSON (a form from another site
 // cannot), then goes where the signed-out browser was sent from - a path on this site only.
+
+import { nextPath } from "./next.js";
 
 const form = document.getElementById("login");
 const error = document.getElementById("login-error");
-
-function nextPath() {
-  const next = new URLSearchParams(window.location.search).get("next") || "/";
-  // "/x" yes; "//evil.example" or "https://..." no: never an open redirect.
-  return next.startsWith("/") && !next.startsWith("//") && !next.startsWith("/\\") ? next : "/";
-}
 
 form.addEventListener("submit", async (event) => {
   event.preventDefault();
@@ -22,7 +18,7 @@ form.addEventListener("submit", async (event) => {
       body: JSON.stringify({ name: form.elements.name.value, password: form.elements.password.value }),
     });
     if (response.ok) {
-      window.location.assign(nextPath());
+      window.location.assign(nextPath(window.location.search, window.location.origin));
       return;
     }
     const body = await response.json().catch(() => ({}));

@@ -4,6 +4,8 @@ from __future__ import annotations
 
 from urllib.parse import urlsplit
 
+import pytest
+
 from bench.localserver import wait_for_js
 from tests.e2e.conftest import SCREENSHOTS, open_page, sign_in
 from tests.service.drive_files import csv_bytes, simulated
@@ -106,3 +108,15 @@ def test_the_audit_view_and_the_tokens_page(fleet, page):
         ".every(r => r.dataset.action.startsWith('token.'))",
     )
     assert page.console_errors == [], page.console_errors
+
+
+@pytest.mark.parametrize(
+    "sent", ["%2F%09%2Fevil.example%2F", "%2F%0A%2Fevil.example%2F", "%2F%0D%5Cevil.example"]
+)
+def test_signing_in_with_a_next_to_another_site_stays_on_this_one(fleet, page, sent):
+    """Issue 22, defect 3: each of the probe's forms took the browser to evil.example."""
+    svc, _ = fleet
+    page.goto(svc.url + f"/login?next={sent}")
+    sign_in(page, svc, "viewer")
+    page.wait_for_url(svc.url + "/")
+    assert urlsplit(page.url).netloc == urlsplit(svc.url).netloc, page.url

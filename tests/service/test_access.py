@@ -25,6 +25,7 @@ PUBLIC = {
     ("/login", "GET"),
     ("/static/style.css", "GET"),
     ("/static/js/login.js", "GET"),
+    ("/static/js/next.js", "GET"),  # login.js imports it
 }
 SAFE = {"GET", "HEAD", "OPTIONS"}
 MISSING_ID = 2_000_000_000  # an id no test makes: changes that are allowed touch nothing
@@ -396,6 +397,27 @@ def test_cors_is_off(service):
         simple = client.get("/api/vehicles", headers=origin)
     assert "access-control-allow-origin" not in preflight.headers
     assert "access-control-allow-origin" not in simple.headers
+
+
+def test_the_login_page_drops_a_next_that_leaves_the_site(service):
+    """Issue 22, defect 3: `/login?next=%2F%09%2Fevil.example%2F` took the browser to
+    http://evil.example/ after sign-in (a browser drops the tab). The page's script checks too
+    (tests/js/next.test.mjs); tests/e2e/test_access_flow.py signs in through each form."""
+    with service.anonymous() as client:
+        for sent in (
+            "%2F%09%2Fevil.example%2F",
+            "%2F%0A%2Fevil.example%2F",
+            "%2F%0D%5Cevil.example",
+        ):
+            response = client.get(f"/login?next={sent}")
+            assert response.status_code == 303, sent
+            assert response.headers["location"] == "/login", sent
+        kept = client.get("/login?next=%2Fvehicles%2F3")
+        assert kept.status_code == 200 and "Sign in" in kept.text
+        sent_away = client.get("//evil.example/")  # a page path that is another site's URL
+        assert sent_away.status_code == 303
+        assert sent_away.headers["location"] == "/login", "not /login?next=//evil.example/"
+        assert client.get("/static/js/next.js").status_code == 200, "the login page loads it"
 
 
 def test_the_pages_run_no_inline_script(service):
