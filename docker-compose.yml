@@ -34,8 +34,11 @@ x-app: &app
     TPMS_DB_MAX_OVERFLOW: "10"
     TPMS_WORKERS: "1"
     TPMS_BOOTSTRAP_TOKEN: ${TPMS_BOOTSTRAP_TOKEN:-}
-    # Only the proxy reaches the web servers: its X-Forwarded-For/-Proto are the client's.
-    TPMS_FORWARDED_ALLOW_IPS: "*"
+    # The client's address and scheme are taken from X-Forwarded-For/-Proto only when the
+    # proxy sent them: from its fixed address on the `edge` network. Anything else that
+    # reaches a web server (another container) cannot forge its address past the per-address
+    # login and rate limits.
+    TPMS_FORWARDED_ALLOW_IPS: &proxy_ip 172.30.251.2
   volumes:
     - uploads:/data
   depends_on:
@@ -113,6 +116,7 @@ services:
     command: ["python", "-m", "app", "serve", "--host", "0.0.0.0", "--port", "8000", "--no-worker"]
     expose:
       - "8000"
+    networks: [default, edge]
     healthcheck:
       test:
         - CMD
@@ -135,6 +139,9 @@ services:
     restart: unless-stopped
     ports:
       - "${TPMS_PORT:-8000}:8000"
+    networks:
+      edge:
+        ipv4_address: *proxy_ip
     configs:
       - source: nginx
         target: /etc/nginx/conf.d/default.conf
@@ -158,6 +165,14 @@ configs:
           proxy_read_timeout 300s;
         }
       }
+
+# The proxy and the web servers only: the proxy's address on it is the one trusted for
+# forwarded headers (TPMS_FORWARDED_ALLOW_IPS).
+networks:
+  edge:
+    ipam:
+      config:
+        - subnet: 172.30.251.0/24
 
 volumes:
   pgdata:

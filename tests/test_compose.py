@@ -5,6 +5,7 @@ one-shot migrate, one web server and two workers sharing one data directory."""
 
 from __future__ import annotations
 
+import ipaddress
 import os
 import re
 import shlex
@@ -51,6 +52,23 @@ def test_the_compose_file_has_the_scaled_out_topology():
     assert SERVICES["migrate"]["restart"] == "no", "a one-shot step must not be restarted"
     assert "healthcheck" in SERVICES["web"], "web has no health check"
     assert "/healthz" in " ".join(SERVICES["web"]["healthcheck"]["test"])
+
+
+def test_forwarded_headers_are_trusted_from_the_proxy_alone():
+    """Issue 22, defect 6: with "*", anything that reached a web container could forge its
+    address and pass the per-address limits."""
+    trusted = SERVICES["web"]["environment"]["TPMS_FORWARDED_ALLOW_IPS"]
+    assert "*" not in trusted and "," not in trusted, trusted
+    proxy_networks = SERVICES["proxy"]["networks"]
+    (shared,) = [n for n in proxy_networks if n in SERVICES["web"]["networks"]]
+    assert proxy_networks[shared]["ipv4_address"] == trusted, "the proxy's own fixed address"
+    subnet = ipaddress.ip_network(COMPOSE["networks"][shared]["ipam"]["config"][0]["subnet"])
+    assert ipaddress.ip_address(trusted) in subnet
+    for name, service in SERVICES.items():
+        networks = service.get("networks") or {}
+        if name != "proxy" and isinstance(networks, dict):
+            fixed = [n for n, given in networks.items() if (given or {}).get("ipv4_address")]
+            assert not fixed, f"{name} has a fixed address of its own on {fixed}"
 
 
 def test_web_and_workers_share_the_uploads_volume_at_the_data_dir():
