@@ -59,9 +59,12 @@ def search(
     if vehicle_id is not None:
         query = query.where(AuditEvent.vehicle_id == vehicle_id)
     if action is not None:
-        # "drive" matches every drive action, "drive.upload" only that one.
+        # "drive" matches every drive action, "drive.upload" only that one; "%" and "_" are
+        # characters of the name, not wildcards.
         prefix = action.rstrip(".") + "."
-        query = query.where((AuditEvent.action == action) | AuditEvent.action.startswith(prefix))
+        query = query.where(
+            (AuditEvent.action == action) | AuditEvent.action.startswith(prefix, autoescape=True)
+        )
     if since is not None:
         query = query.where(AuditEvent.at >= since)
     if until is not None:

@@ -105,10 +105,12 @@ class _PartReader:
         _, options = parse_options_header(self._headers.get(b"content-disposition", b""))
         self._name = options.get(b"name", b"").decode("utf-8", "replace")
         self._text.clear()
-        if self._name == FILE_FIELD and b"filename" in options:
+        # The part named "file" is the file, with a file name or without one (a script may
+        # leave it out or send it empty: the drive is then called "upload").
+        if self._name == FILE_FIELD:
             if self.incoming is not None:
                 raise BadInputError("the form has more than one 'file' part")
-            self.form.filename = options[b"filename"].decode("utf-8", "replace")
+            self.form.filename = options.get(b"filename", b"").decode("utf-8", "replace")
             self.incoming = IncomingFile(self.settings)
             if self.parse is not None:
                 self.form.parsing = self.parse(self.incoming.path, self.incoming.growing)

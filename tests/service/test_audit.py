@@ -163,6 +163,9 @@ def test_the_trail_holds_exactly_the_changes_the_test_made(fresh_service):
             "calibration.activate",
         ]
         assert events(bootstrap, until="2000-01-01T00:00:00") == []
+        # Issue 22, defect 14: the action is a name, not a LIKE pattern ("%" returned all).
+        for pattern in ("%", "_rive", "calibration%", "drive_upload"):
+            assert events(bootstrap, action=pattern) == [], pattern
         page = bootstrap.get("/api/audit", params={"limit": 2, "since": started})
         assert page.headers["x-total-count"] == str(len(expected)) and len(page.json()) == 2
 

@@ -141,6 +141,29 @@ def test_unknown_vehicle_and_missing_file(api, good_csv):
     assert response.status_code == 422 and "file" in response.json()["detail"]
 
 
+@pytest.mark.parametrize(
+    "disposition", ['form-data; name="file"; filename=""', 'form-data; name="file"']
+)
+def test_a_file_part_without_a_file_name_is_the_file(api, good_csv, disposition):
+    """Issue 22, defect 14: an empty file name made the part a text field ("form field 'file'
+    is longer than 65536 bytes")."""
+    vehicle = api.post("/api/vehicles", json=v70()).json()
+    boundary = "tpms-boundary"
+    body = (
+        f"--{boundary}\r\nContent-Disposition: {disposition}\r\n"
+        "Content-Type: text/csv\r\n\r\n".encode()
+        + good_csv
+        + f"\r\n--{boundary}--\r\n".encode()
+    )
+    response = api.post(
+        f"/api/vehicles/{vehicle['id']}/drives",
+        content=body,
+        headers={"content-type": f"multipart/form-data; boundary={boundary}"},
+    )
+    assert response.status_code == 202, response.text
+    assert api.get(f"/api/drives/{response.json()['id']}").json()["original_filename"] == "upload"
+
+
 def test_counter_beyond_this_vehicles_bits(api):
     vehicle = api.post("/api/vehicles", json=v70(**{"counter_bits": 12})).json()
     data = lines("wheel,counter", *many("FL", 300))
