@@ -6,6 +6,7 @@ they should not import the pipeline to do it.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from datetime import timedelta
 
 from app.core.config import Settings
@@ -17,28 +18,43 @@ from app.drives.models import DriveStatus
 MAX_ATTEMPTS = 3
 
 
-def reap(db: Database, settings: Settings, enqueue) -> int:
+@dataclass(frozen=True)
+class Requeued:
+    """Drives queued again: those whose worker stopped mid-drive, and those queued so long
+    that their wake-up was lost (a queue server that lost its data, say)."""
+
+    stopped: list[int]
+    lost: list[int]
+
+    @property
+    def total(self) -> int:
+        return len(self.stopped) + len(self.lost)
+
+
+def reap(db: Database, settings: Settings, enqueue) -> Requeued:
     """Queue again the drives whose worker died, or whose wake-up was lost; give up after
-    `MAX_ATTEMPTS` deaths. Returns how many drives were queued again."""
+    `MAX_ATTEMPTS` deaths."""
     now = utcnow()
     stale = timedelta(seconds=settings.stale_after_s)
-    requeue = []
+    stopped, lost = [], []
     with db.write_session() as session:
         for drive in repository.stale_jobs(
             session, processing_before=now - stale, queued_before=now - 5 * stale
         ):
             if drive.status == DriveStatus.processing:
                 drive.claim_generation += 1  # the stalled worker, if it wakes, cannot write
-            if drive.status == DriveStatus.processing and drive.attempts >= MAX_ATTEMPTS:
-                drive.status = DriveStatus.failed
-                drive.error = (
-                    f"gave up after {drive.attempts} attempts: the worker stopped "
-                    "responding each time (out of memory or killed?)"
-                )
-                continue
+                if drive.attempts >= MAX_ATTEMPTS:
+                    drive.status = DriveStatus.failed
+                    drive.error = (
+                        f"gave up after {drive.attempts} attempts: the worker stopped "
+                        "responding each time (out of memory or killed?)"
+                    )
+                    continue
+                stopped.append(drive.id)
+            else:
+                lost.append(drive.id)
             drive.status = DriveStatus.queued
             drive.queued_at = now
-            requeue.append(drive.id)
-    for drive_id in requeue:
+    for drive_id in stopped + lost:
         enqueue(drive_id)
-    return len(requeue)
+    return Requeued(stopped, lost)

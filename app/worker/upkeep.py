@@ -83,9 +83,17 @@ class Upkeep:
             self._failing.discard(what)
 
     def _reap(self) -> None:
-        n = reap(self.db, self.settings, self.queue.enqueue)
-        if n:
-            log.warning("queued %d drive(s) again whose worker had stopped", n)
+        requeued = reap(self.db, self.settings, self.queue.enqueue)
+        if requeued.stopped:
+            log.warning("queued %d drive(s) again whose worker had stopped", len(requeued.stopped))
+        if requeued.lost:
+            waited_s = 5 * self.settings.stale_after_s
+            log.warning(
+                "queued %d drive(s) again that waited over %g s with no worker taking them "
+                "(their wake-up was lost: did the queue's server lose its data?)",
+                len(requeued.lost),
+                waited_s,
+            )
 
     def _advance_runs(self) -> None:
         if sent := advance_runs(self.db, self.settings, self.queue.enqueue):

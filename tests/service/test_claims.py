@@ -1,6 +1,7 @@
 """Claims on a real SQLite file and a real PostgreSQL database, with real migrations: one holder
 per drive, and only the holder of the current claim writes results (issue 9, defects 1 and 2)."""
 
+import logging
 import threading
 from io import BytesIO
 
@@ -15,6 +16,8 @@ from app.drives import service as drives
 from app.vehicles import service as vehicles
 from app.vehicles.schemas import VehicleCreate
 from app.worker import reaper, tasks
+from app.worker.queue import JobQueue
+from app.worker.upkeep import Upkeep
 from tests.service.drive_files import parquet_bytes, simulated, v70
 
 TESTER = Actor.local("test", Via.cli)  # the actor its changes are recorded as
@@ -99,7 +102,7 @@ def test_a_reaped_claim_cannot_write_after_its_worker_wakes_up(world):
     requeued: list[int] = []
     # A reaper for which every heartbeat is stale (bypassing the settings' own check).
     impatient = settings.model_copy(update={"stale_after_s": 0.0})
-    assert reaper.reap(db, impatient, requeued.append) == 1 and requeued == [drive_id]
+    assert reaper.reap(db, impatient, requeued.append).stopped == [drive_id] == requeued
     assert tasks.store(db, stalled, computed) == "superseded"
     assert status(db, drive_id)[0] == "queued"
 
@@ -122,3 +125,19 @@ def test_concurrent_claims_of_one_drive_give_exactly_one_holder(world):
             t.join()
         holders = [c for c in got if c is not None]
         assert len(holders) == 1, f"trial {trial}: {len(holders)} holders"
+
+
+def test_a_lost_wake_up_is_logged_as_one_not_as_a_stopped_worker(world, caplog):
+    """Issue 22, defect 14: after a Redis loss the log said the drives were queued again
+    "whose worker had stopped"; no worker had taken them."""
+    db, settings, upload = world
+    waiting = upload(85)  # queued, its wake-up never sent (the tests claim by hand)
+    patient_queue = JobQueue(settings)
+    # Every queued drive counts as waiting too long (bypassing the settings' own check).
+    impatient = settings.model_copy(update={"stale_after_s": 0.0})
+    with caplog.at_level(logging.WARNING, logger="app.worker.upkeep"):
+        Upkeep(db, impatient, patient_queue).run_once()
+    messages = [r.getMessage() for r in caplog.records]
+    assert any("their wake-up was lost" in m for m in messages), messages
+    assert not any("whose worker had stopped" in m for m in messages), messages
+    assert status(db, waiting)[0] == "queued"
