@@ -144,7 +144,15 @@ Format = Annotated[
 WindowEnd = Annotated[float | None, Query(description="end of the time window, s")]
 
 
-@router.get("/api/drives/{drive_id}/resonance", response_model=WheelSeries)
+# `format=csv` answers a CSV file (one row per sample, every stored sample) instead of JSON.
+SERIES_AS_CSV: dict[int | str, dict[str, Any]] = {
+    200: {"content": {"text/csv": {"schema": {"type": "string"}}}}
+}
+
+
+@router.get(
+    "/api/drives/{drive_id}/resonance", response_model=WheelSeries, responses=SERIES_AS_CSV
+)
 def get_resonance(
     drive_id: Id,
     ctx: Context,
@@ -167,7 +175,9 @@ def get_resonance(
     )
 
 
-@router.get("/api/drives/{drive_id}/speed", response_model=WheelSeries)
+@router.get(
+    "/api/drives/{drive_id}/speed", response_model=WheelSeries, responses=SERIES_AS_CSV
+)
 def get_speed(
     drive_id: Id,
     ctx: Context,

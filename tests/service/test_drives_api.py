@@ -183,6 +183,19 @@ def test_series_download_as_csv(api, vehicle):
     assert (
         len(periodogram["f_hz"]) == len(periodogram["raw_db"]) == len(periodogram["corrected_db"])
     )
+    # Each content type these answer is the schema's (issue 22, defect 14: schemathesis found
+    # text/csv undocumented).
+    spec = api.get("/openapi.json").json()["paths"]
+    for path, params in (
+        ("resonance", {"format": "csv"}),
+        ("speed", {"format": "csv"}),
+        ("resonance", {}),
+        ("file", {}),
+    ):
+        answered = api.get(f"/api/drives/{drive_id}/{path}", params=params)
+        media = answered.headers["content-type"].split(";")[0]
+        documented = spec[f"/api/drives/{{drive_id}}/{path}"]["get"]["responses"]["200"]
+        assert media in documented["content"], (path, params, media, documented)
 
 
 def test_drive_metadata_can_be_edited_after_the_drive(api, vehicle):
