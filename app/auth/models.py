@@ -56,8 +56,9 @@ class ApiToken(Base):
 
 class LoginSession(Base):
     """A browser's signed-in session: the cookie holds a random secret, the table its SHA-256,
-    so a copy of the database signs nobody in. Ends at `expires_at`, at logout, or when the
-    user is disabled, gets a new password or another role."""
+    so a copy of the database signs nobody in. Its CSRF token is derived from the secret
+    (`app.auth.service.csrf_token_for`), so the table holds none either. Ends at `expires_at`,
+    at logout, or when the user is disabled, gets a new password or another role."""
 
     __tablename__ = "login_session"
     __table_args__ = ({"sqlite_autoincrement": True},)
@@ -65,8 +66,6 @@ class LoginSession(Base):
     id: Mapped[int] = mapped_column(Integer, primary_key=True)
     user_id: Mapped[int] = mapped_column(ForeignKey("app_user.id"), index=True)
     token_hash: Mapped[str] = mapped_column(String(64), unique=True)
-    # Sent back by the page in X-CSRF-Token on every change (synchronizer token).
-    csrf_token: Mapped[str] = mapped_column(String(64))
     created_at: Mapped[datetime] = mapped_column(DateTime, default=utcnow)
     expires_at: Mapped[datetime] = mapped_column(DateTime)
     revoked_at: Mapped[datetime | None] = mapped_column(DateTime, nullable=True)

@@ -7,6 +7,7 @@ cookies - 256 random bits each - as SHA-256.
 
 from __future__ import annotations
 
+import base64
 import hashlib
 import hmac
 import re
@@ -347,7 +348,15 @@ def authenticate_session(*, db: Database, secret: str, address: str | None) -> S
         session_id=login.id,
         address=address,
     )
-    return SignedIn(actor, login.csrf_token, login.expires_at)
+    return SignedIn(actor, csrf_token_for(secret), login.expires_at)
+
+
+def csrf_token_for(secret: str) -> str:
+    """The CSRF token of the session whose cookie holds `secret` (synchronizer token): sent
+    back by the page in X-CSRF-Token on every change. Derived, not stored: the database keeps
+    only the secret's hash, so it holds neither."""
+    mac = hmac.new(secret.encode(), b"tpms csrf token", hashlib.sha256).digest()
+    return base64.urlsafe_b64encode(mac).rstrip(b"=").decode()
 
 
 @dataclass(frozen=True)
@@ -386,7 +395,8 @@ def login(
                 details={"reason": reason},
             )
         raise NotAuthenticatedError("wrong name or password")
-    secret, csrf = secrets.token_urlsafe(32), secrets.token_urlsafe(32)
+    secret = secrets.token_urlsafe(32)
+    csrf = csrf_token_for(secret)
     now = utcnow()
     expires_at = now + timedelta(seconds=settings.session_ttl_s)
     with db.write_session() as session:
@@ -397,7 +407,6 @@ def login(
         login_session = LoginSession(
             user_id=user.id,
             token_hash=_digest(secret),
-            csrf_token=csrf,
             created_at=now,
             expires_at=expires_at,
             address=address,

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import contextlib
+import os
 from functools import cached_property
 from pathlib import Path
 
@@ -191,7 +193,7 @@ class Settings(BaseSettings):
     def sqlalchemy_url(self) -> str:
         if self.database_url:
             return self.database_url
-        return f"sqlite:///{(self.data_dir / 'tpms.sqlite3').resolve()}"
+        return f"sqlite:///{(self.data_dir / SQLITE_FILE).resolve()}"
 
     @property
     def cors_origin_list(self) -> list[str]:
@@ -206,5 +208,34 @@ class Settings(BaseSettings):
         return self.max_upload_mb * 1024 * 1024
 
     def prepare_dirs(self) -> None:
-        self.data_dir.mkdir(parents=True, exist_ok=True)
-        self.uploads_dir.mkdir(parents=True, exist_ok=True)
+        """The data directory and its uploads directory, private to the service's user (0700),
+        and the SQLite file with its journal files 0600: they hold password hashes and the
+        audit trail, and the blobs the drives. An older directory is tightened the same way."""
+        for directory in (self.data_dir, self.uploads_dir):
+            directory.mkdir(mode=0o700, parents=True, exist_ok=True)
+            _private(directory)
+        if not self.database_url:
+            database = self.data_dir / SQLITE_FILE
+            if not database.exists():
+                # Created empty with its mode (SQLite takes an empty file as a new database,
+                # and gives its -wal and -shm files the database's mode).
+                os.close(os.open(database, os.O_CREAT | os.O_WRONLY, 0o600))
+            for path in (
+                database,
+                *(database.with_name(database.name + suffix) for suffix in JOURNALS),
+            ):
+                if path.exists():
+                    _private(path)
+
+
+SQLITE_FILE = "tpms.sqlite3"
+JOURNALS = ("-wal", "-shm", "-journal")
+
+
+def _private(path: Path) -> None:
+    """Take away the group's and others' permissions (a no-op when they have none, or the
+    path is not ours to change)."""
+    mode = path.stat().st_mode & 0o777
+    if mode & 0o077:
+        with contextlib.suppress(PermissionError):  # someone else's mount point: left as it is
+            path.chmod(mode & 0o700)

@@ -10,6 +10,7 @@ schema at head and does nothing.
 from __future__ import annotations
 
 import fcntl
+import os
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
@@ -37,7 +38,8 @@ def alembic_config(settings: Settings, connection: Connection | None = None) -> 
 
 @contextmanager
 def _sqlite_lock(settings: Settings) -> Iterator[None]:
-    with (settings.data_dir / "migrate.lock").open("a") as fh:
+    lock = settings.data_dir / "migrate.lock"
+    with os.fdopen(os.open(lock, os.O_CREAT | os.O_WRONLY | os.O_APPEND, 0o600), "a") as fh:
         fcntl.flock(fh, fcntl.LOCK_EX)  # released when the file closes, or the process dies
         yield
 

@@ -150,9 +150,7 @@ SERIES_AS_CSV: dict[int | str, dict[str, Any]] = {
 }
 
 
-@router.get(
-    "/api/drives/{drive_id}/resonance", response_model=WheelSeries, responses=SERIES_AS_CSV
-)
+@router.get("/api/drives/{drive_id}/resonance", response_model=WheelSeries, responses=SERIES_AS_CSV)
 def get_resonance(
     drive_id: Id,
     ctx: Context,
@@ -175,9 +173,7 @@ def get_resonance(
     )
 
 
-@router.get(
-    "/api/drives/{drive_id}/speed", response_model=WheelSeries, responses=SERIES_AS_CSV
-)
+@router.get("/api/drives/{drive_id}/speed", response_model=WheelSeries, responses=SERIES_AS_CSV)
 def get_speed(
     drive_id: Id,
     ctx: Context,
