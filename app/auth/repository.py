@@ -9,11 +9,30 @@ from sqlalchemy import func, select, update
 from sqlalchemy.orm import Session
 
 from app.auth.models import ApiToken, LoginSession, User
+from app.auth.roles import Role
 from app.core.db import rows_changed
 
 
 def user(session: Session, user_id: int) -> User | None:
     return session.get(User, user_id)
+
+
+def lock_active_admins(session: Session) -> list[int]:
+    """The ids of the enabled admins, their rows locked (in id order, so that two changes
+    never wait for each other) until the transaction ends; on SQLite the write transaction
+    holds the database already. A change waiting here reads the rows as the one before it
+    left them."""
+    query = (
+        select(User.id)
+        .where(User.role == str(Role.admin), User.disabled.is_(False))
+        .order_by(User.id)
+        .with_for_update()
+    )
+    return list(session.scalars(query))
+
+
+def user_for_update(session: Session, user_id: int) -> User | None:
+    return session.get(User, user_id, with_for_update=True, populate_existing=True)
 
 
 def user_by_name(session: Session, name: str) -> User | None:

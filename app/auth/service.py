@@ -132,8 +132,18 @@ def update_user(
         raise ConflictError("you cannot disable yourself or change your own role")
     now = utcnow()
     with db.write_session() as session:
-        user = found(repository.user(session, user_id), "user", user_id)
+        admins: list[int] = []
+        if role is not None or disabled:
+            # Two admins demoting each other at once must not leave none: the second waits for
+            # the first, then counts the admins it left.
+            admins = repository.lock_active_admins(session)
+        user = found(repository.user_for_update(session, user_id), "user", user_id)
         before = _user_details(user)
+        demoted = (role is not None and role != Role.admin) or bool(disabled)
+        if demoted and admins == [user.id]:
+            raise ConflictError(
+                f"{user.name} is the last enabled admin: make another user admin first"
+            )
         if role is not None:
             user.role = str(role)
         if disabled is not None:

@@ -14,6 +14,13 @@ def get(session: Session, vehicle_id: int) -> Vehicle | None:
     return session.get(Vehicle, vehicle_id)
 
 
+def get_for_update(session: Session, vehicle_id: int) -> Vehicle | None:
+    """The vehicle, its row locked until the transaction ends (on PostgreSQL; a SQLite write
+    transaction holds the whole database already): a concurrent change waits, then reads what
+    this one wrote."""
+    return session.get(Vehicle, vehicle_id, with_for_update=True, populate_existing=True)
+
+
 def get_many(session: Session, vehicle_ids: Sequence[int]) -> list[Vehicle]:
     """The vehicles that exist among these, in the order asked."""
     found = {v.id: v for v in session.scalars(select(Vehicle).where(Vehicle.id.in_(vehicle_ids)))}

@@ -70,7 +70,9 @@ def update(*, db: Database, actor: Actor, vehicle_id: int, data: VehicleUpdate) 
 
 
 def _update(session: Session, actor: Actor, vehicle_id: int, data: VehicleUpdate) -> Vehicle:
-    vehicle = get(session=session, vehicle_id=vehicle_id)
+    # Locked: what the audit record calls "before" is what this change replaced, also when
+    # two admins change the vehicle at once.
+    vehicle = found(repository.get_for_update(session, vehicle_id), "vehicle", vehicle_id)
     changes = data.model_dump(exclude_unset=True)
     if changes.get("name") is not None:
         _require_unique_name(session, changes["name"], vehicle_id)
