@@ -10,6 +10,7 @@ import httpx
 import pytest
 
 from app.auth.deps import CSRF_HEADER, SESSION_COOKIE, route_table
+from app.auth.redirects import login_url
 from app.auth.roles import ROLES, Role
 from app.core.config import Settings
 from app.core.security import CONTENT_SECURITY_POLICY
@@ -150,7 +151,8 @@ def test_each_role_against_each_route(service, objects, path, method, needed):
         response = request(anonymous, method, existing)
     if is_page:
         assert response.status_code == 303, f"anonymous {method} {existing}: {response.status_code}"
-        assert response.headers["location"].startswith("/login?next="), response.headers
+        # Back to the page after sign-in (home needs no `next`).
+        assert response.headers["location"] == login_url(existing), response.headers
     else:
         assert response.status_code == 401, f"anonymous {method} {existing}: {response.text}"
     for role in ROLES:
