@@ -70,3 +70,20 @@ class LoginSession(Base):
     expires_at: Mapped[datetime] = mapped_column(DateTime)
     revoked_at: Mapped[datetime | None] = mapped_column(DateTime, nullable=True)
     address: Mapped[str | None] = mapped_column(String(64), nullable=True)
+
+
+class LoginAttempt(Base):
+    """A sign-in with a password, counted against the account's and the address's allowance
+    before its password is checked (`app.auth.service.login`): parallel guesses queue for the
+    count one by one, so no more than the allowance are ever checked. A failed attempt stays
+    until it leaves the window; a successful one is removed. One still `pending` (its process
+    died mid-check) counts as failed until it leaves the window."""
+
+    __tablename__ = "login_attempt"
+    __table_args__ = ({"sqlite_autoincrement": True},)
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    account: Mapped[str] = mapped_column(String(64), index=True)
+    address: Mapped[str | None] = mapped_column(String(64), nullable=True, index=True)
+    at: Mapped[datetime] = mapped_column(DateTime, index=True)
+    failed: Mapped[bool] = mapped_column(Boolean, default=False)  # False: still being checked

@@ -1,14 +1,14 @@
-"""Every query of users, tokens and login sessions."""
+"""Every query of users, tokens, login sessions and login attempts."""
 
 from __future__ import annotations
 
 from collections.abc import Sequence
 from datetime import datetime
 
-from sqlalchemy import func, select, update
+from sqlalchemy import delete, func, select, update
 from sqlalchemy.orm import Session
 
-from app.auth.models import ApiToken, LoginSession, User
+from app.auth.models import ApiToken, LoginAttempt, LoginSession, User
 from app.auth.roles import Role
 from app.core.db import rows_changed
 
@@ -96,3 +96,42 @@ def end_sessions(session: Session, user_id: int, at: datetime) -> int:
         .where(LoginSession.user_id == user_id, LoginSession.revoked_at.is_(None))
         .values(revoked_at=at),
     )
+
+
+def queue_for_login_count(session: Session, keys: Sequence[str]) -> None:
+    """Make other sign-ins of these accounts or addresses wait until this transaction ends
+    (PostgreSQL: transaction-level advisory locks, taken in one order; a SQLite write
+    transaction holds the whole database already)."""
+    if session.get_bind().dialect.name != "postgresql":
+        return
+    for key in sorted(set(keys)):
+        session.execute(select(func.pg_advisory_xact_lock(func.hashtext(key))))
+
+
+def login_attempts_since(
+    session: Session, since: datetime, *, account: str | None = None, address: str | None = None
+) -> tuple[int, datetime | None]:
+    """How many attempts (failed, or still being checked) of the account or from the address
+    since `since`, and the time of the oldest."""
+    query = select(func.count(LoginAttempt.id), func.min(LoginAttempt.at)).where(
+        LoginAttempt.at >= since
+    )
+    if account is not None:
+        query = query.where(LoginAttempt.account == account)
+    if address is not None:
+        query = query.where(LoginAttempt.address == address)
+    count, oldest = session.execute(query).one()
+    return int(count), oldest
+
+
+def forget_login_attempts(session: Session, before: datetime) -> None:
+    session.execute(delete(LoginAttempt).where(LoginAttempt.at < before))
+
+
+def settle_login_attempt(session: Session, attempt_id: int, *, failed: bool) -> None:
+    if failed:
+        session.execute(
+            update(LoginAttempt).where(LoginAttempt.id == attempt_id).values(failed=True)
+        )
+    else:
+        session.execute(delete(LoginAttempt).where(LoginAttempt.id == attempt_id))

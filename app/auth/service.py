@@ -18,7 +18,7 @@ from datetime import datetime, timedelta
 
 from app.audit import service as audit
 from app.auth import passwords, repository
-from app.auth.models import ApiToken, LoginSession, User
+from app.auth.models import ApiToken, LoginAttempt, LoginSession, User
 from app.auth.roles import Actor, Role, Via
 from app.core.config import Settings
 from app.core.db import Database, utcnow
@@ -385,17 +385,23 @@ def login(
     whatever was wrong. Every attempt is in the audit trail."""
     tried = (name or "").strip().lower()[:64]
     attempt = Actor(name=tried or "-", role=Role.viewer, via=Via.password, address=address)
-    _refuse_while_throttled(db, settings, attempt)
-    user = None
-    if re.fullmatch(NAME_PATTERN, tried):
-        with db.read_session() as session:
-            user = repository.user_by_name(session, tried)
-    matches = passwords.verify(user.password_hash if user else None, password or "")
+    attempt_id = _admit(db, settings, attempt)
+    try:
+        user = None
+        if re.fullmatch(NAME_PATTERN, tried):
+            with db.read_session() as session:
+                user = repository.user_by_name(session, tried)
+        matches = passwords.verify(user.password_hash if user else None, password or "")
+    except BaseException:
+        with db.write_session() as session:
+            repository.settle_login_attempt(session, attempt_id, failed=True)
+        raise
     if user is None or not matches or user.disabled:
         reason = (
             "no such user" if user is None else "wrong password" if not matches else "user disabled"
         )
         with db.write_session() as session:
+            repository.settle_login_attempt(session, attempt_id, failed=True)
             audit.record(
                 session,
                 replace(attempt, user_id=user.id if user else None),
@@ -410,6 +416,7 @@ def login(
     now = utcnow()
     expires_at = now + timedelta(seconds=settings.session_ttl_s)
     with db.write_session() as session:
+        repository.settle_login_attempt(session, attempt_id, failed=False)
         if user.password_hash and passwords.needs_rehash(user.password_hash):
             fresh = repository.user(session, user.id)
             if fresh is not None:
@@ -435,26 +442,42 @@ def login(
     return NewSession(user, secret, csrf, expires_at)
 
 
-def _refuse_while_throttled(db: Database, settings: Settings, attempt: Actor) -> None:
+def _admit(db: Database, settings: Settings, attempt: Actor) -> int:
+    """Count the attempt against the account's and the address's allowance and admit it (the
+    id of its row, to settle once the password is checked), or refuse it with 429. The count
+    and the row are one transaction that attempts of the same account or address take one at
+    a time (`repository.queue_for_login_count`), so parallel guesses cannot all pass a count
+    that none of them has added to yet; attempts still being checked count as failures."""
     now = utcnow()
     since = now - timedelta(seconds=settings.login_window_s)
-    checks = [
-        ("account", settings.login_max_failures_per_account, {"actor_name": attempt.name}),
+    checks: list[tuple[str, int, dict[str, str]]] = [
+        ("account", settings.login_max_failures_per_account, {"account": attempt.name}),
     ]
     if attempt.address:
         checks.append(
             ("address", settings.login_max_failures_per_address, {"address": attempt.address})
         )
-    for what, limit, where in checks:
-        count, oldest = audit.count_since(db=db, action="auth.login_failed", since=since, **where)
-        if count >= limit and oldest is not None:
-            retry_s = (oldest - since).total_seconds()
-            with db.write_session() as session:
+    refused: tuple[str, float] | None = None
+    with db.write_session() as session:
+        keys = [f"{what}:{value}" for what, _, where in checks for value in where.values()]
+        repository.queue_for_login_count(session, keys)
+        repository.forget_login_attempts(session, since)
+        for what, limit, where in checks:
+            count, oldest = repository.login_attempts_since(session, since, **where)
+            if count >= limit and oldest is not None:
+                refused = (what, (oldest - since).total_seconds())
                 audit.record(session, attempt, "auth.login_throttled", details={"by": what})
-            raise TooManyRequestsError(
-                f"too many failed logins for this {what}; try again in {int(retry_s) + 1} s",
-                retry_s,
-            )
+                break
+        else:
+            row = LoginAttempt(account=attempt.name, address=attempt.address, at=now)
+            session.add(row)
+            session.flush()
+            return row.id
+    assert refused is not None  # admitted attempts returned above
+    what, retry_s = refused
+    raise TooManyRequestsError(
+        f"too many failed logins for this {what}; try again in {int(retry_s) + 1} s", retry_s
+    )
 
 
 def logout(*, db: Database, actor: Actor) -> None:

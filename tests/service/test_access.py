@@ -4,7 +4,10 @@ the route table, and each way in that must be refused."""
 from __future__ import annotations
 
 import re
+import threading
 import time
+from collections import Counter
+from concurrent.futures import ThreadPoolExecutor
 
 import httpx
 import pytest
@@ -357,6 +360,34 @@ def test_brute_force_login_is_throttled_per_account_and_per_address(fresh_servic
         "auth.login_throttled",
     ], actions
     assert all(e["address"] == "127.0.0.1" for e in events)
+
+
+def test_parallel_guesses_get_no_more_tries_than_the_limit(fresh_service):
+    """Issue 22, defect 2: 60 logins at once for one account, 59 wrong and 1 right, got 43
+    answers of 401 (43 guesses checked) against a limit of 5: each counted before any was
+    recorded. Two web processes, so the count is shared through the database."""
+    fresh_service.env |= {"TPMS_WEB_PROCESSES": "2"}
+    fresh_service.start_server(worker=False)
+    name, password = fresh_service.user("viewer")
+    tries = ["guess-guess"] * 59 + [password]
+    start = threading.Barrier(len(tries))
+
+    def attempt(given: str) -> int:
+        with fresh_service.anonymous() as client:
+            start.wait()
+            return client.post(
+                "/api/auth/login", json={"name": name, "password": given}
+            ).status_code
+
+    with ThreadPoolExecutor(len(tries)) as pool:
+        codes = list(pool.map(attempt, tries))
+    counted = Counter(codes)
+    assert set(counted) <= {200, 401, 429}, counted
+    assert counted[401] + counted[200] <= 5, f"more tries than the limit were checked: {counted}"
+    assert counted[401] >= 1 and counted[429] >= 54, counted
+    with fresh_service.client() as admin:
+        failed = admin.get("/api/audit", params={"action": "auth.login_failed", "limit": 100})
+    assert len(failed.json()) == counted[401], "each checked guess audited, no more"
 
 
 def test_requests_past_the_rate_limit_get_429_with_retry_after(fresh_service):
