@@ -82,6 +82,10 @@ def authenticate(request: Request) -> Actor:
 
 
 def _rate_key(actor: Actor) -> str:
+    # One allowance per user, however many tokens and sessions they hold (a viewer with 100
+    # tokens had 100 allowances).
+    if actor.user_id is not None:
+        return f"user:{actor.user_id}"
     if actor.via == Via.token:
         return f"token:{actor.token_id}"
     if actor.via == Via.session:

@@ -98,6 +98,16 @@ def end_sessions(session: Session, user_id: int, at: datetime) -> int:
     )
 
 
+def live_tokens(session: Session, user_id: int, now: datetime) -> int:
+    """How many of the user's tokens are neither revoked nor expired."""
+    query = select(func.count(ApiToken.id)).where(
+        ApiToken.user_id == user_id,
+        ApiToken.revoked_at.is_(None),
+        (ApiToken.expires_at.is_(None)) | (ApiToken.expires_at > now),
+    )
+    return int(session.scalar(query) or 0)
+
+
 def queue_for_login_count(session: Session, keys: Sequence[str]) -> None:
     """Make other sign-ins of these accounts or addresses wait until this transaction ends
     (PostgreSQL: transaction-level advisory locks, taken in one order; a SQLite write

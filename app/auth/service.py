@@ -36,6 +36,9 @@ from app.core.errors import (
 NAME_PATTERN = r"^[a-z0-9][a-z0-9._@-]{0,63}$"
 TOKEN_PREFIX = "tpms_"  # lets secret scanners (and people) recognise a leaked token
 MAX_TOKEN_DAYS = 3660
+# Live (unrevoked, unexpired) tokens a user may hold: a script or two per purpose, with room;
+# not a way around the per-user rate allowance or an audit trail of thousands.
+MAX_TOKENS_PER_USER = 50
 # last_used_at is written at most this often per token: a script's every request would
 # otherwise be a write, and on SQLite writes queue.
 LAST_USED_RESOLUTION = timedelta(seconds=60)
@@ -218,7 +221,13 @@ def create_token(
     secret = TOKEN_PREFIX + secrets.token_urlsafe(32)
     now = utcnow()
     with db.write_session() as session:
-        owner = found(repository.user(session, owner_id), "user", owner_id)
+        # Locked, so that tokens created at once are counted one after the other.
+        owner = found(repository.user_for_update(session, owner_id), "user", owner_id)
+        if repository.live_tokens(session, owner_id, now) >= MAX_TOKENS_PER_USER:
+            raise ConflictError(
+                f"{owner.name} holds {MAX_TOKENS_PER_USER} live tokens, the most a user may: "
+                "revoke one first (DELETE /api/tokens/{id})"
+            )
         owner_role = Role(owner.role)
         granted = role or owner_role
         if not owner_role.covers(granted) or not actor.role.covers(granted):

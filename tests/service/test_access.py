@@ -12,10 +12,13 @@ from concurrent.futures import ThreadPoolExecutor
 import httpx
 import pytest
 
+from app.auth import service as auth
 from app.auth.deps import CSRF_HEADER, SESSION_COOKIE, route_table
 from app.auth.redirects import login_url
-from app.auth.roles import ROLES, Role
+from app.auth.roles import ROLES, Actor, Role, Via
 from app.core.config import Settings
+from app.core.db import Database
+from app.core.errors import ConflictError
 from app.core.security import CONTENT_SECURITY_POLICY
 from app.main import create_app
 from tests.conftest import SQLITE
@@ -400,6 +403,35 @@ def test_requests_past_the_rate_limit_get_429_with_retry_after(fresh_service):
         assert limited.status_code == 429 and 1 <= int(limited.headers["retry-after"]) <= 2
     with fresh_service.anonymous() as anonymous:
         assert anonymous.get("/healthz").status_code == 200, "the health check is not limited"
+
+
+def test_a_users_tokens_share_one_allowance_and_a_user_holds_at_most_so_many(fresh_service):
+    """Issue 22, defect 4: a viewer created 100 tokens, each with an allowance of its own."""
+    fresh_service.env |= {"TPMS_RATE_LIMIT_PER_S": "0.5", "TPMS_RATE_LIMIT_BURST": "3"}
+    fresh_service.start_server(worker=False)
+    name, _ = fresh_service.user("viewer")
+    settings = Settings(
+        data_dir=fresh_service.data_dir, database_url=fresh_service.env.get("TPMS_DATABASE_URL")
+    )
+    db = Database.from_settings(settings)
+    try:
+        viewer = auth.user_named(db=db, name=name)
+        as_viewer = Actor(name=name, role=Role.viewer, via=Via.session, user_id=viewer.id)
+        made = [
+            auth.create_token(db=db, actor=as_viewer, name=f"script {i}")
+            for i in range(auth.MAX_TOKENS_PER_USER)
+        ]
+        with pytest.raises(ConflictError, match="revoke one first"):
+            auth.create_token(db=db, actor=as_viewer, name="one too many")
+        auth.revoke_token(db=db, actor=as_viewer, token_id=made[0].token.id)
+        auth.create_token(db=db, actor=as_viewer, name="in its place")
+    finally:
+        db.dispose()
+    codes = []
+    for new in made[1:5]:  # four tokens, one request each
+        with fresh_service.client(new.secret) as script:
+            codes.append(script.get("/api/vehicles").status_code)
+    assert codes == [200, 200, 200, 429], codes
 
 
 # --- headers ---------------------------------------------------------------------------------
