@@ -12,6 +12,7 @@ from fastapi.exceptions import RequestValidationError
 from fastapi.middleware.cors import CORSMiddleware
 from fastapi.middleware.gzip import GZipMiddleware
 from fastapi.responses import JSONResponse, RedirectResponse, Response
+from sqlalchemy.exc import DBAPIError, DisconnectionError
 from starlette.exceptions import HTTPException as StarletteHTTPException
 
 from app.audit.router import router as audit_router
@@ -22,7 +23,8 @@ from app.calibrations.router import router as calibrations_router
 from app.core.config import Settings
 from app.core.db import Database
 from app.core.deps import AppContext
-from app.core.errors import DomainError
+from app.core.errors import DomainError, as_unavailable
+from app.core.lingering import DrainBeforeRefusal
 from app.core.openapi import allowed_methods, truthful_openapi
 from app.core.ratelimit import RateLimiter
 from app.core.security import SecurityHeaders
@@ -116,6 +118,21 @@ def _add_error_handlers(app: FastAPI) -> None:
         target = request.url.path + (f"?{request.url.query}" if request.url.query else "")
         return RedirectResponse(login_url(target), status_code=303)
 
+    async def storage_failure(request: Request, exc: Exception) -> JSONResponse:
+        # A failure of the storage under the service, not of the request or our code: say so,
+        # and when to try again. (Its own handler, not the catch-all's: that one answers from
+        # outside every middleware, past the unread body's drain.)
+        outage = as_unavailable(exc)
+        if outage is None:
+            return await internal_error(request, exc)
+        log.warning("%s %s: %s (%s)", request.method, request.url.path, outage.detail, exc)
+        return JSONResponse(
+            {"detail": outage.detail}, status_code=outage.status_code, headers=outage.headers
+        )
+
+    for failure in (DBAPIError, DisconnectionError, OSError):
+        app.add_exception_handler(failure, storage_failure)
+
     @app.exception_handler(Exception)
     async def internal_error(request: Request, exc: Exception) -> JSONResponse:
         # The trace goes to the log only: it names files and settings no client should see.
@@ -173,6 +190,9 @@ def _add_middleware(app: FastAPI, settings: Settings) -> None:
             expose_headers=["X-Total-Count", "Retry-After"],
         )
     app.add_middleware(SecurityHeaders)
+    # Outermost: whatever answers early (a handler, a dependency, the error handlers) has the
+    # request's unread body drained first.
+    app.add_middleware(DrainBeforeRefusal)
 
 
 def is_page_request(request: Request) -> bool:

@@ -111,6 +111,8 @@ class _PartReader:
             if self.incoming is not None:
                 raise BadInputError("the form has more than one 'file' part")
             self.form.filename = options.get(b"filename", b"").decode("utf-8", "replace")
+            if "\x00" in self.form.filename:
+                raise BadInputError("the file name contains a NUL character")
             self.incoming = IncomingFile(self.settings)
             if self.parse is not None:
                 self.form.parsing = self.parse(self.incoming.path, self.incoming.growing)

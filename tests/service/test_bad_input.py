@@ -1,8 +1,13 @@
 """Every bad upload gets a clear 4xx naming what is wrong, and leaves nothing behind."""
 
+import http.client
 import io
 import os
+import socket
 import time
+import urllib.error
+import urllib.request
+from urllib.parse import urlsplit
 
 import numpy as np
 import pyarrow as pa
@@ -164,6 +169,27 @@ def test_a_file_part_without_a_file_name_is_the_file(api, good_csv, disposition)
     assert api.get(f"/api/drives/{response.json()['id']}").json()["original_filename"] == "upload"
 
 
+def test_a_nul_in_the_file_name_is_422_and_stores_nothing(api, service, good_csv):
+    """Issue 22, defect 11: PostgreSQL cannot store a NUL, and the upload answered 500."""
+    vehicle = api.post("/api/vehicles", json=v70()).json()
+    before = stored_files(service)
+    boundary = "tpms-boundary"
+    body = (
+        f'--{boundary}\r\nContent-Disposition: form-data; name="file"; '
+        'filename="a\x00b.csv"\r\nContent-Type: text/csv\r\n\r\n'.encode()
+        + good_csv
+        + f"\r\n--{boundary}--\r\n".encode()
+    )
+    response = api.post(
+        f"/api/vehicles/{vehicle['id']}/drives",
+        content=body,
+        headers={"content-type": f"multipart/form-data; boundary={boundary}"},
+    )
+    assert response.status_code == 422, response.text
+    assert response.json()["detail"] == "the file name contains a NUL character"
+    assert stored_files(service) == before, "nothing left behind"
+
+
 def test_counter_beyond_this_vehicles_bits(api):
     vehicle = api.post("/api/vehicles", json=v70(**{"counter_bits": 12})).json()
     data = lines("wheel,counter", *many("FL", 300))
@@ -272,3 +298,50 @@ def test_deeply_nested_pressures_are_refused_in_an_upload_and_an_edit(api, depth
     body = '{"pressures_kpa": ' + deep.replace("[", '{"a":').replace("]", "}") + "}"
     edit = api.patch("/api/drives/1", content=body, headers={"content-type": "application/json"})
     assert 400 <= edit.status_code < 500, edit.text
+
+
+def big_upload(boundary: str) -> bytes:
+    """A 5.4 MB CSV upload's multipart body."""
+    rows = b"".join(b"FL,%d\n" % (i % 65536) for i in range(600_000))
+    return (
+        f'--{boundary}\r\nContent-Disposition: form-data; name="file"; filename="big.csv"\r\n'
+        "Content-Type: text/csv\r\n\r\n".encode()
+        + b"wheel,counter\n"
+        + rows
+        + f"\r\n--{boundary}--\r\n".encode()
+    )
+
+
+def test_an_early_refusal_of_a_big_upload_reaches_every_kind_of_client(service):
+    """Issue 22, defect 12: a 5.4 MB upload to a vehicle that does not exist reached urllib as
+    "connection reset by peer": the 404 was sent before the body was read, and the socket
+    closed with the body unread."""
+    boundary = "tpms-boundary"
+    body = big_upload(boundary)
+    assert len(body) > 5_000_000
+    parts = urlsplit(service.url)
+    path = "/api/vehicles/999999/drives"
+    headers = {
+        "Authorization": f"Bearer {service.admin_token}",
+        "Content-Type": f"multipart/form-data; boundary={boundary}",
+    }
+    request = urllib.request.Request(service.url + path, data=body, headers=headers)
+    with pytest.raises(urllib.error.HTTPError) as refused:
+        urllib.request.urlopen(request, timeout=60)
+    assert refused.value.code == 404, refused.value
+    assert b"vehicle 999999 does not exist" in refused.value.read()
+
+    connection = http.client.HTTPConnection(parts.hostname, parts.port, timeout=60)
+    connection.request("POST", path, body=body, headers=headers)
+    answer = connection.getresponse()
+    assert answer.status == 404 and b"does not exist" in answer.read()
+    connection.close()
+
+    with socket.create_connection((parts.hostname, parts.port), timeout=60) as raw:
+        head = f"POST {path} HTTP/1.1\r\nHost: {parts.netloc}\r\nContent-Length: {len(body)}\r\n"
+        head += "".join(f"{k}: {v}\r\n" for k, v in headers.items()) + "\r\n"
+        raw.sendall(head.encode() + body)
+        received = b""
+        while b"\r\n\r\n" not in received:
+            received += raw.recv(65536)
+    assert received.startswith(b"HTTP/1.1 404"), received[:200]

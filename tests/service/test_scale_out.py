@@ -244,7 +244,21 @@ def test_a_drive_being_processed_survives_a_postgres_restart(tmp_path, own_backe
                 time.sleep(0.01)
             time.sleep(1.0)  # a heartbeat or two went through
             own_backends.postgres.stop("immediate")  # a crash: every connection dropped
-            time.sleep(3.0)  # heartbeats fail meanwhile
+            started = time.monotonic()
+            # Meanwhile a client is told to come back (issue 22, defect 11: 500 before).
+            listed = api.get("/api/vehicles")
+            assert listed.status_code == 503 and int(listed.headers["retry-after"]) >= 1, (
+                listed.status_code,
+                listed.text,
+            )
+            more = parquet_bytes(simulated(seconds=5.0, seed=26))
+            refused = api.post(
+                f"/api/vehicles/{vehicle['id']}/drives", files={"file": ("e.parquet", more)}
+            )
+            assert refused.status_code == 503 and "database" in refused.json()["detail"], (
+                refused.text
+            )
+            time.sleep(max(0.0, 3.0 - (time.monotonic() - started)))  # heartbeats fail
             own_backends.postgres.start()
             os.kill(forkserver, signal.SIGCONT)
             deadline = time.monotonic() + 180
