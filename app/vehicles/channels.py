@@ -1,7 +1,11 @@
 """Which channel of a logger's file is which wheel: a vehicle's `channel_map`.
 
 For each wheel, a channel name, or a regular expression that must match exactly one channel
-(the whole name: ``.*_FL$`` or ``WhlCntr_FL``). The default maps each wheel to a channel of its
+(the whole name: ``.*_FL$`` or ``WhlCntr_FL``). Patterns run on RE2 (google-re2), whose
+matching takes time linear in the name whatever the pattern: with Python's backtracking `re`,
+``(a+)+`` against a 30-character name held the web process (and its GIL) for a minute
+(issue 22, defect 1). RE2 has no backreferences or lookarounds; a pattern with one is refused
+when the map is set. The default maps each wheel to a channel of its
 own name. A wheel whose entry matches no channel is absent from the drive (loggers record 1-4
 wheels); a file where no wheel matches is refused with the file's channel names and the ones
 that look like wheels, so the fix can be read off the message.
@@ -12,6 +16,8 @@ from __future__ import annotations
 import re
 from collections.abc import Mapping, Sequence
 from typing import Any
+
+import re2
 
 from app.core.errors import BadInputError
 from app.pipeline.vehicle import WHEELS
@@ -35,10 +41,9 @@ def check_channel_map(value: Any, where: str = "channel_map") -> dict[str, str] 
             raise BadInputError(f"{where}.{wheel} must be a channel name or a regular expression")
         if len(pattern) > MAX_PATTERN_CHARS:
             raise BadInputError(f"{where}.{wheel} is longer than {MAX_PATTERN_CHARS} characters")
-        try:
-            re.compile(pattern)
-        except re.error as exc:
-            raise BadInputError(f"{where}.{wheel}: not a regular expression: {exc}") from None
+        problem = pattern_problem(pattern)
+        if problem is not None:
+            raise BadInputError(f"{where}.{wheel}: {problem}")
         out[wheel] = pattern
     return out
 
@@ -47,8 +52,31 @@ def matches(pattern: str, names: Sequence[str]) -> list[str]:
     """The channels `pattern` names: the one of that exact name, else every full match."""
     if pattern in names:
         return [pattern]
-    compiled = re.compile(pattern)
+    compiled = _compiled(pattern)
     return [n for n in names if compiled.fullmatch(n)]
+
+
+def _options() -> re2.Options:
+    options = re2.Options()
+    options.log_errors = False  # a bad pattern is the user's answer, not a line on stderr
+    return options
+
+
+_OPTIONS = _options()
+
+
+def _compiled(pattern: str) -> Any:
+    return re2.compile(pattern, _OPTIONS)
+
+
+def pattern_problem(pattern: str) -> str | None:
+    """Why `pattern` is not a usable channel pattern, or None."""
+    try:
+        _compiled(pattern)
+    except re2.error as exc:
+        reason = exc.args[0].decode() if exc.args and isinstance(exc.args[0], bytes) else exc
+        return f"not a regular expression RE2 accepts: {reason}"
+    return None
 
 
 def resolve(

@@ -1,6 +1,5 @@
 from __future__ import annotations
 
-import re
 from typing import Annotated, Any
 
 from pydantic import (
@@ -15,7 +14,7 @@ from pydantic import (
 
 from app.core.types import NO_NUL, Text, UtcDateTime, numbers_only
 from app.pipeline.vehicle import WheelName
-from app.vehicles.channels import DEFAULT_CHANNEL_MAP, MAX_PATTERN_CHARS
+from app.vehicles.channels import DEFAULT_CHANNEL_MAP, MAX_PATTERN_CHARS, pattern_problem
 from app.vehicles.models import Vehicle
 
 # What an ABS unit can be. Rings have 29-100 teeth (magnetic encoders up to ~100 pole pairs);
@@ -67,10 +66,8 @@ VehicleName = Annotated[
 def _pattern(value: str) -> str:
     if "\x00" in value:  # the schema's pattern says so; no channel name holds one
         raise ValueError("must not contain NUL characters")
-    try:
-        re.compile(value)
-    except re.error as exc:
-        raise ValueError(f"not a regular expression: {exc}") from None
+    if (problem := pattern_problem(value)) is not None:
+        raise ValueError(problem)
     return value
 
 

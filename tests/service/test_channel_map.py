@@ -85,6 +85,34 @@ def test_an_upload_can_bring_its_own_map(api, tmp_path):
     assert bad.status_code == 422 and "channel_map.FL: not a regular expression" in bad.text
 
 
+def test_a_pattern_that_backtracks_for_ever_takes_no_time_and_blocks_no_one(api, service):
+    """Issue 22, defect 1 (ReDoS): with Python's `re`, ``(a+)+`` against a 29-character label
+    took 59 s to refuse and held the web process meanwhile, doubling with each character; here
+    40. The upload's own map and a vehicle's map an admin set run the same match."""
+    rows = "wheel,counter\nFL,1\nFL,100\n" + "a" * 40 + "!,5\nFL,200\n"
+    own = api.post("/api/vehicles", json=v70()).json()
+    upload = f"/api/vehicles/{own['id']}/drives"
+    with service.anonymous() as other:
+        # The request gives up long before `re` would have finished (about 2**40 steps).
+        refused = api.post(
+            upload,
+            files={"file": ("redos.csv", rows.encode())},
+            data={"channel_map": '{"FR": "(a+)+"}'},
+            timeout=30,
+        )
+        assert refused.status_code == 422, refused.text
+        assert other.get("/healthz", timeout=30).status_code == 200
+    stored = api.post("/api/vehicles", json=v70(channel_map={"FR": "(a+)+"})).json()
+    answer = api.post(
+        f"/api/vehicles/{stored['id']}/drives",
+        files={"file": ("redos.csv", rows.encode())},
+        timeout=30,
+    )
+    assert answer.status_code == 422, answer.text
+    lookaround = api.post("/api/vehicles", json=v70(channel_map={"FL": "(?=FL).*"}))
+    assert lookaround.status_code == 422 and "RE2" in lookaround.text, lookaround.text
+
+
 def test_the_api_refuses_a_bad_map_naming_the_wheel(api):
     made = api.post("/api/vehicles", json=v70(channel_map={"FL": "(unclosed"}))
     assert made.status_code == 422 and "channel_map" in made.text and "FL" in made.text, made.text
