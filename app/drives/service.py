@@ -28,6 +28,7 @@ from app.core.errors import BadInputError, ConflictError, NotFoundError, found
 from app.drives import export, ingest, repository, storage
 from app.drives import spectrogram as spectrogram_views
 from app.drives.models import Drive, DriveStatus, DriveWheel
+from app.drives.references import references_locked
 from app.drives.results import StoredWheel
 from app.pipeline.events import SegmentationConfig
 from app.vehicles import service as vehicles
@@ -180,6 +181,52 @@ def store_received(
     `parsing`: the parse begun while the body streamed in; used when the vehicle's spec is
     still the one it was begun with, else the file is parsed again. `channel_map`: this
     upload's own, instead of the vehicle's."""
+    staged = stage_upload(
+        db=db,
+        settings=settings,
+        vehicle_id=vehicle_id,
+        received=received,
+        filename=filename,
+        label=label,
+        started_at=started_at,
+        pressures_kpa=pressures_kpa,
+        parsing=parsing,
+        channel_map=channel_map,
+    )
+    if isinstance(staged, Drive):
+        return staged, False
+    drive, created = commit_upload(db=db, settings=settings, actor=actor, staged=staged)
+    if created:
+        enqueue(drive.id)  # after commit; a lost wake-up is re-sent by the reaper
+    return drive, created
+
+
+@dataclass
+class StagedUpload:
+    """An upload parsed, its blobs put, its drive not yet inserted (`commit_upload`)."""
+
+    drive: Drive
+    rows: list[DriveWheel]
+    received: storage.ReceivedFile
+    wheel_blobs: dict[str, bytes]  # each wheel's packed events by key, to put again if taken
+
+
+def stage_upload(
+    *,
+    db: Database,
+    settings: Settings,
+    vehicle_id: int,
+    received: storage.ReceivedFile,
+    filename: str,
+    label: str | None,
+    started_at: datetime | None,
+    pressures_kpa: dict[str, Any] | None,
+    parsing: ParseInProgress | None = None,
+    channel_map: dict[str, str] | None = None,
+) -> StagedUpload | Drive:
+    """The first half of `store_received`: parse, put the original and the wheels' events in
+    the blob store; or the existing drive of these bytes on this vehicle (the temp file then
+    removed). On bad input nothing is left behind."""
     # One snapshot before the parse (the vehicle as it is now, and whether these bytes are
     # stored already), one transaction after it; none is held while the file is parsed.
     try:
@@ -193,49 +240,70 @@ def store_received(
         parser = dataclasses.replace(parser, channel_map=channel_map)
     if existing is not None:
         storage.discard(received)
-        return existing, False
+        return existing
     bits = parser.spec[1]
-    kept = False
-    rows: list[DriveWheel] = []
+    wheel_blobs: dict[str, bytes] = {}
     try:
         if parsing is not None and parsing.parser == parser:
             parsed = parsing.result()
         else:
             parsed = parser(received.temp_path)
-        # The blobs before the rows that name them: a committed row always finds its blob.
-        rows, kept, failure = _put_blobs(parsed, received, settings, counter_bits=bits)
+        rows, wheel_blobs, failure = _put_blobs(parsed, received, settings, counter_bits=bits)
         if failure is not None:
             raise failure
-        drive = Drive(
-            vehicle_id=vehicle_id,
-            label=label,
-            started_at=as_stored_time(started_at),
-            pressures_kpa=pressures_kpa,
-            original_filename=Path(filename or "upload").name[:500],
-            file_format=parsed.file_format,
-            file_size=received.size,
-            content_sha256=received.sha256,
-            status=DriveStatus.queued,
-            queued_at=utcnow(),
-        )
-        try:
-            _insert(db, actor, drive, rows)
-        except IntegrityError:
-            # The same bytes arrived twice at once; the other request stored them.
-            with db.read_session() as session:
-                existing = repository.by_hash(session, vehicle_id, received.sha256)
-            if existing is None:
-                raise
-            forget_unused_blobs(db, settings, [r.raw_key for r in rows])
-            return existing, False
     except BaseException:
         storage.discard(received)
-        if kept:
-            _forget_file_if_unused(db, settings, received.sha256)
-        forget_unused_blobs(db, settings, [r.raw_key for r in rows])
+        _forget_file_if_unused(db, settings, received.sha256)
+        forget_unused_blobs(db, settings, list(wheel_blobs))
         raise
-    enqueue(drive.id)  # after commit; a lost wake-up is re-sent by the reaper
-    return drive, True
+    drive = Drive(
+        vehicle_id=vehicle_id,
+        label=label,
+        started_at=as_stored_time(started_at),
+        pressures_kpa=pressures_kpa,
+        original_filename=Path(filename or "upload").name[:500],
+        file_format=parsed.file_format,
+        file_size=received.size,
+        content_sha256=received.sha256,
+        status=DriveStatus.queued,
+        queued_at=utcnow(),
+    )
+    return StagedUpload(drive, rows, received, wheel_blobs)
+
+
+def commit_upload(
+    *, db: Database, settings: Settings, actor: Actor, staged: StagedUpload
+) -> tuple[Drive, bool]:
+    """The second half: insert the drive and its wheel rows, having made sure (under the lock
+    deletes take, `app.drives.references`) that every blob they name is still there; a delete
+    of another drive of the same bytes may have taken them since they were put. Returns
+    (drive, created): not created when an identical upload was committed meanwhile."""
+    received, drive = staged.received, staged.drive
+    blobs = storage.wheel_blobs(settings)
+    try:
+        with references_locked(db, settings):
+            storage.originals(settings).keep(received)  # again, if a delete took it
+            for key, blob in staged.wheel_blobs.items():
+                blobs.ensure(key, blob)
+            try:
+                _insert(db, actor, drive, staged.rows)
+                outcome = (drive, True)
+            except IntegrityError:
+                # The same bytes arrived twice at once; the other request stored them.
+                with db.read_session() as session:
+                    existing = repository.by_hash(session, drive.vehicle_id, received.sha256)
+                if existing is None:
+                    raise
+                outcome = (existing, False)
+        if not outcome[1]:
+            forget_unused_blobs(db, settings, list(staged.wheel_blobs))
+        return outcome
+    except BaseException:
+        _forget_file_if_unused(db, settings, received.sha256)
+        forget_unused_blobs(db, settings, list(staged.wheel_blobs))
+        raise
+    finally:
+        storage.discard(received)
 
 
 def _put_blobs(
@@ -244,19 +312,20 @@ def _put_blobs(
     settings: Settings,
     *,
     counter_bits: int,
-) -> tuple[list[DriveWheel], bool, BaseException | None]:
+) -> tuple[list[DriveWheel], dict[str, bytes], BaseException | None]:
     """Put the original and each wheel's packed events in the blob store, at once (packing and
     zstd release the GIL: a 1-hour drive's four wheels and its original take the time of the
-    longest, not of all of them). Returns the wheel rows whose events are stored, whether the
-    original is, and the first failure (the caller forgets what was stored, then raises)."""
+    longest, not of all of them). Returns the wheel rows whose events are stored, their
+    packed events by key, and the first failure (the caller forgets what was stored, then
+    raises)."""
     bits = counter_bits if parsed.kind == "counter" else None
     blobs = storage.wheel_blobs(settings)
 
-    def wheel_row(wheel: str, values: np.ndarray) -> DriveWheel:
+    def wheel_row(wheel: str, values: np.ndarray) -> tuple[DriveWheel, bytes]:
         encoded = ingest.encode_events(values, counter_bits=bits)
         row = DriveWheel(wheel=wheel, events=int(values.size), raw_kind=parsed.kind, raw=None)
         row.raw_key = blobs.put(storage.EVENTS_PREFIX, encoded)
-        return row
+        return row, encoded
 
     wheels = sorted(parsed.wheels.items())
     with ThreadPoolExecutor(max_workers=1 + len(wheels)) as pool:
@@ -264,8 +333,10 @@ def _put_blobs(
         packing = [pool.submit(wheel_row, wheel, values) for wheel, values in wheels]
     every: list[Future[Any]] = [keeping, *packing]
     failures = [f.exception() for f in every if f.exception() is not None]
-    rows = [f.result() for f in packing if f.exception() is None]
-    return rows, keeping.exception() is None, failures[0] if failures else None
+    done = [f.result() for f in packing if f.exception() is None]
+    rows = [row for row, _ in done]
+    encoded = {row.raw_key: blob for row, blob in done if row.raw_key}
+    return rows, encoded, failures[0] if failures else None
 
 
 def forget_unused_blobs(db: Database, settings: Settings, keys: Sequence[str | None]) -> None:
@@ -274,11 +345,12 @@ def forget_unused_blobs(db: Database, settings: Settings, keys: Sequence[str | N
     wanted = {k for k in keys if k}
     if not wanted:
         return
-    with db.read_session() as session:
-        unused = wanted - repository.blob_keys_in_use(session, sorted(wanted))
     blobs = storage.wheel_blobs(settings)
-    for key in sorted(unused):
-        blobs.discard(key)
+    with references_locked(db, settings):  # no upload names them between the check and here
+        with db.read_session() as session:
+            unused = wanted - repository.blob_keys_in_use(session, sorted(wanted))
+        for key in sorted(unused):
+            blobs.discard(key)
 
 
 def _insert(db: Database, actor: Actor, drive: Drive, rows: list[DriveWheel]) -> None:
@@ -316,10 +388,11 @@ def delete_vehicle(*, db: Database, settings: Settings, actor: Actor, vehicle_id
 
 
 def _forget_file_if_unused(db: Database, settings: Settings, sha256: str) -> None:
-    with db.read_session() as session:
-        if repository.hash_in_use(session, sha256):
-            return
-    storage.originals(settings).delete(sha256)
+    with references_locked(db, settings):  # no upload names it between the check and here
+        with db.read_session() as session:
+            if repository.hash_in_use(session, sha256):
+                return
+        storage.originals(settings).delete(sha256)
 
 
 def get(*, db: Database, drive_id: int) -> Drive:

@@ -199,16 +199,14 @@ class Originals:
         return self.legacy_root / sha256[:2] / sha256
 
     def keep(self, received: ReceivedFile) -> None:
-        """Take over a received upload's temp file, zstd-compressed (a no-op if those bytes are
-        kept already). `compact` packs it as columns later, off the upload's path."""
-        try:
-            kept = self.blobs.exists(original_key(received.sha256)) or self.blobs.exists(
-                zstd_key(received.sha256)
-            )
-            if not kept:
-                self._put_zstd(zstd_key(received.sha256), received.temp_path)
-        finally:
-            received.temp_path.unlink(missing_ok=True)
+        """Store a received upload's bytes, zstd-compressed (a no-op if those bytes are kept
+        already); `compact` packs them as columns later, off the upload's path. The temp file
+        stays: the caller removes it once the drive that names the bytes is committed."""
+        if not self.stored(received.sha256):
+            self._put_zstd(zstd_key(received.sha256), received.temp_path)
+
+    def stored(self, sha256: str) -> bool:
+        return self.blobs.exists(original_key(sha256)) or self.blobs.exists(zstd_key(sha256))
 
     def _put_zstd(self, key: str, path: Path) -> None:
         fd, name = tempfile.mkstemp(prefix=f"{TEMP_PREFIX}zst-", dir=path.parent)
@@ -372,9 +370,13 @@ class WheelBlobs:
 
     def put(self, prefix: str, blob: bytes) -> str:
         key = content_key(prefix, blob)
+        self.ensure(key, blob)
+        return key
+
+    def ensure(self, key: str, blob: bytes) -> None:
+        """Put the blob under its key unless it is there (again, if a delete took it since)."""
         if not self.blobs.exists(key):
             self.blobs.put(key, blob)
-        return key
 
     def get(self, key: str) -> bytes:
         return self.blobs.get(key)

@@ -308,3 +308,34 @@ def test_only_old_blobs_no_row_names_are_swept(world):
     named = [key for _, _, key, _, _ in wheel_rows(db, drive.id)]
     named.append(zstd_key(drive.content_sha256))
     assert all(blobs.blobs.exists(key) for key in named), "named blobs stay, however old"
+
+
+def test_a_delete_between_an_uploads_puts_and_its_commit_loses_nothing(world):
+    """Issue 22, defect 8: drive A deleted while the same bytes upload to another vehicle; the
+    delete saw the bytes unused between the upload's put and its commit, and the new drive
+    ended `done` with its original gone. Here the delete is made to fall exactly there."""
+    db, settings = world
+    data = csv_bytes(simulated(seconds=12.0, seed=411))
+    first = store(db, settings, data)
+    other = VehicleCreate(**(v70() | {"name": f"car {secrets.token_hex(3)}"}))
+    other_id = vehicles.create(db=db, actor=TESTER, data=other).id
+    staged = drives.stage_upload(
+        db=db,
+        settings=settings,
+        vehicle_id=other_id,
+        received=storage.receive(BytesIO(data), settings),
+        filename="again.csv",
+        label=None,
+        started_at=None,
+        pressures_kpa=None,
+    )
+    assert isinstance(staged, drives.StagedUpload)
+    drives.delete(db=db, settings=settings, actor=TESTER, drive_id=first.id)
+    second, created = drives.commit_upload(db=db, settings=settings, actor=TESTER, staged=staged)
+    assert created
+    assert read_back(db, settings, second.id) == data, "the original is there"
+    claimed = tasks.claim(db, settings, second.id)
+    assert tasks.store(db, claimed, tasks.compute(db, claimed, settings)) == "done", (
+        "and every wheel's events"
+    )
+    assert list((settings.data_dir / "uploads").rglob("incoming-*")) == [], "no temp file left"
