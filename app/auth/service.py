@@ -10,11 +10,14 @@ from __future__ import annotations
 import base64
 import hashlib
 import hmac
+import logging
 import re
 import secrets
 from collections.abc import Sequence
 from dataclasses import dataclass, replace
 from datetime import datetime, timedelta
+
+from sqlalchemy.exc import DBAPIError
 
 from app.audit import service as audit
 from app.auth import passwords, repository
@@ -35,6 +38,7 @@ from app.core.errors import (
 # Lower case letters, digits and . _ @ -: a login name, or an e-mail address's local part.
 NAME_PATTERN = r"^[a-z0-9][a-z0-9._@-]{0,63}$"
 TOKEN_PREFIX = "tpms_"  # lets secret scanners (and people) recognise a leaked token
+log = logging.getLogger(__name__)
 MAX_TOKEN_DAYS = 3660
 # Live (unrevoked, unexpired) tokens a user may hold: a script or two per purpose, with room;
 # not a way around the per-user rate allowance or an audit trail of thousands.
@@ -327,8 +331,13 @@ def authenticate_token(
     if owner.disabled:
         raise NotAuthenticatedError("this API token's user is disabled")
     if token.last_used_at is None or now - token.last_used_at >= LAST_USED_RESOLUTION:
-        with db.write_session() as session:
-            repository.touch_token(session, token.id, now)
+        # Best effort: a read must not fail because the database cannot take a write now (a
+        # full disk, a read-only file); the time is written at the next request that can.
+        try:
+            with db.write_session() as session:
+                repository.touch_token(session, token.id, now)
+        except (DBAPIError, OSError) as exc:
+            log.warning("could not note token %d's last use (%s); going on", token.id, exc)
     # A token never acts above its owner's role of today (a demoted user's tokens follow).
     role = min(Role(token.role), Role(owner.role), key=lambda r: r.rank)
     return Actor(

@@ -237,5 +237,5 @@ def _private(path: Path) -> None:
     path is not ours to change)."""
     mode = path.stat().st_mode & 0o777
     if mode & 0o077:
-        with contextlib.suppress(PermissionError):  # someone else's mount point: left as it is
+        with contextlib.suppress(OSError):  # not ours, or a read-only mount: left as it is
             path.chmod(mode & 0o700)

@@ -3,14 +3,27 @@ worker last say it was alive."""
 
 from __future__ import annotations
 
+import shutil
 import time
 from datetime import timedelta
+
+from sqlalchemy import text
 
 from app.core.blobs import blob_store
 from app.core.config import Settings
 from app.core.db import Database, utcnow
 from app.worker import repository
 from app.worker.queue import JobQueue
+
+# Below this much free space in the data directory (64 MB, or 5 % of a small disk) an upload
+# cannot be received or a login recorded: /healthz says the storage is full as the writes
+# start failing.
+MIN_FREE_BYTES = 64 * 1024 * 1024
+MIN_FREE_FRACTION = 0.05
+
+
+class StorageFullError(Exception):
+    pass
 
 
 def _timed(check) -> dict:
@@ -23,7 +36,8 @@ def _timed(check) -> dict:
 
 
 def report(db: Database, queue: JobQueue, settings: Settings) -> dict:
-    """`ok` is whether this web process can serve: database, queue and blob store reachable.
+    """`ok` is whether this web process can serve: database reachable and writable, room in
+    the data directory, queue and blob store reachable.
     Workers are reported (a web process can accept uploads while none runs; they wait in the
     queue)."""
     workers: dict = {}
@@ -51,8 +65,25 @@ def report(db: Database, queue: JobQueue, settings: Settings) -> dict:
         store.exists("healthz")  # one request to the object store (or a stat)
         return {"backend": "s3" if settings.blob_url else "local"}
 
+    def writable() -> dict:
+        # A database that answers reads may still refuse every write (a read-only file, mount
+        # or replica): a write statement that changes nothing, rolled back, says so.
+        with db.write_session() as session:
+            session.execute(text("DELETE FROM worker_beat WHERE 1 = 0"))
+            session.rollback()
+        return {}
+
+    def storage_check() -> dict:
+        usage = shutil.disk_usage(settings.data_dir)
+        free = usage.free
+        if free < min(MIN_FREE_BYTES, MIN_FREE_FRACTION * usage.total):
+            raise StorageFullError(f"{free} bytes free")
+        return {"free_mb": round(free / 1e6)}
+
     checks = {
         "database": _timed(database),
+        "database_writable": _timed(writable),
+        "storage": _timed(storage_check),
         "queue": _timed(queue_check),
         "blobs": _timed(blobs_check),
     }

@@ -1,0 +1,96 @@
+"""A full disk, made for real (issue 22, defect 9): the data directory on a small tmpfs of its
+own, filled up under a running server. Reads go on (a token's first use no longer needs a
+write), writes say what is wrong (507), /healthz says it too, nothing is lost, and everything
+works again once there is room, without a restart. On SQLite: the data directory is the
+database's disk."""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import subprocess
+import time
+from pathlib import Path
+
+import pytest
+
+from tests.conftest import SQLITE
+from tests.service.conftest import make_service, wait_for
+from tests.service.drive_files import csv_bytes, simulated, v70
+
+pytestmark = pytest.mark.service
+
+
+@pytest.fixture
+def small_disk(tmp_path):
+    """A 48 MB filesystem of the test's own (tmpfs: root may mount one here)."""
+    mount = tmp_path / "disk"
+    mount.mkdir()
+    subprocess.run(["mount", "-t", "tmpfs", "-o", "size=48m", "tmpfs", str(mount)], check=True)
+    yield mount
+    subprocess.run(["umount", "-l", str(mount)], check=False)
+
+
+def fill(disk: Path) -> Path:
+    """Fill the filesystem to its last byte."""
+    filler = disk / "filler"
+    fd = os.open(filler, os.O_CREAT | os.O_WRONLY)
+    try:
+        for size in (1 << 20, 4096, 1):
+            with contextlib.suppress(OSError):
+                while True:
+                    os.write(fd, b"\0" * size)
+    finally:
+        os.close(fd)
+    return filler
+
+
+def checks(client) -> dict:
+    return client.get("/healthz").json()
+
+
+@pytest.mark.parametrize("backend", [SQLITE], indirect=True)
+def test_a_full_disk_keeps_reads_going_says_so_and_recovers(small_disk, backend):
+    svc = make_service(small_disk / "data")
+    svc.start_server()
+    try:
+        viewer = svc.token("viewer")  # not used yet: its first use notes the time (a write)
+        with svc.client() as api:
+            vehicle = api.post("/api/vehicles", json=v70()).json()
+            first = csv_bytes(simulated(seconds=10.0, seed=601))
+            made = api.post(
+                f"/api/vehicles/{vehicle['id']}/drives", files={"file": ("a.csv", first)}
+            )
+            drive_id = made.json()["id"]
+            assert wait_for(api, drive_id)["status"] == "done"
+            name, password = svc.user("engineer")
+        filler = fill(small_disk)
+        with svc.client(viewer) as reader:
+            listed = reader.get("/api/vehicles")
+            assert listed.status_code == 200, f"a read needs no write: {listed.text}"
+            assert reader.get(f"/api/drives/{drive_id}/file").content == first, "nothing lost"
+        with svc.client() as api:
+            more = csv_bytes(simulated(seconds=10.0, seed=602))
+            refused = api.post(
+                f"/api/vehicles/{vehicle['id']}/drives", files={"file": ("b.csv", more)}
+            )
+            assert refused.status_code == 507, refused.text
+            assert "storage is full" in refused.json()["detail"]
+            health = checks(api)
+            assert health["status"] != "ok" and health["storage"]["ok"] is False, health
+        with svc.anonymous() as browser:
+            login = browser.post("/api/auth/login", json={"name": name, "password": password})
+            assert login.status_code in (503, 507), login.text
+        filler.unlink()
+        with svc.client() as api:
+            deadline = time.monotonic() + 30
+            while checks(api)["status"] != "ok":
+                assert time.monotonic() < deadline, checks(api)
+                time.sleep(0.2)
+            again = api.post(
+                f"/api/vehicles/{vehicle['id']}/drives", files={"file": ("b.csv", more)}
+            )
+            assert again.status_code == 202, again.text
+            assert wait_for(api, again.json()["id"])["status"] == "done"
+    finally:
+        svc.stop()
