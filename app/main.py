@@ -26,7 +26,7 @@ from app.core.deps import AppContext
 from app.core.errors import DomainError, as_unavailable
 from app.core.lingering import DrainBeforeRefusal
 from app.core.openapi import allowed_methods, truthful_openapi
-from app.core.ratelimit import RateLimiter
+from app.core.ratelimit import ConcurrencyLimit, RateLimiter
 from app.core.security import SecurityHeaders
 from app.drives import storage
 from app.drives.router import router as drives_router
@@ -56,7 +56,13 @@ def create_app(settings: Settings | None = None) -> FastAPI:
         db = Database.from_settings(settings)
         queue = JobQueue(settings)
         limiter = RateLimiter(settings.rate_limit_per_s, settings.rate_limit_burst)
-        app.state.context = AppContext(settings=settings, db=db, queue=queue, rate_limiter=limiter)
+        app.state.context = AppContext(
+            settings=settings,
+            db=db,
+            queue=queue,
+            rate_limiter=limiter,
+            upload_slots=ConcurrencyLimit(settings.max_uploads_per_user),
+        )
         app.state.job_queue = queue  # the concrete queue, for /healthz's reachability check
         storage.remove_abandoned_uploads(settings)
         # The reaper runs here too: drives are recovered while no worker runs.

@@ -81,7 +81,8 @@ def authenticate(request: Request) -> Actor:
     return signed_in.actor
 
 
-def _rate_key(actor: Actor) -> str:
+def rate_key(actor: Actor) -> str:
+    """Whose allowance a request spends (and whose uploads' places it takes)."""
     # One allowance per user, however many tokens and sessions they hold (a viewer with 100
     # tokens had 100 allowances).
     if actor.user_id is not None:
@@ -112,7 +113,7 @@ class RequireRole:
             if self.page:
                 raise SignInRequiredError() from None
             raise
-        wait_s = get_context(request).rate_limiter.take(_rate_key(actor))
+        wait_s = get_context(request).rate_limiter.take(rate_key(actor))
         if wait_s > 0:
             raise TooManyRequestsError("too many requests with this credential; slow down", wait_s)
         if not actor.role.covers(self.role):

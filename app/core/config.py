@@ -38,6 +38,11 @@ class Settings(BaseSettings):
         before it gives a claim, heartbeat or result write up.
     max_upload_mb : int
         Largest accepted upload, refused with 413 while it streams in.
+    upload_stall_s, max_uploads_per_user : float, int
+        An upload that sends no byte for `upload_stall_s` (60) is answered 408 and let go; a
+        user may have `max_uploads_per_user` (8) uploads streaming into one web process at
+        once, more are 429. Each holds a connection, a parse thread and three descriptors:
+        1,000 stalled uploads made 1,019 threads.
     max_events_per_wheel, max_drive_duration_s, max_decompressed_mb : int, float, int
         What one upload may hold: tooth events per wheel (6 M: about 3 h of mixed driving on a
         48-tooth ring), time spanned (12 h), and the size a Parquet or MDF file or a
@@ -102,6 +107,8 @@ class Settings(BaseSettings):
     db_max_overflow: int = 10
     db_retry_s: float = 60.0
     max_upload_mb: int = 2048
+    upload_stall_s: float = 60.0
+    max_uploads_per_user: int = 8
     max_events_per_wheel: int = 6_000_000
     max_drive_duration_s: float = 12 * 3600.0
     max_decompressed_mb: int = 4096
@@ -127,6 +134,8 @@ class Settings(BaseSettings):
 
     @field_validator(
         "max_upload_mb",
+        "upload_stall_s",
+        "max_uploads_per_user",
         "calibration_min_driving_s",
         "calibration_min_speed_kmh",
         "db_pool_size",

@@ -9,7 +9,7 @@ from fastapi import Depends, Path, Query, Request
 
 from app.core.config import Settings
 from app.core.db import MAX_ID, Database
-from app.core.ratelimit import RateLimiter
+from app.core.ratelimit import ConcurrencyLimit, RateLimiter
 
 
 class DriveQueue(Protocol):
@@ -33,6 +33,7 @@ class AppContext:
     db: Database
     queue: DriveQueue
     rate_limiter: RateLimiter
+    upload_slots: ConcurrencyLimit
 
 
 def get_context(request: Request) -> AppContext:

@@ -63,6 +63,10 @@ class TooManyRequestsError(DomainError):
         super().__init__(detail, {"Retry-After": str(max(1, int(retry_after_s + 0.999)))})
 
 
+class UploadStalledError(DomainError):
+    status_code = 408  # Request Timeout
+
+
 class ServiceUnavailableError(DomainError):
     """The database (or the disk under it) cannot serve the request now; worth a retry."""
 

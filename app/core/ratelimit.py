@@ -4,7 +4,10 @@ from __future__ import annotations
 
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Iterator
+from contextlib import contextmanager
+
+from app.core.errors import TooManyRequestsError
 
 
 class RateLimiter:
@@ -44,3 +47,31 @@ class RateLimiter:
             while len(self._buckets) > self._max_keys:
                 del self._buckets[next(iter(self._buckets))]
             return wait_s
+
+
+class ConcurrencyLimit:
+    """At most `limit` at once per key (uploads in flight per user, in this process)."""
+
+    def __init__(self, limit: int) -> None:
+        self.limit = limit
+        self._held: dict[str, int] = {}
+        self._lock = threading.Lock()
+
+    @contextmanager
+    def hold(self, key: str, what: str) -> Iterator[None]:
+        """One of `key`'s places for the block; TooManyRequestsError when all are taken."""
+        with self._lock:
+            if self._held.get(key, 0) >= self.limit:
+                raise TooManyRequestsError(
+                    f"{self.limit} {what} of this user are in progress already; wait for one "
+                    "to finish",
+                    5.0,
+                )
+            self._held[key] = self._held.get(key, 0) + 1
+        try:
+            yield
+        finally:
+            with self._lock:
+                self._held[key] -= 1
+                if not self._held[key]:
+                    del self._held[key]

@@ -22,7 +22,7 @@ from python_multipart.multipart import MultipartParser, parse_options_header
 from starlette.requests import Request
 
 from app.core.config import Settings
-from app.core.errors import BadInputError, TooLargeError
+from app.core.errors import BadInputError, TooLargeError, UploadStalledError
 from app.drives.storage import GrowingFile, IncomingFile, ReceivedFile
 
 if TYPE_CHECKING:  # python-multipart declares its callbacks' type for checkers only
@@ -172,8 +172,20 @@ async def receive_form(
     reader = _PartReader(settings, parse)
     parser = MultipartParser(params[b"boundary"], callbacks=reader.callbacks())
     received = 0
+    chunks = request.stream().__aiter__()
     try:
-        async for chunk in request.stream():
+        while True:
+            try:
+                with anyio.fail_after(settings.upload_stall_s):
+                    chunk = await chunks.__anext__()
+            except StopAsyncIteration:
+                break
+            except TimeoutError:
+                # A client that stopped sending holds a connection, a parse thread and three
+                # descriptors: after `upload_stall_s` without a byte it is let go.
+                raise UploadStalledError(
+                    f"the upload stalled: no bytes for {settings.upload_stall_s:g} s"
+                ) from None
             received += len(chunk)
             if received > limit:
                 raise _too_large(settings)

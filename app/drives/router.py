@@ -8,8 +8,9 @@ from fastapi import APIRouter, Query, Request, Response, status
 from fastapi.concurrency import run_in_threadpool
 from fastapi.responses import JSONResponse, StreamingResponse
 
-from app.auth.deps import Admin, Engineer, Viewer
-from app.core.deps import TOTAL_HEADER, Context, DefaultPaging, Id, IdQuery
+from app.auth.deps import Admin, Engineer, Viewer, rate_key
+from app.auth.roles import Actor
+from app.core.deps import TOTAL_HEADER, AppContext, Context, DefaultPaging, Id, IdQuery
 from app.core.responses import ArrayJSONResponse
 from app.drives import export, presenters, receive, service, spectrogram, storage, upload_form
 from app.drives.models import DriveStatus
@@ -40,6 +41,11 @@ async def upload_drive(vehicle_id: Id, request: Request, ctx: Context, actor: En
 
     The body streams straight to disk: a file over the limit is refused with 413 on its
     `Content-Length` before it is read, or as soon as it passes the limit."""
+    with ctx.upload_slots.hold(rate_key(actor), "uploads"):
+        return await _upload_drive(vehicle_id, request, ctx, actor)
+
+
+async def _upload_drive(vehicle_id: int, request: Request, ctx: AppContext, actor: Actor) -> Any:
     parser = await run_in_threadpool(
         partial(service.upload_parser, db=ctx.db, settings=ctx.settings, vehicle_id=vehicle_id)
     )

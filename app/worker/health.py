@@ -7,8 +7,6 @@ import shutil
 import time
 from datetime import timedelta
 
-from sqlalchemy import text
-
 from app.core.blobs import blob_store
 from app.core.config import Settings
 from app.core.db import Database, utcnow
@@ -69,7 +67,7 @@ def report(db: Database, queue: JobQueue, settings: Settings) -> dict:
         # A database that answers reads may still refuse every write (a read-only file, mount
         # or replica): a write statement that changes nothing, rolled back, says so.
         with db.write_session() as session:
-            session.execute(text("DELETE FROM worker_beat WHERE 1 = 0"))
+            repository.probe_write(session)
             session.rollback()
         return {}
 

@@ -6,7 +6,7 @@ import os
 import socket
 from datetime import datetime
 
-from sqlalchemy import delete, func, select, update
+from sqlalchemy import delete, func, select, text, update
 from sqlalchemy.orm import Session
 
 from app.core.db import rows_changed
@@ -52,3 +52,9 @@ def live_threads(session: Session, *, live_after: datetime) -> int:
         WorkerBeat.seen_at >= live_after
     )
     return int(session.scalar(query) or 0)
+
+
+def probe_write(session: Session) -> None:
+    """A write statement that changes nothing: refused by a database that takes no writes (a
+    read-only file, mount or replica)."""
+    session.execute(text("DELETE FROM worker_beat WHERE 1 = 0"))

@@ -248,3 +248,51 @@ def test_the_first_upload_after_a_start_imports_nothing(tmp_path):
         check=True,
     )
     assert out.stdout.strip() == "", f"imported during the first upload: {out.stdout[:500]}"
+
+
+def test_stalled_uploads_are_let_go_and_a_user_streams_only_so_many_at_once(tmp_path):
+    """Issue 22, defect 7: each slow upload held a thread and 3 descriptors, without end (1,000
+    made 1,019 threads). Now an upload that stops sending is answered 408 after
+    TPMS_UPLOAD_STALL_S, and a user's uploads beyond TPMS_MAX_UPLOADS_PER_USER are 429."""
+    svc = make_service(tmp_path / "data", TPMS_UPLOAD_STALL_S="2", TPMS_MAX_UPLOADS_PER_USER="3")
+    svc.start_server(worker=False)
+    try:
+        engineer = svc.token("engineer")
+        with svc.client() as api:
+            vehicle = api.post("/api/vehicles", json=v70()).json()
+        path = f"/api/vehicles/{vehicle['id']}/drives"
+        boundary = "stall"
+        head = (
+            f'--{boundary}\r\nContent-Disposition: form-data; name="file"; filename="s.csv"\r\n'
+            "Content-Type: text/csv\r\n\r\nwheel,counter\nFL,1\n"
+        ).encode()
+        host, port = svc.url.removeprefix("http://").split(":")
+        stalled = []
+        for _ in range(3):
+            raw = socket.create_connection((host, int(port)), timeout=30)
+            raw.sendall(
+                (
+                    f"POST {path} HTTP/1.1\r\nHost: {host}\r\nContent-Length: 1000000\r\n"
+                    f"Authorization: Bearer {engineer}\r\n"
+                    f"Content-Type: multipart/form-data; boundary={boundary}\r\n\r\n"
+                ).encode()
+                + head
+            )
+            stalled.append(raw)
+        time.sleep(0.5)  # all three are streaming
+        data = csv_bytes(simulated(seconds=5.0, seed=701))
+        with svc.client(engineer) as api:
+            fourth = api.post(path, files={"file": ("d.csv", data)})
+        assert fourth.status_code == 429 and "3 uploads" in fourth.json()["detail"], fourth.text
+        for raw in stalled:
+            answer = b""
+            while b"stalled" not in answer and (more := raw.recv(65536)):
+                answer += more
+            assert answer.startswith(b"HTTP/1.1 408"), answer[:200]
+            assert b"the upload stalled" in answer
+            raw.close()
+        with svc.client(engineer) as api:
+            assert api.post(path, files={"file": ("d.csv", data)}).status_code == 202
+        assert [f for f in stored_files(svc) if "incoming-" in f] == [], "no temp file left"
+    finally:
+        svc.stop()
