@@ -79,6 +79,7 @@ class Deployment:
                 "TPMS_BOOTSTRAP_TOKEN": self.token,
                 "TPMS_RATE_LIMIT_PER_S": "1000000",
                 "TPMS_RATE_LIMIT_BURST": "1000000",
+                "TPMS_MAX_UPLOADS_PER_USER": "100000",
             }
         )
         self.port = free_port()

@@ -65,7 +65,8 @@ def local_server(
     """Serve from `data_dir`. `workers` = 0: the embedded worker; more: a web server without
     one and that many `worker` processes (the scaled-out shape). `env`: more TPMS_* settings
     (e.g. a PostgreSQL database and a Redis queue). The benchmarks measure the app, not the
-    rate limit: it is set out of reach unless `env` says otherwise."""
+    rate limit or the uploads a user may stream at once: they are set out of reach unless
+    `env` says otherwise."""
     data_dir.mkdir(parents=True, exist_ok=True)
     port = free_port()
     token = "bench-" + secrets.token_hex(24)
@@ -76,6 +77,7 @@ def local_server(
             "TPMS_BOOTSTRAP_TOKEN": token,
             "TPMS_RATE_LIMIT_PER_S": "1000000",
             "TPMS_RATE_LIMIT_BURST": "1000000",
+            "TPMS_MAX_UPLOADS_PER_USER": "100000",
         }
         | (env or {})
     )

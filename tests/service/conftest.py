@@ -134,9 +134,11 @@ def make_service(data_dir: Path, **env: str) -> Service:
             "TPMS_STALE_AFTER_S": "3",
             "PYTHONUNBUFFERED": "1",
             "TPMS_BOOTSTRAP_TOKEN": "test-bootstrap-" + secrets.token_hex(24),
-            # The suite hammers one token; the rate limit has tests of its own.
+            # The suite hammers one token; the rate limit and the uploads a user may stream
+            # at once have tests of their own.
             "TPMS_RATE_LIMIT_PER_S": "100000",
             "TPMS_RATE_LIMIT_BURST": "100000",
+            "TPMS_MAX_UPLOADS_PER_USER": "100000",
         }
         | env
     )
