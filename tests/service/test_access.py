@@ -407,7 +407,9 @@ def test_requests_past_the_rate_limit_get_429_with_retry_after(fresh_service):
 
 def test_a_users_tokens_share_one_allowance_and_a_user_holds_at_most_so_many(fresh_service):
     """Issue 22, defect 4: a viewer created 100 tokens, each with an allowance of its own."""
-    fresh_service.env |= {"TPMS_RATE_LIMIT_PER_S": "0.5", "TPMS_RATE_LIMIT_BURST": "3"}
+    # A refill too slow to matter however long the requests take on a loaded machine (at 0.5
+    # per second a slow run got a fourth request in).
+    fresh_service.env |= {"TPMS_RATE_LIMIT_PER_S": "0.001", "TPMS_RATE_LIMIT_BURST": "3"}
     fresh_service.start_server(worker=False)
     name, _ = fresh_service.user("viewer")
     settings = Settings(
