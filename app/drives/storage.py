@@ -3,6 +3,7 @@ uploads kept byte for byte in the blob store (`app.core.blobs`), named by their 
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import io
 import logging
@@ -194,6 +195,9 @@ class Originals:
 
     blobs: BlobStore
     legacy_root: Path
+    # Where `compact` unpacks and packs (its own directory: the uploads directory holds only
+    # uploads arriving, and its files are what a test or an operator counts as left behind).
+    work_root: Path
 
     def _legacy(self, sha256: str) -> Path:
         return self.legacy_root / sha256[:2] / sha256
@@ -227,9 +231,9 @@ class Originals:
         one goes, and a reader tries the final key first."""
         if not self.blobs.exists(zstd_key(sha256)):
             return False  # compacted already (a reprocessed drive), or deleted
-        self.legacy_root.mkdir(parents=True, exist_ok=True)
+        self.work_root.mkdir(mode=0o700, parents=True, exist_ok=True)
         names = [
-            tempfile.mkstemp(prefix=f"{TEMP_PREFIX}{what}-", dir=self.legacy_root)
+            tempfile.mkstemp(prefix=f"{what}-", dir=self.work_root)
             for what in ("zst", "plain", "pack")
         ]
         for fd, _ in names:
@@ -304,6 +308,12 @@ class Originals:
         service runs (a reader finds each original in one place or the other) and in many
         processes at once (a blob is put whole; a missing one is skipped)."""
         moved = 0
+        if self.work_root.is_dir():  # left by a process killed mid-compaction
+            cutoff = time.time() - 3600
+            for stale in self.work_root.iterdir():
+                with contextlib.suppress(FileNotFoundError):
+                    if stale.stat().st_mtime < cutoff:
+                        stale.unlink()
         if self.legacy_root.is_dir():
             for path in sorted(self.legacy_root.glob("??/*")):
                 sha256 = path.name
@@ -391,7 +401,11 @@ def wheel_blobs(settings: Settings) -> WheelBlobs:
 
 
 def originals(settings: Settings) -> Originals:
-    return Originals(blob_store(settings.data_dir, settings.blob_url), settings.uploads_dir)
+    return Originals(
+        blob_store(settings.data_dir, settings.blob_url),
+        settings.uploads_dir,
+        settings.data_dir / "compacting",
+    )
 
 
 def migrate_layout(settings: Settings) -> int:

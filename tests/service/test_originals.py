@@ -95,6 +95,7 @@ def test_an_original_is_kept_as_zstd_then_a_done_drives_csv_as_its_columns(world
     assert read_back(db, settings, drive.id) == data, "byte for byte from its columns"
     assert not storage.originals(settings).compact(sha), "nothing left to compact"
     assert list((settings.data_dir / "uploads").rglob("*")) == [], "no temp file left"
+    assert list((settings.data_dir / "compacting").iterdir()) == [], "nor of the compaction"
 
 
 def test_a_file_the_csv_codec_cannot_render_exactly_keeps_its_zstd_bytes(world):
