@@ -16,7 +16,7 @@ from app.worker import isolation
 from app.worker.fanout import advance_runs
 from app.worker.queue import JobQueue
 from app.worker.supervisor import exit_with_parent
-from app.worker.tasks import hand_back, process_drive, rejudge_vehicle
+from app.worker.tasks import compact_drive_original, hand_back, process_drive, rejudge_vehicle
 from app.worker.upkeep import Upkeep
 
 log = logging.getLogger(__name__)
@@ -48,7 +48,10 @@ def run_worker(settings: Settings, *, parent_pid: int | None = None) -> None:
 
     def handle(drive_id: int) -> None:
         with drive_context(drive_id):
-            log.info("%s", process_drive(db, settings, drive_id))
+            result = process_drive(db, settings, drive_id)
+            log.info("%s", result)
+            if result == "done":  # off the upload's path and after the drive's own line
+                compact_drive_original(db, settings, drive_id)
         try:  # the drive may be a reprocess run's: send the run's next one
             advance_runs(db, settings, queue.enqueue)
         except Exception:  # the upkeep tries again; this drive's job is done

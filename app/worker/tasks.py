@@ -247,8 +247,21 @@ def _process_drive(db: Database, settings: Settings, drive_id: int) -> str:
     if result != "superseded" and not _judging_waits(db, drive_id):
         # The drive joins (or leaves) the vehicle's judgement now, not at the next view.
         rejudge_vehicle(db, settings, drive_id=drive_id)
-    compact_original(settings, claimed.content_sha256)
     return result
+
+
+def compact_drive_original(db: Database, settings: Settings, drive_id: int) -> None:
+    """`compact_original` for a drive that is done (the runner calls it once it has logged
+    the outcome: the drive's line comes first, the compaction after it)."""
+    try:
+        with db.read_session() as session:
+            drive = repository.get(session, drive_id)
+            sha256 = drive.content_sha256 if drive is not None else None
+    except Exception:
+        log.exception("could not look up the original to compact")
+        return
+    if sha256 is not None:
+        compact_original(settings, sha256)
 
 
 def compact_original(settings: Settings, sha256: str) -> None:
