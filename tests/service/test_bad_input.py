@@ -146,6 +146,23 @@ def test_unknown_vehicle_and_missing_file(api, good_csv):
     assert response.status_code == 422 and "file" in response.json()["detail"]
 
 
+def post_file_part(api, vehicle_id: int, disposition: str, data: bytes):
+    """An upload whose one part has this Content-Disposition, written by hand (an HTTP client
+    would not send a NUL or leave the file name out)."""
+    boundary = "tpms-boundary"
+    body = (
+        f"--{boundary}\r\nContent-Disposition: {disposition}\r\n"
+        "Content-Type: text/csv\r\n\r\n".encode()
+        + data
+        + f"\r\n--{boundary}--\r\n".encode()
+    )
+    return api.post(
+        f"/api/vehicles/{vehicle_id}/drives",
+        content=body,
+        headers={"content-type": f"multipart/form-data; boundary={boundary}"},
+    )
+
+
 @pytest.mark.parametrize(
     "disposition", ['form-data; name="file"; filename=""', 'form-data; name="file"']
 )
@@ -153,18 +170,7 @@ def test_a_file_part_without_a_file_name_is_the_file(api, good_csv, disposition)
     """Issue 22, defect 14: an empty file name made the part a text field ("form field 'file'
     is longer than 65536 bytes")."""
     vehicle = api.post("/api/vehicles", json=v70()).json()
-    boundary = "tpms-boundary"
-    body = (
-        f"--{boundary}\r\nContent-Disposition: {disposition}\r\n"
-        "Content-Type: text/csv\r\n\r\n".encode()
-        + good_csv
-        + f"\r\n--{boundary}--\r\n".encode()
-    )
-    response = api.post(
-        f"/api/vehicles/{vehicle['id']}/drives",
-        content=body,
-        headers={"content-type": f"multipart/form-data; boundary={boundary}"},
-    )
+    response = post_file_part(api, vehicle["id"], disposition, good_csv)
     assert response.status_code == 202, response.text
     assert api.get(f"/api/drives/{response.json()['id']}").json()["original_filename"] == "upload"
 
@@ -173,18 +179,8 @@ def test_a_nul_in_the_file_name_is_422_and_stores_nothing(api, service, good_csv
     """Issue 22, defect 11: PostgreSQL cannot store a NUL, and the upload answered 500."""
     vehicle = api.post("/api/vehicles", json=v70()).json()
     before = stored_files(service)
-    boundary = "tpms-boundary"
-    body = (
-        f'--{boundary}\r\nContent-Disposition: form-data; name="file"; '
-        'filename="a\x00b.csv"\r\nContent-Type: text/csv\r\n\r\n'.encode()
-        + good_csv
-        + f"\r\n--{boundary}--\r\n".encode()
-    )
-    response = api.post(
-        f"/api/vehicles/{vehicle['id']}/drives",
-        content=body,
-        headers={"content-type": f"multipart/form-data; boundary={boundary}"},
-    )
+    disposition = 'form-data; name="file"; filename="a\x00b.csv"'
+    response = post_file_part(api, vehicle["id"], disposition, good_csv)
     assert response.status_code == 422, response.text
     assert response.json()["detail"] == "the file name contains a NUL character"
     assert stored_files(service) == before, "nothing left behind"
