@@ -33,7 +33,7 @@ class Moved:
 def upgrade(db: Database, settings: Settings) -> Moved:
     """Originals of the old layout into the blob store, the wheels' raw events and speeds out
     of the database into it, and orphaned blobs deleted."""
-    originals = storage.migrate_layout(settings)
+    originals = storage.migrate_layout(db, settings)
     wheels = move_wheel_blobs(db, settings)
     orphans = sweep_orphans(db, settings)
     if wheels:

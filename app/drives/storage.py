@@ -12,6 +12,8 @@ import re
 import tempfile
 import threading
 import time
+from collections.abc import Callable
+from contextlib import AbstractContextManager
 from dataclasses import dataclass
 from pathlib import Path
 from typing import BinaryIO, cast
@@ -20,8 +22,10 @@ import pyarrow as pa
 
 from app.core.blobs import BlobMissingError, BlobStore, blob_store
 from app.core.config import Settings
+from app.core.db import Database
 from app.core.errors import BadInputError, TooLargeError
 from app.drives import csvpack
+from app.drives.references import references_locked
 
 CHUNK_BYTES = 1 << 20
 TEMP_PREFIX = "incoming-"
@@ -224,11 +228,18 @@ class Originals:
         finally:
             compressed.unlink(missing_ok=True)
 
-    def compact(self, sha256: str) -> bool:
+    def compact(
+        self, sha256: str, *, references: Callable[[], AbstractContextManager[object]]
+    ) -> bool:
         """Move a zstd original (as an upload keeps it) to its final key: as packed columns
         when the CSV codec renders it back exactly, else the same zstd bytes. Whether there
         was one to move. Safe in many processes at once: the blob is put whole before the zstd
-        one goes, and a reader tries the final key first."""
+        one goes, and a reader tries the final key first.
+
+        `references`: the lock deletes take (`app.drives.references`). The packing (seconds
+        for a drive-hour) runs outside it; the final put runs under it, and only while the zstd
+        blob is still there: a drive deleted meanwhile took that blob, and a put after the
+        delete would keep bytes no drive names (a CI run saw one)."""
         if not self.blobs.exists(zstd_key(sha256)):
             return False  # compacted already (a reprocessed drive), or deleted
         self.work_root.mkdir(mode=0o700, parents=True, exist_ok=True)
@@ -246,15 +257,20 @@ class Originals:
                         out.write(chunk)
             except BlobMissingError:  # compacted already (or deleted) by another process
                 return False
+            packed: Path | None = None  # None: another process has put the final key
             if not self.blobs.exists(original_key(sha256)):
                 unpacked = pa.CompressedInputStream(str(compressed), ORIGINAL_CODEC)
                 with unpacked as source, plain.open("wb") as out:
                     while chunk := source.read(CHUNK_BYTES):
                         out.write(chunk)
                 with columns.open("wb") as out:
-                    as_columns = csvpack.pack_file(plain, out)
-                self.blobs.put_file(original_key(sha256), columns if as_columns else compressed)
-            self.blobs.delete(zstd_key(sha256))
+                    packed = columns if csvpack.pack_file(plain, out) else compressed
+            with references():
+                if not self.blobs.exists(zstd_key(sha256)):
+                    return False  # deleted (or compacted by another process) meanwhile
+                if packed is not None and not self.blobs.exists(original_key(sha256)):
+                    self.blobs.put_file(original_key(sha256), packed)
+                self.blobs.delete(zstd_key(sha256))
             return True
         finally:
             for path in (compressed, plain, columns):
@@ -301,7 +317,7 @@ class Originals:
         self.blobs.delete(zstd_key(sha256))
         self._legacy(sha256).unlink(missing_ok=True)
 
-    def migrate_layout(self) -> int:
+    def migrate_layout(self, *, references: Callable[[], AbstractContextManager[object]]) -> int:
         """Move the originals of older layouts into today's: uncompressed files into the blob
         store, zstd blobs (of the layout before the CSV codec, or an upload's whose drive was
         not finished) to their final key; how many moved. Safe while the
@@ -329,7 +345,7 @@ class Originals:
         for key in sorted(self.blobs.keys(ORIGINALS_PREFIX)):
             sha256 = original_hash(key)
             if key == zstd_key(sha256) and _SHA256.match(sha256):
-                moved += self.compact(sha256)
+                moved += self.compact(sha256, references=references)
         return moved
 
 
@@ -408,9 +424,14 @@ def originals(settings: Settings) -> Originals:
     )
 
 
-def migrate_layout(settings: Settings) -> int:
+def compact(db: Database, settings: Settings, sha256: str) -> bool:
+    """`Originals.compact` under the lock deletes take."""
+    return originals(settings).compact(sha256, references=lambda: references_locked(db, settings))
+
+
+def migrate_layout(db: Database, settings: Settings) -> int:
     """`Originals.migrate_layout`, logged."""
-    moved = originals(settings).migrate_layout()
+    moved = originals(settings).migrate_layout(references=lambda: references_locked(db, settings))
     if moved:
         log.warning("moved %d original upload(s) into the blob store, compressed", moved)
     return moved

@@ -261,15 +261,15 @@ def compact_drive_original(db: Database, settings: Settings, drive_id: int) -> N
         log.exception("could not look up the original to compact")
         return
     if sha256 is not None:
-        compact_original(settings, sha256)
+        compact_original(db, settings, sha256)
 
 
-def compact_original(settings: Settings, sha256: str) -> None:
+def compact_original(db: Database, settings: Settings, sha256: str) -> None:
     """Keep the drive's original as columns, now that it is done (`Originals.compact`): off
     the upload's path, which keeps it as zstd as it arrives. A failure leaves the zstd blob,
     which serves as well, and `python -m app migrate` or the next worker start tries again."""
     try:
-        storage.originals(settings).compact(sha256)
+        storage.compact(db, settings, sha256)
     except Exception:
         log.exception("could not compact the original upload; it stays zstd-compressed")
 

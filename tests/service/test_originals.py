@@ -7,9 +7,12 @@ backend)."""
 
 from __future__ import annotations
 
+import contextlib
 import secrets
 import subprocess
 import sys
+import time
+from concurrent.futures import ThreadPoolExecutor
 from io import BytesIO
 
 import numpy as np
@@ -85,7 +88,7 @@ def test_an_original_is_kept_as_zstd_then_a_done_drives_csv_as_its_columns(world
     claimed = tasks.claim(db, settings, drive.id)
     assert tasks.store(db, claimed, tasks.compute(db, claimed, settings)) == "done"
     # What the worker does next (tests/service/test_drives_api.py sees a server's do it).
-    tasks.compact_original(settings, claimed.content_sha256)
+    tasks.compact_original(db, settings, claimed.content_sha256)
     assert list(blobs.keys("originals/")) == [original_key(sha)], "moved, not copied"
     stored = blobs.get(original_key(sha))
     assert csvpack.is_packed_csv(stored), "packed columns once the drive is done"
@@ -93,9 +96,43 @@ def test_an_original_is_kept_as_zstd_then_a_done_drives_csv_as_its_columns(world
     # on a drive-hour: docs/storage.md).
     assert len(stored) < 0.1 * len(data), (len(stored), len(data))
     assert read_back(db, settings, drive.id) == data, "byte for byte from its columns"
-    assert not storage.originals(settings).compact(sha), "nothing left to compact"
+    assert not storage.compact(db, settings, sha), "nothing left to compact"
     assert list((settings.data_dir / "uploads").rglob("*")) == [], "no temp file left"
     assert list((settings.data_dir / "compacting").iterdir()) == [], "nor of the compaction"
+
+
+def test_a_drive_deleted_while_its_original_is_packed_leaves_no_blob(world):
+    """A CI run: a vehicle deleted just after its drive was done kept its original. The delete
+    took the zstd blob while the worker was packing it, and the worker then put the columns
+    under the final key, which no drive named. Here the delete falls inside the packing."""
+    db, settings = world
+    data = csv_bytes(simulated(seconds=600.0, seed=412))  # packs in about half a second
+    drive = store(db, settings, data)
+    sha = drive.content_sha256
+    work = settings.data_dir / "compacting"
+    with ThreadPoolExecutor(1) as pool:
+        compacting = pool.submit(storage.compact, db, settings, sha)
+        deadline = time.monotonic() + 60
+        while not any(  # unpacked in full: the packing has begun
+            name.startswith("plain-") and size == len(data) for name, size in _sizes(work)
+        ):
+            assert not compacting.done(), "the compaction ended before it was seen packing"
+            assert time.monotonic() < deadline, "the compaction never unpacked the original"
+            time.sleep(0.001)
+        drives.delete(db=db, settings=settings, actor=TESTER, drive_id=drive.id)
+        compacting.result()
+    left = list(storage.originals(settings).blobs.keys("originals/"))
+    assert left == [], f"a deleted drive's original was kept: {left}"
+    assert list(work.iterdir()) == [], "no temp file of the compaction left"
+
+
+def _sizes(folder):
+    """(name, bytes) of each file in it now (a file may go between listing and stat)."""
+    found = []
+    for path in folder.glob("*") if folder.is_dir() else []:
+        with contextlib.suppress(FileNotFoundError):
+            found.append((path.name, path.stat().st_size))
+    return found
 
 
 def test_a_file_the_csv_codec_cannot_render_exactly_keeps_its_zstd_bytes(world):
@@ -104,7 +141,7 @@ def test_a_file_the_csv_codec_cannot_render_exactly_keeps_its_zstd_bytes(world):
     drive = store(db, settings, data)
     blobs = storage.originals(settings).blobs
     as_arrived = blobs.get(zstd_key(drive.content_sha256))
-    assert storage.originals(settings).compact(drive.content_sha256)
+    assert storage.compact(db, settings, drive.content_sha256)
     assert blobs.get(original_key(drive.content_sha256)) == as_arrived, "the same zstd bytes"
     assert read_back(db, settings, drive.id) == data
 
