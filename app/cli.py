@@ -99,6 +99,7 @@ def serve(host: str, port: int, with_worker: bool) -> int:
     from app.core import logs, migrate
     from app.core.config import Settings
     from app.core.memory import limit_malloc_arenas
+    from app.core.slowheaders import HeaderDeadlineProtocol
     from app.main import SERVE_PID_ENV
     from app.worker.supervisor import EmbeddedWorker
 
@@ -117,6 +118,7 @@ def serve(host: str, port: int, with_worker: bool) -> int:
     config = uvicorn.Config(
         "app.main:create_app",
         factory=True,
+        http=HeaderDeadlineProtocol,  # a deadline for each request's headers
         host=host,
         port=port,
         log_config=logs.LOG_CONFIG,

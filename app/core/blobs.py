@@ -24,7 +24,7 @@ from pathlib import Path
 from typing import Any, BinaryIO, Protocol
 from urllib.parse import urlsplit
 
-from app.core.errors import NotFoundError
+from app.core.errors import NotFoundError, ServiceUnavailableError
 
 _KEY = re.compile(r"^[A-Za-z0-9_.-]+(/[A-Za-z0-9_.-]+)*$")
 COPY_CHUNK_BYTES = 1 << 20
@@ -32,6 +32,15 @@ COPY_CHUNK_BYTES = 1 << 20
 
 class BlobMissingError(NotFoundError):
     """A key the store does not hold (a 404 where a request asked for it)."""
+
+
+class BlobStoreUnavailableError(ServiceUnavailableError):
+    """The object store cannot be reached, or says it cannot serve now (a 5xx after boto3's
+    retries): a 503 with Retry-After to a client, as a database outage is, not a 500."""
+
+
+# S3 error codes that mean "not now" rather than "never" (the rest of 5xx are by status).
+_S3_BUSY_CODES = {"SlowDown", "ServiceUnavailable", "RequestTimeout", "InternalError"}
 
 
 def check_key(key: str) -> str:
@@ -152,7 +161,8 @@ class S3Blobs:
         from botocore.exceptions import ClientError
 
         try:
-            self.client.head_bucket(Bucket=self.bucket)
+            with self._reachable():
+                self.client.head_bucket(Bucket=self.bucket)
         except ClientError as exc:
             if exc.response.get("Error", {}).get("Code") not in ("404", "NoSuchBucket"):
                 raise
@@ -165,15 +175,44 @@ class S3Blobs:
     def _key(self, key: str) -> str:
         return self.prefix + check_key(key)
 
+    @contextlib.contextmanager
+    def _reachable(self) -> Iterator[None]:
+        """botocore's outage errors as `BlobStoreUnavailableError`; any other error as it is."""
+        from boto3.exceptions import S3UploadFailedError
+        from botocore.exceptions import ClientError, HTTPClientError
+        from botocore.exceptions import ConnectionError as S3ConnectionError
+
+        try:
+            yield
+        except (S3ConnectionError, HTTPClientError) as exc:  # refused, timed out, cut off
+            raise BlobStoreUnavailableError(
+                "the object store cannot be reached; try again shortly"
+            ) from exc
+        except (ClientError, S3UploadFailedError) as exc:
+            # upload_file wraps the ClientError (as its context) in an S3UploadFailedError.
+            cause = exc if isinstance(exc, ClientError) else exc.__context__
+            if isinstance(cause, ClientError) and _s3_busy(cause):
+                raise BlobStoreUnavailableError(
+                    "the object store cannot serve now; try again shortly"
+                ) from exc
+            if isinstance(cause, (S3ConnectionError, HTTPClientError)):
+                raise BlobStoreUnavailableError(
+                    "the object store cannot be reached; try again shortly"
+                ) from exc
+            raise
+
     def put(self, key: str, data: bytes) -> None:
-        self.client.put_object(Bucket=self.bucket, Key=self._key(key), Body=data)
+        with self._reachable():
+            self.client.put_object(Bucket=self.bucket, Key=self._key(key), Body=data)
 
     def put_file(self, key: str, path: Path) -> None:
-        self.client.upload_file(str(path), self.bucket, self._key(key))  # multipart when large
+        with self._reachable():  # multipart when large
+            self.client.upload_file(str(path), self.bucket, self._key(key))
 
     def _body(self, key: str) -> Any:
         try:
-            return self.client.get_object(Bucket=self.bucket, Key=self._key(key))["Body"]
+            with self._reachable():
+                return self.client.get_object(Bucket=self.bucket, Key=self._key(key))["Body"]
         except self._errors.NoSuchKey:
             raise BlobMissingError(f"blob {key} is missing from the store") from None
 
@@ -191,7 +230,8 @@ class S3Blobs:
         from botocore.exceptions import ClientError
 
         try:
-            self.client.head_object(Bucket=self.bucket, Key=self._key(key))
+            with self._reachable():
+                self.client.head_object(Bucket=self.bucket, Key=self._key(key))
         except ClientError as exc:
             if exc.response.get("Error", {}).get("Code") in ("404", "NoSuchKey", "NotFound"):
                 return False
@@ -199,7 +239,8 @@ class S3Blobs:
         return True
 
     def delete(self, key: str) -> None:
-        self.client.delete_object(Bucket=self.bucket, Key=self._key(key))
+        with self._reachable():
+            self.client.delete_object(Bucket=self.bucket, Key=self._key(key))
 
     def keys(self, prefix: str = "") -> Iterator[str]:
         return (key for key, _ in self.entries(prefix))
@@ -208,9 +249,15 @@ class S3Blobs:
         pages = self.client.get_paginator("list_objects_v2").paginate(
             Bucket=self.bucket, Prefix=self.prefix + prefix
         )
-        for page in pages:
-            for item in page.get("Contents", []):
-                yield item["Key"][len(self.prefix) :], item["LastModified"].timestamp()
+        with self._reachable():
+            for page in pages:
+                for item in page.get("Contents", []):
+                    yield item["Key"][len(self.prefix) :], item["LastModified"].timestamp()
+
+
+def _s3_busy(error: Any) -> bool:
+    status = error.response.get("ResponseMetadata", {}).get("HTTPStatusCode") or 0
+    return status >= 500 or error.response.get("Error", {}).get("Code") in _S3_BUSY_CODES
 
 
 _stores: dict[tuple[str, str], BlobStore] = {}

@@ -43,6 +43,10 @@ class Settings(BaseSettings):
         user may have `max_uploads_per_user` (8) uploads streaming into one web process at
         once, more are 429. Each holds a connection, a parse thread and three descriptors:
         1,000 stalled uploads made 1,019 threads.
+    header_timeout_s : float
+        A connection whose request line and headers are not all in within this many seconds
+        (20) of its start, or of its previous response, is answered 408 and closed
+        (`app.core.slowheaders`): a slow client holds no socket for long.
     max_events_per_wheel, max_drive_duration_s, max_decompressed_mb : int, float, int
         What one upload may hold: tooth events per wheel (6 M: about 3 h of mixed driving on a
         48-tooth ring), time spanned (12 h), and the size a Parquet or MDF file or a
@@ -108,6 +112,7 @@ class Settings(BaseSettings):
     db_retry_s: float = 60.0
     max_upload_mb: int = 2048
     upload_stall_s: float = 60.0
+    header_timeout_s: float = 20.0
     max_uploads_per_user: int = 8
     max_events_per_wheel: int = 6_000_000
     max_drive_duration_s: float = 12 * 3600.0
@@ -135,6 +140,7 @@ class Settings(BaseSettings):
     @field_validator(
         "max_upload_mb",
         "upload_stall_s",
+        "header_timeout_s",
         "max_uploads_per_user",
         "calibration_min_driving_s",
         "calibration_min_speed_kmh",

@@ -25,6 +25,7 @@ import threading
 from collections.abc import Callable
 from typing import Any
 
+from app.core.errors import ServiceUnavailableError
 from app.worker.supervisor import describe_exit, exit_with_parent
 
 _context_lock = threading.Lock()
@@ -59,6 +60,8 @@ def _child(conn: Any, memory_bytes: int, target: Callable, args: tuple) -> None:
         message: tuple = ("ok", target(*args))
     except MemoryError:
         message = ("memory", None)
+    except ServiceUnavailableError as exc:  # the object store is down: worth another try
+        message = ("unavailable", exc.detail)
     except Exception as exc:  # reported to the parent, which fails the drive with it
         message = ("error", f"{type(exc).__name__}: {exc}")
     try:
@@ -90,7 +93,7 @@ def run_limited(target: Callable, args: tuple, *, timeout_s: float, memory_mb: i
     """`target(*args)` in a child process; its return value, or `JobLimitError`.
 
     `target` and its arguments and result must pickle. Other exceptions in the child come back
-    as a `RuntimeError` with their text.
+    as a `RuntimeError` with their text, a storage outage as `ServiceUnavailableError`.
     """
     ctx = _get_context()
     receiver, sender = ctx.Pipe(duplex=False)
@@ -126,6 +129,8 @@ def run_limited(target: Callable, args: tuple, *, timeout_s: float, memory_mb: i
             f"the pipeline needed more than the limit of {memory_mb} MB per drive "
             "(TPMS_JOB_MEMORY_MB)"
         )
+    if kind == "unavailable":
+        raise ServiceUnavailableError(payload)
     if kind == "error":
         raise RuntimeError(payload)
     return payload

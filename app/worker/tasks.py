@@ -18,6 +18,7 @@ from sqlalchemy.exc import InterfaceError, OperationalError
 from app.calibrations import repository as calibrations
 from app.core.config import Settings
 from app.core.db import Database, utcnow
+from app.core.errors import ServiceUnavailableError
 from app.core.logs import drive_context, in_this_context
 from app.drives import ingest, repository, results, storage
 from app.drives.models import DriveStatus
@@ -49,12 +50,13 @@ def with_retries(settings: Settings, what: str, operation: Callable[[], T]) -> T
     while True:
         try:
             return operation()
-        except (OperationalError, InterfaceError) as exc:
-            # Only errors of the connection or the server's state are worth another try; a
-            # constraint violation would fail the same way again.
+        except (OperationalError, InterfaceError, ServiceUnavailableError) as exc:
+            # Only errors of the connection or the server's state (the database's, the object
+            # store's) are worth another try; a constraint violation would fail the same way.
             if time.monotonic() + delay_s > deadline:
                 raise
-            log.warning("%s: database error, retrying in %.1f s: %s", what, delay_s, exc.orig)
+            reason = getattr(exc, "orig", None) or exc
+            log.warning("%s: storage error, retrying in %.1f s: %s", what, delay_s, reason)
             time.sleep(delay_s)
             delay_s = min(2 * delay_s, 5.0)
 
@@ -222,11 +224,21 @@ def _process_drive(db: Database, settings: Settings, drive_id: int) -> str:
     beat.start()
     try:
         try:
-            outcome = run_limited(
-                compute_alone,
-                (settings, claimed),
-                timeout_s=settings.job_timeout_s,
-                memory_mb=settings.job_memory_mb,
+            outcome = with_retries(  # an object store that is down for a while: wait for it
+                settings,
+                "pipeline",
+                lambda: run_limited(
+                    compute_alone,
+                    (settings, claimed),
+                    timeout_s=settings.job_timeout_s,
+                    memory_mb=settings.job_memory_mb,
+                ),
+            )
+        except ServiceUnavailableError as exc:
+            log.warning("failed: %s", exc.detail)
+            what = exc.detail.split(";")[0]  # "the object store cannot be reached"
+            outcome = Outcome.failed(
+                f"{what} (tried for {settings.db_retry_s:g} s); reprocess the drive once it is back"
             )
         except JobLimitError as exc:
             log.warning("failed: %s", exc)

@@ -14,6 +14,7 @@ from pathlib import Path
 
 import pytest
 
+from bench.localbackends import S3Server, TcpGate
 from tests.conftest import SQLITE
 from tests.service.conftest import make_service, wait_for
 from tests.service.drive_files import csv_bytes, simulated, v70
@@ -94,3 +95,65 @@ def test_a_full_disk_keeps_reads_going_says_so_and_recovers(small_disk, backend)
             assert wait_for(api, again.json()["id"])["status"] == "done"
     finally:
         svc.stop()
+
+
+@pytest.fixture
+def s3_behind_gate(tmp_path):
+    """moto's S3 server of the test's own, reached through a gate the test can close."""
+    s3 = S3Server(tmp_path)
+    s3.start()
+    gate = TcpGate(s3.port)
+    gate.open()
+    yield s3, gate
+    gate.close()
+    s3.stop()
+
+
+@pytest.mark.parametrize("backend", [SQLITE], indirect=True)
+def test_an_object_store_outage_is_503_loses_nothing_and_ends_by_itself(s3_behind_gate, backend):
+    """Issue 22: with the object store unreachable, every request that needs it answered 500
+    (botocore's errors were nobody's). Now 503 with Retry-After, as a database outage; a
+    refused upload leaves nothing behind; a worker that meets the outage waits it out."""
+    s3, gate = s3_behind_gate
+    svc = make_service(s3.root / "data", **(s3.env() | {"AWS_ENDPOINT_URL": gate_url(gate)}))
+    svc.start_server(worker=False)  # the worker starts once the store is down
+    try:
+        with svc.client() as api:
+            vehicle = api.post("/api/vehicles", json=v70()).json()
+            first = csv_bytes(simulated(seconds=10.0, seed=611))
+            uploads = f"/api/vehicles/{vehicle['id']}/drives"
+            drive_id = api.post(uploads, files={"file": ("a.csv", first)}).json()["id"]
+            assert api.get(f"/api/drives/{drive_id}/file").content == first
+            gate.close()
+            got = api.get(f"/api/drives/{drive_id}/file")
+            assert got.status_code == 503, got.text
+            assert "object store" in got.json()["detail"] and int(got.headers["Retry-After"]) >= 1
+            more = csv_bytes(simulated(seconds=10.0, seed=612))
+            refused = api.post(uploads, files={"file": ("b.csv", more)})
+            assert refused.status_code == 503, refused.text
+            listed = api.get("/api/drives", params={"vehicle_id": vehicle["id"]}).json()
+            assert [d["id"] for d in listed] == [drive_id], "the refused upload left no drive"
+            left = [p for p in (svc.data_dir / "uploads").rglob("*") if p.is_file()]
+            assert left == [], "nor a temp file"
+            health = checks(api)
+            assert health["status"] != "ok" and health["blobs"]["ok"] is False, health
+            svc.start_worker()
+            log = svc.data_dir / "worker.log"
+            deadline = time.monotonic() + 60
+            while "storage error, retrying" not in log.read_text():
+                assert time.monotonic() < deadline, "the worker never met the outage"
+                assert api.get(f"/api/drives/{drive_id}").json()["status"] != "failed"
+                time.sleep(0.2)
+            gate.open()
+            assert wait_for(api, drive_id)["status"] == "done", "done once the store was back"
+            assert api.get(f"/api/drives/{drive_id}/file").content == first, "nothing lost"
+            again = api.post(uploads, files={"file": ("b.csv", more)})
+            assert again.status_code == 202, again.text
+            assert wait_for(api, again.json()["id"])["status"] == "done"
+            assert checks(api)["status"] == "ok"
+    finally:
+        svc.stop()
+
+
+def gate_url(gate: TcpGate) -> str:
+    return f"http://127.0.0.1:{gate.port}"

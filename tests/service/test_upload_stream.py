@@ -253,8 +253,14 @@ def test_the_first_upload_after_a_start_imports_nothing(tmp_path):
 def test_stalled_uploads_are_let_go_and_a_user_streams_only_so_many_at_once(tmp_path):
     """Issue 22, defect 7: each slow upload held a thread and 3 descriptors, without end (1,000
     made 1,019 threads). Now an upload that stops sending is answered 408 after
-    TPMS_UPLOAD_STALL_S, and a user's uploads beyond TPMS_MAX_UPLOADS_PER_USER are 429."""
-    svc = make_service(tmp_path / "data", TPMS_UPLOAD_STALL_S="2", TPMS_MAX_UPLOADS_PER_USER="3")
+    TPMS_UPLOAD_STALL_S, a user's uploads beyond TPMS_MAX_UPLOADS_PER_USER are 429, and a
+    connection whose headers do not arrive in TPMS_HEADER_TIMEOUT_S is 408 and closed."""
+    svc = make_service(
+        tmp_path / "data",
+        TPMS_UPLOAD_STALL_S="2",
+        TPMS_MAX_UPLOADS_PER_USER="3",
+        TPMS_HEADER_TIMEOUT_S="2",
+    )
     svc.start_server(worker=False)
     try:
         engineer = svc.token("engineer")
@@ -294,5 +300,56 @@ def test_stalled_uploads_are_let_go_and_a_user_streams_only_so_many_at_once(tmp_
         with svc.client(engineer) as api:
             assert api.post(path, files={"file": ("d.csv", data)}).status_code == 202
         assert [f for f in stored_files(svc) if "incoming-" in f] == [], "no temp file left"
+        assert_slow_headers_are_let_go(svc)
     finally:
         svc.stop()
+
+
+def assert_slow_headers_are_let_go(svc) -> None:
+    """With a header deadline of 2 s: a silent connection and one trickling a header byte every
+    0.3 s (each byte reset uvicorn's only timer) are 408 and closed in about 2 s; a request
+    whose headers take 1 s, and a kept-alive connection's second request, are served."""
+    host, port = svc.url.removeprefix("http://").split(":")
+
+    def closed_after_s(send_slowly: bool) -> tuple[float, bytes]:
+        started = time.monotonic()
+        raw = socket.create_connection((host, int(port)), timeout=10)
+        raw.settimeout(0.3)
+        answer = b""
+        try:
+            if send_slowly:
+                raw.sendall(b"GET /healthz HTTP/1.1\r\nHost: x\r\n")
+            while time.monotonic() - started < 10:
+                if send_slowly:
+                    raw.sendall(b"X")  # "X-a: b" one byte at a time, never ended
+                try:
+                    more = raw.recv(65536)
+                except TimeoutError:
+                    continue
+                if not more:
+                    return time.monotonic() - started, answer
+                answer += more
+        except (BrokenPipeError, ConnectionResetError):
+            return time.monotonic() - started, answer
+        finally:
+            raw.close()
+        return time.monotonic() - started, answer
+
+    for slowly in (False, True):
+        took_s, answer = closed_after_s(slowly)
+        what = "trickling headers" if slowly else "silent"
+        assert took_s < 6, f"a {what} connection was held {took_s:.1f} s (deadline 2 s)"
+        assert answer.startswith(b"HTTP/1.1 408") or slowly, f"{what}: {answer[:100]!r}"
+    raw = socket.create_connection((host, int(port)), timeout=10)
+    try:
+        for part in (b"GET /healthz HTTP/1.1\r\n", b"Host: x\r\n", b"\r\n"):
+            raw.sendall(part)
+            time.sleep(0.5)
+        status, _ = read_response(raw)
+        assert status == 200, "headers within the deadline are served"
+        time.sleep(1.5)  # the deadline runs again from the response's end
+        raw.sendall(b"GET /healthz HTTP/1.1\r\nHost: x\r\n\r\n")
+        status, _ = read_response(raw)
+        assert status == 200, "a kept-alive connection's next request is served"
+    finally:
+        raw.close()
