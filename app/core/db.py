@@ -113,6 +113,18 @@ class Database:
     def __post_init__(self) -> None:
         self._writer = sessionmaker(self.write_engine, expire_on_commit=False)
         self._reader = sessionmaker(self.read_engine, expire_on_commit=False)
+        if self.write_engine.dialect.name == "sqlite":
+            event.listen(self.write_engine, "handle_error", self._on_sqlite_write_error)
+
+    def _on_sqlite_write_error(self, context: Any) -> None:
+        # A process whose connections opened the file (and its -shm) while it could not write
+        # them stays read-only after they become writable (issue 22, defect 10: a server
+        # failed every write until restarted). SQLite shares the -shm mapping among a
+        # process's connections, so all of them go: the write engine's as lost connections,
+        # the read engine's by disposal. The next checkout opens the files as they are now.
+        if "readonly database" in str(context.original_exception).lower():
+            context.is_disconnect = True
+            self.read_engine.dispose()
 
     @contextmanager
     def write_session(self) -> Iterator[Session]:

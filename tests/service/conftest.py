@@ -36,6 +36,8 @@ class Service:
     port: int = 0
     procs: list[subprocess.Popen] = field(default_factory=list)
     users: dict[str, tuple[str, str]] = field(default_factory=dict)
+    # Put before each process's command line (e.g. setpriv, to run it with fewer privileges).
+    launcher: list[str] = field(default_factory=list)
 
     @property
     def url(self) -> str:
@@ -77,7 +79,9 @@ class Service:
             assert made.status_code == 201, made.text
             return made.json()["token"]
 
-    def start_server(self, *, worker: bool = True) -> None:
+    def start_server(self, *, worker: bool = True, healthy: bool = True) -> None:
+        """Start `serve` and wait until /healthz says ok (`healthy=False`: until it answers at
+        all, for a server started on a fault)."""
         self.port = free_port()
         args = [sys.executable, "-m", "app", "serve", "--port", str(self.port)]
         if not worker:
@@ -88,7 +92,9 @@ class Service:
         deadline = time.monotonic() + 180
         while time.monotonic() < deadline:
             try:
-                if httpx.get(self.url + "/healthz", timeout=1).status_code == 200:
+                if httpx.get(self.url + "/healthz", timeout=1).status_code in (
+                    (200,) if healthy else (200, 503)
+                ):
                     RUNNING[self.url] = self
                     return
             except httpx.HTTPError:
@@ -103,7 +109,7 @@ class Service:
     def _spawn(self, args: list[str], name: str) -> subprocess.Popen:
         with (self.data_dir / f"{name}.log").open("ab") as log:  # the child keeps its own copy
             return subprocess.Popen(
-                args,
+                [*self.launcher, *args],
                 cwd=REPO,
                 env=self.env,
                 stdout=log,

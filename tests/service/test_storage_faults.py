@@ -8,7 +8,9 @@ from __future__ import annotations
 
 import contextlib
 import os
+import pwd
 import subprocess
+import sys
 import time
 from pathlib import Path
 
@@ -16,7 +18,7 @@ import pytest
 
 from bench.localbackends import S3Server, TcpGate
 from tests.conftest import SQLITE
-from tests.service.conftest import make_service, wait_for
+from tests.service.conftest import REPO, make_service, wait_for
 from tests.service.drive_files import csv_bytes, simulated, v70
 
 pytestmark = pytest.mark.service
@@ -157,3 +159,58 @@ def test_an_object_store_outage_is_503_loses_nothing_and_ends_by_itself(s3_behin
 
 def gate_url(gate: TcpGate) -> str:
     return f"http://127.0.0.1:{gate.port}"
+
+
+# The server as root without the capabilities that let root write or re-mode another user's
+# file: the permissions of the database file then hold for it as for any service user.
+NOBODY = pwd.getpwnam("nobody").pw_uid
+AS_SERVICE_USER = ["setpriv", "--bounding-set", "-dac_override,-dac_read_search,-fowner", "--"]
+
+
+@pytest.mark.parametrize("backend", [SQLITE], indirect=True)
+def test_a_database_read_only_at_start_is_reported_and_recovers_without_a_restart(
+    tmp_path, backend
+):
+    """Issue 22, defect 10: a server started on a SQLite file it could not write said `ok` on
+    /healthz, answered 500 "attempt to write a readonly database" to uploads and logins, and
+    went on failing after the file was made writable, until a restart (its pooled connections
+    had opened read-only). Now /healthz says the database is not writable, writes are 503, and
+    both come back once the file is writable."""
+    svc = make_service(tmp_path / "data")
+    made = subprocess.run(
+        [sys.executable, "-m", "app", "migrate"], cwd=REPO, env=svc.env, capture_output=True
+    )
+    assert made.returncode == 0, made.stderr
+    database = svc.data_dir / "tpms.sqlite3"
+    os.chown(database, NOBODY, NOBODY)  # another user's file, readable by all
+    database.chmod(0o644)
+    svc.launcher = AS_SERVICE_USER
+    svc.start_server(healthy=False)
+    try:
+        with svc.client() as api:
+            health = checks(api)
+            assert health["status"] != "ok", health
+            assert health["database_writable"]["ok"] is False and health["database"]["ok"], health
+            assert api.get("/api/vehicles").status_code == 200, "reads go on"
+            refused = api.post("/api/vehicles", json=v70())
+            assert refused.status_code == 503, refused.text
+            assert "read-only" in refused.json()["detail"] and "Retry-After" in refused.headers
+            # The operator's fix, `chown -R`: SQLite gave the journal files the database's
+            # owner and mode.
+            for path in svc.data_dir.glob("tpms.sqlite3*"):
+                os.chown(path, 0, 0)
+                path.chmod(0o600)
+            deadline = time.monotonic() + 30
+            while checks(api)["status"] != "ok":
+                assert time.monotonic() < deadline, f"not writable again: {checks(api)}"
+                time.sleep(0.2)
+            made = api.post("/api/vehicles", json=v70())
+            assert made.status_code == 201, made.text
+            data = csv_bytes(simulated(seconds=10.0, seed=621))
+            upload = api.post(
+                f"/api/vehicles/{made.json()['id']}/drives", files={"file": ("a.csv", data)}
+            )
+            assert upload.status_code == 202, upload.text
+            assert wait_for(api, upload.json()["id"])["status"] == "done", "the worker too"
+    finally:
+        svc.stop()
