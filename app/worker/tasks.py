@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import contextlib
 import logging
 import os
 import threading
@@ -22,6 +23,7 @@ from app.core.errors import ServiceUnavailableError
 from app.core.logs import drive_context, in_this_context
 from app.drives import ingest, repository, results, storage
 from app.drives.models import DriveStatus
+from app.drives.references import references_locked
 from app.drives.results import WheelSummaryColumns
 from app.judgements import service as judgements
 from app.pipeline import (
@@ -248,9 +250,8 @@ def _process_drive(db: Database, settings: Settings, drive_id: int) -> str:
             outcome = Outcome.failed(f"internal error: {exc}")
         # The heartbeat goes on while the results are written: a write retried through a
         # database restart must not look like a dead worker.
-        blobs = storage.wheel_blobs(settings)
         result = with_retries(
-            settings, "storing results", lambda: store(db, claimed, outcome, blobs=blobs)
+            settings, "storing results", lambda: store(db, claimed, outcome, settings=settings)
         )
     finally:
         stop.set()
@@ -332,31 +333,43 @@ def hand_back(db: Database, enqueue: Callable[[int], object]) -> int:
 
 
 def store(
-    db: Database, claimed: Claim, outcome: Outcome, *, blobs: storage.WheelBlobs | None = None
+    db: Database, claimed: Claim, outcome: Outcome, *, settings: Settings | None = None
 ) -> str:
     """Write a job's results; "superseded" (and nothing written) unless `claimed` is still the
-    drive's current claim. With `blobs`, the speed blobs no row names after it (the replaced
-    ones, or this job's own when superseded) are deleted."""
-    done = outcome.status == DriveStatus.done
-    with db.write_session() as session:
-        replaced = repository.store_outcome(
-            session,
-            claimed.drive_id,
-            claimed.generation,
-            drive_values={
-                "status": outcome.status,
-                "error": outcome.error,
-                "duration_s": outcome.duration_s,
-                "warnings": list(outcome.warnings) or None,
-                "tooth_error_calibration_id": claimed.calibration_id if done else None,
-                "pipeline_version": PIPELINE_VERSION,
-                "heartbeat_at": utcnow(),
-            },
-            wheel_values={w: row.columns() for w, row in outcome.wheels.items()},
-        )
-    if blobs is not None:
+    drive's current claim. With `settings`, under the lock deletes take
+    (`app.drives.references`): the speed blobs the results name are checked to be there (a
+    delete of a drive with identical speed may have taken them since the job put them; the
+    drive then fails with a reason instead of being done without them), and the ones no row
+    names after it (the replaced ones, or this job's own when superseded) are deleted."""
+    blobs = storage.wheel_blobs(settings) if settings is not None else None
+    locked = references_locked(db, settings) if settings is not None else contextlib.nullcontext()
+    with locked:
         own = [w.uniform_key for w in outcome.wheels.values() if w.uniform_key]
-        _forget_unused(db, blobs, own if replaced is None else replaced)
+        if blobs is not None and any(not blobs.blobs.exists(key) for key in own):
+            log.warning("a speed blob of this drive was deleted while it was processed")
+            outcome = Outcome.failed(
+                "its speed was deleted while it was processed (by the delete of a drive with "
+                "the same data); reprocess it"
+            )
+        done = outcome.status == DriveStatus.done
+        with db.write_session() as session:
+            replaced = repository.store_outcome(
+                session,
+                claimed.drive_id,
+                claimed.generation,
+                drive_values={
+                    "status": outcome.status,
+                    "error": outcome.error,
+                    "duration_s": outcome.duration_s,
+                    "warnings": list(outcome.warnings) or None,
+                    "tooth_error_calibration_id": claimed.calibration_id if done else None,
+                    "pipeline_version": PIPELINE_VERSION,
+                    "heartbeat_at": utcnow(),
+                },
+                wheel_values={w: row.columns() for w, row in outcome.wheels.items()},
+            )
+        if blobs is not None:
+            _forget_unused(db, blobs, own if replaced is None else replaced)
     return outcome.status if replaced is not None else "superseded"
 
 

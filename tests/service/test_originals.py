@@ -270,8 +270,9 @@ def test_a_wheels_events_and_speed_live_packed_in_the_store_and_go_with_the_driv
     rows = wheel_rows(db, drive.id)
     assert all(raw is None and key.startswith("events/") for _, raw, key, _, _ in rows), rows
     claimed = tasks.claim(db, settings, drive.id)
-    blobs = storage.wheel_blobs(settings)
-    assert tasks.store(db, claimed, tasks.compute(db, claimed, settings), blobs=blobs) == "done"
+    assert tasks.store(db, claimed, tasks.compute(db, claimed, settings), settings=settings) == (
+        "done"
+    )
     rows = wheel_rows(db, drive.id)
     assert all(u is None and k.startswith("uniform/") for _, _, _, u, k in rows), rows
     speed = drives.drive_results(db=db, drive_id=drive.id, uniform_from=settings)
@@ -288,9 +289,35 @@ def test_a_superseded_job_takes_its_speed_blobs_with_it(world):
     computed = tasks.compute(db, claimed, settings)
     assert len(blob_keys(settings, "uniform/")) == 2, "the job put them before storing"
     drives.delete(db=db, settings=settings, actor=TESTER, drive_id=drive.id)
-    blobs = storage.wheel_blobs(settings)
-    assert tasks.store(db, claimed, computed, blobs=blobs) == "superseded"
+    assert tasks.store(db, claimed, computed, settings=settings) == "superseded"
     assert blob_keys(settings, "uniform/") == blob_keys(settings, "events/") == []
+
+
+def test_a_delete_of_a_twin_while_a_drive_is_processed_never_leaves_it_done_without_speed(
+    world,
+):
+    """The worker's side of defect 8: two vehicles' drives of the same bytes have the same
+    speed blobs. A job put them (a no-op: the twin's were there), the twin was deleted (the
+    blobs unused: the job had not committed), and the job committed `done` naming blobs that
+    were gone. Now the job's commit checks them under the delete's lock."""
+    db, settings = world
+    data = parquet_bytes(simulated(seconds=20.0, seed=408))
+    first = store(db, settings, data)
+    claimed = tasks.claim(db, settings, first.id)
+    assert tasks.store(db, claimed, tasks.compute(db, claimed, settings), settings=settings) == (
+        "done"
+    )
+    second = store(db, settings, data)  # another vehicle, the same bytes
+    claimed = tasks.claim(db, settings, second.id)
+    computed = tasks.compute(db, claimed, settings)
+    drives.delete(db=db, settings=settings, actor=TESTER, drive_id=first.id)
+    result = tasks.store(db, claimed, computed, settings=settings)
+    named = [key for _, _, _, _, key in wheel_rows(db, second.id) if key]
+    missing = [key for key in named if not storage.wheel_blobs(settings).blobs.exists(key)]
+    assert missing == [], f"the drive ({result}) names speed blobs that are gone: {missing}"
+    if result != "done":
+        status = drives.get(db=db, drive_id=second.id)
+        assert result == "failed" and "reprocess" in status.error, (result, status.error)
 
 
 def test_rows_of_the_layout_before_the_blob_store_are_moved_out_and_still_process(world):
