@@ -14,7 +14,7 @@ from dataclasses import dataclass
 
 from app.core.config import Settings
 from app.core.db import Database
-from app.drives import ingest, repository, results, storage
+from app.drives import repository, results, storage
 
 log = logging.getLogger(__name__)
 BATCH_ROWS = 16  # a batch holds its rows' blobs in memory (a wheel-hour: ~8 MB)
@@ -46,6 +46,8 @@ def upgrade(db: Database, settings: Settings) -> Moved:
 def move_wheel_blobs(db: Database, settings: Settings) -> int:
     """The rows stored before the blob store: their events (.npz) and speed, packed, into the
     store; how many rows were moved."""
+    from app.drives import ingest  # pandas and pyarrow's readers: rarely needed by a worker
+
     blobs = storage.wheel_blobs(settings)
     moved = 0
     while True:

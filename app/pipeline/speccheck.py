@@ -28,16 +28,11 @@ from numpy.typing import NDArray
 from app.pipeline import _validation as check
 from app.pipeline.events import EventTimeline
 from app.pipeline.tracking import TrackConfig
-from app.pipeline.vehicle import TESTVEHICLE_1, TESTVEHICLE_2, AbsSpec, speed_kmh
+from app.pipeline.vehicle import KNOWN_SPECS, AbsSpec, speed_kmh
 from app.pipeline.wheel import WheelResult, process_wheel
 
+
 # Table 5.2: the specs every lab has seen; the service adds its own vehicles' specs.
-KNOWN_SPECS: Mapping[str, AbsSpec] = {
-    "Table 5.2 testvehicle 1": TESTVEHICLE_1,
-    "Table 5.2 testvehicle 2": TESTVEHICLE_2,
-}
-
-
 @dataclass(frozen=True)
 class SpecCheckConfig:
     """When a spec is called wrong.

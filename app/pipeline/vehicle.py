@@ -6,6 +6,7 @@ Every other module (and the service) takes these from here, so there is one defi
 from __future__ import annotations
 
 import re
+from collections.abc import Mapping
 from dataclasses import dataclass
 from typing import Literal, get_args
 
@@ -35,6 +36,11 @@ class AbsSpec:
 
 TESTVEHICLE_1 = AbsSpec(teeth=48, clock_period_s=0.4e-6, counter_bits=16)  # Volvo V70
 TESTVEHICLE_2 = AbsSpec(teeth=43, clock_period_s=1.66e-6, counter_bits=16)  # Volvo V40
+# The specs a drive is tried against when its declared one does not fit (`speccheck`).
+KNOWN_SPECS: Mapping[str, AbsSpec] = {
+    "Table 5.2 testvehicle 1": TESTVEHICLE_1,
+    "Table 5.2 testvehicle 2": TESTVEHICLE_2,
+}
 
 _TIRE_SIZE = re.compile(r"(\d{3})\s*/\s*(\d{2})\s*Z?R\s*(\d{2})", re.IGNORECASE)
 

@@ -11,7 +11,7 @@ from collections.abc import Callable
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import asdict, dataclass, field, replace
 from datetime import timedelta
-from typing import TypeVar
+from typing import TYPE_CHECKING, TypeVar
 
 import numpy as np
 from sqlalchemy.exc import InterfaceError, OperationalError
@@ -21,23 +21,21 @@ from app.core.config import Settings
 from app.core.db import Database, utcnow
 from app.core.errors import ServiceUnavailableError
 from app.core.logs import drive_context, in_this_context
-from app.drives import ingest, repository, results, storage
+from app.drives import repository, results, storage
 from app.drives.models import DriveStatus
 from app.drives.references import references_locked
 from app.drives.results import WheelSummaryColumns
 from app.judgements import service as judgements
-from app.pipeline import (
-    PIPELINE_VERSION,
-    WheelResult,
-    process_wheel,
-    process_wheel_times,
-)
-from app.pipeline.speccheck import KNOWN_SPECS, SpecCheck, check_drive_spec
 from app.pipeline.tooth_errors import ToothErrorPrior
-from app.pipeline.vehicle import DEFAULT_ROLLING_RADIUS_M, AbsSpec
+from app.pipeline.vehicle import DEFAULT_ROLLING_RADIUS_M, KNOWN_SPECS, AbsSpec
+from app.pipeline.version import PIPELINE_VERSION
 from app.reprocessing import service as reprocessing
 from app.vehicles import repository as vehicles
 from app.worker.isolation import JobLimitError, run_limited
+
+if TYPE_CHECKING:
+    from app.pipeline import WheelResult
+    from app.pipeline.speccheck import SpecCheck
 
 log = logging.getLogger(__name__)
 T = TypeVar("T")
@@ -399,6 +397,10 @@ def compute(db: Database, claimed: Claim, settings: Settings) -> Outcome:
     """The pipeline on every wheel of a claimed drive. Reads the database only (the read
     retries through an outage as the claim and the write do); puts each wheel's speed in the
     blob store, which `store` names in the rows."""
+    # Here, not at the top: a job's process (forked from app.worker.warm) has them loaded, and
+    # the worker process itself never runs the pipeline (scipy.signal: a second per start).
+    from app.drives import ingest
+    from app.pipeline import process_wheel, process_wheel_times
 
     def read() -> list[tuple[str, str, bytes | None, str | None]]:
         with db.read_session() as session:
@@ -462,6 +464,8 @@ def _check_spec(
     claimed: Claim, processed: dict[str, WheelResult], counters: dict[str, np.ndarray]
 ) -> SpecCheck:
     """Does the declared ABS spec fit what the wheels show?"""
+    from app.pipeline.speccheck import check_drive_spec  # as `compute`'s imports
+
     return check_drive_spec(
         processed,
         declared=AbsSpec(claimed.teeth, claimed.clock_period_s, claimed.counter_bits),

@@ -5,9 +5,14 @@ from __future__ import annotations
 
 import signal
 
+# What the children run: `tasks`, and what `tasks.compute` imports in its body (the worker
+# process never needs it). Loaded here, so a job does not grow its address space, which its
+# memory limit counts, by importing it.
 from app.core import logs
+from app.drives import ingest  # noqa: F401
+from app.pipeline import speccheck, wheel  # noqa: F401
 from app.pipeline.warmup import warm_up
-from app.worker import tasks  # noqa: F401  (what the children run)
+from app.worker import tasks  # noqa: F401
 
 # A stop (SIGTERM from a service manager, Ctrl-C's SIGINT) reaches the whole process group.
 # The worker answers it by handing its jobs back; the job server and its jobs must not die

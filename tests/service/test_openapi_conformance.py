@@ -31,8 +31,10 @@ def test_schemathesis_finds_no_failure_of_any_kind(fresh_service):
             "all",
             "--max-examples",
             "10",
+            # Per backend, so the API is fuzzed for a minute in all (the suite's CPU budget:
+            # at 60 s each this test was a 7th of it).
             "--max-time",
-            "60",
+            "30",
             # One worker: with two, CPython 3.11 fails compiling in threads ("AST constructor
             # recursion depth mismatch" in schemathesis' coverage phase).
             "--workers",
