@@ -32,6 +32,16 @@ def main() -> None:
     print(f"\n{'CPU s':>8} {'share':>6} {'wall s':>8} {'tests':>6}  module")
     for module, (cpu, wall, n) in sorted(by_module.items(), key=lambda kv: -kv[1][0])[: args.top]:
         print(f"{cpu:8.1f} {cpu / total_cpu:6.1%} {wall:8.1f} {n:6d}  {module}")
+    ends: dict[str, float] = defaultdict(float)
+    for test in tests:
+        if "ended_at" in test:
+            ends[test["worker"]] = max(ends[test["worker"]], test["ended_at"])
+    if ends:  # the tail: how long before the last one each worker ran out of modules
+        last = max(ends.values())
+        print(
+            "\nworker idle at the end (s): "
+            + ", ".join(f"{worker} {last - end:.0f}" for worker, end in sorted(ends.items()))
+        )
     print(f"\n{'CPU s':>8} {'wall s':>8}  test")
     for test in sorted(tests, key=lambda t: -t["cpu_s"])[: args.top]:
         print(f"{test['cpu_s']:8.1f} {test['wall_s']:8.1f}  {test['test']}")

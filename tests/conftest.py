@@ -140,6 +140,12 @@ def pytest_runtest_protocol(item, nextitem):
         return
     cpu0, wall0 = _cpu_s(), time.monotonic()
     yield
-    line = {"test": item.nodeid, "cpu_s": _cpu_s() - cpu0, "wall_s": time.monotonic() - wall0}
+    line = {
+        "test": item.nodeid,
+        "cpu_s": _cpu_s() - cpu0,
+        "wall_s": time.monotonic() - wall0,
+        "worker": os.environ.get("PYTEST_XDIST_WORKER", "-"),
+        "ended_at": time.time(),
+    }
     with open(_CPU_LOG, "a") as log:
         log.write(json.dumps(line) + "\n")
