@@ -18,16 +18,19 @@ run: $(STAMP)
 
 # The whole suite on SQLite and on PostgreSQL + Redis, in parallel: each pytest-xdist worker
 # starts its own servers on ports of its own (bench/localbackends.free_port). Test modules stay
-# whole on one worker (--dist loadfile), so a module's fixtures start once. A missing backend
-# fails here instead of skipping. Four workers on two cores: much of a service test waits for its
-# processes. Six measured no better on a fresh clone (16:34 against 15:32 with four; one run
-# each), and the suite is CPU-bound: CONTRIBUTING.md says how to see what costs.
+# whole on one worker (--dist loadfile), so a module's fixtures start once; handed out in the
+# order tests/conftest.py gives them, longest first (--no-loadscope-reorder: xdist's own order,
+# most tests first, left the modules of few long tests to the end, one worker busy and three
+# idle). A missing backend fails here instead of skipping. Four workers on two cores: much of a
+# service test waits for its processes. Six measured worse on a fresh clone (21:27 against
+# 16:51 with four), and the suite is CPU-bound: CONTRIBUTING.md says how to see what costs.
 TEST_WORKERS ?= 4
 # numba's cache is filled first (python -m app.pipeline.warmup): in a fresh clone every server's
 # worker would otherwise compile the kernels itself, a dozen at once.
 test: lint browser backends test-js
 	$(PY) -m app.pipeline.warmup >/dev/null
-	TPMS_REQUIRE_BACKENDS=1 $(PY) -m pytest -n $(TEST_WORKERS) --dist loadfile --durations=25
+	TPMS_REQUIRE_BACKENDS=1 $(PY) -m pytest -n $(TEST_WORKERS) --dist loadfile --no-loadscope-reorder \
+		--durations=25
 
 # The inner loop: pure and in-process tests only (no e2e, service, postgres or slow marker),
 # under a minute; the PostgreSQL tests skip, saying why, where the backends are not installed.

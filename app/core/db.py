@@ -20,6 +20,7 @@ from typing import Any, cast
 from sqlalchemy import MetaData, create_engine, event
 from sqlalchemy.engine import CursorResult, Engine
 from sqlalchemy.orm import DeclarativeBase, Session, sessionmaker
+from sqlalchemy.pool import NullPool
 from sqlalchemy.sql.dml import UpdateBase
 
 from app.core.config import Settings
@@ -75,7 +76,15 @@ def _make_engine(url: str, *, immediate: bool, settings: Settings) -> Engine:
             pool_size=settings.db_pool_size,
             max_overflow=settings.db_max_overflow,
         )
-    engine = create_engine(url, connect_args={"timeout": 60, "check_same_thread": False})
+    # No pool. A SQLite connection opened while the file (or its -shm) could not be written
+    # stays read-only, and while any such connection is open, every new one of the process
+    # shares its read-only -shm mapping: a pooled one kept a server failing every write after
+    # the file was fixed, until a restart (issue 22, defect 10; dropping the pools on the
+    # error was not enough: a connection checked out meanwhile outlived the dispose). The
+    # cost: an open per session, 0.5-0.7 ms against 0.08 ms from a pool (measured here).
+    engine = create_engine(
+        url, poolclass=NullPool, connect_args={"timeout": 60, "check_same_thread": False}
+    )
 
     @event.listens_for(engine, "connect")
     def _on_connect(dbapi_connection: Any, _record: Any) -> None:
@@ -113,18 +122,6 @@ class Database:
     def __post_init__(self) -> None:
         self._writer = sessionmaker(self.write_engine, expire_on_commit=False)
         self._reader = sessionmaker(self.read_engine, expire_on_commit=False)
-        if self.write_engine.dialect.name == "sqlite":
-            event.listen(self.write_engine, "handle_error", self._on_sqlite_write_error)
-
-    def _on_sqlite_write_error(self, context: Any) -> None:
-        # A process whose connections opened the file (and its -shm) while it could not write
-        # them stays read-only after they become writable (issue 22, defect 10: a server
-        # failed every write until restarted). SQLite shares the -shm mapping among a
-        # process's connections, so all of them go: the write engine's as lost connections,
-        # the read engine's by disposal. The next checkout opens the files as they are now.
-        if "readonly database" in str(context.original_exception).lower():
-            context.is_disconnect = True
-            self.read_engine.dispose()
 
     @contextmanager
     def write_session(self) -> Iterator[Session]:

@@ -12,6 +12,7 @@ import pwd
 import subprocess
 import sys
 import time
+from concurrent.futures import ThreadPoolExecutor
 from pathlib import Path
 
 import pytest
@@ -195,6 +196,20 @@ def test_a_database_read_only_at_start_is_reported_and_recovers_without_a_restar
             refused = api.post("/api/vehicles", json=v70())
             assert refused.status_code == 503, refused.text
             assert "read-only" in refused.json()["detail"] and "Retry-After" in refused.headers
+            # Requests at once, so that each engine pools several connections opened read-only
+            # (a CI run: with them, one dropped connection was not enough).
+            with ThreadPoolExecutor(8) as pool:
+                codes = list(
+                    pool.map(
+                        lambda i: (
+                            (api.get if i % 2 else api.post)(
+                                "/api/vehicles", **({} if i % 2 else {"json": v70()})
+                            ).status_code
+                        ),
+                        range(32),
+                    )
+                )
+            assert set(codes) == {200, 503}, codes
             # The operator's fix, `chown -R`: SQLite gave the journal files the database's
             # owner and mode.
             for path in svc.data_dir.glob("tpms.sqlite3*"):
