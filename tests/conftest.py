@@ -39,9 +39,10 @@ SERVICE_FIXTURES = {"service", "fresh_service"}
 TESTS = Path(__file__).resolve().parent
 
 
-# The modules that take longest (minutes, under pytest-xdist), run first: `make test` hands
-# whole modules to its workers in collection order, and one of these started last would run
-# alone at the end while the other workers idle.
+# The modules that take longest (minutes, under pytest-xdist; ranked by a TPMS_SUITE_CPU run's
+# wall time per module), run first: `make test` hands whole modules to its workers in this
+# order (--no-loadscope-reorder), and one of these started last would run alone at the end
+# while the other workers idle.
 LONGEST_FIRST = (
     "service/test_worker.py",
     "service/test_scale_out.py",
@@ -52,10 +53,18 @@ LONGEST_FIRST = (
     "pipeline/test_commands.py",
     "service/test_calibrations_api.py",
     "service/test_access.py",
-    "pipeline/test_kernel_cache.py",
+    "e2e/test_real_users.py",
+    "e2e/test_dashboard.py",
+    "service/test_reprocessing.py",
+    "service/test_drives_api.py",
     "service/test_upload_command.py",
-    "service/test_logging.py",
+    "service/test_bad_input.py",
+    "service/test_originals.py",
+    "service/test_fleet_api.py",
+    "e2e/test_calibration_flow.py",
     "service/test_audit.py",
+    "service/test_logging.py",
+    "pipeline/test_kernel_cache.py",
 )
 
 
