@@ -20,7 +20,6 @@ from typing import Any, cast
 from sqlalchemy import MetaData, create_engine, event
 from sqlalchemy.engine import CursorResult, Engine
 from sqlalchemy.orm import DeclarativeBase, Session, sessionmaker
-from sqlalchemy.pool import NullPool
 from sqlalchemy.sql.dml import UpdateBase
 
 from app.core.config import Settings
@@ -76,15 +75,7 @@ def _make_engine(url: str, *, immediate: bool, settings: Settings) -> Engine:
             pool_size=settings.db_pool_size,
             max_overflow=settings.db_max_overflow,
         )
-    # No pool. A SQLite connection opened while the file (or its -shm) could not be written
-    # stays read-only, and while any such connection is open, every new one of the process
-    # shares its read-only -shm mapping: a pooled one kept a server failing every write after
-    # the file was fixed, until a restart (issue 22, defect 10; dropping the pools on the
-    # error was not enough: a connection checked out meanwhile outlived the dispose). The
-    # cost: an open per session, 0.5-0.7 ms against 0.08 ms from a pool (measured here).
-    engine = create_engine(
-        url, poolclass=NullPool, connect_args={"timeout": 60, "check_same_thread": False}
-    )
+    engine = create_engine(url, connect_args={"timeout": 60, "check_same_thread": False})
 
     @event.listens_for(engine, "connect")
     def _on_connect(dbapi_connection: Any, _record: Any) -> None:

@@ -34,11 +34,7 @@ def test_a_new_data_dir_is_private_and_so_are_the_database_and_its_journals(tmp_
     settings = Settings(data_dir=tmp_path / "data")
     migrate.upgrade(settings)
     db = Database.from_settings(settings)
-    # Connections are not pooled on SQLite, and the last one to close removes the journals:
-    # this one keeps them while they are looked at.
-    holder = db.read_engine.connect()
     try:
-        holder.exec_driver_sql("SELECT 1 FROM alembic_version")
         auth.create_user(db=db, actor=ADMIN, name="someone", role=Role.viewer, password="x" * 12)
         data = settings.data_dir
         assert mode(data) == 0o700 and mode(data / "uploads") == 0o700
@@ -47,7 +43,6 @@ def test_a_new_data_dir_is_private_and_so_are_the_database_and_its_journals(tmp_
         for name in files:
             assert mode(data / name) == 0o600, f"{name}: {oct(mode(data / name))}"
     finally:
-        holder.close()
         db.dispose()
 
 
