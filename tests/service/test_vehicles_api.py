@@ -1,3 +1,6 @@
+import hashlib
+import time
+
 import pytest
 
 from tests.service.drive_files import V70, v70
@@ -59,7 +62,8 @@ def test_bad_patch_changes_nothing(api):
 
 
 def test_deleting_a_vehicle_deletes_its_drives_and_their_files(api, service):
-    from tests.service.conftest import stored_files, wait_for
+    from app.drives.storage import zstd_key
+    from tests.service.conftest import blobs_of, stored_files, wait_for
     from tests.service.drive_files import csv_bytes, simulated
 
     vehicle = api.post("/api/vehicles", json=v70()).json()
@@ -68,6 +72,13 @@ def test_deleting_a_vehicle_deletes_its_drives_and_their_files(api, service):
         f"/api/vehicles/{vehicle['id']}/drives", files={"file": ("v.csv", data)}
     ).json()["id"]
     wait_for(api, drive_id)
+    # Once the worker has moved its original to the final key (just after `done`): a listing
+    # during the move can miss the blob under both keys (a CI run's failure of this test).
+    deadline = time.monotonic() + 60
+    as_uploaded = zstd_key(hashlib.sha256(data).hexdigest())
+    while blobs_of(service).exists(as_uploaded):
+        assert time.monotonic() < deadline, "the original was never compacted"
+        time.sleep(0.05)
     files = set(stored_files(service))
     assert api.delete(f"/api/vehicles/{vehicle['id']}").status_code == 204
     assert api.get(f"/api/drives/{drive_id}").status_code == 404
