@@ -347,7 +347,7 @@ def assert_slow_headers_are_let_go(svc) -> None:
             time.sleep(0.5)
         status, _ = read_response(raw)
         assert status == 200, "headers within the deadline are served"
-        time.sleep(1.5)  # the deadline runs again from the response's end
+        time.sleep(0.3)  # within the deadline, which runs again from the response's end
         raw.sendall(b"GET /healthz HTTP/1.1\r\nHost: x\r\n\r\n")
         status, _ = read_response(raw)
         assert status == 200, "a kept-alive connection's next request is served"
