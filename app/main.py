@@ -132,12 +132,7 @@ def _add_error_handlers(app: FastAPI) -> None:
         if outage is None:
             return await internal_error(request, exc)
         log.warning("%s %s: %s (%s)", request.method, request.url.path, outage.detail, exc)
-        if isinstance(exc, DBAPIError):
-            # Connections opened while the file was read-only (or the server was down) stay
-            # so: new ones see the database as it is once it is back.
-            ctx: AppContext = request.app.state.context
-            ctx.db.write_engine.dispose()
-            ctx.db.read_engine.dispose()
+        # (A SQLite file that was read-only: its session has set the pools to be replaced.)
         return JSONResponse(
             {"detail": outage.detail}, status_code=outage.status_code, headers=outage.headers
         )

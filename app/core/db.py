@@ -13,16 +13,18 @@ from __future__ import annotations
 
 from collections.abc import Iterator
 from contextlib import contextmanager
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from datetime import UTC, datetime
 from typing import Any, cast
 
 from sqlalchemy import MetaData, create_engine, event
 from sqlalchemy.engine import CursorResult, Engine
+from sqlalchemy.exc import DBAPIError
 from sqlalchemy.orm import DeclarativeBase, Session, sessionmaker
 from sqlalchemy.sql.dml import UpdateBase
 
 from app.core.config import Settings
+from app.core.sessiongate import SessionGate
 
 # The largest id the API accepts: PostgreSQL's `integer` (the id columns, SERIAL); a larger one
 # in a query is an error there, not "not found". Two billion drives are plenty, and every JSON
@@ -65,6 +67,11 @@ def is_sqlite(url: str) -> bool:
     return url.startswith("sqlite")
 
 
+def is_read_only_refusal(exc: BaseException) -> bool:
+    """SQLite's "attempt to write a readonly database" (the file, its -wal or -shm)."""
+    return isinstance(exc, DBAPIError) and "readonly database" in str(exc.orig).lower()
+
+
 def _make_engine(url: str, *, immediate: bool, settings: Settings) -> Engine:
     if not is_sqlite(url):
         # pre_ping: after a PostgreSQL restart every pooled connection is dead; a checkout
@@ -97,10 +104,18 @@ def _make_engine(url: str, *, immediate: bool, settings: Settings) -> Engine:
 
 @dataclass
 class Database:
-    """The two engines and their session factories, built from settings."""
+    """The two engines and their session factories, built from settings.
+
+    Every session holds a lease of `gate`. A SQLite write refused as read-only drops both pools
+    at a moment no session is out (see `sessiongate`): connections opened while the files could
+    not be written stay read-only, and so does every new one while any of them is open.
+    When the files are writable again, the first write refused after it recovers the process
+    (issue 22, defect 10); while they are not, the new connections are refused the same way.
+    """
 
     write_engine: Engine
     read_engine: Engine
+    gate: SessionGate = field(default_factory=SessionGate)
 
     @classmethod
     def from_settings(cls, settings: Settings) -> Database:
@@ -116,24 +131,34 @@ class Database:
 
     @contextmanager
     def write_session(self) -> Iterator[Session]:
-        session = self._writer()
-        try:
-            yield session
-            session.commit()
-        except BaseException:
-            session.rollback()
-            raise
-        finally:
-            session.close()
+        with self.gate.lease():
+            session = self._writer()
+            try:
+                yield session
+                session.commit()
+            except BaseException as exc:
+                session.rollback()
+                self._after_failure(exc)
+                raise
+            finally:
+                session.close()
 
     @contextmanager
     def read_session(self) -> Iterator[Session]:
-        session = self._reader()
-        try:
-            yield session
-        finally:
-            # close, not rollback: loaded objects stay readable after the block (detached).
-            session.close()
+        with self.gate.lease():
+            session = self._reader()
+            try:
+                yield session
+            except BaseException as exc:
+                self._after_failure(exc)
+                raise
+            finally:
+                # close, not rollback: loaded objects stay readable after the block (detached).
+                session.close()
+
+    def _after_failure(self, exc: BaseException) -> None:
+        if is_read_only_refusal(exc) and is_sqlite(str(self.write_engine.url)):
+            self.gate.drain_soon(self.dispose)
 
     def dispose(self) -> None:
         self.write_engine.dispose()

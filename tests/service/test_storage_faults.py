@@ -166,26 +166,48 @@ def gate_url(gate: TcpGate) -> str:
 # file: the permissions of the database file then hold for it as for any service user.
 NOBODY = pwd.getpwnam("nobody").pw_uid
 AS_SERVICE_USER = ["setpriv", "--bounding-set", "-dac_override,-dac_read_search,-fowner", "--"]
+# A process killed after a write (a crash, a power cut, an OOM kill) leaves the WAL and its
+# -shm index beside the database. Opened by a process that cannot write them, the -shm is
+# mapped read-only, and SQLite shares that one mapping among all of the process's connections.
+KILLED_AFTER_A_WRITE = """
+import os, sqlite3, sys
+connection = sqlite3.connect(sys.argv[1])
+connection.execute("PRAGMA journal_mode=WAL")
+connection.execute("UPDATE alembic_version SET version_num = version_num")
+connection.commit()
+os._exit(0)
+"""
+
+
+def hand_to_another_user(data_dir: Path) -> None:
+    """The database as a process killed after a write left it, then given to `nobody`,
+    readable by all (as a restore from a backup by the wrong user would)."""
+    database = data_dir / "tpms.sqlite3"
+    subprocess.run([sys.executable, "-c", KILLED_AFTER_A_WRITE, str(database)], check=True)
+    files = sorted(data_dir.glob("tpms.sqlite3*"))
+    assert [f.name for f in files] == ["tpms.sqlite3", "tpms.sqlite3-shm", "tpms.sqlite3-wal"]
+    for path in files:
+        os.chown(path, NOBODY, NOBODY)
+        path.chmod(0o644)
 
 
 @pytest.mark.parametrize("backend", [SQLITE], indirect=True)
-def test_a_database_read_only_at_start_is_reported_and_writes_are_503_not_500(tmp_path, backend):
+def test_a_database_read_only_at_start_is_reported_refused_as_503_and_recovers_by_itself(
+    tmp_path, backend
+):
     """Issue 22, defect 10: a server started on a SQLite file it could not write said `ok` on
-    /healthz and answered 500 "attempt to write a readonly database" to uploads and logins.
-    Now /healthz says the database is not writable and writes are 503 with Retry-After; once
-    the files are writable, a restart serves. (Recovery without a restart is not done: a
-    connection opened read-only stays so, and SQLite shares the read-only -shm mapping with
-    every connection the process opens while one is open. Dropping the pools on the error
-    recovered 1 run in 4; unpooled connections recovered always but cost 0.5-0.7 ms a session
-    and made a full disk fail reads.)"""
+    /healthz, answered 500 "attempt to write a readonly database" to uploads and logins, and
+    went on doing so after the files were made writable, until a restart. Now /healthz says
+    the database is not writable, writes are 503 with Retry-After, and once the files are
+    writable the same processes (web and worker) serve writes again, without a restart. (The
+    hard part: SQLite shares a read-only -shm mapping with every connection its process opens
+    while one is open; dropping the pools while a session was out recovered 1 run in 4.)"""
     svc = make_service(tmp_path / "data")
     made = subprocess.run(
         [sys.executable, "-m", "app", "migrate"], cwd=REPO, env=svc.env, capture_output=True
     )
     assert made.returncode == 0, made.stderr
-    database = svc.data_dir / "tpms.sqlite3"
-    os.chown(database, NOBODY, NOBODY)  # another user's file, readable by all
-    database.chmod(0o644)
+    hand_to_another_user(svc.data_dir)
     svc.launcher = AS_SERVICE_USER
     svc.start_server(healthy=False)
     try:
@@ -197,29 +219,31 @@ def test_a_database_read_only_at_start_is_reported_and_writes_are_503_not_500(tm
             refused = api.post("/api/vehicles", json=v70())
             assert refused.status_code == 503, refused.text
             assert "read-only" in refused.json()["detail"] and "Retry-After" in refused.headers
-            # At once, from several threads of the web process: each a read (200) or a refused
-            # write (503), none a 500.
-            with ThreadPoolExecutor(8) as pool:
-                codes = list(
-                    pool.map(
-                        lambda i: (
-                            (api.get if i % 2 else api.post)(
-                                "/api/vehicles", **({} if i % 2 else {"json": v70()})
-                            ).status_code
-                        ),
-                        range(32),
-                    )
-                )
-            assert set(codes) == {200, 503}, codes
-            # The operator's fix, `chown -R` (SQLite gave the journal files the database's
-            # owner and mode), then a restart.
-            for path in svc.data_dir.glob("tpms.sqlite3*"):
-                os.chown(path, 0, 0)
-                path.chmod(0o600)
-        svc.stop()
-        svc.start_server()
-        with svc.client() as api:
+
+            def mixed(count: int) -> list[int]:
+                # At once, from several threads of the web process: reads and writes.
+                def one(i: int) -> int:
+                    if i % 2:
+                        return api.get("/api/vehicles").status_code
+                    return api.post("/api/vehicles", json=v70()).status_code
+
+                with ThreadPoolExecutor(8) as pool:
+                    return list(pool.map(one, range(count)))
+
+            codes = mixed(32)
+            assert set(codes) == {200, 503}, f"each a read or a refused write, none a 500: {codes}"
+            # The operator's fix, `chown -R`, while requests keep coming: no restart.
+            with ThreadPoolExecutor(1) as background:
+                during = background.submit(mixed, 48)
+                for path in svc.data_dir.glob("tpms.sqlite3*"):
+                    os.chown(path, 0, 0)
+                    path.chmod(0o600)
+                assert 500 not in during.result(), "no 500 while the files change hands"
+            deadline = time.monotonic() + 15.0
+            while checks(api)["status"] != "ok" and time.monotonic() < deadline:
+                time.sleep(0.2)
             assert checks(api)["status"] == "ok", checks(api)
+            assert set(mixed(32)) == {200, 201}, "every write of the same process goes through"
             made = api.post("/api/vehicles", json=v70())
             assert made.status_code == 201, made.text
             data = csv_bytes(simulated(seconds=10.0, seed=621))
@@ -230,3 +254,86 @@ def test_a_database_read_only_at_start_is_reported_and_writes_are_503_not_500(tm
             assert wait_for(api, upload.json()["id"])["status"] == "done", "the worker too"
     finally:
         svc.stop()
+
+
+# Run as AS_SERVICE_USER on a database migrated by root and handed to nobody. Two threads keep
+# read sessions out without a gap (each opens its next before the other's ends), as a loaded
+# web process does, while a write is refused and the files are given back (CAP_CHOWN is kept:
+# the operator's fix, from inside). Then writes are tried for 10 s. argv: data dir, and
+# "dispose" to also drop the pools at each refusal, as the web's error handler did before.
+READ_ONLY_SESSIONS = """
+import os, sys, threading, time
+from pathlib import Path
+from sqlalchemy import text
+from app.core.config import Settings
+from app.core.db import Database
+
+db = Database.from_settings(Settings())
+probe = text("DELETE FROM worker_beat WHERE 1 = 0")
+stop = threading.Event()
+
+def reads(offset_s):
+    time.sleep(offset_s)
+    while not stop.is_set():
+        with db.read_session() as session:
+            session.execute(text("SELECT count(*) FROM vehicle")).all()
+            time.sleep(0.04)
+
+def write():
+    with db.write_session() as writer:
+        writer.execute(probe)
+
+readers = [threading.Thread(target=reads, args=(i * 0.02,)) for i in range(2)]
+for reader in readers:
+    reader.start()
+time.sleep(0.1)
+try:
+    write()
+    print("write while read-only: accepted")
+except Exception as exc:
+    print("write while read-only: refused", type(exc).__name__)
+for path in Path(sys.argv[1]).glob("tpms.sqlite3*"):
+    os.chown(path, 0, 0)
+deadline = time.monotonic() + 10.0
+while True:
+    try:
+        write()
+        print("write once writable: accepted")
+        break
+    except Exception as exc:
+        if "dispose" in sys.argv:
+            db.dispose()
+        if time.monotonic() > deadline:
+            print("write once writable: refused", type(exc).__name__)
+            break
+        time.sleep(0.1)
+stop.set()
+for reader in readers:
+    reader.join()
+"""
+
+
+def test_a_session_out_while_the_file_is_fixed_does_not_keep_the_process_read_only(tmp_path):
+    """Defect 10's hard case, step by step in one process: a read session opened while the
+    file was read-only is still out when a write is refused and when the files are given
+    back. Dropping the pools at the refusal left that session's connection in the old pool,
+    open, and with it SQLite's read-only -shm mapping for every later connection: writes
+    stayed refused. The pools must be dropped once no session is out."""
+    svc = make_service(tmp_path / "data")
+    made = subprocess.run(
+        [sys.executable, "-m", "app", "migrate"], cwd=REPO, env=svc.env, capture_output=True
+    )
+    assert made.returncode == 0, made.stderr
+    hand_to_another_user(svc.data_dir)
+    ran = subprocess.run(
+        [*AS_SERVICE_USER, sys.executable, "-c", READ_ONLY_SESSIONS, str(svc.data_dir)],
+        cwd=REPO,
+        env=svc.env,
+        capture_output=True,
+        text=True,
+        timeout=60,
+    )
+    assert ran.returncode == 0, ran.stderr
+    lines = ran.stdout.splitlines()
+    assert lines[0].startswith("write while read-only: refused"), lines
+    assert lines[1] == "write once writable: accepted", lines
