@@ -10,6 +10,7 @@ import app.auth.models
 import app.calibrations.models
 import app.drives.models
 import app.judgements.models
+import app.markers.models
 import app.reprocessing.models
 import app.vehicles.models
 import app.worker.models  # noqa: F401

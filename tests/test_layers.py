@@ -65,7 +65,14 @@ def test_the_pipeline_is_pure_numpy_and_scipy():
         ("audit", ("app.drives", "app.vehicles", "app.calibrations", "app.worker", "app.fleet")),
         (
             "drives",
-            ("app.calibrations", "app.judgements", "app.worker", "app.fleet", "app.reprocessing"),
+            (
+                "app.calibrations",
+                "app.judgements",
+                "app.worker",
+                "app.fleet",
+                "app.reprocessing",
+                "app.markers",
+            ),
         ),  # calibrations learn from drives
         # The stored judgement is below the verdict's presentation (calibrations.assessment).
         ("judgements", ("app.calibrations.assessment", "app.worker", "app.fleet")),
@@ -73,6 +80,8 @@ def test_the_pipeline_is_pure_numpy_and_scipy():
         # A run queues drives and reads the drive table; the worker keeps runs going.
         ("reprocessing", ("app.worker", "app.fleet", "app.calibrations", "app.judgements")),
         ("worker", ("app.fleet",)),
+        # Markers are notes on drives; what judges the product against them sits above both.
+        ("markers", ("app.calibrations", "app.judgements", "app.worker", "app.fleet")),
     ],
 )
 def test_layers_point_one_way(package, forbidden):

@@ -1,0 +1,159 @@
+"""The truth of a wheel's pressure and the outcome classes, against cases worked by hand."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+from scipy import stats
+
+from app.pipeline.outcomes import (
+    OutcomeClass,
+    drive_outcomes,
+    false_warnings_per_hour_upper,
+)
+from app.pipeline.truth import PressureEvent, TruthKind, loss_pct, wheel_truth
+
+NOMINAL = {w: 230.0 for w in ("FL", "FR", "RL", "RR")}
+NOMINAL_TRUTH = wheel_truth(230.0, 236.0)  # warmer after the drive: no change
+
+
+def test_pressure_is_before_then_linear_between_events_then_the_last_event():
+    valve = wheel_truth(
+        230.0, 176.0, [PressureEvent(130.0, 176.0), PressureEvent(120.0, 230.0)]
+    )  # opened at 120 s, closed at 130 s; given out of order
+    assert valve.kind is TruthKind.KNOWN
+    got = valve.pressure_kpa([0.0, 119.9, 120.0, 125.0, 130.0, 400.0])
+    np.testing.assert_allclose(
+        got, [230, 230, 230, 203, 176, 176], err_msg="before, ramp from 120 s to 130 s, hold"
+    )
+    assert valve.loss_start_s() == 120.0, "a ramp's loss starts where it begins"
+    step = wheel_truth(230.0, 176.0, [PressureEvent(120.0, 176.0)])
+    np.testing.assert_allclose(
+        step.pressure_kpa([119.0, 120.0, 121.0]), [230, 176, 176], err_msg="one event: a step"
+    )
+    assert step.loss_start_s() == 120.0
+    unmeasured_start = wheel_truth(None, None, [PressureEvent(60.0, 200.0)])
+    assert math.isnan(unmeasured_start.pressure_kpa(10.0)), "no 'before': unknown until 60 s"
+    assert unmeasured_start.pressure_kpa(70.0) == 200.0
+
+
+def test_readings_alone_give_constant_unknown_time_or_no_truth():
+    assert NOMINAL_TRUTH.kind is TruthKind.KNOWN, "warming up is not a change"
+    np.testing.assert_allclose(NOMINAL_TRUTH.pressure_kpa([0.0, 900.0]), 230.0, err_msg="before")
+    assert wheel_truth(230.0, 226.0).kind is TruthKind.KNOWN, "within the gauge's tolerance"
+    slow_leak = wheel_truth(230.0, 190.0)
+    assert slow_leak.kind is TruthKind.UNKNOWN_TIME and slow_leak.loss_start_s() is None
+    assert math.isnan(slow_leak.pressure_kpa(0.0)), "never guessed"
+    assert wheel_truth(230.0, None).kind is TruthKind.NONE
+    assert wheel_truth(None, None).kind is TruthKind.NONE
+
+
+@pytest.mark.parametrize(
+    ("args", "message"),
+    [
+        ((0.0, 230.0, ()), "before_kpa"),
+        ((230.0, 2500.0, ()), "after_kpa"),
+        ((230.0, None, (PressureEvent(-1.0, 200.0),)), r"events\[0\].t_s"),
+        ((230.0, None, (PressureEvent(1.0, -5.0),)), r"events\[0\].pressure_kpa"),
+        ((230.0, None, (PressureEvent(5.0, 200.0), PressureEvent(5.0, 190.0))), "at 5.0 s"),
+    ],
+)
+def test_bad_truth_is_refused_naming_what(args, message):
+    with pytest.raises(ValueError, match=message):
+        wheel_truth(*args)
+
+
+def test_each_class():
+    # RL deflated 25 % at 120 s and warned at 300 s; FR nominal and warned at 50 s (false);
+    # FL nominal and silent; RR never measured.
+    truths = {
+        "FL": NOMINAL_TRUTH,
+        "FR": NOMINAL_TRUTH,
+        "RL": wheel_truth(230.0, 172.5, [PressureEvent(120.0, 172.5)]),
+        "RR": wheel_truth(None, None),
+    }
+    got = drive_outcomes(truths, NOMINAL, {"FR": 50.0, "RL": 300.0, "RR": 10.0})
+    assert got["FL"].outcome is OutcomeClass.CORRECT_SILENCE
+    assert got["FR"].outcome is OutcomeClass.FALSE_WARNING, "warned before RL's loss started"
+    assert got["RR"].outcome is OutcomeClass.NO_TRUTH and got["RR"].warning_at_s == 10.0
+    rl = got["RL"]
+    assert rl.outcome is OutcomeClass.HIT
+    assert rl.true_loss_pct == pytest.approx(25.0), rl
+    assert (rl.loss_start_s, rl.detection_time_s) == (120.0, 180.0), rl
+    assert rl.lost_pct_when_warned == pytest.approx(25.0), rl
+    missed = drive_outcomes(truths, NOMINAL, {})
+    assert missed["RL"].outcome is OutcomeClass.MISS and missed["RL"].detection_time_s is None
+
+
+def test_the_detection_time_in_driving_seconds_leaves_out_a_stop():
+    truths = {"RL": wheel_truth(230.0, 172.5, [PressureEvent(100.0, 172.5)])}
+
+    def stopped_from_150_to_210_s(start_s: float, end_s: float) -> float:
+        stop = max(0.0, min(end_s, 210.0) - max(start_s, 150.0))
+        return end_s - start_s - stop
+
+    got = drive_outcomes(truths, NOMINAL, {"RL": 400.0}, driving_s=stopped_from_150_to_210_s)
+    assert (got["RL"].detection_time_s, got["RL"].detection_driving_s) == (300.0, 240.0)
+
+
+def test_a_warning_on_another_wheel_in_place_of_the_lossy_one_is_wrong_wheel_on_both():
+    truths = {"FL": NOMINAL_TRUTH, "RR": wheel_truth(230.0, 172.5, [PressureEvent(60.0, 172.5)])}
+    got = drive_outcomes(truths, NOMINAL, {"FL": 200.0})
+    assert got["RR"].outcome is OutcomeClass.WRONG_WHEEL, got
+    assert got["FL"].outcome is OutcomeClass.WRONG_WHEEL, got
+    # The same warning before the loss began was no answer to it: a false warning and a miss.
+    early = drive_outcomes(truths, NOMINAL, {"FL": 30.0})
+    assert (early["FL"].outcome, early["RR"].outcome) == (
+        OutcomeClass.FALSE_WARNING,
+        OutcomeClass.MISS,
+    ), early
+
+
+def test_a_warning_before_the_event_is_a_false_warning_not_an_early_hit():
+    truths = {"RL": wheel_truth(230.0, 172.5, [PressureEvent(120.0, 172.5)])}
+    got = drive_outcomes(truths, NOMINAL, {"RL": 115.0})["RL"]
+    assert got.outcome is OutcomeClass.FALSE_WARNING and got.detection_time_s is None, got
+    carried = drive_outcomes(truths, NOMINAL, {"RL": 0.0})["RL"]
+    assert carried.outcome is OutcomeClass.FALSE_WARNING, "a warning on since the start"
+
+
+def test_a_loss_below_the_threshold_counts_as_nominal():
+    truths = {"RL": wheel_truth(230.0, 211.6, [PressureEvent(120.0, 211.6)])}  # 8 %
+    assert drive_outcomes(truths, NOMINAL, {"RL": 300.0})["RL"].outcome is (
+        OutcomeClass.FALSE_WARNING
+    )
+    assert drive_outcomes(truths, NOMINAL, {})["RL"].outcome is OutcomeClass.CORRECT_SILENCE
+    lower = drive_outcomes(truths, NOMINAL, {"RL": 300.0}, loss_threshold_pct=5.0)["RL"]
+    assert lower.outcome is OutcomeClass.HIT and lower.true_loss_pct == pytest.approx(8.0)
+
+
+def test_a_loss_at_an_unknown_time_is_judged_by_its_reading_after_without_a_time():
+    truths = {"FR": wheel_truth(230.0, 184.0)}  # 20 % down, nobody noted when
+    warned = drive_outcomes(truths, NOMINAL, {"FR": 500.0})["FR"]
+    assert warned.outcome is OutcomeClass.HIT and warned.true_loss_pct == pytest.approx(20.0)
+    assert warned.loss_start_s is None and warned.detection_time_s is None, warned
+    assert warned.lost_pct_when_warned is None, "the pressure at 500 s is not known"
+    assert drive_outcomes(truths, NOMINAL, {})["FR"].outcome is OutcomeClass.MISS
+
+
+def test_the_loss_is_against_the_nominal_not_the_reading_before():
+    truths = {"FL": wheel_truth(207.0, 207.0)}  # driven 10 % under its nominal all along
+    got = drive_outcomes(truths, NOMINAL, {"FL": 40.0})["FL"]
+    assert got.true_loss_pct == pytest.approx(10.0) and got.outcome is OutcomeClass.HIT
+    np.testing.assert_allclose(loss_pct([230.0, 207.0, 253.0], 230.0), [0, 10, -10], atol=1e-12)
+
+
+def test_the_false_warning_bound_is_the_poisson_upper_limit():
+    assert false_warnings_per_hour_upper(0, 3.0) == pytest.approx(-math.log(0.05) / 3, rel=1e-9)
+    assert round(false_warnings_per_hour_upper(0, 3.0), 1) == 1.0, "the issue's '1.0 per hour'"
+    # Against the definition: the rate at which P(N <= k) = 5 %.
+    for k, hours in ((1, 10.0), (4, 2.5)):
+        rate = false_warnings_per_hour_upper(k, hours)
+        np.testing.assert_allclose(
+            stats.poisson.cdf(k, rate * hours), 0.05, rtol=1e-9, err_msg=f"{k} in {hours} h"
+        )
+    assert false_warnings_per_hour_upper(0, 0.0) is None
+    with pytest.raises(ValueError, match="false_warnings"):
+        false_warnings_per_hour_upper(-1, 1.0)
