@@ -23,13 +23,16 @@ reading after; warned, it is a hit with no detection time (its start is not know
 
 from __future__ import annotations
 
-from collections.abc import Callable, Mapping
+import itertools
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from enum import StrEnum
 
 import numpy as np
+from numpy.typing import ArrayLike
 from scipy import stats
 
+from app.pipeline import _validation as check
 from app.pipeline.truth import TruthKind, WheelTruth, loss_pct
 
 DEFAULT_LOSS_THRESHOLD_PCT = 10.0
@@ -164,3 +167,179 @@ def false_warnings_per_hour_upper(
     if nominal_hours <= 0:
         return None
     return float(stats.chi2.ppf(level, 2 * (false_warnings + 1)) / 2 / nominal_hours)
+
+
+def profile_clock(t_s: ArrayLike, speed_kmh: ArrayLike) -> Callable[[float, float], DrivingClock]:
+    """Clocks of the seconds driven within a speed band, from a speed profile sampled at a
+    fixed rate over the valid driving only (a stop, or a stretch below the pipeline's minimum
+    speed, is a gap in it and so counts for nothing). `band(lo, hi)(t0, t1)`: the seconds of
+    [t0, t1) spent between lo and hi km/h."""
+    t = check.as_float_1d(t_s, "t_s", min_length=0)
+    speed = check.as_float_1d(speed_kmh, "speed_kmh", min_length=0)
+    if t.size != speed.size:
+        raise ValueError(f"t_s and speed_kmh differ in length ({t.size} and {speed.size})")
+    if t.size > 1 and not (np.diff(t) > 0).all():
+        raise ValueError("t_s must increase")
+    # The sampling step: the most common one (the gaps are longer).
+    step_s = float(np.median(np.diff(t))) if t.size > 1 else 0.0
+
+    def band(low_kmh: float, high_kmh: float) -> DrivingClock:
+        inside = (speed >= low_kmh) & (speed <= high_kmh)
+        seconds = np.concatenate([[0.0], np.cumsum(inside) * step_s])
+
+        def clock(start_s: float, end_s: float) -> float:
+            first, last = np.searchsorted(t, [start_s, end_s])
+            return max(0.0, float(seconds[last] - seconds[first]))
+
+        return clock
+
+    return band
+
+
+# --- the regulations' procedures --------------------------------------------------------------
+
+
+@dataclass(frozen=True)
+class Procedure:
+    """A test procedure as data: `tires_min`..`tires_max` tires at least `loss_pct` below
+    their nominal must each be warned within `time_limit_s` of driving between
+    `speed_min_kmh` and `speed_max_kmh`, counted from the loss's start."""
+
+    name: str
+    loss_pct: float
+    tires_min: int
+    tires_max: int
+    time_limit_s: float
+    speed_min_kmh: float
+    speed_max_kmh: float
+
+    def __post_init__(self) -> None:
+        if not 0 < self.loss_pct < 100:
+            raise ValueError(f"loss_pct must be in (0, 100), got {self.loss_pct}")
+        if not 1 <= self.tires_min <= self.tires_max <= 4:
+            raise ValueError(
+                f"tires_min and tires_max must satisfy 1 <= min <= max <= 4, got "
+                f"{self.tires_min} and {self.tires_max}"
+            )
+        if not self.time_limit_s > 0:
+            raise ValueError(f"time_limit_s must be > 0, got {self.time_limit_s}")
+        if not 0 <= self.speed_min_kmh < self.speed_max_kmh:
+            raise ValueError(
+                f"speed_min_kmh must be >= 0 and below speed_max_kmh, got "
+                f"{self.speed_min_kmh} and {self.speed_max_kmh}"
+            )
+
+
+@dataclass(frozen=True)
+class ProcedureDrive:
+    """What a procedure reads of one drive: its outcomes, its end, and a clock of the seconds
+    driven within a speed band (km/h) between two times."""
+
+    drive_id: int
+    outcomes: Mapping[str, WheelOutcome]
+    end_s: float
+    band_clock: Callable[[float, float], DrivingClock]
+
+
+@dataclass(frozen=True)
+class ProcedureVerdict:
+    name: str
+    verdict: str  # "pass" | "fail" | "not_applicable"
+    reasons: list[str]
+    passed_drive_ids: list[int]
+    failed_drive_ids: list[int]
+
+
+def judge_procedure(procedure: Procedure, drives: Sequence[ProcedureDrive]) -> ProcedureVerdict:
+    """Pass when at least one drive the procedure applies to passed and none failed; fail
+    when one failed; not applicable otherwise. A drive applies when all its wheels have a
+    truth and `tires_min`..`tires_max` of them lost at least `loss_pct` at a known time. A
+    tested wheel not warned is a failure only after `time_limit_s` of driving in the band;
+    with less, the drive is not judged (too short), and neither is a wheel warned before
+    its loss began (that shows no detection)."""
+    band = (procedure.speed_min_kmh, procedure.speed_max_kmh)
+    limit_min = procedure.time_limit_s / 60
+    band_text = f"{band[0]:g}-{band[1]:g} km/h"
+    failures: list[str] = []
+    notes: list[str] = []
+    passed: list[int] = []
+    failed: list[int] = []
+    for drive in drives:
+        outcomes = drive.outcomes
+        if any(o.outcome is OutcomeClass.NO_TRUTH for o in outcomes.values()):
+            continue  # a wheel of unknown truth may hide a loss: the tires lost are not known
+        tested = {
+            w: o
+            for w, o in outcomes.items()
+            if o.true_loss_pct is not None and o.true_loss_pct >= procedure.loss_pct
+        }
+        untimed = sorted(w for w, o in tested.items() if o.loss_start_s is None)
+        if not procedure.tires_min <= len(tested) <= procedure.tires_max:
+            continue
+        if untimed:
+            notes.append(f"drive {drive.drive_id}: not judged, no time for the loss of {untimed}")
+            continue
+        clock = drive.band_clock(*band)
+        drive_failures: list[str] = []
+        short = False
+        for wheel, outcome in sorted(tested.items()):
+            start = float(outcome.loss_start_s)  # type: ignore[arg-type]
+            if outcome.outcome is OutcomeClass.HIT:
+                in_band = clock(start, float(outcome.warning_at_s))  # type: ignore[arg-type]
+                if in_band > procedure.time_limit_s:
+                    drive_failures.append(
+                        f"drive {drive.drive_id}: {wheel} warned after {in_band / 60:.1f} min "
+                        f"at {band_text} (limit {limit_min:g} min)"
+                    )
+                continue
+            if outcome.outcome is OutcomeClass.FALSE_WARNING:
+                notes.append(
+                    f"drive {drive.drive_id}: not judged, {wheel} was warned before its loss"
+                )
+                short = True
+                continue
+            available = clock(start, drive.end_s)
+            if available >= procedure.time_limit_s:
+                how = (
+                    "another wheel was warned instead"
+                    if (outcome.outcome is OutcomeClass.WRONG_WHEEL)
+                    else "not warned"
+                )
+                drive_failures.append(
+                    f"drive {drive.drive_id}: {wheel} {how} within {limit_min:g} min at {band_text}"
+                )
+            else:
+                notes.append(
+                    f"drive {drive.drive_id}: not judged, {available / 60:.1f} min at "
+                    f"{band_text} after {wheel}'s loss (the limit is {limit_min:g} min)"
+                )
+                short = True
+        if drive_failures:
+            failures += drive_failures
+            failed.append(drive.drive_id)
+        elif not short:
+            passed.append(drive.drive_id)
+    if failed:
+        verdict = "fail"
+    elif passed:
+        verdict = "pass"
+    else:
+        verdict = "not_applicable"
+    summary = f"{len(passed)} drive(s) passed, {len(failed)} failed"
+    return ProcedureVerdict(procedure.name, verdict, [summary, *failures, *notes], passed, failed)
+
+
+# --- the campaign's tables ---------------------------------------------------------------------
+
+LOSS_LEVELS_PCT = (10.0, 15.0, 20.0, 25.0, 30.0)
+
+
+def loss_level(loss_pct_: float) -> str:
+    """The detection table's row of a loss: "10-15 %", ..., "30 % and more"."""
+    edges = LOSS_LEVELS_PCT
+    for low, high in itertools.pairwise(edges):
+        if low <= loss_pct_ < high:
+            return f"{low:g}-{high:g} %"
+    if loss_pct_ >= edges[-1]:
+        return f"{edges[-1]:g} % and more"
+    return f"below {edges[0]:g} %"

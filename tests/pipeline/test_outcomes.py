@@ -10,8 +10,12 @@ from scipy import stats
 
 from app.pipeline.outcomes import (
     OutcomeClass,
+    Procedure,
+    ProcedureDrive,
     drive_outcomes,
     false_warnings_per_hour_upper,
+    judge_procedure,
+    profile_clock,
 )
 from app.pipeline.truth import PressureEvent, TruthKind, loss_pct, wheel_truth
 
@@ -157,3 +161,114 @@ def test_the_false_warning_bound_is_the_poisson_upper_limit():
     assert false_warnings_per_hour_upper(0, 0.0) is None
     with pytest.raises(ValueError, match="false_warnings"):
         false_warnings_per_hour_upper(-1, 1.0)
+
+
+# --- the clock and the procedures -------------------------------------------------------------
+
+R141_ONE = Procedure("UN R141: one tire", 20.0, 1, 1, 600.0, 40.0, 120.0)
+R141_FOUR = Procedure("UN R141: all four tires", 20.0, 4, 4, 3600.0, 40.0, 120.0)
+
+
+def profile(*legs: tuple[float, float]) -> tuple[np.ndarray, np.ndarray]:
+    """A 10 Hz speed profile of (seconds, km/h) legs; a leg at 0 km/h is a stop (a gap)."""
+    t, v, now = [], [], 0.0
+    for seconds, kmh in legs:
+        n = round(seconds * 10)
+        if kmh > 0:
+            t.append(now + np.arange(n) / 10)
+            v.append(np.full(n, kmh))
+        now += n / 10
+    return np.concatenate(t), np.concatenate(v)
+
+
+def test_the_band_clock_counts_only_driving_in_the_band():
+    band = profile_clock(*profile((100, 30.0), (60, 0.0), (200, 80.0), (100, 130.0)))
+    clock = band(40.0, 120.0)
+    assert clock(0.0, 460.0) == pytest.approx(200.0), "30 km/h, the stop and 130 km/h left out"
+    assert clock(200.0, 300.0) == pytest.approx(100.0)
+    assert band(0.0, 1e9)(0.0, 460.0) == pytest.approx(400.0), "all driving, not the stop"
+    assert clock(300.0, 200.0) == 0.0
+    with pytest.raises(ValueError, match="differ in length"):
+        profile_clock([0.0, 0.1], [50.0])
+
+
+def one_tire_drive(
+    drive_id: int, warned_at_s: float | None, legs, *, lossy=("RL",)
+) -> ProcedureDrive:
+    loss = wheel_truth(230.0, 172.5, [PressureEvent(60.0, 172.5)])  # 25 % at 60 s
+    truths = {w: (loss if w in lossy else NOMINAL_TRUTH) for w in ("FL", "FR", "RL", "RR")}
+    warnings = {w: warned_at_s for w in lossy} if warned_at_s is not None else {}
+    t, v = profile(*legs)
+    return ProcedureDrive(
+        drive_id, drive_outcomes(truths, NOMINAL, warnings), float(t[-1]), profile_clock(t, v)
+    )
+
+
+def test_a_procedure_passes_fails_or_does_not_apply():
+    legs = ((60, 50.0), (1200, 90.0))
+    passed = judge_procedure(R141_ONE, [one_tire_drive(1, 400.0, legs)])
+    assert passed.verdict == "pass" and passed.passed_drive_ids == [1], passed
+    late = judge_procedure(
+        R141_ONE, [one_tire_drive(1, 400.0, legs), one_tire_drive(2, 800.0, legs)]
+    )
+    assert late.verdict == "fail" and late.failed_drive_ids == [2], late
+    assert any("RL warned after 12.3 min" in r and "limit 10 min" in r for r in late.reasons), late
+    silent = judge_procedure(R141_ONE, [one_tire_drive(3, None, legs)])
+    assert silent.verdict == "fail" and "not warned within 10 min" in silent.reasons[1], silent
+    short = judge_procedure(R141_ONE, [one_tire_drive(4, None, ((60, 50.0), (300, 90.0)))])
+    assert short.verdict == "not_applicable" and "not judged, 5.0 min" in short.reasons[1], short
+    two = one_tire_drive(5, 300.0, legs, lossy=("RL", "RR"))
+    assert judge_procedure(R141_ONE, [two]).verdict == "not_applicable", "two tires: not its test"
+    assert judge_procedure(R141_FOUR, [two]).verdict == "not_applicable"
+
+
+def test_only_driving_in_the_procedures_speed_band_counts():
+    # 8 min at 130 km/h after the loss, then 5 min at 90: warned at 13 min of driving.
+    legs = ((60, 50.0), (480, 130.0), (600, 90.0))
+    drive = one_tire_drive(6, 60.0 + 780.0, legs)
+    r141 = judge_procedure(R141_ONE, [drive])
+    assert r141.verdict == "pass", f"5 min inside 40-120 km/h: {r141}"
+    fmvss = Procedure("FMVSS 138", 25.0, 1, 4, 1200.0, 50.0, 100.0)
+    assert judge_procedure(fmvss, [drive]).verdict == "pass"
+    wide = Procedure("lab, any speed", 20.0, 1, 1, 600.0, 0.0, 250.0)
+    wide_verdict = judge_procedure(wide, [drive])
+    assert wide_verdict.verdict == "fail" and "13.0 min" in wide_verdict.reasons[1], wide_verdict
+
+
+def test_all_four_tires_each_within_the_limit():
+    legs = ((60, 50.0), (4000, 90.0))
+    four = ("FL", "FR", "RL", "RR")
+    assert judge_procedure(R141_FOUR, [one_tire_drive(7, 3000.0, legs, lossy=four)]).verdict == (
+        "pass"
+    )
+    truths = {w: wheel_truth(230.0, 172.5, [PressureEvent(60.0, 172.5)]) for w in four}
+    t, v = profile(*legs)
+    three_warned = drive_outcomes(truths, NOMINAL, {"FL": 900.0, "FR": 900.0, "RL": 900.0})
+    verdict = judge_procedure(
+        R141_FOUR, [ProcedureDrive(8, three_warned, float(t[-1]), profile_clock(t, v))]
+    )
+    assert verdict.verdict == "fail" and "RR not warned within 60 min" in verdict.reasons[1]
+
+
+@pytest.mark.parametrize(
+    ("fields", "name"),
+    [
+        ({"loss_pct": 0.0}, "loss_pct"),
+        ({"tires_min": 3, "tires_max": 2}, "tires_min"),
+        ({"tires_max": 5}, "tires_max"),
+        ({"time_limit_s": 0.0}, "time_limit_s"),
+        ({"speed_min_kmh": 130.0}, "speed_min_kmh"),
+    ],
+)
+def test_a_bad_procedure_is_refused_naming_the_field(fields, name):
+    base = {
+        "name": "x",
+        "loss_pct": 20.0,
+        "tires_min": 1,
+        "tires_max": 1,
+        "time_limit_s": 600.0,
+        "speed_min_kmh": 40.0,
+        "speed_max_kmh": 120.0,
+    }
+    with pytest.raises(ValueError, match=name):
+        Procedure(**(base | fields))
