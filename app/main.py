@@ -20,6 +20,7 @@ from app.auth.deps import Public, SignInRequiredError, Viewer, route_table
 from app.auth.redirects import login_url
 from app.auth.router import router as auth_router
 from app.calibrations.router import router as calibrations_router
+from app.campaigns.router import router as campaigns_router
 from app.core.config import Settings
 from app.core.db import Database
 from app.core.deps import AppContext
@@ -92,6 +93,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.include_router(vehicles_router)
     app.include_router(drives_router)
     app.include_router(markers_router)
+    app.include_router(campaigns_router)
     app.include_router(calibrations_router)
     app.include_router(fleet_router)
     app.include_router(reprocessing_router)

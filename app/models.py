@@ -8,6 +8,7 @@ module puts every table in the metadata, which resolves those names.
 import app.audit.models
 import app.auth.models
 import app.calibrations.models
+import app.campaigns.models
 import app.drives.models
 import app.judgements.models
 import app.markers.models

@@ -82,6 +82,11 @@ def test_the_pipeline_is_pure_numpy_and_scipy():
         ("worker", ("app.fleet",)),
         # Markers are notes on drives; what judges the product against them sits above both.
         ("markers", ("app.calibrations", "app.judgements", "app.worker", "app.fleet")),
+        # Campaigns judge drives against their truth: above drives, markers and the judgement.
+        *[
+            (package, ("app.campaigns",))
+            for package in ("drives", "markers", "calibrations", "judgements", "worker", "fleet")
+        ],
     ],
 )
 def test_layers_point_one_way(package, forbidden):

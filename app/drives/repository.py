@@ -41,6 +41,11 @@ def get_many(session: Session, drive_ids: Sequence[int]) -> dict[int, Drive]:
     return {d.id: d for d in session.scalars(query)}
 
 
+def existing_ids(session: Session, drive_ids: Sequence[int]) -> set[int]:
+    """Which of these drives exist."""
+    return set(session.scalars(select(Drive.id).where(Drive.id.in_(list(drive_ids)))))
+
+
 def stored_results(session: Session, drive_ids: Sequence[int]) -> dict[int, dict[str, StoredWheel]]:
     """The stored results of every processed wheel of these drives (without the uniform
     speed), one query."""
@@ -54,6 +59,24 @@ def stored_results(session: Session, drive_ids: Sequence[int]) -> dict[int, dict
         if blob is not None:  # the query already says so; the column type does not
             out.setdefault(drive_id, {})[wheel] = StoredWheel(blob)
     return out
+
+
+def one_wheel_results(session: Session, drive_ids: Sequence[int]) -> dict[int, StoredWheel]:
+    """The stored results of one processed wheel of each of these drives (the first by name):
+    for what all wheels share, as the speed over time."""
+    first = (
+        select(DriveWheel.drive_id, func.min(DriveWheel.wheel).label("wheel"))
+        .where(DriveWheel.drive_id.in_(list(drive_ids)), DriveWheel.results.is_not(None))
+        .group_by(DriveWheel.drive_id)
+        .subquery()
+    )
+    rows = session.execute(
+        select(DriveWheel.drive_id, DriveWheel.results).join(
+            first,
+            (DriveWheel.drive_id == first.c.drive_id) & (DriveWheel.wheel == first.c.wheel),
+        )
+    )
+    return {drive_id: StoredWheel(blob) for drive_id, blob in rows if blob is not None}
 
 
 @dataclass(frozen=True)

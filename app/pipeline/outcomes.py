@@ -18,7 +18,8 @@ The rules, per wheel (they are the README's "Outcome rules"):
 * **no truth**: nothing was measured or noted for the wheel.
 
 A loss at an unknown time (readings before and after, no event) is lossy or nominal by its
-reading after; warned, it is a hit with no detection time (its start is not known).
+reading after; warned, it is a hit with no detection time (its start is not known). A tire
+already low when the drive began lost its air while parked: its loss starts at 0 s.
 """
 
 from __future__ import annotations
@@ -109,7 +110,7 @@ def drive_outcomes(
         if wheel not in lossy:
             outcomes[wheel] = WheelOutcome(OutcomeClass.NO_TRUTH, None, None, at, None, None, None)
             continue
-        start = truth.loss_start_s() if lossy[wheel] else None
+        start = _loss_start_s(truth) if lossy[wheel] else None
         detection = detection_driving = lost_when = None
         if at is not None and truth.kind is TruthKind.KNOWN:
             lost_when = float(loss_pct(truth.pressure_kpa(at), reference[wheel]))  # type: ignore[arg-type]
@@ -137,7 +138,7 @@ def drive_outcomes(
                 if any(
                     lossy.get(other)
                     and warning_at_s.get(other) is None
-                    and ((s := truths[other].loss_start_s()) is None or at >= s)
+                    and ((s := _loss_start_s(truths[other])) is None or at >= s)
                     for other in truths
                     if other != wheel
                 )
@@ -153,6 +154,20 @@ def drive_outcomes(
             lost_when,
         )
     return outcomes
+
+
+def _loss_start_s(truth: WheelTruth) -> float | None:
+    """When a lossy wheel's loss began: where its pressure starts to fall; for a tire low
+    from the start (it lost its air while parked), the drive's start; for one first noted
+    low by an event with no reading before, that event; None at an unknown time."""
+    if truth.kind is not TruthKind.KNOWN:
+        return None
+    start = truth.loss_start_s()
+    if start is not None:
+        return start
+    if truth.before_kpa is not None or not truth.events:
+        return 0.0
+    return truth.events[0].t_s
 
 
 def false_warnings_per_hour_upper(

@@ -146,6 +146,7 @@ def test_the_loss_is_against_the_nominal_not_the_reading_before():
     truths = {"FL": wheel_truth(207.0, 207.0)}  # driven 10 % under its nominal all along
     got = drive_outcomes(truths, NOMINAL, {"FL": 40.0})["FL"]
     assert got.true_loss_pct == pytest.approx(10.0) and got.outcome is OutcomeClass.HIT
+    assert (got.loss_start_s, got.detection_time_s) == (0.0, 40.0), "low from the start"
     np.testing.assert_allclose(loss_pct([230.0, 207.0, 253.0], 230.0), [0, 10, -10], atol=1e-12)
 
 

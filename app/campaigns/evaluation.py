@@ -1,0 +1,306 @@
+"""A campaign judged against its truth: each drive's outcome per wheel, the procedures'
+verdicts, the detection table and the false-warning rate.
+
+What the product said of a drive is its own judgement against the vehicle's active
+calibration (the stored single judgement, as the drive page shows it), so a campaign's test
+drives do not carry warnings from one into the next: each starts as a test starts, from a
+calibrated car. A vehicle with no calibration is judged wheel against wheel from the drive's
+means, a verdict known only at the drive's end: its warnings count from there. Everything is
+read in one session and computed from stored tracks and rows; nothing is reprocessed.
+"""
+
+from __future__ import annotations
+
+import statistics
+from collections import Counter, defaultdict
+from collections.abc import Callable, Mapping, Sequence
+from dataclasses import dataclass
+
+import numpy as np
+from sqlalchemy.orm import Session
+
+from app.calibrations import repository as calibrations
+from app.calibrations.models import Calibration
+from app.campaigns import repository
+from app.campaigns.models import Campaign
+from app.campaigns.schemas import (
+    DetectionRow,
+    DriveOutcomeRead,
+    NotJudgedRead,
+    OutcomesRead,
+    ProcedureVerdictRead,
+    WheelOutcomeRead,
+)
+from app.campaigns.service import as_procedure
+from app.core.db import Database
+from app.core.errors import found
+from app.drives import repository as drives
+from app.drives.models import Drive, DriveStatus
+from app.drives.repository import DriveRef
+from app.judgements import service as judgements
+from app.judgements.service import DETECTION
+from app.markers import repository as markers
+from app.pipeline.detection import WARNING
+from app.pipeline.judgement import judge_state, judge_wheels_against_each_other
+from app.pipeline.outcomes import (
+    DrivingClock,
+    OutcomeClass,
+    ProcedureDrive,
+    WheelOutcome,
+    drive_outcomes,
+    false_warnings_per_hour_upper,
+    judge_procedure,
+    loss_level,
+    profile_clock,
+)
+from app.pipeline.truth import PressureEvent, WheelTruth, wheel_truth
+from app.pipeline.vehicle import WHEELS, speed_kmh
+from app.vehicles import repository as vehicles
+from app.vehicles.models import Vehicle
+
+BandClock = Callable[[float, float], DrivingClock]
+
+
+@dataclass(frozen=True)
+class _Judged:
+    drive: Drive
+    outcomes: dict[str, WheelOutcome]
+    band_clock: BandClock
+    driving_s: float
+    nominal_driving_s: float
+
+
+def campaign_outcomes(*, db: Database, campaign_id: int) -> OutcomesRead:
+    with db.read_session() as session:
+        campaign = found(repository.get(session, campaign_id), "campaign", campaign_id)
+        judged, not_judged = _judge_drives(session, campaign)
+        procedures = repository.procedures(session)
+    verdicts = []
+    for row in procedures:
+        verdict = judge_procedure(
+            as_procedure(row),
+            [
+                ProcedureDrive(j.drive.id, j.outcomes, j.drive.duration_s or 0.0, j.band_clock)
+                for j in judged
+            ],
+        )
+        verdicts.append(
+            ProcedureVerdictRead(
+                procedure_id=row.id,
+                name=row.name,
+                verdict=verdict.verdict,
+                reasons=verdict.reasons,
+                passed_drive_ids=verdict.passed_drive_ids,
+                failed_drive_ids=verdict.failed_drive_ids,
+            )
+        )
+    classes = Counter(str(o.outcome) for j in judged for o in j.outcomes.values())
+    false_warnings = classes.get(OutcomeClass.FALSE_WARNING, 0)
+    nominal_hours = sum(j.nominal_driving_s for j in judged) / 3600
+    return OutcomesRead(
+        campaign_id=campaign.id,
+        loss_threshold_pct=campaign.loss_threshold_pct,
+        drives=[_drive_read(j) for j in judged],
+        not_judged=not_judged,
+        procedures=verdicts,
+        classes={str(c): classes.get(c, 0) for c in OutcomeClass},
+        detection=_detection_table(judged),
+        nominal_hours=round(nominal_hours, 4),
+        false_warnings=false_warnings,
+        false_warnings_per_hour_upper_95=false_warnings_per_hour_upper(
+            false_warnings, nominal_hours
+        ),
+    )
+
+
+def _judge_drives(
+    session: Session, campaign: Campaign
+) -> tuple[list[_Judged], list[NotJudgedRead]]:
+    ids = repository.drive_ids(session, campaign.id)
+    rows = drives.get_many(session, ids)
+    not_judged = []
+    done = []
+    for drive_id in ids:
+        drive = rows[drive_id]
+        if drive.status != DriveStatus.done:
+            not_judged.append(NotJudgedRead(drive_id=drive_id, reason=f"it is {drive.status}"))
+        elif drive.warnings:
+            reason = "the product does not judge it: its declared ABS spec does not fit its data"
+            not_judged.append(NotJudgedRead(drive_id=drive_id, reason=reason))
+        else:
+            done.append(drive)
+    vehicle_ids = sorted({d.vehicle_id for d in done})
+    by_vehicle = {v.id: v for v in vehicles.get_many(session, vehicle_ids)}
+    records = calibrations.active_records(session, vehicle_ids)
+    warned = _warnings(session, done, records)
+    events: dict[int, dict[str, list[PressureEvent]]] = defaultdict(lambda: defaultdict(list))
+    for marker in markers.pressure_events_of(session, [d.id for d in done]):
+        events[marker.drive_id][str(marker.wheel)].append(
+            PressureEvent(marker.t_s, float(marker.pressure_kpa))  # type: ignore[arg-type]
+        )
+    nominal = _nominal_kpa(session, by_vehicle, records)
+    speeds = drives.one_wheel_results(session, [d.id for d in done])
+    judged = []
+    for drive in done:
+        vehicle = by_vehicle[drive.vehicle_id]
+        truths = _truths(drive, events.get(drive.id, {}))
+        radius_m, _ = vehicle.effective_rolling_radius()
+        stored = speeds.get(drive.id)
+        if stored is None:
+            t_s, kmh = np.zeros(0), np.zeros(0)
+        else:
+            t_s, kmh = stored.speed.speed_t_s, speed_kmh(stored.speed.speed_rad_s, radius_m)
+        band_clock = profile_clock(t_s, kmh)
+        driving = band_clock(0.0, np.inf)
+        outcomes = drive_outcomes(
+            truths,
+            nominal.get(vehicle.id, {}),
+            warned.get(drive.id, {}),
+            loss_threshold_pct=campaign.loss_threshold_pct,
+            driving_s=driving,
+        )
+        end_s = drive.duration_s or 0.0
+        judged.append(
+            _Judged(
+                drive,
+                outcomes,
+                band_clock,
+                driving(0.0, end_s),
+                _nominal_driving_s(outcomes, driving, end_s),
+            )
+        )
+    return judged, not_judged
+
+
+def _warnings(
+    session: Session, done: Sequence[Drive], records: Mapping[int, Calibration]
+) -> dict[int, dict[str, float | None]]:
+    """When the product first warned on each wheel of each drive (seconds into it)."""
+    out: dict[int, dict[str, float | None]] = {}
+    by_vehicle: dict[int, list[Drive]] = defaultdict(list)
+    for drive in done:
+        by_vehicle[drive.vehicle_id].append(drive)
+    for vehicle_id, its in by_vehicle.items():
+        record = records.get(vehicle_id)
+        if record is None:
+            for drive in its:
+                means = {w.wheel: w.resonance_hz_mean for w in drive.wheels}
+                verdict = judge_wheels_against_each_other(means, spec_fits=True)
+                out[drive.id] = {
+                    w: (drive.duration_s or 0.0) if v.status == WARNING else None
+                    for w, v in verdict.wheels.items()
+                }
+            continue
+        refs = [
+            DriveRef(d.id, d.started_at or d.created_at, d.status, True, d.claim_generation)
+            for d in its
+        ]
+        states, _ = judgements.single_states(session, record, refs)
+        nominal = record.learned_nominal()
+        for drive in its:
+            verdict = judge_state(states[drive.id], nominal, config=DETECTION, cumulative=False)
+            out[drive.id] = {
+                w: v.warning.at_s if v.warning is not None else None
+                for w, v in verdict.wheels.items()
+            }
+    return out
+
+
+def _nominal_kpa(
+    session: Session, by_vehicle: Mapping[int, Vehicle], records: Mapping[int, Calibration]
+) -> dict[int, dict[str, float | None]]:
+    """Each wheel's nominal: the vehicle's, else what its calibration drives measured."""
+    out: dict[int, dict[str, float | None]] = {}
+    for vehicle_id, vehicle in by_vehicle.items():
+        if vehicle.nominal_pressure_kpa:
+            out[vehicle_id] = {w: vehicle.nominal_pressure_kpa for w in WHEELS}
+            continue
+        record = records.get(vehicle_id)
+        measured: dict[str, list[float]] = defaultdict(list)
+        if record is not None:
+            for drive in drives.get_many(session, record.drive_ids).values():
+                for wheel, pair in (drive.pressures_kpa or {}).items():
+                    if "before" in pair:
+                        measured[wheel].append(float(pair["before"]))
+        out[vehicle_id] = {
+            w: statistics.fmean(measured[w]) if measured[w] else None for w in WHEELS
+        }
+    return out
+
+
+def _truths(drive: Drive, events: Mapping[str, list[PressureEvent]]) -> dict[str, WheelTruth]:
+    pressures = drive.pressures_kpa or {}
+    wheels = sorted({w.wheel for w in drive.wheels} | set(events), key=WHEELS.index)
+    return {
+        w: wheel_truth(
+            pressures.get(w, {}).get("before"), pressures.get(w, {}).get("after"), events.get(w, [])
+        )
+        for w in wheels
+    }
+
+
+def _nominal_driving_s(
+    outcomes: Mapping[str, WheelOutcome], driving: DrivingClock, end_s: float
+) -> float:
+    """Driving in which every tire was nominal: the whole drive without a loss, up to the
+    first loss's start with one; none with a loss of unknown start, or without any truth."""
+    with_truth = [o for o in outcomes.values() if o.outcome is not OutcomeClass.NO_TRUTH]
+    if not with_truth:
+        return 0.0
+    lossy = [
+        o
+        for o in with_truth
+        if o.outcome in (OutcomeClass.HIT, OutcomeClass.MISS, OutcomeClass.WRONG_WHEEL)
+        or (o.outcome is OutcomeClass.FALSE_WARNING and o.loss_start_s is not None)
+    ]
+    if any(o.loss_start_s is None for o in lossy):
+        return 0.0
+    until = min((float(o.loss_start_s) for o in lossy), default=end_s)  # type: ignore[arg-type]
+    return driving(0.0, until)
+
+
+def _drive_read(judged: _Judged) -> DriveOutcomeRead:
+    return DriveOutcomeRead(
+        drive_id=judged.drive.id,
+        vehicle_id=judged.drive.vehicle_id,
+        label=judged.drive.label,
+        driving_s=round(judged.driving_s, 1),
+        nominal_driving_s=round(judged.nominal_driving_s, 1),
+        wheels={
+            w: WheelOutcomeRead(
+                outcome_class=o.outcome,
+                true_loss_pct=o.true_loss_pct,
+                loss_start_s=o.loss_start_s,
+                warning_at_s=o.warning_at_s,
+                detection_time_s=o.detection_time_s,
+                detection_driving_s=o.detection_driving_s,
+                lost_pct_when_warned=o.lost_pct_when_warned,
+            )
+            for w, o in judged.outcomes.items()
+        },
+    )
+
+
+def _detection_table(judged: Sequence[_Judged]) -> list[DetectionRow]:
+    """Detection rate by loss level and by how many tires of the drive lost pressure."""
+    cells: dict[tuple[str, int], list[WheelOutcome]] = defaultdict(list)
+    scored = (OutcomeClass.HIT, OutcomeClass.MISS, OutcomeClass.WRONG_WHEEL)
+    for j in judged:
+        lossy = [o for o in j.outcomes.values() if o.outcome in scored]
+        for o in lossy:
+            cells[(loss_level(float(o.true_loss_pct or 0.0)), len(lossy))].append(o)
+    rows = []
+    for (level, tires), found_ in sorted(cells.items(), key=lambda kv: (kv[0][0], kv[0][1])):
+        hits = [o for o in found_ if o.outcome is OutcomeClass.HIT]
+        times = [o.detection_driving_s for o in hits if o.detection_driving_s is not None]
+        rows.append(
+            DetectionRow(
+                loss_level=level,
+                tires=tires,
+                lossy_wheels=len(found_),
+                hits=len(hits),
+                detection_rate=round(len(hits) / len(found_), 4) if found_ else None,
+                median_detection_driving_s=round(statistics.median(times), 1) if times else None,
+            )
+        )
+    return rows

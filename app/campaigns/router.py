@@ -1,0 +1,133 @@
+from __future__ import annotations
+
+from fastapi import APIRouter, Response, status
+
+from app.auth.deps import Admin, Engineer, Viewer
+from app.campaigns import evaluation, service
+from app.campaigns.models import Campaign
+from app.campaigns.schemas import (
+    CampaignCreate,
+    CampaignDrives,
+    CampaignRead,
+    CampaignUpdate,
+    DrivesAdded,
+    OutcomesRead,
+    ProcedureCreate,
+    ProcedureRead,
+)
+from app.core.deps import TOTAL_HEADER, Context, DefaultPaging, Id
+
+router = APIRouter(tags=["campaigns"])
+
+
+def _read(campaign: Campaign, drive_count: int) -> CampaignRead:
+    return CampaignRead(
+        id=campaign.id,
+        name=campaign.name,
+        description=campaign.description,
+        loss_threshold_pct=campaign.loss_threshold_pct,
+        drive_count=drive_count,
+        created_at=campaign.created_at,
+    )
+
+
+@router.post("/api/campaigns", status_code=status.HTTP_201_CREATED, response_model=CampaignRead)
+def create_campaign(data: CampaignCreate, ctx: Context, actor: Engineer) -> CampaignRead:
+    """A named set of drives, of any vehicles, to judge against their truth."""
+    return _read(*service.create(db=ctx.db, actor=actor, data=data.model_dump()))
+
+
+@router.get(
+    "/api/campaigns", response_model=list[CampaignRead], responses={200: {"headers": TOTAL_HEADER}}
+)
+def list_campaigns(
+    ctx: Context, response: Response, page: DefaultPaging, _: Viewer
+) -> list[CampaignRead]:
+    """Campaigns, newest first; a page with `limit`/`offset` (100 unless asked)."""
+    found, total = service.list_all(db=ctx.db, limit=page.limit, offset=page.offset)
+    response.headers["X-Total-Count"] = str(total)
+    return [_read(c, n) for c, n in found]
+
+
+@router.get("/api/campaigns/{campaign_id}", response_model=CampaignRead)
+def get_campaign(campaign_id: Id, ctx: Context, _: Viewer) -> CampaignRead:
+    return _read(*service.read(db=ctx.db, campaign_id=campaign_id))
+
+
+@router.patch("/api/campaigns/{campaign_id}", response_model=CampaignRead)
+def update_campaign(
+    campaign_id: Id, data: CampaignUpdate, ctx: Context, actor: Engineer
+) -> CampaignRead:
+    changes = data.model_dump(exclude_unset=True)
+    return _read(*service.update(db=ctx.db, actor=actor, campaign_id=campaign_id, changes=changes))
+
+
+@router.delete("/api/campaigns/{campaign_id}", status_code=status.HTTP_204_NO_CONTENT)
+def delete_campaign(campaign_id: Id, ctx: Context, actor: Admin) -> Response:
+    """The campaign; its drives stay."""
+    service.delete(db=ctx.db, actor=actor, campaign_id=campaign_id)
+    return Response(status_code=status.HTTP_204_NO_CONTENT)
+
+
+@router.post("/api/campaigns/{campaign_id}/drives", response_model=DrivesAdded)
+def add_campaign_drives(
+    campaign_id: Id, data: CampaignDrives, ctx: Context, actor: Engineer
+) -> DrivesAdded:
+    """Add drives (up to 1000 a request; those already in stay). All must exist, or none is
+    added."""
+    added, count = service.add_drives(
+        db=ctx.db, actor=actor, campaign_id=campaign_id, drive_ids=data.drive_ids
+    )
+    return DrivesAdded(added=added, drive_count=count)
+
+
+@router.get(
+    "/api/campaigns/{campaign_id}/drives",
+    response_model=list[int],
+    responses={200: {"headers": TOTAL_HEADER}},
+)
+def list_campaign_drives(
+    campaign_id: Id, ctx: Context, response: Response, page: DefaultPaging, _: Viewer
+) -> list[int]:
+    """The campaign's drive ids in order; a page with `limit`/`offset`."""
+    ids, total = service.drive_page(
+        db=ctx.db, campaign_id=campaign_id, limit=page.limit, offset=page.offset
+    )
+    response.headers["X-Total-Count"] = str(total)
+    return ids
+
+
+@router.delete(
+    "/api/campaigns/{campaign_id}/drives/{drive_id}", status_code=status.HTTP_204_NO_CONTENT
+)
+def remove_campaign_drive(campaign_id: Id, drive_id: Id, ctx: Context, actor: Engineer) -> Response:
+    """Take a drive out of the campaign (the drive stays)."""
+    service.remove_drive(db=ctx.db, actor=actor, campaign_id=campaign_id, drive_id=drive_id)
+    return Response(status_code=status.HTTP_204_NO_CONTENT)
+
+
+@router.get("/api/campaigns/{campaign_id}/outcomes", response_model=OutcomesRead)
+def campaign_outcomes(campaign_id: Id, ctx: Context, _: Viewer) -> OutcomesRead:
+    """Each drive's outcome per wheel against its truth, the procedures' verdicts, the
+    detection table and the false warnings per hour of nominal driving (README: "Outcome
+    rules")."""
+    return evaluation.campaign_outcomes(db=ctx.db, campaign_id=campaign_id)
+
+
+@router.get("/api/procedures", response_model=list[ProcedureRead])
+def list_procedures(ctx: Context, _: Viewer) -> list[ProcedureRead]:
+    """The test procedures every campaign is judged by."""
+    return [ProcedureRead.model_validate(p) for p in service.procedures(db=ctx.db)]
+
+
+@router.post("/api/procedures", status_code=status.HTTP_201_CREATED, response_model=ProcedureRead)
+def create_procedure(data: ProcedureCreate, ctx: Context, actor: Engineer) -> ProcedureRead:
+    """A team's own procedure, e.g. 15 % in one tire within 60 s at 30-200 km/h."""
+    procedure = service.create_procedure(db=ctx.db, actor=actor, data=data.model_dump())
+    return ProcedureRead.model_validate(procedure)
+
+
+@router.delete("/api/procedures/{procedure_id}", status_code=status.HTTP_204_NO_CONTENT)
+def delete_procedure(procedure_id: Id, ctx: Context, actor: Admin) -> Response:
+    service.delete_procedure(db=ctx.db, actor=actor, procedure_id=procedure_id)
+    return Response(status_code=status.HTTP_204_NO_CONTENT)
