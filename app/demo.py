@@ -21,9 +21,13 @@ from app.auth.roles import Actor, Via
 from app.calibrations import repository as calibration_repo
 from app.calibrations import service as calibrations
 from app.calibrations.schemas import CalibrationCreate
+from app.campaigns import repository as campaign_repo
+from app.campaigns import service as campaigns
 from app.core.config import Settings
 from app.core.db import Database
 from app.drives import service as drives
+from app.markers import repository as marker_repo
+from app.markers import service as markers
 from app.pipeline.scenarios import CALIBRATION, VEHICLES, Scenario, SimVehicle, drive_scenario
 from app.pipeline.simulate import Leg, simulate_drive
 from app.pipeline.vehicle import WHEELS
@@ -32,6 +36,7 @@ from app.vehicles.schemas import VehicleCreate
 from app.worker.tasks import process_drive
 
 DEMO = Actor.local("demo", Via.system)  # the actor its changes are recorded as
+DEMO_CAMPAIGN = "Demo fleet against its truth"
 
 
 @dataclass(frozen=True)
@@ -174,6 +179,7 @@ def seed_demo(settings: Settings, enqueue) -> list[int]:
                 # Here, so calibrations can follow (a drive already done is skipped; one an
                 # interrupted run left queued is processed now).
                 process_drive(db, settings, drive_id)
+                _note_pressure_events(db, vehicle, drive, drive_id)
                 drive_ids.append(drive_id)
                 if drive.calibrate:
                     learn_from.append(drive_id)
@@ -187,9 +193,48 @@ def seed_demo(settings: Settings, enqueue) -> list[int]:
                     vehicle_id=vehicle_id,
                     data=CalibrationCreate(drive_ids=learn_from, note="demo: 5 min at nominal"),
                 )
+        _campaign(db, drive_ids)
     finally:
         db.dispose()
     return drive_ids
+
+
+def _note_pressure_events(
+    db: Database, vehicle: DemoVehicle, drive: DemoDrive, drive_id: int
+) -> None:
+    """A loss during the drive, as the engineer notes it: the valve opened at nominal, and
+    the pressure where it ended (the truth between them is a ramp)."""
+    if not drive.scenario.loss_s:
+        return
+    with db.read_session() as session:
+        if marker_repo.of_drive(session, drive_id, limit=1)[1]:
+            return
+    start_s, end_s = drive.scenario.loss_s
+    for wheel, lost in drive.scenario.losses.items():
+        for t_s, kpa in ((start_s, vehicle.nominal_kpa), (end_s, vehicle.nominal_kpa * (1 - lost))):
+            markers.create(
+                db=db,
+                actor=DEMO,
+                drive_id=drive_id,
+                data={"t_s": t_s, "kind": "pressure", "wheel": wheel, "pressure_kpa": round(kpa)},
+            )
+
+
+def _campaign(db: Database, drive_ids: list[int]) -> None:
+    """Every demo drive in one campaign, so its outcomes show at once."""
+    with db.read_session() as session:
+        if campaign_repo.by_name(session, DEMO_CAMPAIGN) is not None:
+            return
+    campaign, _ = campaigns.create(
+        db=db,
+        actor=DEMO,
+        data={
+            "name": DEMO_CAMPAIGN,
+            "description": "The simulated fleet's drives; their truth is the simulation's.",
+            "loss_threshold_pct": 10.0,
+        },
+    )
+    campaigns.add_drives(db=db, actor=DEMO, campaign_id=campaign.id, drive_ids=drive_ids)
 
 
 def _measured_kpa(vehicle: DemoVehicle, scenario: Scenario) -> dict[str, dict[str, float]]:

@@ -92,6 +92,16 @@ def compare_page(_: PageViewer) -> FileResponse:
     return shell()
 
 
+@router.get("/campaigns")
+def campaigns_page(_: PageViewer) -> FileResponse:
+    return shell()
+
+
+@router.get("/campaigns/{campaign_id}")
+def campaign_page(campaign_id: int, _: PageViewer) -> FileResponse:
+    return shell()
+
+
 @router.get("/account")
 def account_page(_: PageViewer) -> FileResponse:
     return shell()

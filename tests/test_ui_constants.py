@@ -7,6 +7,7 @@ from pathlib import Path
 from app.drives.models import LABEL_MAX_CHARS, DriveStatus
 from app.pipeline.detection import Status
 from app.pipeline.judgement import Basis
+from app.pipeline.outcomes import OutcomeClass
 from app.pipeline.vehicle import WHEELS
 
 UTIL_JS = (Path(__file__).resolve().parents[1] / "static" / "js" / "util.js").read_text()
@@ -34,6 +35,10 @@ def test_verdicts_are_the_servers():
 
 def test_verdict_bases_are_the_servers():
     assert frozen_object("BASIS") == {b.value: b.value for b in Basis}
+
+
+def test_outcome_classes_are_the_servers():
+    assert frozen_object("OUTCOME") == {c.value: c.value for c in OutcomeClass}
 
 
 def test_the_label_limit_is_the_servers():

@@ -18,6 +18,7 @@ from app.markers import repository
 from app.markers.models import PRESSURE, Marker
 
 COLUMNS = ("t_s", "end_s", "kind", "text", "wheel", "pressure_kpa")
+END_SLACK_S, END_SLACK_FRACTION = 5.0, 0.01
 
 
 def create(*, db: Database, actor: Actor, drive_id: int, data: dict[str, Any]) -> Marker:
@@ -104,8 +105,10 @@ def _check(session: Session, marker: Marker, duration_s: float | None) -> None:
     if marker.end_s is not None and marker.end_s < marker.t_s:
         raise BadInputError(f"end_s ({marker.end_s} s) must not be before t_s ({marker.t_s} s)")
     if duration_s is not None and math.isfinite(duration_s):
+        # The log ends at the last tooth event, a little before the car stops and the gauge
+        # is read: a few seconds past it are the drive's end; far past it, a mistake (ms?).
         last_s = max(marker.t_s, marker.end_s or 0.0)
-        if last_s > duration_s:
+        if last_s > duration_s + max(END_SLACK_S, END_SLACK_FRACTION * duration_s):
             raise BadInputError(
                 f"t_s/end_s: {last_s} s is past the end of the drive ({duration_s:.1f} s)"
             )

@@ -279,10 +279,12 @@ def judge_procedure(procedure: Procedure, drives: Sequence[ProcedureDrive]) -> P
     notes: list[str] = []
     passed: list[int] = []
     failed: list[int] = []
+    without_truth = other_losses = 0
     for drive in drives:
         outcomes = drive.outcomes
         if any(o.outcome is OutcomeClass.NO_TRUTH for o in outcomes.values()):
-            continue  # a wheel of unknown truth may hide a loss: the tires lost are not known
+            without_truth += 1  # a wheel of unknown truth may hide a loss
+            continue
         tested = {
             w: o
             for w, o in outcomes.items()
@@ -290,6 +292,7 @@ def judge_procedure(procedure: Procedure, drives: Sequence[ProcedureDrive]) -> P
         }
         untimed = sorted(w for w, o in tested.items() if o.loss_start_s is None)
         if not procedure.tires_min <= len(tested) <= procedure.tires_max:
+            other_losses += 1
             continue
         if untimed:
             notes.append(f"drive {drive.drive_id}: not judged, no time for the loss of {untimed}")
@@ -341,6 +344,18 @@ def judge_procedure(procedure: Procedure, drives: Sequence[ProcedureDrive]) -> P
     else:
         verdict = "not_applicable"
     summary = f"{len(passed)} drive(s) passed, {len(failed)} failed"
+    tires = (
+        f"{procedure.tires_min}"
+        if procedure.tires_min == procedure.tires_max
+        else f"{procedure.tires_min}-{procedure.tires_max}"
+    )
+    if other_losses:
+        notes.append(
+            f"{other_losses} drive(s) are not its test: not {tires} tire(s) "
+            f"{procedure.loss_pct:g} % or more below nominal"
+        )
+    if without_truth:
+        notes.append(f"{without_truth} drive(s) left out: a tire with no truth may hide a loss")
     return ProcedureVerdict(procedure.name, verdict, [summary, *failures, *notes], passed, failed)
 
 

@@ -11,7 +11,8 @@ the truth from outside: the pressures measured with a gauge before and after the
   A tire warms up while driving, and its pressure with it, by up to ~10 % on a motorway, so an
   "after" above "before" is no change; one below by more than the gauge's tolerance is a change
   at an **unknown time**, which is judged as such (its loss known, its start not), never guessed.
-* With neither events nor both readings there is no truth.
+* A reading before the drive alone is taken as its pressure throughout, as a test procedure
+  measures and then drives; without events or a reading before there is no truth.
 
 The loss is relative to the wheel's nominal pressure (the vehicle's nominal, or what its
 calibration drives measured), in per cent: 10 % of 230 kPa is 23 kPa below it.
@@ -114,9 +115,9 @@ def wheel_truth(
             raise ValueError(f"two pressure events of one wheel at {event.t_s} s")
     if ordered:
         return WheelTruth(TruthKind.KNOWN, before_kpa, after_kpa, ordered)
-    if before_kpa is None or after_kpa is None:
+    if before_kpa is None:
         return WheelTruth(TruthKind.NONE, before_kpa, after_kpa)
-    if after_kpa >= before_kpa * (1 - GAUGE_TOLERANCE_FRACTION):
+    if after_kpa is None or after_kpa >= before_kpa * (1 - GAUGE_TOLERANCE_FRACTION):
         return WheelTruth(TruthKind.KNOWN, before_kpa, after_kpa)
     return WheelTruth(TruthKind.UNKNOWN_TIME, before_kpa, after_kpa)
 

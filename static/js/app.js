@@ -6,6 +6,7 @@ import { drivePage } from "./drive.js";
 import { comparePage } from "./compare.js";
 import { accountPage } from "./account.js";
 import { auditPage } from "./history.js";
+import { campaignPage, campaignsPage } from "./campaign.js";
 import { showUser } from "./session.js";
 
 const routes = [
@@ -15,6 +16,8 @@ const routes = [
   [/^\/compare$/, () => comparePage()],
   [/^\/account$/, () => accountPage()],
   [/^\/audit$/, () => auditPage()],
+  [/^\/campaigns$/, () => campaignsPage()],
+  [/^\/campaigns\/(\d+)$/, (m) => campaignPage(Number(m[1]))],
 ];
 
 async function route() {

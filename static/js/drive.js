@@ -2,6 +2,7 @@ import { api, BASIS, el, fmt, panel, plot, setMain, STATUS, statusBadge, VERDICT
 import { calibrateHint, verdictTable } from "./pressure.js";
 import { driveEditor } from "./manage.js";
 import { historyPanel } from "./history.js";
+import { markerMarks, markersCard, withMarks } from "./markers.js";
 
 export async function drivePage(driveId) {
   const drive = await api(`/api/drives/${driveId}`);
@@ -54,7 +55,10 @@ export async function drivePage(driveId) {
     (name) => [name, el("div", { class: "plot", id: `plot-${name}` })]));
   const pressure = el("div", { class: "card", id: "assessment" }, el("b", {}, "Tire pressure"),
     el("p", { class: "muted" }, "Loading…"));
-  setMain(...header, ...specWarnings(drive), pressure,
+  const markers = await first.markers;
+  const marked = markersCard(driveId, markers, () => drivePage(driveId));
+  const marks = markerMarks(markers, time.x);
+  setMain(...header, ...specWarnings(drive), pressure, marked.card,
     el("div", { class: "grid" }, nodes.speed, nodes.resonance),
     el("div", { class: "inline" }, el("label", { for: "wheel-select" }, "Wheel for the plots below: "), wheelSelect,
       clockToggle ? " · " : null, clockToggle),
@@ -113,7 +117,7 @@ export async function drivePage(driveId) {
         hovertemplate: `${w} %{y:.1f} km/h (%{customdata:.2f} rad/s)<extra></extra>`,
         line: { color: WHEEL_COLORS[w], width: 1 } })),
         { title: { text: "Wheel speed" }, hovermode: "x", xaxis: time.axis(window_),
-          yaxis: { title: { text: "speed (km/h)" } } }, {}, about("speed"));
+          yaxis: { title: { text: "speed (km/h)" } }, ...marks }, {}, about("speed"));
       return speed;
     });
   }
@@ -140,7 +144,8 @@ export async function drivePage(driveId) {
         // One legend entry per wheel (it shows or hides the wheel's bands too); the title says what they are.
         legend: { orientation: "h", y: -0.26, title: { text: judged.calibration_id
           ? "shaded ±1σ, dotted: calibrated ± spread:" : "shaded: ±1σ:", side: "left" } },
-        ...warningMarks(judged, wheels.some((w) => resonance.wheels[w].t_s.length), time) }, {}, about("resonance"));
+        ...withMarks(warningMarks(judged, wheels.some((w) => resonance.wheels[w].t_s.length), time), marks) },
+        {}, about("resonance"));
       return resonance;
     });
   }
@@ -159,7 +164,7 @@ export async function drivePage(driveId) {
       }
       await plot(nodes.spectrogram, traces, { title: { text: `Spectrogram of the corrected speed, ${w} (Fig. 5.4)` },
         xaxis: { ...time.axis(window_), showspikes: false },
-        yaxis: { title: { text: "frequency (Hz)" }, range: [0, 120] } },
+        yaxis: { title: { text: "frequency (Hz)" }, range: [0, 120] }, ...marks },
         {}, about("spectrogram", w));
     });
   }
@@ -194,6 +199,12 @@ export async function drivePage(driveId) {
   await Promise.all([drawPressure(), drawSpeed(), resonance, drawWheel(resonance)]);
   wheelSelect.addEventListener("change", () => drawWheel(resonance));
   linkHover(nodes.speed, nodes.resonance);
+  // A click on a time plot gives the marker form its time.
+  for (const node of [nodes.speed, nodes.resonance]) {
+    if (node.on) node.on("plotly_click", (event) => {
+      if (event.points?.length) marked.timeInput.value = time.seconds(event.points[0].x).toFixed(1);
+    });
+  }
 
   // Zooming a time range refetches that range at full detail where the view was thinned.
   for (const node of [nodes.speed, nodes.resonance]) {
@@ -242,6 +253,7 @@ function prefetch(drive) {
     spectrogram: quiet(api(`/api/drives/${id}/spectrogram?wheel=${wheel}&max_columns=400&encoding=u8${zoom}`)),
     periodogram: quiet(api(`/api/drives/${id}/periodogram`)),
     teeth: quiet(api(`/api/drives/${id}/tooth_errors`)),
+    markers: api(`/api/drives/${id}/markers?limit=1000`).catch(() => []),
   };
 }
 

@@ -35,7 +35,8 @@ async function request(path, options = {}) {
 }
 
 // The server's definitions (app/pipeline/vehicle.py WHEELS, app/drives/models.py DriveStatus,
-// app/pipeline/detection.py Status, app/pipeline/judgement.py Basis, a drive label's length);
+// app/pipeline/detection.py Status, app/pipeline/judgement.py Basis, app/pipeline/outcomes.py
+// OutcomeClass, a drive label's length);
 // tests/test_ui_constants.py keeps these equal to them.
 export const WHEELS = ["FL", "FR", "RL", "RR"];
 export const STATUS = Object.freeze({
@@ -45,6 +46,10 @@ export const VERDICT = Object.freeze({
   ok: "ok", warning: "warning", unknown: "unknown", uncalibrated: "uncalibrated",
 });
 export const BASIS = Object.freeze({ calibration: "calibration", other_wheels: "other_wheels" });
+export const OUTCOME = Object.freeze({
+  hit: "hit", miss: "miss", false_warning: "false_warning", correct_silence: "correct_silence",
+  wrong_wheel: "wrong_wheel", no_truth: "no_truth",
+});
 export const LABEL_MAX_CHARS = 500;  // app/drives/models.py
 export const WHEEL_COLORS = { FL: "#1f77b4", FR: "#ff7f0e", RL: "#2ca02c", RR: "#d62728" };
 

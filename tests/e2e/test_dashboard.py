@@ -282,3 +282,46 @@ def test_the_fleet_page_asks_the_same_at_3_and_at_103_vehicles_and_pages_them(tm
         assert page.console_errors == [], page.console_errors
     finally:
         svc.stop()
+
+
+def test_campaign_report_shows_the_apis_outcomes_and_verdicts(fleet, page):
+    svc, ids = fleet
+    with svc.client() as api:
+        campaign = api.post("/api/campaigns", json={"name": "e2e <b>campaign</b>"}).json()
+        added = api.post(
+            f"/api/campaigns/{campaign['id']}/drives", json={"drive_ids": ids["drives"]}
+        )
+        assert added.status_code == 200, added.text
+        outcomes = api.get(f"/api/campaigns/{campaign['id']}/outcomes").json()
+    open_page(page, svc.url + "/campaigns")
+    assert page.locator("table.campaigns td a", has_text="e2e <b>campaign</b>").count() == 1
+    page.click("table.campaigns td a")
+    page.wait_for_selector("#outcomes tbody tr")
+    want = [
+        (str(d["drive_id"]), wheel, o["class"])
+        for d in outcomes["drives"]
+        for wheel, o in d["wheels"].items()
+    ]
+    rows = page.locator("#outcomes tbody tr")
+    got = [
+        (
+            rows.nth(i).locator("a").get_attribute("href").rsplit("/", 1)[1],
+            rows.nth(i).locator("td").nth(1).inner_text(),
+            rows.nth(i).get_attribute("data-class"),
+        )
+        for i in range(rows.count())
+    ]
+    assert got == want, "one row per drive and wheel, as the API classes it"
+    low = next(d for d in outcomes["drives"] if d["drive_id"] == ids["drives"][0])
+    assert low["wheels"]["RR"]["true_loss_pct"] == 30.0, "154 of 220 kPa from the start"
+    verdicts = page.locator("#procedures tbody tr")
+    assert [verdicts.nth(i).get_attribute("data-verdict") for i in range(verdicts.count())] == [
+        p["verdict"] for p in outcomes["procedures"]
+    ]
+    bound = outcomes["false_warnings_per_hour_upper_95"]
+    assert f"at most {bound:.1f} per hour (95 %)" in page.locator("#false-warnings").inner_text()
+    page.screenshot(path=str(SCREENSHOTS / "campaign.png"), full_page=True)
+    page.select_option("#outcome-filter", "correct_silence")
+    silent = sum(1 for _, _, c in want if c == "correct_silence")
+    assert page.locator("#outcomes tbody tr").count() == silent
+    assert page.console_errors == []

@@ -54,3 +54,30 @@ test("a reprocess run's line counts finished drives and says only what applies",
     "Cancelled; finishing the drives in flight: 0 of 1 drive done, 1 in flight.");
   assert.equal(runText({ ...run, remaining_s: 30 }).endsWith("under a minute left."), true);
 });
+
+test("a campaign's numbers read as a person says them", async () => {
+  const { duration, falseWarningText, outcomeRows, OUTCOME_TEXT } = await import("../../static/js/campaign.js");
+  assert.equal(falseWarningText(0, 3, 0.9986), "0 in 3.00 h of nominal driving: at most 1.0 per hour (95 %)");
+  assert.match(falseWarningText(0, 0, null), /no nominal driving/);
+  assert.equal(duration(null), "—");
+  assert.equal(duration(42.4), "42 s");
+  assert.equal(duration(185), "3 min 05 s");
+  const rows = outcomeRows({ drives: [{ drive_id: 7, label: "x", wheels: { RL: { class: "hit" }, FL: { class: "miss" } } }] });
+  assert.deepEqual(rows.map((r) => [r.drive_id, r.wheel, r.class]), [[7, "RL", "hit"], [7, "FL", "miss"]]);
+  assert.equal(Object.keys(OUTCOME_TEXT).length, 6, "a word for every class");
+});
+
+test("markers draw a line or a band, one label per time, at the bottom", async () => {
+  const { markerMarks, markerText, withMarks } = await import("../../static/js/markers.js");
+  const markers = [
+    { id: 1, t_s: 120, end_s: null, kind: "pressure", wheel: "RL", pressure_kpa: 176, text: null },
+    { id: 2, t_s: 120, end_s: null, kind: "pressure", wheel: "RR", pressure_kpa: 180, text: null },
+    { id: 3, t_s: 300, end_s: 420, kind: "road", wheel: null, pressure_kpa: null, text: "gravel" },
+  ];
+  const { shapes, annotations } = markerMarks(markers, (t) => t + 1000);
+  assert.deepEqual(shapes.map((s) => [s.type, s.x0, s.x1]), [["line", 1120, 1120], ["line", 1120, 1120], ["rect", 1300, 1420]]);
+  assert.deepEqual(annotations.map((a) => [a.x, a.text, a.y, a.yanchor]),
+    [[1120, "RL 176 kPa, RR 180 kPa", 0, "bottom"], [1300, "gravel", 0, "bottom"]]);
+  assert.equal(markerText({ kind: "note", text: null }), "note");
+  assert.equal(withMarks({ shapes: [1] }, { shapes: [2], annotations: [3] }).shapes.length, 2);
+});

@@ -50,7 +50,10 @@ def test_readings_alone_give_constant_unknown_time_or_no_truth():
     slow_leak = wheel_truth(230.0, 190.0)
     assert slow_leak.kind is TruthKind.UNKNOWN_TIME and slow_leak.loss_start_s() is None
     assert math.isnan(slow_leak.pressure_kpa(0.0)), "never guessed"
-    assert wheel_truth(230.0, None).kind is TruthKind.NONE
+    only_before = wheel_truth(176.0, None)
+    assert only_before.kind is TruthKind.KNOWN, "measured, then driven: that pressure throughout"
+    np.testing.assert_allclose(only_before.pressure_kpa([0.0, 600.0]), 176.0, err_msg="before")
+    assert wheel_truth(None, 180.0).kind is TruthKind.NONE, "an end alone says nothing of when"
     assert wheel_truth(None, None).kind is TruthKind.NONE
 
 
@@ -219,7 +222,9 @@ def test_a_procedure_passes_fails_or_does_not_apply():
     short = judge_procedure(R141_ONE, [one_tire_drive(4, None, ((60, 50.0), (300, 90.0)))])
     assert short.verdict == "not_applicable" and "not judged, 5.0 min" in short.reasons[1], short
     two = one_tire_drive(5, 300.0, legs, lossy=("RL", "RR"))
-    assert judge_procedure(R141_ONE, [two]).verdict == "not_applicable", "two tires: not its test"
+    not_its_test = judge_procedure(R141_ONE, [two])
+    assert not_its_test.verdict == "not_applicable", "two tires: not its test"
+    assert "not 1 tire(s) 20 % or more below nominal" in not_its_test.reasons[-1], not_its_test
     assert judge_procedure(R141_FOUR, [two]).verdict == "not_applicable"
 
 
@@ -234,6 +239,17 @@ def test_only_driving_in_the_procedures_speed_band_counts():
     wide = Procedure("lab, any speed", 20.0, 1, 1, 600.0, 0.0, 250.0)
     wide_verdict = judge_procedure(wide, [drive])
     assert wide_verdict.verdict == "fail" and "13.0 min" in wide_verdict.reasons[1], wide_verdict
+
+
+def test_a_drive_with_a_tire_of_no_truth_is_left_out_and_says_so():
+    loss = wheel_truth(230.0, 172.5, [PressureEvent(60.0, 172.5)])
+    truths = {"FL": wheel_truth(None, None), "FR": NOMINAL_TRUTH, "RL": loss, "RR": NOMINAL_TRUTH}
+    t, v = profile((60, 50.0), (1200, 90.0))
+    drive = ProcedureDrive(
+        9, drive_outcomes(truths, NOMINAL, {"RL": 300.0}), float(t[-1]), profile_clock(t, v)
+    )
+    verdict = judge_procedure(R141_ONE, [drive])
+    assert verdict.verdict == "not_applicable" and "a tire with no truth" in verdict.reasons[-1]
 
 
 def test_all_four_tires_each_within_the_limit():

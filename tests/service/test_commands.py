@@ -51,6 +51,22 @@ def test_demo_fleet_is_calibrated_and_warns_where_a_tire_is_soft(fresh_service):
         assert {w for w, v in leak["wheels"].items() if v["status"] == "warning"} == {"FR"}
         none = api.get(f"/api/vehicles/{vehicles['Volvo V40 #4 (not calibrated)']['id']}/status")
         assert none.json()["basis"] == "other_wheels" and none.json()["calibration_id"] is None
+        # The demo's campaign: every drive against its truth, the leak's from its markers.
+        campaigns = api.get("/api/campaigns").json()
+        assert [c["drive_count"] for c in campaigns] == [11], "one campaign, made once"
+        leak_drive = drives["slow deflation FR 100 -> 60 %"]
+        noted = api.get(f"/api/drives/{leak_drive['id']}/markers").json()
+        assert [(m["t_s"], m["wheel"], m["pressure_kpa"]) for m in noted] == [
+            (60.0, "FR", 230.0),
+            (420.0, "FR", 138.0),
+        ], "noted once, though the demo ran twice"
+        outcomes = api.get(f"/api/campaigns/{campaigns[0]['id']}/outcomes").json()
+        by_drive = {d["drive_id"]: d["wheels"] for d in outcomes["drives"]}
+        fr = by_drive[leak_drive["id"]]["FR"]
+        assert (fr["class"], fr["loss_start_s"], fr["true_loss_pct"]) == ("hit", 60.0, 40.0), fr
+        assert by_drive[low["id"]]["RL"]["class"] == "hit"
+        verdicts = {p["name"]: p["verdict"] for p in outcomes["procedures"]}
+        assert verdicts["UN R141 / R64: one tire"] == "pass", outcomes["procedures"]
 
 
 def test_service_benchmark_runs():

@@ -1,0 +1,133 @@
+// Campaigns: the list, and one campaign's report - each drive's outcome against its truth, the
+// procedures' verdicts, the detection table and the false warnings per hour. Every number is
+// the server's (GET /api/campaigns/{id}/outcomes); this module only lays it out.
+import { api, apiPage, el, fmt, OUTCOME, setMain, when } from "./util.js";
+
+// How each outcome class reads (app/pipeline/outcomes.py OutcomeClass).
+export const OUTCOME_TEXT = Object.freeze({
+  [OUTCOME.hit]: "hit",
+  [OUTCOME.miss]: "miss",
+  [OUTCOME.false_warning]: "false warning",
+  [OUTCOME.correct_silence]: "correct silence",
+  [OUTCOME.wrong_wheel]: "wrong wheel",
+  [OUTCOME.no_truth]: "no truth",
+});
+
+const VERDICT_TEXT = { pass: "pass", fail: "fail", not_applicable: "not applicable" };
+
+// The false-warning rate as an honest bound: with none in 3 h, "at most 1.0 per hour (95 %)".
+export function falseWarningText(count, hours, upper) {
+  if (upper === null || upper === undefined) return "no nominal driving with a truth to count on";
+  const seen = `${count} in ${fmt(hours, 2)} h of nominal driving`;
+  return `${seen}: at most ${fmt(upper, 1)} per hour (95 %)`;
+}
+
+// Seconds as minutes and seconds, "3 min 05 s"; "—" for none.
+export function duration(seconds) {
+  if (seconds === null || seconds === undefined) return "—";
+  const whole = Math.round(seconds);
+  const minutes = Math.floor(whole / 60);
+  const rest = String(whole % 60).padStart(2, "0");
+  return minutes ? `${minutes} min ${rest} s` : `${whole} s`;
+}
+
+// One row per drive and wheel, in the order the server gave them.
+export function outcomeRows(outcomes) {
+  return outcomes.drives.flatMap((drive) => Object.entries(drive.wheels).map(([wheel, o]) => ({
+    drive_id: drive.drive_id, label: drive.label, wheel, ...o,
+  })));
+}
+
+export async function campaignsPage() {
+  const { items, total } = await apiPage("/api/campaigns?limit=100");
+  setMain(
+    el("h1", {}, "Campaigns"),
+    el("p", { class: "muted" },
+      "A campaign judges its drives against the truth: the pressures measured before and after, ",
+      "and the pressure events noted on each drive's timeline."),
+    items.length
+      ? el("div", { class: "scroll" }, el("table", { class: "campaigns" },
+        el("thead", {}, el("tr", {}, ["Campaign", "Drives", "Loss threshold", "Created (UTC)"]
+          .map((h) => el("th", { scope: "col" }, h)))),
+        el("tbody", {}, items.map((c) => el("tr", {},
+          el("td", {}, el("a", { href: `/campaigns/${c.id}` }, c.name)),
+          el("td", {}, String(c.drive_count)),
+          el("td", {}, `${fmt(c.loss_threshold_pct, 0)} %`),
+          el("td", { class: "nowrap" }, when(c.created_at)))))))
+      : el("p", { class: "muted" }, "No campaigns yet: POST /api/campaigns makes one (README: Campaigns)."),
+    total > items.length ? el("p", { class: "muted" }, `The newest ${items.length} of ${total}.`) : "",
+  );
+}
+
+export async function campaignPage(campaignId) {
+  const [campaign, outcomes] = await Promise.all([
+    api(`/api/campaigns/${campaignId}`),
+    api(`/api/campaigns/${campaignId}/outcomes`),
+  ]);
+  const rows = outcomeRows(outcomes);
+  const filter = el("select", { id: "outcome-filter", "aria-label": "show outcomes" },
+    el("option", { value: "" }, "every outcome"),
+    Object.entries(OUTCOME_TEXT).map(([value, text]) => el("option", { value }, text)));
+  const body = el("tbody", {});
+  const draw = () => body.replaceChildren(...rows
+    .filter((r) => !filter.value || r.class === filter.value)
+    .map((r) => el("tr", { "data-class": r.class },
+      el("td", {}, el("a", { href: `/drives/${r.drive_id}` }, r.label || "(no label)"),
+        el("span", { class: "muted" }, ` #${r.drive_id}`)),
+      el("td", {}, r.wheel),
+      el("td", {}, el("span", { class: `outcome ${r.class}` }, OUTCOME_TEXT[r.class] || r.class)),
+      el("td", {}, r.true_loss_pct === null ? "—" : `${fmt(r.true_loss_pct, 1)} %`),
+      el("td", {}, r.loss_start_s === null ? "—" : `${fmt(r.loss_start_s, 1)} s`),
+      el("td", {}, r.warning_at_s === null ? "—" : `${fmt(r.warning_at_s, 1)} s`),
+      el("td", {}, duration(r.detection_time_s)),
+      el("td", {}, duration(r.detection_driving_s)),
+      el("td", {}, r.lost_pct_when_warned === null ? "—" : `${fmt(r.lost_pct_when_warned, 1)} %`))));
+  filter.addEventListener("change", draw);
+  draw();
+  const counts = Object.entries(outcomes.classes).filter(([, n]) => n)
+    .map(([c, n]) => `${OUTCOME_TEXT[c] || c} ${n}`).join(" · ");
+  setMain(
+    el("p", {}, el("a", { href: "/campaigns" }, "← Campaigns")),
+    el("h1", {}, campaign.name),
+    campaign.description ? el("p", {}, campaign.description) : "",
+    el("p", { class: "muted" },
+      `${campaign.drive_count} drive(s); a tire counts as lossy from ${fmt(outcomes.loss_threshold_pct, 0)} % `,
+      "below its nominal (README: Outcome rules)."),
+    el("section", { class: "card", id: "summary" },
+      el("h2", {}, "Summary"),
+      el("p", {}, counts || "No wheel judged yet."),
+      el("p", { id: "false-warnings" }, "False warnings: ",
+        falseWarningText(outcomes.false_warnings, outcomes.nominal_hours, outcomes.false_warnings_per_hour_upper_95))),
+    el("section", { class: "card", id: "procedures" },
+      el("h2", {}, "Test procedures"),
+      el("div", { class: "scroll" }, el("table", { class: "verdicts" },
+        el("thead", {}, el("tr", {}, ["Procedure", "Verdict", "Why"].map((h) => el("th", { scope: "col" }, h)))),
+        el("tbody", {}, outcomes.procedures.map((p) => el("tr", { "data-verdict": p.verdict },
+          el("td", {}, p.name),
+          el("td", {}, el("span", { class: `verdict ${p.verdict}` }, VERDICT_TEXT[p.verdict] || p.verdict)),
+          el("td", { class: "reason" }, el("ul", {}, p.reasons.map((r) => el("li", {}, r)))))))))),
+    el("section", { class: "card", id: "detection" },
+      el("h2", {}, "Detection by loss and tires"),
+      outcomes.detection.length
+        ? el("div", { class: "scroll" }, el("table", {},
+          el("thead", {}, el("tr", {}, ["Loss", "Tires low", "Lossy tires", "Hits", "Rate", "Median time (driving)"]
+            .map((h) => el("th", { scope: "col" }, h)))),
+          el("tbody", {}, outcomes.detection.map((d) => el("tr", {},
+            el("td", {}, d.loss_level), el("td", {}, String(d.tires)), el("td", {}, String(d.lossy_wheels)),
+            el("td", {}, String(d.hits)),
+            el("td", {}, d.detection_rate === null ? "—" : `${fmt(100 * d.detection_rate, 0)} %`),
+            el("td", {}, duration(d.median_detection_driving_s)))))))
+        : el("p", { class: "muted" }, "No tire of these drives lost pressure.")),
+    el("section", { class: "card", id: "outcomes" },
+      el("h2", {}, "Each drive's outcome"),
+      el("p", {}, el("label", { for: "outcome-filter" }, "Show "), filter),
+      el("div", { class: "scroll" }, el("table", { class: "outcomes" },
+        el("thead", {}, el("tr", {}, ["Drive", "Wheel", "Outcome", "True loss", "Loss from", "Warned at",
+          "Detection (log)", "Detection (driving)", "Lost when warned"].map((h) => el("th", { scope: "col" }, h)))),
+        body)),
+      outcomes.not_judged.length
+        ? el("p", { class: "muted" }, "Not judged: ",
+          outcomes.not_judged.map((n) => `drive ${n.drive_id} (${n.reason})`).join("; "))
+        : ""),
+  );
+}
