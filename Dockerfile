@@ -10,6 +10,9 @@ ENV PYTHONDONTWRITEBYTECODE=1 \
 # The code runs from /app (`python -m app` finds it in the working directory), not installed:
 # migrations/ and static/ are found beside app/.
 WORKDIR /app
+# Headless Chromium prints the campaign reports as PDF (TPMS_CHROMIUM_PATH).
+RUN apt-get update && apt-get install -y --no-install-recommends chromium \
+    && rm -rf /var/lib/apt/lists/*
 # Dependencies first, so a code change does not reinstall numpy, scipy and numba.
 COPY pyproject.toml README.md ./
 RUN mkdir app && touch app/__init__.py \

@@ -173,12 +173,14 @@ def build_parser() -> argparse.ArgumentParser:
     p_sim = sub.add_parser("simulate", help="run the pipeline offline on a simulated drive")
     p_sim.add_argument("--seed", type=int, default=7)
     from app.auth import commands as user_commands
+    from app.campaigns import command as campaign_command
     from app.drives import upload_command
     from app.reprocessing import command as reprocess_command
 
     user_commands.add_parser(sub)
     upload_command.add_parser(sub)
     reprocess_command.add_parser(sub)
+    campaign_command.add_parser(sub)
     return parser
 
 
@@ -232,6 +234,10 @@ def main(argv: Sequence[str] | None = None) -> int:
         from app.worker.queue import JobQueue
 
         return reprocess_command.run(args, settings, JobQueue(settings).enqueue)
+    if args.command == "campaign":
+        from app.campaigns import command as campaign_command
+
+        return campaign_command.run(args, settings)
     if args.command == "demo":
         from app.demo import ensure_demo_admin, seed_demo
         from app.worker.queue import JobQueue

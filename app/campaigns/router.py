@@ -1,9 +1,12 @@
 from __future__ import annotations
 
-from fastapi import APIRouter, Response, status
+from typing import Annotated, Literal
+
+from fastapi import APIRouter, Query, Response, status
+from fastapi.concurrency import run_in_threadpool
 
 from app.auth.deps import Admin, Engineer, Viewer
-from app.campaigns import evaluation, service
+from app.campaigns import evaluation, report, service
 from app.campaigns.models import Campaign
 from app.campaigns.schemas import (
     CampaignCreate,
@@ -16,6 +19,7 @@ from app.campaigns.schemas import (
     ProcedureRead,
 )
 from app.core.deps import TOTAL_HEADER, Context, DefaultPaging, Id
+from app.pipeline import PIPELINE_VERSION
 
 router = APIRouter(tags=["campaigns"])
 
@@ -112,6 +116,35 @@ def campaign_outcomes(campaign_id: Id, ctx: Context, _: Viewer) -> OutcomesRead:
     detection table and the false warnings per hour of nominal driving (README: "Outcome
     rules")."""
     return evaluation.campaign_outcomes(db=ctx.db, campaign_id=campaign_id)
+
+
+@router.get(
+    "/api/campaigns/{campaign_id}/report",
+    response_class=Response,
+    responses={
+        200: {
+            "content": {"text/html": {}, "application/pdf": {}},
+            "description": "the report as one self-contained file, to attach",
+        }
+    },
+)
+async def campaign_report(
+    campaign_id: Id,
+    ctx: Context,
+    _: Viewer,
+    format: Annotated[Literal["html", "pdf"], Query()] = "html",
+) -> Response:
+    """Everything the report page shows, with the drives, the calibration records and
+    detection settings used, the procedures' definitions and the pipeline version."""
+    document = await run_in_threadpool(
+        report.report_html, db=ctx.db, campaign_id=campaign_id, pipeline_version=PIPELINE_VERSION
+    )
+    name = f"campaign-{campaign_id}-report.{format}"
+    headers = {"Content-Disposition": f'attachment; filename="{name}"'}
+    if format == "html":
+        return Response(document, media_type="text/html; charset=utf-8", headers=headers)
+    pdf = await run_in_threadpool(report.html_to_pdf, document, chromium=ctx.settings.chromium_path)
+    return Response(pdf, media_type="application/pdf", headers=headers)
 
 
 @router.get("/api/procedures", response_model=list[ProcedureRead])

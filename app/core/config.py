@@ -47,6 +47,8 @@ class Settings(BaseSettings):
         A connection whose request line and headers are not all in within this many seconds
         (20) of its start, or of its previous response, is answered 408 and closed
         (`app.core.slowheaders`): a slow client holds no socket for long.
+    chromium_path : str
+        Headless Chromium, which prints a campaign's report as PDF (`/usr/bin/chromium`).
     max_events_per_wheel, max_drive_duration_s, max_decompressed_mb : int, float, int
         What one upload may hold: tooth events per wheel (6 M: about 3 h of mixed driving on a
         48-tooth ring), time spanned (12 h), and the size a Parquet or MDF file or a
@@ -136,6 +138,7 @@ class Settings(BaseSettings):
     rate_limit_burst: int = 200
     cors_origins: str = ""
     forwarded_allow_ips: str = "127.0.0.1"
+    chromium_path: str = "/usr/bin/chromium"
 
     @field_validator(
         "max_upload_mb",

@@ -31,7 +31,6 @@ from enum import StrEnum
 
 import numpy as np
 from numpy.typing import ArrayLike
-from scipy import stats
 
 from app.pipeline import _validation as check
 from app.pipeline.truth import TruthKind, WheelTruth, loss_pct
@@ -181,6 +180,8 @@ def false_warnings_per_hour_upper(
         raise ValueError(f"level must be in (0, 1), got {level}")
     if nominal_hours <= 0:
         return None
+    from scipy import stats  # here: scipy.stats costs every web process ~0.4 s to import
+
     return float(stats.chi2.ppf(level, 2 * (false_warnings + 1)) / 2 / nominal_hours)
 
 

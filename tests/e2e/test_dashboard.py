@@ -284,7 +284,7 @@ def test_the_fleet_page_asks_the_same_at_3_and_at_103_vehicles_and_pages_them(tm
         svc.stop()
 
 
-def test_campaign_report_shows_the_apis_outcomes_and_verdicts(fleet, page):
+def test_campaign_report_shows_the_apis_outcomes_and_verdicts(fleet, page, tmp_path):
     svc, ids = fleet
     with svc.client() as api:
         campaign = api.post("/api/campaigns", json={"name": "e2e <b>campaign</b>"}).json()
@@ -321,6 +321,18 @@ def test_campaign_report_shows_the_apis_outcomes_and_verdicts(fleet, page):
     bound = outcomes["false_warnings_per_hour_upper_95"]
     assert f"at most {bound:.1f} per hour (95 %)" in page.locator("#false-warnings").inner_text()
     page.screenshot(path=str(SCREENSHOTS / "campaign.png"), full_page=True)
+    # The report link gives one file that opens with no request beyond itself.
+    with page.expect_download() as download:
+        page.click("#report-links a:text('HTML')")
+    saved = tmp_path / "report.html"
+    download.value.save_as(saved)
+    asked = []
+    reader = page.context.new_page()
+    reader.on("request", lambda r: asked.append(r.url))
+    reader.goto(saved.as_uri())
+    assert reader.locator("h2#procedures").count() == 1
+    assert [u for u in asked if not u.startswith(("file:", "data:"))] == [], asked
+    reader.close()
     page.select_option("#outcome-filter", "correct_silence")
     silent = sum(1 for _, _, c in want if c == "correct_silence")
     assert page.locator("#outcomes tbody tr").count() == silent

@@ -3,9 +3,16 @@ then each outcome checked against what that truth and the product's own verdicts
 
 from __future__ import annotations
 
+import io
+import re
+import subprocess
+import sys
+
 import pytest
+from pypdf import PdfReader
 
 from app.pipeline.scenarios import CALIBRATION, VEHICLES, Scenario
+from tests.service.conftest import REPO
 from tests.service.drive_files import vehicle_body
 from tests.service.test_judgements import upload
 
@@ -32,7 +39,7 @@ def measured(api, drive_id, low: dict[str, float] | None = None, *, after_only=F
     assert changed.status_code == 200, changed.text
 
 
-def test_a_campaign_of_known_truth_gives_the_outcomes_that_truth_implies(api):
+def test_a_campaign_of_known_truth_gives_the_outcomes_that_truth_implies(api, service, tmp_path):
     vehicle = api.post("/api/vehicles", json=vehicle_body(V70, name="campaign V70")).json()
     vid = vehicle["id"]
     calibration = [upload(api, vid, CALIBRATION, s, f"2026-11-0{s}T08:00:00") for s in (1, 2)]
@@ -128,6 +135,66 @@ def test_a_campaign_of_known_truth_gives_the_outcomes_that_truth_implies(api):
     assert one_tire["verdict"] == "pass" and one_tire["passed_drive_ids"] == hits, one_tire
     assert verdicts["UN R141 / R64: all four tires"]["verdict"] == "not_applicable"
     assert verdicts["FMVSS 138"]["verdict"] == "not_applicable", "25 % was never lost"
+
+    # The report: one self-contained file with every section, as HTML and as PDF.
+    sections = (
+        "summary",
+        "procedures",
+        "detection",
+        "detection-times",
+        "outcomes",
+        "drives",
+        "calibrations",
+    )
+    page = api.get(f"{url}/report")
+    assert page.status_code == 200 and page.headers["content-type"].startswith("text/html")
+    assert "attachment" in page.headers["content-disposition"], page.headers
+    for section in sections:
+        assert f'id="{section}"' in page.text, f"the report has its {section} section"
+    assert not re.search(r"(src|href)\s*=\s*[\"']?(https?:)?//", page.text), "nothing fetched"
+    assert "<script" not in page.text
+    assert f"#{puncture} " in page.text and "UN R141 / R64: one tire" in page.text
+    pdf = api.get(f"{url}/report", params={"format": "pdf"}, timeout=180)
+    assert pdf.status_code == 200 and pdf.content.startswith(b"%PDF"), pdf.text[:200]
+    text = " ".join(p.extract_text() for p in PdfReader(io.BytesIO(pdf.content)).pages)
+    for title in (
+        "Summary",
+        "Test procedures",
+        "Detection by loss and tires",
+        "Each drive's outcome",
+        "The drives",
+        "Calibration records used",
+    ):
+        assert title in text, f"the PDF has {title!r}"
+    written = tmp_path / "report.pdf"
+    cli = subprocess.run(
+        [
+            sys.executable,
+            "-m",
+            "app",
+            "campaign",
+            "report",
+            str(campaign["id"]),
+            "--out",
+            str(written),
+        ],
+        cwd=REPO,
+        env=service.env,
+        capture_output=True,
+        text=True,
+        timeout=300,
+    )
+    assert cli.returncode == 0, cli.stderr
+    assert written.read_bytes().startswith(b"%PDF"), "the command writes the same report"
+    missing = subprocess.run(
+        [sys.executable, "-m", "app", "campaign", "report", "999999", "--out", str(written)],
+        cwd=REPO,
+        env=service.env,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
+    assert missing.returncode == 1 and "campaign 999999 does not exist" in missing.stderr
 
     # A threshold above the losses makes them nominal: the hits become false warnings.
     patched = api.patch(url, json={"loss_threshold_pct": 25.0})
