@@ -14,7 +14,7 @@ from __future__ import annotations
 import statistics
 from collections import Counter, defaultdict
 from collections.abc import Callable, Mapping, Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 from sqlalchemy.orm import Session
@@ -40,7 +40,7 @@ from app.drives.repository import DriveRef
 from app.judgements import service as judgements
 from app.judgements.service import DETECTION
 from app.markers import repository as markers
-from app.pipeline.detection import WARNING
+from app.pipeline.detection import WARNING, DetectionConfig, DetectorState
 from app.pipeline.judgement import judge_state, judge_wheels_against_each_other
 from app.pipeline.outcomes import (
     DrivingClock,
@@ -73,8 +73,10 @@ class _Judged:
 def campaign_outcomes(*, db: Database, campaign_id: int) -> OutcomesRead:
     with db.read_session() as session:
         campaign = found(repository.get(session, campaign_id), "campaign", campaign_id)
-        judged, not_judged = _judge_drives(session, campaign)
+        loaded = _load(session, campaign)
+        warned = _warnings(session, loaded.done, loaded.records)
         procedures = repository.procedures(session)
+    judged, not_judged = _judge(loaded, warned), loaded.not_judged
     verdicts = []
     for row in procedures:
         verdict = judge_procedure(
@@ -113,9 +115,21 @@ def campaign_outcomes(*, db: Database, campaign_id: int) -> OutcomesRead:
     )
 
 
-def _judge_drives(
-    session: Session, campaign: Campaign
-) -> tuple[list[_Judged], list[NotJudgedRead]]:
+@dataclass
+class _Loaded:
+    """What judging a campaign's drives needs, read once."""
+
+    campaign: Campaign
+    done: list[Drive]
+    not_judged: list[NotJudgedRead]
+    by_vehicle: dict[int, Vehicle]
+    records: dict[int, Calibration]
+    truths: dict[int, dict[str, WheelTruth]]
+    nominal_kpa: dict[int, dict[str, float | None]]
+    band_clocks: dict[int, BandClock]
+
+
+def _load(session: Session, campaign: Campaign) -> _Loaded:
     ids = repository.drive_ids(session, campaign.id)
     rows = drives.get_many(session, ids)
     not_judged = []
@@ -131,32 +145,44 @@ def _judge_drives(
             done.append(drive)
     vehicle_ids = sorted({d.vehicle_id for d in done})
     by_vehicle = {v.id: v for v in vehicles.get_many(session, vehicle_ids)}
-    records = calibrations.active_records(session, vehicle_ids)
-    warned = _warnings(session, done, records)
+    records = dict(calibrations.active_records(session, vehicle_ids))
     events: dict[int, dict[str, list[PressureEvent]]] = defaultdict(lambda: defaultdict(list))
     for marker in markers.pressure_events_of(session, [d.id for d in done]):
         events[marker.drive_id][str(marker.wheel)].append(
             PressureEvent(marker.t_s, float(marker.pressure_kpa))  # type: ignore[arg-type]
         )
-    nominal = _nominal_kpa(session, by_vehicle, records)
     speeds = drives.one_wheel_results(session, [d.id for d in done])
-    judged = []
+    clocks = {}
     for drive in done:
-        vehicle = by_vehicle[drive.vehicle_id]
-        truths = _truths(drive, events.get(drive.id, {}))
-        radius_m, _ = vehicle.effective_rolling_radius()
+        radius_m, _ = by_vehicle[drive.vehicle_id].effective_rolling_radius()
         stored = speeds.get(drive.id)
         if stored is None:
             t_s, kmh = np.zeros(0), np.zeros(0)
         else:
             t_s, kmh = stored.speed.speed_t_s, speed_kmh(stored.speed.speed_rad_s, radius_m)
-        band_clock = profile_clock(t_s, kmh)
+        clocks[drive.id] = profile_clock(t_s, kmh)
+    return _Loaded(
+        campaign,
+        done,
+        not_judged,
+        by_vehicle,
+        records,
+        {d.id: _truths(d, events.get(d.id, {})) for d in done},
+        _nominal_kpa(session, by_vehicle, records),
+        clocks,
+    )
+
+
+def _judge(loaded: _Loaded, warned: Mapping[int, Mapping[str, float | None]]) -> list[_Judged]:
+    judged = []
+    for drive in loaded.done:
+        band_clock = loaded.band_clocks[drive.id]
         driving = band_clock(0.0, np.inf)
         outcomes = drive_outcomes(
-            truths,
-            nominal.get(vehicle.id, {}),
+            loaded.truths[drive.id],
+            loaded.nominal_kpa.get(drive.vehicle_id, {}),
             warned.get(drive.id, {}),
-            loss_threshold_pct=campaign.loss_threshold_pct,
+            loss_threshold_pct=loaded.campaign.loss_threshold_pct,
             driving_s=driving,
         )
         end_s = drive.duration_s or 0.0
@@ -169,7 +195,7 @@ def _judge_drives(
                 _nominal_driving_s(outcomes, driving, end_s),
             )
         )
-    return judged, not_judged
+    return judged
 
 
 def _warnings(
@@ -184,12 +210,7 @@ def _warnings(
         record = records.get(vehicle_id)
         if record is None:
             for drive in its:
-                means = {w.wheel: w.resonance_hz_mean for w in drive.wheels}
-                verdict = judge_wheels_against_each_other(means, spec_fits=True)
-                out[drive.id] = {
-                    w: (drive.duration_s or 0.0) if v.status == WARNING else None
-                    for w, v in verdict.wheels.items()
-                }
+                out[drive.id] = _wheel_against_wheel(drive)
             continue
         refs = [
             DriveRef(d.id, d.started_at or d.created_at, d.status, True, d.claim_generation)
@@ -304,3 +325,122 @@ def _detection_table(judged: Sequence[_Judged]) -> list[DetectionRow]:
             )
         )
     return rows
+
+
+# --- the detector's operating curve --------------------------------------------------------------
+
+# The default grid: the alarm threshold, and both tests' allowances scaled together (the
+# day-to-day drift the absolute test allows, the wheel-to-wheel wander the relative one does).
+CURVE_THRESHOLDS = (5.0, 7.5, 10.0, 15.0, 20.0)
+CURVE_ALLOWANCE_SCALES = (0.7, 0.85, 1.0, 1.25, 1.5)
+
+
+@dataclass(frozen=True)
+class CurvePoint:
+    threshold: float
+    allowance_scale: float
+    config: DetectionConfig
+    current: bool
+    lossy_wheels: int
+    hits: int
+    false_warnings: int
+    nominal_hours: float
+    median_detection_driving_s: float | None
+
+    @property
+    def detection_rate(self) -> float | None:
+        return self.hits / self.lossy_wheels if self.lossy_wheels else None
+
+    @property
+    def false_warnings_per_hour(self) -> float | None:
+        return self.false_warnings / self.nominal_hours if self.nominal_hours > 0 else None
+
+
+def grid(
+    thresholds: Sequence[float] = CURVE_THRESHOLDS,
+    allowance_scales: Sequence[float] = CURVE_ALLOWANCE_SCALES,
+    base: DetectionConfig = DETECTION,
+) -> list[tuple[float, float, DetectionConfig]]:
+    return [
+        (
+            threshold,
+            scale,
+            replace(
+                base,
+                threshold=threshold,
+                common_drift_hz=base.common_drift_hz * scale,
+                wheel_drift_hz=base.wheel_drift_hz * scale,
+            ),
+        )
+        for scale in allowance_scales
+        for threshold in thresholds
+    ]
+
+
+def operating_curve(
+    *,
+    db: Database,
+    campaign_id: int,
+    settings: Sequence[tuple[float, float, DetectionConfig]] | None = None,
+) -> tuple[list[CurvePoint], list[tuple[str, float]]]:
+    """The campaign judged again under each of `settings` (the default grid), from the stored
+    tracks only: per setting, the detection rate, the median detection time (driving) and
+    the false warnings per hour of nominal driving. And the procedures' time limits."""
+    settings = list(settings or grid())
+    with db.read_session() as session:
+        campaign = found(repository.get(session, campaign_id), "campaign", campaign_id)
+        loaded = _load(session, campaign)
+        calibrated = [d for d in loaded.done if d.vehicle_id in loaded.records]
+        tracks = drives.stored_results(session, [d.id for d in calibrated])
+        limits = [(p.name, p.time_limit_s) for p in repository.procedures(session)]
+    # What each drive's tracks are, once; and the verdicts that do not depend on the settings.
+    drive_tracks = {
+        d.id: {w: s.wheel_track() for w, s in tracks.get(d.id, {}).items()} for d in calibrated
+    }
+    nominals = {vid: record.learned_nominal() for vid, record in loaded.records.items()}
+    uncalibrated = {
+        d.id: _wheel_against_wheel(d) for d in loaded.done if d.vehicle_id not in loaded.records
+    }
+    points = []
+    for threshold, scale, config in settings:
+        warned: dict[int, dict[str, float | None]] = dict(uncalibrated)
+        for drive in calibrated:
+            nominal = nominals[drive.vehicle_id]
+            state = DetectorState().after(drive_tracks[drive.id], nominal, config)
+            verdict = judge_state(state, nominal, config=config, cumulative=False)
+            warned[drive.id] = {
+                w: v.warning.at_s if v.warning is not None else None
+                for w, v in verdict.wheels.items()
+            }
+        judged = _judge(loaded, warned)
+        outcomes = [o for j in judged for o in j.outcomes.values()]
+        scored = [
+            o
+            for o in outcomes
+            if o.outcome in (OutcomeClass.HIT, OutcomeClass.MISS, OutcomeClass.WRONG_WHEEL)
+        ]
+        hits = [o for o in scored if o.outcome is OutcomeClass.HIT]
+        times = [o.detection_driving_s for o in hits if o.detection_driving_s is not None]
+        points.append(
+            CurvePoint(
+                threshold=threshold,
+                allowance_scale=scale,
+                config=config,
+                current=config.key == DETECTION.key,
+                lossy_wheels=len(scored),
+                hits=len(hits),
+                false_warnings=sum(o.outcome is OutcomeClass.FALSE_WARNING for o in outcomes),
+                nominal_hours=sum(j.nominal_driving_s for j in judged) / 3600,
+                median_detection_driving_s=statistics.median(times) if times else None,
+            )
+        )
+    return points, limits
+
+
+def _wheel_against_wheel(drive: Drive) -> dict[str, float | None]:
+    means = {w.wheel: w.resonance_hz_mean for w in drive.wheels}
+    verdict = judge_wheels_against_each_other(means, spec_fits=True)
+    return {
+        w: (drive.duration_s or 0.0) if v.status == WARNING else None
+        for w, v in verdict.wheels.items()
+    }

@@ -13,13 +13,17 @@ from app.campaigns.schemas import (
     CampaignDrives,
     CampaignRead,
     CampaignUpdate,
+    CurvePointRead,
     DrivesAdded,
+    OperatingCurveRead,
     OutcomesRead,
     ProcedureCreate,
+    ProcedureLimit,
     ProcedureRead,
 )
 from app.core.deps import TOTAL_HEADER, Context, DefaultPaging, Id
 from app.pipeline import PIPELINE_VERSION
+from app.pipeline.outcomes import false_warnings_per_hour_upper
 
 router = APIRouter(tags=["campaigns"])
 
@@ -116,6 +120,39 @@ def campaign_outcomes(campaign_id: Id, ctx: Context, _: Viewer) -> OutcomesRead:
     detection table and the false warnings per hour of nominal driving (README: "Outcome
     rules")."""
     return evaluation.campaign_outcomes(db=ctx.db, campaign_id=campaign_id)
+
+
+@router.get("/api/campaigns/{campaign_id}/operating-curve", response_model=OperatingCurveRead)
+def campaign_operating_curve(campaign_id: Id, ctx: Context, _: Viewer) -> OperatingCurveRead:
+    """The campaign judged again under 25 other detection settings (thresholds x allowances),
+    from stored tracks only: detection rate, median detection time and false warnings per
+    hour for each, the current settings marked, the procedures' limits to draw."""
+    points, limits = evaluation.operating_curve(db=ctx.db, campaign_id=campaign_id)
+    return OperatingCurveRead(
+        campaign_id=campaign_id,
+        points=[
+            CurvePointRead(
+                threshold=p.threshold,
+                allowance_scale=p.allowance_scale,
+                common_drift_hz=round(p.config.common_drift_hz, 4),
+                wheel_drift_hz=round(p.config.wheel_drift_hz, 4),
+                settings_key=p.config.key,
+                current=p.current,
+                lossy_wheels=p.lossy_wheels,
+                hits=p.hits,
+                detection_rate=p.detection_rate,
+                median_detection_driving_s=p.median_detection_driving_s,
+                false_warnings=p.false_warnings,
+                nominal_hours=round(p.nominal_hours, 4),
+                false_warnings_per_hour=p.false_warnings_per_hour,
+                false_warnings_per_hour_upper_95=false_warnings_per_hour_upper(
+                    p.false_warnings, p.nominal_hours
+                ),
+            )
+            for p in points
+        ],
+        limits=[ProcedureLimit(name=n, time_limit_s=s) for n, s in limits],
+    )
 
 
 @router.get(

@@ -167,3 +167,31 @@ class ProcedureRead(BaseModel):
     time_limit_s: float
     speed_min_kmh: float
     speed_max_kmh: float
+
+
+class CurvePointRead(BaseModel):
+    threshold: float = Field(description="the CUSUM alarm level")
+    allowance_scale: float = Field(description="both tests' allowances, times the current")
+    common_drift_hz: float
+    wheel_drift_hz: float
+    settings_key: str
+    current: bool = Field(description="the settings the product judges with now")
+    lossy_wheels: int
+    hits: int
+    detection_rate: float | None
+    median_detection_driving_s: float | None
+    false_warnings: int
+    nominal_hours: float
+    false_warnings_per_hour: float | None
+    false_warnings_per_hour_upper_95: float | None
+
+
+class ProcedureLimit(BaseModel):
+    name: str
+    time_limit_s: float
+
+
+class OperatingCurveRead(BaseModel):
+    campaign_id: int
+    points: list[CurvePointRead]
+    limits: list[ProcedureLimit] = Field(description="the procedures' time limits, to draw")

@@ -1,7 +1,7 @@
 // Campaigns: the list, and one campaign's report - each drive's outcome against its truth, the
 // procedures' verdicts, the detection table and the false warnings per hour. Every number is
 // the server's (GET /api/campaigns/{id}/outcomes); this module only lays it out.
-import { api, apiPage, el, fmt, OUTCOME, setMain, when } from "./util.js";
+import { api, apiPage, el, fmt, OUTCOME, panel, plot, setMain, when } from "./util.js";
 
 // How each outcome class reads (app/pipeline/outcomes.py OutcomeClass).
 export const OUTCOME_TEXT = Object.freeze({
@@ -29,6 +29,31 @@ export function duration(seconds) {
   const minutes = Math.floor(whole / 60);
   const rest = String(whole % 60).padStart(2, "0");
   return minutes ? `${minutes} min ${rest} s` : `${whole} s`;
+}
+
+// The operating curve's traces: one point per setting (x: median detection time of driving,
+// y: false warnings per hour of nominal driving, its 95 % bound where none was seen), the
+// current settings apart, and each procedure's time limit as a dashed line.
+export function curveTraces(curve) {
+  const point = (p) => ({
+    x: p.median_detection_driving_s,
+    y: p.false_warnings ? p.false_warnings_per_hour : 0,
+    text: `threshold ${fmt(p.threshold, 1)}, allowances ×${fmt(p.allowance_scale, 2)}: `
+      + `${p.hits} of ${p.lossy_wheels} found, ${p.false_warnings} false `
+      + `(≤ ${fmt(p.false_warnings_per_hour_upper_95, 1)}/h)`,
+    rate: p.detection_rate,
+  });
+  const others = curve.points.filter((p) => !p.current && p.median_detection_driving_s !== null).map(point);
+  const now = curve.points.filter((p) => p.current && p.median_detection_driving_s !== null).map(point);
+  const trace = (pts, name, marker) => ({
+    type: "scatter", mode: "markers", name, x: pts.map((p) => p.x), y: pts.map((p) => p.y),
+    text: pts.map((p) => p.text), hovertemplate: "%{text}<extra></extra>", marker,
+  });
+  return [
+    trace(others, "other settings", { size: 9, color: others.map((p) => p.rate), colorscale: "Viridis",
+      cmin: 0, cmax: 1, colorbar: { title: { text: "detection rate" } } }),
+    trace(now, "current settings", { size: 16, symbol: "star", color: "#a3261b" }),
+  ];
 }
 
 // One row per drive and wheel, in the order the server gave them.
@@ -84,6 +109,7 @@ export async function campaignPage(campaignId) {
       el("td", {}, r.lost_pct_when_warned === null ? "—" : `${fmt(r.lost_pct_when_warned, 1)} %`))));
   filter.addEventListener("change", draw);
   draw();
+  const curveNode = el("div", { class: "plot", id: "plot-curve" }, el("p", { class: "muted" }, "Computing…"));
   const counts = Object.entries(outcomes.classes).filter(([, n]) => n)
     .map(([c, n]) => `${OUTCOME_TEXT[c] || c} ${n}`).join(" · ");
   setMain(
@@ -122,6 +148,11 @@ export async function campaignPage(campaignId) {
             el("td", {}, d.detection_rate === null ? "—" : `${fmt(100 * d.detection_rate, 0)} %`),
             el("td", {}, duration(d.median_detection_driving_s)))))))
         : el("p", { class: "muted" }, "No tire of these drives lost pressure.")),
+    el("section", { class: "card", id: "curve" },
+      el("h2", {}, "Operating curve"),
+      el("p", { class: "muted" }, "The campaign judged again under other detection settings, from the stored ",
+        "tracks: what a setting trades between finding losses sooner and false warnings."),
+      curveNode),
     el("section", { class: "card", id: "outcomes" },
       el("h2", {}, "Each drive's outcome"),
       el("p", {}, el("label", { for: "outcome-filter" }, "Show "), filter),
@@ -134,4 +165,21 @@ export async function campaignPage(campaignId) {
           outcomes.not_judged.map((n) => `drive ${n.drive_id} (${n.reason})`).join("; "))
         : ""),
   );
+  await panel(curveNode, "operating curve", async () => {
+    const curve = await api(`/api/campaigns/${campaignId}/operating-curve`);
+    curveNode.replaceChildren();
+    const times = curve.points.map((p) => p.median_detection_driving_s).filter((t) => t !== null);
+    const reach = Math.max(...times, 1) * 1.3;
+    const limits = curve.limits.filter((l) => l.time_limit_s <= reach);
+    await plot(curveNode, curveTraces(curve), {
+      title: { text: "False warnings against detection time, one point per setting" },
+      xaxis: { title: { text: "median detection time (s of driving)" }, rangemode: "tozero" },
+      yaxis: { title: { text: "false warnings per hour" }, rangemode: "tozero" },
+      shapes: limits.map((l) => ({ type: "line", xref: "x", yref: "paper", x0: l.time_limit_s, x1: l.time_limit_s,
+        y0: 0, y1: 1, line: { color: "#a3261b", dash: "dash", width: 1 } })),
+      annotations: limits.map((l, i) => ({ x: l.time_limit_s, xref: "x", yref: "paper", y: 1 - 0.08 * i,
+        xanchor: "left", showarrow: false, text: l.name, font: { size: 10, color: "#a3261b" } })),
+      legend: { orientation: "h", y: -0.25 },
+    });
+  });
 }

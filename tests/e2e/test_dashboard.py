@@ -320,6 +320,13 @@ def test_campaign_report_shows_the_apis_outcomes_and_verdicts(fleet, page, tmp_p
     ]
     bound = outcomes["false_warnings_per_hour_upper_95"]
     assert f"at most {bound:.1f} per hour (95 %)" in page.locator("#false-warnings").inner_text()
+    wait_for_js(page, "document.getElementById('plot-curve').data")
+    with svc.client() as api:
+        curve = api.get(f"/api/campaigns/{campaign['id']}/operating-curve").json()
+    drawn = plot_data(page, "plot-curve")
+    timed = [p for p in curve["points"] if p["median_detection_driving_s"] is not None]
+    assert sum(len(t["x"]) for t in drawn) == len(timed), "one point per setting with a time"
+    assert len(drawn[1]["x"]) == sum(p["current"] for p in timed), "the current one apart"
     page.screenshot(path=str(SCREENSHOTS / "campaign.png"), full_page=True)
     # The report link gives one file that opens with no request beyond itself.
     with page.expect_download() as download:

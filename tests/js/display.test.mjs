@@ -81,3 +81,14 @@ test("markers draw a line or a band, one label per time, at the bottom", async (
   assert.equal(markerText({ kind: "note", text: null }), "note");
   assert.equal(withMarks({ shapes: [1] }, { shapes: [2], annotations: [3] }).shapes.length, 2);
 });
+
+test("the operating curve puts the current settings apart and rates the others", async () => {
+  const { curveTraces } = await import("../../static/js/campaign.js");
+  const p = (threshold, current, median, fw, hours) => ({ threshold, allowance_scale: 1, current, hits: 3, lossy_wheels: 4,
+    detection_rate: 0.75, median_detection_driving_s: median, false_warnings: fw, nominal_hours: hours,
+    false_warnings_per_hour: hours ? fw / hours : null, false_warnings_per_hour_upper_95: 1.2 });
+  const [others, now] = curveTraces({ points: [p(5, false, 12, 2, 4), p(10, true, 20, 0, 4), p(20, false, null, 0, 4)] });
+  assert.deepEqual([others.x, others.y], [[12], [0.5]], "a setting that found nothing has no time: left out");
+  assert.deepEqual([now.x, now.y, now.marker.symbol], [[20], [0], "star"]);
+  assert.match(now.text[0], /3 of 4 found, 0 false \(≤ 1\.2\/h\)/);
+});

@@ -136,6 +136,28 @@ def test_a_campaign_of_known_truth_gives_the_outcomes_that_truth_implies(api, se
     assert verdicts["UN R141 / R64: all four tires"]["verdict"] == "not_applicable"
     assert verdicts["FMVSS 138"]["verdict"] == "not_applicable", "25 % was never lost"
 
+    # The operating curve: the same drives judged again under 25 settings, from stored tracks.
+    curve = api.get(f"{url}/operating-curve")
+    assert curve.status_code == 200, curve.text
+    points = curve.json()["points"]
+    assert len(points) == 25 and sum(p["current"] for p in points) == 1
+    now = next(p for p in points if p["current"])
+    assert (now["threshold"], now["allowance_scale"]) == (10.0, 1.0)
+    assert now["hits"] == outcomes["classes"]["hit"], "today's settings give today's outcomes"
+    assert now["false_warnings"] == outcomes["false_warnings"]
+    assert now["nominal_hours"] == pytest.approx(outcomes["nominal_hours"], abs=1e-3)
+    for scale in {p["allowance_scale"] for p in points}:
+        row = sorted(
+            (p for p in points if p["allowance_scale"] == scale), key=lambda p: p["threshold"]
+        )
+        # A lower threshold never finds fewer losses, nor raises fewer false warnings.
+        assert [p["hits"] for p in row] == sorted((p["hits"] for p in row), reverse=True), row
+        assert [p["false_warnings"] for p in row] == sorted(
+            (p["false_warnings"] for p in row), reverse=True
+        ), row
+    limits = {lim["name"]: lim["time_limit_s"] for lim in curve.json()["limits"]}
+    assert limits["UN R141 / R64: one tire"] == 600.0
+
     # The report: one self-contained file with every section, as HTML and as PDF.
     sections = (
         "summary",
