@@ -32,6 +32,7 @@ from app.core.security import SecurityHeaders
 from app.drives import storage
 from app.drives.router import router as drives_router
 from app.fleet.router import router as fleet_router
+from app.judgements.router import router as detection_settings_router
 from app.markers.router import router as markers_router
 from app.pages import router as pages_router
 from app.pages import shell
@@ -94,6 +95,7 @@ def create_app(settings: Settings | None = None) -> FastAPI:
     app.include_router(drives_router)
     app.include_router(markers_router)
     app.include_router(campaigns_router)
+    app.include_router(detection_settings_router)
     app.include_router(calibrations_router)
     app.include_router(fleet_router)
     app.include_router(reprocessing_router)

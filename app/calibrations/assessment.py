@@ -33,8 +33,9 @@ from app.drives.models import Drive, DriveStatus
 from app.drives.repository import DriveRef
 from app.drives.service import require_done
 from app.judgements import service as judgements
-from app.judgements.service import DETECTION
-from app.pipeline.detection import Alarm, CusumResult, DetectorState
+from app.judgements import settings as detection_settings
+from app.judgements.settings import ActiveSettings
+from app.pipeline.detection import Alarm, CusumResult, DetectionConfig, DetectorState
 from app.pipeline.judgement import (
     NO_CALIBRATION,
     Judgement,
@@ -58,7 +59,8 @@ def drive_assessment(*, db: Database, drive_id: int) -> AssessmentRead:
         record = repository.active(session, vehicle.id)
         if record is None:
             return _read(_wheel_against_wheel(drive), None, [drive.id])
-        return _against(session, record, vehicle, [drive], cumulative=False)
+        active = detection_settings.active(session, vehicle.id)
+        return _against(session, record, vehicle, [drive], cumulative=False, active=active)
 
 
 def vehicle_status(
@@ -99,9 +101,18 @@ def _statuses(
         for v in of
         if v.id in records
     }
-    standings = judgements.standings(
-        session, {cid: pair for cid, pair in judged.items() if pair[1].ids}
-    )
+    active = detection_settings.active_for(session, ids)
+    # One call per settings in use: each judges its vehicles' chains under its own key.
+    by_settings: dict[str, dict] = {}
+    for v in of:
+        if v.id in records and judged[records[v.id].id][1].ids:
+            by_settings.setdefault(active[v.id].config.key, {})[records[v.id].id] = judged[
+                records[v.id].id
+            ]
+    configs = {a.config.key: a.config for a in active.values()}
+    standings: dict[int, judgements.Standing] = {}
+    for key, group in by_settings.items():
+        standings |= judgements.standings(session, group, config=configs[key])
     skipped = drives_repository.wheel_names_of(
         session, [r.id for _, j in judged.values() for r in j.skipped]
     )
@@ -133,7 +144,9 @@ def _statuses(
                 [],
             )
         else:
-            result = _from_standing(record, vehicle, drives_now, standing, skipped)
+            result = _from_standing(
+                record, vehicle, drives_now, standing, skipped, active[vehicle.id]
+            )
             if standing.unstored and wake is not None:
                 wake(vehicle.id)
         result.pending_drive_ids = drives_now.pending
@@ -147,6 +160,7 @@ def _from_standing(
     judged: judgements.JudgedDrives,
     standing: judgements.Standing,
     skipped_wheels: dict[int, list[str]],
+    active: ActiveSettings,
 ) -> AssessmentRead:
     """The status from the stored judgement's standing."""
     usable_ids = [ref.id for ref in judged.usable]
@@ -159,6 +173,7 @@ def _from_standing(
         usable_ids=usable_ids[: standing.judged],
         skipped={r.id: skipped_wheels.get(r.id, []) for r in judged.skipped},
         cumulative=True,
+        active=active,
     )
     result.rejudging_drives = standing.behind
     if standing.behind:
@@ -182,7 +197,10 @@ def reference_status(*, db: Database, vehicle_id: int) -> AssessmentRead:
         if not judged.ids:
             raise ValueError(f"vehicle {vehicle_id}: no processed drive since the calibration")
         by_id = drives_repository.get_many(session, judged.ids)
-        result = _against(session, record, vehicle, [by_id[i] for i in judged.ids], cumulative=True)
+        active = detection_settings.active(session, vehicle_id)
+        result = _against(
+            session, record, vehicle, [by_id[i] for i in judged.ids], cumulative=True, active=active
+        )
     result.pending_drive_ids = judged.pending
     return result
 
@@ -212,7 +230,8 @@ def vehicle_drive_assessments(
             )
             for d in done
         ]
-        states, judged_now = judgements.single_states(session, record, refs)
+        active = detection_settings.active(session, vehicle_id)
+        states, judged_now = judgements.single_states(session, record, refs, config=active.config)
     nominal = record.learned_nominal()  # once, not per drive
     verdicts = {}
     for d in done:
@@ -226,6 +245,7 @@ def vehicle_drive_assessments(
             skipped={} if alone else {d.id: [w.wheel for w in d.wheels]},
             cumulative=False,
             nominal=nominal,
+            active=active,
         )
     if judged_now and wake is not None:
         wake(vehicle_id)
@@ -244,11 +264,12 @@ def _against(
     judged: Sequence[Drive],
     *,
     cumulative: bool,
+    active: ActiveSettings,
     stored: dict | None = None,
     nominal: Nominal | None = None,
 ) -> AssessmentRead:
     """`judged` (done drives in time order, with their wheel rows) against the calibration,
-    from their tracks."""
+    from their tracks, under the `active` detection settings."""
     usable = [d for d in judged if not d.warnings]
     if stored is None:
         stored = drives_repository.stored_results(session, [d.id for d in usable])
@@ -256,7 +277,7 @@ def _against(
     state = DetectorState()
     for d in usable:
         tracks = {w: s.wheel_track() for w, s in stored.get(d.id, {}).items()}
-        state = state.after(tracks, nominal, DETECTION)
+        state = state.after(tracks, nominal, active.config)
     return _against_state(
         record,
         vehicle,
@@ -266,6 +287,7 @@ def _against(
         skipped={d.id: [w.wheel for w in d.wheels] for d in judged if d.warnings},
         cumulative=cumulative,
         nominal=nominal,
+        active=active,
     )
 
 
@@ -278,6 +300,7 @@ def _against_state(
     usable_ids: list[int],
     skipped: dict[int, list[str]],
     cumulative: bool,
+    active: ActiveSettings,
     nominal: Nominal | None = None,
 ) -> AssessmentRead:
     """The verdict of a detector in `state` after the drives `usable_ids` (in order; its alarms
@@ -286,7 +309,7 @@ def _against_state(
     judgement = judge_state(
         state,
         nominal,
-        config=DETECTION,
+        config=active.config,
         cumulative=cumulative,
         unjudged_wheels=[w for wheels in skipped.values() for w in wheels],
     )
@@ -301,9 +324,12 @@ def _against_state(
         for drive_id in skipped
     ]
     result = _read(judgement, record, judged_ids, alarm_ids=usable_ids)
+    result.detection_settings_id = active.settings_id
     result.notes = notes + result.notes
     for wheel, verdict in result.wheels.items():
-        verdict.indicators = _indicators(wheel, judgement.wheels[wheel], nominal, usable_ids)
+        verdict.indicators = _indicators(
+            wheel, judgement.wheels[wheel], nominal, usable_ids, active.config
+        )
     return result
 
 
@@ -359,7 +385,11 @@ def _cusum(test: CusumResult, ids: Sequence[int]) -> CusumRead:
 
 
 def _indicators(
-    wheel: str, verdict: WheelJudgement, nominal: Nominal, ids: Sequence[int]
+    wheel: str,
+    verdict: WheelJudgement,
+    nominal: Nominal,
+    ids: Sequence[int],
+    config: DetectionConfig,
 ) -> WheelIndicators | None:
     """The detector's evidence behind a wheel's verdict (none for a verdict without it)."""
     evidence = verdict.evidence
@@ -373,7 +403,7 @@ def _indicators(
             calibrated_std_hz=None if cal is None else cal.resonance_hz_std,
             reference_speed_kmh=None if cal is None else cal.reference_speed_kmh,
             speed_slope_hz_per_kmh=None if cal is None else cal.speed_slope_hz_per_kmh,
-            threshold=DETECTION.threshold,
+            threshold=config.threshold,
             absolute=_cusum(evidence.absolute, ids),
             relative=_cusum(evidence.relative, ids),
         ),
@@ -389,6 +419,6 @@ def _indicators(
                 peak=round(radius.peak, 2),
                 n=radius.n,
             ),
-            fused=DETECTION.fuse_radius,
+            fused=config.fuse_radius,
         ),
     )

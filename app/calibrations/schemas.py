@@ -167,6 +167,11 @@ class AssessmentRead(BaseModel):
     drive_ids: list[int]
     driving_s: float
     common_mode_hz: float | None = Field(description="mean deviation of all wheels (the day)")
+    detection_settings_id: int | None = Field(
+        default=None,
+        description="the detection settings record judged with (None: the code's defaults, "
+        "or no detector at all: basis other_wheels)",
+    )
     pending_drive_ids: list[int] = Field(default_factory=list)
     rejudging_drives: int = Field(
         default=0,

@@ -38,7 +38,7 @@ from app.drives import repository as drives
 from app.drives.models import Drive, DriveStatus
 from app.drives.repository import DriveRef
 from app.judgements import service as judgements
-from app.judgements.service import DETECTION
+from app.judgements import settings as detection_settings
 from app.markers import repository as markers
 from app.pipeline.detection import WARNING, DetectionConfig, DetectorState
 from app.pipeline.judgement import judge_state, judge_wheels_against_each_other
@@ -216,10 +216,11 @@ def _warnings(
             DriveRef(d.id, d.started_at or d.created_at, d.status, True, d.claim_generation)
             for d in its
         ]
-        states, _ = judgements.single_states(session, record, refs)
+        config = detection_settings.active(session, vehicle_id).config
+        states, _ = judgements.single_states(session, record, refs, config=config)
         nominal = record.learned_nominal()
         for drive in its:
-            verdict = judge_state(states[drive.id], nominal, config=DETECTION, cumulative=False)
+            verdict = judge_state(states[drive.id], nominal, config=config, cumulative=False)
             out[drive.id] = {
                 w: v.warning.at_s if v.warning is not None else None
                 for w, v in verdict.wheels.items()
@@ -357,10 +358,12 @@ class CurvePoint:
 
 
 def grid(
+    base: DetectionConfig,
     thresholds: Sequence[float] = CURVE_THRESHOLDS,
     allowance_scales: Sequence[float] = CURVE_ALLOWANCE_SCALES,
-    base: DetectionConfig = DETECTION,
 ) -> list[tuple[float, float, DetectionConfig]]:
+    """Thresholds and allowance scales around `base` (its threshold is replaced; its
+    allowances scaled)."""
     return [
         (
             threshold,
@@ -383,16 +386,18 @@ def operating_curve(
     campaign_id: int,
     settings: Sequence[tuple[float, float, DetectionConfig]] | None = None,
 ) -> tuple[list[CurvePoint], list[tuple[str, float]]]:
-    """The campaign judged again under each of `settings` (the default grid), from the stored
-    tracks only: per setting, the detection rate, the median detection time (driving) and
-    the false warnings per hour of nominal driving. And the procedures' time limits."""
-    settings = list(settings or grid())
+    """The campaign judged again under each of `settings` (the default grid around the fleet's
+    settings), from the stored tracks only: per setting, the detection rate, the median
+    detection time (driving) and the false warnings per hour of nominal driving. And the
+    procedures' time limits. `current` marks the fleet's settings."""
     with db.read_session() as session:
+        fleet = detection_settings.fleet_default(session).config
         campaign = found(repository.get(session, campaign_id), "campaign", campaign_id)
         loaded = _load(session, campaign)
         calibrated = [d for d in loaded.done if d.vehicle_id in loaded.records]
         tracks = drives.stored_results(session, [d.id for d in calibrated])
         limits = [(p.name, p.time_limit_s) for p in repository.procedures(session)]
+    settings = list(settings or grid(fleet))
     # What each drive's tracks are, once; and the verdicts that do not depend on the settings.
     drive_tracks = {
         d.id: {w: s.wheel_track() for w, s in tracks.get(d.id, {}).items()} for d in calibrated
@@ -426,7 +431,7 @@ def operating_curve(
                 threshold=threshold,
                 allowance_scale=scale,
                 config=config,
-                current=config.key == DETECTION.key,
+                current=config.key == fleet.key,
                 lossy_wheels=len(scored),
                 hits=len(hits),
                 false_warnings=sum(o.outcome is OutcomeClass.FALSE_WARNING for o in outcomes),

@@ -22,7 +22,7 @@ from app.campaigns.schemas import OutcomesRead
 from app.core.db import Database
 from app.core.errors import ServiceUnavailableError, found
 from app.drives import repository as drives
-from app.judgements.service import DETECTION
+from app.judgements import settings as detection_settings
 from app.pipeline.outcomes import OutcomeClass
 from app.vehicles import repository as vehicles
 
@@ -58,14 +58,14 @@ def report_html(*, db: Database, campaign_id: int, pipeline_version: str) -> str
         vehicle_ids = sorted({d.vehicle_id for d in rows.values()})
         by_vehicle = {v.id: v for v in vehicles.get_many(session, vehicle_ids)}
         records = calibrations.active_records(session, vehicle_ids)
+        active = detection_settings.active_for(session, vehicle_ids)
     e = html.escape
     generated = datetime.now(UTC).strftime("%Y-%m-%d %H:%M UTC")
     parts = [
         f"<h1>{e(campaign.name)}</h1>",
         f"<p>{e(campaign.description)}</p>" if campaign.description else "",
-        f'<p class="muted">Generated {generated} · pipeline {e(pipeline_version)} · detection '
-        f"settings {e(DETECTION.key)} · a tire is lossy from {campaign.loss_threshold_pct:g} % "
-        "below its nominal.</p>",
+        f'<p class="muted">Generated {generated} · pipeline {e(pipeline_version)} · a tire is '
+        f"lossy from {campaign.loss_threshold_pct:g} % below its nominal.</p>",
         '<h2 id="summary">Summary</h2>',
         _summary(outcomes),
         '<h2 id="procedures">Test procedures</h2>',
@@ -160,9 +160,9 @@ def report_html(*, db: Database, campaign_id: int, pipeline_version: str) -> str
                 for d in (rows[i] for i in ids)
             ],
         ),
-        '<h2 id="calibrations">Calibration records used</h2>',
+        '<h2 id="calibrations">Calibration records and detection settings used</h2>',
         _table(
-            ["Vehicle", "Calibration", "Learned", "From drives", "Note"],
+            ["Vehicle", "Calibration", "Learned", "From drives", "Note", "Detection settings"],
             [
                 [
                     e(v.name),
@@ -170,6 +170,12 @@ def report_html(*, db: Database, campaign_id: int, pipeline_version: str) -> str
                     records[v.id].created_at.strftime("%Y-%m-%d %H:%M") if v.id in records else "",
                     ", ".join(str(i) for i in records[v.id].drive_ids) if v.id in records else "",
                     e(records[v.id].note or "") if v.id in records else "",
+                    (
+                        f"record {active[v.id].settings_id}"
+                        if active[v.id].settings_id is not None
+                        else "the code's defaults"
+                    )
+                    + f" ({e(active[v.id].config.key)})",
                 ]
                 for v in by_vehicle.values()
             ],

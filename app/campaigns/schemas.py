@@ -6,7 +6,7 @@ from pydantic import BaseModel, ConfigDict, Field, model_validator
 
 from app.campaigns.models import NAME_MAX_CHARS
 from app.core.db import MAX_ID
-from app.core.types import Text, UtcDateTime, numbers_only
+from app.core.types import Text, UtcDateTime, not_nullable, numbers_only
 from app.pipeline.outcomes import OutcomeClass
 
 Name = Annotated[Text, Field(min_length=1, max_length=NAME_MAX_CHARS)]
@@ -33,7 +33,9 @@ class CampaignCreate(BaseModel):
 class CampaignUpdate(BaseModel):
     """What a PATCH may change; omitted fields stay."""
 
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(
+        extra="forbid", json_schema_extra=not_nullable("name", "loss_threshold_pct")
+    )
 
     name: Name | None = None
     description: Description | None = None

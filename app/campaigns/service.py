@@ -12,7 +12,7 @@ from app.auth.roles import Actor
 from app.campaigns import repository
 from app.campaigns.models import Campaign, TestProcedure
 from app.core.db import Database
-from app.core.errors import BadInputError, ConflictError, found
+from app.core.errors import BadInputError, ConflictError, NotFoundError, found
 from app.drives import repository as drives
 from app.pipeline.outcomes import Procedure
 
@@ -104,7 +104,7 @@ def add_drives(
         if missing := [d for d in wanted if d not in existing]:
             shown = ", ".join(str(d) for d in missing[:10])
             more = f" and {len(missing) - 10} more" if len(missing) > 10 else ""
-            raise BadInputError(f"drive_ids: no drive {shown}{more}; nothing was added")
+            raise ConflictError(f"drive_ids: no drive {shown}{more}; nothing was added")
         added = repository.add_drives(session, campaign_id, wanted)
         if added:
             audit.record(
@@ -123,7 +123,7 @@ def remove_drive(*, db: Database, actor: Actor, campaign_id: int, drive_id: int)
     with db.write_session() as session:
         found(repository.get(session, campaign_id), "campaign", campaign_id)
         if not repository.remove_drive(session, campaign_id, drive_id):
-            raise BadInputError(f"drive {drive_id} is not in campaign {campaign_id}")
+            raise NotFoundError(f"drive {drive_id} is not in campaign {campaign_id}")
         audit.record(
             session,
             actor,

@@ -35,3 +35,18 @@ def numbers_only(data: Any, names: tuple[str, ...]) -> Any:
 # types); the schema says so, so that clients and fuzzers know.
 NO_NUL = r"^[^\x00]*$"
 Text = Annotated[str, StringConstraints(pattern=NO_NUL)]
+
+
+def not_nullable(*names: str):
+    """Schema edit (`json_schema_extra`): these optional fields of a PATCH may be left out,
+    not set to null (they cannot be cleared)."""
+
+    def edit(schema: dict[str, Any]) -> None:
+        for name in names:
+            prop = schema["properties"][name]
+            options = [o for o in prop.pop("anyOf", []) if o.get("type") != "null"]
+            if options:
+                prop.update(options[0])
+            prop.pop("default", None)
+
+    return edit

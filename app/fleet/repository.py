@@ -4,7 +4,7 @@ so a page costs the same at 5 vehicles and at 500."""
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Mapping, Sequence
 from dataclasses import dataclass
 from typing import Literal
 
@@ -90,7 +90,9 @@ class DriveWheelValue:
     judged: bool  # its single judgement under the active calibration is stored
 
 
-def done_wheel_values(session: Session, settings_key: str) -> list[DriveWheelValue]:
+def done_wheel_values(
+    session: Session, settings_keys: Mapping[int, str], default_key: str
+) -> list[DriveWheelValue]:
     """Every wheel of every done drive of the fleet, in three statements whatever its size: the
     wheels, the vehicles' active calibrations and their stored single judgements (valid only
     for the drive's current processing)."""
@@ -109,23 +111,27 @@ def done_wheel_values(session: Session, settings_key: str) -> list[DriveWheelVal
             )
         ).all()
     )
+    keys = {default_key, *settings_keys.values()}
     stored = {
         drive_id: deviations
-        for drive_id, vehicle_id, calibration_id, deviations in session.execute(
+        for drive_id, vehicle_id, calibration_id, key, deviations in session.execute(
             select(
                 SingleJudgement.drive_id,
                 SingleJudgement.vehicle_id,
                 SingleJudgement.calibration_id,
+                SingleJudgement.settings_key,
                 SingleJudgement.deviation_hz,
             )
             .join(Drive, Drive.id == SingleJudgement.drive_id)
             .where(
-                SingleJudgement.settings_key == settings_key,
+                SingleJudgement.settings_key.in_(sorted(keys)),
                 Drive.status == DriveStatus.done,
                 SingleJudgement.drive_generation == Drive.claim_generation,
             )
         )
+        # Each vehicle's own: under its active calibration and its active settings.
         if active.get(vehicle_id) == calibration_id
+        and key == settings_keys.get(vehicle_id, default_key)
     }
     rows = session.execute(
         select(

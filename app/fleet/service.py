@@ -13,6 +13,7 @@ from app.core.db import Database
 from app.fleet import repository
 from app.fleet.repository import DriveWheelValue, FleetSort
 from app.fleet.schemas import DriveCounts, FleetVehicleRead, LastDrive, SpreadBox, SpreadRead
+from app.judgements import settings as detection_settings
 from app.judgements.service import DETECTION
 from app.vehicles import repository as vehicles_repository
 from app.vehicles.models import Vehicle
@@ -92,7 +93,10 @@ def spread(
     boxes, not one point per drive, so its cost does not grow with the fleet."""
     with db.read_session() as session:
         vehicles = {v.id: v for v in vehicles_repository.list_all(session)[0]}
-        values = repository.done_wheel_values(session, DETECTION.key)
+        active = detection_settings.active_for(session, list(vehicles))
+        values = repository.done_wheel_values(
+            session, {v: a.config.key for v, a in active.items()}, DETECTION.key
+        )
     grouped: dict[tuple[str, str], list[float]] = {}
     for row in values:
         value = row.deviation_hz if metric == "deviation" else row.resonance_hz_mean

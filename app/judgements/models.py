@@ -68,3 +68,33 @@ class SingleJudgement(Base):
     deviation_hz: Mapped[dict[str, float | None]] = mapped_column(JSON)
     state: Mapped[bytes] = mapped_column(LargeBinary, deferred=True)
     judged_at: Mapped[datetime] = mapped_column(DateTime, default=utcnow)
+
+
+class DetectionSettings(Base):
+    """A record of the detector's settings (`DetectionConfig`'s tunable fields), immutable
+    once made: a change is a new record. Which one judges a vehicle is its latest activation,
+    else the fleet's latest (`vehicle_id` NULL), else the code's defaults."""
+
+    __tablename__ = "detection_settings"
+    __table_args__ = ({"sqlite_autoincrement": True},)
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    note: Mapped[str | None] = mapped_column(String(500), nullable=True)
+    values: Mapped[dict] = mapped_column(JSON)  # the fields set; the rest are the defaults
+    settings_key: Mapped[str] = mapped_column(String(40))  # `DetectionConfig.key` when made
+    created_at: Mapped[datetime] = mapped_column(DateTime, default=utcnow)
+
+
+class DetectionSettingsActivation(Base):
+    __tablename__ = "detection_settings_activation"
+    __table_args__ = ({"sqlite_autoincrement": True},)
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    settings_id: Mapped[int] = mapped_column(
+        ForeignKey("detection_settings.id", ondelete="CASCADE"), index=True
+    )
+    # NULL: the fleet's default; else this vehicle's own.
+    vehicle_id: Mapped[int | None] = mapped_column(
+        ForeignKey("vehicle.id", ondelete="CASCADE"), nullable=True, index=True
+    )
+    activated_at: Mapped[datetime] = mapped_column(DateTime, default=utcnow)

@@ -36,12 +36,13 @@ from app.core.db import Database
 from app.drives import repository as drives
 from app.drives.models import DriveStatus
 from app.drives.repository import DriveRef
-from app.judgements import repository
+from app.judgements import repository, settings
 from app.judgements.repository import ChainLink
 from app.pipeline.detection import DetectionConfig, DetectorState
 
 log = logging.getLogger(__name__)
 
+# The code's defaults: what judges a vehicle without a settings record (`settings`).
 DETECTION = DetectionConfig()
 # A request folds at most this many drives past the stored chain itself (~20 ms each per
 # drive-hour); further behind, it shows the verdict so far and the worker catches up.
@@ -189,9 +190,13 @@ def _caught_up(
     return Standing(state, valid, behind, unstored=behind)
 
 
-def rejudge(db: Database, vehicle_id: int, *, config: DetectionConfig = DETECTION) -> int:
-    """Bring the vehicle's stored judgements under its active calibration up to date: its
-    chain, then each drive's own; how many drives were judged."""
+def rejudge(db: Database, vehicle_id: int, *, config: DetectionConfig | None = None) -> int:
+    """Bring the vehicle's stored judgements under its active calibration and its active
+    detection settings (`settings`) up to date: its chain, then each drive's own; how many
+    drives were judged."""
+    if config is None:
+        with db.read_session() as session:
+            config = settings.active(session, vehicle_id).config
     return _rejudge_chain(db, vehicle_id, config) + _judge_singles(db, vehicle_id, config)
 
 

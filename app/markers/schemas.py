@@ -4,7 +4,7 @@ from typing import Annotated, Any
 
 from pydantic import BaseModel, ConfigDict, Field, model_validator
 
-from app.core.types import Text, UtcDateTime, numbers_only
+from app.core.types import Text, UtcDateTime, not_nullable, numbers_only
 from app.markers.models import KIND_MAX_CHARS, SUGGESTED_KINDS, TEXT_MAX_CHARS
 from app.pipeline.vehicle import WheelName
 
@@ -43,7 +43,7 @@ class MarkerUpdate(BaseModel):
     """What a PATCH may change; omitted fields stay, null clears (t_s and kind cannot be
     cleared)."""
 
-    model_config = ConfigDict(extra="forbid")
+    model_config = ConfigDict(extra="forbid", json_schema_extra=not_nullable("t_s", "kind"))
 
     t_s: Seconds | None = None
     end_s: Seconds | None = None

@@ -12,7 +12,7 @@ from pydantic import (
     model_validator,
 )
 
-from app.core.types import NO_NUL, Text, UtcDateTime, numbers_only
+from app.core.types import NO_NUL, Text, UtcDateTime, not_nullable, numbers_only
 from app.pipeline.vehicle import WheelName
 from app.vehicles.channels import DEFAULT_CHANNEL_MAP, MAX_PATTERN_CHARS, pattern_problem
 from app.vehicles.models import Vehicle
@@ -24,20 +24,6 @@ from app.vehicles.models import Vehicle
 MIN_TEETH, MAX_TEETH = 8, 500
 MIN_CLOCK_PERIOD_S, MAX_CLOCK_PERIOD_S = 1e-9, 1e-3
 MIN_COUNTER_BITS, MAX_COUNTER_BITS = 8, 32
-
-
-def _not_nullable(*names: str):
-    """Schema edit: these optional fields may be left out, not set to null."""
-
-    def edit(schema: dict[str, Any]) -> None:
-        for name in names:
-            prop = schema["properties"][name]
-            options = [o for o in prop.pop("anyOf", []) if o.get("type") != "null"]
-            if options:
-                prop.update(options[0])
-            prop.pop("default", None)
-
-    return edit
 
 
 # Trimmed, and not empty once trimmed: "  " is no name. The pattern says the same to clients
@@ -134,7 +120,7 @@ class VehicleCreate(BaseModel):
 class VehicleUpdate(BaseModel):
     model_config = ConfigDict(
         extra="forbid",
-        json_schema_extra=_not_nullable("name", "teeth", "clock_period_s", "counter_bits"),
+        json_schema_extra=not_nullable("name", "teeth", "clock_period_s", "counter_bits"),
     )
 
     name: VehicleName | None = None

@@ -63,6 +63,8 @@ def policy(path: str, method: str) -> Role:
         return Role.engineer  # an engineer's notes on a drive, as its label: theirs to delete
     if re.fullmatch(r"/api/campaigns/\{campaign_id\}/drives/\{drive_id\}", path):
         return Role.engineer  # a drive taken out of a campaign stays: nothing is deleted
+    if method == "POST" and path.startswith("/api/detection-settings"):
+        return Role.admin  # they change every verdict of the fleet
     if method == "DELETE":
         return Role.admin
     if method == "POST" and path == "/api/reprocess":  # every drive of the fleet
@@ -123,7 +125,8 @@ def objects(service):
         "run_id": MISSING_ID,  # likewise: a reprocess run would re-queue the drive above
         "marker_id": MISSING_ID,
         "campaign_id": MISSING_ID,
-        "procedure_id": MISSING_ID,  # changes go to missing objects; markers have no GET by id
+        "procedure_id": MISSING_ID,
+        "settings_id": MISSING_ID,  # changes go to missing objects; markers have no GET by id
         "user_id": users[service.user("viewer")[0]],
         "token_id": token_id,
         "path": "js/app.js",

@@ -185,7 +185,7 @@ def test_a_campaign_of_known_truth_gives_the_outcomes_that_truth_implies(api, se
         "Detection by loss and tires",
         "Each drive's outcome",
         "The drives",
-        "Calibration records used",
+        "Calibration records and detection settings used",
     ):
         assert title in text, f"the PDF has {title!r}"
     written = tmp_path / "report.pdf"
@@ -218,11 +218,47 @@ def test_a_campaign_of_known_truth_gives_the_outcomes_that_truth_implies(api, se
     )
     assert missing.returncode == 1 and "campaign 999999 does not exist" in missing.stderr
 
+    # Detection settings as a record: one that never alarms, for this vehicle alone. Its
+    # verdicts name it, and the campaign's outcomes follow them; nothing is reprocessed.
+    bad = api.post("/api/detection-settings", json={"values": {"threshold": 0}})
+    assert bad.status_code == 422 and "threshold" in bad.json()["detail"], bad.text
+    odd = api.post("/api/detection-settings", json={"values": {"window_s": 5.0}})
+    assert odd.status_code == 422 and "window_s is not a detection setting" in odd.text, odd.text
+    blind = api.post(
+        "/api/detection-settings", json={"values": {"threshold": 1e6}, "note": "never warns"}
+    )
+    assert blind.status_code == 201, blind.text
+    record = blind.json()
+    assert record["values"]["threshold"] == 1e6 and record["values"]["common_drift_hz"] == 0.35
+    before = api.get(f"/api/drives/{low}/assessment").json()
+    assert before["detection_settings_id"] is None, "the code's defaults, no record"
+    activated = api.post(
+        f"/api/detection-settings/{record['id']}/activate", json={"vehicle_id": vid}
+    )
+    assert activated.json() == {
+        "settings_id": record["id"],
+        "vehicle_id": vid,
+        "rejudging_vehicles": 1,
+    }, activated.text
+    after = api.get(f"/api/drives/{low}/assessment").json()
+    assert after["detection_settings_id"] == record["id"], after
+    assert after["wheels"]["RL"]["status"] != "warning", after["wheels"]["RL"]
+    status = api.get(f"/api/vehicles/{vid}/status").json()
+    assert status["detection_settings_id"] == record["id"], status
+    blinded = {d["drive_id"]: d["wheels"] for d in api.get(f"{url}/outcomes").json()["drives"]}
+    assert blinded[low]["RL"]["class"] == "miss", blinded[low]["RL"]
+    listed = {s["id"]: s for s in api.get("/api/detection-settings").json()}
+    assert listed[record["id"]]["active_for"] == [vid]
+    trail = api.get("/api/audit", params={"object_type": "detection_settings"}).json()
+    assert {"detection_settings.create", "detection_settings.activate"} <= {
+        e["action"] for e in trail if e["object_id"] == record["id"]
+    }
+
     # A threshold above the losses makes them nominal: the hits become false warnings.
     patched = api.patch(url, json={"loss_threshold_pct": 25.0})
     assert patched.status_code == 200, patched.text
     raised = {d["drive_id"]: d["wheels"] for d in api.get(f"{url}/outcomes").json()["drives"]}
-    assert raised[low]["RL"]["class"] == "false_warning", raised[low]["RL"]
+    assert raised[low]["RL"]["class"] == "correct_silence", "nominal now, and not warned"
 
     # Out of the campaign, the drive stays; the campaign goes, the drives stay.
     assert api.delete(f"{url}/drives/{unmeasured}").status_code == 204
@@ -243,10 +279,10 @@ def test_bad_campaign_requests_are_refused_naming_the_field_and_change_nothing(a
             "loss_threshold_pct",
         ),
         (api.post("/api/campaigns", json={"name": ""}), 422, "name"),
-        (api.post(f"{url}/drives", json={"drive_ids": [999999]}), 422, "no drive 999999"),
+        (api.post(f"{url}/drives", json={"drive_ids": [999999]}), 409, "no drive 999999"),
         (api.post(f"{url}/drives", json={"drive_ids": []}), 422, "drive_ids"),
         (api.patch(url, json={"name": None}), 422, "name"),
-        (api.delete(f"{url}/drives/999999"), 422, "not in campaign"),
+        (api.delete(f"{url}/drives/999999"), 404, "not in campaign"),
         (api.get("/api/campaigns/999999/outcomes"), 404, "campaign 999999"),
         (
             api.post(
