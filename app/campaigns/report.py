@@ -11,6 +11,7 @@ from __future__ import annotations
 import html
 import subprocess
 import tempfile
+import threading
 from collections.abc import Sequence
 from datetime import UTC, datetime
 from pathlib import Path
@@ -27,6 +28,9 @@ from app.pipeline.outcomes import OutcomeClass
 from app.vehicles import repository as vehicles
 
 PDF_TIMEOUT_S = 120.0
+# A print is a Chromium of ~200 MB for a second or two: a few at a time per process, the rest
+# told to come back, so a burst of downloads cannot take the server's memory.
+_PRINTING = threading.BoundedSemaphore(2)
 CLASS_TEXT = {
     OutcomeClass.HIT: "hit",
     OutcomeClass.MISS: "miss",
@@ -190,6 +194,15 @@ def report_html(*, db: Database, campaign_id: int, pipeline_version: str) -> str
 
 def html_to_pdf(document: str, *, chromium: str) -> bytes:
     """`document` printed by headless Chromium (the same engine the pages are checked in)."""
+    if not _PRINTING.acquire(blocking=False):
+        raise ServiceUnavailableError("two reports are being printed already; try again shortly")
+    try:
+        return _print(document, chromium=chromium)
+    finally:
+        _PRINTING.release()
+
+
+def _print(document: str, *, chromium: str) -> bytes:
     with tempfile.TemporaryDirectory(prefix="tpms-report-") as tmp:
         source, target = Path(tmp) / "report.html", Path(tmp) / "report.pdf"
         source.write_text(document, encoding="utf-8")
