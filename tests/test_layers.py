@@ -21,7 +21,9 @@ def imports_of(path: Path) -> set[str]:
 
 
 def package_imports(package: str) -> dict[str, set[str]]:
-    files = sorted((APP / package).rglob("*.py"))
+    """Each module of a package (or the one module `package` names, "markers/models.py")."""
+    where = APP / package
+    files = [where] if where.is_file() else sorted(where.rglob("*.py"))
     assert files, package
     return {str(f.relative_to(APP.parent)): imports_of(f) for f in files}
 
@@ -71,7 +73,10 @@ def test_the_pipeline_is_pure_numpy_and_scipy():
                 "app.worker",
                 "app.fleet",
                 "app.reprocessing",
-                "app.markers",
+                # A new drive's logger markers go in with it (the table, its repository);
+                # the markers' use cases read drives.
+                "app.markers.service",
+                "app.markers.router",
             ),
         ),  # calibrations learn from drives
         # The stored judgement is below the verdict's presentation (calibrations.assessment).
@@ -82,6 +87,8 @@ def test_the_pipeline_is_pure_numpy_and_scipy():
         ("worker", ("app.fleet",)),
         # Markers are notes on drives; what judges the product against them sits above both.
         ("markers", ("app.calibrations", "app.judgements", "app.worker", "app.fleet")),
+        ("markers/models.py", ("app.drives",)),
+        ("markers/repository.py", ("app.drives",)),
         # Campaigns judge drives against their truth: above drives, markers and the judgement.
         *[
             (package, ("app.campaigns",))

@@ -30,6 +30,7 @@ from app.drives import spectrogram as spectrogram_views
 from app.drives.models import Drive, DriveStatus, DriveWheel
 from app.drives.references import references_locked
 from app.drives.results import StoredWheel
+from app.markers import repository as markers
 from app.pipeline.events import SegmentationConfig
 from app.vehicles import service as vehicles
 from app.vehicles.models import Vehicle
@@ -209,6 +210,7 @@ class StagedUpload:
     rows: list[DriveWheel]
     received: storage.ReceivedFile
     wheel_blobs: dict[str, bytes]  # each wheel's packed events by key, to put again if taken
+    notes: tuple[ingest.FileNote, ...] = ()  # the logger's markers, stored with the drive
 
 
 def stage_upload(
@@ -268,7 +270,7 @@ def stage_upload(
         status=DriveStatus.queued,
         queued_at=utcnow(),
     )
-    return StagedUpload(drive, rows, received, wheel_blobs)
+    return StagedUpload(drive, rows, received, wheel_blobs, parsed.notes)
 
 
 def commit_upload(
@@ -286,7 +288,7 @@ def commit_upload(
             for key, blob in staged.wheel_blobs.items():
                 blobs.ensure(key, blob)
             try:
-                _insert(db, actor, drive, staged.rows)
+                _insert(db, actor, drive, staged.rows, staged.notes)
                 outcome = (drive, True)
             except IntegrityError:
                 # The same bytes arrived twice at once; the other request stored them.
@@ -353,10 +355,18 @@ def forget_unused_blobs(db: Database, settings: Settings, keys: Sequence[str | N
             blobs.discard(key)
 
 
-def _insert(db: Database, actor: Actor, drive: Drive, rows: list[DriveWheel]) -> None:
-    """The new drive, its wheels and its audit record, in one transaction."""
+def _insert(
+    db: Database,
+    actor: Actor,
+    drive: Drive,
+    rows: list[DriveWheel],
+    notes: Sequence[ingest.FileNote] = (),
+) -> None:
+    """The new drive, its wheels, the logger's markers and its audit record, in one
+    transaction."""
     with db.write_session() as session:
         repository.add(session, drive, rows)
+        markers.add_from_file(session, drive.id, notes)
         audit.record(
             session,
             actor,

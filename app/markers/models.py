@@ -11,7 +11,8 @@ from sqlalchemy.orm import Mapped, mapped_column
 from app.core.db import Base, utcnow
 
 PRESSURE = "pressure"  # the kind of a pressure event: a wheel's pressure from t_s on
-SUGGESTED_KINDS = (PRESSURE, "note", "road", "load", "weather")
+LOGGER = "logger"  # a marker the logger wrote into the file (MDF 4 event blocks)
+SUGGESTED_KINDS = (PRESSURE, "note", "road", "load", "weather", LOGGER)
 KIND_MAX_CHARS = 40
 TEXT_MAX_CHARS = 500
 

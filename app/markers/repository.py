@@ -3,11 +3,12 @@
 from __future__ import annotations
 
 from collections.abc import Sequence
+from typing import Any
 
 from sqlalchemy import func, select
 from sqlalchemy.orm import Session
 
-from app.markers.models import PRESSURE, Marker
+from app.markers.models import LOGGER, PRESSURE, Marker
 
 
 def get(session: Session, marker_id: int) -> Marker | None:
@@ -46,3 +47,12 @@ def pressure_event_at(
     if other_than is not None:
         query = query.where(Marker.id != other_than)
     return session.scalars(query.limit(1)).first()
+
+
+def add_from_file(session: Session, drive_id: int, notes: Sequence[Any]) -> None:
+    """The logger's own markers of a new drive (`ingest.FileNote`s), in its upload's
+    transaction, as kind "logger"."""
+    session.add_all(
+        Marker(drive_id=drive_id, t_s=n.t_s, end_s=n.end_s, kind=LOGGER, text=n.text or None)
+        for n in notes
+    )

@@ -3,7 +3,7 @@
 // (POST /api/drives/{id}/markers) underneath, with the time taken from a click on a plot.
 import { api, el, fmt, WHEEL_COLORS, WHEELS } from "./util.js";
 
-export const SUGGESTED_KINDS = ["pressure", "note", "road", "load", "weather"];  // app/markers/models.py
+export const SUGGESTED_KINDS = ["pressure", "note", "road", "load", "weather", "logger"];  // app/markers/models.py
 const NOTE_COLOR = "#5a6472";
 
 // What a marker says in a word or two: "RL 176 kPa", or its text, or its kind.

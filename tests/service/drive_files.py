@@ -5,6 +5,7 @@ from __future__ import annotations
 import io
 import itertools
 import uuid
+from collections.abc import Sequence
 
 import numpy as np
 import pyarrow as pa
@@ -60,6 +61,7 @@ def mdf_bytes(
     version: str = "4.10",
     one_group: bool = False,
     compression: int = 0,
+    events: Sequence[tuple[float, float | None, str]] = (),
 ) -> bytes:
     """An MDF file as a logger writes it, built by asammdf: by default MDF 4.10 with a channel
     group per wheel, each on its own event times; channels named as `names` says (wheel ->
@@ -98,6 +100,8 @@ def mdf_bytes(
                 ],
                 comment=f"wheel {wheel_name}",
             )
+    for t_s, end_s, text in events:  # markers on the file's clock, as INCA writes them
+        mdf.events.extend(_event_blocks(mdf, t_s, end_s, text))
     saved = mdf.save(
         tmp_path / ("drive.mdf" if version < "4" else "drive.mf4"),
         overwrite=True,
@@ -105,6 +109,31 @@ def mdf_bytes(
     )
     mdf.close()
     return saved.read_bytes()
+
+
+def _event_blocks(mdf, t_s: float, end_s: float | None, text: str) -> list:
+    """An MDF 4 marker (a point), or a range's beginning and end blocks."""
+    from asammdf.blocks import v4_constants as v4c
+    from asammdf.blocks.v4_blocks import EventBlock
+
+    def block(at_s: float, range_type: int) -> EventBlock:
+        made = EventBlock(
+            event_type=v4c.EVENT_TYPE_MARKER,
+            sync_type=v4c.EVENT_SYNC_TYPE_S,
+            range_type=range_type,
+            sync_base=round(at_s * 1e6),
+            sync_factor=1e-6,
+            cause=v4c.EVENT_CAUSE_USER,
+        )
+        made.comment = f"<EVcomment><TX>{text}</TX></EVcomment>"
+        made.name = "marker"
+        return made
+
+    if end_s is None:
+        return [block(t_s, v4c.EVENT_RANGE_TYPE_POINT)]
+    begin, end = block(t_s, v4c.EVENT_RANGE_TYPE_BEGINNING), block(end_s, v4c.EVENT_RANGE_TYPE_END)
+    end.range_start = len(mdf.events)  # the index its beginning will have
+    return [begin, end]
 
 
 def mdf_time_master_bytes(drive, tmp_path, *, version: str = "4.10") -> bytes:

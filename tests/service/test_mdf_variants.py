@@ -135,3 +135,33 @@ def test_mdf3_dat_and_ecu_time_uploads_are_processed(api, tmp_path):
     for wheel in ("FL", "RR"):
         medians = [float(np.median(track[wheel]["f_hz"])) for track in tracks]
         assert abs(medians[0] - medians[1]) < 0.3, (wheel, medians)
+
+
+def test_the_loggers_markers_become_notes_on_the_drives_timeline(tmp_path, drive):
+    """MDF 4 event blocks (INCA writes one per key press, with a comment) are on the file's
+    clock; the drive's time starts at its first tooth event."""
+    first_s = min(float(w.event_t_s[0]) for w in drive.wheels.values())
+    marks = [
+        (first_s + 3.5, None, "RL deflated &amp; noted"),
+        (first_s + 5.0, first_s + 7.0, "gravel"),
+    ]
+    parsed = parse(tmp_path, mdf_bytes(drive, tmp_path, events=marks))
+    got = [(round(n.t_s, 3), n.end_s and round(n.end_s, 3), n.text) for n in parsed.notes]
+    assert got == [(3.5, None, "RL deflated & noted"), (5.0, 7.0, "gravel")], got
+    before = parse(tmp_path, mdf_bytes(drive, tmp_path, events=[(first_s - 30.0, None, "x")]))
+    assert before.notes == (), "a marker long before the drive is not placed"
+    assert parse(tmp_path, mdf_bytes(drive, tmp_path, version="3.30")).notes == ()
+
+
+def test_an_uploaded_mdf4s_markers_are_listed_with_the_drive(api, tmp_path):
+    sim = simulated(seconds=12.0, seed=73)
+    first_s = min(float(w.event_t_s[0]) for w in sim.wheels.values())
+    data = mdf_bytes(sim, tmp_path, events=[(first_s + 4.0, None, "valve opened")])
+    vehicle = api.post("/api/vehicles", json=v70()).json()
+    made = api.post(f"/api/vehicles/{vehicle['id']}/drives", files={"file": ("ev.mf4", data)})
+    assert made.status_code == 202, made.text
+    assert wait_for(api, made.json()["id"])["status"] == "done"
+    notes = api.get(f"/api/drives/{made.json()['id']}/markers").json()
+    assert [(n["kind"], round(n["t_s"], 3), n["text"]) for n in notes] == [
+        ("logger", 4.0, "valve opened")
+    ], notes

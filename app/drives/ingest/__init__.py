@@ -33,6 +33,7 @@ from pathlib import Path
 from app.core.errors import BadInputError
 from app.drives.ingest.common import (
     Arriving,
+    FileNote,
     IngestLimits,
     ParsedDrive,
     check_counter_range,
@@ -51,6 +52,7 @@ __all__ = [
     "MDF_MAGIC",
     "WHEELS",
     "Arriving",
+    "FileNote",
     "IngestLimits",
     "ParsedDrive",
     "decode_events",
@@ -83,8 +85,9 @@ def parse_drive_file(
     is_csv = file_format == "csv" or file_format in CODEC_OF_FORMAT
     if arriving is not None and not is_csv:
         arriving.wait_complete()
+    notes: tuple[FileNote, ...] = ()
     if file_format in ("mdf3", "mdf4"):
-        kind, wheels = read_mdf(path, limits, channel_map)
+        kind, wheels, notes = read_mdf(path, limits, channel_map)
         for wheel, values in wheels.items():
             if kind == "counter":
                 check_counter_range(values, counter_bits, f"channel {wheel}, sample", 0, "counter")
@@ -106,4 +109,4 @@ def parse_drive_file(
                 f"wheel {wheel} has {values.size} events; at least {min_events} are needed"
             )
         check_duration(values, wheel, kind, counter_bits, clock_period_s, limits)
-    return ParsedDrive(file_format=file_format, kind=kind, wheels=wheels)
+    return ParsedDrive(file_format=file_format, kind=kind, wheels=wheels, notes=notes)

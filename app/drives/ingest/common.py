@@ -52,11 +52,23 @@ class Arriving(Protocol):
 
 @dataclass(frozen=True)
 class ParsedDrive:
-    """Events per wheel: int64 counters (``kind == "counter"``) or float64 seconds."""
+    """Events per wheel: int64 counters (``kind == "counter"``) or float64 seconds; and the
+    notes the logger wrote on the drive's timeline (MDF 4 event blocks)."""
 
     file_format: str
     kind: str
     wheels: dict[str, NDArray[np.int64] | NDArray[np.float64]]
+    notes: tuple[FileNote, ...] = ()
+
+
+@dataclass(frozen=True)
+class FileNote:
+    """A logger's marker (INCA writes one per key press, with a comment): seconds into the
+    drive (its first tooth event is 0), the end of a range, and its text."""
+
+    t_s: float
+    end_s: float | None
+    text: str
 
 
 def check_duration(
