@@ -19,7 +19,6 @@ from __future__ import annotations
 import argparse
 import statistics
 import tempfile
-import time
 from collections.abc import Sequence
 from datetime import datetime
 from pathlib import Path
@@ -31,7 +30,7 @@ from app.core.config import Settings
 from app.core.db import Database
 from app.pipeline._report import emit
 from bench.localserver import local_server
-from bench.scale import _calibrated_vehicle, _copy_drives, _timed
+from bench.scale import _calibrated_vehicle, _copy_drives, _timed, _wait_judged
 
 NOMINAL_KPA = 220.0
 
@@ -54,7 +53,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                 vehicle_id, template = _calibrated_vehicle(api, data_dir, args.drive_minutes)
                 _copy_drives(db, template, vehicle_id, drives - 1, start_index=1)
                 ids = _with_truth(api, db, vehicle_id)
-                _wait_singles(api, db, vehicle_id, len(ids))
+                _wait_judged(api, db, vehicle_id, len(ids), True, table="single_judgement")
             finally:
                 db.dispose()
             rows = []
@@ -126,23 +125,6 @@ def _with_truth(api: httpx.Client, db: Database, vehicle_id: int) -> list[int]:
             )
             assert made.status_code == 201, made.text
     return ids
-
-
-def _wait_singles(api: httpx.Client, db: Database, vehicle_id: int, drives: int) -> None:
-    """Until the worker has stored each drive's own judgement (a status view asks for it)."""
-    deadline = time.monotonic() + 3600
-    while True:
-        api.get(f"/api/vehicles/{vehicle_id}/status")
-        with db.read_session() as session:
-            stored = session.scalar(
-                sa.text("SELECT count(*) FROM single_judgement WHERE vehicle_id = :v"),
-                {"v": vehicle_id},
-            )
-        if stored >= drives:
-            return
-        if time.monotonic() > deadline:
-            raise TimeoutError(f"{stored} of {drives} drives judged")
-        time.sleep(1.0)
 
 
 def _median(api: httpx.Client, path: str, repeats: int) -> float:

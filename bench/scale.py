@@ -324,16 +324,22 @@ def _copy_vehicles(db: Database, source: int, n: int) -> None:
 
 
 def _wait_judged(
-    api: httpx.Client, db: Database, vehicle_id: int, drives: int, remind: bool = False
+    api: httpx.Client,
+    db: Database,
+    vehicle_id: int,
+    drives: int,
+    remind: bool = False,
+    *,
+    table: str = "drive_judgement",
 ) -> None:
     """Until the worker has stored the vehicle's judgement of `drives` drives (a status view
-    asks it to)."""
+    asks it to): its chain, or (`table="single_judgement"`) each drive's own."""
     deadline = time.monotonic() + 3600
     while True:
         api.get(f"/api/vehicles/{vehicle_id}/status")
         with db.read_session() as session:
             stored = session.scalar(
-                sa.text("SELECT count(*) FROM drive_judgement WHERE vehicle_id = :v"),
+                sa.text(f"SELECT count(*) FROM {table} WHERE vehicle_id = :v"),
                 {"v": vehicle_id},
             )
         if stored >= drives:

@@ -42,6 +42,7 @@ from app.judgements import settings as detection_settings
 from app.markers import repository as markers
 from app.pipeline.detection import WARNING, DetectionConfig, DetectorState
 from app.pipeline.judgement import judge_state, judge_wheels_against_each_other
+from app.pipeline.nominal import Nominal
 from app.pipeline.outcomes import (
     DrivingClock,
     OutcomeClass,
@@ -51,6 +52,7 @@ from app.pipeline.outcomes import (
     false_warnings_per_hour_upper,
     judge_procedure,
     loss_level,
+    nominal_driving_s,
     profile_clock,
 )
 from app.pipeline.truth import PressureEvent, WheelTruth, wheel_truth
@@ -192,7 +194,7 @@ def _judge(loaded: _Loaded, warned: Mapping[int, Mapping[str, float | None]]) ->
                 outcomes,
                 band_clock,
                 driving(0.0, end_s),
-                _nominal_driving_s(outcomes, driving, end_s),
+                nominal_driving_s(outcomes, driving, end_s),
             )
         )
     return judged
@@ -220,12 +222,16 @@ def _warnings(
         states, _ = judgements.single_states(session, record, refs, config=config)
         nominal = record.learned_nominal()
         for drive in its:
-            verdict = judge_state(states[drive.id], nominal, config=config, cumulative=False)
-            out[drive.id] = {
-                w: v.warning.at_s if v.warning is not None else None
-                for w, v in verdict.wheels.items()
-            }
+            out[drive.id] = _warning_times(states[drive.id], nominal, config)
     return out
+
+
+def _warning_times(
+    state: DetectorState, nominal: Nominal, config: DetectionConfig
+) -> dict[str, float | None]:
+    """When the verdict of a drive judged on its own first warned on each wheel."""
+    verdict = judge_state(state, nominal, config=config, cumulative=False)
+    return {w: v.warning.at_s if v.warning is not None else None for w, v in verdict.wheels.items()}
 
 
 def _nominal_kpa(
@@ -261,26 +267,6 @@ def _truths(drive: Drive, events: Mapping[str, list[PressureEvent]]) -> dict[str
     }
 
 
-def _nominal_driving_s(
-    outcomes: Mapping[str, WheelOutcome], driving: DrivingClock, end_s: float
-) -> float:
-    """Driving in which every tire was nominal: the whole drive without a loss, up to the
-    first loss's start with one; none with a loss of unknown start, or without any truth."""
-    with_truth = [o for o in outcomes.values() if o.outcome is not OutcomeClass.NO_TRUTH]
-    if not with_truth:
-        return 0.0
-    lossy = [
-        o
-        for o in with_truth
-        if o.outcome in (OutcomeClass.HIT, OutcomeClass.MISS, OutcomeClass.WRONG_WHEEL)
-        or (o.outcome is OutcomeClass.FALSE_WARNING and o.loss_start_s is not None)
-    ]
-    if any(o.loss_start_s is None for o in lossy):
-        return 0.0
-    until = min((float(o.loss_start_s) for o in lossy), default=end_s)  # type: ignore[arg-type]
-    return driving(0.0, until)
-
-
 def _drive_read(judged: _Judged) -> DriveOutcomeRead:
     return DriveOutcomeRead(
         drive_id=judged.drive.id,
@@ -297,6 +283,7 @@ def _drive_read(judged: _Judged) -> DriveOutcomeRead:
                 detection_time_s=o.detection_time_s,
                 detection_driving_s=o.detection_driving_s,
                 lost_pct_when_warned=o.lost_pct_when_warned,
+                lossy=o.lossy,
             )
             for w, o in judged.outcomes.items()
         },
@@ -306,9 +293,8 @@ def _drive_read(judged: _Judged) -> DriveOutcomeRead:
 def _detection_table(judged: Sequence[_Judged]) -> list[DetectionRow]:
     """Detection rate by loss level and by how many tires of the drive lost pressure."""
     cells: dict[tuple[str, int], list[WheelOutcome]] = defaultdict(list)
-    scored = (OutcomeClass.HIT, OutcomeClass.MISS, OutcomeClass.WRONG_WHEEL)
     for j in judged:
-        lossy = [o for o in j.outcomes.values() if o.outcome in scored]
+        lossy = [o for o in j.outcomes.values() if o.lossy]
         for o in lossy:
             cells[(loss_level(float(o.true_loss_pct or 0.0)), len(lossy))].append(o)
     rows = []
@@ -412,18 +398,10 @@ def operating_curve(
         for drive in calibrated:
             nominal = nominals[drive.vehicle_id]
             state = DetectorState().after(drive_tracks[drive.id], nominal, config)
-            verdict = judge_state(state, nominal, config=config, cumulative=False)
-            warned[drive.id] = {
-                w: v.warning.at_s if v.warning is not None else None
-                for w, v in verdict.wheels.items()
-            }
+            warned[drive.id] = _warning_times(state, nominal, config)
         judged = _judge(loaded, warned)
         outcomes = [o for j in judged for o in j.outcomes.values()]
-        scored = [
-            o
-            for o in outcomes
-            if o.outcome in (OutcomeClass.HIT, OutcomeClass.MISS, OutcomeClass.WRONG_WHEEL)
-        ]
+        scored = [o for o in outcomes if o.lossy]
         hits = [o for o in scored if o.outcome is OutcomeClass.HIT]
         times = [o.detection_driving_s for o in hits if o.detection_driving_s is not None]
         points.append(

@@ -19,7 +19,9 @@ from pathlib import Path
 from app.calibrations import repository as calibrations
 from app.campaigns import repository
 from app.campaigns.evaluation import campaign_outcomes
+from app.campaigns.models import TestProcedure
 from app.campaigns.schemas import OutcomesRead
+from app.campaigns.service import as_procedure
 from app.core.db import Database
 from app.core.errors import ServiceUnavailableError, found
 from app.drives import repository as drives
@@ -242,14 +244,10 @@ def _summary(outcomes: OutcomesRead) -> str:
     return f"<p>{judged}</p><p>False warnings: {rate}.</p>"
 
 
-def _definition(procedure) -> str:
-    tires = (
-        f"{procedure.tires_min}"
-        if procedure.tires_min == procedure.tires_max
-        else f"{procedure.tires_min}-{procedure.tires_max}"
-    )
+def _definition(row: TestProcedure) -> str:
+    procedure = as_procedure(row)
     return (
-        f"{tires} tire(s) {procedure.loss_pct:g} % low, warned within "
+        f"{procedure.tires_text} tire(s) {procedure.loss_pct:g} % low, warned within "
         f"{procedure.time_limit_s / 60:g} min at {procedure.speed_min_kmh:g}-"
         f"{procedure.speed_max_kmh:g} km/h"
     )

@@ -80,6 +80,7 @@ class WheelOutcomeRead(BaseModel):
     detection_time_s: float | None = Field(description="seconds of the log, loss to warning")
     detection_driving_s: float | None = Field(description="the same, seconds of driving only")
     lost_pct_when_warned: float | None
+    lossy: bool = Field(description="the true loss reached the campaign's threshold")
 
 
 class DriveOutcomeRead(BaseModel):

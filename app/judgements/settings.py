@@ -79,7 +79,8 @@ def active(session: Session, vehicle_id: int) -> ActiveSettings:
 
 
 def active_for(session: Session, vehicle_ids: Sequence[int]) -> dict[int, ActiveSettings]:
-    """Each vehicle's settings, two queries for all of them."""
+    """Each vehicle's settings: its own latest activation, else the fleet's; three queries
+    for all of them."""
     own = dict(
         session.execute(
             select(DetectionSettingsActivation.vehicle_id, func.max(DetectionSettingsActivation.id))
@@ -87,47 +88,37 @@ def active_for(session: Session, vehicle_ids: Sequence[int]) -> dict[int, Active
             .group_by(DetectionSettingsActivation.vehicle_id)
         ).all()
     )
-    fleet = session.scalar(
-        select(func.max(DetectionSettingsActivation.id)).where(
-            DetectionSettingsActivation.vehicle_id.is_(None)
-        )
-    )
-    activation_ids = {*own.values(), *([fleet] if fleet is not None else [])}
-    settings_of = dict(
-        session.execute(
-            select(DetectionSettingsActivation.id, DetectionSettingsActivation.settings_id).where(
-                DetectionSettingsActivation.id.in_(list(activation_ids))
-            )
-        ).all()
-    )
-    records = {
-        r.id: r
-        for r in session.scalars(
-            select(DetectionSettings).where(DetectionSettings.id.in_(list(settings_of.values())))
-        )
-    }
+    fleet = _fleet_activation(session)
+    resolved = _resolved(session, {*own.values(), *([fleet] if fleet is not None else [])})
     out = {}
     for vehicle_id in vehicle_ids:
         activation = own.get(vehicle_id, fleet)
-        if activation is None:
-            out[vehicle_id] = CODE_DEFAULTS
-            continue
-        record = records[settings_of[activation]]
-        out[vehicle_id] = ActiveSettings(record.id, config_of(record.values))
+        out[vehicle_id] = CODE_DEFAULTS if activation is None else resolved[activation]
     return out
 
 
 def fleet_default(session: Session) -> ActiveSettings:
-    activation = session.scalars(
-        select(DetectionSettingsActivation)
-        .where(DetectionSettingsActivation.vehicle_id.is_(None))
-        .order_by(DetectionSettingsActivation.id.desc())
-        .limit(1)
-    ).first()
-    if activation is None:
-        return CODE_DEFAULTS
-    record = found(session.get(DetectionSettings, activation.settings_id), "settings", 0)
-    return ActiveSettings(record.id, config_of(record.values))
+    """What judges a vehicle without an activation of its own."""
+    fleet = _fleet_activation(session)
+    return CODE_DEFAULTS if fleet is None else _resolved(session, {fleet})[fleet]
+
+
+def _fleet_activation(session: Session) -> int | None:
+    return session.scalar(
+        select(func.max(DetectionSettingsActivation.id)).where(
+            DetectionSettingsActivation.vehicle_id.is_(None)
+        )
+    )
+
+
+def _resolved(session: Session, activation_ids: set[int]) -> dict[int, ActiveSettings]:
+    """The settings each of these activations activated, one query."""
+    rows = session.execute(
+        select(DetectionSettingsActivation.id, DetectionSettings)
+        .join(DetectionSettings, DetectionSettings.id == DetectionSettingsActivation.settings_id)
+        .where(DetectionSettingsActivation.id.in_(sorted(activation_ids)))
+    )
+    return {aid: ActiveSettings(r.id, config_of(r.values)) for aid, r in rows}
 
 
 def create(

@@ -20,6 +20,11 @@ The pressure judgement reads the stored tracks (section 5.3):
     detection.py     the CUSUM tests against the nominal, drive after drive
     judgement.py     the verdict and its reasons, with or without a calibration
 
+and whether the verdicts were right, against the truth a test campaign records:
+
+    truth.py         a tire's true pressure from readings and pressure events
+    outcomes.py      each wheel's outcome class, the test procedures, false-warning bounds
+
 and the rest:
 
     simulate.py      the thesis' models and whole simulated drives

@@ -56,6 +56,7 @@ class WheelOutcome:
     detection_time_s: float | None  # seconds of the log from the loss's start to the warning
     detection_driving_s: float | None  # the same, counting only seconds of driving
     lost_pct_when_warned: float | None
+    lossy: bool = False  # its true loss reached the threshold (a tire the detector must find)
 
 
 # Seconds of driving between two times of the drive (the speed above the minimum).
@@ -151,8 +152,24 @@ def drive_outcomes(
             detection,
             detection_driving,
             lost_when,
+            lossy[wheel],
         )
     return outcomes
+
+
+def nominal_driving_s(
+    outcomes: Mapping[str, WheelOutcome], driving_s: DrivingClock, end_s: float
+) -> float:
+    """The driving of a drive in which every tire was nominal, the time false warnings are
+    counted against: all of it without a loss, up to the first loss's start with one; none
+    with a loss of unknown start, or without any truth."""
+    with_truth = [o for o in outcomes.values() if o.outcome is not OutcomeClass.NO_TRUTH]
+    if not with_truth:
+        return 0.0
+    starts = [o.loss_start_s for o in with_truth if o.lossy]
+    if any(start is None for start in starts):
+        return 0.0
+    return driving_s(0.0, min((float(s) for s in starts if s is not None), default=end_s))
 
 
 def _loss_start_s(truth: WheelTruth) -> float | None:
@@ -228,6 +245,13 @@ class Procedure:
     time_limit_s: float
     speed_min_kmh: float
     speed_max_kmh: float
+
+    @property
+    def tires_text(self) -> str:
+        """ "1", or "1-4": how many tires it tests."""
+        if self.tires_min == self.tires_max:
+            return str(self.tires_min)
+        return f"{self.tires_min}-{self.tires_max}"
 
     def __post_init__(self) -> None:
         if not 0 < self.loss_pct < 100:
@@ -345,14 +369,9 @@ def judge_procedure(procedure: Procedure, drives: Sequence[ProcedureDrive]) -> P
     else:
         verdict = "not_applicable"
     summary = f"{len(passed)} drive(s) passed, {len(failed)} failed"
-    tires = (
-        f"{procedure.tires_min}"
-        if procedure.tires_min == procedure.tires_max
-        else f"{procedure.tires_min}-{procedure.tires_max}"
-    )
     if other_losses:
         notes.append(
-            f"{other_losses} drive(s) are not its test: not {tires} tire(s) "
+            f"{other_losses} drive(s) are not its test: not {procedure.tires_text} tire(s) "
             f"{procedure.loss_pct:g} % or more below nominal"
         )
     if without_truth:

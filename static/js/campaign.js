@@ -109,7 +109,10 @@ export async function campaignPage(campaignId) {
       el("td", {}, r.lost_pct_when_warned === null ? "—" : `${fmt(r.lost_pct_when_warned, 1)} %`))));
   filter.addEventListener("change", draw);
   draw();
-  const curveNode = el("div", { class: "plot", id: "plot-curve" }, el("p", { class: "muted" }, "Computing…"));
+  // The curve re-judges every drive 25 times (15 s at 100 drive-hours): asked for, not on every view.
+  const curveNode = el("div", { class: "plot", id: "plot-curve" });
+  const curveButton = el("button", { type: "button", id: "curve-compute", class: "secondary" },
+    `Compute it (${campaign.drive_count} drive(s) judged again 25 times)`);
   const counts = Object.entries(outcomes.classes).filter(([, n]) => n)
     .map(([c, n]) => `${OUTCOME_TEXT[c] || c} ${n}`).join(" · ");
   setMain(
@@ -152,7 +155,7 @@ export async function campaignPage(campaignId) {
       el("h2", {}, "Operating curve"),
       el("p", { class: "muted" }, "The campaign judged again under other detection settings, from the stored ",
         "tracks: what a setting trades between finding losses sooner and false warnings."),
-      curveNode),
+      curveButton, curveNode),
     el("section", { class: "card", id: "outcomes" },
       el("h2", {}, "Each drive's outcome"),
       el("p", {}, el("label", { for: "outcome-filter" }, "Show "), filter),
@@ -165,6 +168,12 @@ export async function campaignPage(campaignId) {
           outcomes.not_judged.map((n) => `drive ${n.drive_id} (${n.reason})`).join("; "))
         : ""),
   );
+  curveButton.addEventListener("click", () => drawCurve(campaignId, curveNode, curveButton));
+}
+
+async function drawCurve(campaignId, curveNode, button) {
+  button.disabled = true;
+  curveNode.replaceChildren(el("p", { class: "muted" }, "Judging the campaign again under 25 settings…"));
   await panel(curveNode, "operating curve", async () => {
     const curve = await api(`/api/campaigns/${campaignId}/operating-curve`);
     curveNode.replaceChildren();
@@ -182,4 +191,5 @@ export async function campaignPage(campaignId) {
       legend: { orientation: "h", y: -0.25 },
     });
   });
+  button.disabled = false;
 }

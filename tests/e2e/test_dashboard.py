@@ -320,6 +320,8 @@ def test_campaign_report_shows_the_apis_outcomes_and_verdicts(fleet, page, tmp_p
     ]
     bound = outcomes["false_warnings_per_hour_upper_95"]
     assert f"at most {bound:.1f} per hour (95 %)" in page.locator("#false-warnings").inner_text()
+    assert page.evaluate("document.getElementById('plot-curve').data") is None, "asked for only"
+    page.click("#curve-compute")
     wait_for_js(page, "document.getElementById('plot-curve').data")
     with svc.client() as api:
         curve = api.get(f"/api/campaigns/{campaign['id']}/operating-curve").json()

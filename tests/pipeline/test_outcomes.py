@@ -15,6 +15,7 @@ from app.pipeline.outcomes import (
     drive_outcomes,
     false_warnings_per_hour_upper,
     judge_procedure,
+    nominal_driving_s,
     profile_clock,
 )
 from app.pipeline.truth import PressureEvent, TruthKind, loss_pct, wheel_truth
@@ -289,3 +290,33 @@ def test_a_bad_procedure_is_refused_naming_the_field(fields, name):
     }
     with pytest.raises(ValueError, match=name):
         Procedure(**(base | fields))
+
+
+def test_a_wheel_warned_in_place_of_the_lossy_one_is_not_counted_as_lossy():
+    """Review find: the nominal FL, classed wrong wheel, was counted as a lossy tire of
+    unknown start, so the drive had no nominal driving at all and the detection table had two
+    lossy tires where the truth has one."""
+    truths = {"FL": NOMINAL_TRUTH, "RR": wheel_truth(230.0, 172.5, [PressureEvent(60.0, 172.5)])}
+    got = drive_outcomes(truths, NOMINAL, {"FL": 200.0})
+    assert [w for w, o in got.items() if o.lossy] == ["RR"], got
+    assert nominal_driving_s(got, lambda a, b: max(0.0, b - a), 300.0) == 60.0
+    assert (
+        nominal_driving_s(
+            drive_outcomes({"FR": wheel_truth(230.0, 184.0)}, NOMINAL, {}),
+            lambda a, b: b - a,
+            300.0,
+        )
+        == 0.0
+    ), "a loss at an unknown time: no driving known to be nominal"
+    assert (
+        nominal_driving_s(
+            drive_outcomes({"FL": wheel_truth(None, None)}, NOMINAL, {}), lambda a, b: b - a, 300.0
+        )
+        == 0.0
+    ), "no truth at all"
+    assert (
+        nominal_driving_s(
+            drive_outcomes({"FL": NOMINAL_TRUTH}, NOMINAL, {}), lambda a, b: b - a, 300.0
+        )
+        == 300.0
+    )
