@@ -20,10 +20,14 @@ def by_name(session: Session, name: str) -> Campaign | None:
     ).first()
 
 
-def list_all(session: Session, *, limit: int | None, offset: int) -> tuple[Sequence[Campaign], int]:
-    """A page of campaigns, newest first, and how many there are."""
-    total = session.scalar(select(func.count()).select_from(Campaign)) or 0
-    page = select(Campaign).order_by(Campaign.id.desc()).offset(offset).limit(limit)
+def list_all(
+    session: Session, *, limit: int | None, offset: int, name: str | None = None
+) -> tuple[Sequence[Campaign], int]:
+    """A page of campaigns, newest first, and how many there are; with `name`, the one so
+    named (names are unique regardless of case)."""
+    where = [func.lower(Campaign.name) == name.strip().lower()] if name is not None else []
+    total = session.scalar(select(func.count()).select_from(Campaign).where(*where)) or 0
+    page = select(Campaign).where(*where).order_by(Campaign.id.desc()).offset(offset).limit(limit)
     return session.scalars(page).all(), int(total)
 
 

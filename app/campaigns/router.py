@@ -7,7 +7,7 @@ from fastapi.concurrency import run_in_threadpool
 
 from app.auth.deps import Admin, Engineer, Viewer
 from app.campaigns import evaluation, report, service
-from app.campaigns.models import Campaign
+from app.campaigns.models import NAME_MAX_CHARS, Campaign
 from app.campaigns.schemas import (
     CampaignCreate,
     CampaignDrives,
@@ -22,6 +22,7 @@ from app.campaigns.schemas import (
     ProcedureRead,
 )
 from app.core.deps import TOTAL_HEADER, Context, DefaultPaging, Id
+from app.core.types import NO_NUL
 from app.pipeline import PIPELINE_VERSION
 from app.pipeline.outcomes import false_warnings_per_hour_upper
 
@@ -49,10 +50,23 @@ def create_campaign(data: CampaignCreate, ctx: Context, actor: Engineer) -> Camp
     "/api/campaigns", response_model=list[CampaignRead], responses={200: {"headers": TOTAL_HEADER}}
 )
 def list_campaigns(
-    ctx: Context, response: Response, page: DefaultPaging, _: Viewer
+    ctx: Context,
+    response: Response,
+    page: DefaultPaging,
+    _: Viewer,
+    name: Annotated[
+        str | None,
+        Query(
+            min_length=1,
+            max_length=NAME_MAX_CHARS,
+            pattern=NO_NUL,
+            description="only the campaign of this name (any case)",
+        ),
+    ] = None,
 ) -> list[CampaignRead]:
-    """Campaigns, newest first; a page with `limit`/`offset` (100 unless asked)."""
-    found, total = service.list_all(db=ctx.db, limit=page.limit, offset=page.offset)
+    """Campaigns, newest first; a page with `limit`/`offset` (100 unless asked). A script
+    or an upload that names its campaign finds it with `?name=`."""
+    found, total = service.list_all(db=ctx.db, limit=page.limit, offset=page.offset, name=name)
     response.headers["X-Total-Count"] = str(total)
     return [_read(c, n) for c, n in found]
 

@@ -42,10 +42,10 @@ def read(*, db: Database, campaign_id: int) -> tuple[Campaign, int]:
 
 
 def list_all(
-    *, db: Database, limit: int | None, offset: int
+    *, db: Database, limit: int | None, offset: int, name: str | None = None
 ) -> tuple[list[tuple[Campaign, int]], int]:
     with db.read_session() as session:
-        page, total = repository.list_all(session, limit=limit, offset=offset)
+        page, total = repository.list_all(session, limit=limit, offset=offset, name=name)
         counts = repository.drive_counts(session, [c.id for c in page])
         return [(c, counts.get(c.id, 0)) for c in page], total
 

@@ -1,7 +1,10 @@
-"""`python -m app upload --vehicle ID [--label-from-filename] PATH...`: send drive logs (files,
-folders of them, or zips of them: each member its own drive, as on the vehicle page) to a
-running server, a progress bar per file, then each drive's URL and final status. One refused
-or failed file does not stop the others; the exit status is 1 if any did not end `done`.
+"""`python -m app upload --vehicle ID [--campaign NAME] [--label-from-filename] PATH...`: send
+drive logs (files, folders of them, or zips of them: each member its own drive, as on the
+vehicle page) to a running server, a progress bar per file, then each drive's URL and final
+status. One refused or failed file does not stop the others; the exit status is 1 if any did
+not end `done`. With `--campaign`, every drive it uploads (and every file uploaded before,
+found by its bytes) joins that campaign, which is made if no campaign has that name yet: a
+campaign of several vehicles is one upload per vehicle with the same name.
 
 A client of the REST API like any script: it needs a token (`--token`, or `TPMS_TOKEN`) of an
 engineer or admin, and the server's address (`--server`, or `TPMS_SERVER`).
@@ -26,6 +29,7 @@ import httpx
 from tqdm import tqdm
 
 DEFAULT_SERVER = "http://127.0.0.1:8000"
+MAX_DRIVES_PER_REQUEST = 1000  # app/campaigns/schemas.py: a client of the API, not its code
 FINAL = ("done", "failed")
 
 
@@ -35,6 +39,11 @@ def add_parser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--vehicle", type=int, required=True, help="the vehicle's id")
     p.add_argument(
         "--label-from-filename", action="store_true", help="label each drive with its file name"
+    )
+    p.add_argument(
+        "--campaign",
+        metavar="NAME",
+        help="add the drives to the campaign of this name (made if there is none)",
     )
     p.add_argument("--server", default=os.environ.get("TPMS_SERVER", DEFAULT_SERVER))
     p.add_argument("--token", default=os.environ.get("TPMS_TOKEN"), help="or TPMS_TOKEN")
@@ -142,6 +151,12 @@ def run(args: argparse.Namespace) -> int:
     drives: list[tuple[str, int]] = []
     failures = 0
     with httpx.Client(base_url=base, headers=headers, timeout=600.0) as api:
+        campaign_id = None
+        if args.campaign is not None:
+            campaign_id, refusal = campaign_named(api, args.campaign)
+            if campaign_id is None:
+                print(f"upload: campaign {args.campaign!r}: {refusal}", file=sys.stderr)
+                return 2
         for path in files:
             try:
                 uploads = uploads_of(path)
@@ -155,6 +170,9 @@ def run(args: argparse.Namespace) -> int:
                     failures += 1
                 else:
                     drives.append((upload.shown, drive_id))
+        if campaign_id is not None:
+            # Before the wait: the drives are the campaign's even if the wait is cut short.
+            failures += not _join(api, campaign_id, [d for _, d in drives], base)
         if args.no_wait:
             return 1 if failures else 0
         for shown, drive_id in drives:
@@ -164,6 +182,52 @@ def run(args: argparse.Namespace) -> int:
             )
             failures += status != "done"
     return 1 if failures else 0
+
+
+def campaign_named(api: httpx.Client, name: str) -> tuple[int | None, str]:
+    """The id of the campaign named `name` (any case), made if there is none; or None and the
+    server's reason. Two uploads making the same campaign at once: the loser finds the
+    winner's."""
+    for _attempt in range(2):
+        try:
+            found = api.get("/api/campaigns", params={"name": name.strip(), "limit": 1})
+            if found.status_code != 200:
+                return None, f"{found.status_code} {_detail(found)}"
+            if found.json():
+                return int(found.json()[0]["id"]), ""
+            made = api.post("/api/campaigns", json={"name": name})
+        except httpx.HTTPError as exc:
+            return None, f"the server could not be reached: {exc}"
+        if made.status_code == 201:
+            return int(made.json()["id"]), ""
+        if made.status_code != 409:
+            return None, f"{made.status_code} {_detail(made)}"
+    return None, f"{made.status_code} {_detail(made)}"
+
+
+def _join(api: httpx.Client, campaign_id: int, drive_ids: list[int], base: str) -> bool:
+    """Add the drives to the campaign, as many a request as the API takes; says so."""
+    added = 0
+    for at in range(0, len(drive_ids), MAX_DRIVES_PER_REQUEST):
+        batch = drive_ids[at : at + MAX_DRIVES_PER_REQUEST]
+        try:
+            response = api.post(f"/api/campaigns/{campaign_id}/drives", json={"drive_ids": batch})
+        except httpx.HTTPError as exc:
+            response, reason = None, f"the server could not be reached: {exc}"
+        if response is None or response.status_code != 200:
+            if response is not None:
+                reason = f"{response.status_code} {_detail(response)}"
+            print(f"campaign {campaign_id}: drives not added: {reason}", flush=True)
+            return False
+        added += response.json()["added"]
+        in_all = response.json()["drive_count"]
+    if drive_ids:
+        print(
+            f"campaign {campaign_id}: {added} drive(s) added, {in_all} in all: "
+            f"{base}/campaigns/{campaign_id}",
+            flush=True,
+        )
+    return True
 
 
 def _send(api: httpx.Client, upload: Upload, args: argparse.Namespace) -> int | None:

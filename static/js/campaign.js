@@ -63,6 +63,45 @@ export function outcomeRows(outcomes) {
   })));
 }
 
+// The id of the campaign named `name` (any case), made if there is none: an upload or a
+// selection that names its campaign. Two tabs making it at once: the loser finds the winner's.
+export async function campaignNamed(name) {
+  for (let attempt = 0; ; attempt++) {
+    const found = await api(`/api/campaigns?limit=1&name=${encodeURIComponent(name.trim())}`);
+    if (found.length) return found[0].id;
+    try {
+      const made = await api("/api/campaigns", {
+        method: "POST", headers: { "content-type": "application/json" }, body: JSON.stringify({ name: name.trim() }),
+      });
+      return made.id;
+    } catch (error) {
+      if (error.status !== 409 || attempt) throw error;
+    }
+  }
+}
+
+// Put drives in a campaign (the API takes up to 1000 a request); what it answers for the last.
+export async function joinCampaign(campaignId, driveIds) {
+  let answer = { added: 0, drive_count: 0 };
+  let added = 0;
+  for (let at = 0; at < driveIds.length; at += 1000) {
+    answer = await api(`/api/campaigns/${campaignId}/drives`, {
+      method: "POST", headers: { "content-type": "application/json" },
+      body: JSON.stringify({ drive_ids: driveIds.slice(at, at + 1000) }),
+    });
+    added += answer.added;
+  }
+  return { added, drive_count: answer.drive_count };
+}
+
+// The campaigns' names for an input's suggestions (a datalist): the newest hundred.
+export function campaignSuggestions(id) {
+  const list = el("datalist", { id });
+  api("/api/campaigns?limit=100").then((items) =>
+    list.replaceChildren(...items.map((c) => el("option", { value: c.name }))), () => {});
+  return list;
+}
+
 export async function campaignsPage() {
   const { items, total } = await apiPage("/api/campaigns?limit=100");
   setMain(
@@ -79,9 +118,41 @@ export async function campaignsPage() {
           el("td", {}, String(c.drive_count)),
           el("td", {}, `${fmt(c.loss_threshold_pct, 0)} %`),
           el("td", { class: "nowrap" }, when(c.created_at)))))))
-      : el("p", { class: "muted" }, "No campaigns yet: POST /api/campaigns makes one (README: Campaigns)."),
+      : el("p", { class: "muted" }, "No campaigns yet. Make one here, name one when uploading drives, or tick ",
+        "drives on a vehicle's page and add them."),
     total > items.length ? el("p", { class: "muted" }, `The newest ${items.length} of ${total}.`) : "",
+    newCampaignForm(),
   );
+}
+
+// A new, empty campaign (engineers): its drives come from uploads and vehicle pages.
+function newCampaignForm() {
+  const name = el("input", { id: "campaign-name", required: true, maxlength: 200, placeholder: "e.g. winter validation 2026" });
+  const description = el("input", { id: "campaign-description", maxlength: 5000 });
+  const threshold = el("input", { id: "campaign-threshold", type: "number", min: 0.5, max: 99, step: 0.5, value: 10 });
+  const message = el("p", { id: "campaign-message", role: "status" });
+  const form = el("form", { class: "card needs-engineer", id: "new-campaign" },
+    el("h2", {}, "New campaign"),
+    el("div", { class: "inline" }, el("label", {}, "Name ", name), el("label", {}, "Description ", description),
+      el("label", {}, "Lossy from (% below nominal) ", threshold),
+      el("button", { type: "submit" }, "Make it")),
+    message);
+  form.addEventListener("submit", async (event) => {
+    event.preventDefault();
+    message.className = "";
+    try {
+      const made = await api("/api/campaigns", {
+        method: "POST", headers: { "content-type": "application/json" },
+        body: JSON.stringify({ name: name.value.trim(), description: description.value.trim() || null,
+                               loss_threshold_pct: Number(threshold.value) }),
+      });
+      location.assign(`/campaigns/${made.id}`);
+    } catch (error) {
+      message.className = "error";
+      message.textContent = `Not made: ${error.message}`;
+    }
+  });
+  return form;
 }
 
 export async function campaignPage(campaignId) {

@@ -2,6 +2,7 @@ import { me } from "./session.js";
 import { api, el, LABEL_MAX_CHARS, STATUS, statusBadge } from "./util.js";
 import { pressureInputs } from "./manage.js";
 import { isLeftover, isZip, zipEntries } from "./zip.js";
+import { campaignNamed, campaignSuggestions, joinCampaign } from "./campaign.js";
 
 // A campaign's uploads run a few at a time: dozens at once would only share the same link and
 // the server's two parsers, and a zip's entries are unpacked only when their turn comes.
@@ -26,9 +27,13 @@ export function uploadBox(vehicleId, onChange) {
   const started = el("input", { id: "upload-started", type: "datetime-local" });
   const pressures = pressureInputs("upload");
   const nameAsLabel = el("input", { id: "upload-label-from-name", type: "checkbox" });
+  // A campaign upload: every drive of the next drop joins this campaign (made if new).
+  const campaign = el("input", { id: "upload-campaign", list: "upload-campaign-names", maxlength: 200,
+                                 placeholder: "e.g. winter validation 2026" });
   const meta = el("details", { class: "manage", id: "upload-meta" },
-    el("summary", {}, "Label, start time and measured pressures for the next upload"),
-    el("div", { class: "inline card" }, el("label", {}, "Label", label), el("label", {}, "Started", started),
+    el("summary", {}, "Campaign, label, start time and measured pressures for the next upload"),
+    el("div", { class: "inline card" }, el("label", {}, "Campaign", campaign), campaignSuggestions("upload-campaign-names"),
+      el("label", {}, "Label", label), el("label", {}, "Started", started),
       pressures.table,
       el("p", { class: "muted" }, "Filled in fields go with every file of the next drop or choice; leave the label ",
         "empty to keep each file's own name out of it.")));
@@ -54,7 +59,11 @@ export function uploadBox(vehicleId, onChange) {
     if (started.value) fields.started_at = started.value;
     const measured = pressures.value();
     if (measured) fields.pressures_kpa = JSON.stringify(measured);
-    return { fields, nameAsLabel: nameAsLabel.checked && !fields.label };
+    // One lookup (or creation) per drop, shared by its files, started when the first needs it.
+    const name = campaign.value.trim();
+    let campaignId = null;
+    const campaignOf = name ? () => (campaignId ??= campaignNamed(name)) : null;
+    return { fields, nameAsLabel: nameAsLabel.checked && !fields.label, campaignOf, campaignName: name };
   }
 
   function addFiles(files) {
@@ -167,12 +176,28 @@ export function uploadBox(vehicleId, onChange) {
         } else {
           row.bar.value = 100;
           watch(body.id, row, request.status === 200);
+          if (options.campaignOf) join(options, body.id, row);
         }
         resolve();
       });
       request.addEventListener("error", () => { refuse(row, "network error"); resolve(); });
       request.send(form);
     });
+  }
+
+  // The drive is stored: into the campaign now, whatever its processing comes to. A refusal
+  // is said on the row; the drive stays uploaded.
+  async function join(options, driveId, row) {
+    const note = el("small", { class: "campaign-note" });
+    row.append(note);
+    try {
+      const campaignId = await options.campaignOf();
+      await joinCampaign(campaignId, [driveId]);
+      note.replaceChildren("in campaign ", el("a", { href: `/campaigns/${campaignId}` }, options.campaignName));
+    } catch (error) {
+      note.className = "campaign-note error";
+      note.textContent = `not added to campaign ${options.campaignName}: ${error.message}`;
+    }
   }
 
   // The campaign so far: how many files are where, and each failure with its reason.

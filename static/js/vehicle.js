@@ -4,6 +4,7 @@ import { vehicleEditor } from "./manage.js";
 import { uploadBox } from "./upload.js";
 import { historyPanel } from "./history.js";
 import { reprocessPanel } from "./reprocess.js";
+import { campaignNamed, campaignSuggestions, joinCampaign } from "./campaign.js";
 
 // The drive table shows a page of the vehicle's drives (oldest first, the newest page first).
 const PAGE = 100;
@@ -24,6 +25,12 @@ export async function vehiclePage(vehicleId) {
   const calibrateButton = el("button", { type: "button", id: "calibrate", disabled: true },
     "Calibrate from selected drives");
   const calibrateMessage = el("span", { id: "calibrate-message", role: "status" });
+  // The same selection into a campaign, named (made if new): a campaign of chosen drives.
+  const campaignName = el("input", { id: "campaign-for-selected", list: "campaign-names", maxlength: 200,
+                                     placeholder: "campaign name", "aria-label": "campaign to add the selected drives to" });
+  const campaignButton = el("button", { type: "button", id: "add-to-campaign", class: "secondary", disabled: true },
+    "Add selected to campaign");
+  const campaignMessage = el("span", { id: "campaign-message", role: "status" });
   const selected = new Set();
   let drives = [];
   let assessments = {};
@@ -146,6 +153,27 @@ export async function vehiclePage(vehicleId) {
   }
   calibrateButton.addEventListener("click", calibrate);
 
+  async function addToCampaign() {
+    const name = campaignName.value.trim();
+    campaignMessage.className = "";
+    if (!name) {
+      campaignMessage.className = "error";
+      campaignMessage.textContent = "Name the campaign first.";
+      campaignName.focus();
+      return;
+    }
+    try {
+      const campaignId = await campaignNamed(name);
+      const answer = await joinCampaign(campaignId, [...selected]);
+      campaignMessage.replaceChildren(`${answer.added} drive(s) added, ${answer.drive_count} in all: `,
+        el("a", { href: `/campaigns/${campaignId}` }, name));
+    } catch (error) {
+      campaignMessage.className = "error";
+      campaignMessage.textContent = `Not added: ${error.message}`;
+    }
+  }
+  campaignButton.addEventListener("click", addToCampaign);
+
   function visible() {
     const text = filter.value.trim().toLowerCase();
     return drives.filter((d) => {
@@ -157,6 +185,7 @@ export async function vehiclePage(vehicleId) {
 
   function updateButton() {
     calibrateButton.disabled = selected.size === 0;
+    campaignButton.disabled = selected.size === 0;
     calibrateButton.textContent = selected.size
       ? `Calibrate from ${selected.size} selected drive${selected.size > 1 ? "s" : ""}` : "Calibrate from selected drives";
   }
@@ -262,6 +291,8 @@ export async function vehiclePage(vehicleId) {
     el("h2", {}, "Resonance per drive"), plotNode,
     el("h2", { id: "drives", tabindex: "-1" }, "Drives"), el("div", { class: "inline" }, filter, " from ", from, " to ", to),
     el("div", { class: "inline calibrate needs-engineer" }, calibrateButton, note, calibrateMessage),
+    el("div", { class: "inline needs-engineer" }, campaignButton, campaignName, campaignSuggestions("campaign-names"),
+      campaignMessage),
     el("p", { class: "muted needs-engineer" }, "To calibrate, tick drives taken at nominal pressure (two minutes or more above ",
       "30 km/h each; they must agree with each other) and press the button. The new record becomes active."),
     pagerHolder,

@@ -121,3 +121,67 @@ def test_a_file_named_zip_that_is_none_is_refused_on_its_row(fleet, page, tmp_pa
     page.wait_for_selector("[data-file='export.zip'][data-state=rejected]", timeout=30_000)
     reason = page.locator("[data-file='export.zip'] .error").inner_text()
     assert reason == "not a zip archive (no end of central directory)", reason
+
+
+def campaign_drives(svc, name: str) -> tuple[int, set[int]]:
+    with svc.client() as api:
+        (campaign,) = api.get("/api/campaigns", params={"name": name}).json()
+        return campaign["id"], set(api.get(f"/api/campaigns/{campaign['id']}/drives").json())
+
+
+def test_a_zip_uploaded_into_a_named_campaign_puts_each_stored_drive_in_it(fleet, page, tmp_path):
+    svc, _ = fleet
+    vehicle_id = new_vehicle(svc)
+    archive = tmp_path / "runs.zip"
+    with zipfile.ZipFile(archive, "w") as zf:
+        zf.writestr("g.csv", csv_bytes(simulated(seconds=12.0, seed=136)))
+        zf.writestr("h.csv", csv_bytes(simulated(seconds=12.0, seed=137)))
+        zf.writestr("bad.csv", b"wheel,counter\nFL,12\nFL,banana\n")
+    open_page(page, svc.url + f"/vehicles/{vehicle_id}")
+    page.click("#upload-meta summary")
+    page.fill("#upload-campaign", "Zip campaign E2E")
+    page.set_input_files("#file-input", str(archive))
+
+    summary = wait_until_settled(page, 3)
+    assert summary.startswith("3 files: 2 done, 0 in progress, 1 failed"), summary
+    page.wait_for_function(
+        "() => document.querySelectorAll('#uploads .campaign-note a').length === 2",
+        timeout=30_000,
+    )
+    campaign_id, ids = campaign_drives(svc, "zip campaign e2e")
+    with svc.client() as api:
+        stored = {d["id"] for d in api.get("/api/drives", params={"vehicle_id": vehicle_id}).json()}
+    assert ids == stored and len(ids) == 2, (ids, stored)
+    note = page.locator("[data-file='runs.zip/g.csv'] .campaign-note a")
+    assert note.get_attribute("href") == f"/campaigns/{campaign_id}", note.inner_text()
+    assert page.locator("[data-file='runs.zip/bad.csv'] .campaign-note").count() == 0, (
+        "a refused file joins nothing"
+    )
+
+
+def test_drives_ticked_on_the_vehicle_page_join_a_campaign_made_on_the_campaigns_page(
+    fleet, page
+):
+    svc, ids = fleet
+    open_page(page, svc.url + "/campaigns")
+    page.fill("#campaign-name", "Ticked E2E")
+    page.fill("#campaign-threshold", "15")
+    page.click("#new-campaign button[type=submit]")
+    page.wait_for_url("**/campaigns/*")
+    made_id, before = campaign_drives(svc, "Ticked E2E")
+    assert before == set() and page.url.endswith(f"/campaigns/{made_id}"), page.url
+
+    open_page(page, svc.url + f"/vehicles/{ids['vehicle']}")
+    assert page.locator("#add-to-campaign").is_disabled(), "nothing ticked: nothing to add"
+    for drive_id in ids["drives"][:2]:
+        page.check(f"[data-select='{drive_id}']")
+    page.fill("#campaign-for-selected", "ticked e2e")  # any case: the same campaign
+    page.click("#add-to-campaign")
+    page.wait_for_selector("#campaign-message a")
+    message = page.locator("#campaign-message").inner_text()
+    assert message == "2 drive(s) added, 2 in all: ticked e2e", message
+    assert campaign_drives(svc, "Ticked E2E") == (made_id, set(ids["drives"][:2]))
+    with svc.client() as api:
+        threshold = api.get(f"/api/campaigns/{made_id}").json()["loss_threshold_pct"]
+    assert threshold == 15.0, threshold
+    assert page.console_errors == [], page.console_errors

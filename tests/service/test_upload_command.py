@@ -16,7 +16,7 @@ from tests.service.drive_files import compressed, csv_bytes, parquet_bytes, simu
 pytestmark = pytest.mark.service
 
 
-def upload(service, vehicle_id: int, *paths) -> subprocess.CompletedProcess:
+def upload(service, vehicle_id: int, *paths, options=()) -> subprocess.CompletedProcess:
     return subprocess.run(
         [
             sys.executable,
@@ -28,6 +28,7 @@ def upload(service, vehicle_id: int, *paths) -> subprocess.CompletedProcess:
             "--server",
             service.url,
             "--label-from-filename",
+            *options,
             *map(str, paths),
         ],
         cwd=REPO,
@@ -97,6 +98,64 @@ def test_a_zip_goes_up_member_by_member_and_a_damaged_member_is_named(fresh_serv
     with fresh_service.client() as api:
         drives = api.get("/api/drives", params={"vehicle_id": vehicle["id"]}).json()
     assert [(d["label"], d["status"]) for d in drives] == [("d.csv", "done")], drives
+
+
+def test_a_campaign_upload_makes_its_campaign_once_and_puts_every_drive_in_it(
+    fresh_service, tmp_path
+):
+    fresh_service.start_server()
+    with fresh_service.client() as api:
+        v70_id = api.post("/api/vehicles", json=v70()).json()["id"]
+        other_id = api.post("/api/vehicles", json=v70(name="second V70")).json()["id"]
+    first = tmp_path / "first"
+    first.mkdir()
+    (first / "a.csv").write_bytes(csv_bytes(simulated(seconds=12.0, seed=91)))
+    (first / "b.csv").write_bytes(csv_bytes(simulated(seconds=12.0, seed=92)))
+    second = tmp_path / "second.zip"
+    with zipfile.ZipFile(second, "w") as zf:
+        zf.writestr("c.csv", csv_bytes(simulated(seconds=12.0, seed=93)))
+
+    made = upload(fresh_service, v70_id, first, options=("--campaign", "Winter 2026"))
+    assert made.returncode == 0, made.stdout + made.stderr
+    with fresh_service.client() as api:
+        (campaign,) = api.get("/api/campaigns").json()
+        first_ids = api.get(f"/api/campaigns/{campaign['id']}/drives").json()
+    assert campaign["name"] == "Winter 2026" and len(first_ids) == 2, (campaign, first_ids)
+    assert (
+        f"campaign {campaign['id']}: 2 drive(s) added, 2 in all: "
+        f"{fresh_service.url}/campaigns/{campaign['id']}"
+    ) in made.stdout.splitlines(), made.stdout
+
+    # Another vehicle's drives and the name in another case: the same campaign.
+    again = upload(fresh_service, other_id, second, options=("--campaign", "winter 2026"))
+    assert again.returncode == 0, again.stdout + again.stderr
+    assert f"campaign {campaign['id']}: 1 drive(s) added, 3 in all" in again.stdout, again.stdout
+    # A file of the first vehicle's again: found by its bytes, in the campaign once.
+    repeat = upload(fresh_service, v70_id, first / "a.csv", options=("--campaign", "WINTER 2026"))
+    assert repeat.returncode == 0, repeat.stdout + repeat.stderr
+    assert "(these bytes were uploaded before)" in repeat.stdout, repeat.stdout
+    assert f"campaign {campaign['id']}: 0 drive(s) added, 3 in all" in repeat.stdout, repeat.stdout
+    with fresh_service.client() as api:
+        campaigns = api.get("/api/campaigns").json()
+        ids = api.get(f"/api/campaigns/{campaign['id']}/drives").json()
+        vehicles = {api.get(f"/api/drives/{d}").json()["vehicle_id"] for d in ids}
+    assert [c["id"] for c in campaigns] == [campaign["id"]], "no second campaign of that name"
+    assert len(ids) == 3 and set(first_ids) < set(ids), ids
+    assert vehicles == {v70_id, other_id}, vehicles
+
+
+def test_a_campaign_the_server_refuses_stops_the_upload_before_any_file(fresh_service, tmp_path):
+    fresh_service.start_server()
+    with fresh_service.client() as api:
+        vehicle_id = api.post("/api/vehicles", json=v70()).json()["id"]
+    drive = tmp_path / "a.csv"
+    drive.write_bytes(csv_bytes(simulated(seconds=12.0, seed=94)))
+    refused = upload(fresh_service, vehicle_id, drive, options=("--campaign", "x" * 201))
+    assert refused.returncode == 2, refused.stdout + refused.stderr
+    assert "campaign" in refused.stderr and "422" in refused.stderr, refused.stderr
+    with fresh_service.client() as api:
+        assert api.get("/api/drives", params={"vehicle_id": vehicle_id}).json() == []
+        assert api.get("/api/campaigns").json() == []
 
 
 def test_without_a_token_it_says_what_is_missing(tmp_path):
