@@ -138,17 +138,22 @@ def one_run(args: tuple[int, Scenario, int]) -> Run:
     )
 
 
-def run_all(seeds: int, nominal_drives: int, workers: int) -> list[Run]:
+def all_jobs(seeds: int, nominal_drives: int) -> list[tuple[int, Scenario, int]]:
+    """(vehicle index, scenario, seed) of every drive, the long ones first (so a pool does not
+    end waiting on one)."""
     jobs = []
     for v in range(len(VEHICLES)):
         for scenario in loss_scenarios():
             jobs += [(v, scenario, 100 + s) for s in range(seeds)]
         for scenario in nominal_scenarios():
             jobs += [(v, scenario, 500 + s) for s in range(nominal_drives)]
-    # Long drives first, so the pool does not end waiting on one.
     jobs.sort(key=lambda j: -j[1].duration_s)
+    return jobs
+
+
+def run_all(seeds: int, nominal_drives: int, workers: int) -> list[Run]:
     with ProcessPoolExecutor(max_workers=workers) as pool:
-        return list(pool.map(one_run, jobs, chunksize=1))
+        return list(pool.map(one_run, all_jobs(seeds, nominal_drives), chunksize=1))
 
 
 def _fmt_times(values: Sequence[float]) -> str:
@@ -270,12 +275,49 @@ def time_assessment(repeats: int = 30) -> dict[str, float]:
     return {k: statistics.median(v) * 1000 for k, v in timings.items()}
 
 
+def campaign_section(runs: list[Run], args: argparse.Namespace) -> list[str]:
+    """The same drives through the product's campaign API, compared wheel by wheel."""
+    from bench import detection_campaign as through
+
+    cases = [
+        through.Case(f"{VEHICLES[v].name} | {scenario.name} | {seed}", v, scenario, seed)
+        for v, scenario, seed in all_jobs(args.seeds, args.nominal_drives)
+    ]
+    via_api = through.run_through_campaign(cases, workers=args.workers)
+    table, disagreements = through.comparison(runs, via_api)
+    wheels = 4 * len(runs)
+    return [
+        "## The same drives through the campaign API",
+        "",
+        f"`--campaign`: all {len(runs)} drives uploaded as Parquet to a fresh server with "
+        f"{args.workers} worker processes, each vehicle calibrated there from the same "
+        "calibration drive, every drive's truth noted as an engineer would (the gauge's "
+        "readings before and after; a pressure event at a loss's start and end), put in one "
+        f"campaign (loss threshold {through.LOSS_THRESHOLD_PCT:g} %) and read from "
+        f"`GET /api/campaigns/{{id}}/outcomes`; {via_api['elapsed_s']:.0f} s in all. Each "
+        "wheel's class and detection time (s of the log from the loss's start) against the "
+        "direct computation above, which reads the simulator's truth (bench/detection_campaign.py "
+        f"says how). A wheel agrees when its class is the same and its time within "
+        f"{through.SAME_TIME_S:g} s.",
+        "",
+        *table,
+        "",
+        f"**{wheels - disagreements} of {wheels} wheels agree.**",
+        "",
+    ]
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--seeds", type=int, default=5, help="runs per loss scenario and vehicle")
     parser.add_argument("--nominal-drives", type=int, default=6, help="per scenario and vehicle")
     parser.add_argument("--workers", type=int, default=os.cpu_count() or 1)
     parser.add_argument("--no-service", action="store_true", help="skip the HTTP timing")
+    parser.add_argument(
+        "--campaign",
+        action="store_true",
+        help="also upload every drive to a server and compare its campaign's outcomes",
+    )
     parser.add_argument("--output", help="also write the report here (docs/detection.md)")
     args = parser.parse_args(argv)
     started = time.perf_counter()
@@ -317,6 +359,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         "share of the alarm threshold (1.0 would be a false warning).",
         "",
     ]
+    if args.campaign:
+        lines += campaign_section(runs, args)
     if not args.no_service:
         ms = time_assessment()
         lines += [
