@@ -40,7 +40,7 @@ from app.drives.repository import DriveRef
 from app.judgements import service as judgements
 from app.judgements import settings as detection_settings
 from app.markers import repository as markers
-from app.pipeline.detection import WARNING, DetectionConfig, DetectorState
+from app.pipeline.detection import WARNING, DetectionConfig, DetectorState, first_warnings_s
 from app.pipeline.judgement import judge_state, judge_wheels_against_each_other
 from app.pipeline.nominal import Nominal
 from app.pipeline.outcomes import (
@@ -392,13 +392,17 @@ def operating_curve(
     uncalibrated = {
         d.id: _wheel_against_wheel(d) for d in loaded.done if d.vehicle_id not in loaded.records
     }
+    # Each drive's warnings under every setting at once: its settings-free evidence is
+    # worked out once (pipeline.detection.first_warnings_s).
+    configs = [config for _, _, config in settings]
+    per_drive = {
+        d.id: first_warnings_s(drive_tracks[d.id], nominals[d.vehicle_id], configs)
+        for d in calibrated
+    }
     points = []
-    for threshold, scale, config in settings:
+    for k, (threshold, scale, config) in enumerate(settings):
         warned: dict[int, dict[str, float | None]] = dict(uncalibrated)
-        for drive in calibrated:
-            nominal = nominals[drive.vehicle_id]
-            state = DetectorState().after(drive_tracks[drive.id], nominal, config)
-            warned[drive.id] = _warning_times(state, nominal, config)
+        warned |= {drive_id: times[k] for drive_id, times in per_drive.items()}
         judged = _judge(loaded, warned)
         outcomes = [o for j in judged for o in j.outcomes.values()]
         scored = [o for o in outcomes if o.lossy]

@@ -514,10 +514,50 @@ def assess(
     return state.assessment(nominal, config)
 
 
+def first_warnings_s(
+    drive: DriveTracks, nominal: Nominal, configs: Sequence[DetectionConfig]
+) -> list[dict[str, float | None]]:
+    """When one drive, judged on its own, first warns on each of its wheels (s into the
+    drive; None: it does not) under each of `configs`: the times
+    ``DetectorState().after(drive, nominal, config).assessment(nominal, config)`` gives, for
+    a grid of settings at a fraction of the cost. Eq. (5.2)'s wheel-speed comparison, which
+    no tunable setting changes, is made once for all; each setting's steps are its own (the
+    threshold caps a step too, `_llr_step`), and only the first crossing of each test is
+    looked for, not a whole verdict."""
+    for i, config in enumerate(configs):
+        if not isinstance(config, DetectionConfig):
+            raise TypeError(f"configs[{i}] must be a DetectionConfig, got {type(config).__name__}")
+    epsilons: dict[tuple[float, float], tuple[NDArray[np.float64], NDArray[np.float64]]] = {}
+    out = []
+    for config in configs:
+        absolute, relative, _ = _drive_steps(drive, nominal, config, epsilons)
+        warned: dict[str, float | None] = dict.fromkeys(drive)
+        for tests in (absolute, relative):
+            for wheel, steps in tests.items():
+                at = _first_alarm_s(steps, config.threshold)
+                if at is not None and (warned[wheel] is None or at < warned[wheel]):
+                    warned[wheel] = at
+        out.append(warned)
+    return out
+
+
+def _first_alarm_s(steps: _DriveSteps, threshold: float) -> float | None:
+    """When a test's statistic, from 0, first reaches `threshold`; as `CusumState.after`
+    dates an alarm."""
+    order = np.argsort(steps.t_s, kind="stable")
+    hit = np.flatnonzero(cusum(steps.step[order]) >= threshold)
+    return round(float(steps.t_s[order][hit[0]]), 1) if hit.size else None
+
+
 def _drive_steps(
-    drive: DriveTracks, nominal: Nominal, config: DetectionConfig
+    drive: DriveTracks,
+    nominal: Nominal,
+    config: DetectionConfig,
+    epsilons: dict[tuple[float, float], tuple[NDArray[np.float64], NDArray[np.float64]]]
+    | None = None,
 ) -> tuple[dict[str, _DriveSteps], dict[str, _DriveSteps], dict[str, _DriveSteps]]:
-    """One drive's steps of each wheel's absolute, (fused) relative and wheel-radius test."""
+    """One drive's steps of each wheel's absolute, (fused) relative and wheel-radius test.
+    `epsilons` keeps eq. (5.2)'s comparison across calls on the same drive."""
     weight = 1.0 / config.estimates_per_window
     half_window = config.window_s / 2
     absolute, relative, radius = {}, {}, {}
@@ -532,7 +572,7 @@ def _drive_steps(
         absolute[wheel] = _DriveSteps(info_t, step, dev, std**2)
         bins = np.rint((track.t_s - config.block_s / 2) / config.block_s).astype(np.int64)
         grid[wheel] = (bins, dev, std**2)
-    rad = _radius_steps(drive, nominal, config)
+    rad = _radius_steps(drive, nominal, config, {} if epsilons is None else epsilons)
     for wheel, (bins, dev, var, step) in _relative(grid, nominal, config, weight).items():
         info_t = np.asarray((bins + 0.5) * config.block_s + half_window, dtype=np.float64)
         extra = np.zeros(step.size)
@@ -656,13 +696,19 @@ def _relative(
 
 
 def _radius_steps(
-    drive: DriveTracks, nominal: Nominal, config: DetectionConfig
+    drive: DriveTracks,
+    nominal: Nominal,
+    config: DetectionConfig,
+    epsilons: dict[tuple[float, float], tuple[NDArray[np.float64], NDArray[np.float64]]],
 ) -> tuple[NDArray[np.int64], dict[str, NDArray[np.float64]], NDArray, NDArray] | None:
     """Per 2-s block: the LLR step each wheel's loss would get from eq. (5.2)'s eps."""
     if nominal.radius is None:
         return None
     min_rad_s = config.min_speed_kmh / 3.6 / nominal.rolling_radius_m
-    t, eps = radius_epsilon(drive, block_s=config.block_s, min_speed_rad_s=min_rad_s)
+    key = (config.block_s, min_rad_s)
+    if key not in epsilons:
+        epsilons[key] = radius_epsilon(drive, block_s=config.block_s, min_speed_rad_s=min_rad_s)
+    t, eps = epsilons[key]
     if t.size == 0:
         return None
     cal = nominal.radius

@@ -17,6 +17,7 @@ from app.pipeline.detection import (
     _llr_step,
     assess,
     cusum,
+    first_warnings_s,
 )
 from app.pipeline.nominal import Nominal, learn_nominal
 from app.pipeline.vehicle import WHEELS
@@ -214,6 +215,43 @@ def test_a_state_read_back_from_its_arrays_continues_exactly_as_the_original(nom
     assert verdict.wheels["FR"].warning.drive_index == 2, "and one after it is raised"
     empty = DetectorState.from_arrays(DetectorState().to_arrays())
     assert empty.drives == 0 and empty.wheels == {}
+
+
+def test_a_grid_of_settings_warns_when_each_setting_judged_alone_does(nominal):
+    # Losses the settings disagree on (a slow leak, 1 Hz in one tire, all four a little low),
+    # a faster-rolling wheel for the fused radius test, and a nominal drive.
+    leak = {"RR": lambda t: -1.5 * np.clip((t - 60.0) / 400.0, 0.0, 1.0)}
+    drives = [
+        drive(seed=41, shift=leak, seconds=600.0),
+        drive(seed=42, shift={"FR": -1.0}, drift=0.3),
+        drive(seed=43, shift=dict.fromkeys(WHEELS, -0.9), drift=-0.3),
+        drive(seed=44),
+    ]
+    drives[1]["FR"] = faster(drives[1]["FR"], 1.002)
+    base = DetectionConfig()
+    grid = [
+        replace(
+            base,
+            threshold=threshold,
+            common_drift_hz=base.common_drift_hz * scale,
+            wheel_drift_hz=base.wheel_drift_hz * scale,
+        )
+        for scale in (0.5, 1.0, 1.5)
+        for threshold in (4.0, 10.0, 25.0)
+    ]
+    warned_somewhere = 0
+    for k, tracks in enumerate(drives):
+        fast = first_warnings_s(tracks, nominal, grid)
+        for config, times in zip(grid, fast, strict=True):
+            alone = DetectorState().after(tracks, nominal, config).assessment(nominal, config)
+            expected = {
+                w: None if v.warning is None else v.warning.at_s for w, v in alone.wheels.items()
+            }
+            assert times == expected, (k, config.threshold, config.common_drift_hz, times)
+            warned_somewhere += sum(t is not None for t in times.values())
+    assert warned_somewhere > 20, "the grid must hold settings that warn, or it shows nothing"
+    with pytest.raises(TypeError, match=r"configs\[1\] must be a DetectionConfig"):
+        first_warnings_s(drives[0], nominal, [base, {"threshold": 4.0}])
 
 
 def test_bad_configs_and_tracks():
