@@ -23,6 +23,7 @@ from app.campaigns.schemas import (
 )
 from app.core.deps import TOTAL_HEADER, Context, DefaultPaging, Id
 from app.core.types import NO_NUL
+from app.judgements import settings as detection_settings
 from app.pipeline import PIPELINE_VERSION
 from app.pipeline.outcomes import false_warnings_per_hour_upper
 
@@ -151,6 +152,7 @@ def campaign_operating_curve(campaign_id: Id, ctx: Context, _: Viewer) -> Operat
                 common_drift_hz=round(p.config.common_drift_hz, 4),
                 wheel_drift_hz=round(p.config.wheel_drift_hz, 4),
                 settings_key=p.config.key,
+                values=detection_settings.as_dict(p.config),
                 current=p.current,
                 lossy_wheels=p.lossy_wheels,
                 hits=p.hits,

@@ -178,6 +178,10 @@ class CurvePointRead(BaseModel):
     common_drift_hz: float
     wheel_drift_hz: float
     settings_key: str
+    values: dict[str, Any] = Field(
+        description="every tunable setting of this point: POST them to /api/detection-settings "
+        "to adopt it"
+    )
     current: bool = Field(description="the settings the product judges with now")
     lossy_wheels: int
     hits: int

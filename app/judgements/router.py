@@ -51,11 +51,12 @@ class Activated(BaseModel):
 
 
 def _read(record: DetectionSettings, active_for: list[int | None]) -> SettingsRead:
+    config = settings.config_of(record.values)
     return SettingsRead(
         id=record.id,
         note=record.note,
-        values=settings.as_dict(settings.config_of(record.values)),
-        settings_key=record.settings_key,
+        values=settings.as_dict(config),
+        settings_key=config.key,  # what the judgements are stored under
         created_at=record.created_at,
         active_for=active_for,
     )

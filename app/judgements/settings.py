@@ -68,6 +68,10 @@ def config_of(values: Mapping[str, Any]) -> DetectionConfig:
             raise BadInputError(f"values.{name} must be {want}")
         if is_int and not isinstance(value, int):
             raise BadInputError(f"values.{name} must be a whole number")
+    # JSON has one kind of number: 15 and 15.0 are the same setting and must get one key
+    # (`DetectionConfig.key` reprs each value), so a float setting is a float however sent.
+    floats = {f.name for f in fields(DetectionConfig) if f.type in (float, "float")}
+    values = {k: float(v) if k in floats else v for k, v in values.items()}
     try:
         return replace(DEFAULTS, **values)
     except (ValueError, TypeError) as exc:

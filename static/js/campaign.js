@@ -182,6 +182,8 @@ export async function campaignPage(campaignId) {
   draw();
   // The curve re-judges every drive 25 times (15 s at 100 drive-hours): asked for, not on every view.
   const curveNode = el("div", { class: "plot", id: "plot-curve" });
+  const curveSettings = el("div", {});
+  const adoptMessage = el("p", { id: "adopt-message", role: "status" });
   const curveButton = el("button", { type: "button", id: "curve-compute", class: "secondary" },
     `Compute it (${campaign.drive_count} drive(s) judged again 25 times)`);
   const counts = Object.entries(outcomes.classes).filter(([, n]) => n)
@@ -226,7 +228,7 @@ export async function campaignPage(campaignId) {
       el("h2", {}, "Operating curve"),
       el("p", { class: "muted" }, "The campaign judged again under other detection settings, from the stored ",
         "tracks: what a setting trades between finding losses sooner and false warnings."),
-      curveButton, curveNode),
+      curveButton, curveNode, curveSettings, adoptMessage),
     el("section", { class: "card", id: "outcomes" },
       el("h2", {}, "Each drive's outcome"),
       el("p", {}, el("label", { for: "outcome-filter" }, "Show "), filter),
@@ -239,10 +241,10 @@ export async function campaignPage(campaignId) {
           outcomes.not_judged.map((n) => `drive ${n.drive_id} (${n.reason})`).join("; "))
         : ""),
   );
-  curveButton.addEventListener("click", () => drawCurve(campaignId, curveNode, curveButton));
+  curveButton.addEventListener("click", () => drawCurve(campaignId, curveNode, curveButton, curveSettings, adoptMessage));
 }
 
-async function drawCurve(campaignId, curveNode, button) {
+async function drawCurve(campaignId, curveNode, button, below, message) {
   button.disabled = true;
   curveNode.replaceChildren(el("p", { class: "muted" }, "Judging the campaign again under 25 settings…"));
   await panel(curveNode, "operating curve", async () => {
@@ -261,6 +263,49 @@ async function drawCurve(campaignId, curveNode, button) {
         xanchor: "left", showarrow: false, text: l.name, font: { size: 10, color: "#a3261b" } })),
       legend: { orientation: "h", y: -0.25 },
     });
+    below.replaceChildren(settingsTable(campaignId, curve,
+      () => drawCurve(campaignId, curveNode, button, below, message), message));
   });
   button.disabled = false;
+}
+
+// Every setting of the curve as a row; an admin adopts one for the fleet in one click (a new,
+// audited settings record, activated: the fleet's drives are judged again under it).
+export function settingsTable(campaignId, curve, redraw, message) {
+  const rate = (p) => (p.detection_rate === null ? "—" : `${fmt(100 * p.detection_rate, 0)} %`);
+  const rows = curve.points.map((p) => el("tr", { class: p.current ? "current" : "", "data-key": p.settings_key },
+    el("td", {}, fmt(p.threshold, 1)),
+    el("td", {}, `×${fmt(p.allowance_scale, 2)}`),
+    el("td", { class: "nowrap" }, `${fmt(p.common_drift_hz, 3)} / ${fmt(p.wheel_drift_hz, 3)} Hz`),
+    el("td", {}, `${rate(p)} (${p.hits} of ${p.lossy_wheels})`),
+    el("td", {}, duration(p.median_detection_driving_s)),
+    el("td", {}, `${p.false_warnings} (≤ ${fmt(p.false_warnings_per_hour_upper_95, 1)}/h)`),
+    el("td", {}, p.current ? el("span", { class: "status done" }, "current")
+      : el("button", { type: "button", class: "secondary needs-admin", "data-adopt": p.settings_key,
+                       onclick: () => adopt(p) }, "Adopt for the fleet"))));
+  async function adopt(point) {
+    message.className = "";
+    message.textContent = "Adopting…";
+    try {
+      const record = await api("/api/detection-settings", {
+        method: "POST", headers: { "content-type": "application/json" },
+        body: JSON.stringify({ values: point.values,
+          note: `adopted from campaign ${campaignId}'s operating curve: threshold ${point.threshold}, `
+            + `allowances x${point.allowance_scale}` }),
+      });
+      const done = await api(`/api/detection-settings/${record.id}/activate`, {
+        method: "POST", headers: { "content-type": "application/json" }, body: "{}",
+      });
+      await redraw();
+      message.textContent = `Settings #${record.id} are the fleet's now; ${done.rejudging_vehicles} vehicle(s) `
+        + "being judged again.";
+    } catch (error) {
+      message.className = "error";
+      message.textContent = `Not adopted: ${error.message}`;
+    }
+  }
+  return el("div", { id: "curve-settings", class: "scroll" }, el("table", { class: "settings" },
+      el("thead", {}, el("tr", {}, ["Threshold", "Allowances", "Common / wheel allowance", "Detected",
+        "Median detection (driving)", "False warnings", ""].map((h) => el("th", { scope: "col" }, h)))),
+      el("tbody", {}, rows)));
 }

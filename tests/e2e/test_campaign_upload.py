@@ -159,9 +159,7 @@ def test_a_zip_uploaded_into_a_named_campaign_puts_each_stored_drive_in_it(fleet
     )
 
 
-def test_drives_ticked_on_the_vehicle_page_join_a_campaign_made_on_the_campaigns_page(
-    fleet, page
-):
+def test_drives_ticked_on_the_vehicle_page_join_a_campaign_made_on_the_campaigns_page(fleet, page):
     svc, ids = fleet
     open_page(page, svc.url + "/campaigns")
     page.fill("#campaign-name", "Ticked E2E")

@@ -1,4 +1,5 @@
 import html
+import re
 
 import numpy as np
 import pytest
@@ -346,3 +347,35 @@ def test_campaign_report_shows_the_apis_outcomes_and_verdicts(fleet, page, tmp_p
     silent = sum(1 for _, _, c in want if c == "correct_silence")
     assert page.locator("#outcomes tbody tr").count() == silent
     assert page.console_errors == []
+
+
+def test_an_admin_adopts_a_point_of_the_operating_curve_for_the_fleet(fleet, page):
+    svc, ids = fleet
+    with svc.client() as api:
+        campaign = api.post("/api/campaigns", json={"name": "e2e adopt"}).json()
+        api.post(f"/api/campaigns/{campaign['id']}/drives", json={"drive_ids": ids["drives"]})
+    open_page(page, svc.url + f"/campaigns/{campaign['id']}")
+    page.click("#curve-compute")
+    page.wait_for_selector("#curve-settings tbody tr")
+    rows = page.locator("#curve-settings tbody tr")
+    assert rows.count() == 25, "one row per setting of the curve"
+    assert page.locator("#curve-settings tr.current").count() == 1, "the settings in use marked"
+    chosen = page.locator("#curve-settings [data-adopt]").nth(3)
+    key = chosen.get_attribute("data-adopt")
+    try:
+        chosen.click()
+        page.wait_for_selector(f"#curve-settings tr.current[data-key='{key}']")
+        message = page.locator("#adopt-message").inner_text()
+        assert re.fullmatch(
+            r"Settings #\d+ are the fleet's now; \d+ vehicle\(s\) being judged again\.", message
+        ), message
+        with svc.client() as api:
+            records = api.get("/api/detection-settings").json()
+            fleet_record = next(r for r in records if None in r["active_for"])
+        assert fleet_record["settings_key"] == key, (fleet_record, key)
+        assert "operating curve" in fleet_record["note"], fleet_record
+        assert page.console_errors == [], page.console_errors
+    finally:  # the module's other tests judge under the code's defaults
+        with svc.client() as api:
+            defaults = api.post("/api/detection-settings", json={"values": {}}).json()
+            api.post(f"/api/detection-settings/{defaults['id']}/activate", json={})

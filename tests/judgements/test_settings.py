@@ -73,3 +73,15 @@ def test_a_bad_record_is_refused_naming_the_setting_and_stores_nothing(db, value
     with pytest.raises(BadInputError, match=names):
         detection_settings.create(db=db, actor=ADMIN, values=values, note=None)
     assert detection_settings.list_all(db=db, limit=10, offset=0)[1] == 0
+
+
+def test_a_setting_sent_as_15_or_as_15_point_0_is_one_setting_with_one_key(db):
+    # JSON (and a browser's JSON.stringify) writes 15.0 as 15: the key must not tell them apart,
+    # or a record adopted from the operating curve is never the point it came from.
+    whole = detection_settings.create(db=db, actor=ADMIN, values={"threshold": 15}, note=None)
+    real = detection_settings.create(db=db, actor=ADMIN, values={"threshold": 15.0}, note=None)
+    expected = DetectionConfig(threshold=15.0).key
+    assert whole.settings_key == real.settings_key == expected, (whole.settings_key, expected)
+    same_as_defaults = detection_settings.config_of({"recent_s": 300, "min_estimates": 5})
+    assert same_as_defaults.key == DetectionConfig().key, "the defaults, however written"
+    assert isinstance(detection_settings.config_of({"min_estimates": 5}).min_estimates, int)
