@@ -4,6 +4,8 @@ import json
 import re
 from pathlib import Path
 
+from app.campaigns.models import NAME_MAX_CHARS
+from app.campaigns.schemas import DESCRIPTION_MAX_CHARS
 from app.drives.models import LABEL_MAX_CHARS, DriveStatus
 from app.pipeline.detection import Status
 from app.pipeline.judgement import Basis
@@ -45,7 +47,9 @@ def test_the_label_limit_is_the_servers():
     found = re.search(r"export const LABEL_MAX_CHARS = (\d+);", UTIL_JS)
     assert found and int(found.group(1)) == LABEL_MAX_CHARS
     scripts = (Path(__file__).resolve().parents[1] / "static" / "js").glob("*.js")
-    spelled = [p.name for p in scripts if f"maxlength: {LABEL_MAX_CHARS}" in p.read_text()]
+    spelled = [
+        p.name for p in scripts if re.search(rf"maxlength: {LABEL_MAX_CHARS}\b", p.read_text())
+    ]
     assert not spelled, f"use LABEL_MAX_CHARS in {spelled}"
 
 
@@ -54,3 +58,12 @@ def test_no_page_spells_a_status_out():
     quoted = re.compile(r"status [!=]== \"")
     offenders = [p.name for p in scripts if quoted.search(p.read_text())]
     assert not offenders, f"compare against STATUS.<name> instead: {offenders}"
+
+
+def test_the_campaign_limits_are_the_servers():
+    for name, value in (
+        ("CAMPAIGN_NAME_MAX_CHARS", NAME_MAX_CHARS),
+        ("CAMPAIGN_DESCRIPTION_MAX_CHARS", DESCRIPTION_MAX_CHARS),
+    ):
+        found = re.search(rf"export const {name} = (\d+);", UTIL_JS)
+        assert found and int(found.group(1)) == value, name

@@ -10,7 +10,8 @@ from app.core.types import Text, UtcDateTime, not_nullable, numbers_only
 from app.pipeline.outcomes import OutcomeClass
 
 Name = Annotated[Text, Field(min_length=1, max_length=NAME_MAX_CHARS)]
-Description = Annotated[Text, Field(max_length=5000)]
+DESCRIPTION_MAX_CHARS = 5000
+Description = Annotated[Text, Field(max_length=DESCRIPTION_MAX_CHARS)]
 Percent = Annotated[float, Field(gt=0, lt=100)]
 MAX_DRIVES_PER_REQUEST = 1000
 

@@ -1,7 +1,7 @@
 // Campaigns: the list, and one campaign's report - each drive's outcome against its truth, the
 // procedures' verdicts, the detection table and the false warnings per hour. Every number is
 // the server's (GET /api/campaigns/{id}/outcomes); this module only lays it out.
-import { api, apiPage, el, fmt, OUTCOME, panel, plot, setMain, when } from "./util.js";
+import { api, CAMPAIGN_DESCRIPTION_MAX_CHARS, CAMPAIGN_NAME_MAX_CHARS, apiPage, el, fmt, OUTCOME, panel, plot, setMain, when } from "./util.js";
 
 // How each outcome class reads (app/pipeline/outcomes.py OutcomeClass).
 export const OUTCOME_TEXT = Object.freeze({
@@ -127,8 +127,8 @@ export async function campaignsPage() {
 
 // A new, empty campaign (engineers): its drives come from uploads and vehicle pages.
 function newCampaignForm() {
-  const name = el("input", { id: "campaign-name", required: true, maxlength: 200, placeholder: "e.g. winter validation 2026" });
-  const description = el("input", { id: "campaign-description", maxlength: 5000 });
+  const name = el("input", { id: "campaign-name", required: true, maxlength: CAMPAIGN_NAME_MAX_CHARS, placeholder: "e.g. winter validation 2026" });
+  const description = el("input", { id: "campaign-description", maxlength: CAMPAIGN_DESCRIPTION_MAX_CHARS });
   const threshold = el("input", { id: "campaign-threshold", type: "number", min: 0.5, max: 99, step: 0.5, value: 10 });
   const message = el("p", { id: "campaign-message", role: "status" });
   const form = el("form", { class: "card needs-engineer", id: "new-campaign" },

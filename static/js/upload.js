@@ -1,5 +1,5 @@
 import { me } from "./session.js";
-import { api, el, LABEL_MAX_CHARS, STATUS, statusBadge } from "./util.js";
+import { api, CAMPAIGN_NAME_MAX_CHARS, el, LABEL_MAX_CHARS, STATUS, statusBadge } from "./util.js";
 import { pressureInputs } from "./manage.js";
 import { isLeftover, isZip, zipEntries } from "./zip.js";
 import { campaignNamed, campaignSuggestions, joinCampaign } from "./campaign.js";
@@ -28,7 +28,7 @@ export function uploadBox(vehicleId, onChange) {
   const pressures = pressureInputs("upload");
   const nameAsLabel = el("input", { id: "upload-label-from-name", type: "checkbox" });
   // A campaign upload: every drive of the next drop joins this campaign (made if new).
-  const campaign = el("input", { id: "upload-campaign", list: "upload-campaign-names", maxlength: 200,
+  const campaign = el("input", { id: "upload-campaign", list: "upload-campaign-names", maxlength: CAMPAIGN_NAME_MAX_CHARS,
                                  placeholder: "e.g. winter validation 2026" });
   const meta = el("details", { class: "manage", id: "upload-meta" },
     el("summary", {}, "Campaign, label, start time and measured pressures for the next upload"),

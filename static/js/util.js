@@ -51,6 +51,8 @@ export const OUTCOME = Object.freeze({
   wrong_wheel: "wrong_wheel", no_truth: "no_truth",
 });
 export const LABEL_MAX_CHARS = 500;  // app/drives/models.py
+export const CAMPAIGN_NAME_MAX_CHARS = 200;  // app/campaigns/models.py NAME_MAX_CHARS
+export const CAMPAIGN_DESCRIPTION_MAX_CHARS = 5000;  // app/campaigns/schemas.py
 export const WHEEL_COLORS = { FL: "#1f77b4", FR: "#ff7f0e", RL: "#2ca02c", RR: "#d62728" };
 
 export function fmt(value, digits = 2) {

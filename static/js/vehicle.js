@@ -1,4 +1,4 @@
-import { api, apiPage, BASIS, el, fmt, plot, plotText, setMain, STATUS, statusBadge, WHEELS, when } from "./util.js";
+import { api, CAMPAIGN_NAME_MAX_CHARS, apiPage, BASIS, el, fmt, plot, plotText, setMain, STATUS, statusBadge, WHEELS, when } from "./util.js";
 import { calibrateHint, verdictTable, wheelChip } from "./pressure.js";
 import { vehicleEditor } from "./manage.js";
 import { uploadBox } from "./upload.js";
@@ -26,7 +26,7 @@ export async function vehiclePage(vehicleId) {
     "Calibrate from selected drives");
   const calibrateMessage = el("span", { id: "calibrate-message", role: "status" });
   // The same selection into a campaign, named (made if new): a campaign of chosen drives.
-  const campaignName = el("input", { id: "campaign-for-selected", list: "campaign-names", maxlength: 200,
+  const campaignName = el("input", { id: "campaign-for-selected", list: "campaign-names", maxlength: CAMPAIGN_NAME_MAX_CHARS,
                                      placeholder: "campaign name", "aria-label": "campaign to add the selected drives to" });
   const campaignButton = el("button", { type: "button", id: "add-to-campaign", class: "secondary", disabled: true },
     "Add selected to campaign");
