@@ -14,12 +14,13 @@ from collections.abc import Callable, Sequence
 
 from sqlalchemy.orm import Session
 
-from app.calibrations import repository
+from app.calibrations import learning, repository
 from app.calibrations.models import Calibration
 from app.calibrations.schemas import (
     AlarmRead,
     AssessmentRead,
     CusumRead,
+    LearningRead,
     RadiusEvidenceRead,
     RadiusIndicator,
     ResonanceIndicators,
@@ -151,7 +152,30 @@ def _statuses(
                 wake(vehicle.id)
         result.pending_drive_ids = drives_now.pending
         out[vehicle.id] = result
+    for vehicle_id, open_learning in learning.current(session, ids).items():
+        if vehicle_id in out:
+            read = learning_read(open_learning)
+            out[vehicle_id].learning = read
+            # Learning, not "never calibrated": say what it waits for.
+            notes = [n for n in out[vehicle_id].notes if n != NO_CALIBRATION]
+            out[vehicle_id].notes = notes
+            notes.insert(0, read.text)
+            if read.refusal:
+                out[vehicle_id].notes.insert(1, f"not learned yet: {read.refusal}")
     return out
+
+
+def learning_read(open_learning: learning.Learning) -> LearningRead:
+    return LearningRead(
+        since_drive_id=open_learning.since_drive_id,
+        since=open_learning.since,
+        reason=open_learning.reason,
+        driving_s=open_learning.driving_s,
+        required_s=open_learning.required_s,
+        drive_ids=open_learning.drive_ids,
+        refusal=open_learning.refusal,
+        text=open_learning.progress_text,
+    )
 
 
 def _from_standing(

@@ -1,6 +1,7 @@
 from __future__ import annotations
 
 from datetime import datetime
+from enum import StrEnum
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
@@ -12,6 +13,12 @@ from app.pipeline.nominal import Nominal
 
 if TYPE_CHECKING:  # its module loads scipy.signal and numba: only where priors are built
     from app.pipeline.tooth_errors import ToothErrorPrior
+
+
+class CalibrationOrigin(StrEnum):
+    manual = "manual"
+    auto = "auto"
+    swap = "swap"
 
 
 class Calibration(Base):
@@ -43,6 +50,10 @@ class Calibration(Base):
     nominal: Mapped[dict[str, Any]] = mapped_column(JSON)
     # wheel -> {"tooth_errors_rad": [...], "tooth_error_std_rad": [...]}
     tooth_errors: Mapped[dict[str, Any]] = mapped_column(JSON)
+    # Where it came from: an engineer's choice of drives, learned by itself after a reset or a
+    # tire change ("auto", `evidence` says what started it), or a swap applied ("swap").
+    source: Mapped[str] = mapped_column(String(10), default=CalibrationOrigin.manual)
+    evidence: Mapped[dict[str, Any] | None] = mapped_column(JSON, nullable=True)
 
     def learned_nominal(self) -> Nominal:
         return Nominal.from_dict(self.nominal)
@@ -73,7 +84,9 @@ class Calibration(Base):
 
 class CalibrationActivation(Base):
     """Append-only: the vehicle's active calibration is the one of its latest activation, so
-    rolling back adds a row and the history of what was active when stays."""
+    rolling back adds a row and the history of what was active when stays. An activation of
+    no calibration (`calibration_id` None) is a vehicle learning its tires anew: nothing
+    judges against the old ones."""
 
     __tablename__ = "calibration_activation"
     __table_args__ = ({"sqlite_autoincrement": True},)
@@ -82,5 +95,35 @@ class CalibrationActivation(Base):
     vehicle_id: Mapped[int] = mapped_column(
         ForeignKey("vehicle.id", ondelete="CASCADE"), index=True
     )
-    calibration_id: Mapped[int] = mapped_column(ForeignKey("calibration.id", ondelete="CASCADE"))
+    calibration_id: Mapped[int | None] = mapped_column(
+        ForeignKey("calibration.id", ondelete="CASCADE"), nullable=True
+    )
     activated_at: Mapped[datetime] = mapped_column(DateTime, default=utcnow)
+
+
+class VehicleLearning(Base):
+    """A vehicle learning its tires by itself (a reset, a tire change): the drives recorded
+    from `since` on are learned from until the calibration's criteria hold, then the record
+    it learned (`calibration_id`) ends it. The worker keeps `driving_s` (the progress),
+    `drive_ids` (what it would learn from) and `refusal` (why it will not finish yet) up to
+    date; a status reads them, it never learns itself."""
+
+    __tablename__ = "vehicle_learning"
+    __table_args__ = ({"sqlite_autoincrement": True},)
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    vehicle_id: Mapped[int] = mapped_column(
+        ForeignKey("vehicle.id", ondelete="CASCADE"), index=True
+    )
+    reason: Mapped[str] = mapped_column(String(20))  # "reset", or the change that started it
+    note: Mapped[str | None] = mapped_column(Text, nullable=True)
+    evidence: Mapped[dict[str, Any] | None] = mapped_column(JSON, nullable=True)
+    started_at: Mapped[datetime] = mapped_column(DateTime, default=utcnow)
+    since: Mapped[datetime] = mapped_column(DateTime)
+    driving_s: Mapped[float] = mapped_column(Float, default=0.0)
+    drive_ids: Mapped[list[int]] = mapped_column(JSON, default=list)
+    refusal: Mapped[str | None] = mapped_column(Text, nullable=True)
+    ended_at: Mapped[datetime | None] = mapped_column(DateTime, nullable=True)
+    calibration_id: Mapped[int | None] = mapped_column(
+        ForeignKey("calibration.id", ondelete="SET NULL"), nullable=True
+    )

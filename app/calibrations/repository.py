@@ -3,11 +3,12 @@
 from __future__ import annotations
 
 from collections.abc import Sequence
+from datetime import datetime
 
 from sqlalchemy import func, select
 from sqlalchemy.orm import Session
 
-from app.calibrations.models import Calibration, CalibrationActivation
+from app.calibrations.models import Calibration, CalibrationActivation, VehicleLearning
 
 
 def get(session: Session, calibration_id: int) -> Calibration | None:
@@ -65,3 +66,24 @@ def activate(session: Session, calibration: Calibration) -> None:
         CalibrationActivation(vehicle_id=calibration.vehicle_id, calibration_id=calibration.id)
     )
     session.flush()
+
+
+def open_learning(session: Session, vehicle_id: int) -> VehicleLearning | None:
+    return session.scalars(
+        select(VehicleLearning)
+        .where(VehicleLearning.vehicle_id == vehicle_id, VehicleLearning.ended_at.is_(None))
+        .order_by(VehicleLearning.id.desc())
+        .limit(1)
+    ).first()
+
+
+def end_learning(
+    session: Session, vehicle_id: int, *, calibration_id: int | None, at: datetime
+) -> None:
+    """End the vehicle's open learning, if any: a record activated (learned, made by hand or
+    rolled back to) ends it, and so does a reset that starts it again."""
+    learning = open_learning(session, vehicle_id)
+    if learning is not None:
+        learning.ended_at = at
+        learning.calibration_id = calibration_id
+        session.flush()

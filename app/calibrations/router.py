@@ -3,8 +3,15 @@ from __future__ import annotations
 from fastapi import APIRouter, Response, status
 
 from app.auth.deps import Engineer, Viewer
-from app.calibrations import assessment, service
-from app.calibrations.schemas import AssessmentRead, CalibrationCreate, CalibrationRead
+from app.calibrations import assessment, learning, service
+from app.calibrations.schemas import (
+    AssessmentRead,
+    CalibrationCreate,
+    CalibrationRead,
+    LearningRead,
+    ResetCreate,
+)
+from app.core.db import as_stored_time
 from app.core.deps import TOTAL_HEADER, Context, DefaultPaging, Id
 
 router = APIRouter(tags=["calibrations"])
@@ -56,6 +63,28 @@ def activate_calibration(calibration_id: Id, ctx: Context, actor: Engineer) -> C
     return service.activate(
         db=ctx.db, actor=actor, calibration_id=calibration_id, rejudge=ctx.queue.rejudge
     )
+
+
+@router.post(
+    "/api/vehicles/{vehicle_id}/reset",
+    status_code=status.HTTP_202_ACCEPTED,
+    response_model=LearningRead,
+)
+def reset_vehicle(vehicle_id: Id, data: ResetCreate, ctx: Context, actor: Engineer) -> LearningRead:
+    """Tires changed or inflated: learn them again (the driver's reset button). The active
+    calibration stops judging at once (activating it again rolls back); the drives driven
+    from `since` on are learned from by a worker, and the new record (source "auto") becomes
+    active by itself once 5 min of driving agree and no tire looks or measures low. Meanwhile
+    each drive is judged wheel against wheel."""
+    started = learning.reset(
+        db=ctx.db,
+        actor=actor,
+        vehicle_id=vehicle_id,
+        note=data.note,
+        since=as_stored_time(data.since),
+        rejudge=ctx.queue.rejudge,
+    )
+    return assessment.learning_read(started)
 
 
 @router.get("/api/drives/{drive_id}/assessment", response_model=AssessmentRead)

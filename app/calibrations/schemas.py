@@ -1,6 +1,6 @@
 from __future__ import annotations
 
-from typing import Annotated, Any
+from typing import Annotated, Any, Literal
 
 from pydantic import BaseModel, ConfigDict, Field, field_validator
 
@@ -71,6 +71,37 @@ class CalibrationRead(BaseModel):
     wheel_radius: dict[str, Any] | None = Field(
         description="eq. (5.2)'s eps = w_FL/w_FR - w_RL/w_RR at nominal, with its scatter"
     )
+    source: Literal["manual", "auto", "swap"] = Field(
+        description="manual: learned from drives an engineer chose; auto: learned by itself "
+        "after a reset or a tire change; swap: a wheel swap applied to the record before"
+    )
+    evidence: dict[str, Any] | None = Field(
+        default=None, description="what started an automatic record (the learning, its drives)"
+    )
+
+
+class ResetCreate(BaseModel):
+    model_config = ConfigDict(extra="forbid")
+
+    note: Text | None = Field(default=None, max_length=2000, description="e.g. new winter tires")
+    since: UtcDateTime | None = Field(
+        default=None,
+        description="the tires were changed (or inflated) then: drives driven from then on "
+        "are learned from; now, unless given",
+    )
+
+
+class LearningRead(BaseModel):
+    since_drive_id: int | None = Field(description="the first drive learned from, if any yet")
+    since: UtcDateTime = Field(description="drives driven from then on are learned from")
+    reason: str = Field(description='"reset", or the change that started it')
+    driving_s: float = Field(description="learnable driving so far (above the minimum speed)")
+    required_s: float
+    drive_ids: list[int] = Field(description="the drives it would learn from")
+    refusal: str | None = Field(
+        default=None, description="why it will not finish yet although the driving is in"
+    )
+    text: str = Field(description='e.g. "learning: 3.2 of 5 min of driving above ..."')
 
 
 class AlarmRead(BaseModel):
@@ -180,4 +211,9 @@ class AssessmentRead(BaseModel):
         "the verdict is of the drives before them, and a worker is judging them now",
     )
     notes: list[str] = Field(default_factory=list)
+    learning: LearningRead | None = Field(
+        default=None,
+        description="the vehicle is learning its tires by itself (after a reset or a tire "
+        "change): meanwhile each drive is judged wheel against wheel",
+    )
     wheels: dict[str, WheelAssessment]

@@ -17,7 +17,7 @@ from app.calibrations import repository
 from app.calibrations.models import Calibration
 from app.calibrations.schemas import CalibrationCreate, CalibrationRead, CalibrationWheel
 from app.core.config import Settings
-from app.core.db import Database
+from app.core.db import Database, utcnow
 from app.core.errors import BadInputError, ConflictError, found
 from app.drives import repository as drives_repository
 from app.drives.models import Drive, DriveStatus
@@ -75,16 +75,17 @@ def create(
             vehicle_id=vehicle_id,
             note=data.note,
             drive_ids=list(data.drive_ids),
-            sources=[_source(d) for d in chosen],
+            sources=[source_of(d) for d in chosen],
             teeth=vehicle.teeth,
             clock_period_s=vehicle.clock_period_s,
             rolling_radius_m=radius_m,
             pipeline_version=PIPELINE_VERSION,
         )
-        record.learned(nominal, _pooled_tooth_errors(nominal, chosen, stored))
+        record.learned(nominal, pooled_tooth_errors(nominal, chosen, stored))
         previous = repository.active_id(session, vehicle_id)
         repository.add(session, record)
         repository.activate(session, record)
+        repository.end_learning(session, vehicle_id, calibration_id=record.id, at=utcnow())
         audit.record(
             session,
             actor,
@@ -103,7 +104,7 @@ def create(
     return to_read(record, active_id=record.id)
 
 
-def _pooled_tooth_errors(
+def pooled_tooth_errors(
     nominal: Nominal, chosen: Sequence[Drive], stored: dict[int, dict[str, StoredWheel]]
 ) -> dict[str, ToothErrorPrior]:
     """Each wheel's tooth errors pooled over the calibration's drives."""
@@ -151,7 +152,7 @@ def _usable_drive(drive: Drive | None, drive_id: int, vehicle: Vehicle) -> Drive
     return drive
 
 
-def _source(drive: Drive) -> dict[str, Any]:
+def source_of(drive: Drive) -> dict[str, Any]:
     return {
         "drive_id": drive.id,
         "label": drive.label,
@@ -197,6 +198,8 @@ def to_read(record: Calibration, *, active_id: int | None) -> CalibrationRead:
         pipeline_version=record.pipeline_version,
         wheels=wheels,
         wheel_radius=radius,
+        source=record.source or "manual",
+        evidence=record.evidence,
     )
 
 
@@ -231,6 +234,9 @@ def activate(
         previous = repository.active_id(session, record.vehicle_id)
         if previous != record.id:
             repository.activate(session, record)
+            repository.end_learning(
+                session, record.vehicle_id, calibration_id=record.id, at=utcnow()
+            )
             audit.record(
                 session,
                 actor,

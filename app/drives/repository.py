@@ -120,6 +120,29 @@ def drive_refs_of(session: Session, vehicle_ids: Sequence[int]) -> dict[int, lis
     return refs
 
 
+def done_refs_since(
+    session: Session, vehicle_id: int, since: datetime, *, limit: int
+) -> list[DriveRef]:
+    """The vehicle's newest `limit` done drives whose spec fits, driven at `since` or later,
+    in time order: what a vehicle learning its tires learns from, bounded whatever its
+    history."""
+    when = func.coalesce(Drive.started_at, Drive.created_at)
+    no_warnings = or_(Drive.warnings.is_(None), cast(Drive.warnings, String).in_(("null", "[]")))
+    rows = session.connection().execute(
+        select(Drive.id, type_coerce(when, DateTime), Drive.status, Drive.claim_generation)
+        .where(
+            Drive.vehicle_id == vehicle_id,
+            Drive.status == DriveStatus.done,
+            no_warnings,
+            when >= since,
+        )
+        .order_by(when.desc(), Drive.id.desc())
+        .limit(limit)
+    )
+    refs = [DriveRef(i, driven, status, True, generation) for i, driven, status, generation in rows]
+    return refs[::-1]
+
+
 def wheel_names_of(session: Session, drive_ids: Sequence[int]) -> dict[int, list[str]]:
     """The wheels of each of these drives, one query."""
     out: dict[int, list[str]] = {drive_id: [] for drive_id in drive_ids}

@@ -16,6 +16,7 @@ from typing import TYPE_CHECKING, TypeVar
 import numpy as np
 from sqlalchemy.exc import InterfaceError, OperationalError
 
+from app.calibrations import learning
 from app.calibrations import repository as calibrations
 from app.core.config import Settings
 from app.core.db import Database, utcnow
@@ -307,7 +308,12 @@ def rejudge_vehicle(
         if target is None:
             with db.read_session() as session:
                 target = repository.vehicle_of(session, drive_id)
-        return 0 if target is None else judgements.rejudge(db, target)
+        if target is None:
+            return 0
+        # A vehicle learning its tires learns first, so that its drives are judged under
+        # the record it may have learned now.
+        learning.advance(db=db, settings=settings, vehicle_id=target)
+        return judgements.rejudge(db, target)
 
     try:
         return with_retries(settings, "judging", work)
