@@ -83,13 +83,23 @@ function addVehicleForm() {
 
 // The server's verdict on the vehicle's tires now, and what it was judged against.
 function tireChips(status) {
+  const learning = status.learning ? [learningLine(status.learning)] : [];
   if (!status.drive_ids.length && status.basis !== BASIS.calibration) {
-    return [el("span", { class: "muted" }, "no processed drive yet")];
+    return [el("span", { class: "muted" }, "no processed drive yet"), ...learning];
   }
   const basis = status.basis === BASIS.calibration
     ? `vs calibration #${status.calibration_id}, ${status.drive_ids.length} drive(s) since`
-    : "not calibrated: wheels vs each other, last drive";
+    : status.learning ? "while learning: wheels vs each other, last drive"
+      : "not calibrated: wheels vs each other, last drive";
   const rejudging = status.rejudging_drives
     ? [el("div", { class: "muted rejudging" }, `re-judging ${status.rejudging_drives} drive(s)…`)] : [];
-  return [...wheelChips(status), el("div", { class: "muted" }, basis), ...rejudging];
+  return [...wheelChips(status), el("div", { class: "muted" }, basis), ...learning, ...rejudging];
+}
+
+// "learning: 3.2 of 5 min of driving …", and why it will not finish where something stops it.
+export function learningLine(learning) {
+  return el("div", { class: `learning${learning.refusal ? " refused" : ""}`, title: learning.refusal || "" },
+    el("span", { class: "chip state-learning" }, "learning"), " ",
+    `${fmt(learning.driving_s / 60, 1)} of ${fmt(learning.required_s / 60, 0)} min of driving`,
+    learning.refusal ? el("div", { class: "error" }, `not learned yet: ${learning.refusal}`) : "");
 }

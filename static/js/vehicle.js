@@ -5,6 +5,10 @@ import { uploadBox } from "./upload.js";
 import { historyPanel } from "./history.js";
 import { reprocessPanel } from "./reprocess.js";
 import { campaignNamed, campaignSuggestions, joinCampaign } from "./campaign.js";
+import { learningLine } from "./fleet.js";
+
+// Where a calibration record came from (app/calibrations/models.py CalibrationOrigin).
+const SOURCE_TEXT = { manual: "by hand", auto: "learned by itself", swap: "a wheel swap applied" };
 
 // The drive table shows a page of the vehicle's drives (oldest first, the newest page first).
 const PAGE = 100;
@@ -86,10 +90,46 @@ export async function vehiclePage(vehicleId) {
           `the calibration's drives, in time order (${fmt(status.driving_s / 60, 0)} min of driving)`,
           status.pending_drive_ids.length ? `; ${status.pending_drive_ids.length} still processing` : "", "."));
     }
+    if (status.learning) parts.push(learningLine(status.learning));
     for (const text of status.notes || []) parts.push(el("p", { class: "muted" }, text));
+    parts.push(resetForm());
     statusCard.replaceChildren(...parts);
+    // Learning goes on in a worker after each drive: show its progress as it comes.
+    if (status.learning && !status.rejudging_drives && document.contains(statusCard)) {
+      setTimeout(() => document.contains(statusCard) && renderStatus(), 10000);
+    }
     // A worker is judging drives again (a recalibration, a late upload): show its result.
     if (status.rejudging_drives && document.contains(statusCard)) setTimeout(renderStatus, 2000);
+  }
+
+  // The driver's reset button: the tires were changed or inflated, learn them again.
+  function resetForm() {
+    const resetNote = el("input", { id: "reset-note", maxlength: 2000, placeholder: "e.g. new winter tires",
+                                    "aria-label": "what was changed" });
+    const message = el("span", { id: "reset-message", role: "status" });
+    const button = el("button", { type: "button", class: "secondary", id: "reset" },
+      "Tires changed or inflated: learn again");
+    button.addEventListener("click", async () => {
+      button.disabled = true;
+      try {
+        await api(`/api/vehicles/${vehicleId}/reset`, {
+          method: "POST", headers: { "content-type": "application/json" },
+          body: JSON.stringify({ note: resetNote.value.trim() || null }),
+        });
+        await reload();
+      } catch (error) {
+        message.className = "error";
+        message.textContent = `Not reset: ${error.message}`;
+        button.disabled = false;
+      }
+    });
+    return el("details", { class: "manage needs-engineer", id: "reset-box" },
+      el("summary", {}, "Tires changed, swapped back or inflated?"),
+      el("p", { class: "muted" }, "Learning again stops judging against the active calibration at once; the next ",
+        "5 min of driving (above the calibration's minimum speed) are learned from, and the new record becomes ",
+        "active by itself unless a tire looks or measures low. Meanwhile each drive is judged wheel against wheel. ",
+        "Activating a record below rolls back."),
+      el("div", { class: "inline" }, button, resetNote, message));
   }
 
   async function renderCalibrations() {
@@ -103,7 +143,7 @@ export async function vehiclePage(vehicleId) {
     }
     const rows = history.map((c) => el("tr", { "data-calibration": c.id, class: c.active ? "active" : "" },
       el("td", {}, `#${c.id}`),
-      el("td", {}, when(c.created_at)),
+      el("td", {}, when(c.created_at), el("div", { class: "muted" }, SOURCE_TEXT[c.source] || c.source)),
       el("td", {}, c.sources.map((s) => el("div", {}, el("a", { href: `/drives/${s.drive_id}` }, `drive ${s.drive_id}`),
         ` ${s.label || ""} (${when(s.started_at || s.created_at)})`))),
       el("td", {}, c.note || "—"),

@@ -271,3 +271,26 @@ def test_time_axes_can_show_the_clock_and_a_clock_zoom_is_kept_in_seconds(calibr
     speed_range = page.evaluate("document.getElementById('plot-speed').layout.xaxis.range")
     assert speed_range == [70.1, 111.0], "the range of the URL (0.1 s)"
     assert page.console_errors == [], page.console_errors
+
+
+def test_a_reset_on_the_vehicle_page_shows_learning_there_and_on_the_fleet(calibrating, page):
+    svc, _ = calibrating
+    with svc.client() as api:
+        vehicle = api.post("/api/vehicles", json=vehicle_body(V70, name="Reset V70")).json()
+    open_page(page, svc.url + f"/vehicles/{vehicle['id']}")
+    assert page.locator("#vehicle-status .learning").count() == 0, "not learning yet"
+    page.click("#reset-box summary")
+    page.fill("#reset-note", "new summer tires")
+    page.click("#reset")
+    page.wait_for_selector("#vehicle-status .learning")
+    line = page.inner_text("#vehicle-status .learning")
+    assert line == "learning 0.0 of 5 min of driving", line
+    with svc.client() as api:
+        events = api.get("/api/audit", params={"action": "vehicle.reset"}).json()
+    assert [e["details"]["note"] for e in events if e["object_id"] == vehicle["id"]] == [
+        "new summer tires"
+    ], events
+    open_page(page, svc.url + "/")
+    chip = page.locator(f"tr[data-vehicle='{vehicle['id']}'] .state-learning")
+    assert chip.inner_text() == "learning", "the fleet says which vehicles are learning"
+    assert page.console_errors == [], page.console_errors
