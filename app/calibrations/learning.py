@@ -92,23 +92,10 @@ def reset(
     """Put the vehicle into learning now: its calibration stops judging (an activation of no
     calibration, so a rollback to the old record stays one click), and the drives driven from
     `since` (now, unless given) on are learned from. A vehicle learning already starts again."""
-    now = utcnow()
     with db.write_session() as session:
         vehicles.get(session=session, vehicle_id=vehicle_id)
         previous = repository.active_id(session, vehicle_id)
-        repository.end_learning(session, vehicle_id, calibration_id=None, at=now)
-        learning = VehicleLearning(
-            vehicle_id=vehicle_id,
-            reason="reset",
-            note=note,
-            started_at=now,
-            since=since or now,
-            driving_s=0.0,
-            drive_ids=[],
-        )
-        session.add(learning)
-        session.add(CalibrationActivation(vehicle_id=vehicle_id, calibration_id=None))
-        session.flush()
+        learning = start(session, vehicle_id, reason="reset", since=since, note=note)
         audit.record(
             session,
             actor,
@@ -126,6 +113,34 @@ def reset(
     if rejudge is not None:
         rejudge(vehicle_id)  # after commit: the worker learns from what is there already
     return read
+
+
+def start(
+    session: Session,
+    vehicle_id: int,
+    *,
+    reason: str,
+    since: datetime | None,
+    note: str | None = None,
+    evidence: dict | None = None,
+) -> VehicleLearning:
+    """Open learning (ending any open one) and stop the calibration judging; no commit."""
+    now = utcnow()
+    repository.end_learning(session, vehicle_id, calibration_id=None, at=now)
+    learning = VehicleLearning(
+        vehicle_id=vehicle_id,
+        reason=reason,
+        note=note,
+        evidence=evidence,
+        started_at=now,
+        since=since or now,
+        driving_s=0.0,
+        drive_ids=[],
+    )
+    session.add(learning)
+    session.add(CalibrationActivation(vehicle_id=vehicle_id, calibration_id=None))
+    session.flush()
+    return learning
 
 
 def current(session: Session, vehicle_ids: list[int]) -> dict[int, Learning]:

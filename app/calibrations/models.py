@@ -127,3 +127,46 @@ class VehicleLearning(Base):
     calibration_id: Mapped[int | None] = mapped_column(
         ForeignKey("calibration.id", ondelete="SET NULL"), nullable=True
     )
+
+
+class VehicleChange(Base):
+    """What a drive showed changed since the calibration it was judged against (a wheel
+    swap, new tires), and what became of it: a swap is proposed until an engineer applies
+    (a new record, source "swap") or dismisses it; new tires start learning at once."""
+
+    __tablename__ = "vehicle_change"
+    __table_args__ = ({"sqlite_autoincrement": True},)
+
+    id: Mapped[int] = mapped_column(Integer, primary_key=True)
+    vehicle_id: Mapped[int] = mapped_column(
+        ForeignKey("vehicle.id", ondelete="CASCADE"), index=True
+    )
+    calibration_id: Mapped[int] = mapped_column(ForeignKey("calibration.id", ondelete="CASCADE"))
+    drive_id: Mapped[int | None] = mapped_column(
+        ForeignKey("drive.id", ondelete="SET NULL"), nullable=True
+    )
+    kind: Mapped[str] = mapped_column(String(20))
+    name: Mapped[str | None] = mapped_column(String(60), nullable=True)
+    permutation: Mapped[dict[str, str] | None] = mapped_column(JSON, nullable=True)
+    evidence: Mapped[dict[str, Any]] = mapped_column(JSON)
+    status: Mapped[str] = mapped_column(String(10))
+    created_at: Mapped[datetime] = mapped_column(DateTime, default=utcnow)
+    decided_at: Mapped[datetime | None] = mapped_column(DateTime, nullable=True)
+    result_calibration_id: Mapped[int | None] = mapped_column(
+        ForeignKey("calibration.id", ondelete="SET NULL"), nullable=True
+    )
+
+
+class DriveChangeScan(Base):
+    """A drive looked at for changes against a calibration, on one processing of it: each is
+    looked at once, so a new drive costs what one drive costs."""
+
+    __tablename__ = "drive_change_scan"
+
+    drive_id: Mapped[int] = mapped_column(
+        ForeignKey("drive.id", ondelete="CASCADE"), primary_key=True
+    )
+    calibration_id: Mapped[int] = mapped_column(
+        ForeignKey("calibration.id", ondelete="CASCADE"), primary_key=True
+    )
+    drive_generation: Mapped[int] = mapped_column(Integer)

@@ -1,13 +1,16 @@
 from __future__ import annotations
 
+from dataclasses import asdict
+
 from fastapi import APIRouter, Response, status
 
 from app.auth.deps import Engineer, Viewer
-from app.calibrations import assessment, learning, service
+from app.calibrations import assessment, changes, learning, service
 from app.calibrations.schemas import (
     AssessmentRead,
     CalibrationCreate,
     CalibrationRead,
+    ChangeRead,
     LearningRead,
     ResetCreate,
 )
@@ -85,6 +88,45 @@ def reset_vehicle(vehicle_id: Id, data: ResetCreate, ctx: Context, actor: Engine
         rejudge=ctx.queue.rejudge,
     )
     return assessment.learning_read(started)
+
+
+@router.get(
+    "/api/vehicles/{vehicle_id}/changes",
+    response_model=list[ChangeRead],
+    responses={200: {"headers": TOTAL_HEADER}},
+)
+def list_changes(
+    vehicle_id: Id, ctx: Context, response: Response, page: DefaultPaging, _: Viewer
+) -> list[ChangeRead]:
+    """What the vehicle's drives show changed since its calibrations, newest first: wheel
+    swaps (proposed until applied or dismissed) and new tires (learning started)."""
+    found, total = changes.list_for_vehicle(
+        db=ctx.db, vehicle_id=vehicle_id, limit=page.limit, offset=page.offset
+    )
+    response.headers["X-Total-Count"] = str(total)
+    return [ChangeRead(**asdict(c)) for c in found]
+
+
+@router.post("/api/vehicles/{vehicle_id}/changes/{change_id}/apply", response_model=ChangeRead)
+def apply_change(vehicle_id: Id, change_id: Id, ctx: Context, actor: Engineer) -> ChangeRead:
+    """Apply a proposed swap: a new calibration record (source "swap") of the calibrated
+    nominals moved to the wheels their tires went to, active at once; the tooth errors stay
+    with their hubs."""
+    applied = changes.apply(
+        db=ctx.db,
+        actor=actor,
+        vehicle_id=vehicle_id,
+        change_id=change_id,
+        rejudge=ctx.queue.rejudge,
+    )
+    return ChangeRead(**asdict(applied))
+
+
+@router.post("/api/vehicles/{vehicle_id}/changes/{change_id}/dismiss", response_model=ChangeRead)
+def dismiss_change(vehicle_id: Id, change_id: Id, ctx: Context, actor: Engineer) -> ChangeRead:
+    """Dismiss a proposed swap: the same pattern is not proposed again against this record."""
+    dismissed = changes.dismiss(db=ctx.db, actor=actor, vehicle_id=vehicle_id, change_id=change_id)
+    return ChangeRead(**asdict(dismissed))
 
 
 @router.get("/api/drives/{drive_id}/assessment", response_model=AssessmentRead)

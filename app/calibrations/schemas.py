@@ -104,6 +104,26 @@ class LearningRead(BaseModel):
     text: str = Field(description='e.g. "learning: 3.2 of 5 min of driving above ..."')
 
 
+class ChangeRead(BaseModel):
+    id: int
+    kind: Literal["reinflation", "swap", "new_tires", "ring", "reset"]
+    drive_id: int | None = Field(description="the drive that showed it")
+    at_s: float | None = Field(default=None, description="where in that drive, when known")
+    calibration_id: int = Field(description="the record it was found against")
+    name: str | None = Field(description='the pattern, e.g. "FL and RR swapped"')
+    permutation: dict[str, str] | None = Field(
+        description="each wheel -> the wheel its tire came from (a swap)"
+    )
+    evidence: dict[str, Any] = Field(
+        description="misfit_now / misfit_best: chi-square (3 degrees of freedom) of the drive "
+        "against the calibration as it is and under the best pattern; levels_hz, common_hz"
+    )
+    status: Literal["proposed", "applied", "dismissed"]
+    created_at: UtcDateTime
+    decided_at: UtcDateTime | None
+    result_calibration_id: int | None = Field(description="the record applying it made")
+
+
 class AlarmRead(BaseModel):
     """Where a test's statistic first reached its threshold."""
 

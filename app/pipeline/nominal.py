@@ -225,7 +225,7 @@ def learn_nominal(
     _check_consistency(fits, names, config)
     return Nominal(
         wheels=nominals,
-        radius=_learn_radius(drives, rolling_radius_m, config),
+        radius=learn_radius(drives, rolling_radius_m, config),
         rolling_radius_m=rolling_radius_m,
     )
 
@@ -424,9 +424,11 @@ def _check_consistency(
         raise NominalError(worst_case[1], worst_case[2])
 
 
-def _learn_radius(
+def learn_radius(
     drives: Sequence[DriveTracks], rolling_radius_m: float, config: NominalConfig
 ) -> RadiusNominal | None:
+    """Eq. (5.2)'s eps at nominal from these drives (None with fewer than 10 blocks in each):
+    a calibration's, or a swapped one's, whose tires' radii moved with them."""
     min_rad_s = config.min_speed_kmh / 3.6 / rolling_radius_m
     per_drive = [
         radius_epsilon(d, block_s=config.block_s, min_speed_rad_s=min_rad_s)[1] for d in drives

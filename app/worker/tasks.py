@@ -16,7 +16,7 @@ from typing import TYPE_CHECKING, TypeVar
 import numpy as np
 from sqlalchemy.exc import InterfaceError, OperationalError
 
-from app.calibrations import learning
+from app.calibrations import changes, learning
 from app.calibrations import repository as calibrations
 from app.core.config import Settings
 from app.core.db import Database, utcnow
@@ -313,6 +313,7 @@ def rejudge_vehicle(
         # A vehicle learning its tires learns first, so that its drives are judged under
         # the record it may have learned now.
         learning.advance(db=db, settings=settings, vehicle_id=target)
+        changes.scan(db=db, settings=settings, vehicle_id=target)
         return judgements.rejudge(db, target)
 
     try:

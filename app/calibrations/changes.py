@@ -1,0 +1,267 @@
+"""What a vehicle's history shows changed since its calibration: wheel swaps (proposed, then
+applied or dismissed by an engineer) and new tires (learning starts at once).
+
+The worker scans each drive judged under the active calibration once (`DriveChangeScan`), after
+it learns and before it judges, so a new drive costs what one drive costs; the pure reading is
+`app.pipeline.changes`. A swap applied is a new record (source "swap"): the old nominals
+permuted to the wheels their tires went to, the tooth errors left with their hubs, the wheel
+radius comparison learned again from the drive that showed the swap.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from datetime import datetime
+
+from sqlalchemy import func, select
+from sqlalchemy.orm import Session
+
+from app.audit import service as audit
+from app.auth.roles import Actor
+from app.calibrations import learning, repository
+from app.calibrations.models import (
+    Calibration,
+    CalibrationOrigin,
+    DriveChangeScan,
+    VehicleChange,
+)
+from app.calibrations.service import source_of
+from app.core.config import Settings
+from app.core.db import Database, utcnow
+from app.core.errors import ConflictError, NotFoundError, found
+from app.drives import repository as drives
+from app.judgements import service as judgements
+from app.pipeline import PIPELINE_VERSION
+from app.pipeline.changes import drive_levels, find_change, permuted
+from app.pipeline.nominal import NominalConfig, learn_radius
+from app.vehicles import service as vehicles
+
+# Drives scanned per worker pass: a long history after a recalibration is caught up over a
+# few passes rather than in one long transaction.
+SCAN_PER_PASS = 20
+PROPOSED, APPLIED, DISMISSED = "proposed", "applied", "dismissed"
+Rejudge = Callable[[int], object]
+
+
+@dataclass(frozen=True)
+class Change:
+    id: int
+    kind: str
+    drive_id: int | None
+    calibration_id: int
+    name: str | None
+    permutation: dict[str, str] | None
+    evidence: dict
+    status: str
+    created_at: datetime
+    decided_at: datetime | None
+    result_calibration_id: int | None
+
+
+def scan(*, db: Database, settings: Settings, vehicle_id: int) -> int:
+    """Look at the drives since the active calibration not looked at yet (oldest first, a
+    pass's worth); record a swap as proposed, and start learning on new tires. How many
+    drives were looked at."""
+    with db.write_session() as session:
+        record = repository.active(session, vehicle_id)
+        if record is None:
+            return 0
+        usable = judgements.judged_drives(session, record).usable
+        seen = dict(
+            session.execute(
+                select(DriveChangeScan.drive_id, DriveChangeScan.drive_generation).where(
+                    DriveChangeScan.calibration_id == record.id,
+                    DriveChangeScan.drive_id.in_([r.id for r in usable]),
+                )
+            ).all()
+        )
+        todo = [r for r in usable if seen.get(r.id) != r.generation][:SCAN_PER_PASS]
+        if not todo:
+            return 0
+        nominal = record.learned_nominal()
+        tracks = drives.stored_results(session, [r.id for r in todo])
+        for ref in todo:
+            session.merge(
+                DriveChangeScan(
+                    drive_id=ref.id, calibration_id=record.id, drive_generation=ref.generation
+                )
+            )
+            drive = {w: s.wheel_track() for w, s in tracks.get(ref.id, {}).items()}
+            levels = drive_levels(drive, nominal, min_speed_kmh=settings.calibration_min_speed_kmh)
+            finding = find_change(levels, nominal)
+            if finding.kind == "swap" and not _known(session, record.id, finding.permutation):
+                session.add(
+                    VehicleChange(
+                        vehicle_id=vehicle_id,
+                        calibration_id=record.id,
+                        drive_id=ref.id,
+                        kind="swap",
+                        name=finding.name,
+                        permutation=finding.permutation,
+                        evidence=finding.evidence(),
+                        status=PROPOSED,
+                    )
+                )
+            elif finding.kind == "new_tires":
+                change = VehicleChange(
+                    vehicle_id=vehicle_id,
+                    calibration_id=record.id,
+                    drive_id=ref.id,
+                    kind="new_tires",
+                    evidence=finding.evidence(),
+                    status=APPLIED,
+                    decided_at=utcnow(),
+                )
+                session.add(change)
+                session.flush()
+                learning.start(
+                    session,
+                    vehicle_id,
+                    reason="new_tires",
+                    since=ref.when,
+                    note=f"new tires on drive {ref.id}",
+                    evidence={"change_id": change.id} | finding.evidence(),
+                )
+                break  # the calibration no longer judges: the rest is learning's
+        return len(todo)
+
+
+def _known(session: Session, calibration_id: int, permutation: dict | None) -> bool:
+    """A swap already proposed, applied or dismissed against this calibration."""
+    rows = session.scalars(
+        select(VehicleChange.permutation).where(
+            VehicleChange.calibration_id == calibration_id, VehicleChange.kind == "swap"
+        )
+    )
+    return any(p == permutation for p in rows)
+
+
+def list_for_vehicle(
+    *, db: Database, vehicle_id: int, limit: int, offset: int
+) -> tuple[list[Change], int]:
+    with db.read_session() as session:
+        vehicles.get(session=session, vehicle_id=vehicle_id)
+        where = VehicleChange.vehicle_id == vehicle_id
+        total = session.scalar(select(func.count()).select_from(VehicleChange).where(where))
+        rows = session.scalars(
+            select(VehicleChange)
+            .where(where)
+            .order_by(VehicleChange.id.desc())
+            .offset(offset)
+            .limit(limit)
+        )
+        return [_read(r) for r in rows], int(total or 0)
+
+
+def apply(
+    *,
+    db: Database,
+    actor: Actor,
+    vehicle_id: int,
+    change_id: int,
+    rejudge: Rejudge | None = None,
+) -> Change:
+    """Apply a proposed swap: a new record of the permuted nominals, active at once."""
+    with db.write_session() as session:
+        change = _proposed(session, vehicle_id, change_id, "applied")
+        if change.kind != "swap" or change.permutation is None:
+            raise ConflictError(f"change {change_id} is {change.kind}: only a swap is applied")
+        old_id = change.calibration_id
+        old = found(repository.get(session, old_id), "calibration", old_id)
+        if repository.active_id(session, vehicle_id) != old.id:
+            raise ConflictError(
+                f"change {change_id} was found against calibration {old.id}, which is no longer "
+                "active: dismiss it, or activate that record first"
+            )
+        evidence_drive = None if change.drive_id is None else drives.get(session, change.drive_id)
+        if evidence_drive is None:
+            raise ConflictError(f"the drive that showed change {change_id} was deleted")
+        nominal = permuted(old.learned_nominal(), change.permutation)
+        stored = drives.stored_results(session, [evidence_drive.id]).get(evidence_drive.id, {})
+        radius = learn_radius(
+            [{w: s.wheel_track() for w, s in stored.items()}],
+            old.rolling_radius_m,
+            NominalConfig(),
+        )
+        nominal = type(nominal)(
+            wheels=nominal.wheels, radius=radius, rolling_radius_m=nominal.rolling_radius_m
+        )
+        record = Calibration(
+            vehicle_id=vehicle_id,
+            note=f"{change.name} on drive {evidence_drive.id} (applied to calibration {old.id})",
+            drive_ids=[evidence_drive.id],
+            sources=[source_of(evidence_drive)],
+            teeth=old.teeth,
+            clock_period_s=old.clock_period_s,
+            rolling_radius_m=old.rolling_radius_m,
+            pipeline_version=PIPELINE_VERSION,
+            source=CalibrationOrigin.swap,
+            evidence={"change_id": change.id, "from_calibration_id": old.id}
+            | {"permutation": change.permutation},
+        )
+        record.nominal = nominal.to_dict()
+        record.tooth_errors = dict(old.tooth_errors)  # the rings stay on their hubs
+        repository.add(session, record)
+        repository.activate(session, record)
+        repository.end_learning(session, vehicle_id, calibration_id=record.id, at=utcnow())
+        change.status, change.decided_at = APPLIED, utcnow()
+        change.result_calibration_id = record.id
+        audit.record(
+            session,
+            actor,
+            "calibration.swap",
+            object_type="calibration",
+            object_id=record.id,
+            vehicle_id=vehicle_id,
+            details={
+                "change_id": change.id,
+                "permutation": change.permutation,
+                "active": [old.id, record.id],
+            },
+        )
+        read = _read(change)
+    if rejudge is not None:
+        rejudge(vehicle_id)
+    return read
+
+
+def dismiss(*, db: Database, actor: Actor, vehicle_id: int, change_id: int) -> Change:
+    with db.write_session() as session:
+        change = _proposed(session, vehicle_id, change_id, "dismissed")
+        change.status, change.decided_at = DISMISSED, utcnow()
+        audit.record(
+            session,
+            actor,
+            "vehicle.change_dismissed",
+            object_type="vehicle",
+            object_id=vehicle_id,
+            vehicle_id=vehicle_id,
+            details={"change_id": change.id, "kind": change.kind, "name": change.name},
+        )
+        return _read(change)
+
+
+def _proposed(session: Session, vehicle_id: int, change_id: int, to: str) -> VehicleChange:
+    change = session.get(VehicleChange, change_id)
+    if change is None or change.vehicle_id != vehicle_id:
+        raise NotFoundError(f"vehicle {vehicle_id} has no change {change_id}")
+    if change.status != PROPOSED:
+        raise ConflictError(f"change {change_id} is {change.status} already; it cannot be {to}")
+    return change
+
+
+def _read(row: VehicleChange) -> Change:
+    return Change(
+        id=row.id,
+        kind=row.kind,
+        drive_id=row.drive_id,
+        calibration_id=row.calibration_id,
+        name=row.name,
+        permutation=row.permutation,
+        evidence=row.evidence,
+        status=row.status,
+        created_at=row.created_at,
+        decided_at=row.decided_at,
+        result_calibration_id=row.result_calibration_id,
+    )

@@ -1,0 +1,207 @@
+"""What a drive says changed since the calibration: a wheel swap, or new tires.
+
+A tire's resonance belongs to the tire; the toothed ring and its sensor belong to the hub. So
+when tires are swapped or rotated, the four nominal resonances move with them to other wheel
+positions, while the tooth-error patterns stay where they are. A drive after a swap then fits
+the calibration badly as it is, and well once the calibrated values are permuted: each wheel
+now carries the nominal of the wheel its tire came from.
+
+Per drive, each wheel's level is its resonance at the calibration's reference speed (the
+drive's estimates above the minimum speed, speed-adjusted by the calibrated slope), with its
+standard error. Against the calibration under a permutation `p` (wheel -> the wheel its tire
+came from), the misfit is the chi-square of the levels about ``nominal[p[w]] + c``, where `c`
+is the drive's common shift (the day: temperature, load), fitted, so 3 degrees of freedom with
+four wheels. Each wheel's error is its standard error and the day-to-day scatter of one wheel
+against the others (`wheel_scatter_hz`), which no drive averages away.
+
+* A swap: the calibration as it is misfits (`DIFFERENT_CHI2`, p < 0.1 %), a pattern fits
+  (`FITS_CHI2`, p > 1 %), and fits much better than the calibration. Swaps between tires of
+  nominals closer than the noise cannot be seen, and need not be: they cannot warn either.
+* New tires: the calibration misfits and no pattern fits, the change is not one wheel alone
+  (a leak, which the detector judges), and some wheel rose beyond the noise: a pressure loss
+  never raises a resonance, so a set that only fell is left to the detector's judgement.
+
+Pure numpy; the service stores what it finds and proposes it.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Mapping
+from dataclasses import dataclass
+from typing import Literal
+
+import numpy as np
+
+from app.pipeline.nominal import Nominal
+from app.pipeline.tracks import DriveTracks
+from app.pipeline.vehicle import WHEELS, speed_kmh
+
+# Chi-square with 3 degrees of freedom: 16.27 is exceeded with p = 0.1 %, 11.34 with 1 %.
+DIFFERENT_CHI2 = 16.27
+FITS_CHI2 = 11.34
+# A pattern must explain the drive this many times better than the calibration as it is.
+BETTER_BY = 4.0
+# One wheel against the others moves this much from day to day (tread temperature, load);
+# what the relative test's allowance covers, in standard-deviation terms.
+WHEEL_SCATTER_HZ = 0.08
+# A wheel's estimates above the minimum speed a level needs (2-s blocks: 2 min).
+MIN_ESTIMATES = 60
+
+Permutation = Mapping[str, str]  # wheel -> the wheel its tire came from
+
+# The patterns a workshop uses: a pair swapped, front and rear, left and right, both diagonals.
+SWAP_PATTERNS: dict[str, dict[str, str]] = {
+    "FL and RR swapped": {"FL": "RR", "RR": "FL", "FR": "FR", "RL": "RL"},
+    "FR and RL swapped": {"FR": "RL", "RL": "FR", "FL": "FL", "RR": "RR"},
+    "FL and FR swapped": {"FL": "FR", "FR": "FL", "RL": "RL", "RR": "RR"},
+    "RL and RR swapped": {"RL": "RR", "RR": "RL", "FL": "FL", "FR": "FR"},
+    "FL and RL swapped": {"FL": "RL", "RL": "FL", "FR": "FR", "RR": "RR"},
+    "FR and RR swapped": {"FR": "RR", "RR": "FR", "FL": "FL", "RL": "RL"},
+    "front and rear swapped": {"FL": "RL", "RL": "FL", "FR": "RR", "RR": "FR"},
+    "left and right swapped": {"FL": "FR", "FR": "FL", "RL": "RR", "RR": "RL"},
+    "crossed (both diagonals)": {"FL": "RR", "RR": "FL", "FR": "RL", "RL": "FR"},
+}
+
+
+@dataclass(frozen=True)
+class WheelLevel:
+    """A wheel's resonance over a drive at the calibration's reference speed."""
+
+    hz: float
+    se_hz: float
+    n: int
+
+
+@dataclass(frozen=True)
+class Finding:
+    """What one drive says changed; `kind` None: nothing."""
+
+    kind: Literal["swap", "new_tires"] | None
+    name: str | None  # the pattern's ("FL and RR swapped")
+    permutation: dict[str, str] | None
+    misfit_now: float  # chi-square of the calibration as it is
+    misfit_best: float | None  # of the best pattern
+    common_hz: float  # the drive's common shift under the calibration as it is
+    levels_hz: dict[str, float]
+
+    def evidence(self) -> dict:
+        return {
+            "misfit_now": round(self.misfit_now, 2),
+            "misfit_best": None if self.misfit_best is None else round(self.misfit_best, 2),
+            "common_hz": round(self.common_hz, 3),
+            "levels_hz": {w: round(v, 3) for w, v in self.levels_hz.items()},
+        }
+
+
+def drive_levels(
+    drive: DriveTracks, nominal: Nominal, *, min_speed_kmh: float = 30.0, overlap: float = 5.0
+) -> dict[str, WheelLevel]:
+    """Each calibrated wheel's level over the drive (wheels with fewer than `MIN_ESTIMATES`
+    estimates above `min_speed_kmh` are left out). `overlap`: estimates per window, whose
+    noise they share (the standard error counts n / overlap independent ones)."""
+    levels = {}
+    for wheel, track in drive.items():
+        cal = nominal.wheels.get(wheel)
+        if cal is None or track.t_s.size == 0:
+            continue
+        v = speed_kmh(track.speed_rad_s, nominal.rolling_radius_m)
+        keep = (v >= min_speed_kmh) & np.isfinite(track.resonance_hz)
+        n = int(keep.sum())
+        if n < MIN_ESTIMATES:
+            continue
+        at_reference = track.resonance_hz[keep] - cal.speed_slope_hz_per_kmh * (
+            v[keep] - cal.reference_speed_kmh
+        )
+        spread = float(np.std(at_reference, ddof=1))
+        levels[wheel] = WheelLevel(float(np.mean(at_reference)), spread / np.sqrt(n / overlap), n)
+    return levels
+
+
+def misfit(
+    levels: Mapping[str, WheelLevel],
+    nominal: Nominal,
+    permutation: Permutation,
+    *,
+    wheel_scatter_hz: float = WHEEL_SCATTER_HZ,
+) -> tuple[float, float]:
+    """Chi-square of the levels about the permuted nominal plus a fitted common shift, and
+    that shift (Hz)."""
+    wheels = [w for w in WHEELS if w in levels and permutation[w] in nominal.wheels]
+    x = np.array([levels[w].hz - nominal.wheels[permutation[w]].resonance_hz for w in wheels])
+    var = np.array(
+        [
+            levels[w].se_hz ** 2
+            + nominal.wheels[permutation[w]].resonance_hz_se ** 2
+            + wheel_scatter_hz**2
+            for w in wheels
+        ]
+    )
+    weights = 1.0 / var
+    common = float(np.sum(weights * x) / np.sum(weights))
+    return float(np.sum(weights * (x - common) ** 2)), common
+
+
+def find_change(
+    levels: Mapping[str, WheelLevel],
+    nominal: Nominal,
+    *,
+    wheel_scatter_hz: float = WHEEL_SCATTER_HZ,
+) -> Finding:
+    """What the drive's levels say changed against the calibration: a swap (with its
+    pattern), new tires, or nothing (too few wheels to tell, or nothing beyond the noise)."""
+    identity = {w: w for w in WHEELS}
+    levels_hz = {w: lv.hz for w, lv in levels.items()}
+    if len([w for w in levels if w in nominal.wheels]) < len(WHEELS):
+        return Finding(None, None, None, 0.0, None, 0.0, levels_hz)
+    now, common = misfit(levels, nominal, identity, wheel_scatter_hz=wheel_scatter_hz)
+    if now <= DIFFERENT_CHI2:
+        return Finding(None, None, None, now, None, common, levels_hz)
+    fits = sorted(
+        (misfit(levels, nominal, p, wheel_scatter_hz=wheel_scatter_hz)[0], name)
+        for name, p in SWAP_PATTERNS.items()
+    )
+    best, name = fits[0]
+    if best <= FITS_CHI2 and best * BETTER_BY <= now:
+        return Finding("swap", name, dict(SWAP_PATTERNS[name]), now, best, common, levels_hz)
+    if _one_wheel_alone(levels, nominal, wheel_scatter_hz) or not _some_wheel_rose(
+        levels, nominal, wheel_scatter_hz
+    ):
+        return Finding(None, None, None, now, best, common, levels_hz)
+    return Finding("new_tires", None, None, now, best, common, levels_hz)
+
+
+def _one_wheel_alone(
+    levels: Mapping[str, WheelLevel], nominal: Nominal, wheel_scatter_hz: float
+) -> bool:
+    """Whether the other three fit the calibration once one wheel is left out (a leak, or
+    one tire changed: the detector's to judge, not a new set)."""
+    for out in WHEELS:
+        rest = {w: lv for w, lv in levels.items() if w != out}
+        chi2, _ = misfit(rest, nominal, {w: w for w in WHEELS}, wheel_scatter_hz=wheel_scatter_hz)
+        if chi2 <= FITS_CHI2 * 2 / 3:  # 2 degrees of freedom: 9.21 at 1 %; scaled alike
+            return True
+    return False
+
+
+def _some_wheel_rose(
+    levels: Mapping[str, WheelLevel], nominal: Nominal, wheel_scatter_hz: float
+) -> bool:
+    """Whether a wheel sits above its calibrated value by more than three standard errors and
+    the day's common allowance of a tenth of a hertz: a resonance no pressure loss gives."""
+    for wheel, level in levels.items():
+        cal = nominal.wheels[wheel]
+        sigma = float(np.sqrt(level.se_hz**2 + cal.resonance_hz_se**2 + wheel_scatter_hz**2))
+        if level.hz - cal.resonance_hz > 3 * sigma + 0.1:
+            return True
+    return False
+
+
+def permuted(nominal: Nominal, permutation: Permutation) -> Nominal:
+    """The calibration after the swap: each wheel carries the nominal of the wheel its tire
+    came from (its resonance and spread, its speed slope); the radius comparison (eq. 5.2)
+    is not carried, since the tires' radii moved too: the caller learns it again."""
+    missing = sorted(set(WHEELS) - set(permutation))
+    if missing or sorted(permutation.values()) != sorted(WHEELS):
+        raise ValueError(f"permutation must map each of {WHEELS} to a distinct wheel")
+    wheels = {w: nominal.wheels[permutation[w]] for w in WHEELS if permutation[w] in nominal.wheels}
+    return Nominal(wheels=wheels, radius=None, rolling_radius_m=nominal.rolling_radius_m)

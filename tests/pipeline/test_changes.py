@@ -1,0 +1,89 @@
+"""What a drive says changed since the calibration (app/pipeline/changes.py): swaps found with
+their pattern, new tires, and nothing on nominal days, a leak or a set that only fell."""
+
+import numpy as np
+import pytest
+
+from app.pipeline.changes import (
+    SWAP_PATTERNS,
+    drive_levels,
+    find_change,
+    misfit,
+    permuted,
+)
+from tests.pipeline.tracks_helpers import NOMINAL, drive, learned_nominal
+
+CALIBRATED = learned_nominal()
+
+
+def moved(permutation):
+    """Shifts that give each wheel the nominal of the wheel its tire came from."""
+    return {w: NOMINAL[permutation[w]] - NOMINAL[w] for w in NOMINAL}
+
+
+def test_the_levels_are_the_drives_resonance_at_the_reference_speed():
+    levels = drive_levels(drive(seed=5, drift=0.2), CALIBRATED)
+    for wheel, level in levels.items():
+        assert level.hz == pytest.approx(NOMINAL[wheel] + 0.2, abs=4 * level.se_hz + 0.02), (
+            wheel,
+            level,
+        )
+        assert 0.01 < level.se_hz < 0.1 and level.n == 150, level
+    short = drive_levels(drive(seed=5, seconds=100.0), CALIBRATED)
+    assert short == {}, "50 estimates a wheel: too few for a level"
+
+
+@pytest.mark.parametrize(
+    "name", ["FR and RL swapped", "front and rear swapped", "FL and RL swapped"]
+)
+def test_a_swap_is_found_with_its_pattern_whatever_the_day(name):
+    permutation = SWAP_PATTERNS[name]
+    for seed, drift in ((11, 0.3), (12, -0.3)):
+        levels = drive_levels(drive(seed=seed, shift=moved(permutation), drift=drift), CALIBRATED)
+        found = find_change(levels, CALIBRATED)
+        assert found.kind == "swap" and found.name == name, (seed, found)
+        assert found.permutation == permutation
+        assert found.common_hz == pytest.approx(drift, abs=0.1), found
+
+
+def test_a_swap_of_tires_closer_than_the_noise_is_not_seen():
+    # FL 45.2 and RR 45.0: 0.2 Hz apart, within what one wheel scatters from day to day; such
+    # a swap cannot raise a warning either.
+    levels = drive_levels(
+        drive(seed=13, shift=moved(SWAP_PATTERNS["FL and RR swapped"])), CALIBRATED
+    )
+    assert find_change(levels, CALIBRATED).kind is None
+
+
+def test_nominal_days_a_leak_and_a_set_that_only_fell_are_no_change():
+    for seed in range(20, 30):
+        levels = drive_levels(
+            drive(seed=seed, drift=np.random.default_rng(seed).uniform(-0.3, 0.3)), CALIBRATED
+        )
+        assert find_change(levels, CALIBRATED).kind is None, seed
+    leak = drive_levels(drive(seed=31, shift={"RL": -1.5}), CALIBRATED)
+    found = find_change(leak, CALIBRATED)
+    assert found.kind is None and found.misfit_now > 100, "a leak: the detector's to judge"
+    fell = drive_levels(
+        drive(seed=32, shift={"FL": -1.0, "FR": -1.4, "RL": -0.6, "RR": -1.2}), CALIBRATED
+    )
+    assert find_change(fell, CALIBRATED).kind is None, "no pressure loss raises a resonance"
+
+
+def test_new_tires_are_a_change_no_pattern_explains():
+    shifts = {"FL": 1.2, "FR": -0.4, "RL": 0.6, "RR": -1.1}
+    found = find_change(drive_levels(drive(seed=33, shift=shifts), CALIBRATED), CALIBRATED)
+    assert found.kind == "new_tires" and found.permutation is None, found
+    assert found.misfit_best > 11.34, "no pattern fits"
+
+
+def test_the_permuted_calibration_carries_each_tires_nominal_to_its_new_wheel():
+    pattern = SWAP_PATTERNS["front and rear swapped"]
+    after = permuted(CALIBRATED, pattern)
+    for wheel in NOMINAL:
+        assert after.wheels[wheel] == CALIBRATED.wheels[pattern[wheel]], wheel
+    assert after.radius is None, "the radii moved with the tires: learned again"
+    swapped = drive_levels(drive(seed=34, shift=moved(pattern)), CALIBRATED)
+    assert misfit(swapped, after, {w: w for w in NOMINAL})[0] < 11.34, "fits once applied"
+    with pytest.raises(ValueError, match="distinct wheel"):
+        permuted(CALIBRATED, {"FL": "RR", "RR": "RR", "FR": "FR", "RL": "RL"})

@@ -1,0 +1,116 @@
+"""What a vehicle's history shows changed (issue 24), over real HTTP with a real worker: a
+wheel swap proposed with its pattern and applied as a new record, a dismissal, new tires
+starting learning, and nothing on an ordinary nominal drive."""
+
+from __future__ import annotations
+
+import time
+from dataclasses import replace
+
+from app.pipeline.changes import SWAP_PATTERNS
+from app.pipeline.scenarios import VEHICLES, Scenario
+from tests.service.conftest import wait_for
+from tests.service.drive_files import scenario_parquet
+from tests.service.test_learning import calibrated_vehicle, learning_after
+
+V70 = VEHICLES[0]
+DRIVE = Scenario("nominal", duration_s=240.0, speed_range_kmh=(50.0, 110.0))
+
+
+def with_tires(permutation=None, shifts=None):
+    """The V70 with its tires moved (wheel -> the wheel its tire came from) or replaced by
+    tires of other nominals; its rings stay."""
+    nominal = dict(V70.nominal_hz)
+    radius = dict(V70.radius_offset)
+    if permutation:
+        nominal = {w: V70.nominal_hz[permutation[w]] for w in nominal}
+        radius = {w: V70.radius_offset[permutation[w]] for w in radius}
+    for wheel, shift in (shifts or {}).items():
+        nominal[wheel] += shift
+    return replace(V70, nominal_hz=nominal, radius_offset=radius)
+
+
+def drive_on(api, vehicle_id, car, seed, day) -> int:
+    sent = api.post(
+        f"/api/vehicles/{vehicle_id}/drives",
+        files={"file": (f"{seed}.parquet", scenario_parquet(car, DRIVE, seed))},
+        data={"started_at": f"2026-11-{day:02d}T08:00:00"},
+    )
+    assert sent.status_code == 202, sent.text
+    drive_id = sent.json()["id"]
+    assert wait_for(api, drive_id)["status"] == "done"
+    return drive_id
+
+
+def changes_after(api, vehicle_id, count, timeout=120.0) -> list[dict]:
+    deadline = time.monotonic() + timeout
+    while True:
+        found = api.get(f"/api/vehicles/{vehicle_id}/changes").json()
+        if len(found) >= count:
+            return found
+        assert time.monotonic() < deadline, found
+        time.sleep(0.3)
+
+
+def test_a_swap_is_proposed_with_its_pattern_and_applied_as_a_new_record(api, service):
+    vehicle_id, manual_id = calibrated_vehicle(api, "swapped V70")
+    ordinary = drive_on(api, vehicle_id, V70, 81, 5)
+    pattern = SWAP_PATTERNS["FR and RL swapped"]
+    swapped = drive_on(api, vehicle_id, with_tires(pattern), 82, 6)
+    (change,) = changes_after(api, vehicle_id, 1)
+    assert change["kind"] == "swap" and change["status"] == "proposed", change
+    assert change["drive_id"] == swapped, "the ordinary drive before showed nothing"
+    assert change["name"] == "FR and RL swapped" and change["permutation"] == pattern
+    assert change["calibration_id"] == manual_id
+    assert change["evidence"]["misfit_best"] < 11.34 < 16.27 < change["evidence"]["misfit_now"]
+
+    url = f"/api/vehicles/{vehicle_id}/changes/{change['id']}"
+    with service.client(service.token("viewer")) as viewer:
+        assert viewer.post(f"{url}/apply").status_code == 403
+    applied = api.post(f"{url}/apply")
+    assert applied.status_code == 200, applied.text
+    assert applied.json()["status"] == "applied"
+    record = api.get(f"/api/calibrations/{applied.json()['result_calibration_id']}").json()
+    old = api.get(f"/api/calibrations/{manual_id}").json()
+    assert record["source"] == "swap" and record["active"], record
+    for wheel, came_from in pattern.items():
+        assert record["wheels"][wheel]["resonance_hz"] == old["wheels"][came_from]["resonance_hz"]
+        assert (
+            record["wheels"][wheel]["tooth_errors_rad"] == old["wheels"][wheel]["tooth_errors_rad"]
+        ), "the tooth errors stay with the hub's ring"
+    again = api.post(f"{url}/apply")
+    assert again.status_code == 409 and "applied already" in again.json()["detail"], again.text
+
+    # The next drive on the swapped car is judged against the swapped record, and fits it.
+    after = drive_on(api, vehicle_id, with_tires(pattern), 83, 7)
+    status = learning_after(api, vehicle_id, lambda s: after in s["drive_ids"])
+    assert status["calibration_id"] == record["id"] and status["status"] == "ok", status
+    time.sleep(1.0)  # the worker's scan of that drive
+    assert len(api.get(f"/api/vehicles/{vehicle_id}/changes").json()) == 1, "nothing new"
+    assert ordinary < swapped
+
+
+def test_a_dismissed_swap_stays_dismissed_and_new_tires_start_learning(api):
+    vehicle_id, _ = calibrated_vehicle(api, "new-tires V70")
+    pattern = SWAP_PATTERNS["front and rear swapped"]
+    drive_on(api, vehicle_id, with_tires(pattern), 84, 5)
+    (change,) = changes_after(api, vehicle_id, 1)
+    url = f"/api/vehicles/{vehicle_id}/changes/{change['id']}"
+    assert api.post(f"{url}/dismiss").json()["status"] == "dismissed"
+    assert api.post(f"{url}/apply").status_code == 409, "a dismissed swap is not applied"
+    drive_on(api, vehicle_id, with_tires(pattern), 85, 6)
+    time.sleep(1.0)
+    assert len(api.get(f"/api/vehicles/{vehicle_id}/changes").json()) == 1, "not proposed again"
+
+    new_set = drive_on(
+        api, vehicle_id, with_tires(shifts={"FL": 1.2, "FR": -0.4, "RL": 0.6, "RR": -1.1}), 86, 7
+    )
+    found = changes_after(api, vehicle_id, 2)
+    assert found[0]["kind"] == "new_tires" and found[0]["drive_id"] == new_set, found[0]
+    assert found[0]["status"] == "applied", "new tires start learning at once"
+    status = learning_after(api, vehicle_id, lambda s: s["learning"] is not None)
+    assert status["learning"]["reason"] == "new_tires" and status["calibration_id"] is None
+    assert status["basis"] == "other_wheels", "while learning, wheel against wheel"
+    assert api.get(f"/api/vehicles/{vehicle_id}/changes/999999").status_code in (404, 405)
+    missing = api.post(f"/api/vehicles/{vehicle_id}/changes/999999/apply")
+    assert missing.status_code == 404, missing.text
