@@ -1,9 +1,11 @@
 """The simulated demo fleet, stored through the same services as real uploads.
 
-Three calibrated vehicles and one that is not (which also has a crawling stop-and-go drive of
+Five calibrated vehicles and one that is not (which also has a crawling stop-and-go drive of
 two wheels). Each calibrated one has a 5-minute nominal calibration drive and later drives on
 other days (one at -0.3 Hz of drift), some with a soft tire - one tire at 80 %, a slow
-deflation, all four tires at 80 % (which only the calibration can see). The drives are
+deflation, all four tires at 80 % (which only the calibration can see). One had its tires
+rotated in a workshop (the swap is proposed), and one got new tires (it learned them by
+itself). The drives are
 processed here, in this process, so the calibrations can be learned before the server starts;
 `make run` is ready to browse at once.
 """
@@ -33,7 +35,7 @@ from app.pipeline.simulate import Leg, simulate_drive
 from app.pipeline.vehicle import WHEELS
 from app.vehicles import service as vehicles
 from app.vehicles.schemas import VehicleCreate
-from app.worker.tasks import process_drive
+from app.worker.tasks import process_drive, rejudge_vehicle
 
 DEMO = Actor.local("demo", Via.system)  # the actor its changes are recorded as
 DEMO_CAMPAIGN = "Demo fleet against its truth"
@@ -47,6 +49,7 @@ class DemoDrive:
     calibrate: bool = False
     legs: tuple[Leg, ...] = ()  # fixed legs instead of the scenario's random ones
     wheels: tuple[str, ...] = WHEELS  # a logger that records only some wheels
+    tires: SimVehicle | None = None  # the car with other tires (swapped, new); its rings stay
 
 
 @dataclass(frozen=True)
@@ -65,6 +68,22 @@ def day(d: int, hour: int = 9) -> datetime:
 CITY = (Leg(60, 50), Leg(90, 70), Leg(25, 0), Leg(120, 60))
 V70, V40 = VEHICLES
 FOUR = dict.fromkeys(WHEELS, 0.2)
+V70_5 = replace(V70, ring_seeds={w: s + 30 for w, s in V70.ring_seeds.items()})
+V40_6 = replace(V40, ring_seeds={w: s + 40 for w, s in V40.ring_seeds.items()})
+ROTATED = {"FL": "FL", "FR": "RL", "RL": "FR", "RR": "RR"}  # FR and RL swapped
+
+
+def with_tires(car: SimVehicle, came_from=None, shifts=None) -> SimVehicle:
+    """`car` with its tires moved (wheel -> the wheel its tire came from; a tire's resonance
+    and rolling radius go with it) or replaced by tires `shifts` Hz off; its rings stay."""
+    came_from = came_from or {w: w for w in WHEELS}
+    nominal = {w: car.nominal_hz[came_from[w]] + (shifts or {}).get(w, 0.0) for w in WHEELS}
+    radius = {w: car.radius_offset[came_from[w]] for w in WHEELS}
+    return replace(car, nominal_hz=nominal, radius_offset=radius)
+
+
+# A new set of one type: about 1 Hz above the old, scattering by tenths.
+NEW_SET = with_tires(V40_6, shifts={"FL": 1.0, "FR": 0.8, "RL": 1.2, "RR": 0.9})
 
 FLEET = (
     DemoVehicle(
@@ -122,12 +141,39 @@ FLEET = (
             ),
         ),
     ),
+    DemoVehicle(
+        "Volvo V70 #5 (tires rotated)",
+        V70_5,
+        "Conti Premium Contact 195/65 R15",
+        220.0,
+        (
+            DemoDrive("calibration, nominal", CALIBRATION, day(1), calibrate=True),
+            DemoDrive("nominal", Scenario("nominal", duration_s=240.0), day(3)),
+            DemoDrive(
+                "after the workshop (FR and RL swapped)",
+                Scenario("rotated", duration_s=240.0),
+                day(10),
+                tires=with_tires(V70_5, came_from=ROTATED),
+            ),
+        ),
+    ),
+    DemoVehicle(
+        "Volvo V40 #6 (new tires)",
+        V40_6,
+        "Pirelli P6000 205/55 R15, then Nokian WR 205/55 R16",
+        230.0,
+        (
+            DemoDrive("calibration, nominal", CALIBRATION, day(1), calibrate=True),
+            DemoDrive("new winter tires, first drive", CALIBRATION, day(11), tires=NEW_SET),
+            DemoDrive("new winter tires, second drive", CALIBRATION, day(12), tires=NEW_SET),
+        ),
+    ),
 )
 
 
 def drive_parquet(vehicle: DemoVehicle, drive: DemoDrive, seed: int) -> bytes:
     """The drive as a logger would write it: rows by time, wheels interleaved."""
-    scenario = drive_scenario(vehicle.sim, drive.scenario, seed)
+    scenario = drive_scenario(drive.tires or vehicle.sim, drive.scenario, seed)
     if drive.legs:
         scenario = replace(scenario, legs=drive.legs)
     if drive.wheels != WHEELS:
@@ -193,6 +239,10 @@ def seed_demo(settings: Settings, enqueue) -> list[int]:
                     vehicle_id=vehicle_id,
                     data=CalibrationCreate(drive_ids=learn_from, note="demo: 5 min at nominal"),
                 )
+                # What the worker does after a drive: scan for changes (the rotation, the new
+                # tires), learn (the new tires, on the next pass), judge.
+                for _ in range(2):
+                    rejudge_vehicle(db, settings, vehicle_id)
         _campaign(db, drive_ids)
     finally:
         db.dispose()

@@ -54,6 +54,7 @@ LEARNING_MAX_DRIVES = 10
 # The fleet's records whose scatter sets the low-wheel limit (the newest manual ones).
 SPREAD_RECORDS = 200
 WORKER = Actor.local("tpms-worker", Via.system)
+REASON_TEXT = {"reset": "a reset", "new_tires": "new tires"}
 
 Rejudge = Callable[[int], object]
 
@@ -218,7 +219,7 @@ def advance(*, db: Database, settings: Settings, vehicle_id: int) -> int | None:
             return None
         record = Calibration(
             vehicle_id=vehicle_id,
-            note=f"learned by itself after a {learning.reason}"
+            note=f"learned by itself after {REASON_TEXT.get(learning.reason, learning.reason)}"
             + (f": {learning.note}" if learning.note else ""),
             drive_ids=usable,
             sources=[source_of(rows[i]) for i in usable],

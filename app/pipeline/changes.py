@@ -17,9 +17,12 @@ against the others (`wheel_scatter_hz`), which no drive averages away.
 * A swap: the calibration as it is misfits (`DIFFERENT_CHI2`, p < 0.1 %), a pattern fits
   (`FITS_CHI2`, p > 1 %), and fits much better than the calibration. Swaps between tires of
   nominals closer than the noise cannot be seen, and need not be: they cannot warn either.
-* New tires: the calibration misfits and no pattern fits, the change is not one wheel alone
-  (a leak, which the detector judges), and some wheel rose beyond the noise: a pressure loss
-  never raises a resonance, so a set that only fell is left to the detector's judgement.
+* New tires: either all four rose together by more than twice the day's drift
+  (`COMMON_RISE_HZ`), or the calibration misfits, no pattern fits, the change is not one wheel
+  alone (a leak, which the detector judges) and some wheel rose beyond the noise. A pressure
+  loss never raises a resonance; a set that only fell cannot be told from four tires losing
+  pressure together, so it is left to the detector, which warns (an engineer's reset then
+  says it was new tires).
 
 Pure numpy; the service stores what it finds and proposes it.
 """
@@ -44,6 +47,9 @@ BETTER_BY = 4.0
 # One wheel against the others moves this much from day to day (tread temperature, load);
 # what the relative test's allowance covers, in standard-deviation terms.
 WHEEL_SCATTER_HZ = 0.08
+# All four higher than the calibration by this much: new tires. The day moves them together by
+# up to 0.3 Hz (temperature, load); twice that is no day, and no loss raises a resonance.
+COMMON_RISE_HZ = 0.6
 # A wheel's estimates above the minimum speed a level needs (2-s blocks: 2 min).
 MIN_ESTIMATES = 60
 
@@ -155,7 +161,8 @@ def find_change(
         return Finding(None, None, None, 0.0, None, 0.0, levels_hz)
     now, common = misfit(levels, nominal, identity, wheel_scatter_hz=wheel_scatter_hz)
     if now <= DIFFERENT_CHI2:
-        return Finding(None, None, None, now, None, common, levels_hz)
+        kind = "new_tires" if common > COMMON_RISE_HZ else None
+        return Finding(kind, None, None, now, None, common, levels_hz)
     fits = sorted(
         (misfit(levels, nominal, p, wheel_scatter_hz=wheel_scatter_hz)[0], name)
         for name, p in SWAP_PATTERNS.items()
@@ -163,8 +170,9 @@ def find_change(
     best, name = fits[0]
     if best <= FITS_CHI2 and best * BETTER_BY <= now:
         return Finding("swap", name, dict(SWAP_PATTERNS[name]), now, best, common, levels_hz)
-    if _one_wheel_alone(levels, nominal, wheel_scatter_hz) or not _some_wheel_rose(
-        levels, nominal, wheel_scatter_hz
+    if common <= COMMON_RISE_HZ and (
+        _one_wheel_alone(levels, nominal, wheel_scatter_hz)
+        or not _some_wheel_rose(levels, nominal, wheel_scatter_hz)
     ):
         return Finding(None, None, None, now, best, common, levels_hz)
     return Finding("new_tires", None, None, now, best, common, levels_hz)

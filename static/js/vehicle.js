@@ -8,6 +8,8 @@ import { campaignNamed, campaignSuggestions, joinCampaign } from "./campaign.js"
 import { learningLine } from "./fleet.js";
 
 // Where a calibration record came from (app/calibrations/models.py CalibrationOrigin).
+const CHANGE_TEXT = { new_tires: "new tires: learning started", reinflation: "re-inflated",
+  ring: "ABS ring or sensor changed", reset: "reset" };
 const SOURCE_TEXT = { manual: "by hand", auto: "learned by itself", swap: "a wheel swap applied" };
 
 // The drive table shows a page of the vehicle's drives (oldest first, the newest page first).
@@ -21,6 +23,7 @@ export async function vehiclePage(vehicleId) {
   const statusCard = el("div", { class: "card", id: "vehicle-status" }, el("b", {}, "Tire pressure"),
     el("p", { class: "muted" }, "Loading…"));
   const calibrationCard = el("div", { class: "card", id: "calibrations" });
+  const changesCard = el("div", { class: "card", id: "changes", hidden: true });
   const filter = el("input", { placeholder: "filter by label", id: "label-filter", "aria-label": "filter drives by label" });
   const from = el("input", { type: "date", id: "date-from", "aria-label": "drives from this date" });
   const to = el("input", { type: "date", id: "date-to", "aria-label": "drives up to this date" });
@@ -66,7 +69,7 @@ export async function vehiclePage(vehicleId) {
     assessments = verdicts;
     pagerHolder.replaceChildren(drivePager(at, drives.length, total));
     render();
-    await Promise.all([renderStatus(), renderCalibrations()]);
+    await Promise.all([renderStatus(), renderCalibrations(), renderChanges()]);
   }
 
   function drivePager(at, shown, all) {
@@ -100,6 +103,43 @@ export async function vehiclePage(vehicleId) {
     }
     // A worker is judging drives again (a recalibration, a late upload): show its result.
     if (status.rejudging_drives && document.contains(statusCard)) setTimeout(renderStatus, 2000);
+  }
+
+  // What the drives show changed since a calibration: a proposed swap is applied (a new
+  // record) or dismissed here; new tires started learning by themselves.
+  async function renderChanges() {
+    const { items } = await apiPage(`/api/vehicles/${vehicleId}/changes?limit=20`);
+    changesCard.hidden = !items.length;
+    if (!items.length) return;
+    const message = el("p", { id: "change-message", role: "status" });
+    const act = async (change, what) => {
+      try {
+        await api(`/api/vehicles/${vehicleId}/changes/${change.id}/${what}`, { method: "POST" });
+        await reload();
+      } catch (error) {
+        message.className = "error";
+        message.textContent = `Not ${what === "apply" ? "applied" : "dismissed"}: ${error.message}`;
+      }
+    };
+    const rows = items.map((c) => el("tr", { "data-change": c.id, "data-status": c.status },
+      el("td", {}, when(c.created_at)),
+      el("td", {}, c.kind === "swap" ? `${c.name}?` : CHANGE_TEXT[c.kind] || c.kind),
+      el("td", {}, c.drive_id ? el("a", { href: `/drives/${c.drive_id}` }, `drive ${c.drive_id}`) : "—"),
+      el("td", {}, `against #${c.calibration_id}`),
+      el("td", {}, c.status === "proposed"
+        ? el("span", { class: "inline needs-engineer" },
+          el("button", { type: "button", "data-apply": c.id, onclick: () => act(c, "apply") }, "Apply the swap"),
+          el("button", { type: "button", class: "secondary", "data-dismiss": c.id, onclick: () => act(c, "dismiss") },
+            "Dismiss"))
+        : [c.status, c.result_calibration_id ? ` (record #${c.result_calibration_id})` : ""])));
+    changesCard.replaceChildren(el("b", {}, "Changes the drives show"),
+      el("div", { class: "scroll" }, el("table", { id: "change-list" },
+        el("thead", {}, el("tr", {}, ["Found", "What", "Drive", "Calibration", "State"]
+          .map((h) => el("th", { scope: "col" }, h)))),
+        el("tbody", {}, rows))),
+      el("p", { class: "muted" }, "A swap moves the calibrated tire values to the wheels the tires went to; ",
+        "the tooth errors stay with their hubs. The new record becomes active, and every drive since is judged again."),
+      message);
   }
 
   // The driver's reset button: the tires were changed or inflated, learn them again.
@@ -326,6 +366,7 @@ export async function vehiclePage(vehicleId) {
     vehicleEditor(vehicle, () => vehiclePage(vehicleId)),
     reprocessPanel(vehicleId, reload),
     statusCard,
+    changesCard,
     calibrationCard,
     el("div", { class: "needs-engineer" }, el("h2", {}, "Upload drives"), uploadBox(vehicleId, reload)),
     el("h2", {}, "Resonance per drive"), plotNode,

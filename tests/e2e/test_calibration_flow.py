@@ -7,6 +7,7 @@ from datetime import datetime
 
 import pytest
 
+from app.pipeline.changes import SWAP_PATTERNS
 from app.pipeline.scenarios import CALIBRATION, VEHICLES, Scenario
 from bench.localserver import wait_for_js
 from tests.e2e.conftest import SCREENSHOTS, open_page, plot_data
@@ -293,4 +294,27 @@ def test_a_reset_on_the_vehicle_page_shows_learning_there_and_on_the_fleet(calib
     open_page(page, svc.url + "/")
     chip = page.locator(f"tr[data-vehicle='{vehicle['id']}'] .state-learning")
     assert chip.inner_text() == "learning", "the fleet says which vehicles are learning"
+    assert page.console_errors == [], page.console_errors
+
+
+def test_a_proposed_swap_is_applied_from_the_vehicle_page(calibrating, page):
+    from tests.service.test_changes import changes_after, drive_on, with_tires
+    from tests.service.test_learning import calibrated_vehicle
+
+    svc, _ = calibrating
+    with svc.client() as api:
+        vehicle_id, manual_id = calibrated_vehicle(api, "Swap V70")
+        drive_on(api, vehicle_id, with_tires(SWAP_PATTERNS["FR and RL swapped"]), 87, 5)
+        (change,) = changes_after(api, vehicle_id, 1)
+    open_page(page, svc.url + f"/vehicles/{vehicle_id}")
+    row = page.locator(f"#change-list tr[data-change='{change['id']}']")
+    assert "FR and RL swapped?" in row.inner_text(), row.inner_text()
+    row.locator("[data-apply]").click()
+    page.wait_for_selector(f"#change-list tr[data-change='{change['id']}'][data-status=applied]")
+    active = page.locator("#calibration-history tr.active")
+    assert "a wheel swap applied" in active.inner_text(), active.inner_text()
+    with svc.client() as api:
+        records = api.get(f"/api/vehicles/{vehicle_id}/calibrations").json()
+    assert [(r["source"], r["active"]) for r in records] == [("swap", True), ("manual", False)]
+    assert records[1]["id"] == manual_id
     assert page.console_errors == [], page.console_errors

@@ -70,11 +70,17 @@ def test_nominal_days_a_leak_and_a_set_that_only_fell_are_no_change():
     assert find_change(fell, CALIBRATED).kind is None, "no pressure loss raises a resonance"
 
 
-def test_new_tires_are_a_change_no_pattern_explains():
+def test_new_tires_are_a_change_no_pattern_explains_or_all_four_risen():
     shifts = {"FL": 1.2, "FR": -0.4, "RL": 0.6, "RR": -1.1}
     found = find_change(drive_levels(drive(seed=33, shift=shifts), CALIBRATED), CALIBRATED)
     assert found.kind == "new_tires" and found.permutation is None, found
     assert found.misfit_best > 11.34, "no pattern fits"
+    # A new set of one type: the pattern kept, all four 0.8-1.2 Hz up; no day does that.
+    risen = {"FL": 1.0, "FR": 0.8, "RL": 1.2, "RR": 0.9}
+    found = find_change(drive_levels(drive(seed=35, shift=risen), CALIBRATED), CALIBRATED)
+    assert found.kind == "new_tires" and found.common_hz == pytest.approx(0.975, abs=0.1), found
+    day = find_change(drive_levels(drive(seed=36, drift=0.3), CALIBRATED), CALIBRATED)
+    assert day.kind is None, "a warm day's +0.3 Hz is not new tires"
 
 
 def test_the_permuted_calibration_carries_each_tires_nominal_to_its_new_wheel():

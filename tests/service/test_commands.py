@@ -30,13 +30,13 @@ def test_demo_fleet_is_calibrated_and_warns_where_a_tire_is_soft(fresh_service):
             text=True,
             timeout=600,
         )
-    assert "demo fleet stored: 11 drives, processed and calibrated" in again.stdout
+    assert "demo fleet stored: 17 drives, processed and calibrated" in again.stdout
     fresh_service.start_server()
     with fresh_service.client() as api:
         vehicles = {v["name"]: v for v in api.get("/api/vehicles").json()}
-        assert len(vehicles) == 4, "running demo twice does not duplicate the fleet"
+        assert len(vehicles) == 6, "running demo twice does not duplicate the fleet"
         drives = {d["label"]: d for d in api.get("/api/drives").json()}
-        assert len(api.get("/api/drives").json()) == 11
+        assert len(api.get("/api/drives").json()) == 17
         assert {d["status"] for d in drives.values()} == {"done"}, "processed by the demo itself"
         assert all(not d["warnings"] for d in drives.values())
         low = drives["RL at 80 %"]
@@ -51,9 +51,23 @@ def test_demo_fleet_is_calibrated_and_warns_where_a_tire_is_soft(fresh_service):
         assert {w for w, v in leak["wheels"].items() if v["status"] == "warning"} == {"FR"}
         none = api.get(f"/api/vehicles/{vehicles['Volvo V40 #4 (not calibrated)']['id']}/status")
         assert none.json()["basis"] == "other_wheels" and none.json()["calibration_id"] is None
+        # Calibration without driver input: the rotation proposed, the new tires learned.
+        rotated = vehicles["Volvo V70 #5 (tires rotated)"]["id"]
+        (swap,) = api.get(f"/api/vehicles/{rotated}/changes").json()
+        assert (swap["kind"], swap["name"], swap["status"]) == (
+            "swap",
+            "FR and RL swapped",
+            "proposed",
+        ), swap
+        renewed = vehicles["Volvo V40 #6 (new tires)"]["id"]
+        (change,) = api.get(f"/api/vehicles/{renewed}/changes").json()
+        assert change["kind"] == "new_tires", change
+        records = api.get(f"/api/vehicles/{renewed}/calibrations").json()
+        assert [(r["source"], r["active"]) for r in records] == [("auto", True), ("manual", False)]
+        assert records[0]["note"].startswith("learned by itself after new tires"), records[0]
         # The demo's campaign: every drive against its truth, the leak's from its markers.
         campaigns = api.get("/api/campaigns").json()
-        assert [c["drive_count"] for c in campaigns] == [11], "one campaign, made once"
+        assert [c["drive_count"] for c in campaigns] == [17], "one campaign, made once"
         leak_drive = drives["slow deflation FR 100 -> 60 %"]
         noted = api.get(f"/api/drives/{leak_drive['id']}/markers").json()
         assert [(m["t_s"], m["wheel"], m["pressure_kpa"]) for m in noted] == [
