@@ -15,7 +15,7 @@ from collections.abc import Callable, Sequence
 from sqlalchemy.orm import Session
 
 from app.calibrations import learning, repository
-from app.calibrations.models import Calibration
+from app.calibrations.models import Calibration, VehicleChange
 from app.calibrations.schemas import (
     AlarmRead,
     AssessmentRead,
@@ -36,7 +36,14 @@ from app.drives.service import require_done
 from app.judgements import service as judgements
 from app.judgements import settings as detection_settings
 from app.judgements.settings import ActiveSettings
-from app.pipeline.detection import Alarm, CusumResult, DetectionConfig, DetectorState
+from app.pipeline.detection import (
+    UNKNOWN,
+    WARNING,
+    Alarm,
+    CusumResult,
+    DetectionConfig,
+    DetectorState,
+)
 from app.pipeline.judgement import (
     NO_CALIBRATION,
     Judgement,
@@ -61,7 +68,10 @@ def drive_assessment(*, db: Database, drive_id: int) -> AssessmentRead:
         if record is None:
             return _read(_wheel_against_wheel(drive), None, [drive.id])
         active = detection_settings.active(session, vehicle.id)
-        return _against(session, record, vehicle, [drive], cumulative=False, active=active)
+        result = _against(session, record, vehicle, [drive], cumulative=False, active=active)
+        swaps = repository.proposed_swaps(session, [vehicle.id]).get(vehicle.id, [])
+        shown = [s for s in swaps if s.drive_id is not None and _not_before(session, drive, s)]
+        return _held_for_swaps(result, shown)
 
 
 def vehicle_status(
@@ -152,6 +162,14 @@ def _statuses(
                 wake(vehicle.id)
         result.pending_drive_ids = drives_now.pending
         out[vehicle.id] = result
+    for vehicle_id, swaps in repository.proposed_swaps(session, ids).items():
+        if vehicle_id in out:
+            result = out[vehicle_id]
+            order = {drive_id: k for k, drive_id in enumerate(result.drive_ids)}
+            # Warnings from the swap's drive on are the swap's, until it is decided.
+            out[vehicle_id] = _held_for_swaps(
+                result, [s for s in swaps if s.drive_id in order], order
+            )
     for vehicle_id, open_learning in learning.current(session, ids).items():
         if vehicle_id in out:
             read = learning_read(open_learning)
@@ -163,6 +181,51 @@ def _statuses(
             if read.refusal:
                 out[vehicle_id].notes.insert(1, f"not learned yet: {read.refusal}")
     return out
+
+
+def _not_before(session: Session, drive: Drive, swap: VehicleChange) -> bool:
+    """Whether `drive` was driven at the swap's drive or after it."""
+    if swap.drive_id == drive.id:
+        return True
+    shown = drives_repository.get(session, swap.drive_id) if swap.drive_id else None
+    if shown is None:
+        return False
+    return (drive.started_at or drive.created_at) >= (shown.started_at or shown.created_at)
+
+
+def _held_for_swaps(
+    result: AssessmentRead, swaps: Sequence[VehicleChange], order: dict[int, int] | None = None
+) -> AssessmentRead:
+    """A warning on a wheel a proposed swap moved, raised on the swap's drive or later, is
+    the swap's doing until an engineer applies or dismisses it: the wheel is "unknown" with
+    that reason, not a false alarm (a real loss as well would not fit the pattern)."""
+    for swap in swaps:
+        if swap.calibration_id != result.calibration_id or not swap.permutation:
+            continue
+        moved = {w for w, came_from in swap.permutation.items() if came_from != w}
+        for wheel in moved & set(result.wheels):
+            verdict = result.wheels[wheel]
+            raised_on = verdict.warning_drive_id
+            if verdict.status != WARNING:
+                continue
+            before = order is not None and raised_on in (order or {})
+            if before and order[raised_on] < order[swap.drive_id]:  # type: ignore[index]
+                continue  # raised before the swap: a warning of its own
+            verdict.status = UNKNOWN
+            verdict.reason = (
+                f"{swap.name} on drive {swap.drive_id}? That explains this wheel's deviation: "
+                "apply the proposed swap (the vehicle page, or POST /api/vehicles/"
+                f"{{id}}/changes/{swap.id}/apply), or dismiss it to see the warning"
+            )
+        if not any(v.status == WARNING for v in result.wheels.values()) and (
+            result.status == WARNING
+        ):
+            result.status = UNKNOWN
+            result.summary = (
+                f"Looks like {swap.name[0].lower() + swap.name[1:]} on drive {swap.drive_id}: "
+                "apply or dismiss the proposed swap to judge those wheels again."
+            )
+    return result
 
 
 def learning_read(open_learning: learning.Learning) -> LearningRead:

@@ -49,7 +49,7 @@ class Change:
     id: int
     kind: str
     drive_id: int | None
-    calibration_id: int
+    calibration_id: int | None
     name: str | None
     permutation: dict[str, str] | None
     evidence: dict

@@ -24,6 +24,7 @@ from app.calibrations.models import (
     Calibration,
     CalibrationActivation,
     CalibrationOrigin,
+    VehicleChange,
     VehicleLearning,
 )
 from app.calibrations.service import pooled_tooth_errors, source_of
@@ -33,6 +34,7 @@ from app.core.errors import ConflictError
 from app.drives import repository as drives
 from app.pipeline import PIPELINE_VERSION
 from app.pipeline.learning import (
+    DEFAULT_LOW_WHEEL_HZ,
     learnable_driving_s,
     low_wheel,
     measured_low,
@@ -97,6 +99,16 @@ def reset(
         vehicles.get(session=session, vehicle_id=vehicle_id)
         previous = repository.active_id(session, vehicle_id)
         learning = start(session, vehicle_id, reason="reset", since=since, note=note)
+        session.add(
+            VehicleChange(
+                vehicle_id=vehicle_id,
+                calibration_id=previous,
+                kind="reset",
+                evidence={"note": note, "since": learning.since.isoformat()},
+                status="applied",
+                decided_at=learning.started_at,
+            )
+        )
         audit.record(
             session,
             actor,
@@ -205,7 +217,10 @@ def advance(*, db: Database, settings: Settings, vehicle_id: int) -> int | None:
             except NominalError as exc:  # the drives disagree: a change still going on
                 refusal = f"the drives since disagree, learning goes on: {exc}"
         if nominal is not None:
-            refusal = low_wheel(nominal, _spread_limit_hz(session))
+            before = _record_before(session, vehicle_id, learning.started_at)
+            limit = DEFAULT_LOW_WHEEL_HZ if before is not None else _spread_limit_hz(session)
+            then = None if before is None else before.learned_nominal()
+            refusal = low_wheel(nominal, limit, then)
         tooth_errors = None
         if refusal is None and nominal is not None:
             try:
@@ -250,6 +265,16 @@ def advance(*, db: Database, settings: Settings, vehicle_id: int) -> int | None:
             details={"drive_ids": usable, "learning_id": learning.id, "active": [None, record.id]},
         )
         return record.id
+
+
+def _record_before(session: Session, vehicle_id: int, started_at: datetime) -> Calibration | None:
+    """The vehicle's newest record made before learning started: the tires it had."""
+    return session.scalars(
+        select(Calibration)
+        .where(Calibration.vehicle_id == vehicle_id, Calibration.created_at <= started_at)
+        .order_by(Calibration.id.desc())
+        .limit(1)
+    ).first()
 
 
 def _spread_limit_hz(session: Session) -> float:

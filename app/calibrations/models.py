@@ -141,7 +141,10 @@ class VehicleChange(Base):
     vehicle_id: Mapped[int] = mapped_column(
         ForeignKey("vehicle.id", ondelete="CASCADE"), index=True
     )
-    calibration_id: Mapped[int] = mapped_column(ForeignKey("calibration.id", ondelete="CASCADE"))
+    # The record it was found against (None: a reset of a vehicle with none active).
+    calibration_id: Mapped[int | None] = mapped_column(
+        ForeignKey("calibration.id", ondelete="CASCADE"), nullable=True
+    )
     drive_id: Mapped[int | None] = mapped_column(
         ForeignKey("drive.id", ondelete="SET NULL"), nullable=True
     )

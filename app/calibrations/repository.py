@@ -8,7 +8,12 @@ from datetime import datetime
 from sqlalchemy import func, select
 from sqlalchemy.orm import Session
 
-from app.calibrations.models import Calibration, CalibrationActivation, VehicleLearning
+from app.calibrations.models import (
+    Calibration,
+    CalibrationActivation,
+    VehicleChange,
+    VehicleLearning,
+)
 
 
 def get(session: Session, calibration_id: int) -> Calibration | None:
@@ -87,3 +92,18 @@ def end_learning(
         learning.ended_at = at
         learning.calibration_id = calibration_id
         session.flush()
+
+
+def proposed_swaps(session: Session, vehicle_ids: Sequence[int]) -> dict[int, list[VehicleChange]]:
+    """Each of these vehicles' swaps proposed and not yet decided (one query)."""
+    rows = session.scalars(
+        select(VehicleChange).where(
+            VehicleChange.vehicle_id.in_(list(vehicle_ids)),
+            VehicleChange.kind == "swap",
+            VehicleChange.status == "proposed",
+        )
+    )
+    out: dict[int, list[VehicleChange]] = {}
+    for row in rows:
+        out.setdefault(row.vehicle_id, []).append(row)
+    return out

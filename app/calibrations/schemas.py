@@ -109,7 +109,9 @@ class ChangeRead(BaseModel):
     kind: Literal["reinflation", "swap", "new_tires", "ring", "reset"]
     drive_id: int | None = Field(description="the drive that showed it")
     at_s: float | None = Field(default=None, description="where in that drive, when known")
-    calibration_id: int = Field(description="the record it was found against")
+    calibration_id: int | None = Field(
+        description="the record it was found against (a reset: the one active then, if any)"
+    )
     name: str | None = Field(description='the pattern, e.g. "FL and RR swapped"')
     permutation: dict[str, str] | None = Field(
         description="each wheel -> the wheel its tire came from (a swap)"

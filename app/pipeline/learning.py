@@ -8,7 +8,8 @@ refused while
 
 * a wheel's learned resonance sits below the other wheels' by more than a set of tires of one
   type scatters (`low_wheel`; the fleet's own calibrations measure that scatter,
-  `tire_spread_limit_hz`); a 20 % low tire is about 2 Hz low, a new set scatters by tenths;
+  `tire_spread_limit_hz`), or, where the vehicle had tires before, has dropped against the
+  others by more than that since; a 20 % low tire is about 2 Hz low, a set scatters by tenths;
 * the gauge readings that came with the drives say a tire is low (`measured_low`).
 
 Pure: the service reads the drives and the fleet's records and stores the outcome.
@@ -78,18 +79,30 @@ def tire_spread_limit_hz(fleet_offsets_hz: Sequence[float]) -> float:
     return float(np.clip(SPREAD_SIGMAS * sd, *LOW_WHEEL_BOUNDS_HZ))
 
 
-def low_wheel(nominal: Nominal, limit_hz: float) -> str | None:
+def low_wheel(nominal: Nominal, limit_hz: float, before: Nominal | None = None) -> str | None:
     """Why this nominal must not be learned, when one of its wheels sits more than
-    `limit_hz` below the others; None when none does."""
+    `limit_hz` below the others; None when none does. With `before` (the tires the vehicle had:
+    its previous record), each wheel's offset is compared with its offset then, since a wheel
+    position keeps its own load and geometry whatever the tires: a wheel that sat 0.5 Hz above
+    the others and now sits 1.2 Hz below them has dropped 1.7 Hz."""
     check.positive(limit_hz, "limit_hz")
     offsets = wheel_offsets_hz(nominal)
     if not offsets:
         return None
-    wheel, offset = min(offsets.items(), key=lambda kv: kv[1])
-    if offset >= -limit_hz:
+    then = wheel_offsets_hz(before) if before is not None else {}
+    change = {w: x - then.get(w, 0.0) for w, x in offsets.items()}
+    wheel, dropped = min(change.items(), key=lambda kv: kv[1])
+    if dropped >= -limit_hz:
         return None
+    if wheel in then:
+        return (
+            f"{wheel} sits {-dropped:.2f} Hz lower against the other wheels than on the tires "
+            f"before ({offsets[wheel]:+.2f} Hz now, {then[wheel]:+.2f} Hz then), more than the "
+            f"{limit_hz:.2f} Hz a set of tires of one type scatters: probably a low tire, not "
+            "learned as nominal; check its pressure"
+        )
     return (
-        f"{wheel} sits {-offset:.2f} Hz below the other wheels, more than the {limit_hz:.2f} Hz "
+        f"{wheel} sits {-dropped:.2f} Hz below the other wheels, more than the {limit_hz:.2f} Hz "
         "a set of tires of one type scatters: probably a low tire, not learned as nominal; "
         "check its pressure"
     )

@@ -64,7 +64,7 @@ def upgrade() -> None:
         "vehicle_change",
         sa.Column("id", sa.Integer(), nullable=False),
         sa.Column("vehicle_id", sa.Integer(), nullable=False),
-        sa.Column("calibration_id", sa.Integer(), nullable=False),
+        sa.Column("calibration_id", sa.Integer(), nullable=True),
         sa.Column("drive_id", sa.Integer(), nullable=True),
         sa.Column("kind", sa.String(length=20), nullable=False),
         sa.Column("name", sa.String(length=60), nullable=True),

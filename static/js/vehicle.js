@@ -9,7 +9,7 @@ import { learningLine } from "./fleet.js";
 
 // Where a calibration record came from (app/calibrations/models.py CalibrationOrigin).
 const CHANGE_TEXT = { new_tires: "new tires: learning started", reinflation: "re-inflated",
-  ring: "ABS ring or sensor changed", reset: "reset" };
+  ring: "ABS ring or sensor changed", reset: "reset: learning started" };
 const SOURCE_TEXT = { manual: "by hand", auto: "learned by itself", swap: "a wheel swap applied" };
 
 // The drive table shows a page of the vehicle's drives (oldest first, the newest page first).
@@ -125,7 +125,7 @@ export async function vehiclePage(vehicleId) {
       el("td", {}, when(c.created_at)),
       el("td", {}, c.kind === "swap" ? `${c.name}?` : CHANGE_TEXT[c.kind] || c.kind),
       el("td", {}, c.drive_id ? el("a", { href: `/drives/${c.drive_id}` }, `drive ${c.drive_id}`) : "—"),
-      el("td", {}, `against #${c.calibration_id}`),
+      el("td", {}, c.calibration_id ? `against #${c.calibration_id}` : "—"),
       el("td", {}, c.status === "proposed"
         ? el("span", { class: "inline needs-engineer" },
           el("button", { type: "button", "data-apply": c.id, onclick: () => act(c, "apply") }, "Apply the swap"),

@@ -67,6 +67,21 @@ def test_a_low_tire_is_refused_and_an_ordinary_set_is_not():
     assert low_wheel(at(NOMINAL | {"FR": 44.15}), limit).startswith("FR sits 1.05 Hz")
     from_tracks = low_wheel(learned(shift={"RR": -2.0}), limit)
     assert from_tracks is not None and from_tracks.startswith("RR sits"), from_tracks
+
+
+def test_against_the_tires_before_a_wheel_is_judged_by_how_far_it_dropped():
+    # RL sat 0.5 Hz above the others; a new set with RL 20 % low puts it 1.2 Hz below them:
+    # within a raw 1.2 Hz limit, but 1.7 Hz lower than its place's own pattern.
+    before = at(NOMINAL)
+    new_set = {"FL": 46.2, "FR": 45.7, "RL": 44.7, "RR": 45.9}
+    assert low_wheel(at(new_set), 1.2) is None, "the raw offset alone misses it"
+    refusal = low_wheel(at(new_set), 1.0, before)
+    assert refusal.startswith(
+        "RL sits 1.70 Hz lower against the other wheels than on the "
+        "tires before (-1.20 Hz now, +0.50 Hz then)"
+    ), refusal
+    kept = {w: f + 1.0 for w, f in NOMINAL.items()}  # the same pattern, 1 Hz up
+    assert low_wheel(at(kept), 1.0, before) is None
     with pytest.raises(ValueError, match="limit_hz"):
         low_wheel(learned(), 0.0)
 

@@ -64,6 +64,19 @@ def test_a_swap_is_proposed_with_its_pattern_and_applied_as_a_new_record(api, se
     assert change["calibration_id"] == manual_id
     assert change["evidence"]["misfit_best"] < 11.34 < 16.27 < change["evidence"]["misfit_now"]
 
+    # Until it is decided, the swap, not a loss, explains the moved wheels' deviation.
+    verdict = api.get(f"/api/drives/{swapped}/assessment").json()
+    held = {
+        w: v
+        for w, v in verdict["wheels"].items()
+        if "FR and RL swapped on drive" in (v["reason"] or "")
+    }
+    assert set(held) and set(held) <= {"FR", "RL"}, verdict["wheels"]
+    assert all(v["status"] == "unknown" for v in held.values()), held
+    assert verdict["status"] != "warning", verdict
+    status = api.get(f"/api/vehicles/{vehicle_id}/status").json()
+    assert {v["status"] for v in status["wheels"].values()} <= {"ok", "unknown"}, status
+
     url = f"/api/vehicles/{vehicle_id}/changes/{change['id']}"
     with service.client(service.token("viewer")) as viewer:
         assert viewer.post(f"{url}/apply").status_code == 403

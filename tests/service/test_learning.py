@@ -54,6 +54,12 @@ def test_a_reset_learns_the_new_tires_by_itself_and_the_record_says_where_it_cam
     assert started.status_code == 202, started.text
     assert started.json()["driving_s"] == 0 and started.json()["required_s"] == 300.0
 
+    (change,) = api.get(f"/api/vehicles/{vehicle_id}/changes").json()
+    assert (change["kind"], change["status"], change["calibration_id"]) == (
+        "reset",
+        "applied",
+        manual_id,
+    ), change
     status = api.get(f"/api/vehicles/{vehicle_id}/status").json()
     assert status["calibration_id"] is None, "the old tires' record no longer judges"
     assert status["basis"] == "other_wheels", status
@@ -101,7 +107,9 @@ def test_learning_refuses_a_low_tire_and_meanwhile_the_wheels_are_judged_against
     )
     assert refused["learning"]["driving_s"] >= 300, refused["learning"]
     assert refused["learning"]["refusal"].startswith("RL sits "), refused["learning"]
-    assert "below the other wheels" in refused["learning"]["refusal"]
+    assert (
+        "lower against the other wheels than on the tires before" in refused["learning"]["refusal"]
+    ), "the wheel is judged against the pattern of the tires before"
     assert refused["calibration_id"] is None, "a low tire is never learned as nominal"
     assert refused["status"] == "warning" and refused["basis"] == "other_wheels", refused
     assert refused["wheels"]["RL"]["status"] == "warning", refused["wheels"]

@@ -1,0 +1,292 @@
+"""Calibration without driver input, measured: issue 24's scenarios on a running server.
+
+    python -m bench.learning [--output docs/learning.md]
+
+Every scenario is a fresh simulated V70 (`app.pipeline.scenarios`), calibrated by hand from one
+5-minute nominal drive, then driven on through the product (upload, worker, stored judgement,
+change scan, learning) as its history goes: new tires, swapped tires, a low tire fitted with a
+new set, a reset with a low tire, a reset followed by a slow leak. What each row reports comes
+from the REST API only: the vehicle's changes, its status and learning, its calibration
+records and each drive's own assessment.
+"""
+
+from __future__ import annotations
+
+import argparse
+import io
+import tempfile
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass, replace
+from datetime import datetime, timedelta
+from pathlib import Path
+
+import httpx
+import pyarrow as pa
+import pyarrow.parquet as pq
+
+from app.pipeline._report import emit
+from app.pipeline.changes import SWAP_PATTERNS
+from app.pipeline.scenarios import CALIBRATION, VEHICLES, Scenario, SimVehicle, drive_scenario
+from app.pipeline.simulate import simulate_drive
+from app.pipeline.vehicle import WHEELS
+from bench.localserver import local_server
+
+V70 = VEHICLES[0]
+NOMINAL_KPA = 220.0
+FIVE_MIN = Scenario("nominal", duration_s=300.0, speed_range_kmh=(50.0, 110.0))
+DAY0 = datetime(2026, 11, 1, 8, 0)
+NEW_SET = {"FL": 1.0, "FR": 0.8, "RL": 1.2, "RR": 0.9}  # a set of one type, ~1 Hz above
+
+
+def car(came_from=None, shifts=None) -> SimVehicle:
+    """The V70 with its tires moved (wheel -> the wheel its tire came from) or replaced."""
+    came_from = came_from or {w: w for w in WHEELS}
+    nominal = {w: V70.nominal_hz[came_from[w]] + (shifts or {}).get(w, 0.0) for w in WHEELS}
+    radius = {w: V70.radius_offset[came_from[w]] for w in WHEELS}
+    return replace(V70, nominal_hz=nominal, radius_offset=radius)
+
+
+@dataclass
+class History:
+    """One vehicle on the server, and its drives so far."""
+
+    api: httpx.Client
+    vehicle_id: int
+    drives: int = 0
+
+    def drive(self, tires: SimVehicle, scenario: Scenario, seed: int) -> int:
+        sim = simulate_drive(drive_scenario(tires, scenario, seed), seed=seed)
+        names, counters = sim.logging_order("counter")
+        buffer = io.BytesIO()
+        pq.write_table(pa.table({"wheel": names, "counter": counters}), buffer)
+        self.drives += 1
+        started = DAY0 + timedelta(days=self.drives)
+        sent = self.api.post(
+            f"/api/vehicles/{self.vehicle_id}/drives",
+            files={"file": (f"{seed}.parquet", buffer.getvalue())},
+            data={"started_at": started.isoformat()},
+        )
+        sent.raise_for_status()
+        drive_id = sent.json()["id"]
+        while (body := self.api.get(f"/api/drives/{drive_id}").json())["status"] != "done":
+            if body["status"] == "failed":
+                raise RuntimeError(body["error"])
+            time.sleep(0.3)
+        self.settle()
+        return drive_id
+
+    def reset(self) -> None:
+        """The reset button, pressed after the last drive (its drives are dated)."""
+        since = DAY0 + timedelta(days=self.drives, hours=12)
+        self.api.post(
+            f"/api/vehicles/{self.vehicle_id}/reset", json={"since": since.isoformat()}
+        ).raise_for_status()
+        self.settle()
+
+    def settle(self) -> None:
+        """Until the worker has judged, scanned and learned after the last drive."""
+        deadline = time.monotonic() + 120
+        last = None
+        while time.monotonic() < deadline:
+            status = self.status()
+            now = (status["rejudging_drives"], status["calibration_id"], status["learning"])
+            if not status["rejudging_drives"] and now == last:
+                return
+            last = now
+            time.sleep(1.0)
+
+    def status(self) -> dict:
+        return self.api.get(f"/api/vehicles/{self.vehicle_id}/status").json()
+
+    def changes(self) -> list[dict]:
+        return self.api.get(f"/api/vehicles/{self.vehicle_id}/changes").json()
+
+    def records(self) -> list[dict]:
+        return self.api.get(f"/api/vehicles/{self.vehicle_id}/calibrations").json()
+
+    def warned(self, drive_id: int) -> dict[str, float | None]:
+        """Each warned wheel of the drive judged on its own, with its warning time (s)."""
+        verdict = self.api.get(f"/api/drives/{drive_id}/assessment").json()
+        return {
+            w: v["warning_at_s"] for w, v in verdict["wheels"].items() if v["status"] == "warning"
+        }
+
+
+def new_history(api: httpx.Client, name: str) -> History:
+    spec = V70.spec
+    made = api.post(
+        "/api/vehicles",
+        json={
+            "name": name,
+            "teeth": spec.teeth,
+            "clock_period_s": spec.clock_period_s,
+            "counter_bits": spec.counter_bits,
+            "rolling_radius_m": V70.wheel_radius_m,
+            "nominal_pressure_kpa": NOMINAL_KPA,
+        },
+    )
+    made.raise_for_status()
+    history = History(api, made.json()["id"])
+    calibration = history.drive(V70, CALIBRATION, 1)
+    api.post(
+        f"/api/vehicles/{history.vehicle_id}/calibrations", json={"drive_ids": [calibration]}
+    ).raise_for_status()
+    return history
+
+
+def new_tires(api: httpx.Client) -> list[str]:
+    h = new_history(api, "new tires")
+    tires = car(shifts=NEW_SET)
+    false_warnings, driven_min, learned = 0, 0.0, None
+    for seed in range(10, 14):
+        drive_id = h.drive(tires, FIVE_MIN, seed)
+        driven_min += FIVE_MIN.duration_s / 60
+        false_warnings += len(h.warned(drive_id))
+        auto = [r for r in h.records() if r["source"] == "auto" and r["active"]]
+        if auto:
+            learned = driven_min
+            break
+    loss = Scenario("RL 20 % at 60 s", {"RL": 0.2}, duration_s=300.0, loss_s=(60.0, 70.0))
+    warned = h.warned(h.drive(tires, loss, 20))
+    lost = "-" if "RL" not in warned else f"{warned['RL'] - 60.0:.0f} s"
+    kinds = sorted({c["kind"] for c in h.changes()})
+    return [
+        "new set, 0.8-1.2 Hz above the old",
+        ", ".join(kinds) or "none",
+        "-" if learned is None else f"{learned:.0f} min (goal <= 10)",
+        str(false_warnings),
+        f"RL 20 % after it: warned {lost} after the loss (goal <= 60 s); "
+        f"other wheels warned: {sorted(set(warned) - {'RL'}) or 'none'}",
+    ]
+
+
+def swapped(api: httpx.Client, name: str) -> list[str]:
+    pattern = SWAP_PATTERNS[name]
+    h = new_history(api, name)
+    tires = car(came_from=pattern)
+    drive_id = h.drive(tires, FIVE_MIN, 30 + len(name))
+    proposals = [c for c in h.changes() if c["kind"] == "swap"]
+    found = proposals[0]["name"] if proposals else "not proposed"
+    right = bool(proposals) and proposals[0]["permutation"] == pattern
+    spread = max(abs(V70.nominal_hz[w] - V70.nominal_hz[pattern[w]]) for w in WHEELS)
+    false_warnings = len(h.warned(drive_id))
+    if proposals:
+        h.api.post(
+            f"/api/vehicles/{h.vehicle_id}/changes/{proposals[0]['id']}/apply"
+        ).raise_for_status()
+        h.settle()
+    after = h.drive(tires, FIVE_MIN, 40 + len(name))
+    status = h.status()
+    record = next(r for r in h.records() if r["active"])
+    return [
+        f"{name} ({spread:.1f} Hz apart at most)",
+        found + (" (right)" if right else ""),
+        "5 min (one drive)" if proposals else "-",
+        str(false_warnings),
+        f"{'applied; ' if proposals else ''}the next drive, judged against the {record['source']} "
+        f"record: {len(h.warned(after))} warning(s), vehicle {status['status']}",
+    ]
+
+
+def new_set_one_low(api: httpx.Client) -> list[str]:
+    h = new_history(api, "new set, one at 80 %")
+    tires = car(shifts=NEW_SET | {"RL": NEW_SET["RL"] - 2.0})
+    warned_after = None
+    for k, seed in enumerate(range(40, 43)):
+        drive_id = h.drive(tires, FIVE_MIN, seed)
+        if warned_after is None and "RL" in h.warned(drive_id):
+            warned_after = (k + 1) * 5
+    status = h.status()
+    learned = any(r["source"] == "auto" for r in h.records())
+    refusal = (status["learning"] or {}).get("refusal") or "-"
+    return [
+        "new set with RL fitted at 80 %",
+        ", ".join(sorted({c["kind"] for c in h.changes()})) or "none",
+        "learned (wrong!)" if learned else "never learned",
+        "-",
+        f"RL warned by the end of drive {warned_after // 5 if warned_after else '-'} "
+        f"(goal: within 5 min); refusal: {refusal[:90]}",
+    ]
+
+
+def reset_one_low(api: httpx.Client) -> list[str]:
+    h = new_history(api, "reset with RL at 80 %")
+    h.reset()
+    low = car(shifts={"RL": -2.0})
+    first = h.drive(low, FIVE_MIN, 50)
+    h.drive(low, FIVE_MIN, 51)
+    learned = any(r["source"] == "auto" for r in h.records())
+    refusal = (h.status()["learning"] or {}).get("refusal") or "-"
+    return [
+        "reset pressed with RL at 80 %",
+        ", ".join(sorted({c["kind"] for c in h.changes()})) or "none",
+        "learned (wrong!)" if learned else "never learned",
+        "-",
+        f"RL warned on the first drive: {'RL' in h.warned(first)}; refusal: {refusal[:90]}",
+    ]
+
+
+def reset_then_leak(api: httpx.Client) -> list[str]:
+    h = new_history(api, "reset, then a slow leak")
+    h.reset()
+    h.drive(V70, Scenario("nominal", duration_s=200.0), 60)
+    leak = Scenario("RR leak", {"RR": 0.4}, duration_s=1500.0, loss_s=(60.0, 1260.0))
+    drive_id = h.drive(V70, leak, 61)
+    learned = [r for r in h.records() if r["source"] == "auto"]
+    warned = h.warned(drive_id)
+    return [
+        "reset, then RR leaks 100 -> 60 % over 20 min during learning",
+        ", ".join(sorted({c["kind"] for c in h.changes()})) or "none",
+        f"learned from {learned[0]['drive_ids']}" if learned else "never learned",
+        "-",
+        f"RR warned: {'RR' in warned} (wheel against wheel judges a drive as a whole: no time "
+        "within it, so 'before 20 % lost' cannot be said; see the note)",
+    ]
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m bench.learning", description=__doc__)
+    parser.add_argument("--output")
+    args = parser.parse_args(argv)
+    started = time.perf_counter()
+    with (
+        tempfile.TemporaryDirectory(prefix="tpms-learning-") as tmp,
+        local_server(Path(tmp) / "data") as served,
+        served.client(timeout=300) as api,
+    ):
+        rows = [new_tires(api)]
+        rows += [
+            swapped(api, n)
+            for n in (
+                "FR and RL swapped",
+                "front and rear swapped",
+                "left and right swapped",
+                "FL and RR swapped",
+            )
+        ]
+        rows += [new_set_one_low(api), reset_one_low(api), reset_then_leak(api)]
+    elapsed = time.perf_counter() - started
+    lines = [
+        "# Calibration without driver input",
+        "",
+        f"`python -m bench.learning`: issue 24's scenarios on a running server, {elapsed:.0f} s. "
+        "Each is a fresh simulated V70 (nominals FL 45.2, FR 44.9, RL 45.5, RR 45.0 Hz) "
+        "calibrated from one 5-minute nominal drive, then 5-minute drives (50-110 km/h) as "
+        "its history goes; every figure is read from the REST API.",
+        "",
+        "| scenario | changes found | learned / proposed after | false warnings | and then |",
+        "|---|---|---|---|---|",
+        *(f"| {' | '.join(row)} |" for row in rows),
+        "",
+        "A swap of tires whose nominals differ by less than the day-to-day scatter of one wheel "
+        "against the others (0.08 Hz a drive) cannot be seen, and cannot warn either: "
+        "FL and RR are 0.2 Hz apart on this car.",
+        "",
+    ]
+    emit("\n".join(lines), args.output)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
