@@ -4,6 +4,7 @@ import json
 import re
 from pathlib import Path
 
+from app.calibrations import changes
 from app.campaigns.models import NAME_MAX_CHARS
 from app.campaigns.schemas import DESCRIPTION_MAX_CHARS
 from app.drives.models import LABEL_MAX_CHARS, DriveStatus
@@ -67,3 +68,8 @@ def test_the_campaign_limits_are_the_servers():
     ):
         found = re.search(rf"export const {name} = (\d+);", UTIL_JS)
         assert found and int(found.group(1)) == value, name
+
+
+def test_change_statuses_are_the_servers():
+    server = (changes.PROPOSED, changes.APPLIED, changes.DISMISSED)
+    assert frozen_object("CHANGE_STATUS") == {s: s for s in server}

@@ -46,6 +46,8 @@ export const VERDICT = Object.freeze({
   ok: "ok", warning: "warning", unknown: "unknown", uncalibrated: "uncalibrated",
 });
 export const BASIS = Object.freeze({ calibration: "calibration", other_wheels: "other_wheels" });
+// What became of a change the history showed (app/calibrations/changes.py).
+export const CHANGE_STATUS = Object.freeze({ proposed: "proposed", applied: "applied", dismissed: "dismissed" });
 export const OUTCOME = Object.freeze({
   hit: "hit", miss: "miss", false_warning: "false_warning", correct_silence: "correct_silence",
   wrong_wheel: "wrong_wheel", no_truth: "no_truth",

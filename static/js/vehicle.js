@@ -1,4 +1,4 @@
-import { api, CAMPAIGN_NAME_MAX_CHARS, apiPage, BASIS, el, fmt, plot, plotText, setMain, STATUS, statusBadge, WHEELS, when } from "./util.js";
+import { api, CAMPAIGN_NAME_MAX_CHARS, CHANGE_STATUS, apiPage, BASIS, el, fmt, plot, plotText, setMain, STATUS, statusBadge, WHEELS, when } from "./util.js";
 import { calibrateHint, verdictTable, wheelChip } from "./pressure.js";
 import { vehicleEditor } from "./manage.js";
 import { uploadBox } from "./upload.js";
@@ -126,7 +126,7 @@ export async function vehiclePage(vehicleId) {
       el("td", {}, c.kind === "swap" ? `${c.name}?` : CHANGE_TEXT[c.kind] || c.kind),
       el("td", {}, c.drive_id ? el("a", { href: `/drives/${c.drive_id}` }, `drive ${c.drive_id}`) : "—"),
       el("td", {}, c.calibration_id ? `against #${c.calibration_id}` : "—"),
-      el("td", {}, c.status === "proposed"
+      el("td", {}, c.status === CHANGE_STATUS.proposed
         ? el("span", { class: "inline needs-engineer" },
           el("button", { type: "button", "data-apply": c.id, onclick: () => act(c, "apply") }, "Apply the swap"),
           el("button", { type: "button", class: "secondary", "data-dismiss": c.id, onclick: () => act(c, "dismiss") },
