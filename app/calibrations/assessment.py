@@ -215,15 +215,15 @@ def _held_for_swaps(
             verdict.reason = (
                 f"{swap.name} on drive {swap.drive_id}? That explains this wheel's deviation: "
                 "apply the proposed swap (the vehicle page, or POST /api/vehicles/"
-                f"{{id}}/changes/{swap.id}/apply), or dismiss it to see the warning"
+                f"{swap.vehicle_id}/changes/{swap.id}/apply), or dismiss it to see the warning"
             )
         if not any(v.status == WARNING for v in result.wheels.values()) and (
             result.status == WARNING
         ):
             result.status = UNKNOWN
             result.summary = (
-                f"Looks like {swap.name[0].lower() + swap.name[1:]} on drive {swap.drive_id}: "
-                "apply or dismiss the proposed swap to judge those wheels again."
+                f"{swap.name} on drive {swap.drive_id}? Apply or dismiss the proposed swap to "
+                "judge those wheels again."
             )
     return result
 
@@ -319,6 +319,14 @@ def vehicle_drive_assessments(
         ]
         active = detection_settings.active(session, vehicle_id)
         states, judged_now = judgements.single_states(session, record, refs, config=active.config)
+        swaps = repository.proposed_swaps(session, [vehicle_id]).get(vehicle_id, [])
+        swap_when = {
+            s.id: when
+            for s in swaps
+            if s.drive_id is not None
+            and (shown := drives_repository.get(session, s.drive_id)) is not None
+            and (when := shown.started_at or shown.created_at) is not None
+        }
     nominal = record.learned_nominal()  # once, not per drive
     verdicts = {}
     for d in done:
@@ -334,6 +342,9 @@ def vehicle_drive_assessments(
             nominal=nominal,
             active=active,
         )
+        driven = d.started_at or d.created_at
+        held = [s for s in swaps if s.id in swap_when and driven >= swap_when[s.id]]
+        verdicts[d.id] = _held_for_swaps(verdicts[d.id], held)
     if judged_now and wake is not None:
         wake(vehicle_id)
     return verdicts, total

@@ -76,6 +76,12 @@ def test_a_swap_is_proposed_with_its_pattern_and_applied_as_a_new_record(api, se
     assert verdict["status"] != "warning", verdict
     status = api.get(f"/api/vehicles/{vehicle_id}/status").json()
     assert {v["status"] for v in status["wheels"].values()} <= {"ok", "unknown"}, status
+    assert status["summary"].startswith(f"FR and RL swapped on drive {swapped}? Apply"), status
+    table = api.get(f"/api/vehicles/{vehicle_id}/assessments").json()
+    assert table[str(swapped)]["wheels"] == verdict["wheels"], "the drive table says the same"
+    assert f"/api/vehicles/{vehicle_id}/changes/{change['id']}/apply" in next(
+        v["reason"] for v in held.values()
+    )
 
     url = f"/api/vehicles/{vehicle_id}/changes/{change['id']}"
     with service.client(service.token("viewer")) as viewer:
