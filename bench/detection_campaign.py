@@ -88,7 +88,7 @@ def direct_classes(run) -> dict[str, tuple[str, float | None]]:
     lossy = set(run.expected)
     missed = [w for w in lossy if w not in run.warned]
     nominal_warned = [w for w in run.warned if w not in lossy]
-    read = {}
+    read: dict[str, tuple[str, float | None]] = {}
     for wheel in ("FL", "FR", "RL", "RR"):
         at = run.warned.get(wheel)
         if wheel in lossy:
@@ -223,7 +223,8 @@ def comparison(runs: Sequence, via_api: dict[str, dict]) -> tuple[list[str], int
     ]
     disagreements = 0
     for scenario, pairs in by_scenario.items():
-        direct_n, api_n = Counter(), Counter()
+        direct_n: Counter[str] = Counter()
+        api_n: Counter[str] = Counter()
         direct_t, api_t, gaps, agree, wheels = [], [], [], 0, 0
         for direct, through in pairs:
             for wheel, (cls, t_s) in direct.items():

@@ -149,7 +149,8 @@ def new_tires(api: httpx.Client) -> list[str]:
             break
     loss = Scenario("RL 20 % at 60 s", {"RL": 0.2}, duration_s=300.0, loss_s=(60.0, 70.0))
     warned = h.warned(h.drive(tires, loss, 20))
-    lost = "-" if "RL" not in warned else f"{warned['RL'] - 60.0:.0f} s"
+    at = warned.get("RL")
+    lost = "-" if at is None else f"{at - 60.0:.0f} s"
     kinds = sorted({c["kind"] for c in h.changes()})
     return [
         "new set, 0.8-1.2 Hz above the old",

@@ -202,6 +202,7 @@ def _held_for_swaps(
     for swap in swaps:
         if swap.calibration_id != result.calibration_id or not swap.permutation:
             continue
+        name = swap.name or "a swap"
         moved = {w for w, came_from in swap.permutation.items() if came_from != w}
         for wheel in moved & set(result.wheels):
             verdict = result.wheels[wheel]
@@ -213,7 +214,7 @@ def _held_for_swaps(
                 continue  # raised before the swap: a warning of its own
             verdict.status = UNKNOWN
             verdict.reason = (
-                f"{swap.name} on drive {swap.drive_id}? That explains this wheel's deviation: "
+                f"{name} on drive {swap.drive_id}? That explains this wheel's deviation: "
                 "apply the proposed swap (the vehicle page, or POST /api/vehicles/"
                 f"{swap.vehicle_id}/changes/{swap.id}/apply), or dismiss it to see the warning"
             )
@@ -222,7 +223,7 @@ def _held_for_swaps(
         ):
             result.status = UNKNOWN
             result.summary = (
-                f"{swap.name} on drive {swap.drive_id}? Apply or dismiss the proposed swap to "
+                f"{name} on drive {swap.drive_id}? Apply or dismiss the proposed swap to "
                 "judge those wheels again."
             )
     return result

@@ -167,7 +167,7 @@ def apply(
         change = _proposed(session, vehicle_id, change_id, "applied")
         if change.kind != "swap" or change.permutation is None:
             raise ConflictError(f"change {change_id} is {change.kind}: only a swap is applied")
-        old_id = change.calibration_id
+        old_id = change.calibration_id or 0  # a swap is always found against a record
         old = found(repository.get(session, old_id), "calibration", old_id)
         if repository.active_id(session, vehicle_id) != old.id:
             raise ConflictError(

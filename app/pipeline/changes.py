@@ -161,8 +161,9 @@ def find_change(
         return Finding(None, None, None, 0.0, None, 0.0, levels_hz)
     now, common = misfit(levels, nominal, identity, wheel_scatter_hz=wheel_scatter_hz)
     if now <= DIFFERENT_CHI2:
-        kind = "new_tires" if common > COMMON_RISE_HZ else None
-        return Finding(kind, None, None, now, None, common, levels_hz)
+        if common > COMMON_RISE_HZ:
+            return Finding("new_tires", None, None, now, None, common, levels_hz)
+        return Finding(None, None, None, now, None, common, levels_hz)
     fits = sorted(
         (misfit(levels, nominal, p, wheel_scatter_hz=wheel_scatter_hz)[0], name)
         for name, p in SWAP_PATTERNS.items()

@@ -535,7 +535,8 @@ def first_warnings_s(
         for tests in (absolute, relative):
             for wheel, steps in tests.items():
                 at = _first_alarm_s(steps, config.threshold)
-                if at is not None and (warned[wheel] is None or at < warned[wheel]):
+                earlier = warned[wheel]
+                if at is not None and (earlier is None or at < earlier):
                     warned[wheel] = at
         out.append(warned)
     return out
