@@ -137,8 +137,10 @@ export async function vehiclePage(vehicleId) {
         el("thead", {}, el("tr", {}, ["Found", "What", "Drive", "Calibration", "State"]
           .map((h) => el("th", { scope: "col" }, h)))),
         el("tbody", {}, rows))),
-      el("p", { class: "muted" }, "A swap moves the calibrated tire values to the wheels the tires went to; ",
-        "the tooth errors stay with their hubs. The new record becomes active, and every drive since is judged again."),
+      items.some((c) => c.kind === "swap")
+        ? el("p", { class: "muted" }, "A swap moves the calibrated tire values to the wheels the tires went to; ",
+          "the tooth errors stay with their hubs. The new record becomes active, and every drive since is judged again.")
+        : "",
       message);
   }
 
