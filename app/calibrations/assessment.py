@@ -104,10 +104,13 @@ def _statuses(
     ids = [v.id for v in of]
     records = repository.active_records(session, ids)
     refs = drives_repository.drive_refs_of(session, ids)
+    restarts = repository.restarts(session, [r.id for r in records.values()])
     judged = {
         records[v.id].id: (
             records[v.id],
-            judgements.judged_drives(session, records[v.id], refs[v.id]),
+            judgements.judged_drives(
+                session, records[v.id], refs[v.id], restarts.get(records[v.id].id)
+            ),
         )
         for v in of
         if v.id in records
@@ -162,6 +165,15 @@ def _statuses(
                 wake(vehicle.id)
         result.pending_drive_ids = drives_now.pending
         out[vehicle.id] = result
+    for vehicle in of:
+        record = records.get(vehicle.id)
+        restart = restarts.get(record.id) if record is not None else None
+        if restart is not None and vehicle.id in out:
+            out[vehicle.id].notes.insert(
+                0,
+                f"judged from drive {restart[0]} on: a tire was re-inflated there, which ended "
+                "the warning before (the calibration is kept)",
+            )
     for vehicle_id, swaps in repository.proposed_swaps(session, ids).items():
         if vehicle_id in out:
             result = out[vehicle_id]

@@ -1,5 +1,6 @@
 """What a vehicle's history shows changed since its calibration: wheel swaps (proposed, then
-applied or dismissed by an engineer) and new tires (learning starts at once).
+applied or dismissed by an engineer), new tires (learning starts at once), and a tire
+re-inflated after a warning (judging starts again from that drive, the calibration kept).
 
 The worker scans each drive judged under the active calibration once (`DriveChangeScan`), after
 it learns and before it judges, so a new drive costs what one drive costs; the pure reading is
@@ -19,7 +20,7 @@ from sqlalchemy.orm import Session
 
 from app.audit import service as audit
 from app.auth.roles import Actor
-from app.calibrations import learning, repository
+from app.calibrations import assessment, learning, repository
 from app.calibrations.models import (
     Calibration,
     CalibrationOrigin,
@@ -33,8 +34,11 @@ from app.core.errors import ConflictError, NotFoundError, found
 from app.drives import repository as drives
 from app.judgements import service as judgements
 from app.pipeline import PIPELINE_VERSION
-from app.pipeline.changes import drive_levels, find_change, permuted
+from app.pipeline.changes import drive_levels, find_change, permuted, reinflated
+from app.pipeline.detection import WARNING
+from app.pipeline.judgement import Basis
 from app.pipeline.nominal import NominalConfig, learn_radius
+from app.pipeline.vehicle import WHEELS
 from app.vehicles import service as vehicles
 
 # Drives scanned per worker pass: a long history after a recalibration is caught up over a
@@ -125,6 +129,60 @@ def scan(*, db: Database, settings: Settings, vehicle_id: int) -> int:
                 )
                 break  # the calibration no longer judges: the rest is learning's
         return len(todo)
+
+
+def check_reinflation(*, db: Database, settings: Settings, vehicle_id: int) -> bool:
+    """After the vehicle is judged: when it warns, and its last drive (not the one that raised
+    a warning) fits the calibration as it is, a tire was re-inflated (or all four, after a
+    cold morning): record it, so that judging starts again from that drive and the warning
+    ends, the calibration kept. Whether it did (judge the vehicle again then)."""
+    status = assessment.vehicle_status(db=db, vehicle_id=vehicle_id)
+    warned = {w for w, v in status.wheels.items() if v.status == WARNING}
+    if status.basis != Basis.CALIBRATION or not warned or not status.drive_ids:
+        return False
+    if status.rejudging_drives or status.pending_drive_ids:
+        return False  # judged to the end first
+    last = status.drive_ids[-1]
+    if any(status.wheels[w].warning_drive_id == last for w in warned):
+        return False
+    with db.write_session() as session:
+        record = repository.active(session, vehicle_id)
+        if record is None or record.id != status.calibration_id:
+            return False
+        if repository.restarts(session, [record.id]).get(record.id, (None,))[0] == last:
+            return False
+        stored = drives.stored_results(session, [last]).get(last, {})
+        nominal = record.learned_nominal()
+        levels = drive_levels(
+            {w: s.wheel_track() for w, s in stored.items()},
+            nominal,
+            min_speed_kmh=settings.calibration_min_speed_kmh,
+        )
+        if not reinflated(levels, nominal):
+            return False
+        finding = find_change(levels, nominal)
+        session.add(
+            VehicleChange(
+                vehicle_id=vehicle_id,
+                calibration_id=record.id,
+                drive_id=last,
+                kind="reinflation",
+                name=f"{', '.join(sorted(warned, key=WHEELS.index))} re-inflated",
+                evidence={"wheels": sorted(warned, key=WHEELS.index)} | finding.evidence(),
+                status=APPLIED,
+                decided_at=utcnow(),
+            )
+        )
+        audit.record(
+            session,
+            learning.WORKER,
+            "vehicle.reinflated",
+            object_type="vehicle",
+            object_id=vehicle_id,
+            vehicle_id=vehicle_id,
+            details={"drive_id": last, "wheels": sorted(warned), "calibration_id": record.id},
+        )
+    return True
 
 
 def _known(session: Session, calibration_id: int, permutation: dict | None) -> bool:

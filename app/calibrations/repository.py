@@ -107,3 +107,24 @@ def proposed_swaps(session: Session, vehicle_ids: Sequence[int]) -> dict[int, li
     for row in rows:
         out.setdefault(row.vehicle_id, []).append(row)
     return out
+
+
+Restart = tuple[int, datetime]  # (drive id, when it was driven): judging starts again there
+
+
+def restarts(session: Session, calibration_ids: Sequence[int]) -> dict[int, Restart]:
+    """Each of these records' latest re-inflation: the drive its judging starts again from
+    (its warnings ended there), one query."""
+    from app.drives.models import Drive  # the one place a restart needs the drive's time
+
+    when = func.coalesce(Drive.started_at, Drive.created_at)
+    rows = session.execute(
+        select(VehicleChange.calibration_id, VehicleChange.drive_id, when)
+        .join(Drive, Drive.id == VehicleChange.drive_id)
+        .where(
+            VehicleChange.calibration_id.in_(list(calibration_ids)),
+            VehicleChange.kind == "reinflation",
+        )
+        .order_by(VehicleChange.id)
+    )
+    return {calibration_id: (drive_id, driven) for calibration_id, drive_id, driven in rows}

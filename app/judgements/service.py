@@ -79,20 +79,32 @@ class Standing:
     unstored: int = 0
 
 
+_LOOK_IT_UP = object()
+
+
 def judged_drives(
-    session: Session, record: Calibration, refs: Sequence[DriveRef] | None = None
+    session: Session,
+    record: Calibration,
+    refs: Sequence[DriveRef] | None = None,
+    restart: object = _LOOK_IT_UP,
 ) -> JudgedDrives:
     """The drives after the calibration's own (as they were when it was made: its sources fix
-    where "since" starts, even after one of them is deleted); `refs`: the vehicle's drives,
-    when the caller has read them already."""
+    where "since" starts, even after one of them is deleted), from its latest re-inflation's
+    drive on where a tire was re-inflated (its warning ended there); `refs`: the vehicle's
+    drives, and `restart` (`calibrations.repository.restarts`), when the caller has read them
+    already."""
     sources = {s["drive_id"]: s for s in record.sources}
     since = max(
         datetime.fromisoformat(s["started_at"] or s["created_at"]) for s in sources.values()
     )
+    if restart is _LOOK_IT_UP:
+        restart = calibrations.restarts(session, [record.id]).get(record.id)
     later = [
         ref
         for ref in (drives.drive_refs(session, record.vehicle_id) if refs is None else refs)
-        if ref.id not in sources and ref.when > since
+        if ref.id not in sources
+        and ref.when > since
+        and (restart is None or (ref.when, ref.id) >= (restart[1], restart[0]))  # type: ignore[index]
     ]
     done = [ref for ref in later if ref.status == DriveStatus.done]
     return JudgedDrives(

@@ -1,4 +1,5 @@
-"""What a drive says changed since the calibration: a wheel swap, or new tires.
+"""What a drive says changed since the calibration: a wheel swap, new tires, or a tire
+re-inflated after a warning.
 
 A tire's resonance belongs to the tire; the toothed ring and its sensor belong to the hub. So
 when tires are swapped or rotated, the four nominal resonances move with them to other wheel
@@ -203,6 +204,24 @@ def _some_wheel_rose(
         if level.hz - cal.resonance_hz > 3 * sigma + 0.1:
             return True
     return False
+
+
+def reinflated(
+    levels: Mapping[str, WheelLevel],
+    nominal: Nominal,
+    *,
+    common_allowance_hz: float = 0.35,
+    wheel_scatter_hz: float = WHEEL_SCATTER_HZ,
+) -> bool:
+    """Whether a drive shows the calibration's tires as calibrated again: all four wheels'
+    levels fit it as it is (p > 1 %) with a common shift within the day's allowance (the
+    absolute test's, 0.35 Hz). After a warning, that is the tire re-inflated (or all four,
+    after a cold morning): the warning may end, and the calibration stays."""
+    if len([w for w in levels if w in nominal.wheels]) < len(WHEELS):
+        return False
+    identity = {w: w for w in WHEELS}
+    chi2, common = misfit(levels, nominal, identity, wheel_scatter_hz=wheel_scatter_hz)
+    return chi2 <= FITS_CHI2 and abs(common) <= common_allowance_hz
 
 
 def permuted(nominal: Nominal, permutation: Permutation) -> Nominal:

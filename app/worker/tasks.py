@@ -314,7 +314,10 @@ def rejudge_vehicle(
         # the record it may have learned now.
         learning.advance(db=db, settings=settings, vehicle_id=target)
         changes.scan(db=db, settings=settings, vehicle_id=target)
-        return judgements.rejudge(db, target)
+        judged = judgements.rejudge(db, target)
+        if changes.check_reinflation(db=db, settings=settings, vehicle_id=target):
+            judged += judgements.rejudge(db, target)  # from the re-inflated drive on
+        return judged
 
     try:
         return with_retries(settings, "judging", work)

@@ -93,3 +93,21 @@ def test_the_permuted_calibration_carries_each_tires_nominal_to_its_new_wheel():
     assert misfit(swapped, after, {w: w for w in NOMINAL})[0] < 11.34, "fits once applied"
     with pytest.raises(ValueError, match="distinct wheel"):
         permuted(CALIBRATED, {"FL": "RR", "RR": "RR", "FR": "FR", "RL": "RL"})
+
+
+def test_a_drive_at_the_calibrated_values_is_a_reinflation_and_a_low_or_odd_one_is_not():
+    from app.pipeline.changes import reinflated
+
+    for seed, drift in ((41, 0.0), (42, 0.3), (43, -0.3)):
+        levels = drive_levels(drive(seed=seed, drift=drift), CALIBRATED)
+        assert reinflated(levels, CALIBRATED), (seed, drift)
+    still_low = drive_levels(drive(seed=44, shift={"RL": -1.0}), CALIBRATED)
+    assert not reinflated(still_low, CALIBRATED), "a tire still 10 % low"
+    all_low = drive_levels(drive(seed=45, drift=-1.0), CALIBRATED)
+    assert not reinflated(all_low, CALIBRATED), "all four 10 % low: beyond the day's 0.35 Hz"
+    swapped = drive_levels(
+        drive(seed=46, shift=moved(SWAP_PATTERNS["FR and RL swapped"])), CALIBRATED
+    )
+    assert not reinflated(swapped, CALIBRATED)
+    three = {w: v for w, v in drive_levels(drive(seed=47), CALIBRATED).items() if w != "RR"}
+    assert not reinflated(three, CALIBRATED), "a wheel without a level: cannot tell"

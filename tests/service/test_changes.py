@@ -133,3 +133,36 @@ def test_a_dismissed_swap_stays_dismissed_and_new_tires_start_learning(api):
     assert api.get(f"/api/vehicles/{vehicle_id}/changes/999999").status_code in (404, 405)
     missing = api.post(f"/api/vehicles/{vehicle_id}/changes/999999/apply")
     assert missing.status_code == 404, missing.text
+
+
+def test_a_warned_tire_re_inflated_ends_its_warning_and_keeps_the_calibration(api):
+    from tests.service.test_learning import RL_LOW
+
+    vehicle_id, manual_id = calibrated_vehicle(api, "re-inflated V70")
+    sent = api.post(
+        f"/api/vehicles/{vehicle_id}/drives",
+        files={"file": ("low.parquet", scenario_parquet(V70, RL_LOW, 91))},
+        data={"started_at": "2026-11-05T08:00:00"},
+    )
+    low = sent.json()["id"]
+    assert wait_for(api, low)["status"] == "done"
+    warned = learning_after(api, vehicle_id, lambda s: low in s["drive_ids"])
+    assert warned["wheels"]["RL"]["status"] == "warning", warned["wheels"]
+
+    inflated = drive_on(api, vehicle_id, V70, 92, 6)
+    ended = learning_after(api, vehicle_id, lambda s: s["drive_ids"] == [inflated])
+    assert ended["status"] == "ok" and ended["calibration_id"] == manual_id, ended
+    assert ended["notes"][0].startswith(f"judged from drive {inflated} on: a tire was re-inflated")
+    (change,) = [c for c in api.get(f"/api/vehicles/{vehicle_id}/changes").json()]
+    assert (change["kind"], change["name"], change["drive_id"], change["status"]) == (
+        "reinflation",
+        "RL re-inflated",
+        inflated,
+        "applied",
+    ), change
+    events = api.get("/api/audit", params={"action": "vehicle.reinflated"}).json()
+    assert [e["actor_name"] for e in events if e["object_id"] == vehicle_id] == ["tpms-worker"]
+    # A drive judged later still judges from the re-inflation on.
+    later = drive_on(api, vehicle_id, V70, 93, 7)
+    after = learning_after(api, vehicle_id, lambda s: s["drive_ids"] == [inflated, later])
+    assert after["status"] == "ok", after
