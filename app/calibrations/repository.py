@@ -127,4 +127,8 @@ def restarts(session: Session, calibration_ids: Sequence[int]) -> dict[int, Rest
         )
         .order_by(VehicleChange.id)
     )
-    return {calibration_id: (drive_id, driven) for calibration_id, drive_id, driven in rows}
+    return {
+        calibration_id: (drive_id, driven)
+        for calibration_id, drive_id, driven in rows
+        if calibration_id is not None and drive_id is not None  # joined and filtered: never
+    }
