@@ -190,6 +190,24 @@ def swapped(api: httpx.Client, name: str) -> list[str]:
     ]
 
 
+def reinflated(api: httpx.Client) -> list[str]:
+    h = new_history(api, "re-inflated")
+    low = h.drive(car(shifts={"RL": -2.0}), FIVE_MIN, 70)
+    warned = "RL" in h.warned(low)
+    h.drive(V70, FIVE_MIN, 71)
+    status = h.status()
+    records = h.records()
+    ended = status["wheels"]["RL"]["status"] != "warning"
+    return [
+        "RL warned at 80 %, then re-inflated",
+        ", ".join(sorted({c["kind"] for c in h.changes()})) or "none",
+        f"{len(records)} record(s): {'nothing relearned' if len(records) == 1 else 'relearned'}",
+        "-",
+        f"RL warned first: {warned}; after one 5-min drive at nominal the warning "
+        f"{'ended' if ended else 'stays'} (goal: within 5 min), vehicle {status['status']}",
+    ]
+
+
 def new_set_one_low(api: httpx.Client) -> list[str]:
     h = new_history(api, "new set, one at 80 %")
     tires = car(shifts=NEW_SET | {"RL": NEW_SET["RL"] - 2.0})
@@ -266,7 +284,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                 "FL and RR swapped",
             )
         ]
-        rows += [new_set_one_low(api), reset_one_low(api), reset_then_leak(api)]
+        rows += [reinflated(api), new_set_one_low(api), reset_one_low(api), reset_then_leak(api)]
     elapsed = time.perf_counter() - started
     lines = [
         "# Calibration without driver input",
