@@ -127,6 +127,7 @@ def objects(service):
         "campaign_id": MISSING_ID,
         "procedure_id": MISSING_ID,
         "settings_id": MISSING_ID,  # changes go to missing objects; markers have no GET by id
+        "change_id": MISSING_ID,  # a swap is found from minutes of driving
         "user_id": users[service.user("viewer")[0]],
         "token_id": token_id,
         "path": "js/app.js",
