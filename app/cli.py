@@ -98,6 +98,7 @@ def serve(host: str, port: int, with_worker: bool) -> int:
 
     from app.core import logs, migrate
     from app.core.config import Settings
+    from app.core.keepalive import SERVER_KEEP_ALIVE_S
     from app.core.memory import limit_malloc_arenas
     from app.core.slowheaders import HeaderDeadlineProtocol
     from app.main import SERVE_PID_ENV
@@ -127,6 +128,7 @@ def serve(host: str, port: int, with_worker: bool) -> int:
         # Behind a proxy: the client's address (audit, login limits) and scheme (Secure cookie).
         proxy_headers=True,
         forwarded_allow_ips=settings.forwarded_allow_ips,
+        timeout_keep_alive=int(SERVER_KEEP_ALIVE_S),  # our clients drop theirs sooner
     )
     if settings.web_processes > 1:
         # Each web process ends with this one, even after kill -9 (app.main.create_app).

@@ -15,6 +15,7 @@ from pathlib import Path
 
 import httpx
 
+from app.core.keepalive import CLIENT_LIMITS
 from bench.localbackends import free_port
 
 # Headless Chromium as the benchmarks and end-to-end tests run it. Without the
@@ -55,7 +56,9 @@ class Served:
         return {"Authorization": f"Bearer {self.token}"}
 
     def client(self, timeout: float = 120) -> httpx.Client:
-        return httpx.Client(base_url=self.url, timeout=timeout, headers=self.headers)
+        return httpx.Client(
+            base_url=self.url, timeout=timeout, headers=self.headers, limits=CLIENT_LIMITS
+        )
 
 
 @contextmanager

@@ -1,5 +1,6 @@
 import subprocess
 import sys
+from pathlib import Path
 
 import pytest
 
@@ -31,3 +32,15 @@ def test_unknown_command_exits_with_usage():
     proc = subprocess.run([sys.executable, "-m", "app", "fly"], capture_output=True, text=True)
     assert proc.returncode == 2
     assert "invalid choice: 'fly'" in proc.stderr
+
+
+def test_our_http_clients_drop_an_idle_connection_before_the_server_closes_it():
+    # Otherwise a request sent as the server closes an idle connection is lost ("Server
+    # disconnected without sending a response": seen in CI, after a test simulated a drive
+    # for 5 s between two requests).
+    from app.core.keepalive import CLIENT_LIMITS, SERVER_KEEP_ALIVE_S
+
+    assert CLIENT_LIMITS.keepalive_expiry is not None
+    assert CLIENT_LIMITS.keepalive_expiry <= SERVER_KEEP_ALIVE_S / 2, CLIENT_LIMITS
+    source = (Path(__file__).resolve().parents[1] / "app" / "cli.py").read_text()
+    assert "timeout_keep_alive=int(SERVER_KEEP_ALIVE_S)" in source, "the server states it"

@@ -34,7 +34,13 @@ from app.core.errors import ConflictError, NotFoundError, found
 from app.drives import repository as drives
 from app.judgements import service as judgements
 from app.pipeline import PIPELINE_VERSION
-from app.pipeline.changes import drive_levels, find_change, permuted, reinflated
+from app.pipeline.changes import (
+    drive_levels,
+    find_change,
+    permuted,
+    reinflated,
+    ring_changed,
+)
 from app.pipeline.detection import WARNING
 from app.pipeline.judgement import Basis
 from app.pipeline.nominal import NominalConfig, learn_radius
@@ -91,6 +97,10 @@ def scan(*, db: Database, settings: Settings, vehicle_id: int) -> int:
                     drive_id=ref.id, calibration_id=record.id, drive_generation=ref.generation
                 )
             )
+            rings = _changed_rings(record, tracks.get(ref.id, {}))
+            if rings:
+                _learn_rings_again(session, record, ref.id, rings, tracks[ref.id])
+                break  # the new record scans the rest
             drive = {w: s.wheel_track() for w, s in tracks.get(ref.id, {}).items()}
             levels = drive_levels(drive, nominal, min_speed_kmh=settings.calibration_min_speed_kmh)
             finding = find_change(levels, nominal)
@@ -129,6 +139,74 @@ def scan(*, db: Database, settings: Settings, vehicle_id: int) -> int:
                 )
                 break  # the calibration no longer judges: the rest is learning's
         return len(todo)
+
+
+def _changed_rings(record: Calibration, stored: dict) -> list[str]:
+    """The wheels whose tooth-error pattern on this drive is another ring's than the
+    record's (the worker processed them with the record's as a prior, which a pattern that
+    does not line up leaves alone)."""
+    out = []
+    for wheel, entry in sorted(record.tooth_errors.items(), key=lambda kv: WHEELS.index(kv[0])):
+        if wheel not in stored:
+            continue
+        own = stored[wheel].tooth_errors
+        if ring_changed(own.tooth_errors_rad, own.tooth_error_std_rad, entry["tooth_errors_rad"]):
+            out.append(wheel)
+    return out
+
+
+def _learn_rings_again(
+    session: Session, record: Calibration, drive_id: int, wheels: list[str], stored: dict
+) -> None:
+    """A new record (source auto) with these wheels' tooth errors learned again from the drive;
+    the tires' nominals and its drives stay the record's, so judging goes on as it was
+    (a warning stays), and the change is listed."""
+    renewed = dict(record.tooth_errors)
+    for wheel in wheels:
+        own = stored[wheel].tooth_errors
+        renewed[wheel] = {
+            "tooth_errors_rad": [float(x) for x in own.tooth_errors_rad],
+            "tooth_error_std_rad": [float(x) for x in own.tooth_error_std_rad],
+        }
+    successor = Calibration(
+        vehicle_id=record.vehicle_id,
+        note=f"{', '.join(wheels)}: ABS ring or sensor changed on drive {drive_id}; its tooth "
+        f"errors learned again (calibration {record.id} otherwise)",
+        drive_ids=list(record.drive_ids),
+        sources=list(record.sources),
+        teeth=record.teeth,
+        clock_period_s=record.clock_period_s,
+        rolling_radius_m=record.rolling_radius_m,
+        pipeline_version=PIPELINE_VERSION,
+        nominal=dict(record.nominal),
+        tooth_errors=renewed,
+        source=CalibrationOrigin.auto,
+        evidence={"ring": wheels, "drive_id": drive_id, "from_calibration_id": record.id},
+    )
+    repository.add(session, successor)
+    repository.activate(session, successor)
+    session.add(
+        VehicleChange(
+            vehicle_id=record.vehicle_id,
+            calibration_id=record.id,
+            drive_id=drive_id,
+            kind="ring",
+            name=f"{', '.join(wheels)} ABS ring or sensor changed",
+            evidence={"wheels": wheels},
+            status=APPLIED,
+            decided_at=utcnow(),
+            result_calibration_id=successor.id,
+        )
+    )
+    audit.record(
+        session,
+        learning.WORKER,
+        "calibration.ring",
+        object_type="calibration",
+        object_id=successor.id,
+        vehicle_id=record.vehicle_id,
+        details={"drive_id": drive_id, "wheels": wheels, "active": [record.id, successor.id]},
+    )
 
 
 def check_reinflation(*, db: Database, settings: Settings, vehicle_id: int) -> bool:

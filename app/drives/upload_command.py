@@ -28,6 +28,8 @@ from typing import BinaryIO
 import httpx
 from tqdm import tqdm
 
+from app.core.keepalive import CLIENT_LIMITS
+
 DEFAULT_SERVER = "http://127.0.0.1:8000"
 MAX_DRIVES_PER_REQUEST = 1000  # app/campaigns/schemas.py: a client of the API, not its code
 FINAL = ("done", "failed")
@@ -150,7 +152,7 @@ def run(args: argparse.Namespace) -> int:
     headers = {"Authorization": f"Bearer {args.token}"}
     drives: list[tuple[str, int]] = []
     failures = 0
-    with httpx.Client(base_url=base, headers=headers, timeout=600.0) as api:
+    with httpx.Client(base_url=base, headers=headers, timeout=600.0, limits=CLIENT_LIMITS) as api:
         campaign_id = None
         if args.campaign is not None:
             campaign_id, refusal = campaign_named(api, args.campaign)

@@ -1,5 +1,5 @@
-"""What a drive says changed since the calibration: a wheel swap, new tires, or a tire
-re-inflated after a warning.
+"""What a drive says changed since the calibration: a wheel swap, new tires, a tire
+re-inflated after a warning, or an ABS ring (or sensor) changed.
 
 A tire's resonance belongs to the tire; the toothed ring and its sensor belong to the hub. So
 when tires are swapped or rotated, the four nominal resonances move with them to other wheel
@@ -35,6 +35,7 @@ from dataclasses import dataclass
 from typing import Literal
 
 import numpy as np
+from numpy.typing import NDArray
 
 from app.pipeline.nominal import Nominal
 from app.pipeline.tracks import DriveTracks
@@ -222,6 +223,39 @@ def reinflated(
     identity = {w: w for w in WHEELS}
     chi2, common = misfit(levels, nominal, identity, wheel_scatter_hz=wheel_scatter_hz)
     return chi2 <= FITS_CHI2 and abs(common) <= common_allowance_hz
+
+
+# The calibrated ring matches a drive's own pattern at some shift with at least this
+# correlation (`tooth_errors._combine_with_prior`'s own test); a well-determined pattern that
+# matches none is another ring. Its errors must stand this far above their standard errors.
+RING_MATCH = 0.5
+RING_MIN_SNR = 3.0
+
+
+def ring_changed(
+    tooth_errors_rad: NDArray[np.float64],
+    tooth_error_std_rad: NDArray[np.float64],
+    calibrated_rad: NDArray[np.float64],
+) -> bool:
+    """Whether a drive's tooth-error pattern shows another ABS ring (or sensor) than the
+    calibration's: a pattern well determined (RMS `RING_MIN_SNR` times its standard errors)
+    that lines up with no shift of the calibrated one, or has another tooth count. A tire
+    change leaves the ring on its hub; this is the hub's own hardware."""
+    # Here: its module loads numba, which the web process need not.
+    from app.pipeline.tooth_errors import circular_correlation
+
+    errors = np.asarray(tooth_errors_rad, dtype=np.float64)
+    std = np.asarray(tooth_error_std_rad, dtype=np.float64)
+    calibrated = np.asarray(calibrated_rad, dtype=np.float64)
+    if errors.size != std.size or errors.size < 2:
+        raise ValueError("tooth_errors_rad and tooth_error_std_rad must be one pattern")
+    if calibrated.size != errors.size:
+        return True
+    signal = float(np.sqrt(np.mean((errors - errors.mean()) ** 2)))
+    noise = float(np.sqrt(np.mean(std**2)))
+    if noise > 0 and signal < RING_MIN_SNR * noise:
+        return False  # too short a drive to show its own pattern
+    return float(np.max(circular_correlation(calibrated, errors))) < RING_MATCH
 
 
 def permuted(nominal: Nominal, permutation: Permutation) -> Nominal:

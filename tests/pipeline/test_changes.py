@@ -111,3 +111,19 @@ def test_a_drive_at_the_calibrated_values_is_a_reinflation_and_a_low_or_odd_one_
     assert not reinflated(swapped, CALIBRATED)
     three = {w: v for w, v in drive_levels(drive(seed=47), CALIBRATED).items() if w != "RR"}
     assert not reinflated(three, CALIBRATED), "a wheel without a level: cannot tell"
+
+
+def test_a_ring_that_lines_up_with_no_shift_of_the_calibrated_one_is_another_ring():
+    from app.pipeline.changes import ring_changed
+
+    rng = np.random.default_rng(7)
+    ring = rng.normal(0.0, 1e-3, 48)
+    std = np.full(48, 1e-4)
+    turned = np.roll(ring, 17) + rng.normal(0.0, 1e-4, 48)  # the same ring, numbered from elsewhere
+    assert not ring_changed(turned, std, ring), "the same ring at another shift"
+    other = rng.normal(0.0, 1e-3, 48)
+    assert ring_changed(other, std, ring), "another ring's pattern"
+    assert not ring_changed(other, np.full(48, 1e-3), ring), "too noisy to tell: a short drive"
+    assert ring_changed(rng.normal(0.0, 1e-3, 43), np.full(43, 1e-4), ring), "another tooth count"
+    with pytest.raises(ValueError, match="one pattern"):
+        ring_changed(other, std[:10], ring)

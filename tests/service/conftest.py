@@ -19,6 +19,7 @@ import httpx
 import pytest
 
 from app.core.blobs import BlobStore, LocalBlobs, S3Blobs
+from app.core.keepalive import CLIENT_LIMITS
 from bench.localbackends import free_port
 from tests.conftest import SQLITE
 
@@ -51,11 +52,11 @@ class Service:
     def client(self, token: str | None = None) -> httpx.Client:
         """A client with an API token (default: the bootstrap admin's)."""
         headers = {"Authorization": f"Bearer {token or self.admin_token}"}
-        return httpx.Client(base_url=self.url, timeout=60, headers=headers)
+        return httpx.Client(base_url=self.url, timeout=60, headers=headers, limits=CLIENT_LIMITS)
 
     def anonymous(self) -> httpx.Client:
         """A client with no credential (a browser before its login, or a stranger)."""
-        return httpx.Client(base_url=self.url, timeout=60)
+        return httpx.Client(base_url=self.url, timeout=60, limits=CLIENT_LIMITS)
 
     def user(self, role: str = "admin") -> tuple[str, str]:
         """(name, password) of a user with `role`, created through the API on first use."""

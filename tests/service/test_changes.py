@@ -166,3 +166,26 @@ def test_a_warned_tire_re_inflated_ends_its_warning_and_keeps_the_calibration(ap
     later = drive_on(api, vehicle_id, V70, 93, 7)
     after = learning_after(api, vehicle_id, lambda s: s["drive_ids"] == [inflated, later])
     assert after["status"] == "ok", after
+
+
+def test_a_changed_abs_ring_is_learned_again_and_the_tires_nominals_stay(api):
+    vehicle_id, manual_id = calibrated_vehicle(api, "new-ring V70")
+    new_ring = replace(V70, ring_seeds=V70.ring_seeds | {"RL": 77})
+    shown = drive_on(api, vehicle_id, new_ring, 94, 5)
+    (change,) = changes_after(api, vehicle_id, 1)
+    assert (change["kind"], change["name"], change["drive_id"]) == (
+        "ring",
+        "RL ABS ring or sensor changed",
+        shown,
+    ), change
+    old = api.get(f"/api/calibrations/{manual_id}").json()
+    new = api.get(f"/api/calibrations/{change['result_calibration_id']}").json()
+    assert new["source"] == "auto" and new["active"] and new["evidence"]["ring"] == ["RL"], new
+    assert new["wheels"]["RL"]["tooth_errors_rad"] != old["wheels"]["RL"]["tooth_errors_rad"]
+    for wheel in ("FL", "FR", "RR"):
+        assert new["wheels"][wheel]["tooth_errors_rad"] == old["wheels"][wheel]["tooth_errors_rad"]
+    for wheel in ("FL", "FR", "RL", "RR"):
+        assert new["wheels"][wheel]["resonance_hz"] == old["wheels"][wheel]["resonance_hz"]
+    assert new["drive_ids"] == old["drive_ids"], "judging goes on over the same drives"
+    status = learning_after(api, vehicle_id, lambda s: s["calibration_id"] == new["id"])
+    assert shown in status["drive_ids"] and status["status"] == "ok", status
