@@ -78,8 +78,11 @@ class DriveUpdate(BaseModel):
 
     label: Text | None = Field(default=None, max_length=LABEL_MAX_CHARS)
     started_at: datetime | None = None
-    pressures_kpa: dict[WheelName, Kpa | PressurePair] | None = Field(
-        default=None, description='{"FL": 230} or {"FL": {"before": 230, "after": 205}}, kPa'
+    pressures_kpa: dict[WheelName, Kpa | PressurePair | None] | None = Field(
+        default=None,
+        description='merged into the readings (RFC 7396): {"RL": {"after": 205}} sets RL\'s '
+        '"after" and keeps the rest; {"RL": {"after": null}} deletes it, {"RL": null} deletes '
+        'RL\'s readings, null deletes them all; {"FL": 230} is FL\'s "before". kPa',
     )
 
     @model_validator(mode="before")

@@ -39,27 +39,42 @@ Enqueue = Callable[[int], object]  # a wake-up; what it returns is the queue's b
 
 
 def check_pressures(value: Any) -> dict[str, Any] | None:
-    """Measured pressures per wheel, normalised to ``{"FL": {"before": kPa, "after": kPa}}``."""
-    if value is None or value == {}:
+    """Measured pressures per wheel as an upload gives them, normalised to
+    ``{"FL": {"before": kPa, "after": kPa}}`` (a bare number is "before")."""
+    return merge_pressures(None, value)
+
+
+def merge_pressures(current: dict[str, Any] | None, patch: Any) -> dict[str, Any] | None:
+    """`current` with `patch` merged in per wheel and per reading, as a JSON merge patch
+    (RFC 7396) does: a reading given is set, a reading (or a wheel) given as null is deleted,
+    everything not named stays; a bare number is the "before" reading. None: no readings."""
+    if patch is None:
         return None
-    if not isinstance(value, dict):
+    if not isinstance(patch, dict):
         raise BadInputError("pressures_kpa must be a JSON object of wheel -> kPa")
-    out: dict[str, Any] = {}
-    for wheel, entry in value.items():
+    out = {wheel: dict(readings) for wheel, readings in (current or {}).items()}
+    for wheel, entry in patch.items():
         if wheel not in ingest.WHEELS:
             raise BadInputError(f"pressures_kpa: unknown wheel {wheel!r} (expected FL, FR, RL, RR)")
+        if entry is None:
+            out.pop(wheel, None)
+            continue
         parts = entry if isinstance(entry, dict) else {"before": entry}
+        readings = out.setdefault(wheel, {})
         for key, kpa in parts.items():
             if key not in ("before", "after"):
                 raise BadInputError(f"pressures_kpa.{wheel}: unknown key {key!r} (before, after)")
             if kpa is None and isinstance(entry, dict):
-                continue  # {"before": 220, "after": null}: not measured, as if left out
+                readings.pop(key, None)  # {"after": null}: not measured (any more)
+                continue
             if isinstance(kpa, bool) or not isinstance(kpa, int | float) or not 0 < kpa < 2000:
                 raise BadInputError(
                     f"pressures_kpa.{wheel}.{key} must be a number of kPa in (0, 2000)"
                 )
-        out[wheel] = {k: float(v) for k, v in parts.items() if v is not None}
-    return out
+            readings[key] = float(kpa)
+        if not readings:
+            del out[wheel]
+    return out or None
 
 
 @dataclass(frozen=True)
@@ -436,17 +451,19 @@ def update(
     changes: dict[str, Any],
     rejudge: Enqueue | None = None,
 ) -> Drive:
-    """Change a drive's metadata (label, start time, measured pressures): pressures are often
-    measured after the drive. The results do not depend on them; nothing is reprocessed. A new
-    start time moves the drive among the vehicle's: `rejudge` has its judgement redone."""
-    if "pressures_kpa" in changes:
-        changes = changes | {"pressures_kpa": check_pressures(changes["pressures_kpa"])}
+    """Change a drive's metadata (label, start time, measured pressures). Pressures are often
+    measured after the drive, so they merge per wheel and reading (`merge_pressures`). The
+    results do not depend on them; nothing is reprocessed. A new start time moves the drive
+    among the vehicle's: `rejudge` has its judgement redone."""
     if "label" in changes and changes["label"] is not None:
         changes = changes | {"label": changes["label"].strip() or None}
     if "started_at" in changes:
         changes = changes | {"started_at": as_stored_time(changes["started_at"])}
     with db.write_session() as session:
         drive = found(repository.get(session, drive_id), "drive", drive_id)
+        if "pressures_kpa" in changes:  # merged into what was measured, not replacing it
+            merged = merge_pressures(drive.pressures_kpa, changes["pressures_kpa"])
+            changes = changes | {"pressures_kpa": merged}
         before = {key: getattr(drive, key) for key in changes}
         for key, value in changes.items():
             setattr(drive, key, value)

@@ -46,7 +46,13 @@ export function pressureInputs(prefix, pressures = null) {
     }
     return Object.keys(out).length ? out : null;
   };
-  return { table, value };
+  // Every reading as the form shows it, an empty field as null: a PATCH merges the readings
+  // it names (the API's rule), so a field emptied here must say so to delete its reading.
+  const patch = () => Object.fromEntries(Object.entries(inputs).map(([w, { before, after }]) => [w, {
+    before: before.value === "" ? null : Number(before.value),
+    after: after.value === "" ? null : Number(after.value),
+  }]));
+  return { table, value, patch };
 }
 
 export function driveEditor(drive, vehicle, onChange) {
@@ -59,16 +65,28 @@ export function driveEditor(drive, vehicle, onChange) {
   const remove = el("button", { type: "button", class: "danger needs-admin", id: "drive-delete" }, "Delete drive");
   const form = el("form", { class: "inline card", id: "drive-edit" },
     field("Label", label), field("Started", started), pressures.table, save, reprocess, remove, note);
+  // The page is drawn again after a save: the sign that it was saved outlives that.
+  const savedKey = `drive-${drive.id}-saved`;
+  const savedAt = sessionStorage.getItem(savedKey);
+  if (savedAt) {
+    sessionStorage.removeItem(savedKey);
+    note.textContent = `Saved at ${savedAt}.`;
+  }
   form.addEventListener("submit", async (event) => {
     event.preventDefault();
+    save.disabled = true;
+    note.className = "form-message";
+    note.textContent = "Saving…";
     try {
       await api(`/api/drives/${drive.id}`, { method: "PATCH", headers: { "content-type": "application/json" },
         body: JSON.stringify({ label: label.value.trim() || null, started_at: started.value || null,
-                               pressures_kpa: pressures.value() }) });
-      note.className = "form-message";
-      note.textContent = "Saved.";
+                               pressures_kpa: pressures.patch() }) });
+      sessionStorage.setItem(savedKey, new Date().toLocaleTimeString());
       onChange();
-    } catch (error) { fail(note, error); }
+    } catch (error) {
+      save.disabled = false;
+      fail(note, error);
+    }
   });
   reprocess.addEventListener("click", async () => {
     try {
@@ -83,7 +101,8 @@ export function driveEditor(drive, vehicle, onChange) {
       window.location.href = `/vehicles/${vehicle.id}`;
     } catch (error) { fail(note, error); }
   });
-  return el("details", { class: "manage needs-engineer" }, el("summary", {}, "Edit details, reprocess or delete"), form);
+  return el("details", { class: "manage needs-engineer", open: Boolean(savedAt) },
+    el("summary", {}, "Edit details, reprocess or delete"), form);
 }
 
 // The channel map to send: null (the default, each wheel's own name) when nothing else is set.

@@ -112,9 +112,25 @@ def test_upload_with_metadata_edit_reprocess_and_delete_from_the_pages(fleet, pa
     wait_for_js(page, "document.querySelector('h1').textContent.includes('edited')")
     assert page.inner_text("h1").endswith("edited <b>label</b>"), "typed text stays text"
     assert page.locator("h1 b").count() == 0
+    # Issue 25, defect 8: the page drawn again still says it was saved.
+    saved = page.locator("#drive-edit .form-message")
+    assert saved.is_visible() and saved.inner_text().startswith("Saved at "), saved.inner_text()
     with svc.client() as api:
-        assert api.get(f"/api/drives/{drive_id}").json()["pressures_kpa"]["FL"] == {"after": 219.0}
-    page.click("#drive-edit >> xpath=.. >> summary")
+        assert api.get(f"/api/drives/{drive_id}").json()["pressures_kpa"] == {
+            "RR": {"before": 154.0, "after": 150.0},
+            "FL": {"after": 219.0},
+        }
+    # An emptied field deletes its reading (the form sends it as null; the API merges).
+    page.fill("#edit-RR-after", "")
+    page.click("#drive-edit button[type=submit]")
+    wait_for_js(
+        page, "document.querySelector('#drive-edit .form-message').textContent.startsWith('Saved')"
+    )
+    with svc.client() as api:
+        assert api.get(f"/api/drives/{drive_id}").json()["pressures_kpa"] == {
+            "RR": {"before": 154.0},
+            "FL": {"after": 219.0},
+        }
     page.click("#drive-reprocess")
     with svc.client() as api:
         assert wait_for(api, drive_id)["status"] == "done"

@@ -222,11 +222,15 @@ def test_drive_metadata_can_be_edited_after_the_drive(api, vehicle):
     assert api.get(f"/api/drives/{drive_id}").json()["label"] == "after the drive"
     cleared = api.patch(f"/api/drives/{drive_id}", json={"label": None}).json()
     assert cleared["label"] is None and cleared["started_at"] == "2026-12-05T07:30:00Z"
-    # null is "not measured" (the schema allows it): the same as leaving the reading out.
+    # null is "not measured": a reading never given, or deleted; the other wheels stay.
     unmeasured = {"pressures_kpa": {"RL": {"before": 210, "after": None}}}
     partly = api.patch(f"/api/drives/{drive_id}", json=unmeasured)
     assert partly.status_code == 200, partly.text
-    assert partly.json()["pressures_kpa"] == {"RL": {"before": 210.0}}
+    assert partly.json()["pressures_kpa"] == {
+        "RR": {"before": 154.0, "after": 150.0},
+        "FL": {"before": 220.0},
+        "RL": {"before": 210.0},
+    }
     bad = api.patch(f"/api/drives/{drive_id}", json={"pressures_kpa": {"XX": 200}})
     assert bad.status_code == 422, bad.text
     assert "pressures_kpa.XX" in bad.json()["detail"] and "'FL', 'FR', 'RL' or 'RR'" in bad.text
@@ -234,6 +238,33 @@ def test_drive_metadata_can_be_edited_after_the_drive(api, vehicle):
     assert extra.status_code == 422 and "status" in extra.json()["detail"]
     assert api.patch("/api/drives/999999", json={"label": "x"}).status_code == 404
     assert api.get(f"/api/drives/{drive_id}").json()["status"] == "done"
+
+
+def test_a_pressure_patch_merges_per_wheel_and_reading_and_null_deletes(api, vehicle):
+    """Issue 25, defect 3: the README's own example deleted FL's reading and RL's "before",
+    which the calibration refusals read."""
+    drive_id = upload(
+        api,
+        vehicle["id"],
+        "p.csv",
+        csv_bytes(simulated(seconds=10.0, seed=35)),
+        pressures_kpa=json.dumps({"FL": {"before": 220, "after": 221}, "RL": {"before": 176}}),
+    ).json()["id"]
+    wait_for(api, drive_id)
+    url = f"/api/drives/{drive_id}"
+    merged = api.patch(url, json={"pressures_kpa": {"RL": {"after": 150}}})
+    assert merged.status_code == 200, merged.text
+    assert merged.json()["pressures_kpa"] == {
+        "FL": {"before": 220.0, "after": 221.0},
+        "RL": {"before": 176.0, "after": 150.0},
+    }, "only RL's after changed"
+    gone = api.patch(url, json={"pressures_kpa": {"FL": {"after": None}, "RL": None}}).json()
+    assert gone["pressures_kpa"] == {"FL": {"before": 220.0}}, gone["pressures_kpa"]
+    assert api.patch(url, json={"pressures_kpa": {"FR": 230}}).json()["pressures_kpa"] == {
+        "FL": {"before": 220.0},
+        "FR": {"before": 230.0},
+    }, "a bare number is the reading before"
+    assert api.patch(url, json={"pressures_kpa": None}).json()["pressures_kpa"] is None
 
 
 def test_csv_downloads_are_full_resolution(api, vehicle):
