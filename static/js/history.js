@@ -25,13 +25,22 @@ function show(value, key) {
   return String(value);
 }
 
-function target(event) {
-  if (event.object_type === "drive" && event.object_id) return el("a", { href: `/drives/${event.object_id}` }, `drive ${event.object_id}`);
-  if (event.object_type === "vehicle" && event.object_id) return el("a", { href: `/vehicles/${event.object_id}` }, `vehicle ${event.object_id}`);
-  return event.object_type ? `${event.object_type} ${event.object_id ?? ""}` : "—";
+// Objects whose deletion the shown events record: named, not linked (their page is gone).
+export function deletedObjects(events) {
+  return new Set(events.filter((e) => e.action === `${e.object_type}.delete` && e.object_id)
+    .map((e) => `${e.object_type} ${e.object_id}`));
+}
+
+function target(event, deleted) {
+  const name = `${event.object_type} ${event.object_id ?? ""}`;
+  if (deleted.has(name)) return el("span", { class: "muted" }, `${name} (deleted)`);
+  if (event.object_type === "drive" && event.object_id) return el("a", { href: `/drives/${event.object_id}` }, name);
+  if (event.object_type === "vehicle" && event.object_id) return el("a", { href: `/vehicles/${event.object_id}` }, name);
+  return event.object_type ? name : "—";
 }
 
 function table(events, { withAddress }) {
+  const deleted = deletedObjects(events);
   const heads = ["When (UTC)", "Who", "What", "On", "Change", ...(withAddress ? ["From"] : [])];
   return el("div", { class: "scroll" }, el("table", { class: "history" },
     el("thead", {}, el("tr", {}, heads.map((h) => el("th", { scope: "col" }, h)))),
@@ -39,17 +48,19 @@ function table(events, { withAddress }) {
       el("td", { class: "nowrap" }, when(e.at)),
       el("td", {}, e.actor_name, el("span", { class: "muted" }, ` (${e.via})`)),
       el("td", {}, e.action),
-      el("td", {}, target(e)),
+      el("td", {}, target(e, deleted)),
       el("td", {}, describe(e)),
       ...(withAddress ? [el("td", {}, e.address || "—")] : []))))));
 }
 
-export function historyPanel(url) {
+// A vehicle's or drive's history; `node.refresh()` reads it again (the page changed it).
+export function historyPanel(url, { now = true } = {}) {
   const node = el("div", { class: "card", id: "history" }, el("p", { class: "muted" }, "Loading…"));
-  api(url).then((events) => {
+  node.refresh = () => api(url).then((events) => {
     node.replaceChildren(
       events.length ? table(events, { withAddress: false }) : el("p", { class: "muted" }, "No changes recorded."));
   }).catch((error) => node.replaceChildren(el("p", { class: "error" }, `The history could not be loaded: ${error.message}`)));
+  if (now) node.refresh();
   return node;
 }
 

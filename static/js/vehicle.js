@@ -47,6 +47,8 @@ export async function vehiclePage(vehicleId) {
   // null: the newest page, wherever it starts once the total is known.
   let offset = asked === null ? null : Math.max(0, Math.floor(Number(asked)) || 0);
   const pagerHolder = el("div", { id: "drive-pages" });
+  // Read again with the drives (an upload or a calibration on this page is history at once).
+  const history = historyPanel(`/api/vehicles/${vehicleId}/history`, { now: false });
 
   async function fetchPage(at) {
     const range = `vehicle_id=${vehicleId}&limit=${PAGE}&offset=${at}`;
@@ -69,7 +71,7 @@ export async function vehiclePage(vehicleId) {
     assessments = verdicts;
     pagerHolder.replaceChildren(drivePager(at, drives.length, total));
     render();
-    await Promise.all([renderStatus(), renderCalibrations(), renderChanges()]);
+    await Promise.all([renderStatus(), renderCalibrations(), renderChanges(), history.refresh()]);
   }
 
   function drivePager(at, shown, all) {
@@ -381,7 +383,7 @@ export async function vehiclePage(vehicleId) {
     pagerHolder,
     tableHolder,
     el("h2", {}, "History"),
-    historyPanel(`/api/vehicles/${vehicleId}/history`),
+    history,
   );
   await reload();
 }

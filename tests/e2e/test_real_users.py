@@ -9,7 +9,7 @@ import pytest
 from bench.localserver import wait_for_js
 from tests.e2e.conftest import open_page, plot_data
 from tests.service.conftest import wait_for
-from tests.service.drive_files import csv_bytes, simulated
+from tests.service.drive_files import csv_bytes, simulated, v70
 
 PAGES = ("/", "/vehicles/{vehicle}", "/drives/{drive}", "/compare")
 
@@ -340,3 +340,28 @@ def test_a_huge_standard_error_does_not_squash_the_resonance_plot(fleet, page):
             ['FL', 'RR'], [{ y: [44.8, 45.6] }]).range)"""
     )
     assert y_range == pytest.approx([43.0, 46.5]), "every estimate shown, the 8 MHz band not"
+
+
+def test_the_vehicle_history_follows_uploads_on_its_page_and_names_deleted_drives(
+    fleet, page, tmp_path
+):
+    """Issue 25, defect 7: the history went stale after an upload on the same page, and its
+    link to a deleted drive opened 'Something went wrong'."""
+    svc, _ = fleet
+    with svc.client() as api:
+        vehicle = api.post("/api/vehicles", json=v70()).json()
+    open_page(page, svc.url + f"/vehicles/{vehicle['id']}")
+    log = tmp_path / "history.csv"
+    log.write_bytes(csv_bytes(simulated(seconds=12.0, seed=63)))
+    page.set_input_files("#file-input", [str(log)])
+    page.wait_for_selector("[data-file='history.csv'][data-state=done]", timeout=120_000)
+    drive_id = int(page.locator("[data-file='history.csv'] a").first.inner_text().split()[-1])
+    page.wait_for_selector(f"#history a[href='/drives/{drive_id}']", timeout=30_000)
+    with svc.client() as api:
+        assert api.delete(f"/api/drives/{drive_id}").status_code == 204
+    page.reload()
+    page.wait_for_selector("#history tr[data-action='drive.delete']")
+    assert page.locator(f"#history a[href='/drives/{drive_id}']").count() == 0
+    named = page.locator("#history tr[data-action='drive.upload'] td").nth(3).inner_text()
+    assert named == f"drive {drive_id} (deleted)", named
+    assert page.console_errors == [], page.console_errors
