@@ -35,7 +35,7 @@ from app.pipeline.simulate import Leg, simulate_drive
 from app.pipeline.vehicle import WHEELS
 from app.vehicles import service as vehicles
 from app.vehicles.schemas import VehicleCreate
-from app.worker.tasks import process_drive, rejudge_vehicle
+from app.worker.tasks import process_drive
 
 DEMO = Actor.local("demo", Via.system)  # the actor its changes are recorded as
 DEMO_CAMPAIGN = "Demo fleet against its truth"
@@ -198,7 +198,7 @@ def seed_demo(settings: Settings, enqueue) -> list[int]:
     try:
         for v_index, vehicle in enumerate(FLEET):
             vehicle_id = _vehicle(db, vehicle)
-            learn_from = []
+            learn_from: list[int] = []
             # A drive stored by an earlier run is not simulated again (a second of CPU each):
             # every `make run` seeds, and only the first should wait for it.
             stored = {
@@ -206,6 +206,10 @@ def seed_demo(settings: Settings, enqueue) -> list[int]:
                 for d in drives.list_drives(db=db, vehicle_id=vehicle_id)[0]
             }
             for d_index, drive in enumerate(vehicle.drives):
+                if not drive.calibrate and learn_from:
+                    # Calibrated before the later drives come in, as a test engineer does:
+                    # what the history shows changed is found in the drives after it.
+                    _calibrate_once(db, settings, vehicle_id, learn_from)
                 filename = f"demo-{v_index + 1}-{d_index + 1}.parquet"
                 drive_id = stored.get(filename)
                 if drive_id is None:
@@ -223,30 +227,35 @@ def seed_demo(settings: Settings, enqueue) -> list[int]:
                         pressures_kpa=_measured_kpa(vehicle, drive.scenario),
                     )[0].id
                 # Here, so calibrations can follow (a drive already done is skipped; one an
-                # interrupted run left queued is processed now).
+                # interrupted run left queued is processed now). Its worker steps follow it:
+                # changes found, learning, judging.
                 process_drive(db, settings, drive_id)
                 _note_pressure_events(db, vehicle, drive, drive_id)
                 drive_ids.append(drive_id)
                 if drive.calibrate:
                     learn_from.append(drive_id)
-            with db.read_session() as session:
-                calibrated = calibration_repo.active_id(session, vehicle_id) is not None
-            if learn_from and not calibrated:
-                calibrations.create(
-                    db=db,
-                    settings=settings,
-                    actor=DEMO,
-                    vehicle_id=vehicle_id,
-                    data=CalibrationCreate(drive_ids=learn_from, note="demo: 5 min at nominal"),
-                )
-                # What the worker does after a drive: scan for changes (the rotation, the new
-                # tires), learn (the new tires, on the next pass), judge.
-                for _ in range(2):
-                    rejudge_vehicle(db, settings, vehicle_id)
+            if learn_from:
+                _calibrate_once(db, settings, vehicle_id, learn_from)
         _campaign(db, drive_ids)
     finally:
         db.dispose()
     return drive_ids
+
+
+def _calibrate_once(
+    db: Database, settings: Settings, vehicle_id: int, learn_from: list[int]
+) -> None:
+    """The vehicle's manual calibration from its calibration drives, unless it has a record."""
+    with db.read_session() as session:
+        if calibration_repo.list_for_vehicle(session, vehicle_id, limit=1)[1]:
+            return
+    calibrations.create(
+        db=db,
+        settings=settings,
+        actor=DEMO,
+        vehicle_id=vehicle_id,
+        data=CalibrationCreate(drive_ids=learn_from, note="demo: 5 min at nominal"),
+    )
 
 
 def _note_pressure_events(

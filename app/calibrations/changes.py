@@ -32,6 +32,7 @@ from app.core.config import Settings
 from app.core.db import Database, utcnow
 from app.core.errors import ConflictError, NotFoundError, found
 from app.drives import repository as drives
+from app.drives.models import Drive
 from app.judgements import service as judgements
 from app.pipeline import PIPELINE_VERSION
 from app.pipeline.changes import (
@@ -43,6 +44,7 @@ from app.pipeline.changes import (
 )
 from app.pipeline.detection import WARNING
 from app.pipeline.judgement import Basis
+from app.pipeline.learning import measured_low
 from app.pipeline.nominal import NominalConfig, learn_radius
 from app.pipeline.vehicle import WHEELS
 from app.vehicles import service as vehicles
@@ -91,12 +93,15 @@ def scan(*, db: Database, settings: Settings, vehicle_id: int) -> int:
             return 0
         nominal = record.learned_nominal()
         tracks = drives.stored_results(session, [r.id for r in todo])
+        uploaded = drives.get_many(session, [r.id for r in todo])
         for ref in todo:
             session.merge(
                 DriveChangeScan(
                     drive_id=ref.id, calibration_id=record.id, drive_generation=ref.generation
                 )
             )
+            if not _new_since(uploaded.get(ref.id), record):
+                continue
             rings = _changed_rings(record, tracks.get(ref.id, {}))
             if rings:
                 _learn_rings_again(session, record, ref.id, rings, tracks[ref.id])
@@ -229,6 +234,12 @@ def check_reinflation(*, db: Database, settings: Settings, vehicle_id: int) -> b
             return False
         if repository.restarts(session, [record.id]).get(record.id, (None,))[0] == last:
             return False
+        shown = drives.get(session, last)
+        if not _new_since(shown, record) or shown is None:
+            return False
+        vehicle = vehicles.get(session=session, vehicle_id=vehicle_id)
+        if measured_low([(last, shown.pressures_kpa or {})], vehicle.nominal_pressure_kpa):
+            return False  # the gauge says a tire is still low: not re-inflated
         stored = drives.stored_results(session, [last]).get(last, {})
         nominal = record.learned_nominal()
         levels = drive_levels(
@@ -261,6 +272,13 @@ def check_reinflation(*, db: Database, settings: Settings, vehicle_id: int) -> b
             details={"drive_id": last, "wheels": sorted(warned), "calibration_id": record.id},
         )
     return True
+
+
+def _new_since(drive: Drive | None, record: Calibration) -> bool:
+    """Whether the drive came in after the record was made: a change is found in new data.
+    The drives an engineer had when calibrating (a history uploaded before, however dated)
+    are theirs to have judged; what they chose to calibrate from says the tires then."""
+    return drive is not None and drive.created_at > record.created_at
 
 
 def _known(session: Session, calibration_id: int, permutation: dict | None) -> bool:

@@ -239,8 +239,9 @@ def ring_changed(
 ) -> bool:
     """Whether a drive's tooth-error pattern shows another ABS ring (or sensor) than the
     calibration's: a pattern well determined (RMS `RING_MIN_SNR` times its standard errors)
-    that lines up with no shift of the calibrated one, or has another tooth count. A tire
-    change leaves the ring on its hub; this is the hub's own hardware."""
+    that lines up with no shift of the calibrated one. A tire change leaves the ring on its
+    hub; this is the hub's own hardware. Another tooth count is another ABS spec, which the
+    record was not learned with: not a ring to learn again (False)."""
     # Here: its module loads numba, which the web process need not.
     from app.pipeline.tooth_errors import circular_correlation
 
@@ -250,7 +251,7 @@ def ring_changed(
     if errors.size != std.size or errors.size < 2:
         raise ValueError("tooth_errors_rad and tooth_error_std_rad must be one pattern")
     if calibrated.size != errors.size:
-        return True
+        return False
     signal = float(np.sqrt(np.mean((errors - errors.mean()) ** 2)))
     noise = float(np.sqrt(np.mean(std**2)))
     if noise > 0 and signal < RING_MIN_SNR * noise:

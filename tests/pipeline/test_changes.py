@@ -124,6 +124,8 @@ def test_a_ring_that_lines_up_with_no_shift_of_the_calibrated_one_is_another_rin
     other = rng.normal(0.0, 1e-3, 48)
     assert ring_changed(other, std, ring), "another ring's pattern"
     assert not ring_changed(other, np.full(48, 1e-3), ring), "too noisy to tell: a short drive"
-    assert ring_changed(rng.normal(0.0, 1e-3, 43), np.full(43, 1e-4), ring), "another tooth count"
+    assert not ring_changed(rng.normal(0.0, 1e-3, 43), np.full(43, 1e-4), ring), (
+        "another tooth count is another ABS spec, not a ring to learn again"
+    )
     with pytest.raises(ValueError, match="one pattern"):
         ring_changed(other, std[:10], ring)

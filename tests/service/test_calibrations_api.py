@@ -1,6 +1,7 @@
 """Calibration records and assessments over real HTTP, on drives the real worker processed."""
 
 import json
+import time
 
 import pytest
 
@@ -296,18 +297,30 @@ def test_nominal_days_with_stops_do_not_warn(api, fleet, drift):
     assert api.get(f"/api/drives/{drive_id}/assessment").json()["status"] == "ok"
 
 
-def test_a_latched_warning_says_when_the_tire_has_come_back(api, fleet):
-    vehicle, _, ids = fleet
-    first_calibration(api, vehicle, ids)
-    later = upload(
-        api,
-        vehicle["id"],
-        Scenario("re-inflated", duration_s=400.0),
-        60,
-        started_at="2026-12-04T08:00:00",
-    )
-    assert wait_for(api, later)["status"] == "done"
-    status = settled_status(api, vehicle["id"])
+def test_a_latched_warning_says_when_the_tire_has_come_back(api):
+    """The resonance came back, but the gauge that came with the drive says RL is still low:
+    no re-inflation ends the warning (issue 24), and the latched warning says why it stays."""
+    body = vehicle_body(V70, name="latched V70") | {"nominal_pressure_kpa": 220}
+    vehicle_id = api.post("/api/vehicles", json=body).json()["id"]
+    cal = upload(api, vehicle_id, CALIBRATION, 1, started_at="2026-12-01T08:00:00")
+    assert wait_for(api, cal)["status"] == "done"
+    assert calibrate(api, vehicle_id, [cal]).status_code == 201
+    low = upload(api, vehicle_id, Scenario("RL", {"RL": 0.2}), 4, started_at="2026-12-03T08:00:00")
+    assert wait_for(api, low)["status"] == "done"
+    for seed, day in ((60, 4), (61, 5), (62, 6)):
+        later = upload(
+            api,
+            vehicle_id,
+            Scenario("came back", duration_s=400.0, drift_hz=0.0),
+            seed,
+            started_at=f"2026-12-0{day}T08:00:00",
+            pressures_kpa={"RL": {"before": 176, "after": 176}},
+        )
+        assert wait_for(api, later)["status"] == "done"
+    status = settled_status(api, vehicle_id)
+    time.sleep(1.0)  # the worker's look for a re-inflation after judging
+    assert api.get(f"/api/vehicles/{vehicle_id}/changes").json() == [], "the gauge says low"
+    status = settled_status(api, vehicle_id)
     rl = status["wheels"]["RL"]
-    assert rl["status"] == "warning" and rl["warning_drive_id"] == ids["rl"], "latched"
+    assert rl["status"] == "warning" and rl["warning_drive_id"] == low, "latched"
     assert "has come back since" in rl["reason"] and "calibrate again" in rl["reason"], rl

@@ -74,7 +74,10 @@ def test_a_reset_learns_the_new_tires_by_itself_and_the_record_says_where_it_cam
     assert halfway["calibration_id"] is None, "not enough driving to learn from yet"
 
     more = [upload(api, vehicle_id, NOMINAL, s, f"2026-11-1{s - 50}T08:00:00") for s in (52, 53)]
-    learned = learning_after(api, vehicle_id, lambda s: s["learning"] is None)
+    # Both: on PostgreSQL a status's statements each see the latest commit.
+    learned = learning_after(
+        api, vehicle_id, lambda s: s["learning"] is None and s["calibration_id"] is not None
+    )
     assert learned["basis"] == "calibration", learned
     assert learned["drive_ids"] == [], "the drives it learned from are its calibration's"
     record = api.get(f"/api/calibrations/{learned['calibration_id']}").json()
