@@ -73,17 +73,8 @@ V40_6 = replace(V40, ring_seeds={w: s + 40 for w, s in V40.ring_seeds.items()})
 ROTATED = {"FL": "FL", "FR": "RL", "RL": "FR", "RR": "RR"}  # FR and RL swapped
 
 
-def with_tires(car: SimVehicle, came_from=None, shifts=None) -> SimVehicle:
-    """`car` with its tires moved (wheel -> the wheel its tire came from; a tire's resonance
-    and rolling radius go with it) or replaced by tires `shifts` Hz off; its rings stay."""
-    came_from = came_from or {w: w for w in WHEELS}
-    nominal = {w: car.nominal_hz[came_from[w]] + (shifts or {}).get(w, 0.0) for w in WHEELS}
-    radius = {w: car.radius_offset[came_from[w]] for w in WHEELS}
-    return replace(car, nominal_hz=nominal, radius_offset=radius)
-
-
 # A new set of one type: about 1 Hz above the old, scattering by tenths.
-NEW_SET = with_tires(V40_6, shifts={"FL": 1.0, "FR": 0.8, "RL": 1.2, "RR": 0.9})
+NEW_SET = V40_6.with_tires(shifts_hz={"FL": 1.0, "FR": 0.8, "RL": 1.2, "RR": 0.9})
 
 FLEET = (
     DemoVehicle(
@@ -153,7 +144,7 @@ FLEET = (
                 "after the workshop (FR and RL swapped)",
                 Scenario("rotated", duration_s=240.0),
                 day(10),
-                tires=with_tires(V70_5, came_from=ROTATED),
+                tires=V70_5.with_tires(came_from=ROTATED),
             ),
         ),
     ),

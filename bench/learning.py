@@ -17,7 +17,7 @@ import io
 import tempfile
 import time
 from collections.abc import Sequence
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 from datetime import datetime, timedelta
 from pathlib import Path
 
@@ -37,14 +37,6 @@ NOMINAL_KPA = 220.0
 FIVE_MIN = Scenario("nominal", duration_s=300.0, speed_range_kmh=(50.0, 110.0))
 DAY0 = datetime(2026, 11, 1, 8, 0)
 NEW_SET = {"FL": 1.0, "FR": 0.8, "RL": 1.2, "RR": 0.9}  # a set of one type, ~1 Hz above
-
-
-def car(came_from=None, shifts=None) -> SimVehicle:
-    """The V70 with its tires moved (wheel -> the wheel its tire came from) or replaced."""
-    came_from = came_from or {w: w for w in WHEELS}
-    nominal = {w: V70.nominal_hz[came_from[w]] + (shifts or {}).get(w, 0.0) for w in WHEELS}
-    radius = {w: V70.radius_offset[came_from[w]] for w in WHEELS}
-    return replace(V70, nominal_hz=nominal, radius_offset=radius)
 
 
 @dataclass
@@ -137,7 +129,7 @@ def new_history(api: httpx.Client, name: str) -> History:
 
 def new_tires(api: httpx.Client) -> list[str]:
     h = new_history(api, "new tires")
-    tires = car(shifts=NEW_SET)
+    tires = V70.with_tires(shifts_hz=NEW_SET)
     false_warnings, driven_min, learned = 0, 0.0, None
     for seed in range(10, 14):
         drive_id = h.drive(tires, FIVE_MIN, seed)
@@ -165,7 +157,7 @@ def new_tires(api: httpx.Client) -> list[str]:
 def swapped(api: httpx.Client, name: str) -> list[str]:
     pattern = SWAP_PATTERNS[name]
     h = new_history(api, name)
-    tires = car(came_from=pattern)
+    tires = V70.with_tires(came_from=pattern)
     drive_id = h.drive(tires, FIVE_MIN, 30 + len(name))
     proposals = [c for c in h.changes() if c["kind"] == "swap"]
     found = proposals[0]["name"] if proposals else "not proposed"
@@ -192,7 +184,7 @@ def swapped(api: httpx.Client, name: str) -> list[str]:
 
 def reinflated(api: httpx.Client) -> list[str]:
     h = new_history(api, "re-inflated")
-    low = h.drive(car(shifts={"RL": -2.0}), FIVE_MIN, 70)
+    low = h.drive(V70.with_tires(shifts_hz={"RL": -2.0}), FIVE_MIN, 70)
     warned = "RL" in h.warned(low)
     h.drive(V70, FIVE_MIN, 71)
     status = h.status()
@@ -210,7 +202,7 @@ def reinflated(api: httpx.Client) -> list[str]:
 
 def new_set_one_low(api: httpx.Client) -> list[str]:
     h = new_history(api, "new set, one at 80 %")
-    tires = car(shifts=NEW_SET | {"RL": NEW_SET["RL"] - 2.0})
+    tires = V70.with_tires(shifts_hz=NEW_SET | {"RL": NEW_SET["RL"] - 2.0})
     warned_after = None
     for k, seed in enumerate(range(40, 43)):
         drive_id = h.drive(tires, FIVE_MIN, seed)
@@ -232,7 +224,7 @@ def new_set_one_low(api: httpx.Client) -> list[str]:
 def reset_one_low(api: httpx.Client) -> list[str]:
     h = new_history(api, "reset with RL at 80 %")
     h.reset()
-    low = car(shifts={"RL": -2.0})
+    low = V70.with_tires(shifts_hz={"RL": -2.0})
     first = h.drive(low, FIVE_MIN, 50)
     h.drive(low, FIVE_MIN, 51)
     learned = any(r["source"] == "auto" for r in h.records())

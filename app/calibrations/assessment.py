@@ -15,7 +15,7 @@ from collections.abc import Callable, Sequence
 from sqlalchemy.orm import Session
 
 from app.calibrations import learning, repository
-from app.calibrations.models import Calibration, VehicleChange
+from app.calibrations.models import Calibration, VehicleChange, VehicleLearning
 from app.calibrations.schemas import (
     AlarmRead,
     AssessmentRead,
@@ -241,16 +241,18 @@ def _held_for_swaps(
     return result
 
 
-def learning_read(open_learning: learning.Learning) -> LearningRead:
+def learning_read(row: VehicleLearning) -> LearningRead:
+    driving_s, required_s = row.driving_s or 0.0, learning.LEARNING_REQUIRED_S
     return LearningRead(
-        since_drive_id=open_learning.since_drive_id,
-        since=open_learning.since,
-        reason=open_learning.reason,
-        driving_s=open_learning.driving_s,
-        required_s=open_learning.required_s,
-        drive_ids=open_learning.drive_ids,
-        refusal=open_learning.refusal,
-        text=open_learning.progress_text,
+        since_drive_id=row.drive_ids[0] if row.drive_ids else None,
+        since=row.since,
+        reason=row.reason,
+        driving_s=driving_s,
+        required_s=required_s,
+        drive_ids=list(row.drive_ids or []),
+        refusal=row.refusal,
+        text=f"learning: {driving_s / 60:.1f} of {required_s / 60:.0f} min of driving above "
+        "the calibration's minimum speed",
     )
 
 

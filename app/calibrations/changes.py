@@ -12,8 +12,7 @@ radius comparison learned again from the drive that showed the swap.
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass
-from datetime import datetime
+from dataclasses import replace
 
 from sqlalchemy import func, select
 from sqlalchemy.orm import Session
@@ -54,21 +53,6 @@ from app.vehicles import service as vehicles
 SCAN_PER_PASS = 20
 PROPOSED, APPLIED, DISMISSED = "proposed", "applied", "dismissed"
 Rejudge = Callable[[int], object]
-
-
-@dataclass(frozen=True)
-class Change:
-    id: int
-    kind: str
-    drive_id: int | None
-    calibration_id: int | None
-    name: str | None
-    permutation: dict[str, str] | None
-    evidence: dict
-    status: str
-    created_at: datetime
-    decided_at: datetime | None
-    result_calibration_id: int | None
 
 
 def scan(*, db: Database, settings: Settings, vehicle_id: int) -> int:
@@ -293,7 +277,7 @@ def _known(session: Session, calibration_id: int, permutation: dict | None) -> b
 
 def list_for_vehicle(
     *, db: Database, vehicle_id: int, limit: int, offset: int
-) -> tuple[list[Change], int]:
+) -> tuple[list[VehicleChange], int]:
     with db.read_session() as session:
         vehicles.get(session=session, vehicle_id=vehicle_id)
         where = VehicleChange.vehicle_id == vehicle_id
@@ -305,7 +289,7 @@ def list_for_vehicle(
             .offset(offset)
             .limit(limit)
         )
-        return [_read(r) for r in rows], int(total or 0)
+        return list(rows), int(total or 0)
 
 
 def apply(
@@ -315,7 +299,7 @@ def apply(
     vehicle_id: int,
     change_id: int,
     rejudge: Rejudge | None = None,
-) -> Change:
+) -> VehicleChange:
     """Apply a proposed swap: a new record of the permuted nominals, active at once."""
     with db.write_session() as session:
         change = _proposed(session, vehicle_id, change_id, "applied")
@@ -338,9 +322,7 @@ def apply(
             old.rolling_radius_m,
             NominalConfig(),
         )
-        nominal = type(nominal)(
-            wheels=nominal.wheels, radius=radius, rolling_radius_m=nominal.rolling_radius_m
-        )
+        nominal = replace(nominal, radius=radius)
         record = Calibration(
             vehicle_id=vehicle_id,
             note=f"{change.name} on drive {evidence_drive.id} (applied to calibration {old.id})",
@@ -374,13 +356,12 @@ def apply(
                 "active": [old.id, record.id],
             },
         )
-        read = _read(change)
     if rejudge is not None:
         rejudge(vehicle_id)
-    return read
+    return change
 
 
-def dismiss(*, db: Database, actor: Actor, vehicle_id: int, change_id: int) -> Change:
+def dismiss(*, db: Database, actor: Actor, vehicle_id: int, change_id: int) -> VehicleChange:
     with db.write_session() as session:
         change = _proposed(session, vehicle_id, change_id, "dismissed")
         change.status, change.decided_at = DISMISSED, utcnow()
@@ -393,7 +374,7 @@ def dismiss(*, db: Database, actor: Actor, vehicle_id: int, change_id: int) -> C
             vehicle_id=vehicle_id,
             details={"change_id": change.id, "kind": change.kind, "name": change.name},
         )
-        return _read(change)
+        return change
 
 
 def _proposed(session: Session, vehicle_id: int, change_id: int, to: str) -> VehicleChange:
@@ -403,19 +384,3 @@ def _proposed(session: Session, vehicle_id: int, change_id: int, to: str) -> Veh
     if change.status != PROPOSED:
         raise ConflictError(f"change {change_id} is {change.status} already; it cannot be {to}")
     return change
-
-
-def _read(row: VehicleChange) -> Change:
-    return Change(
-        id=row.id,
-        kind=row.kind,
-        drive_id=row.drive_id,
-        calibration_id=row.calibration_id,
-        name=row.name,
-        permutation=row.permutation,
-        evidence=row.evidence,
-        status=row.status,
-        created_at=row.created_at,
-        decided_at=row.decided_at,
-        result_calibration_id=row.result_calibration_id,
-    )

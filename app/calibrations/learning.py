@@ -11,7 +11,6 @@ vehicle never calibrated), so a puncture during learning still warns. The worker
 from __future__ import annotations
 
 from collections.abc import Callable
-from dataclasses import dataclass
 from datetime import datetime
 
 from sqlalchemy import select
@@ -61,28 +60,6 @@ REASON_TEXT = {"reset": "a reset", "new_tires": "new tires"}
 Rejudge = Callable[[int], object]
 
 
-@dataclass(frozen=True)
-class Learning:
-    """What a status says of a vehicle learning its tires."""
-
-    id: int
-    reason: str
-    since: datetime
-    started_at: datetime
-    since_drive_id: int | None
-    driving_s: float
-    required_s: float
-    drive_ids: list[int]
-    refusal: str | None
-
-    @property
-    def progress_text(self) -> str:
-        return (
-            f"learning: {self.driving_s / 60:.1f} of {self.required_s / 60:.0f} min of driving "
-            "above the calibration's minimum speed"
-        )
-
-
 def reset(
     *,
     db: Database,
@@ -91,7 +68,7 @@ def reset(
     note: str | None,
     since: datetime | None = None,
     rejudge: Rejudge | None = None,
-) -> Learning:
+) -> VehicleLearning:
     """Put the vehicle into learning now: its calibration stops judging (an activation of no
     calibration, so a rollback to the old record stays one click), and the drives driven from
     `since` (now, unless given) on are learned from. A vehicle learning already starts again."""
@@ -122,10 +99,9 @@ def reset(
                 "active": [previous, None],
             },
         )
-        read = _read(learning)
     if rejudge is not None:
         rejudge(vehicle_id)  # after commit: the worker learns from what is there already
-    return read
+    return learning
 
 
 def start(
@@ -156,14 +132,14 @@ def start(
     return learning
 
 
-def current(session: Session, vehicle_ids: list[int]) -> dict[int, Learning]:
+def current(session: Session, vehicle_ids: list[int]) -> dict[int, VehicleLearning]:
     """Each of these vehicles' open learning, if it has one (one query)."""
     rows = session.scalars(
         select(VehicleLearning).where(
             VehicleLearning.vehicle_id.in_(vehicle_ids), VehicleLearning.ended_at.is_(None)
         )
     )
-    return {row.vehicle_id: _read(row) for row in rows}
+    return {row.vehicle_id: row for row in rows}
 
 
 def advance(*, db: Database, settings: Settings, vehicle_id: int) -> int | None:
@@ -287,17 +263,3 @@ def _spread_limit_hz(session: Session) -> float:
     )
     offsets = [x for r in records for x in wheel_offsets_hz(r.learned_nominal()).values()]
     return tire_spread_limit_hz(offsets)
-
-
-def _read(row: VehicleLearning) -> Learning:
-    return Learning(
-        id=row.id,
-        reason=row.reason,
-        since=row.since,
-        started_at=row.started_at,
-        since_drive_id=row.drive_ids[0] if row.drive_ids else None,
-        driving_s=row.driving_s or 0.0,
-        required_s=LEARNING_REQUIRED_S,
-        drive_ids=list(row.drive_ids or []),
-        refusal=row.refusal,
-    )

@@ -1,7 +1,5 @@
 from __future__ import annotations
 
-from dataclasses import asdict
-
 from fastapi import APIRouter, Response, status
 
 from app.auth.deps import Engineer, Viewer
@@ -104,7 +102,7 @@ def list_changes(
         db=ctx.db, vehicle_id=vehicle_id, limit=page.limit, offset=page.offset
     )
     response.headers["X-Total-Count"] = str(total)
-    return [ChangeRead(**asdict(c)) for c in found]
+    return [ChangeRead.model_validate(c, from_attributes=True) for c in found]
 
 
 @router.post("/api/vehicles/{vehicle_id}/changes/{change_id}/apply", response_model=ChangeRead)
@@ -119,14 +117,14 @@ def apply_change(vehicle_id: Id, change_id: Id, ctx: Context, actor: Engineer) -
         change_id=change_id,
         rejudge=ctx.queue.rejudge,
     )
-    return ChangeRead(**asdict(applied))
+    return ChangeRead.model_validate(applied, from_attributes=True)
 
 
 @router.post("/api/vehicles/{vehicle_id}/changes/{change_id}/dismiss", response_model=ChangeRead)
 def dismiss_change(vehicle_id: Id, change_id: Id, ctx: Context, actor: Engineer) -> ChangeRead:
     """Dismiss a proposed swap: the same pattern is not proposed again against this record."""
     dismissed = changes.dismiss(db=ctx.db, actor=actor, vehicle_id=vehicle_id, change_id=change_id)
-    return ChangeRead(**asdict(dismissed))
+    return ChangeRead.model_validate(dismissed, from_attributes=True)
 
 
 @router.get("/api/drives/{drive_id}/assessment", response_model=AssessmentRead)

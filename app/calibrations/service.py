@@ -23,15 +23,13 @@ from app.drives import repository as drives_repository
 from app.drives.models import Drive, DriveStatus
 from app.drives.results import StoredWheel
 from app.pipeline import PIPELINE_VERSION
+from app.pipeline.learning import PRESSURE_TOLERANCE  # the drives' gauge, by hand or not
 from app.pipeline.nominal import Nominal, NominalConfig, NominalError, learn_nominal
 from app.pipeline.tooth_errors import ToothErrorPrior, pool_tooth_errors
 from app.vehicles import service as vehicles
 from app.vehicles.models import Vehicle
 
 Rejudge = Callable[[int], object]  # a vehicle's re-judging wake-up (the queue's)
-
-# Measured pressures further than this from the vehicle's nominal are not a calibration drive.
-PRESSURE_TOLERANCE = 0.05
 
 
 def create(

@@ -11,7 +11,7 @@ The detection benchmark, the tests and the demo fleet all draw from here.
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 
 import numpy as np
 
@@ -30,6 +30,24 @@ class SimVehicle:
     ring_seeds: dict[str, int]
     driven_axle: str = "front"
     wheel_radius_m: float = 0.31
+
+    def with_tires(
+        self,
+        came_from: dict[str, str] | None = None,
+        shifts_hz: dict[str, float] | None = None,
+    ) -> SimVehicle:
+        """This car with its tires moved (wheel -> the wheel its tire came from: a tire's
+        resonance and rolling radius go with it) and/or replaced by tires `shifts_hz` off the
+        ones they replace; its rings stay on their hubs."""
+        came_from = came_from or {w: w for w in WHEELS}
+        if sorted(came_from) != sorted(WHEELS) or sorted(came_from.values()) != sorted(WHEELS):
+            raise ValueError(f"came_from must map each of {WHEELS} to a distinct wheel")
+        shifts_hz = shifts_hz or {}
+        return replace(
+            self,
+            nominal_hz={w: self.nominal_hz[came_from[w]] + shifts_hz.get(w, 0.0) for w in WHEELS},
+            radius_offset={w: self.radius_offset[came_from[w]] for w in WHEELS},
+        )
 
     def wheels(
         self,

@@ -298,13 +298,14 @@ def test_a_reset_on_the_vehicle_page_shows_learning_there_and_on_the_fleet(calib
 
 
 def test_a_proposed_swap_is_applied_from_the_vehicle_page(calibrating, page):
-    from tests.service.test_changes import changes_after, drive_on, with_tires
+    from tests.service.test_changes import changes_after, drive_on
     from tests.service.test_learning import calibrated_vehicle
 
     svc, _ = calibrating
     with svc.client() as api:
         vehicle_id, manual_id = calibrated_vehicle(api, "Swap V70")
-        drive_on(api, vehicle_id, with_tires(SWAP_PATTERNS["FR and RL swapped"]), 87, 5)
+        swapped = V70.with_tires(came_from=SWAP_PATTERNS["FR and RL swapped"])
+        drive_on(api, vehicle_id, swapped, 87, 5)
         (change,) = changes_after(api, vehicle_id, 1)
     open_page(page, svc.url + f"/vehicles/{vehicle_id}")
     row = page.locator(f"#change-list tr[data-change='{change['id']}']")

@@ -45,3 +45,17 @@ def test_the_scenario_lists_cover_the_goals():
     assert {0.3, -0.3} <= drifts, "another day, both ways"
     assert any(s.stop_every_s for s in nominal_scenarios()), "stops"
     assert CALIBRATION.drift_hz == 0.0 and not CALIBRATION.lossy
+
+
+def test_a_car_with_other_tires_moves_their_resonance_and_radius_and_keeps_its_rings():
+    from app.pipeline.scenarios import VEHICLES
+
+    car = VEHICLES[0]
+    moved = car.with_tires(came_from={"FL": "RR", "RR": "FL", "FR": "FR", "RL": "RL"})
+    assert moved.nominal_hz == car.nominal_hz | {"FL": 45.0, "RR": 45.2}, moved.nominal_hz
+    assert moved.radius_offset["FL"] == car.radius_offset["RR"]
+    assert moved.ring_seeds == car.ring_seeds, "the rings stay on their hubs"
+    new = car.with_tires(shifts_hz={"RL": -2.0})
+    assert new.nominal_hz["RL"] == pytest.approx(43.5) and new.radius_offset == car.radius_offset
+    with pytest.raises(ValueError, match="distinct wheel"):
+        car.with_tires(came_from={"FL": "RR", "RR": "RR", "FR": "FR", "RL": "RL"})

@@ -17,19 +17,6 @@ V70 = VEHICLES[0]
 DRIVE = Scenario("nominal", duration_s=240.0, speed_range_kmh=(50.0, 110.0))
 
 
-def with_tires(permutation=None, shifts=None):
-    """The V70 with its tires moved (wheel -> the wheel its tire came from) or replaced by
-    tires of other nominals; its rings stay."""
-    nominal = dict(V70.nominal_hz)
-    radius = dict(V70.radius_offset)
-    if permutation:
-        nominal = {w: V70.nominal_hz[permutation[w]] for w in nominal}
-        radius = {w: V70.radius_offset[permutation[w]] for w in radius}
-    for wheel, shift in (shifts or {}).items():
-        nominal[wheel] += shift
-    return replace(V70, nominal_hz=nominal, radius_offset=radius)
-
-
 def drive_on(api, vehicle_id, car, seed, day) -> int:
     sent = api.post(
         f"/api/vehicles/{vehicle_id}/drives",
@@ -56,7 +43,7 @@ def test_a_swap_is_proposed_with_its_pattern_and_applied_as_a_new_record(api, se
     vehicle_id, manual_id = calibrated_vehicle(api, "swapped V70")
     ordinary = drive_on(api, vehicle_id, V70, 81, 5)
     pattern = SWAP_PATTERNS["FR and RL swapped"]
-    swapped = drive_on(api, vehicle_id, with_tires(pattern), 82, 6)
+    swapped = drive_on(api, vehicle_id, V70.with_tires(came_from=pattern), 82, 6)
     (change,) = changes_after(api, vehicle_id, 1)
     assert change["kind"] == "swap" and change["status"] == "proposed", change
     assert change["drive_id"] == swapped, "the ordinary drive before showed nothing"
@@ -101,7 +88,7 @@ def test_a_swap_is_proposed_with_its_pattern_and_applied_as_a_new_record(api, se
     assert again.status_code == 409 and "applied already" in again.json()["detail"], again.text
 
     # The next drive on the swapped car is judged against the swapped record, and fits it.
-    after = drive_on(api, vehicle_id, with_tires(pattern), 83, 7)
+    after = drive_on(api, vehicle_id, V70.with_tires(came_from=pattern), 83, 7)
     status = learning_after(api, vehicle_id, lambda s: after in s["drive_ids"])
     assert status["calibration_id"] == record["id"] and status["status"] == "ok", status
     time.sleep(1.0)  # the worker's scan of that drive
@@ -112,18 +99,17 @@ def test_a_swap_is_proposed_with_its_pattern_and_applied_as_a_new_record(api, se
 def test_a_dismissed_swap_stays_dismissed_and_new_tires_start_learning(api):
     vehicle_id, _ = calibrated_vehicle(api, "new-tires V70")
     pattern = SWAP_PATTERNS["front and rear swapped"]
-    drive_on(api, vehicle_id, with_tires(pattern), 84, 5)
+    drive_on(api, vehicle_id, V70.with_tires(came_from=pattern), 84, 5)
     (change,) = changes_after(api, vehicle_id, 1)
     url = f"/api/vehicles/{vehicle_id}/changes/{change['id']}"
     assert api.post(f"{url}/dismiss").json()["status"] == "dismissed"
     assert api.post(f"{url}/apply").status_code == 409, "a dismissed swap is not applied"
-    drive_on(api, vehicle_id, with_tires(pattern), 85, 6)
+    drive_on(api, vehicle_id, V70.with_tires(came_from=pattern), 85, 6)
     time.sleep(1.0)
     assert len(api.get(f"/api/vehicles/{vehicle_id}/changes").json()) == 1, "not proposed again"
 
-    new_set = drive_on(
-        api, vehicle_id, with_tires(shifts={"FL": 1.2, "FR": -0.4, "RL": 0.6, "RR": -1.1}), 86, 7
-    )
+    tires = V70.with_tires(shifts_hz={"FL": 1.2, "FR": -0.4, "RL": 0.6, "RR": -1.1})
+    new_set = drive_on(api, vehicle_id, tires, 86, 7)
     found = changes_after(api, vehicle_id, 2)
     assert found[0]["kind"] == "new_tires" and found[0]["drive_id"] == new_set, found[0]
     assert found[0]["status"] == "applied", "new tires start learning at once"
