@@ -73,3 +73,26 @@ def test_the_campaign_limits_are_the_servers():
 def test_change_statuses_are_the_servers():
     server = (changes.PROPOSED, changes.APPLIED, changes.DISMISSED)
     assert frozen_object("CHANGE_STATUS") == {s: s for s in server}
+
+
+TIMEMARKS_JS = (Path(__file__).resolve().parents[1] / "static" / "js" / "timemarks.js").read_text()
+
+
+def js_number(source: str, name: str) -> float:
+    found = re.search(rf"export const {name} = ([\d.]+);", source)
+    assert found, f"timemarks.js exports {name}"
+    return float(found.group(1))
+
+
+def test_the_time_plots_rules_are_the_servers():
+    """The pages break lines at the server's gaps and explain an empty track with the
+    pipeline's own limits."""
+    from app.drives.presenters import GAP_STEPS
+    from app.pipeline.events import BELOW_MINIMUM_SPEED
+    from app.pipeline.tracking import TrackConfig
+    from app.pipeline.wheel import WheelConfig
+
+    assert js_number(TIMEMARKS_JS, "GAP_STEPS") == GAP_STEPS
+    assert js_number(TIMEMARKS_JS, "MIN_EVENT_RATE_HZ") == WheelConfig().min_event_rate_hz
+    assert js_number(TIMEMARKS_JS, "BLOCK_S") == TrackConfig().block_s
+    assert f'BELOW_MINIMUM_SPEED = "{BELOW_MINIMUM_SPEED}"' in TIMEMARKS_JS

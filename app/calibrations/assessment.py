@@ -438,6 +438,7 @@ def _against_state(
     ]
     result = _read(judgement, record, judged_ids, alarm_ids=usable_ids)
     result.detection_settings_id = active.settings_id
+    result.recent_s = active.config.recent_s
     result.notes = notes + result.notes
     for wheel, verdict in result.wheels.items():
         verdict.indicators = _indicators(

@@ -225,6 +225,11 @@ class AssessmentRead(BaseModel):
         description="the detection settings record judged with (None: the code's defaults, "
         "or no detector at all: basis other_wheels)",
     )
+    recent_s: float | None = Field(
+        default=None,
+        description="the span of driving, s, a deviation is the mean of (the detection "
+        "settings' recent_s; None for basis other_wheels: the drive's mean)",
+    )
     pending_drive_ids: list[int] = Field(default_factory=list)
     rejudging_drives: int = Field(
         default=0,

@@ -56,6 +56,12 @@ def full_resolution(fmt: str, max_points: int) -> int:
     return 2**62 if fmt == "csv" else max_points
 
 
+# Consecutive samples further apart than this many times the series' usual step are a gap (a
+# stop, a dropped stretch): no average is taken across one, so a plot can draw it as a gap
+# instead of a line through values that were never measured.
+GAP_STEPS = 3.0
+
+
 def decimate(
     t: np.ndarray,
     values: dict[str, np.ndarray],
@@ -68,7 +74,9 @@ def decimate(
     flag says whether it had to.
 
     Samples where any series is not finite (no tooth event near a grid point at walking pace)
-    are left out: JSON has no NaN, and a gap is what the data has there."""
+    are left out: JSON has no NaN, and a gap is what the data has there. Groups never span a
+    gap (`GAP_STEPS`): each run between gaps is averaged on its own, so the thinned series has
+    its gaps where the full one has them."""
     keep = np.isfinite(t)
     for v in values.values():
         keep &= np.isfinite(v)
@@ -80,11 +88,29 @@ def decimate(
     series = {k: v[keep] for k, v in values.items()}
     decimated = bool(t.size > max_points)
     if decimated:
-        group = int(np.ceil(t.size / max_points))
-        n = t.size // group
-        t = t[: n * group].reshape(n, group).mean(axis=1)
-        series = {k: v[: n * group].reshape(n, group).mean(axis=1) for k, v in series.items()}
+        starts = run_starts(t, max_runs=max(1, max_points // 2))
+        group = int(np.ceil(t.size / max(max_points - starts.size, 1)))
+        # Each run cut into groups of `group` samples (its last group may be shorter).
+        index = np.arange(t.size)
+        run = np.searchsorted(starts, index, side="right") - 1
+        bucket = run * (t.size + 1) + (index - starts[run]) // group
+        _, label = np.unique(bucket, return_inverse=True)
+        counts = np.bincount(label)
+        t = np.bincount(label, weights=t) / counts
+        series = {k: np.bincount(label, weights=v) / counts for k, v in series.items()}
     return {"t_s": np.round(t, 4), **{k: np.round(v, 5) for k, v in series.items()}}, decimated
+
+
+def run_starts(t: np.ndarray, *, max_runs: int) -> np.ndarray:
+    """Indices where a run of `t` (sorted) begins: 0, and after each gap of more than
+    `GAP_STEPS` median steps (only the `max_runs - 1` widest, if there are more)."""
+    if t.size < 3:
+        return np.zeros(1, dtype=np.int64)
+    dt = np.diff(t)
+    gaps = np.flatnonzero(dt > GAP_STEPS * float(np.median(dt)))
+    if gaps.size >= max_runs:
+        gaps = np.sort(gaps[np.argsort(dt[gaps])[::-1][: max_runs - 1]])
+    return np.concatenate([[0], gaps + 1]).astype(np.int64)
 
 
 def _thinned(

@@ -227,6 +227,7 @@ class WheelSummaryColumns:
     @classmethod
     def of(cls, result: WheelResult) -> WheelSummaryColumns:
         f = result.resonance_hz
+        t_s = result.timeline.t_s
         return cls(
             valid_fraction=float(result.valid_fraction),
             resonance_hz_mean=float(np.mean(f)) if f.size else None,
@@ -238,6 +239,9 @@ class WheelSummaryColumns:
                     "last_event": d.last_event,
                     "reason": d.reason,
                     "duration_s": round(d.duration_s, 6),
+                    # Where it lies on the drive's time axis, so the plots can show it.
+                    "start_s": round(float(t_s[max(d.first_event - 1, 0)]), 4),
+                    "end_s": round(float(t_s[min(d.last_event, t_s.size - 1)]), 4),
                 }
                 for d in result.timeline.dropped
             ],

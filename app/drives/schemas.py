@@ -15,6 +15,10 @@ class DroppedStretch(BaseModel):
     last_event: int
     reason: str
     duration_s: float
+    # On the drive's time axis (s from its first event); None for drives processed before
+    # they were stored (reprocess to have them).
+    start_s: float | None = None
+    end_s: float | None = None
 
 
 class WheelSummary(BaseModel):

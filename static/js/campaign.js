@@ -261,7 +261,6 @@ async function drawCurve(campaignId, curveNode, button, below, message) {
         y0: 0, y1: 1, line: { color: "#a3261b", dash: "dash", width: 1 } })),
       annotations: limits.map((l, i) => ({ x: l.time_limit_s, xref: "x", yref: "paper", y: 1 - 0.08 * i,
         xanchor: "left", showarrow: false, text: l.name, font: { size: 10, color: "#a3261b" } })),
-      legend: { orientation: "h", y: -0.25 },
     });
     below.replaceChildren(settingsTable(campaignId, curve,
       () => drawCurve(campaignId, curveNode, button, below, message), message));

@@ -1,4 +1,5 @@
-import { api, apiPage, el, plot, plotText, setMain, WHEEL_COLORS, WHEELS } from "./util.js";
+import { api, apiPage, el, plot, plotText, setMain, WHEEL_COLORS, WHEELS, wrapWords } from "./util.js";
+import { withGaps } from "./timemarks.js";
 
 // Five drives overlaid stay apart: a qualitative palette (Tableau 10).
 const DRIVE_COLORS = ["#4e79a7", "#f28e2b", "#e15759", "#76b7b2", "#59a14f", "#edc948", "#b07aa1",
@@ -78,7 +79,7 @@ export async function comparePage() {
         "at nominal pressure.";
     plot(spread, traces, { title: { text: byDeviation ? "Deviation from calibration per drive, by group and wheel"
       : "Mean resonance per drive, by group and wheel" }, boxmode: "group",
-      xaxis: { title: { text: group.options[group.selectedIndex].text } },
+      xaxis: { title: { text: group.options[group.selectedIndex].text, standoff: 14 }, automargin: true },
       yaxis: { title: { text: byDeviation ? "deviation from calibration (Hz)" : "resonance frequency (Hz)" } } });
   }
 
@@ -92,11 +93,13 @@ export async function comparePage() {
       const r = track.wheels[w];
       if (!r) return;
       const d = shownDrives.get(ids[i]);
-      traces.push({ type: "scatter", mode: "lines", x: r.t_s, y: r.f_hz, name: plotText(describe(d)),
+      // A drive's name is long; broken into lines the plot holds, its legend stays in the plot.
+      const name = wrapWords(plotText(describe(d)), Math.max(24, Math.floor(overlay.clientWidth / 7.5) - 6)).join("<br>");
+      const { x, ys: [f] } = withGaps(r.t_s, [r.f_hz]);
+      traces.push({ type: "scatter", mode: "lines", x, y: f, name,
                     line: { color: DRIVE_COLORS[i % DRIVE_COLORS.length], width: 1.5 } });
     });
     await plot(overlay, traces, { title: { text: `Resonance tracks of the selected drives, ${w}` },
-      legend: { orientation: "h", y: -0.25 },
       xaxis: { title: { text: "time since drive start (s)" } }, yaxis: { title: { text: "resonance frequency (Hz)" } } },
       {}, { plot: "overlay", wheel: w });
   }

@@ -1,8 +1,9 @@
-import { api, BASIS, el, fmt, panel, plot, setMain, STATUS, statusBadge, VERDICT, WHEEL_COLORS, WHEELS, when } from "./util.js";
+import { api, BASIS, el, fmt, panel, plot, setMain, STATUS, statusBadge, WHEEL_COLORS, WHEELS, when, wrapWords } from "./util.js";
 import { calibrateHint, verdictTable } from "./pressure.js";
 import { driveEditor } from "./manage.js";
 import { historyPanel } from "./history.js";
 import { markerMarks, markersCard, withMarks } from "./markers.js";
+import { stopMarks, stoppedStretches, warningMarks, whyNoEstimates, withGaps } from "./timemarks.js";
 
 export async function drivePage(driveId) {
   const drive = await api(`/api/drives/${driveId}`);
@@ -53,17 +54,24 @@ export async function drivePage(driveId) {
     wheels.map((w) => el("option", { value: w }, w)));
   const nodes = Object.fromEntries(["speed", "resonance", "spectrogram", "periodogram", "teeth"].map(
     (name) => [name, el("div", { class: "plot", id: `plot-${name}` })]));
+  const resonanceCaption = el("p", { class: "muted caption", id: "resonance-caption" });
   const pressure = el("div", { class: "card", id: "assessment" }, el("b", {}, "Tire pressure"),
     el("p", { class: "muted" }, "Loading…"));
   const markers = await first.markers;
   const marked = markersCard(driveId, markers, () => drivePage(driveId));
   const marks = markerMarks(markers, time.x);
+  const stops = stopMarks(stoppedStretches(drive, wheels), time.x);
   setMain(...header, ...specWarnings(drive), pressure, marked.card,
-    el("div", { class: "grid" }, nodes.speed, nodes.resonance),
+    el("div", { class: "grid" }, nodes.speed, el("div", {}, nodes.resonance, resonanceCaption)),
     el("div", { class: "inline" }, el("label", { for: "wheel-select" }, "Wheel for the plots below: "), wheelSelect,
       clockToggle ? " · " : null, clockToggle),
     el("div", { class: "grid" }, nodes.spectrogram, nodes.periodogram),
     el("div", { class: "grid" }, nodes.teeth, quality(drive, wheels)),
+    el("details", { class: "manage", id: "plot-help" }, el("summary", {}, "Where these plots come from"),
+      el("p", { class: "muted" }, "The method is Persson's thesis, Event Based Sampling with Application to Spectral ",
+        "Estimation (2002). Resonance over time: Fig. 5.7 and 5.10. Spectrogram: Fig. 5.4. Periodogram: Fig. 1.3 and ",
+        "5.6; the raw speed is eq. (2.15), the corrected one eq. (2.59). Tooth errors: eq. (2.57). “Diagonal turns ",
+        "faster” in the table above: eq. (5.2).")),
     el("h2", {}, "History"), historyPanel(`/api/drives/${driveId}/history`));
 
   // The zoomed time range lives in the URL (?t0=..&t1=..), so a zoomed view can be shared.
@@ -111,13 +119,15 @@ export async function drivePage(driveId) {
   async function drawSpeed() {
     return panel(nodes.speed, "speed plot", async () => {
       const speed = await fetchSeries("speed", `/api/drives/${driveId}/speed?max_points=${pointBudget()}`);
-      await plot(nodes.speed, wheels.map((w) => ({
-        name: w, type: "scatter", mode: "lines", x: time.xs(speed.wheels[w].t_s), y: speed.wheels[w].speed_kmh,
-        customdata: speed.wheels[w].speed_rad_s,
-        hovertemplate: `${w} %{y:.1f} km/h (%{customdata:.2f} rad/s)<extra></extra>`,
-        line: { color: WHEEL_COLORS[w], width: 1 } })),
+      await plot(nodes.speed, wheels.map((w) => {
+        const s = speed.wheels[w];
+        const { x, ys: [kmh, rad] } = withGaps(s.t_s, [s.speed_kmh, s.speed_rad_s]);
+        return { name: w, type: "scatter", mode: "lines", x: time.xs(x), y: kmh, customdata: rad,
+          hovertemplate: `${w} %{y:.1f} km/h (%{customdata:.2f} rad/s)<extra></extra>`,
+          line: { color: WHEEL_COLORS[w], width: 1 } };
+      }),
         { title: { text: "Wheel speed" }, hovermode: "x", xaxis: time.axis(window_),
-          yaxis: { title: { text: "speed (km/h)" } }, ...marks }, {}, about("speed"));
+          yaxis: { title: { text: "speed (km/h)" } }, ...withMarks(stops, marks) }, {}, about("speed"));
       return speed;
     });
   }
@@ -131,21 +141,29 @@ export async function drivePage(driveId) {
       const traces = [...reference];
       for (const w of wheels) {
         const r = resonance.wheels[w];
-        const x = time.xs(r.t_s);
-        traces.push(band(x, r.f_hz.map((f, i) => f - r.std_hz[i]), r.f_hz.map((f, i) => f + r.std_hz[i]),
+        traces.push(band(time, r.t_s, r.f_hz.map((f, i) => f - r.std_hz[i]), r.f_hz.map((f, i) => f + r.std_hz[i]),
           { fillcolor: WHEEL_COLORS[w] + "33", line: { width: 0 }, name: `${w} ±1σ`, legendgroup: w, showlegend: false }));
+        const { x, ys: [f] } = withGaps(r.t_s, [r.f_hz]);
         // Markers only where they can be told apart: thousands of SVG markers cost a redraw ~0.3 s.
-        traces.push({ x, y: r.f_hz, mode: r.t_s.length <= 300 ? "lines+markers" : "lines", name: w, legendgroup: w,
-                      type: "scatter", line: { color: WHEEL_COLORS[w] }, marker: { size: 3 } });
+        traces.push({ x: time.xs(x), y: f, mode: r.t_s.length <= 300 ? "lines+markers" : "lines", name: w,
+                      legendgroup: w, type: "scatter", line: { color: WHEEL_COLORS[w] }, marker: { size: 3 } });
       }
-      await plot(nodes.resonance, traces, { title: { text: "Resonance over time (Fig. 5.7 / 5.10)" },
-        hovermode: "x", xaxis: time.axis(window_),
-        yaxis: { title: { text: "resonance frequency (Hz)" }, ...estimateRange(resonance, wheels, reference) },
-        // One legend entry per wheel (it shows or hides the wheel's bands too); the title says what they are.
-        legend: { orientation: "h", y: -0.26, title: { text: judged.calibration_id
-          ? "shaded ±1σ, dotted: calibrated ± spread:" : "shaded: ±1σ:", side: "left" } },
-        ...withMarks(warningMarks(judged, wheels.some((w) => resonance.wheels[w].t_s.length), time), marks) },
+      const empty = !wheels.some((w) => resonance.wheels[w].t_s.length);
+      // A plot with nothing on it shows why, not axes of -1..6 s and -1..4 Hz.
+      const hidden = { visible: false };
+      const why = empty ? whyNoEstimates(drive, vehicle, await first.speed.catch(() => null), wheels) : "";
+      resonanceCaption.textContent = empty ? "" : judged.calibration_id
+        ? "Shaded: ±1σ of each estimate. Dotted: the calibrated resonance at the speed driven, ± its spread."
+        : "Shaded: ±1σ of each estimate.";
+      await plot(nodes.resonance, traces, { title: { text: "Resonance over time" },
+        hovermode: "x", xaxis: empty ? hidden : time.axis(window_),
+        yaxis: empty ? hidden : { title: { text: "resonance frequency (Hz)" }, ...estimateRange(resonance, wheels, reference) },
+        showlegend: !empty,
+        ...(empty ? { annotations: [{ xref: "paper", yref: "paper", x: 0.5, y: 0.5, showarrow: false,
+          text: wrapWords(why, Math.max(30, Math.floor(nodes.resonance.clientWidth / 7.5))).join("<br>"), align: "center" }] }
+          : withMarks(warningMarks(judged, time.x, drive.duration_s || 0), withMarks(stops, marks))) },
         {}, about("resonance"));
+      nodes.resonance.dataset.empty = empty ? why : "";
       return resonance;
     });
   }
@@ -159,10 +177,11 @@ export async function drivePage(driveId) {
       const traces = [{ type: "heatmap", x: time.xs(spec.t_s), y: spec.f_hz, z: powerRows(spec), colorscale: "Viridis",
         colorbar: { title: { text: "dB" } }, name: "power", zsmooth: false }];
       if (r) {
-        traces.push({ type: "scatter", mode: "lines", x: time.xs(r.t_s), y: r.f_hz, name: `${w} resonance track`,
+        const { x, ys: [f] } = withGaps(r.t_s, [r.f_hz]);
+        traces.push({ type: "scatter", mode: "lines", x: time.xs(x), y: f, name: `${w} resonance track`,
                       line: { color: "#fff", width: 2 } });
       }
-      await plot(nodes.spectrogram, traces, { title: { text: `Spectrogram of the corrected speed, ${w} (Fig. 5.4)` },
+      await plot(nodes.spectrogram, traces, { title: { text: `Spectrogram of the corrected speed, ${w}` },
         xaxis: { ...time.axis(window_), showspikes: false },
         yaxis: { title: { text: "frequency (Hz)" }, range: [0, 120] }, ...marks },
         {}, about("spectrogram", w));
@@ -174,9 +193,9 @@ export async function drivePage(driveId) {
     return panel(nodes.periodogram, "periodogram", async () => {
       const p = (await fixed.periodogram).wheels[w];
       await plot(nodes.periodogram, [
-        { type: "scatter", mode: "lines", x: p.f_hz, y: p.raw_db, name: "raw speed (2.15)", line: { color: "#999" } },
-        { type: "scatter", mode: "lines", x: p.f_hz, y: p.corrected_db, name: "corrected speed (2.59)", line: { color: "#1f6feb" } },
-      ], { title: { text: `Periodogram, raw vs corrected, ${w} (Fig. 1.3 / 5.6)` },
+        { type: "scatter", mode: "lines", x: p.f_hz, y: p.raw_db, name: "raw speed", line: { color: "#999" } },
+        { type: "scatter", mode: "lines", x: p.f_hz, y: p.corrected_db, name: "corrected speed", line: { color: "#1f6feb" } },
+      ], { title: { text: `Periodogram, raw vs corrected, ${w}` },
            xaxis: { title: { text: "frequency (Hz)" } }, yaxis: { title: { text: "power density (dB re (rad/s)²/Hz)" } } },
       {}, about("periodogram", w));
     });
@@ -189,7 +208,7 @@ export async function drivePage(driveId) {
       await plot(nodes.teeth, [{ type: "bar", x: t.tooth_errors_rad.map((_, i) => i), y: t.tooth_errors_rad.map((v) => v * 1e3),
         error_y: { type: "data", array: t.tooth_error_std_rad.map((v) => v * 1e3), visible: true }, name: `${w} tooth errors`,
         marker: { color: WHEEL_COLORS[w] } }],
-        { title: { text: `Estimated tooth errors, ${w} (eq. 2.57)` }, xaxis: { title: { text: "tooth index" } },
+        { title: { text: `Estimated tooth errors, ${w}` }, xaxis: { title: { text: "tooth index" } },
           yaxis: { title: { text: "tooth error (mrad)" } } }, {}, about("tooth-errors", w));
     });
   }
@@ -217,6 +236,11 @@ export async function drivePage(driveId) {
       if (t0 !== undefined && t1 !== undefined) next = [time.seconds(t0), time.seconds(t1)];
       else if (event["xaxis.autorange"]) next = null;
       else return;
+      // Zoomed out to the whole drive (or past it) is no zoom.
+      if (next && next[0] <= time.full[0] + 1e-3 && next[1] >= time.full[1] - 1e-3) next = null;
+      // A double-click's autorange fits this plot to its own data: back to the drive's range.
+      if (event["xaxis.autorange"]) Plotly.relayout(node, { "xaxis.range": time.full.map(time.x) });
+
       // The other panel's axis, moved below, reports the same window back: nothing more to do.
       // (Clock times round-trip exactly: both sides are whole milliseconds.)
       if (JSON.stringify(next) === JSON.stringify(window_)) return;
@@ -227,7 +251,7 @@ export async function drivePage(driveId) {
       window.history.replaceState(null, "", url);
       const stale = { speed: !holdsWindow("speed"), resonance: !holdsWindow("resonance") };
       const moveAxis = (other) => (other === node || !other.data ? null  // plotly has moved this one
-        : Plotly.relayout(other, window_ ? { "xaxis.range": window_.map(time.x) } : { "xaxis.autorange": true }));
+        : Plotly.relayout(other, { "xaxis.range": (window_ || time.full).map(time.x) }));
       if (stale.resonance) resonance = drawResonance();
       await Promise.all([stale.speed ? drawSpeed() : moveAxis(nodes.speed),
         stale.resonance ? resonance : moveAxis(nodes.resonance), drawSpectrogram(resonance)]);
@@ -270,18 +294,22 @@ function pointBudget() {
 function timeScale(drive, wanted) {
   const startMs = drive.started_at ? Date.parse(`${drive.started_at.slice(0, 19)}Z`) : NaN;
   const clock = Boolean(wanted) && Number.isFinite(startMs);
+  const full = [0, drive.duration_s || 0];
   const x = clock ? (t) => new Date(startMs + 1000 * t).toISOString().replace("T", " ").slice(0, 23) : (t) => t;
   return {
     clock,
+    full,
     x,
-    xs: (ts) => (clock ? ts.map(x) : ts),
+    xs: (ts) => (clock ? ts.map((t) => (t === null ? null : x(t))) : ts),
     // An axis value (seconds, or a date string on a date axis) back to seconds from the start.
     seconds: (v) => (clock && typeof v === "string" ? (Date.parse(`${v.replace(" ", "T")}Z`) - startMs) / 1000 : Number(v)),
     axis: (window_) => ({
       type: clock ? "date" : "linear",
       // On the clock the tick labels carry time and date: a title would collide with them.
       title: { text: clock ? "" : "time (s)" },
-      ...(window_ ? { range: window_.map(x) } : {}),
+      // Always a range: an autorange fits each plot to its own data (the resonance track starts
+      // later and ends sooner than the speed), and the panels would no longer line up.
+      range: (window_ || full).map(x),
       showspikes: true, spikemode: "across", spikesnap: "cursor", spikethickness: 1, spikedash: "dot",
     }),
   };
@@ -321,6 +349,12 @@ function powerRows(spec) {
   return rows;
 }
 
+// The pipeline's reasons for dropping a stretch (app/pipeline/events.py), in words.
+export const REASON_TEXT = {
+  below_minimum_speed: "below the minimum speed", too_short: "too short to use",
+  implausible_jump: "implausible jump", missing_tooth_events: "lost tooth events", duplicate_event: "duplicate event",
+};
+
 function quality(drive, wheels) {
   const rows = wheels.map((w) => {
     const s = drive.wheels[w];
@@ -330,7 +364,7 @@ function quality(drive, wheels) {
       el("td", {}, `${fmt(100 * (s.valid_fraction ?? 0), 1)} %`),
       el("td", {}, `${fmt(s.resonance_hz_mean)} ± ${fmt(s.resonance_hz_std)}`),
       el("td", {}, Object.keys(reasons).length ? Object.entries(reasons).map(([r, n]) =>
-        el("span", { class: "chip" }, `${r} ×${n}`)) : "none"),
+        el("span", { class: "chip", "data-reason": r }, `${REASON_TEXT[r] || r.replaceAll("_", " ")} ×${n}`)) : "none"),
       el("td", { class: "error" }, s.error || ""));
   });
   return el("div", { class: "card", id: "quality" }, el("b", {}, "Data quality"),
@@ -353,7 +387,7 @@ function referenceTraces(resonance, assessment, wheels, time) {
     if (!ref || ref.calibrated_hz === null || !r) continue;
     const expected = r.speed_kmh.map((v) => ref.calibrated_hz + ref.speed_slope_hz_per_kmh * (v - ref.reference_speed_kmh));
     const spread = ref.calibrated_std_hz || 0;
-    traces.push(band(time.xs(r.t_s), expected.map((f) => f - spread), expected.map((f) => f + spread),
+    traces.push(band(time, r.t_s, expected.map((f) => f - spread), expected.map((f) => f + spread),
       { fillcolor: WHEEL_COLORS[w] + "14", line: { width: 1, dash: "dot", color: WHEEL_COLORS[w] },
         name: `${w} calibrated`, legendgroup: w, showlegend: false }));
   }
@@ -366,34 +400,31 @@ function referenceTraces(resonance, assessment, wheels, time) {
 // track into a line.
 export function estimateRange(resonance, wheels, traces) {
   let lo = Infinity, hi = -Infinity;
-  for (const w of wheels) for (const f of resonance.wheels[w].f_hz) { lo = Math.min(lo, f); hi = Math.max(hi, f); }
-  for (const t of traces) for (const f of t.y) { lo = Math.min(lo, f); hi = Math.max(hi, f); }  // calibrated bands
+  const take = (f) => { if (f !== null) { lo = Math.min(lo, f); hi = Math.max(hi, f); } };  // null: a gap
+  for (const w of wheels) resonance.wheels[w].f_hz.forEach(take);
+  for (const t of traces) t.y.forEach(take);  // calibrated bands
   if (!(hi >= lo)) return {};
   const pad = Math.max(0.5, 0.05 * (hi - lo));
   return { range: [lo - pad, hi + pad] };
 }
 
-// A band between two curves as one closed trace (half the traces of a "tonexty" pair to draw).
-function band(t_s, lower, upper, style) {
+// A band between two curves as one trace (half the traces of a "tonexty" pair to draw): a closed
+// shape per run between gaps, the shapes apart (nulls), so no band bridges a gap.
+function band(time, t_s, lower, upper, style) {
+  const { x, ys: [lo, hi] } = withGaps(t_s, [lower, upper]);
+  const xs = [], ys = [];
+  let start = 0;
+  for (let i = 0; i <= x.length; i++) {
+    if (i < x.length && x[i] !== null) continue;
+    const run = [start, i];
+    if (xs.length) { xs.push(null); ys.push(null); }
+    const ts = x.slice(...run);
+    xs.push(...ts, ...ts.slice().reverse());
+    ys.push(...hi.slice(...run), ...lo.slice(...run).reverse());
+    start = i + 1;
+  }
   return { type: "scatter", mode: "lines", fill: "toself", hoverinfo: "skip", ...style,
-           x: t_s.concat(t_s.slice().reverse()), y: upper.concat(lower.slice().reverse()) };
-}
-
-// A vertical line where each wheel's warning started; a word where there is nothing to draw.
-function warningMarks(assessment, anyEstimates, time) {
-  const shapes = [], annotations = [];
-  if (!anyEstimates) {
-    annotations.push({ xref: "paper", yref: "paper", x: 0.5, y: 0.5, showarrow: false,
-      text: "no resonance estimates (too slow, too short, or see the warnings above)" });
-  }
-  for (const [w, v] of Object.entries(assessment.wheels)) {
-    if (v.status !== VERDICT.warning || v.warning_at_s === null) continue;
-    shapes.push({ type: "line", xref: "x", yref: "paper", x0: time.x(v.warning_at_s), x1: time.x(v.warning_at_s), y0: 0, y1: 1,
-                  line: { color: WHEEL_COLORS[w], width: 2, dash: "dash" } });
-    annotations.push({ x: time.x(v.warning_at_s), xref: "x", yref: "paper", y: 1, yanchor: "bottom", showarrow: false,
-                       text: `${w} low`, font: { color: WHEEL_COLORS[w] } });
-  }
-  return { shapes, annotations };
+           x: time.xs(xs), y: ys };
 }
 
 // What the drive says about its tires: against the calibration when there is one, else wheel

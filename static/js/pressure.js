@@ -1,7 +1,7 @@
 // How the pages show the server's verdict on a tire (GET /api/drives/{id}/assessment,
 // /api/vehicles/{id}/status): in words and colour. The verdict, its reasons and its summary are
 // the server's (app/pipeline/judgement.py); nothing here judges.
-import { el, fmt, WHEELS } from "./util.js";
+import { BASIS, el, fmt, WHEELS } from "./util.js";
 
 // The assessment statuses, as the API names them, and what the pages call them.
 export const STATE_TEXT = { ok: "ok", warning: "low", unknown: "unknown", uncalibrated: "not calibrated" };
@@ -24,9 +24,11 @@ export function wheelChips(assessment) {
   return WHEELS.filter((w) => assessment.wheels[w]).map((w) => wheelChip(w, assessment.wheels[w]));
 }
 
-const RADIUS_HELP = "Wheel-radius comparison, eq. (5.2): how much faster this wheel or its diagonal " +
-  "partner turns than at calibration, in per mille. A soft tire rolls on a smaller radius and turns " +
-  "faster; the comparison cannot tell diagonal partners apart, so it only confirms the resonance.";
+const RADIUS_HELP = "Wheel-radius comparison (thesis eq. 5.2): how much faster one of a diagonal pair " +
+  "turns than at calibration, in per mille. A soft tire rolls on a smaller radius and turns faster; the " +
+  "comparison cannot tell the two wheels of a diagonal apart (both show the same number), so it only " +
+  "confirms the resonance.";
+const DIAGONAL = { FL: "RR", RR: "FL", FR: "RL", RL: "FR" };
 
 export function perMille(fraction) {
   const value = Math.round(fraction * 1e4) / 10;  // 0.1 per mille; no "-0.0"
@@ -45,6 +47,8 @@ export function calibrateHint(vehicleId) {
 
 // A table: wheel, state, deviation, since when, why.
 export function verdictTable(assessment, { driveLinks = false } = {}) {
+  const deviationHead = deviationHeading(assessment);
+  const heads = ["Wheel", "State", deviationHead.text, "Low since", "Diagonal turns faster", "Why"];
   const rows = WHEELS.filter((w) => assessment.wheels[w]).map((w) => {
     const v = assessment.wheels[w];
     const since = v.warning_at_s === null || v.warning_at_s === undefined ? "—"
@@ -53,18 +57,31 @@ export function verdictTable(assessment, { driveLinks = false } = {}) {
             `, ${fmt(v.warning_at_s, 0)} s in`)
         : `${fmt(v.warning_at_s, 0)} s into the drive`;
     const radius = v.indicators && v.indicators.wheel_radius ? v.indicators.wheel_radius.epsilon_evidence : null;
+    // Each cell names its column too: on a phone the rows stack and the header is not shown.
     return el("tr", { "data-wheel": w },
       el("th", { scope: "row" }, w),
-      el("td", {}, wheelChip(w, v)),
-      el("td", {}, v.deviation_hz === null ? "—" : v.deviation_std_hz === null || v.deviation_std_hz === undefined
+      el("td", { "data-label": heads[1] }, wheelChip(w, v)),
+      el("td", { "data-label": heads[2] }, v.deviation_hz === null ? "—" : v.deviation_std_hz === null || v.deviation_std_hz === undefined
         ? `${fmt(v.deviation_hz)} Hz` : `${fmt(v.deviation_hz)} ± ${fmt(v.deviation_std_hz)} Hz`),
-      el("td", {}, since),
-      el("td", { title: RADIUS_HELP }, radius && radius.deviation !== null ? perMille(radius.deviation) : "—"),
-      el("td", { class: "reason" }, v.reason || ""));
+      el("td", { "data-label": heads[3] }, since),
+      el("td", { title: RADIUS_HELP, "data-label": heads[4] }, radius && radius.deviation !== null
+        ? `${perMille(radius.deviation)} (${w} or ${DIAGONAL[w]})` : "—"),
+      el("td", { class: "reason", "data-label": heads[5] }, v.reason || ""));
   });
   return el("div", { class: "scroll" }, el("table", { class: "verdicts" },
     el("caption", { class: "sr-only" }, "Tire pressure state per wheel"),
-    el("thead", {}, el("tr", {}, ["Wheel", "State", "Deviation (recent)", "Low since",
-      "Rolls faster (5.2)", "Why"].map((h) => el("th", { scope: "col", title: h.startsWith("Rolls") ? RADIUS_HELP : null }, h)))),
+    el("thead", {}, el("tr", {}, heads.map((h) => el("th", { scope: "col",
+      title: h === heads[4] ? RADIUS_HELP : h === heads[2] ? deviationHead.title : null }, h)))),
     el("tbody", {}, rows)));
+}
+
+// What the deviation column averages: the detector's recent driving (the last `recent_s` of
+// the drives judged) against the calibration, or the whole drive against the other wheels.
+export function deviationHeading(assessment) {
+  if (assessment.basis === BASIS.calibration && assessment.recent_s) {
+    const span = assessment.recent_s % 60 === 0 ? `${assessment.recent_s / 60} min` : `${fmt(assessment.recent_s, 0)} s`;
+    return { text: `Deviation (last ${span})`, title: `Mean deviation from the calibrated resonance over the last ` +
+      `${span} of driving judged; a slow leak's track ends lower than this mean.` };
+  }
+  return { text: "Deviation (drive mean)", title: "The wheel's mean resonance over the drive against the median of the other wheels' means." };
 }

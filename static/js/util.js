@@ -90,7 +90,13 @@ const nextPaint = () => new Promise((resolve) => {
 export function plot(node, traces, layout, extra = {}, about = null) {
   const turn = drawQueue.then(async () => {
     await window.plotlyReady;
-    const drawn = await Plotly.react(node, traces, plotLayout(layout, about), plotConfig(about, extra));
+    const full = plotLayout(layout, about, node.clientWidth);
+    if (full.showlegend !== false && !full.margin.fixed) {
+      // Room under the plot for its tick labels, the x-axis title and the legend's rows: plotly
+      // puts the title just above a legend at the figure's edge, and the ticks at the plot's.
+      full.margin = { ...full.margin, b: Math.max(full.margin.b, 58 + legendHeight(traces, node.clientWidth)) };
+    }
+    const drawn = await Plotly.react(node, traces, full, plotConfig(about, extra));
     performance.mark(`plot-drawn:${node.id}`);  // read by python -m bench.pages
     return drawn;
   });
@@ -98,19 +104,61 @@ export function plot(node, traces, layout, extra = {}, about = null) {
   return turn;
 }
 
-function plotLayout(layout, about) {
+function plotLayout(layout, about, widthPx) {
   const base = {
-    margin: { l: 60, r: 20, t: 50, b: 50 }, legend: { orientation: "h", y: -0.2 },
+    // The legend at the figure's bottom edge, under the x-axis title (plotly makes the room):
+    // placed in the plot's own fraction, it lands on the title at some height or other.
+    margin: { l: 60, r: 20, t: 50, b: 50 },
+    legend: { orientation: "h", x: 0, xanchor: "left", yref: "container", y: 0, yanchor: "bottom" },
     hovermode: "closest",
   };
   const title = layout.title ? { ...layout.title, x: 0.01, xanchor: "left" } : undefined;
-  const full = { ...base, ...layout, ...(title ? { title } : {}) };
-  if (about && title) {
-    const where = [about.vehicle, about.drive ? `drive ${about.drive}` : null, about.label, about.wheel]
-      .filter(Boolean).map(plotText).join(" · ");
-    full.title = { ...title, text: `${title.text}<br><span style="font-size:11px">${where}</span>` };
+  const full = { ...base, ...layout, legend: { ...base.legend, ...(layout.legend || {}) }, ...(title ? { title } : {}) };
+  if (title) {
+    // Titles break into lines the plot's width holds (plotly cuts them off otherwise).
+    const chars = (px) => Math.max(20, Math.floor((widthPx || 600) / px));
+    const where = about ? [about.vehicle, about.drive ? `drive ${about.drive}` : null, about.label, about.wheel]
+      .filter(Boolean).map(plotText).join(" · ") : "";
+    const lines = wrapWords(title.text, chars(9.5));
+    const sub = where ? `<br><span style="font-size:11px">${wrapWords(where, chars(6.2)).join("<br>")}</span>` : "";
+    full.title = { ...title, text: lines.join("<br>") + sub };
+    full.margin = { ...full.margin, t: Math.max(full.margin.t, 24 + 20 * lines.length + (where ? 14 * wrapWords(where, chars(6.2)).length : 0)) };
   }
   return full;
+}
+
+// About how tall plotly's horizontal legend of these traces is at this width, px: entries of
+// ~7 px a character and 40 px of symbol and padding, laid out in rows, 19 px a line of text.
+export function legendHeight(traces, widthPx) {
+  const groups = new Set();
+  const shown = [];
+  for (const t of traces) {
+    if (t.showlegend === false || !t.name || t.type === "heatmap") continue;
+    if (t.legendgroup && groups.has(t.legendgroup)) continue;  // one entry per group
+    if (t.legendgroup) groups.add(t.legendgroup);
+    const lines = String(t.name).split("<br>");
+    shown.push({ width: 40 + 7 * Math.max(...lines.map((l) => l.replace(/<[^>]*>/g, "").length)), lines: lines.length });
+  }
+  if (!shown.length) return 0;
+  const room = Math.max(100, (widthPx || 600) - 20);
+  let height = 0, rowWidth = 0, rowLines = 0;
+  for (const e of shown) {
+    if (rowWidth && rowWidth + e.width > room) { height += 19 * rowLines; rowWidth = 0; rowLines = 0; }
+    rowWidth += e.width;
+    rowLines = Math.max(rowLines, e.lines);
+  }
+  return height + 19 * rowLines + 8;
+}
+
+// Words in lines of at most `width` characters (a longer word is a line of its own).
+export function wrapWords(text, width) {
+  const lines = [""];
+  for (const word of String(text).split(" ")) {
+    const last = lines[lines.length - 1];
+    if (last && last.length + 1 + word.length > width) lines.push(word);
+    else lines[lines.length - 1] = last ? `${last} ${word}` : word;
+  }
+  return lines;
 }
 
 function plotConfig(about, extra) {

@@ -112,7 +112,7 @@ def test_drive_page_plots_hold_the_api_data_and_a_zoom_moves_every_time_panel(fl
         np.array(z), np.array(spec["power_db"]).T, atol=0.3, err_msg="heatmap = the API's power"
     )
     spectra = {t["name"] for t in plot_data(page, "plot-periodogram")}
-    assert spectra == {"raw speed (2.15)", "corrected speed (2.59)"}
+    assert spectra == {"raw speed", "corrected speed"}
     assert sum(sizes) < 2 * 1024 * 1024, f"plot data {sum(sizes)} bytes"
     page.screenshot(path=str(SCREENSHOTS / "drive.png"), full_page=True)
     # The export links download with the signed-in session (the files' content: test_export).

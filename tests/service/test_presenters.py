@@ -41,3 +41,21 @@ def test_csv_has_a_row_per_wheel_and_sample_and_every_column():
         presenters.full_resolution("csv", 100) > 10**15
         and presenters.full_resolution("json", 100) == 100
     )
+
+
+def test_decimate_never_averages_across_a_gap():
+    """Issue 25, defect 1: a stop's gap (no sample from 160.75 to 163.35 s) was averaged into
+    points inside it, drawn as a crawl at 12 km/h."""
+    t = np.concatenate([np.arange(0.0, 160.8, 0.1), np.arange(163.35, 200.0, 0.1)])
+    speed = np.where(t < 162, 12.0 + 0 * t, 30.0)
+    out, thinned = presenters.decimate(t, {"v": speed}, t0_s=None, t1_s=None, max_points=300)
+    assert thinned and out["t_s"].size <= 300, out["t_s"].size
+    inside = (out["t_s"] > 160.75) & (out["t_s"] < 163.35)
+    assert not inside.any(), f"points inside the gap: {out['t_s'][inside]}"
+    assert_allclose(
+        np.unique(out["v"]), [12.0, 30.0], err_msg="no group mixes both sides of the gap"
+    )
+    step = float(np.median(np.diff(out["t_s"])))
+    assert np.diff(out["t_s"]).max() > presenters.GAP_STEPS * step, (
+        "the thinned series still shows the gap as one (the page breaks its lines there)"
+    )

@@ -1,0 +1,242 @@
+"""The pages say what they mean (issue 25), on the demo fleet `make run` shows a new user: its
+drive with a stop, its all-four-low drive, its crawl and its compare page, at phone and desktop
+widths, measured in the browser."""
+
+from __future__ import annotations
+
+import subprocess
+import sys
+from collections.abc import Iterator
+
+import pytest
+
+from bench.localserver import wait_for_js
+from tests.e2e.conftest import SCREENSHOTS, open_page
+from tests.service.conftest import REPO, Service, make_service
+
+# The boxes of a plot's parts, in page pixels: [left, top, right, bottom].
+BOXES = """(id) => {
+  const node = document.getElementById(id);
+  const box = (e) => {
+    const b = e.getBoundingClientRect();
+    return [b.left, b.top, b.right, b.bottom];
+  };
+  const one = (selector) => {
+    const e = node.querySelector(selector);
+    return e ? box(e) : null;
+  };
+  return { plot: one('.main-svg'), legend: one('.legend'), xtitle: one('.g-xtitle'),
+           title: one('.g-gtitle'), ticks: one('.xaxislayer-above'),
+           annotations: [...node.querySelectorAll('.annotation')].map(box) };
+}"""
+
+
+def overlap(a: list[float] | None, b: list[float] | None) -> bool:
+    """Two boxes share area (touching edges do not)."""
+    if a is None or b is None:
+        return False
+    return a[0] < b[2] - 0.5 and b[0] < a[2] - 0.5 and a[1] < b[3] - 0.5 and b[1] < a[3] - 0.5
+
+
+def inside(a: list[float], b: list[float]) -> bool:
+    return a[0] >= b[0] - 0.5 and a[2] <= b[2] + 0.5
+
+
+@pytest.fixture(scope="module")
+def demo(tmp_path_factory) -> Iterator[tuple[Service, dict[str, int]]]:
+    """The demo fleet, seeded by its own command, served; its drives by label."""
+    svc = make_service(tmp_path_factory.mktemp("demo"))
+    subprocess.run(
+        [sys.executable, "-m", "app", "demo"],
+        cwd=REPO,
+        env=svc.env,
+        check=True,
+        capture_output=True,
+        timeout=600,
+    )
+    svc.start_server()
+    with svc.client() as api:
+        drives = {d["label"]: d["id"] for d in api.get("/api/drives?limit=1000").json()}
+        vehicles = {v["name"]: v["id"] for v in api.get("/api/vehicles").json()}
+    yield svc, {**drives, **{f"vehicle:{name}": i for name, i in vehicles.items()}}
+    svc.stop()
+
+
+STOP = "nominal, city with a stop"
+FOUR_LOW = "all four at 80 %"
+CRAWL = "stop and go in a car park, FL and RR only"
+
+
+def open_drive(page, svc: Service, drive_id: int) -> None:
+    open_page(page, svc.url + f"/drives/{drive_id}")
+    wait_for_js(page, "document.getElementById('plot-resonance').data")
+    wait_for_js(page, "document.getElementById('plot-speed').data")
+
+
+def test_a_stop_is_a_gap_on_every_time_plot_and_says_stopped(demo, page):
+    """Defect 1: the stop's gap (160.75-163.35 s in the speed API) was drawn as a straight line
+    at about 12 km/h."""
+    svc, ids = demo
+    with svc.client() as api:
+        speed = api.get(f"/api/drives/{ids[STOP]}/speed", params={"max_points": 100_000}).json()
+        drive = api.get(f"/api/drives/{ids[STOP]}").json()
+    t = speed["wheels"]["FL"]["t_s"]
+    widest = max(range(1, len(t)), key=lambda i: t[i] - t[i - 1])
+    gap = (t[widest - 1], t[widest])
+    assert gap[1] - gap[0] > 1.0, f"the stop is a gap in the API's series: {gap}"
+    stretches = [d for d in drive["wheels"]["FL"]["dropped"] if d["start_s"] is not None]
+    assert stretches and all(d["end_s"] >= d["start_s"] for d in stretches), stretches
+    open_drive(page, svc, ids[STOP])
+    for plot_id in ("plot-speed", "plot-resonance"):
+        traces = page.evaluate(
+            "(id) => document.getElementById(id).data.filter(t => !t.fill)"
+            ".map(t => ({ name: t.name, x: Array.from(t.x) }))",
+            plot_id,
+        )
+        for trace in traces:
+            xs = trace["x"]
+            inside_gap = [x for x in xs if x is not None and gap[0] + 0.01 < x < gap[1] - 0.01]
+            assert not inside_gap, f"{plot_id} {trace['name']} draws inside the gap: {inside_gap}"
+            if plot_id == "plot-speed":
+                k = next(i for i, x in enumerate(xs) if x is not None and x >= gap[1] - 0.01)
+                assert xs[k - 1] is None, f"{plot_id} {trace['name']}: no line across the gap"
+        words = page.evaluate(
+            "(id) => document.getElementById(id).layout.annotations.map(a => [a.text, a.x])",
+            plot_id,
+        )
+        stopped = [x for text, x in words if text == "stopped / below minimum speed"]
+        assert len(stopped) == 1 and gap[0] - 2 < stopped[0] < gap[1] + 2, (plot_id, words, gap)
+    chips = page.locator("#quality [data-reason]").all_inner_texts()
+    assert chips and not any("_" in c for c in chips), f"reasons in words: {chips}"
+    assert page.console_errors == [], page.console_errors
+
+
+def test_warnings_at_one_moment_share_one_label_clear_of_the_title(demo, page):
+    """Defect 2: four "XX low" labels at 14-17 s merged into one blob over the caption."""
+    svc, ids = demo
+    open_drive(page, svc, ids[FOUR_LOW])
+    layout = page.evaluate("document.getElementById('plot-resonance').layout")
+    labels = [a["text"] for a in layout["annotations"] if a["text"].endswith(" low")]
+    assert labels == ["FL, FR, RL, RR low"], labels
+    lines = [s for s in layout["shapes"] if s["type"] == "line" and s["line"]["dash"] == "dash"]
+    assert len(lines) == 4, "each wheel keeps its line"
+    boxes = page.evaluate(BOXES, "plot-resonance")
+    assert boxes["annotations"], boxes
+    for box in boxes["annotations"]:
+        assert not overlap(box, boxes["title"]), f"a label on the title: {box} {boxes['title']}"
+    assert page.console_errors == [], page.console_errors
+
+
+@pytest.mark.parametrize("width", [360, 390, 1400, 2560])
+def test_every_legend_and_title_fits_its_plot_at_every_width(demo, browser, width):
+    """Defects 4 and 6: at 390 px the resonance legend ran to 515 px in a 380 px plot, the
+    periodogram's and the compare overlay's legends covered the x-axis title, titles were cut
+    and the assessment table scrolled sideways."""
+    svc, ids = demo
+    context = browser.new_context(viewport={"width": width, "height": 900})
+    page = context.new_page()
+    try:
+        checked = []
+        for url, plots in (
+            (
+                f"/drives/{ids[STOP]}",
+                ["plot-speed", "plot-resonance", "plot-spectrogram", "plot-periodogram"],
+            ),
+            ("/compare", ["plot-spread", "plot-overlay"]),
+        ):
+            open_page(page, svc.url + url)
+            for plot_id in plots:
+                wait_for_js(page, f"document.getElementById('{plot_id}').data")
+            page.wait_for_timeout(300)
+            for plot_id in plots:
+                b = page.evaluate(BOXES, plot_id)
+                if b["legend"]:
+                    assert inside(b["legend"], b["plot"]), f"{width}px {plot_id}: legend {b}"
+                    assert not overlap(b["legend"], b["xtitle"]), f"{width}px {plot_id}: {b}"
+                assert not overlap(b["ticks"], b["xtitle"]), f"{width}px {plot_id}: ticks {b}"
+                if b["title"]:
+                    assert inside(b["title"], b["plot"]), f"{width}px {plot_id}: title cut {b}"
+                checked.append(plot_id)
+            if url.startswith("/drives"):
+                table = page.evaluate(
+                    "(() => { const t = document.querySelector('#assessment .scroll');"
+                    " return [t.scrollWidth, t.clientWidth]; })()"
+                )
+                assert table[0] <= table[1] + 1, f"{width}px: the assessment scrolls {table}"
+        assert len(checked) == 6
+    finally:
+        context.close()
+
+
+def test_an_empty_resonance_plot_says_why_and_shows_no_axes(demo, page):
+    """Defect 5: the crawl showed axes of -1..6 s and -1..4 Hz and "see the warnings above",
+    where there were none."""
+    svc, ids = demo
+    open_drive(page, svc, ids[CRAWL])
+    layout = page.evaluate("document.getElementById('plot-resonance').layout")
+    assert layout["xaxis"]["visible"] is False and layout["yaxis"]["visible"] is False, layout
+    (text,) = [a["text"] for a in layout["annotations"]]
+    said = text.replace("<br>", " ")
+    assert said.startswith("No resonance estimates: too slow."), said
+    assert "31 km/h" in said and "43-tooth" in said, said
+    assert "warnings above" not in said
+    assert page.locator("#drive-warnings").count() == 0
+
+
+def test_a_zoom_reset_lines_the_time_panels_up_again(demo, page):
+    """Defect 9: after a double-click reset, the resonance axis ran 16 s before and 15 s after
+    the speed axis."""
+    svc, ids = demo
+    open_drive(page, svc, ids[STOP])
+    wait_for_js(page, "document.getElementById('plot-spectrogram').data")
+    page.evaluate("Plotly.relayout('plot-speed', {'xaxis.range': [50, 120]})")
+    page.wait_for_selector("body[data-zoomed=true]")
+    box = page.locator("#plot-resonance .nsewdrag").first.bounding_box()
+    assert box
+    page.mouse.dblclick(box["x"] + box["width"] / 2, box["y"] + box["height"] / 2)
+    page.wait_for_selector("body[data-zoomed=false]")
+    page.wait_for_timeout(500)
+    ranges = page.evaluate(
+        "['plot-speed', 'plot-resonance', 'plot-spectrogram']"
+        ".map(id => document.getElementById(id)._fullLayout.xaxis.range.map(v => +v.toFixed(3)))"
+    )
+    with svc.client() as api:
+        duration = api.get(f"/api/drives/{ids[STOP]}").json()["duration_s"]
+    assert ranges == [[0, round(duration, 3)]] * 3, ranges
+    assert "t0=" not in page.url, page.url
+    assert page.console_errors == [], page.console_errors
+
+
+SHOTS = {
+    "fleet": "/",
+    "vehicle": "/vehicles/{vehicle:Volvo V70 #1}",
+    "drive-all-four-low": "/drives/{all four at 80 %}",
+    "drive-with-a-stop": "/drives/{nominal, city with a stop}",
+    "drive-crawl": "/drives/{stop and go in a car park, FL and RR only}",
+    "compare": "/compare",
+}
+
+
+@pytest.mark.parametrize("width", [390, 1400])
+def test_screenshots_of_the_demo_pages(demo, browser, width):
+    """docs/screenshots: the pages a new user meets first, as they are now (looked at by the
+    engineer who changed them; the test only makes them and checks nothing broke)."""
+    svc, ids = demo
+    SCREENSHOTS.mkdir(parents=True, exist_ok=True)
+    context = browser.new_context(viewport={"width": width, "height": 1000})
+    page = context.new_page()
+    errors: list[str] = []
+    page.on("pageerror", lambda e: errors.append(str(e)))
+    try:
+        for name, path in SHOTS.items():
+            url = path
+            for key, value in ids.items():
+                url = url.replace("{" + key + "}", str(value))
+            open_page(page, svc.url + url)
+            page.wait_for_timeout(2500)
+            suffix = "" if width == 1400 else "-phone"
+            page.screenshot(path=str(SCREENSHOTS / f"demo-{name}{suffix}.png"), full_page=True)
+            assert not page.locator("[role=alert].error").count(), f"{name}: a panel failed"
+        assert errors == [], errors
+    finally:
+        context.close()
