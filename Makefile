@@ -12,9 +12,11 @@ $(STAMP): pyproject.toml
 	$(PY) -m pip install --quiet -e '.[dev,postgres,redis,s3]'
 	touch $(STAMP)
 
+# `make run PORT=8001` serves elsewhere (the same as TPMS_PORT=8001).
+PORT ?= 8000
 run: $(STAMP)
-	$(PY) -m app demo
-	$(PY) -m app serve
+	TPMS_PORT=$(PORT) $(PY) -m app demo
+	TPMS_PORT=$(PORT) $(PY) -m app serve
 
 # The whole suite on SQLite and on PostgreSQL + Redis, in parallel: each pytest-xdist worker
 # starts its own servers on ports of its own (bench/localbackends.free_port). Test modules stay

@@ -89,6 +89,55 @@ def run_simulation(seed: int) -> int:
     return 0
 
 
+def default_port() -> int:
+    """`serve`'s port: TPMS_PORT (`make run PORT=8001` sets it), else 8000."""
+    import os
+
+    return int(os.environ.get("TPMS_PORT") or 8000)
+
+
+def write_drive_file(args: argparse.Namespace, parser: argparse.ArgumentParser) -> int:
+    """`simulate --out FILE`: a drive of the demo's V70 (its ABS spec is printed, to declare
+    for the vehicle the file is uploaded to), to try an upload with."""
+    from pathlib import Path
+
+    from app.demo import logger_file
+    from app.pipeline.scenarios import VEHICLES, Scenario, drive_scenario
+    from app.pipeline.vehicle import WHEELS
+
+    out = Path(args.out)
+    file_format = out.suffix.lower().lstrip(".")
+    if file_format not in ("parquet", "csv"):
+        parser.error(f"--out: {out.name} must end in .parquet or .csv")
+    if not 30 <= args.duration_s <= 4 * 3600:
+        parser.error(f"--duration-s must be 30-14400 s, got {args.duration_s:g}")
+    losses = {}
+    for item in args.pressure:
+        wheel, _, fraction = item.partition("=")
+        try:
+            value = float(fraction)
+        except ValueError:
+            value = float("nan")
+        if wheel not in WHEELS or not 0.3 <= value <= 1.2:
+            parser.error(f"--pressure {item}: give WHEEL=FRACTION, a wheel of {WHEELS}, 0.3-1.2")
+        losses[wheel] = 1.0 - value
+    vehicle = VEHICLES[0]
+    scenario = Scenario(
+        "simulated", losses, duration_s=args.duration_s, stop_every_s=args.stop_every_s
+    )
+    out.write_bytes(logger_file(drive_scenario(vehicle, scenario, args.seed), args.seed, file_format))
+    spec = vehicle.spec
+    print(
+        f"wrote {out} ({out.stat().st_size / 1e6:.1f} MB): {args.duration_s:g} s, "
+        "pressures "
+        + ", ".join(f"{w} {100 * (1 - losses.get(w, 0.0)):.0f} %" for w in WHEELS)
+        + ".\n"
+        f"Upload it to a vehicle with this ABS spec: {spec.teeth} teeth, clock period "
+        f"{spec.clock_period_s * 1e6:g} us, {spec.counter_bits}-bit counter (the demo's V70s)."
+    )
+    return 0
+
+
 def serve(host: str, port: int, with_worker: bool) -> int:
     import os
     import signal
@@ -164,7 +213,9 @@ def build_parser() -> argparse.ArgumentParser:
     sub = parser.add_subparsers(dest="command", required=True)
     p_serve = sub.add_parser("serve", help="web server (+ embedded worker)")
     p_serve.add_argument("--host", default="127.0.0.1")
-    p_serve.add_argument("--port", type=int, default=8000)
+    p_serve.add_argument(
+        "--port", type=int, default=default_port(), help="default: TPMS_PORT, else 8000"
+    )
     p_serve.add_argument("--no-worker", action="store_true", help="do not start a worker")
     p_worker = sub.add_parser("worker", help="process queued drives")
     p_worker.add_argument(
@@ -172,8 +223,32 @@ def build_parser() -> argparse.ArgumentParser:
     )
     sub.add_parser("demo", help="store the simulated demo fleet and a demo admin")
     sub.add_parser("migrate", help="upgrade the database schema")
-    p_sim = sub.add_parser("simulate", help="run the pipeline offline on a simulated drive")
+    p_sim = sub.add_parser(
+        "simulate",
+        help="run the pipeline offline on a simulated drive, or (--out) write a drive file to "
+        "upload",
+    )
     p_sim.add_argument("--seed", type=int, default=7)
+    p_sim.add_argument(
+        "--out",
+        metavar="FILE",
+        help="write the drive as a logger file instead (.parquet or .csv: wheel, counter)",
+    )
+    p_sim.add_argument(
+        "--duration-s", type=float, default=300.0, help="with --out: length (default 300)"
+    )
+    p_sim.add_argument(
+        "--pressure",
+        action="append",
+        default=[],
+        metavar="WHEEL=FRACTION",
+        help="with --out: a tire's pressure as a fraction of nominal, e.g. RL=0.8 (repeatable)",
+    )
+    p_sim.add_argument(
+        "--stop-every-s",
+        type=float,
+        help="with --out: a 10-40 s stop after about this much driving (city)",
+    )
     from app.auth import commands as user_commands
     from app.campaigns import command as campaign_command
     from app.drives import upload_command
@@ -198,6 +273,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     if args.command == "serve":
         return serve(args.host, args.port, not args.no_worker)
     if args.command == "simulate":
+        if args.out:
+            return write_drive_file(args, parser)
         return run_simulation(args.seed)
     if args.command == "upload":  # a client of a running server: no database here
         from app.drives import upload_command
@@ -246,5 +323,5 @@ def main(argv: Sequence[str] | None = None) -> int:
 
         ids = seed_demo(settings, JobQueue(settings).enqueue)
         print(f"demo fleet stored: {len(ids)} drives, processed and calibrated")
-        print(f"dashboard: http://127.0.0.1:8000 - {ensure_demo_admin(settings)}")
+        print(f"dashboard: http://127.0.0.1:{default_port()} - {ensure_demo_admin(settings)}")
     return 0

@@ -31,7 +31,7 @@ from app.drives import service as drives
 from app.markers import repository as marker_repo
 from app.markers import service as markers
 from app.pipeline.scenarios import CALIBRATION, VEHICLES, Scenario, SimVehicle, drive_scenario
-from app.pipeline.simulate import Leg, simulate_drive
+from app.pipeline.simulate import DriveScenario, Leg, simulate_drive
 from app.pipeline.vehicle import WHEELS
 from app.vehicles import service as vehicles
 from app.vehicles.schemas import VehicleCreate
@@ -169,7 +169,16 @@ def drive_parquet(vehicle: DemoVehicle, drive: DemoDrive, seed: int) -> bytes:
         scenario = replace(scenario, legs=drive.legs)
     if drive.wheels != WHEELS:
         scenario = replace(scenario, wheels={w: scenario.wheels[w] for w in drive.wheels})
+    return logger_file(scenario, seed, "parquet")
+
+
+def logger_file(scenario: DriveScenario, seed: int, file_format: str) -> bytes:
+    """A simulated drive as an upload takes it: Parquet or CSV, one row per tooth event with
+    its wheel and raw counter value, rows by time and the wheels interleaved."""
     names, counters = simulate_drive(scenario, seed=seed).logging_order("counter")
+    if file_format == "csv":
+        rows = "\n".join(f"{w},{c}" for w, c in zip(names, counters, strict=True))
+        return f"wheel,counter\n{rows}\n".encode()
     table = pa.table(
         {
             "wheel": pa.array(names).dictionary_encode(),

@@ -70,6 +70,10 @@ def log_config(level: str = "INFO") -> dict[str, Any]:
             "uvicorn": {"handlers": [], "propagate": True},
             "uvicorn.error": {"handlers": [], "propagate": True},
             "uvicorn.access": {"handlers": [], "propagate": True},
+            # A line per request a client of ours makes (the upload command) is noise between
+            # its own lines; their failures are reported where they happen.
+            "httpx": {"level": "WARNING"},
+            "httpcore": {"level": "WARNING"},
             # Alembic lists every plugin it sets up at each migration check.
             "alembic.runtime.plugins": {"level": "WARNING"},
         },

@@ -191,6 +191,11 @@ def periodogram_series(stored: dict[str, StoredWheel]) -> dict[str, dict[str, An
     }
 
 
+# A file's columns are named as the export's (app/drives/export.py COLUMNS), one name for one
+# quantity in every file; the JSON keeps its short names, which scripts already read.
+CSV_NAMES = {"f_hz": "resonance_hz", "std_hz": "resonance_std_hz"}
+
+
 def series_response(
     wheels: dict[str, dict[str, Any]], fmt: str, name: str, *, decimated: bool
 ) -> ArrayJSONResponse | PlainTextResponse:
@@ -200,7 +205,7 @@ def series_response(
         # Arrays as they are; no validation pass.
         return ArrayJSONResponse({"wheels": wheels, "decimated": decimated})
     columns = sorted({k for series in wheels.values() for k in series if k != "t_s"})
-    lines = [",".join(["wheel", "t_s", *columns])]
+    lines = [",".join(["wheel", "t_s", *(CSV_NAMES.get(c, c) for c in columns)])]
     for wheel, series in wheels.items():
         as_lists = {k: np.asarray(v).tolist() for k, v in series.items()}
         for i, t in enumerate(as_lists["t_s"]):

@@ -129,6 +129,9 @@ class _Progress(io.RawIOBase):
     def readinto(self, buffer) -> int:
         n = self._fh.readinto(buffer)  # type: ignore[attr-defined]
         self._bar.update(n)
+        if n == 0 and not self._bar.disable:
+            # Sent: the server parses and checks it before it answers (seconds for a big file).
+            self._bar.set_postfix_str("checking the file…")
         return n
 
 
@@ -236,6 +239,10 @@ def _send(api: httpx.Client, upload: Upload, args: argparse.Namespace) -> int | 
     """Upload one drive log with a progress bar; prints its URL or why it was refused."""
     data = {"label": upload.name} if args.label_from_filename else {}
     response = None
+    # A bar only on a terminal: in a log or a pipe its redraws are noise and its last state
+    # (sent, being checked) is never shown; there it is a line when a file is sent.
+    bar_shown = sys.stderr.isatty()
+    started = time.monotonic()
     with (
         upload.open() as fh,
         tqdm(
@@ -245,6 +252,7 @@ def _send(api: httpx.Client, upload: Upload, args: argparse.Namespace) -> int | 
             unit_scale=True,
             file=sys.stderr,
             leave=False,
+            disable=not bar_shown,
         ) as bar,
     ):
         try:
@@ -257,9 +265,22 @@ def _send(api: httpx.Client, upload: Upload, args: argparse.Namespace) -> int | 
             reason = f"the server could not be reached: {exc}"
         except zipfile.BadZipFile as exc:  # a member's CRC-32, found at its end
             reason = f"damaged in the zip: {exc}"
+    if not bar_shown:
+        print(
+            f"{upload.shown}: sent {upload.size / 1e6:.1f} MB; checked and answered in "
+            f"{time.monotonic() - started:.1f} s",
+            file=sys.stderr,
+            flush=True,
+        )
     if response is not None and response.status_code in (200, 202):
         drive_id = int(response.json()["id"])
-        again = " (these bytes were uploaded before)" if response.status_code == 200 else ""
+        again = ""
+        if response.status_code == 200:
+            kept = response.json().get("label")
+            asked = data.get("label")
+            again = " (these bytes were uploaded before" + (
+                f", labelled {kept!r}: nothing changed)" if asked and asked != kept else ")"
+            )
         print(f"{upload.shown}: {args.server.rstrip('/')}/drives/{drive_id}{again}", flush=True)
         return drive_id
     if response is not None:

@@ -168,6 +168,12 @@ export function uploadBox(vehicleId, onChange) {
       request.upload.addEventListener("progress", (e) => {
         if (e.lengthComputable) row.bar.value = (100 * e.loaded) / e.total;
       });
+      // Sent: the server reads and checks the whole file before it answers (seconds for a
+      // big one), which a bar standing at 100 % does not say.
+      request.upload.addEventListener("load", () => {
+        row.state.replaceChildren("checking the file…");
+        setState(row, "checking");
+      });
       request.addEventListener("load", () => {
         let body = {};
         try { body = JSON.parse(request.responseText); } catch { /* not JSON */ }
@@ -175,7 +181,9 @@ export function uploadBox(vehicleId, onChange) {
           refuse(row, body.detail || `error ${request.status}`);
         } else {
           row.bar.value = 100;
-          watch(body.id, row, request.status === 200);
+          const asked = form.get("label");
+          // Bytes uploaded before are that drive: nothing of this upload's details is applied.
+          watch(body.id, row, request.status === 200 ? { label: body.label, relabel: asked && asked !== body.label } : null);
           if (options.campaignOf) join(options, body.id, row);
         }
         resolve();
@@ -218,7 +226,9 @@ export function uploadBox(vehicleId, onChange) {
     const link = el("a", { href: `/drives/${driveId}` }, `drive ${driveId}`);
     for (;;) {
       const drive = await api(`/api/drives/${driveId}`);
-      const note = existing ? " (already uploaded)" : "";
+      const note = !existing ? "" : existing.relabel
+        ? ` (already uploaded, labelled “${existing.label || "no label"}”: nothing changed; edit it on its page)`
+        : " (already uploaded)";
       row.state.replaceChildren(link, " ", statusBadge(drive.status), note,
         drive.status === STATUS.failed ? el("div", { class: "error" }, drive.error) : "");
       if (drive.status === STATUS.failed) row.dataset.reason = drive.error || "failed";

@@ -173,7 +173,7 @@ def test_series_download_as_csv(api, vehicle):
     response = api.get(f"/api/drives/{drive_id}/resonance", params={"format": "csv"})
     assert response.status_code == 200 and response.headers["content-type"].startswith("text/csv")
     rows = response.text.strip().splitlines()
-    assert rows[0] == "wheel,t_s,f_hz,speed_kmh,speed_rad_s,std_hz"
+    assert rows[0] == "wheel,t_s,resonance_hz,resonance_std_hz,speed_kmh,speed_rad_s"
     fl = [r.split(",") for r in rows[1:] if r.startswith("FL,")]
     assert [float(r[2]) for r in fl] == as_json["FL"]["f_hz"], "CSV holds the same numbers"
     speed = api.get(f"/api/drives/{drive_id}/speed", params={"format": "csv"}).text

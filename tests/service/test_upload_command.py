@@ -68,7 +68,10 @@ def test_a_folder_uploads_file_by_file_and_a_bad_file_stops_nothing(fresh_servic
         drives = api.get("/api/drives", params={"vehicle_id": vehicle["id"]}).json()
     assert sorted(d["label"] for d in drives) == ["a-nominal.parquet", "c-low-rr.csv.gz"]
     assert all(d["status"] == "done" for d in drives), drives
-    assert "B/s" in done.stderr or "100%" in done.stderr, "a progress bar per file"
+    # Not a terminal: no bar redrawn at 0 %, no httpx line per request (issue 25), a line a file.
+    assert "HTTP Request" not in done.stderr and "\r" not in done.stderr, done.stderr
+    sent = [line for line in done.stderr.splitlines() if ": sent " in line]
+    assert len(sent) == 3 and all("checked and answered in" in line for line in sent), sent
 
 
 def test_a_zip_goes_up_member_by_member_and_a_damaged_member_is_named(fresh_service, tmp_path):
@@ -135,6 +138,12 @@ def test_a_campaign_upload_makes_its_campaign_once_and_puts_every_drive_in_it(
     assert repeat.returncode == 0, repeat.stdout + repeat.stderr
     assert "(these bytes were uploaded before)" in repeat.stdout, repeat.stdout
     assert f"campaign {campaign['id']}: 0 drive(s) added, 3 in all" in repeat.stdout, repeat.stdout
+    # The same bytes under another name: the drive keeps its label, and the answer says so
+    # (issue 25: a duplicate with a new label kept the old one silently).
+    renamed = tmp_path / "renamed.csv"
+    renamed.write_bytes((first / "a.csv").read_bytes())
+    relabel = upload(fresh_service, v70_id, renamed)
+    assert "uploaded before, labelled 'a.csv': nothing changed)" in relabel.stdout, relabel.stdout
     with fresh_service.client() as api:
         campaigns = api.get("/api/campaigns").json()
         ids = api.get(f"/api/campaigns/{campaign['id']}/drives").json()
