@@ -125,7 +125,8 @@ def write_drive_file(args: argparse.Namespace, parser: argparse.ArgumentParser) 
     scenario = Scenario(
         "simulated", losses, duration_s=args.duration_s, stop_every_s=args.stop_every_s
     )
-    out.write_bytes(logger_file(drive_scenario(vehicle, scenario, args.seed), args.seed, file_format))
+    drive = drive_scenario(vehicle, scenario, args.seed)
+    out.write_bytes(logger_file(drive, args.seed, file_format))
     spec = vehicle.spec
     print(
         f"wrote {out} ({out.stat().st_size / 1e6:.1f} MB): {args.duration_s:g} s, "

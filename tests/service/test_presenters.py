@@ -37,8 +37,7 @@ def test_csv_has_a_row_per_wheel_and_sample_and_every_column():
     response = presenters.series_response(wheels, "csv", "drive-1-resonance", decimated=False)
     # Named as the export names the column (issue 25: the CSV said f_hz, the export resonance_hz).
     assert (
-        response.body.decode()
-        == "wheel,t_s,resonance_hz\nFL,0.5,45.0\nFL,1.5,44.5\nRR,0.5,43.25\n"
+        response.body.decode() == "wheel,t_s,resonance_hz\nFL,0.5,45.0\nFL,1.5,44.5\nRR,0.5,43.25\n"
     )
     assert response.headers["content-disposition"] == 'attachment; filename="drive-1-resonance.csv"'
     assert (
