@@ -7,6 +7,8 @@ import pytest
 # Each test runs a command in a process of its own: seconds, not milliseconds.
 pytestmark = pytest.mark.slow
 
+SIMULATE = [sys.executable, "-m", "app", "simulate"]
+
 
 def test_simulate_prints_every_wheel_and_the_under_inflated_one_sits_low():
     out = subprocess.run(
@@ -57,8 +59,7 @@ def test_simulate_writes_a_drive_file_an_upload_takes_with_the_soft_tire_low(tmp
 
     out = tmp_path / f"try.{suffix}"
     printed = subprocess.run(
-        [sys.executable, "-m", "app", "simulate", "--out", str(out), "--duration-s", "90"]
-        + ["--pressure", "RL=0.8", "--seed", "3"],  # noqa: RUF005 (two lines of options)
+        [*SIMULATE, "--out", str(out), "--duration-s", "90", "--pressure", "RL=0.8", "--seed", "3"],
         capture_output=True,
         text=True,
         timeout=300,
@@ -90,8 +91,7 @@ def test_simulate_writes_a_drive_file_an_upload_takes_with_the_soft_tire_low(tmp
 
 def test_simulate_refuses_a_bad_option_naming_it(tmp_path):
     proc = subprocess.run(
-        [sys.executable, "-m", "app", "simulate", "--out", str(tmp_path / "x.parquet")]
-        + ["--pressure", "XX=0.8"],  # noqa: RUF005
+        [*SIMULATE, "--out", str(tmp_path / "x.parquet"), "--pressure", "XX=0.8"],
         capture_output=True,
         text=True,
     )
