@@ -130,23 +130,40 @@ def _statuses(
     skipped = drives_repository.wheel_names_of(
         session, [r.id for _, j in judged.values() for r in j.skipped]
     )
+    uncalibrated = [v.id for v in of if v.id not in records]
     latest = {
-        v.id: done[-1].id
-        for v in of
-        if v.id not in records and (done := [r for r in refs[v.id] if r.status == DriveStatus.done])
+        v_id: done[-1].id
+        for v_id in uncalibrated
+        if (done := [r for r in refs[v_id] if r.status == DriveStatus.done])
     }
-    latest_drives = drives_repository.get_many(session, list(latest.values()))
+    # Without a calibration the state is the last judgeable evidence, not the last drive: a
+    # crawl with no estimate after a drive that showed a soft tire must not hide it.
+    evidence = drives_repository.latest_judgeable(session, uncalibrated) if uncalibrated else {}
+    latest_drives = drives_repository.get_many(
+        session, [d for v_id, d in latest.items() if v_id not in evidence]
+    )
     out = {}
     for vehicle in of:
         record = records.get(vehicle.id)
         if record is None:
-            drive = latest_drives.get(latest.get(vehicle.id, -1))
+            drive = evidence.get(vehicle.id) or latest_drives.get(latest.get(vehicle.id, -1))
             if drive is None:
                 why = "no processed drive yet"
                 out[vehicle.id] = _read(nothing_to_judge(calibrated=False, why=why), None, [])
                 continue
             result = _read(_wheel_against_wheel(drive), None, [drive.id])
+            result.evidence_at = drive.started_at or drive.created_at
             result.notes.insert(0, NO_CALIBRATION)
+            later = [r.id for r in refs[vehicle.id] if r.status == DriveStatus.done]
+            later = later[later.index(drive.id) + 1 :]
+            if later:
+                result.notes.insert(
+                    1,
+                    f"judged on drive {drive.id}, the latest whose wheels can be compared; the "
+                    f"later drive{'s' if len(later) > 1 else ''} "
+                    f"{', '.join(map(str, later[-3:]))} had nothing to compare (estimates on "
+                    "fewer than two wheels, or an ABS spec that does not fit)",
+                )
             out[vehicle.id] = result
             continue
         drives_now = judged[record.id][1]

@@ -230,6 +230,11 @@ class AssessmentRead(BaseModel):
         description="the span of driving, s, a deviation is the mean of (the detection "
         "settings' recent_s; None for basis other_wheels: the drive's mean)",
     )
+    evidence_at: UtcDateTime | None = Field(
+        default=None,
+        description="without a calibration: when the drive judged (drive_ids) was driven, the "
+        "latest whose wheels can be compared (a later crawl with no estimate does not hide it)",
+    )
     pending_drive_ids: list[int] = Field(default_factory=list)
     rejudging_drives: int = Field(
         default=0,

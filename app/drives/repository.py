@@ -120,6 +120,43 @@ def drive_refs_of(session: Session, vehicle_ids: Sequence[int]) -> dict[int, lis
     return refs
 
 
+def latest_judgeable(session: Session, vehicle_ids: Sequence[int]) -> dict[int, Drive]:
+    """Per vehicle: its latest done drive (by when it was driven, then id) whose declared spec
+    fits and that has resonance estimates on two or more wheels: the newest drive its wheels
+    can be compared on. A crawl after it (no estimate) does not hide what it showed. One query
+    (with its wheels), whatever the number of vehicles."""
+    when = func.coalesce(Drive.started_at, Drive.created_at)
+    no_warnings = or_(Drive.warnings.is_(None), cast(Drive.warnings, String).in_(("null", "[]")))
+    estimated = (
+        select(DriveWheel.drive_id)
+        .where(DriveWheel.resonance_hz_mean.is_not(None))
+        .group_by(DriveWheel.drive_id)
+        .having(func.count() >= 2)
+    )
+    ranked = (
+        select(
+            Drive.id,
+            func.row_number()
+            .over(partition_by=Drive.vehicle_id, order_by=(when.desc(), Drive.id.desc()))
+            .label("rank"),
+        )
+        .where(
+            Drive.vehicle_id.in_(list(vehicle_ids)),
+            Drive.status == DriveStatus.done,
+            no_warnings,
+            Drive.id.in_(estimated),
+        )
+        .subquery()
+    )
+    drives = session.scalars(
+        select(Drive)
+        .join(ranked, ranked.c.id == Drive.id)
+        .where(ranked.c.rank == 1)
+        .options(selectinload(Drive.wheels))
+    )
+    return {d.vehicle_id: d for d in drives}
+
+
 def done_refs_since(
     session: Session, vehicle_id: int, since: datetime, *, limit: int
 ) -> list[DriveRef]:

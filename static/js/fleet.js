@@ -1,4 +1,4 @@
-import { api, apiPage, BASIS, el, fmt, setMain, statusBadge, when } from "./util.js";
+import { api, apiPage, BASIS, el, fmt, setMain, statusBadge, VERDICT, WHEELS, when } from "./util.js";
 import { wheelChips } from "./pressure.js";
 
 // One request per page of vehicles, whatever the fleet's size (GET /api/fleet).
@@ -32,9 +32,11 @@ export async function fleetPage() {
 
   setMain(el("h1", {}, "Fleet"), table, pager(offset, fleet.length, total),
     el("p", { class: "muted" }, "Tire pressure now: each wheel judged against the vehicle's active calibration, over ",
-      "all drives since it (deviation in Hz of resonance; low means pressure lost). A vehicle without a calibration ",
-      "can only be compared wheel against wheel on its last drive (a chip's tooltip says how far it sits from ",
-      "the others), and a loss in all four tires cannot show there."),
+      "all drives since it (deviation in Hz of resonance over the last minutes of driving judged; low means pressure ",
+      "lost). A warning stays, as a car's does, until the tire is found re-inflated or the vehicle is calibrated ",
+      "again. A vehicle without a calibration can only be compared wheel against wheel, on its latest drive ",
+      "with estimates on two or more wheels (a chip's tooltip says how far it sits from the others), and a loss ",
+      "in all four tires cannot show there."),
     addVehicleForm());
 }
 
@@ -87,13 +89,37 @@ function tireChips(status) {
   if (!status.drive_ids.length && status.basis !== BASIS.calibration) {
     return [el("span", { class: "muted" }, "no processed drive yet"), ...learning];
   }
+  // Without a calibration: the latest drive whose wheels could be compared, and when it was.
+  const evidence = status.drive_ids.length ? status.drive_ids[status.drive_ids.length - 1] : null;
+  const on = evidence ? [" on ", el("a", { href: `/drives/${evidence}` }, `drive ${evidence}`),
+    status.evidence_at ? ` of ${when(status.evidence_at)}` : ""] : [];
   const basis = status.basis === BASIS.calibration
-    ? `vs calibration #${status.calibration_id}, ${status.drive_ids.length} drive(s) since`
-    : status.learning ? "while learning: wheels vs each other, last drive"
-      : "not calibrated: wheels vs each other, last drive";
+    ? [`vs calibration #${status.calibration_id}, ${status.drive_ids.length} drive(s) since`]
+    : [status.learning ? "while learning: wheels vs each other" : "not calibrated: wheels vs each other", ...on];
   const rejudging = status.rejudging_drives
     ? [el("div", { class: "muted rejudging" }, `re-judging ${status.rejudging_drives} drive(s)…`)] : [];
-  return [...wheelChips(status), el("div", { class: "muted" }, basis), ...learning, ...rejudging];
+  return [...wheelChips(status), el("div", { class: "muted" }, ...basis), ...raisedLines(status),
+    ...learning, ...rejudging];
+}
+
+// A warning against the calibration is kept, as a car's is, until something ends it: where and
+// when it was raised, and what ends it, so a low chip beside a later nominal drive is explained.
+export function raisedLines(status) {
+  if (status.basis !== BASIS.calibration) return [];
+  const byDrive = new Map();
+  for (const w of WHEELS) {
+    const v = status.wheels[w];
+    if (v?.status !== VERDICT.warning || !v.warning_drive_id) continue;
+    const seen = byDrive.get(v.warning_drive_id) || { wheels: [], at_s: v.warning_at_s };
+    seen.wheels.push(w);
+    seen.at_s = Math.min(seen.at_s, v.warning_at_s);
+    byDrive.set(v.warning_drive_id, seen);
+  }
+  if (!byDrive.size) return [];
+  return [...[...byDrive].map(([driveId, { wheels, at_s: atS }]) => el("div", { class: "muted raised",
+    "data-wheels": wheels.join(" ") }, `${wheels.join(", ")} low since `,
+    el("a", { href: `/drives/${driveId}` }, `drive ${driveId}`), `, ${fmt(atS, 0)} s in`)),
+  el("div", { class: "muted" }, "a warning stays until the tire is found re-inflated or the vehicle is calibrated again")];
 }
 
 // "learning: 3.2 of 5 min of driving …", and why it will not finish where something stops it.

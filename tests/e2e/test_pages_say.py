@@ -240,3 +240,26 @@ def test_screenshots_of_the_demo_pages(demo, browser, width):
         assert errors == [], errors
     finally:
         context.close()
+
+
+def test_the_fleet_keeps_an_uncalibrated_low_tire_and_says_why_a_warning_stays(demo, page):
+    """Friction 10 and 11: V40 #4 (not calibrated) showed "FL unknown / RR unknown" from its
+    crawl, while the drive before flagged FL low; a latched warning gave no reason."""
+    svc, ids = demo
+    v40 = ids["vehicle:Volvo V40 #4 (not calibrated)"]
+    with svc.client() as api:
+        status = api.get(f"/api/vehicles/{v40}/status").json()
+    assert status["drive_ids"] == [ids["FL at 75 %"]], status
+    assert status["wheels"]["FL"]["status"] == "warning", status["wheels"]
+    assert status["evidence_at"].startswith("2026-12-08"), status
+    assert any(f"later drive {ids[CRAWL]} had nothing to compare" in n for n in status["notes"])
+    open_page(page, svc.url + "/")
+    row = page.locator(f"#fleet tr[data-vehicle='{v40}']")
+    assert row.locator("[data-wheel=FL]").get_attribute("data-state") == "warning"
+    assert f"on drive {ids['FL at 75 %']} of 2026-12-08" in row.inner_text(), row.inner_text()
+    v70 = ids["vehicle:Volvo V70 #1"]
+    raised = page.locator(f"#fleet tr[data-vehicle='{v70}'] .raised")
+    assert raised.count() == 1, page.locator(f"#fleet tr[data-vehicle='{v70}']").inner_text()
+    text = raised.inner_text()
+    assert text.startswith(f"RL low since drive {ids['RL at 80 %']},"), text
+    assert "calibrated again" in page.locator(f"#fleet tr[data-vehicle='{v70}']").inner_text()
