@@ -29,9 +29,12 @@ export async function accountPage() {
           : el("button", { type: "button", class: "secondary", onclick: () => revoke(t) }, "Revoke"))))))
       : el("p", { class: "empty" }, "No tokens yet."));
   }
+  let shownTokenId = null;  // the token whose secret is on screen
   async function revoke(token) {
     if (!window.confirm(`Revoke "${token.name}"? Scripts using it stop working at once.`)) return;
     await api(`/api/tokens/${token.id}`, { method: "DELETE" });
+    // A revoked token's secret is worth nothing to copy: it leaves the screen with the token.
+    if (token.id === shownTokenId) { shown.replaceChildren(); shownTokenId = null; }
     await load();
   }
   form.addEventListener("submit", async (event) => {
@@ -41,6 +44,7 @@ export async function accountPage() {
         body: JSON.stringify({ name: name.value, role: role.value, expires_in_days: days.value ? Number(days.value) : null }) });
       shown.replaceChildren(el("p", {}, "Copy the token now; it is not shown again:"),
         el("div", { class: "secret" }, created.token));
+      shownTokenId = created.id;
       name.value = "";
       await load();
     } catch (error) {

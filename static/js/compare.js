@@ -34,10 +34,15 @@ export async function comparePage() {
   const search = el("input", { id: "drive-search", type: "search", placeholder: "search drives: vehicle, label, date",
                                "aria-label": "search drives" });
   let shownDrives = new Map();
-  async function fillPicker(text, { selectFirst = false } = {}) {
+  async function fillPicker(text, { selectFirst = false, also = [] } = {}) {
     const query = `/api/drives?status=done&order=newest&limit=${PICK}` + (text ? `&q=${encodeURIComponent(text)}` : "");
     const { items, total } = await apiPage(query);
-    const kept = [...picker.selectedOptions].map((o) => shownDrives.get(Number(o.value))).filter(Boolean);
+    // Drives the URL asks for, also those older than the newest page: fetched by id.
+    const missing = also.filter((id) => !items.some((d) => d.id === id));
+    const asked = (await Promise.all(missing.slice(0, 10).map((id) => api(`/api/drives/${id}`).catch(() => null))))
+      .filter(Boolean);
+    const kept = [...[...picker.selectedOptions].map((o) => shownDrives.get(Number(o.value))).filter(Boolean),
+      ...asked, ...items.filter((d) => also.includes(d.id))];
     const rows = [...kept, ...items.filter((d) => !kept.some((k) => k.id === d.id))];
     shownDrives = new Map(rows.map((d) => [d.id, d]));
     picker.replaceChildren(...rows.map((d) => el("option", { value: d.id, selected: kept.includes(d) }, describe(d))));
@@ -53,8 +58,23 @@ export async function comparePage() {
   const overlayWheel = el("select", { id: "overlay-wheel", "aria-label": "wheel to overlay" },
     WHEELS.map((w) => el("option", { value: w }, w)));
 
+  // What is compared lives in the URL (?group_by=&metric=&wheel=&drives=3,9), to share or reload.
+  const asked = new URLSearchParams(window.location.search);
+  const askedDrives = (asked.get("drives") || "").split(",").map(Number).filter((n) => Number.isInteger(n) && n > 0);
+  for (const [node, key] of [[group, "group_by"], [metric, "metric"], [overlayWheel, "wheel"]]) {
+    if ([...node.options].some((o) => o.value === asked.get(key))) node.value = asked.get(key);
+  }
+  function share() {
+    const url = new URL(window.location.href);
+    const ids = [...picker.selectedOptions].map((o) => o.value);
+    url.search = new URLSearchParams({ group_by: group.value, metric: metric.value, wheel: overlayWheel.value,
+      ...(ids.length ? { drives: ids.join(",") } : {}) }).toString();
+    window.history.replaceState(null, "", url);
+  }
+
   let latest = first;
   async function drawSpread() {
+    share();
     const asked = `group_by=${group.value}&metric=${metric.value}`;
     const body = latest && latest.group_by === group.value && latest.metric === metric.value
       ? latest : await api(`/api/fleet/spread?${asked}`);
@@ -85,6 +105,7 @@ export async function comparePage() {
 
   // One colour per drive, one wheel at a time: five drives stay readable.
   async function drawOverlay() {
+    share();
     const ids = [...picker.selectedOptions].map((o) => Number(o.value));
     const w = overlayWheel.value;
     const tracks = await Promise.all(ids.map((id) => api(`/api/drives/${id}/resonance?max_points=1500`)));
@@ -115,6 +136,6 @@ export async function comparePage() {
     el("h2", {}, "Overlay"), el("p", { class: "muted" }, "Select two or more drives (Ctrl/⌘-click)."),
     el("div", { class: "inline" }, search, el("label", {}, " wheel ", overlayWheel)), pickerNote,
     el("div", { class: "grid" }, picker, overlay));
-  await Promise.all([drawSpread(), fillPicker("", { selectFirst: true })]);
+  await Promise.all([drawSpread(), fillPicker("", { selectFirst: !askedDrives.length, also: askedDrives })]);
   await drawOverlay();
 }

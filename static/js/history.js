@@ -1,5 +1,6 @@
 // Who changed what, and when: a vehicle's or a drive's audit trail, and the admins' full log.
 import { api, el, setMain, when } from "./util.js";
+import { can, me } from "./session.js";
 
 // A change as a person reads it: "teeth 48 → 50; label —  → 'nominal'".
 export function describe(event) {
@@ -67,6 +68,15 @@ export function historyPanel(url, { now = true } = {}) {
 const PAGE = 100;
 
 export async function auditPage() {
+  document.title = "Audit log · TPMS";
+  const user = await me();
+  if (!can(user, "admin")) {
+    // Not a form that can only fail: what the page is, and who can read it.
+    setMain(el("h1", {}, "Audit log"), el("p", { class: "empty", id: "audit-denied" },
+      `The audit log is for admins; you are signed in as ${user.name} (${user.role}). `,
+      "A vehicle's and a drive's own history are on their pages."));
+    return;
+  }
   const fields = {
     actor: el("input", { id: "audit-actor", placeholder: "user name or id", "aria-label": "user" }),
     action: el("input", { id: "audit-action", placeholder: "e.g. drive, auth.login_failed", "aria-label": "action" }),
@@ -80,9 +90,18 @@ export async function auditPage() {
   const count = el("p", { class: "muted", id: "audit-count" });
   const form = el("form", { class: "inline card", id: "audit-filter" },
     ...Object.values(fields), el("button", { type: "submit" }, "Filter"));
+  // The filter lives in the URL, so a filtered log can be shared and survives a reload.
+  const asked = new URLSearchParams(window.location.search);
+  for (const [key, input] of Object.entries(fields)) if (asked.has(key)) input.value = asked.get(key);
   async function load() {
     const query = new URLSearchParams({ limit: PAGE });
-    for (const [key, input] of Object.entries(fields)) if (input.value) query.set(key, input.value);
+    const shared = new URLSearchParams();
+    for (const [key, input] of Object.entries(fields)) {
+      if (input.value) { query.set(key, input.value); shared.set(key, input.value); }
+    }
+    const url = new URL(window.location.href);
+    url.search = shared.toString();
+    window.history.replaceState(null, "", url);
     try {
       const response = await fetch(`/api/audit?${query}`);
       const body = await response.json();

@@ -285,7 +285,8 @@ export async function vehiclePage(vehicleId) {
     } else if (!shown.length) {
       tableHolder.replaceChildren(el("div", { class: "empty" }, "No drive matches the filter."));
     } else {
-      const header = [el("th", { scope: "col" }, el("span", { class: "sr-only" }, "Select"))];
+      // Ticking drives is for calibrating and campaigns: a viewer has neither, so no boxes.
+      const header = [el("th", { scope: "col", class: "needs-engineer" }, el("span", { class: "sr-only" }, "Select"))];
       // Sorting is a button in each header, so the keyboard reaches it; aria-sort says the order.
       header.push(...[["id", "Drive"], ["date", "Date"], ["label", "Label"], ["status", "Status"],
         ["duration", "Duration (s)"]].map(([key, title]) => el("th", { class: "sortable", "data-sort": key, scope: "col",
@@ -306,7 +307,7 @@ export async function vehiclePage(vehicleId) {
           });
           const verdict = assessments[d.id];
           return el("tr", { "data-drive": d.id },
-            el("td", {}, box),
+            el("td", { class: "needs-engineer" }, box),
             el("td", {}, el("a", { href: `/drives/${d.id}` }, String(d.id))),
             el("td", {}, when(d.started_at || d.created_at)),
             el("td", {}, d.label || "—"),
@@ -332,25 +333,35 @@ export async function vehiclePage(vehicleId) {
       return;
     }
     const symbols = { FL: "circle", FR: "square", RL: "diamond", RR: "triangle-up" };
-    const traces = WHEELS.map((w) => {
+    // One category per drive id; a drive without a label is still "#8", never 8.5 on an axis.
+    const category = (d) => plotText(`#${d.id} ${d.label || ""}`.trim());
+    const measured = (d, w) => d.pressures_kpa?.[w]?.before ?? null;
+    const traces = [];
+    let unmeasuredShown = false;
+    for (const w of WHEELS) {
       const rows = done.filter((d) => d.wheels[w] && d.wheels[w].resonance_hz_mean != null);
-      return {
-        name: w, type: "scatter", mode: "markers",
-        // One category per drive id; a drive without a label is still "#8", never 8.5 on an axis.
-        x: rows.map((d) => plotText(`#${d.id} ${d.label || ""}`.trim())),
-        y: rows.map((d) => d.wheels[w].resonance_hz_mean),
-        error_y: { type: "data", array: rows.map((d) => d.wheels[w].resonance_hz_std || 0), visible: true, thickness: 1 },
-        marker: { symbol: symbols[w], size: 11,
-                  color: rows.map((d) => d.pressures_kpa?.[w]?.before ?? null),
+      const points = (list) => ({ x: list.map(category), y: list.map((d) => d.wheels[w].resonance_hz_mean),
+        error_y: { type: "data", array: list.map((d) => d.wheels[w].resonance_hz_std || 0), visible: true, thickness: 1 } });
+      traces.push({
+        name: w, type: "scatter", mode: "markers", legendgroup: w, ...points(rows.filter((d) => measured(d, w) !== null)),
+        marker: { symbol: symbols[w], size: 11, color: rows.filter((d) => measured(d, w) !== null).map((d) => measured(d, w)),
                   // Low measured pressure red, nominal green.
                   colorscale: [[0, "#d73027"], [0.5, "#fee08b"], [1, "#1a9850"]], cmin: (vehicle.nominal_pressure_kpa || 200) * 0.6,
                   cmax: (vehicle.nominal_pressure_kpa || 200) * 1.05,
                   colorbar: w === "FL" ? { title: { text: "measured kPa" } } : undefined,
                   showscale: w === "FL", line: { width: 1, color: "#333" } },
-      };
-    });
+      });
+      // A tire nobody measured has no colour to take: hollow and grey, and the legend says so.
+      const unmeasured = rows.filter((d) => measured(d, w) === null);
+      if (unmeasured.length) {
+        traces.push({ name: "no measured pressure (hollow)", type: "scatter", mode: "markers", legendgroup: "unmeasured",
+          showlegend: !unmeasuredShown, ...points(unmeasured),
+          marker: { symbol: `${symbols[w]}-open`, size: 11, color: "#5a6472", line: { width: 1.5 } } });
+        unmeasuredShown = true;
+      }
+    }
     plot(plotNode, traces, {
-      title: { text: "Mean resonance per drive and wheel (Fig. 5.8b / 5.9)" },
+      title: { text: "Mean resonance per drive and wheel" },
       xaxis: { title: { text: "drive" }, type: "category" }, yaxis: { title: { text: "resonance frequency (Hz)" } },
     }, {}, { vehicle: vehicle.name, plot: "resonance-per-drive" });
   }

@@ -70,9 +70,16 @@ def test_a_viewer_sees_no_controls_it_may_not_use(fleet, page):
     assert page.locator("#drive-edit").count() == 1
     assert not page.locator("#drive-edit").is_visible()
     assert page.locator("#plot-resonance").is_visible(), "but it reads everything"
+    # Issue 25: a viewer saw drive checkboxes that did nothing, and /audit as a 403 under a
+    # filter form.
+    open_page(page, svc.url + f"/vehicles/{ids['vehicle']}", role="viewer")
+    page.wait_for_selector("#drives-table [data-select]", state="attached")
+    boxes = page.locator("#drives-table [data-select]")
+    assert boxes.count() >= 1 and not any(b.is_visible() for b in boxes.all()), "no boxes"
     page.goto(svc.url + "/audit")
-    page.wait_for_selector("#audit-log .error")
-    assert "admin" in page.locator("#audit-log .error").inner_text()
+    page.wait_for_selector("#audit-denied")
+    assert "for admins" in page.locator("#audit-denied").inner_text()
+    assert page.locator("#audit-filter").count() == 0, "no form that can only fail"
 
 
 def test_the_audit_view_and_the_tokens_page(fleet, page):
@@ -91,6 +98,8 @@ def test_the_audit_view_and_the_tokens_page(fleet, page):
     page.wait_for_selector("#tokens td:has-text('revoked')")
     with svc.client(secret) as script:
         assert script.get("/api/vehicles").status_code == 401, "revoked from the page"
+    # Issue 25: the revoked token's secret stayed on screen under "Copy the token now".
+    assert page.locator("#new-token .secret").count() == 0, "a revoked secret leaves the screen"
 
     open_page(page, svc.url + "/audit")
     page.wait_for_selector("#audit-log tr[data-action='token.revoke']")
@@ -102,11 +111,17 @@ def test_the_audit_view_and_the_tokens_page(fleet, page):
     page.screenshot(path=str(SCREENSHOTS / "audit.png"), full_page=True)
     page.fill("#audit-action", "token")
     page.click("#audit-filter button[type=submit]")
-    wait_for_js(
-        page,
+    only_tokens = (
         "[...document.querySelectorAll('#audit-log tr[data-action]')]"
-        ".every(r => r.dataset.action.startsWith('token.'))",
+        ".every(r => r.dataset.action.startsWith('token.'))"
     )
+    wait_for_js(page, only_tokens)
+    # The filter is in the URL (issue 25): a reload, or the link sent on, shows the same.
+    assert "action=token" in page.url, page.url
+    page.reload()
+    page.wait_for_selector("#audit-log tr[data-action]")
+    assert page.input_value("#audit-action") == "token"
+    wait_for_js(page, only_tokens)
     assert page.console_errors == [], page.console_errors
 
 

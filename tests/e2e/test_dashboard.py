@@ -27,13 +27,28 @@ def test_vehicle_page_plots_one_point_per_drive_and_wheel(fleet, page):
     svc, ids = fleet
     open_page(page, svc.url + f"/vehicles/{ids['vehicle']}")
     wait_for_js(page, "document.getElementById('vehicle-resonance').data")
-    traces = {t["name"]: t for t in plot_data(page, "vehicle-resonance")}
-    assert set(traces) == {"FL", "FR", "RL", "RR"}
+    traces = page.evaluate(
+        "document.getElementById('vehicle-resonance').data.map(t => ({ name: t.name,"
+        " symbol: t.marker.symbol, legend: t.showlegend !== false, x: t.x, y: t.y }))"
+    )
+    symbols = {"circle": "FL", "square": "FR", "diamond": "RL", "triangle-up": "RR"}
+    by_wheel: dict[str, dict[str, float]] = {}
+    for t in traces:
+        by_wheel.setdefault(symbols[t["symbol"].removesuffix("-open")], {}).update(
+            zip(t["x"], t["y"], strict=True)
+        )
+    assert set(by_wheel) == {"FL", "FR", "RL", "RR"}
     with svc.client() as api:
         drives = api.get("/api/drives", params={"vehicle_id": ids["vehicle"]}).json()
-    for wheel, trace in traces.items():
+    for wheel, points in by_wheel.items():
         expected = [d["wheels"][wheel]["resonance_hz_mean"] for d in drives]
-        np.testing.assert_allclose(trace["y"], expected, err_msg=f"{wheel} means as the API says")
+        got = [points[next(x for x in points if x.startswith(f"#{d['id']}"))] for d in drives]
+        np.testing.assert_allclose(got, expected, err_msg=f"{wheel} means as the API says")
+    # Issue 25: FR and RL were never measured: hollow, named in the legend once (they were
+    # drawn near-black, with no legend entry).
+    unmeasured = [t for t in traces if t["symbol"].endswith("-open")]
+    assert {symbols[t["symbol"].removesuffix("-open")] for t in unmeasured} == {"FR", "RL"}
+    assert [t["name"] for t in unmeasured if t["legend"]] == ["no measured pressure (hollow)"]
     low = next(d for d in drives if d["label"].startswith("70 %"))
     assert low["wheels"]["RR"]["resonance_hz_mean"] < low["wheels"]["FL"]["resonance_hz_mean"] - 2
     assert page.locator("#drives-table td", has_text="70 % RR <b>bold</b>").count() == 1
@@ -185,6 +200,14 @@ def test_compare_page_groups_the_fleet_and_overlays_drives(fleet, page):
     page.select_option("#overlay-wheel", "RR")
     wait_for_js(page, "document.getElementById('plot-overlay').layout.title.text.includes('RR')")
     page.screenshot(path=str(SCREENSHOTS / "compare.png"), full_page=True)
+    # What is compared is in the URL (issue 25): opened again, the page shows the same.
+    picked = page.eval_on_selector_all("#drive-picker option:checked", "os => os.map(o => o.value)")
+    assert f"drives={'%2C'.join(picked)}" in page.url and "wheel=RR" in page.url, page.url
+    open_page(page, re.sub(r"group_by=\w+", "group_by=tire", page.url))
+    wait_for_js(page, "document.getElementById('plot-overlay').layout.title.text.includes('RR')")
+    assert page.input_value("#group-by") == "tire" and page.input_value("#overlay-wheel") == "RR"
+    again = page.eval_on_selector_all("#drive-picker option:checked", "os => os.map(o => o.value)")
+    assert again == picked, (again, picked)
     assert page.console_errors == []
 
 
