@@ -111,7 +111,7 @@ export async function campaignsPage() {
       "and the pressure events noted on each drive's timeline."),
     items.length
       ? el("div", { class: "scroll" }, el("table", { class: "campaigns" },
-        el("thead", {}, el("tr", {}, ["Campaign", "Drives", "Loss threshold", "Created (UTC)"]
+        el("thead", {}, el("tr", {}, ["Campaign", "Drives", "Loss threshold", "Created"]
           .map((h) => el("th", { scope: "col" }, h)))),
         el("tbody", {}, items.map((c) => el("tr", {},
           el("td", {}, el("a", { href: `/campaigns/${c.id}` }, c.name)),

@@ -1,4 +1,4 @@
-import { api, apiPage, el, plot, plotText, setMain, WHEEL_COLORS, WHEELS, wrapWords } from "./util.js";
+import { api, apiPage, el, plot, plotText, setMain, WHEEL_COLORS, WHEELS, when, wrapWords } from "./util.js";
 import { withGaps } from "./timemarks.js";
 
 // Five drives overlaid stay apart: a qualitative palette (Tableau 10).
@@ -28,7 +28,7 @@ export async function comparePage() {
   const spread = el("div", { class: "plot", id: "plot-spread" });
   const overlay = el("div", { class: "plot", id: "plot-overlay" });
   const describe = (d) => `#${d.id} ${vehicleById.get(d.vehicle_id)?.name || `vehicle ${d.vehicle_id}`} · ` +
-    `${d.label || ""} · ${(d.started_at || d.created_at).slice(0, 10)}`;
+    `${d.label || ""} · ${when(d.started_at || d.created_at).slice(0, 10)}`;
   const picker = el("select", { id: "drive-picker", multiple: true, size: 8, "aria-label": "drives to overlay" });
   const pickerNote = el("p", { class: "muted", id: "picker-note" });
   const search = el("input", { id: "drive-search", type: "search", placeholder: "search drives: vehicle, label, date",

@@ -1,4 +1,5 @@
-import { api, BASIS, el, fmt, panel, plot, setMain, STATUS, statusBadge, WHEEL_COLORS, WHEELS, when, wrapWords } from "./util.js";
+import { api, BASIS, el, fmt, instant, localText, panel, plot, setMain, STATUS, statusBadge, WHEEL_COLORS, WHEELS,
+  when, wrapWords, zoneName } from "./util.js";
 import { calibrateHint, verdictTable } from "./pressure.js";
 import { driveEditor } from "./manage.js";
 import { historyPanel } from "./history.js";
@@ -49,7 +50,7 @@ export async function drivePage(driveId) {
       if (event.target.checked) url.searchParams.set("clock", "1"); else url.searchParams.delete("clock");
       window.history.replaceState(null, "", url);
       drivePage(driveId);
-    } }), " time axes in clock time") : null;
+    } }), ` time axes on the clock (${zoneName(instant(drive.started_at))})`) : null;
   const wheelSelect = el("select", { id: "wheel-select", "aria-label": "wheel for the spectrogram, periodogram and tooth errors" },
     wheels.map((w) => el("option", { value: w }, w)));
   const nodes = Object.fromEntries(["speed", "resonance", "spectrogram", "periodogram", "teeth"].map(
@@ -289,20 +290,21 @@ function pointBudget() {
   return Math.min(4000, Math.max(500, Math.ceil(window.innerWidth / 500) * 500));
 }
 
-// The time axes' scale: seconds from the start of the drive, or the clock (the start time is
-// the logger's wall clock as the user gave it; shown as given, with no time zone).
+// The time axes' scale: seconds from the start of the drive, or the clock, the browser's (the
+// start is stored in UTC; a plotly date axis shows the local times it is given as they are).
 function timeScale(drive, wanted) {
-  const startMs = drive.started_at ? Date.parse(`${drive.started_at.slice(0, 19)}Z`) : NaN;
+  const startMs = drive.started_at ? instant(drive.started_at).getTime() : NaN;
   const clock = Boolean(wanted) && Number.isFinite(startMs);
   const full = [0, drive.duration_s || 0];
-  const x = clock ? (t) => new Date(startMs + 1000 * t).toISOString().replace("T", " ").slice(0, 23) : (t) => t;
+  const x = clock ? (t) => localText(new Date(startMs + 1000 * t)) : (t) => t;
   return {
     clock,
     full,
     x,
     xs: (ts) => (clock ? ts.map((t) => (t === null ? null : x(t))) : ts),
     // An axis value (seconds, or a date string on a date axis) back to seconds from the start.
-    seconds: (v) => (clock && typeof v === "string" ? (Date.parse(`${v.replace(" ", "T")}Z`) - startMs) / 1000 : Number(v)),
+    // A date-time without an offset is the browser's clock to Date.parse.
+    seconds: (v) => (clock && typeof v === "string" ? (Date.parse(v.replace(" ", "T")) - startMs) / 1000 : Number(v)),
     axis: (window_) => ({
       type: clock ? "date" : "linear",
       // On the clock the tick labels carry time and date: a title would collide with them.

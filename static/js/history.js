@@ -1,5 +1,5 @@
 // Who changed what, and when: a vehicle's or a drive's audit trail, and the admins' full log.
-import { api, el, setMain, when } from "./util.js";
+import { api, el, fromInput, setMain, when } from "./util.js";
 import { can, me } from "./session.js";
 
 // A change as a person reads it: "teeth 48 → 50; label —  → 'nominal'".
@@ -42,7 +42,7 @@ function target(event, deleted) {
 
 function table(events, { withAddress }) {
   const deleted = deletedObjects(events);
-  const heads = ["When (UTC)", "Who", "What", "On", "Change", ...(withAddress ? ["From"] : [])];
+  const heads = ["When", "Who", "What", "On", "Change", ...(withAddress ? ["From"] : [])];
   return el("div", { class: "scroll" }, el("table", { class: "history" },
     el("thead", {}, el("tr", {}, heads.map((h) => el("th", { scope: "col" }, h)))),
     el("tbody", {}, events.map((e) => el("tr", { "data-action": e.action },
@@ -97,7 +97,10 @@ export async function auditPage() {
     const query = new URLSearchParams({ limit: PAGE });
     const shared = new URLSearchParams();
     for (const [key, input] of Object.entries(fields)) {
-      if (input.value) { query.set(key, input.value); shared.set(key, input.value); }
+      if (!input.value) continue;
+      // since/until are on the browser's clock; the API takes instants.
+      query.set(key, input.type === "datetime-local" ? fromInput(input.value) : input.value);
+      shared.set(key, input.value);
     }
     const url = new URL(window.location.href);
     url.search = shared.toString();

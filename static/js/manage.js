@@ -1,6 +1,6 @@
 // Edit, reprocess and delete, for drives and vehicles. Every change goes through the REST API;
 // a delete asks first.
-import { api, el, LABEL_MAX_CHARS, WHEELS } from "./util.js";
+import { api, el, fromInput, inputValue, LABEL_MAX_CHARS, WHEELS, zoneName } from "./util.js";
 
 function field(label, input) {
   return el("label", {}, label, input);
@@ -16,8 +16,6 @@ function fail(node, error) {
   node.textContent = error.message;
 }
 
-// datetime-local wants "YYYY-MM-DDTHH:MM"; the API stores naive UTC.
-const localValue = (iso) => (iso ? iso.slice(0, 16) : "");
 
 export function pressureInputs(prefix, pressures = null) {
   const inputs = {};
@@ -57,14 +55,14 @@ export function pressureInputs(prefix, pressures = null) {
 
 export function driveEditor(drive, vehicle, onChange) {
   const label = el("input", { id: "edit-label", value: drive.label || "", maxlength: LABEL_MAX_CHARS });
-  const started = el("input", { id: "edit-started", type: "datetime-local", value: localValue(drive.started_at) });
+  const started = el("input", { id: "edit-started", type: "datetime-local", value: inputValue(drive.started_at) });
   const pressures = pressureInputs("edit", drive.pressures_kpa);
   const note = message();
   const save = el("button", { type: "submit" }, "Save details");
   const reprocess = el("button", { type: "button", class: "secondary", id: "drive-reprocess" }, "Reprocess");
   const remove = el("button", { type: "button", class: "danger needs-admin", id: "drive-delete" }, "Delete drive");
   const form = el("form", { class: "inline card", id: "drive-edit" },
-    field("Label", label), field("Started", started), pressures.table, save, reprocess, remove, note);
+    field("Label", label), field(`Started (your time, ${zoneName()})`, started), pressures.table, save, reprocess, remove, note);
   // The page is drawn again after a save: the sign that it was saved outlives that.
   const savedKey = `drive-${drive.id}-saved`;
   const savedAt = sessionStorage.getItem(savedKey);
@@ -79,7 +77,8 @@ export function driveEditor(drive, vehicle, onChange) {
     note.textContent = "Saving…";
     try {
       await api(`/api/drives/${drive.id}`, { method: "PATCH", headers: { "content-type": "application/json" },
-        body: JSON.stringify({ label: label.value.trim() || null, started_at: started.value || null,
+        body: JSON.stringify({ label: label.value.trim() || null, started_at: started.value === inputValue(drive.started_at)
+          ? drive.started_at : fromInput(started.value),  // untouched: to the second, as stored
                                pressures_kpa: pressures.patch() }) });
       sessionStorage.setItem(savedKey, new Date().toLocaleTimeString());
       onChange();

@@ -1,5 +1,5 @@
 import { me } from "./session.js";
-import { api, CAMPAIGN_NAME_MAX_CHARS, el, LABEL_MAX_CHARS, STATUS, statusBadge } from "./util.js";
+import { api, CAMPAIGN_NAME_MAX_CHARS, el, fromInput, LABEL_MAX_CHARS, STATUS, statusBadge, zoneName } from "./util.js";
 import { pressureInputs } from "./manage.js";
 import { isLeftover, isZip, zipEntries } from "./zip.js";
 import { campaignNamed, campaignSuggestions, joinCampaign } from "./campaign.js";
@@ -33,7 +33,7 @@ export function uploadBox(vehicleId, onChange) {
   const meta = el("details", { class: "manage", id: "upload-meta" },
     el("summary", {}, "Campaign, label, start time and measured pressures for the next upload"),
     el("div", { class: "inline card" }, el("label", {}, "Campaign", campaign), campaignSuggestions("upload-campaign-names"),
-      el("label", {}, "Label", label), el("label", {}, "Started", started),
+      el("label", {}, "Label", label), el("label", {}, `Started (your time, ${zoneName()})`, started),
       pressures.table,
       el("p", { class: "muted" }, "Filled in fields go with every file of the next drop or choice; leave the label ",
         "empty to keep each file's own name out of it.")));
@@ -56,7 +56,7 @@ export function uploadBox(vehicleId, onChange) {
   function uploadOptions() {
     const fields = {};
     if (label.value.trim()) fields.label = label.value.trim();
-    if (started.value) fields.started_at = started.value;
+    if (started.value) fields.started_at = fromInput(started.value);  // the browser's clock, sent as UTC
     const measured = pressures.value();
     if (measured) fields.pressures_kpa = JSON.stringify(measured);
     // One lookup (or creation) per drop, shared by its files, started when the first needs it.

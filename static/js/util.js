@@ -65,10 +65,37 @@ export function statusBadge(status) {
   return el("span", { class: `status ${status}` }, status);
 }
 
+// Times are stored in UTC and shown in the browser's zone, which they name: "2026-12-03 10:00
+// UTC+1". A time without an offset from the API is UTC.
 export function when(iso) {
   if (!iso) return "—";
-  return iso.replace("T", " ").slice(0, 16);
+  const date = instant(iso);
+  if (Number.isNaN(date.getTime())) return String(iso);
+  return `${localText(date).slice(0, 16)} ${zoneName(date)}`;
 }
+
+export function instant(iso) {
+  return new Date(/[zZ]|[+-]\d\d:?\d\d$/.test(iso) ? iso : `${iso}Z`);
+}
+
+// "YYYY-MM-DD HH:MM:SS.mmm" on the browser's clock.
+export function localText(date) {
+  const pad = (n, w = 2) => String(n).padStart(w, "0");
+  return `${date.getFullYear()}-${pad(date.getMonth() + 1)}-${pad(date.getDate())} ` +
+    `${pad(date.getHours())}:${pad(date.getMinutes())}:${pad(date.getSeconds())}.${pad(date.getMilliseconds(), 3)}`;
+}
+
+// The browser's offset from UTC at that instant: "UTC", "UTC+1", "UTC-4:30".
+export function zoneName(date = new Date()) {
+  const minutes = -date.getTimezoneOffset();
+  if (!minutes) return "UTC";
+  const sign = minutes > 0 ? "+" : "-", h = Math.floor(Math.abs(minutes) / 60), m = Math.abs(minutes) % 60;
+  return `UTC${sign}${h}${m ? `:${String(m).padStart(2, "0")}` : ""}`;
+}
+
+// A datetime-local input shows and takes the browser's clock; the API wants an instant.
+export const inputValue = (iso) => (iso ? localText(instant(iso)).slice(0, 16).replace(" ", "T") : "");
+export const fromInput = (value) => (value ? new Date(value).toISOString() : null);
 
 // Text for plotly's titles and labels, which read a little HTML (<b>, <a href>): user text must
 // stay text there too.

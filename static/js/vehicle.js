@@ -288,7 +288,7 @@ export async function vehiclePage(vehicleId) {
       // Ticking drives is for calibrating and campaigns: a viewer has neither, so no boxes.
       const header = [el("th", { scope: "col", class: "needs-engineer" }, el("span", { class: "sr-only" }, "Select"))];
       // Sorting is a button in each header, so the keyboard reaches it; aria-sort says the order.
-      header.push(...[["id", "Drive"], ["date", "Date"], ["label", "Label"], ["status", "Status"],
+      header.push(...[["id", "Drive"], ["date", "Driven"], ["label", "Label"], ["status", "Status"],
         ["duration", "Duration (s)"]].map(([key, title]) => el("th", { class: "sortable", "data-sort": key, scope: "col",
           "aria-sort": sort.key === key ? (sort.dir > 0 ? "ascending" : "descending") : "none" },
           el("button", { type: "button", class: "sort", "data-sort-button": key,
@@ -309,7 +309,9 @@ export async function vehiclePage(vehicleId) {
           return el("tr", { "data-drive": d.id },
             el("td", { class: "needs-engineer" }, box),
             el("td", {}, el("a", { href: `/drives/${d.id}` }, String(d.id))),
-            el("td", {}, when(d.started_at || d.created_at)),
+            // When it was driven: its start, else (the file did not say) when it was uploaded.
+            el("td", { class: "nowrap" }, d.started_at ? when(d.started_at)
+              : [when(d.created_at), el("div", { class: "muted" }, "uploaded (no start given)")]),
             el("td", {}, d.label || "—"),
             el("td", {}, statusBadge(d.status), d.warnings && d.warnings.length
               ? el("span", { class: "chip state-warning", title: d.warnings.join(" ") }, "ABS spec?") : ""),

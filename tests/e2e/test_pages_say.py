@@ -263,3 +263,35 @@ def test_the_fleet_keeps_an_uncalibrated_low_tire_and_says_why_a_warning_stays(d
     text = raised.inner_text()
     assert text.startswith(f"RL low since drive {ids['RL at 80 %']},"), text
     assert "calibrated again" in page.locator(f"#fleet tr[data-vehicle='{v70}']").inner_text()
+
+
+def test_times_are_shown_and_taken_on_the_browsers_clock_and_stored_in_utc(demo, browser):
+    """Friction 12: 10:00 entered in a Stockholm browser was stored as 10:00Z, and nothing said
+    so; the drives' "Date" column mixed start and upload times."""
+    svc, ids = demo
+    drive_id = ids["nominal, highway"]  # started 2026-12-02 09:00 UTC
+    context = browser.new_context(
+        viewport={"width": 1400, "height": 1000}, timezone_id="Europe/Stockholm"
+    )
+    page = context.new_page()
+    try:
+        open_page(page, svc.url + f"/drives/{drive_id}")
+        started = page.locator(".facts div", has_text="Started").inner_text()
+        assert started.endswith("2026-12-02 10:00 UTC+1"), started
+        page.click("summary:has-text('Edit details')")
+        assert page.input_value("#edit-started") == "2026-12-02T10:00"
+        assert "your time, UTC+1" in page.locator("#drive-edit").inner_text()
+        page.fill("#edit-started", "2026-12-02T11:30")
+        page.click("#drive-edit button[type=submit]")
+        page.wait_for_selector("#drive-edit .form-message:has-text('Saved at')")
+        with svc.client() as api:
+            stored = api.get(f"/api/drives/{drive_id}").json()["started_at"]
+        assert stored == "2026-12-02T10:30:00Z", stored
+        open_page(page, svc.url + f"/vehicles/{ids['vehicle:Volvo V70 #1']}")
+        header = page.locator("#drives-table th[data-sort=date]").inner_text()
+        cell = page.locator(f"#drives-table tr[data-drive='{drive_id}'] td").nth(2).inner_text()
+        assert header.startswith("Driven") and cell == "2026-12-02 11:30 UTC+1", (header, cell)
+    finally:
+        context.close()
+        with svc.client() as api:  # the other tests' demo as it was
+            api.patch(f"/api/drives/{drive_id}", json={"started_at": "2026-12-02T09:00:00Z"})

@@ -5,7 +5,7 @@ import { test } from "node:test";
 import { estimateRange } from "../../static/js/drive.js";
 import { chipParts, perMille, STATE_TEXT } from "../../static/js/pressure.js";
 import { runText } from "../../static/js/reprocess.js";
-import { BASIS, fileName, fmt, plotText, VERDICT, when } from "../../static/js/util.js";
+import { BASIS, fileName, fmt, fromInput, inputValue, plotText, VERDICT, when, wrapWords, zoneName } from "../../static/js/util.js";
 
 test("a chip shows the server's state, deviation and reason, and judges nothing", () => {
   const verdict = { status: "warning", deviation_hz: -1.234, reason: "1.23 Hz below ..." };
@@ -28,7 +28,6 @@ test("numbers, times and names for files", () => {
   assert.equal(fmt(1.005, 1), "1.0");
   assert.equal(fmt(null), "—");
   assert.equal(fmt(Number.NaN), "—");
-  assert.equal(when("2026-12-18T09:05:31.123"), "2026-12-18 09:05");
   assert.equal(when(null), "—");
   assert.equal(plotText("<b>&</b>"), "&lt;b&gt;&amp;&lt;/b&gt;");
   assert.equal(fileName({ vehicle: "Volvo V70 #1", drive: 7, plot: "resonance", wheel: "RR" }),
@@ -91,4 +90,27 @@ test("the operating curve puts the current settings apart and rates the others",
   assert.deepEqual([others.x, others.y], [[12], [0.5]], "a setting that found nothing has no time: left out");
   assert.deepEqual([now.x, now.y, now.marker.symbol], [[20], [0], "star"]);
   assert.match(now.text[0], /3 of 4 found, 0 false \(≤ 1\.2\/h\)/);
+});
+
+test("times: stored in UTC, shown and taken on the browser's clock, which they name", () => {
+  const zone = process.env.TZ;
+  try {
+    process.env.TZ = "UTC";
+    assert.equal(when("2026-12-18T09:05:31.123"), "2026-12-18 09:05 UTC", "no offset from the API: UTC");
+    process.env.TZ = "Europe/Stockholm";
+    assert.equal(when("2026-12-18T09:05:31Z"), "2026-12-18 10:05 UTC+1");
+    assert.equal(when("2026-07-01T09:05:00Z"), "2026-07-01 11:05 UTC+2", "summer time");
+    assert.equal(inputValue("2026-12-18T09:05:31Z"), "2026-12-18T10:05");
+    assert.equal(fromInput("2026-12-18T10:00"), "2026-12-18T09:00:00.000Z", "10:00 in Stockholm is 09:00Z");
+    assert.equal(fromInput(""), null);
+    process.env.TZ = "Asia/Kolkata";
+    assert.equal(zoneName(new Date("2026-12-18T00:00:00Z")), "UTC+5:30");
+  } finally {
+    if (zone === undefined) delete process.env.TZ; else process.env.TZ = zone;
+  }
+});
+
+test("words wrap into lines of a width, a long word alone", () => {
+  assert.deepEqual(wrapWords("a bb ccc dddd", 6), ["a bb", "ccc", "dddd"]);
+  assert.deepEqual(wrapWords("averyveryverylongword x", 5), ["averyveryverylongword", "x"]);
 });
