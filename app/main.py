@@ -156,12 +156,17 @@ def _add_error_handlers(app: FastAPI) -> None:
 
     @app.exception_handler(RequestValidationError)
     async def validation_error(_request: Request, exc: RequestValidationError) -> JSONResponse:
-        # One readable sentence per problem, naming the field, instead of pydantic's raw list.
-        problems = []
+        # One readable sentence per problem, naming the field, instead of pydantic's raw list;
+        # and the same by field, so a form can name its own field (its label, its units).
+        problems, by_field = [], []
         for err in exc.errors():
             where = ".".join(str(p) for p in err.get("loc", ()) if p not in ("body", "query"))
-            problems.append(f"{where}: {err.get('msg')}" if where else str(err.get("msg")))
-        return JSONResponse({"detail": "; ".join(problems)}, status_code=422)
+            where = where or str((err.get("ctx") or {}).get("field", ""))
+            # pydantic says "Value error, teeth must be ..." for our own checks' messages.
+            said = str(err.get("msg")).removeprefix("Value error, ")
+            problems.append(f"{where}: {said}" if where and not said.startswith(where) else said)
+            by_field.append({"field": where, "message": said})
+        return JSONResponse({"detail": "; ".join(problems), "errors": by_field}, status_code=422)
 
 
 def _add_meta_routes(app: FastAPI) -> None:

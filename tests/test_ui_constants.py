@@ -96,3 +96,43 @@ def test_the_time_plots_rules_are_the_servers():
     assert js_number(TIMEMARKS_JS, "MIN_EVENT_RATE_HZ") == WheelConfig().min_event_rate_hz
     assert js_number(TIMEMARKS_JS, "BLOCK_S") == TrackConfig().block_s
     assert f'BELOW_MINIMUM_SPEED = "{BELOW_MINIMUM_SPEED}"' in TIMEMARKS_JS
+
+
+def test_the_vehicle_forms_bounds_are_the_servers_in_the_forms_units():
+    """Issue 25: a form refuses what the server would, in its own units, instead of sending it
+    and showing "clock_period_s: Input should be less than or equal to 0.001" under a field
+    labelled "Clock period (µs)"."""
+    from app.vehicles import schemas
+
+    found = re.search(r"export const VEHICLE_LIMITS = Object\.freeze\(\{([^}]*)\}\);", UTIL_JS)
+    assert found, "util.js exports VEHICLE_LIMITS"
+    limits = {
+        k: (float(a), float(b))
+        for k, a, b in re.findall(r"(\w+): \[([\d.]+), ([\d.]+)\]", found.group(1))
+    }
+    assert limits["teeth"] == (schemas.MIN_TEETH, schemas.MAX_TEETH)
+    assert limits["counter_bits"] == (schemas.MIN_COUNTER_BITS, schemas.MAX_COUNTER_BITS)
+    clock = (schemas.MIN_CLOCK_PERIOD_S * 1e6, schemas.MAX_CLOCK_PERIOD_S * 1e6)
+    assert all(abs(a - b) < 1e-12 for a, b in zip(limits["clock_us"], clock, strict=True))
+    assert limits["radius_mm"] == tuple(
+        1000 * b for b in bounds(schemas.VehicleUpdate, "rolling_radius_m")
+    ), "the form's lower bound is exclusive too (its min is one mm above)"
+    assert limits["nominal_kpa"] == bounds(schemas.VehicleUpdate, "nominal_pressure_kpa")
+    labels = re.search(r"export const VEHICLE_LABELS = Object\.freeze\(\{([^}]*)\}\);", UTIL_JS)
+    assert labels, "util.js exports VEHICLE_LABELS"
+    named = set(re.findall(r"(\w+): \"", labels.group(1)))
+    assert named <= set(schemas.VehicleUpdate.model_fields), named
+    assert {"teeth", "clock_period_s", "counter_bits", "rolling_radius_m"} <= named
+
+
+def bounds(model, name: str) -> tuple[float, float]:
+    """(lower, upper) of a pydantic field's gt/ge and le/lt."""
+    import annotated_types as at
+
+    lower = upper = float("nan")
+    for m in model.model_fields[name].metadata:
+        if isinstance(m, at.Gt | at.Ge):
+            lower = float(m.gt if isinstance(m, at.Gt) else m.ge)
+        if isinstance(m, at.Lt | at.Le):
+            upper = float(m.lt if isinstance(m, at.Lt) else m.le)
+    return lower, upper

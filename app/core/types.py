@@ -6,6 +6,7 @@ from datetime import UTC, datetime
 from typing import Annotated, Any
 
 from pydantic import PlainSerializer, StringConstraints
+from pydantic_core import PydanticCustomError
 
 
 def _rfc3339_utc(value: datetime) -> str:
@@ -27,7 +28,11 @@ def numbers_only(data: Any, names: tuple[str, ...]) -> Any:
     if isinstance(data, dict):
         for name in names:
             if isinstance(data.get(name), bool | str):
-                raise ValueError(f"{name} must be a JSON number")
+                # The field in the context: a model's validator has no field location, and a
+                # form names the field its own way (app/main.py's validation handler).
+                raise PydanticCustomError(
+                    "json_number", "{field} must be a JSON number", {"field": name}
+                )
     return data
 
 

@@ -1,4 +1,5 @@
-import { api, apiPage, BASIS, el, fmt, setMain, statusBadge, VERDICT, WHEELS, when } from "./util.js";
+import { api, apiPage, BASIS, el, fmt, formMessage, setMain, statusBadge, VEHICLE_LABELS, VEHICLE_LIMITS, VERDICT, WHEELS,
+  when } from "./util.js";
 import { wheelChips } from "./pressure.js";
 
 // One request per page of vehicles, whatever the fleet's size (GET /api/fleet).
@@ -55,13 +56,16 @@ function addVehicleForm() {
   const field = (label, name, attrs) => el("label", {}, label, el("input", { name, ...attrs }));
   const form = el("form", { class: "inline card", id: "add-vehicle" },
     field("Name", "name", { required: true, maxlength: 200 }),
-    field("Teeth", "teeth", { type: "number", value: 48, min: 2, required: true }),
-    field("Clock period (µs)", "clock_us", { type: "number", value: 0.4, step: "any", min: 0, required: true }),
-    field("Counter bits", "counter_bits", { type: "number", value: 16, min: 2, max: 62 }),
+    field("Teeth", "teeth", { type: "number", value: 48, min: VEHICLE_LIMITS.teeth[0], max: VEHICLE_LIMITS.teeth[1],
+      required: true }),
+    field("Clock period (µs)", "clock_us", { type: "number", value: 0.4, step: "any", min: VEHICLE_LIMITS.clock_us[0],
+      max: VEHICLE_LIMITS.clock_us[1], required: true }),
+    field("Counter bits", "counter_bits", { type: "number", value: 16, min: VEHICLE_LIMITS.counter_bits[0],
+      max: VEHICLE_LIMITS.counter_bits[1] }),
     field("Tire", "tire", { maxlength: 200 }),
-    field("Nominal pressure (kPa)", "nominal", { type: "number", step: "any", min: 0 }),
-    field("Rolling radius (mm, optional)", "radius_mm", { type: "number", step: "any", min: 100, max: 1000,
-      placeholder: "from the tire size" }),
+    field("Nominal pressure (kPa)", "nominal", { type: "number", step: "any", min: 1, max: VEHICLE_LIMITS.nominal_kpa[1] }),
+    field("Rolling radius (mm, optional)", "radius_mm", { type: "number", step: "any", min: VEHICLE_LIMITS.radius_mm[0] + 1,
+      max: VEHICLE_LIMITS.radius_mm[1], placeholder: "from the tire size" }),
     el("button", { type: "submit" }, "Add vehicle"), message);
   form.addEventListener("submit", async (event) => {
     event.preventDefault();
@@ -77,7 +81,7 @@ function addVehicleForm() {
         body: JSON.stringify(body) });
       window.location.href = `/vehicles/${vehicle.id}`;
     } catch (error) {
-      message.textContent = error.message;
+      message.textContent = formMessage(error, VEHICLE_LABELS);
     }
   });
   return el("div", { class: "needs-admin" }, el("h2", {}, "Add a vehicle"), form);

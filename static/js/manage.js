@@ -1,6 +1,7 @@
 // Edit, reprocess and delete, for drives and vehicles. Every change goes through the REST API;
 // a delete asks first.
-import { api, el, fromInput, inputValue, LABEL_MAX_CHARS, WHEELS, zoneName } from "./util.js";
+import { api, el, formMessage, fromInput, inputValue, LABEL_MAX_CHARS, VEHICLE_LABELS, VEHICLE_LIMITS, WHEELS,
+  zoneName } from "./util.js";
 
 function field(label, input) {
   return el("label", {}, label, input);
@@ -10,10 +11,10 @@ function message() {
   return el("span", { class: "form-message", role: "status" });
 }
 
-function fail(node, error) {
+function fail(node, error, labels = null) {
   node.className = "form-message error";
   node.setAttribute("role", "alert");
-  node.textContent = error.message;
+  node.textContent = labels ? formMessage(error, labels) : error.message;
 }
 
 
@@ -84,7 +85,7 @@ export function driveEditor(drive, vehicle, onChange) {
       onChange();
     } catch (error) {
       save.disabled = false;
-      fail(note, error);
+      fail(note, error, { label: "Label", started_at: "Started", pressures_kpa: "Pressures" });
     }
   });
   reprocess.addEventListener("click", async () => {
@@ -114,14 +115,18 @@ export function vehicleEditor(vehicle, onChange) {
   const inputs = {
     name: el("input", { id: "vehicle-name", value: vehicle.name, required: true, maxlength: 200 }),
     tire: el("input", { id: "vehicle-tire", value: vehicle.tire || "", maxlength: 200 }),
-    nominal: el("input", { id: "vehicle-nominal", type: "number", step: "any", min: 1,
+    nominal: el("input", { id: "vehicle-nominal", type: "number", step: "any", min: 1, max: VEHICLE_LIMITS.nominal_kpa[1],
                            value: vehicle.nominal_pressure_kpa ?? "" }),
-    radius: el("input", { id: "vehicle-radius", type: "number", step: "any", min: 100, max: 1000,
+    radius: el("input", { id: "vehicle-radius", type: "number", step: "any", min: VEHICLE_LIMITS.radius_mm[0] + 1,
+                          max: VEHICLE_LIMITS.radius_mm[1],
                           value: vehicle.rolling_radius_m ? vehicle.rolling_radius_m * 1000 : "",
                           placeholder: "from the tire size" }),
-    teeth: el("input", { id: "vehicle-teeth", type: "number", min: 2, max: 1000, value: vehicle.teeth }),
-    clock: el("input", { id: "vehicle-clock", type: "number", step: "any", min: 0, value: vehicle.clock_period_s * 1e6 }),
-    bits: el("input", { id: "vehicle-bits", type: "number", min: 2, max: 62, value: vehicle.counter_bits }),
+    teeth: el("input", { id: "vehicle-teeth", type: "number", min: VEHICLE_LIMITS.teeth[0], max: VEHICLE_LIMITS.teeth[1],
+                         value: vehicle.teeth }),
+    clock: el("input", { id: "vehicle-clock", type: "number", step: "any", min: VEHICLE_LIMITS.clock_us[0],
+                         max: VEHICLE_LIMITS.clock_us[1], value: vehicle.clock_period_s * 1e6 }),
+    bits: el("input", { id: "vehicle-bits", type: "number", min: VEHICLE_LIMITS.counter_bits[0],
+                        max: VEHICLE_LIMITS.counter_bits[1], value: vehicle.counter_bits }),
   };
   // Which channel of a logger's file is which wheel (an MDF channel, a CSV/Parquet column or
   // wheel label): a name, or a regular expression.
@@ -153,7 +158,7 @@ export function vehicleEditor(vehicle, onChange) {
       await api(`/api/vehicles/${vehicle.id}`, { method: "PATCH", headers: { "content-type": "application/json" },
         body: JSON.stringify(body) });
       onChange();
-    } catch (error) { fail(note, error); }
+    } catch (error) { fail(note, error, VEHICLE_LABELS); }
   });
   remove.addEventListener("click", async () => {
     if (!window.confirm(`Delete ${vehicle.name} with all its drives and calibrations?`)) return;

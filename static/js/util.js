@@ -29,6 +29,7 @@ async function request(path, options = {}) {
     const detail = body && body.detail ? body.detail : `${response.status} ${response.statusText}`;
     const error = new Error(detail);
     error.status = response.status;
+    error.fields = body && Array.isArray(body.errors) ? body.errors : null;  // [{ field, message }]
     throw error;
   }
   return { body, response };
@@ -53,6 +54,27 @@ export const OUTCOME = Object.freeze({
   wrong_wheel: "wrong_wheel", no_truth: "no_truth",
 });
 export const LABEL_MAX_CHARS = 500;  // app/drives/models.py
+// An ABS unit's bounds (app/vehicles/schemas.py), in the forms' units: a form refuses what the
+// server would, in its own words and units, before it sends anything.
+export const VEHICLE_LIMITS = Object.freeze({
+  teeth: [8, 500], clock_us: [0.001, 1000], counter_bits: [8, 32], radius_mm: [100, 1000], nominal_kpa: [0, 2000],
+});
+// The API's field names as the vehicle forms label them.
+export const VEHICLE_LABELS = Object.freeze({
+  name: "Name", teeth: "Teeth", clock_period_s: "Clock period (µs)", counter_bits: "Counter bits", tire: "Tire",
+  nominal_pressure_kpa: "Nominal pressure (kPa)", rolling_radius_m: "Rolling radius (mm)", channel_map: "Channels",
+});
+
+// A refusal in the form's words: each field by its label (a clock in seconds is the form's
+// "Clock period (µs)"), else the server's sentence.
+export function formMessage(error, labels) {
+  if (!error.fields || !error.fields.length) return error.message;
+  return error.fields.map(({ field, message }) => {
+    const top = String(field).split(".")[0];
+    return labels[top] ? `${labels[top]}${field.includes(".") ? ` (${field.split(".").slice(1).join(".")})` : ""}: ${message}`
+      : field ? `${field}: ${message}` : message;
+  }).join("; ");
+}
 export const CAMPAIGN_NAME_MAX_CHARS = 200;  // app/campaigns/models.py NAME_MAX_CHARS
 export const CAMPAIGN_DESCRIPTION_MAX_CHARS = 5000;  // app/campaigns/schemas.py
 export const WHEEL_COLORS = { FL: "#1f77b4", FR: "#ff7f0e", RL: "#2ca02c", RR: "#d62728" };

@@ -295,3 +295,26 @@ def test_times_are_shown_and_taken_on_the_browsers_clock_and_stored_in_utc(demo,
         context.close()
         with svc.client() as api:  # the other tests' demo as it was
             api.patch(f"/api/drives/{drive_id}", json={"started_at": "2026-12-02T09:00:00Z"})
+
+
+def test_the_vehicle_form_refuses_in_its_own_units_before_sending(demo, page):
+    """Friction 13: "clock_period_s: Input should be less than or equal to 0.001" under a
+    field labelled "Clock period (µs)"."""
+    svc, _ = demo
+    open_page(page, svc.url + "/")
+    posts: list[str] = []
+    page.on(
+        "request", lambda r: r.method == "POST" and "/api/vehicles" in r.url and posts.append(r.url)
+    )
+    page.fill("#add-vehicle input[name=name]", "typo car")
+    page.fill("#add-vehicle input[name=clock_us]", "4000")
+    page.click("#add-vehicle button[type=submit]")
+    page.wait_for_timeout(300)
+    said = page.eval_on_selector("#add-vehicle input[name=clock_us]", "e => e.validationMessage")
+    assert "1000" in said, said
+    assert posts == [], "nothing sent"
+    page.fill("#add-vehicle input[name=clock_us]", "0.4")
+    page.fill("#add-vehicle input[name=teeth]", "7")
+    page.click("#add-vehicle button[type=submit]")
+    said = page.eval_on_selector("#add-vehicle input[name=teeth]", "e => e.validationMessage")
+    assert "8" in said and posts == [], (said, posts)

@@ -5,7 +5,8 @@ import { test } from "node:test";
 import { estimateRange } from "../../static/js/drive.js";
 import { chipParts, perMille, STATE_TEXT } from "../../static/js/pressure.js";
 import { runText } from "../../static/js/reprocess.js";
-import { BASIS, fileName, fmt, fromInput, inputValue, plotText, VERDICT, when, wrapWords, zoneName } from "../../static/js/util.js";
+import { BASIS, fileName, fmt, formMessage, fromInput, inputValue, plotText, VEHICLE_LABELS, VERDICT, when, wrapWords,
+  zoneName } from "../../static/js/util.js";
 
 test("a chip shows the server's state, deviation and reason, and judges nothing", () => {
   const verdict = { status: "warning", deviation_hz: -1.234, reason: "1.23 Hz below ..." };
@@ -113,4 +114,13 @@ test("times: stored in UTC, shown and taken on the browser's clock, which they n
 test("words wrap into lines of a width, a long word alone", () => {
   assert.deepEqual(wrapWords("a bb ccc dddd", 6), ["a bb", "ccc", "dddd"]);
   assert.deepEqual(wrapWords("averyveryverylongword x", 5), ["averyveryverylongword", "x"]);
+});
+
+test("a refusal is said in the form's words: its labels, not the API's names", () => {
+  const error = new Error("clock_period_s: Input should be less than or equal to 0.001");
+  error.fields = [{ field: "clock_period_s", message: "Input should be less than or equal to 0.001" },
+    { field: "channel_map.FL", message: "matches no channel" }, { field: "", message: "whole body" }];
+  assert.equal(formMessage(error, VEHICLE_LABELS), "Clock period (µs): Input should be less than or equal to " +
+    "0.001; Channels (FL): matches no channel; whole body");
+  assert.equal(formMessage(new Error("plain"), VEHICLE_LABELS), "plain", "no fields: the sentence");
 });

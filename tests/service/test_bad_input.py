@@ -250,6 +250,22 @@ def test_a_null_for_a_required_vehicle_field_is_a_422_naming_it(api, field):
     assert api.get(f"/api/vehicles/{vehicle['id']}").json()[field] == vehicle[field], "unchanged"
 
 
+def test_a_refusal_names_each_field_for_a_form_without_pydantics_prefix(api):
+    """Issue 25: "Value error, teeth must be a JSON number" read as the API's words; a form
+    needs the field to name it its own way ("Clock period (µs)")."""
+    r = api.post("/api/vehicles", json=v70(teeth="48"))
+    assert r.status_code == 422, r.text
+    assert r.json() == {
+        "detail": "teeth must be a JSON number",
+        "errors": [{"field": "teeth", "message": "teeth must be a JSON number"}],
+    }, r.text
+    r = api.post("/api/vehicles", json=v70(clock_period_s=0.4, counter_bits=4))
+    body = r.json()
+    fields = {e["field"]: e["message"] for e in body["errors"]}
+    assert set(fields) == {"clock_period_s", "counter_bits"} and "0.001" in fields["clock_period_s"]
+    assert body["detail"] == "; ".join(f"{f}: {m}" for f, m in fields.items()), body
+
+
 @pytest.mark.parametrize(
     "method, path",
     [
