@@ -162,7 +162,8 @@ export async function drivePage(driveId) {
         showlegend: !empty,
         ...(empty ? { annotations: [{ xref: "paper", yref: "paper", x: 0.5, y: 0.5, showarrow: false,
           text: wrapWords(why, Math.max(30, Math.floor(nodes.resonance.clientWidth / 7.5))).join("<br>"), align: "center" }] }
-          : withMarks(warningMarks(judged, time.x, drive.duration_s || 0), withMarks(stops, marks))) },
+          // The stops' bands, their words on the speed plot only (here they would cover the track).
+          : withMarks(warningMarks(judged, time.x, drive.duration_s || 0), withMarks({ shapes: stops.shapes }, marks))) },
         {}, about("resonance"));
       nodes.resonance.dataset.empty = empty ? why : "";
       return resonance;
@@ -364,7 +365,7 @@ function quality(drive, wheels) {
     for (const d of s.dropped || []) reasons[d.reason] = (reasons[d.reason] || 0) + 1;
     return el("tr", {}, el("th", { scope: "row" }, w), el("td", {}, String(s.events)),
       el("td", {}, `${fmt(100 * (s.valid_fraction ?? 0), 1)} %`),
-      el("td", {}, `${fmt(s.resonance_hz_mean)} ± ${fmt(s.resonance_hz_std)}`),
+      el("td", {}, s.resonance_hz_mean === null ? "— (no estimate)" : `${fmt(s.resonance_hz_mean)} ± ${fmt(s.resonance_hz_std)}`),
       el("td", {}, Object.keys(reasons).length ? Object.entries(reasons).map(([r, n]) =>
         el("span", { class: "chip", "data-reason": r }, `${REASON_TEXT[r] || r.replaceAll("_", " ")} ×${n}`)) : "none"),
       el("td", { class: "error" }, s.error || ""));

@@ -100,12 +100,16 @@ def test_a_stop_is_a_gap_on_every_time_plot_and_says_stopped(demo, page):
             if plot_id == "plot-speed":
                 k = next(i for i, x in enumerate(xs) if x is not None and x >= gap[1] - 0.01)
                 assert xs[k - 1] is None, f"{plot_id} {trace['name']}: no line across the gap"
-        words = page.evaluate(
-            "(id) => document.getElementById(id).layout.annotations.map(a => [a.text, a.x])",
-            plot_id,
-        )
-        stopped = [x for text, x in words if text == "stopped / below minimum speed"]
-        assert len(stopped) == 1 and gap[0] - 2 < stopped[0] < gap[1] + 2, (plot_id, words, gap)
+        layout = page.evaluate("(id) => document.getElementById(id).layout", plot_id)
+        bands = [
+            (s["x0"], s["x1"])
+            for s in layout["shapes"]
+            if s["type"] == "rect" and s["x0"] <= gap[0] + 1 and s["x1"] >= gap[1] - 1
+        ]
+        assert len(bands) == 1, f"{plot_id}: one band over the stop {gap}: {layout['shapes']}"
+        words = [a["text"] for a in layout.get("annotations", [])]
+        said = words.count("stopped / below minimum speed")
+        assert said == (1 if plot_id == "plot-speed" else 0), (plot_id, words)
     chips = page.locator("#quality [data-reason]").all_inner_texts()
     assert chips and not any("_" in c for c in chips), f"reasons in words: {chips}"
     assert page.console_errors == [], page.console_errors
