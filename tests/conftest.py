@@ -55,6 +55,7 @@ LONGEST_FIRST = (
     "service/test_access.py",
     "e2e/test_real_users.py",
     "e2e/test_dashboard.py",
+    "e2e/test_pages_say.py",
     "service/test_reprocessing.py",
     "service/test_drives_api.py",
     "service/test_upload_command.py",
