@@ -17,11 +17,13 @@ import io
 import tempfile
 import time
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from datetime import datetime, timedelta
 from pathlib import Path
+from typing import Any
 
 import httpx
+import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
@@ -47,13 +49,15 @@ class History:
     vehicle_id: int
     drives: int = 0
 
-    def drive(self, tires: SimVehicle, scenario: Scenario, seed: int) -> int:
+    def drive(
+        self, tires: SimVehicle, scenario: Scenario, seed: int, started: datetime | None = None
+    ) -> int:
         sim = simulate_drive(drive_scenario(tires, scenario, seed), seed=seed)
         names, counters = sim.logging_order("counter")
         buffer = io.BytesIO()
         pq.write_table(pa.table({"wheel": names, "counter": counters}), buffer)
         self.drives += 1
-        started = DAY0 + timedelta(days=self.drives)
+        started = started or DAY0 + timedelta(days=self.drives)
         sent = self.api.post(
             f"/api/vehicles/{self.vehicle_id}/drives",
             files={"file": (f"{seed}.parquet", buffer.getvalue())},
@@ -105,8 +109,8 @@ class History:
         }
 
 
-def new_history(api: httpx.Client, name: str) -> History:
-    spec = V70.spec
+def new_history(api: httpx.Client, name: str, car: SimVehicle = V70) -> History:
+    spec = car.spec
     made = api.post(
         "/api/vehicles",
         json={
@@ -114,13 +118,13 @@ def new_history(api: httpx.Client, name: str) -> History:
             "teeth": spec.teeth,
             "clock_period_s": spec.clock_period_s,
             "counter_bits": spec.counter_bits,
-            "rolling_radius_m": V70.wheel_radius_m,
+            "rolling_radius_m": car.wheel_radius_m,
             "nominal_pressure_kpa": NOMINAL_KPA,
         },
     )
     made.raise_for_status()
     history = History(api, made.json()["id"])
-    calibration = history.drive(V70, CALIBRATION, 1)
+    calibration = history.drive(car, CALIBRATION, 1, DAY0)
     api.post(
         f"/api/vehicles/{history.vehicle_id}/calibrations", json={"drive_ids": [calibration]}
     ).raise_for_status()
@@ -256,9 +260,98 @@ def reset_then_leak(api: httpx.Client) -> list[str]:
     ]
 
 
+# Issue 24's long run: 3 vehicles over 8 weeks of autumn, 5-minute drives every ~17 h (20 h of
+# driving in all), the common mode -1.0 Hz by the end plus each day's ±0.3 Hz, and what a test
+# fleet goes through meanwhile. Each event: (day, what, the tires from then on).
+SEASON_DAYS = 56.0
+SEASON_HZ = -1.0
+LOWER_SET = {"FL": -1.2, "FR": -0.9, "RL": -1.4, "RR": -1.0}
+HIGHER_SET = {"FL": 1.3, "FR": 1.0, "RL": 1.5, "RR": 1.1}
+V40 = VEHICLES[1]
+V70_B = V70.with_tires(shifts_hz={"FL": -0.4, "FR": -0.3, "RL": -0.6, "RR": -0.2})
+
+
+def fleet_season(api: httpx.Client, hours: float) -> tuple[list[list[str]], dict[str, Any]]:
+    """Every drive judged as the product judges it; a false warning is any wheel a drive's own
+    assessment or its vehicle's status warns (no tire is ever low here). A proposed swap is
+    applied, as the engineer's click would."""
+    cars: dict[str, tuple[SimVehicle, list[tuple[float, str, dict[str, float] | None]]]] = {
+        "V70": (
+            V70,
+            [(14.0, "new tires, 0.9-1.4 Hz lower", LOWER_SET), (35.0, "FR and RL swapped", None)],
+        ),
+        "V40": (
+            V40,
+            [
+                (20.0, "new tires, 1.0-1.5 Hz higher", HIGHER_SET),
+                (45.0, "new tires, 0.9-1.4 Hz lower", LOWER_SET),
+            ],
+        ),
+        "V70 #2": (V70_B, [(28.0, "front and rear swapped", None)]),
+    }
+    per_car = hours * 3600 / 300 / len(cars)  # 5-minute drives
+    rng = np.random.default_rng(24)
+    rows: list[list[str]] = []
+    totals: dict[str, Any] = {"drives": 0, "hours": 0.0, "false": 0, "seasonal": []}
+    for c, (name, (car, events)) in enumerate(cars.items()):
+        h = new_history(api, f"season {name}", car)
+        tires, pending = car, list(events)
+        n = int(np.ceil(per_car))
+        found: list[str] = []
+        false_drives: list[str] = []
+        for k in range(n):
+            day = (k + 1) * SEASON_DAYS / n
+            while pending and pending[0][0] <= day:
+                _, what, shifts = pending.pop(0)
+                tires = (
+                    tires.with_tires(came_from=SWAP_PATTERNS[what])
+                    if shifts is None
+                    else tires.with_tires(shifts_hz=shifts)
+                )
+            drift = SEASON_HZ * day / SEASON_DAYS + float(rng.uniform(-0.3, 0.3))
+            scenario = replace(FIVE_MIN, name=f"day {day:.1f}", drift_hz=drift)
+            drive_id = h.drive(tires, scenario, 1000 * (c + 1) + k, DAY0 + timedelta(days=day))
+            for change in h.changes():
+                label = f"{change['kind']} on drive {change['drive_id']}"
+                if label not in found:
+                    found.append(label)
+                if change["kind"] == "swap" and change["status"] == "proposed":
+                    api.post(
+                        f"/api/vehicles/{h.vehicle_id}/changes/{change['id']}/apply"
+                    ).raise_for_status()
+                    h.settle()
+            status = h.status()
+            warned = set(h.warned(drive_id)) | {
+                w for w, v in status["wheels"].items() if v["status"] == "warning"
+            }
+            if warned:
+                false_drives.append(f"day {day:.0f}: {', '.join(sorted(warned))}")
+        status = h.status()
+        records = h.records()
+        totals["drives"] += n
+        totals["hours"] += n * FIVE_MIN.duration_s / 3600
+        totals["false"] += len(false_drives)
+        totals["seasonal"].append(status.get("seasonal_hz", 0.0))
+        rows.append(
+            [
+                name,
+                f"{n} ({n * FIVE_MIN.duration_s / 3600:.1f} h)",
+                "; ".join(f"day {d:.0f}: {w}" for d, w, _ in events),
+                "; ".join(found) or "none",
+                f"{len(records)} ({', '.join(r['source'] for r in reversed(records))})",
+                f"{status.get('seasonal_hz', 0.0):+.2f} Hz",
+                str(len(false_drives))
+                + (f" ({'; '.join(false_drives[:4])})" if false_drives else ""),
+            ]
+        )
+    return rows, totals
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     parser = argparse.ArgumentParser(prog="python -m bench.learning", description=__doc__)
     parser.add_argument("--output")
+    parser.add_argument("--fleet-hours", type=float, default=20.0, help="the long run's driving")
+    parser.add_argument("--only-fleet", action="store_true", help="the long run alone")
     args = parser.parse_args(argv)
     started = time.perf_counter()
     with (
@@ -266,22 +359,32 @@ def main(argv: Sequence[str] | None = None) -> int:
         local_server(Path(tmp) / "data") as served,
         served.client(timeout=300) as api,
     ):
-        rows = [new_tires(api)]
-        rows += [
-            swapped(api, n)
-            for n in (
-                "FR and RL swapped",
-                "front and rear swapped",
-                "left and right swapped",
-                "FL and RR swapped",
-            )
-        ]
-        rows += [reinflated(api), new_set_one_low(api), reset_one_low(api), reset_then_leak(api)]
+        rows = []
+        if not args.only_fleet:
+            rows = [new_tires(api)]
+            rows += [
+                swapped(api, n)
+                for n in (
+                    "FR and RL swapped",
+                    "front and rear swapped",
+                    "left and right swapped",
+                    "FL and RR swapped",
+                )
+            ]
+            rows += [
+                reinflated(api),
+                new_set_one_low(api),
+                reset_one_low(api),
+                reset_then_leak(api),
+            ]
+        scenarios_s = time.perf_counter() - started
+        fleet_rows, totals = fleet_season(api, args.fleet_hours)
     elapsed = time.perf_counter() - started
     lines = [
         "# Calibration without driver input",
         "",
-        f"`python -m bench.learning`: issue 24's scenarios on a running server, {elapsed:.0f} s. "
+        "`python -m bench.learning`: issue 24's scenarios on a running server, "
+        f"{scenarios_s:.0f} s. "
         "Each is a fresh simulated V70 (nominals FL 45.2, FR 44.9, RL 45.5, RR 45.0 Hz) "
         "calibrated from one 5-minute nominal drive, then 5-minute drives (50-110 km/h) as "
         "its history goes; every figure is read from the REST API.",
@@ -293,6 +396,25 @@ def main(argv: Sequence[str] | None = None) -> int:
         "A swap of tires whose nominals differ by less than the day-to-day scatter of one wheel "
         "against the others (0.08 Hz a drive) cannot be seen, and cannot warn either: "
         "FL and RR are 0.2 Hz apart on this car.",
+        "",
+        "## 20 hours of a test fleet's autumn",
+        "",
+        f"{totals['drives']} drives, {totals['hours']:.1f} h of driving, on 3 vehicles over "
+        f"{SEASON_DAYS:.0f} days ({elapsed - scenarios_s:.0f} s): every tire at nominal pressure, "
+        f"the common mode drifting {SEASON_HZ:+.1f} Hz by the last day (the season) plus a "
+        "uniform ±0.3 Hz each drive (the day), while the fleet has its tires changed three "
+        "times and swapped twice. A false warning is a drive whose own assessment, or whose "
+        "vehicle's status after it, warns any wheel. Proposed swaps are applied as they appear.",
+        "",
+        f"**False warnings: {totals['false']}** (goal 0).",
+        "",
+        "| vehicle | drives | what happened | changes found | records (oldest first) "
+        "| seasonal allowance at the end | drives with a false warning |",
+        "|---|---|---|---|---|---|---|",
+        *(f"| {' | '.join(row)} |" for row in fleet_rows),
+        "",
+        "The allowance at the end is the last record's: a record learned after new tires "
+        "starts its own, with the season in its nominals.",
         "",
     ]
     emit("\n".join(lines), args.output)

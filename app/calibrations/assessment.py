@@ -43,6 +43,7 @@ from app.pipeline.detection import (
     CusumResult,
     DetectionConfig,
     DetectorState,
+    calendar_day,
 )
 from app.pipeline.judgement import (
     NO_CALIBRATION,
@@ -405,9 +406,14 @@ def _against(
         stored = drives_repository.stored_results(session, [d.id for d in usable])
     nominal = nominal or record.learned_nominal()
     state = DetectorState()
+    if not cumulative and len(usable) == 1:
+        # A drive on its own is judged with the season the vehicle's chain had followed.
+        season = judgements.seasonal_before(session, record.id, active.config.key, [usable[0].id])
+        state = DetectorState(seasonal_hz=season.get(usable[0].id, 0.0))
     for d in usable:
         tracks = {w: s.wheel_track() for w, s in stored.get(d.id, {}).items()}
-        state = state.after(tracks, nominal, active.config)
+        driven = d.started_at or d.created_at
+        state = state.after(tracks, nominal, active.config, driven_day=calendar_day(driven))
     return _against_state(
         record,
         vehicle,
@@ -456,6 +462,14 @@ def _against_state(
     result = _read(judgement, record, judged_ids, alarm_ids=usable_ids)
     result.detection_settings_id = active.settings_id
     result.recent_s = active.config.recent_s
+    result.seasonal_hz = round(state.seasonal_hz, 3)
+    if abs(state.seasonal_hz) >= 0.005:
+        notes.append(
+            f"the absolute test follows the common drift of all four tires, now "
+            f"{state.seasonal_hz:+.2f} Hz (the season's temperature: at most "
+            f"{active.config.seasonal_rate_hz_per_day:g} Hz a day, "
+            f"{active.config.seasonal_cap_hz:g} Hz in all; a loss is never followed)"
+        )
     result.notes = notes + result.notes
     for wheel, verdict in result.wheels.items():
         verdict.indicators = _indicators(

@@ -230,6 +230,11 @@ class AssessmentRead(BaseModel):
         description="the span of driving, s, a deviation is the mean of (the detection "
         "settings' recent_s; None for basis other_wheels: the drive's mean)",
     )
+    seasonal_hz: float = Field(
+        default=0.0,
+        description="the common-mode drift (all four tires: the season) the absolute test "
+        "follows now, Hz; deviations stay from the calibration",
+    )
     evidence_at: UtcDateTime | None = Field(
         default=None,
         description="without a calibration: when the drive judged (drive_ids) was driven, the "

@@ -179,6 +179,20 @@ def single_states(session: Session, single_ids: Sequence[int]) -> dict[int, byte
     return {row_id: state for row_id, state in rows}
 
 
+def forget_singles(
+    session: Session, *, calibration_id: int, settings_key: str, drive_ids: Sequence[int]
+) -> None:
+    """Drop these drives' own judgements (their chain before them changed: the seasonal
+    allowance each starts from may have), so the worker judges them again."""
+    session.execute(
+        delete(SingleJudgement).where(
+            SingleJudgement.calibration_id == calibration_id,
+            SingleJudgement.settings_key == settings_key,
+            SingleJudgement.drive_id.in_(list(drive_ids)),
+        )
+    )
+
+
 def replace_singles(
     session: Session,
     *,

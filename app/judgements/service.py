@@ -38,7 +38,7 @@ from app.drives.models import DriveStatus
 from app.drives.repository import DriveRef
 from app.judgements import repository, settings
 from app.judgements.repository import ChainLink
-from app.pipeline.detection import DetectionConfig, DetectorState
+from app.pipeline.detection import DetectionConfig, DetectorState, calendar_day
 
 log = logging.getLogger(__name__)
 
@@ -239,10 +239,29 @@ def single_states(
     if missing:
         tracks = drives.stored_results(session, [ref.id for ref in missing])
         nominal = record.learned_nominal()
+        season = seasonal_before(session, record.id, config.key, [ref.id for ref in missing])
         for ref in missing:
             drive = {w: s.wheel_track() for w, s in tracks.get(ref.id, {}).items()}
-            states[ref.id] = DetectorState().after(drive, nominal, config)
+            start = DetectorState(seasonal_hz=season.get(ref.id, 0.0))
+            states[ref.id] = start.after(drive, nominal, config)
     return states, len(missing)
+
+
+def seasonal_before(
+    session: Session, calibration_id: int, settings_key: str, drive_ids: Sequence[int]
+) -> dict[int, float]:
+    """The seasonal allowance the vehicle's chain had reached just before each of these drives
+    (those in it after its first): a drive judged on its own is judged with it, so its page
+    does not warn of a season the vehicle's status follows."""
+    links = repository.chain(session, calibration_id, settings_key)
+    position = {link.drive_id: i for i, link in enumerate(links)}
+    before = {d: links[position[d] - 1] for d in drive_ids if position.get(d, 0) > 0}
+    blobs = repository.states_of(session, list(before.values()))
+    return {
+        d: state_from_blob(blobs[link.id]).seasonal_hz
+        for d, link in before.items()
+        if link.id in blobs
+    }
 
 
 def _judge_singles(db: Database, vehicle_id: int, config: DetectionConfig) -> int:
@@ -268,11 +287,12 @@ def _judge_singles(db: Database, vehicle_id: int, config: DetectionConfig) -> in
             if not batch:
                 return judged_total
             tracks = drives.stored_results(session, [ref.id for ref in batch])
+            season = seasonal_before(session, record.id, config.key, [ref.id for ref in batch])
         nominal = record.learned_nominal()
         rows = []
         for ref in batch:
             drive = {w: s.wheel_track() for w, s in tracks.get(ref.id, {}).items()}
-            state = DetectorState().after(drive, nominal, config)
+            state = DetectorState(seasonal_hz=season.get(ref.id, 0.0)).after(drive, nominal, config)
             verdicts = state.assessment(nominal, config).wheels
             deviations = {w: v.deviation_hz for w, v in verdicts.items()}
             rows.append((ref.id, ref.generation, deviations, state_to_blob(state)))
@@ -326,7 +346,7 @@ def _rejudge_chain(db: Database, vehicle_id: int, config: DetectionConfig) -> in
         rows = []
         for position, ref in enumerate(batch, start=valid):
             tracks = {w: s.wheel_track() for w, s in stored.get(ref.id, {}).items()}
-            state = state.after(tracks, nominal, config)
+            state = state.after(tracks, nominal, config, driven_day=calendar_day(ref.when))
             rows.append((position, ref.id, ref.generation, digests[position], state_to_blob(state)))
         with db.write_session() as session:
             repository.lock_vehicle(session, vehicle_id)
@@ -347,6 +367,19 @@ def _rejudge_chain(db: Database, vehicle_id: int, config: DetectionConfig) -> in
                     settings_key=config.key,
                     position=valid,
                     links=rows,
+                )
+                # Each drive judged on its own starts from the chain's state before it: after
+                # the first of the batch, that state is new.
+                repository.forget_singles(
+                    session,
+                    calibration_id=record.id,
+                    settings_key=config.key,
+                    drive_ids=[ref.id for ref in batch[1:]]
+                    + (
+                        []
+                        if valid + len(batch) >= len(judged.usable)
+                        else [judged.usable[valid + len(batch)].id]
+                    ),
                 )
         if unchanged:
             judged_total += len(batch)
@@ -399,7 +432,10 @@ def _fold(
     nominal = record.learned_nominal()
     for ref in refs:
         state = state.after(
-            {w: s.wheel_track() for w, s in stored.get(ref.id, {}).items()}, nominal, config
+            {w: s.wheel_track() for w, s in stored.get(ref.id, {}).items()},
+            nominal,
+            config,
+            driven_day=calendar_day(ref.when),
         )
     return state
 

@@ -39,6 +39,8 @@ TUNABLE = (
     "min_speed_kmh",
     "fuse_radius",
     "recovered_fraction",
+    "seasonal_rate_hz_per_day",
+    "seasonal_cap_hz",
 )
 
 

@@ -44,6 +44,7 @@ from __future__ import annotations
 import hashlib
 from collections.abc import Mapping, Sequence
 from dataclasses import asdict, dataclass, field
+from datetime import UTC, datetime
 from enum import StrEnum
 from typing import Literal
 
@@ -69,7 +70,7 @@ OK, WARNING, UNKNOWN, UNCALIBRATED = Status.OK, Status.WARNING, Status.UNKNOWN, 
 
 # Bumped whenever `DetectorState.after` or its stored arrays change meaning: every stored state
 # is then judged again (it is part of `DetectionConfig.key`).
-DETECTOR_STATE_VERSION = 1
+DETECTOR_STATE_VERSION = 2  # 2: the seasonal allowance (`DetectorState.seasonal_hz`)
 
 
 @dataclass(frozen=True)
@@ -120,6 +121,14 @@ class DetectionConfig:
     recovered_fraction : float
         A wheel that warned is said to have recovered when both its statistics are below this
         fraction of `threshold` (the evidence has gone; the warning still stands).
+    seasonal_rate_hz_per_day, seasonal_cap_hz : float
+        The absolute test's reference follows the common mode of the drives (all four tires
+        together: temperature over the seasons) by at most this much per calendar day, and
+        this much in all. A season moves it ~1 Hz in 8 weeks (0.02 Hz a day); a slow leak
+        loses 1 psi a day or more (3 %, 0.3 Hz a day), six times the rate allowed, and a leak
+        in one tire moves the common mode by a quarter of that while the relative test sees
+        it whole. The cap keeps the diffusion test's 20 % (2 Hz, all four) warned: 1 Hz
+        followed plus the 0.35 Hz allowance leaves it 0.65 Hz beyond. 0: no following.
     """
 
     common_drift_hz: float = 0.35
@@ -141,6 +150,8 @@ class DetectionConfig:
     min_speed_kmh: float = 30.0
     fuse_radius: bool = True
     recovered_fraction: float = 0.1
+    seasonal_rate_hz_per_day: float = 0.05
+    seasonal_cap_hz: float = 1.0
 
     def __post_init__(self) -> None:
         for name in (
@@ -159,6 +170,9 @@ class DetectionConfig:
             "recovered_fraction",
         ):
             check.positive(getattr(self, name), name)
+        for name in ("seasonal_rate_hz_per_day", "seasonal_cap_hz"):
+            if getattr(self, name) < 0:
+                raise ValueError(f"{name} must be >= 0, got {getattr(self, name)}")
 
     @property
     def key(self) -> str:
@@ -235,6 +249,7 @@ class Assessment:
     driving_s: float
     common_mode_hz: float | None
     threshold: float
+    seasonal_hz: float = 0.0  # the common-mode drift the absolute test follows now
 
 
 def _empty() -> NDArray[np.float64]:
@@ -372,14 +387,27 @@ class DetectorState:
     drives: int = 0
     driving_s: float = 0.0
     wheels: dict[str, WheelState] = field(default_factory=dict)
+    # The common-mode drift the absolute test follows (`DetectionConfig.seasonal_*`), Hz, and
+    # the calendar day (days since 1970) of the drive it last followed; None: none dated yet.
+    seasonal_hz: float = 0.0
+    seasonal_day: float | None = None
 
     def after(
-        self, drive: DriveTracks, nominal: Nominal, config: DetectionConfig | None = None
+        self,
+        drive: DriveTracks,
+        nominal: Nominal,
+        config: DetectionConfig | None = None,
+        *,
+        driven_day: float | None = None,
     ) -> DetectorState:
-        """The state once `drive` (the next drive in time order) has been judged."""
+        """The state once `drive` (the next drive in time order) has been judged. `driven_day`
+        (when it was driven, days since 1970) lets the seasonal allowance follow its common
+        mode; an undated drive leaves the allowance where it is."""
         config = config or DetectionConfig()
         end_s = self.driving_s + max((t.end_s for t in drive.values()), default=0.0)
-        absolute, relative, radius = _drive_steps(drive, nominal, config)
+        absolute, relative, radius = _drive_steps(
+            drive, nominal, config, seasonal_hz=self.seasonal_hz
+        )
 
         def advance(state: CusumState, steps: _DriveSteps | None) -> CusumState:
             if steps is None:
@@ -401,11 +429,52 @@ class DetectorState:
                 relative=advance(old.relative, relative.get(wheel)),
                 radius=old.radius if rad is None else advance(old.radius or CusumState(), rad),
             )
-        return DetectorState(drives=self.drives + 1, driving_s=end_s, wheels=wheels)
+        seasonal_hz, seasonal_day = self._seasonal(absolute, wheels, config, driven_day)
+        return DetectorState(
+            drives=self.drives + 1,
+            driving_s=end_s,
+            wheels=wheels,
+            seasonal_hz=seasonal_hz,
+            seasonal_day=seasonal_day,
+        )
+
+    def _seasonal(
+        self,
+        absolute: Mapping[str, _DriveSteps],
+        wheels: Mapping[str, WheelState],
+        config: DetectionConfig,
+        driven_day: float | None,
+    ) -> tuple[float, float | None]:
+        """The allowance after this drive: toward the drive's common mode (the mean of its
+        wheels' mean deviations), at most `seasonal_rate_hz_per_day` per day since the last
+        drive it followed, within ±`seasonal_cap_hz`. Only a drive of four wheels judged and
+        no warning standing moves it: a loss must never be followed into the allowance."""
+        if driven_day is None or config.seasonal_rate_hz_per_day == 0:
+            return self.seasonal_hz, self.seasonal_day
+        means = [
+            float(np.mean(s.deviation))
+            for s in absolute.values()
+            if s.deviation.size >= config.min_estimates
+        ]
+        warned = any(w.absolute.alarm or w.relative.alarm for w in wheels.values())
+        if len(means) < len(WHEELS) or warned:
+            started = self.seasonal_day if self.seasonal_day is not None else driven_day
+            return self.seasonal_hz, started
+        if self.seasonal_day is None:
+            return self.seasonal_hz, driven_day  # the first dated drive: the clock starts
+        reach = config.seasonal_rate_hz_per_day * max(driven_day - self.seasonal_day, 0.0)
+        move = float(np.clip(np.mean(means) - self.seasonal_hz, -reach, reach))
+        cap = config.seasonal_cap_hz
+        return float(np.clip(self.seasonal_hz + move, -cap, cap)), driven_day
 
     def to_arrays(self) -> dict[str, NDArray]:
         """The state as named arrays (to store it; `from_arrays` reads it back exactly)."""
-        arrays = {"drives": np.array([self.drives, self.driving_s])}
+        arrays = {
+            "drives": np.array([self.drives, self.driving_s]),
+            "seasonal": np.array(
+                [self.seasonal_hz] + ([] if self.seasonal_day is None else [self.seasonal_day])
+            ),
+        }
         for wheel, state in self.wheels.items():
             arrays |= state.absolute.to_arrays(f"{wheel}.absolute")
             arrays |= state.relative.to_arrays(f"{wheel}.relative")
@@ -416,7 +485,8 @@ class DetectorState:
     @classmethod
     def from_arrays(cls, arrays: Mapping[str, NDArray]) -> DetectorState:
         drives, driving_s = arrays["drives"].tolist()
-        present = {name.split(".")[0] for name in arrays if name != "drives"}
+        seasonal = arrays["seasonal"].tolist() if "seasonal" in arrays else [0.0]
+        present = {name.split(".")[0] for name in arrays if name not in ("drives", "seasonal")}
         wheels = {
             wheel: WheelState(
                 absolute=CusumState.from_arrays(arrays, f"{wheel}.absolute"),
@@ -427,7 +497,13 @@ class DetectorState:
             )
             for wheel in sorted(present, key=WHEELS.index)
         }
-        return cls(drives=int(drives), driving_s=driving_s, wheels=wheels)
+        return cls(
+            drives=int(drives),
+            driving_s=driving_s,
+            wheels=wheels,
+            seasonal_hz=seasonal[0],
+            seasonal_day=seasonal[1] if len(seasonal) > 1 else None,
+        )
 
     def assessment(self, nominal: Nominal, config: DetectionConfig | None = None) -> Assessment:
         """The verdict on the driving judged so far."""
@@ -452,7 +528,14 @@ class DetectorState:
             driving_s=round(self.driving_s, 1),
             common_mode_hz=round(float(np.mean(devs)), 3) if devs else None,
             threshold=config.threshold,
+            seasonal_hz=round(self.seasonal_hz, 3),
         )
+
+
+def calendar_day(when: datetime) -> float:
+    """Days since 1970 (UTC; a naive time is UTC): the seasonal allowance's clock."""
+    aware = when.replace(tzinfo=UTC) if when.tzinfo is None else when
+    return aware.timestamp() / 86_400.0
 
 
 def cusum(steps: NDArray[np.float64]) -> NDArray[np.float64]:
@@ -556,9 +639,13 @@ def _drive_steps(
     config: DetectionConfig,
     epsilons: dict[tuple[float, float], tuple[NDArray[np.float64], NDArray[np.float64]]]
     | None = None,
+    *,
+    seasonal_hz: float = 0.0,
 ) -> tuple[dict[str, _DriveSteps], dict[str, _DriveSteps], dict[str, _DriveSteps]]:
     """One drive's steps of each wheel's absolute, (fused) relative and wheel-radius test.
-    `epsilons` keeps eq. (5.2)'s comparison across calls on the same drive."""
+    `epsilons` keeps eq. (5.2)'s comparison across calls on the same drive. The absolute test
+    judges the deviation beyond the `seasonal_hz` it follows; the deviation it reports is
+    from the calibration."""
     weight = 1.0 / config.estimates_per_window
     half_window = config.window_s / 2
     absolute, relative, radius = {}, {}, {}
@@ -569,7 +656,9 @@ def _drive_steps(
             continue
         dev, std, allowance = _deviation(track, cal, nominal.rolling_radius_m, config)
         info_t = track.t_s + half_window  # when the estimate's data is all in
-        step = _llr_step(dev, std, allowance, config.absolute_shift_hz, config, weight)
+        step = _llr_step(
+            dev - seasonal_hz, std, allowance, config.absolute_shift_hz, config, weight
+        )
         absolute[wheel] = _DriveSteps(info_t, step, dev, std**2)
         bins = np.rint((track.t_s - config.block_s / 2) / config.block_s).astype(np.int64)
         grid[wheel] = (bins, dev, std**2)

@@ -259,3 +259,67 @@ def test_bad_configs_and_tracks():
         DetectionConfig(threshold=0.0)
     with pytest.raises(ValueError, match="names must name every drive"):
         learn_nominal([drive(seed=1)], names=[], rolling_radius_m=RADIUS_M)
+
+
+def season(nominal, days, drift_of_day, *, config=None, seconds=300.0, seed=400, every=2.0):
+    """Drives every `every` days for `days`, each with its day's common drift (Hz), folded
+    with their dates as the product folds a vehicle's history: the states after each."""
+    from app.pipeline.detection import DetectorState
+
+    config = config or DetectionConfig()
+    state, states = DetectorState(), []
+    for k, day in enumerate(np.arange(0.0, days, every)):
+        tracks = drive(seed=seed + k, drift=drift_of_day(day), seconds=seconds)
+        state = state.after(tracks, nominal, config, driven_day=20_000.0 + day)
+        states.append(state)
+    return states
+
+
+def test_a_season_of_cold_is_followed_by_the_absolute_test_without_a_warning(nominal):
+    """Issue 24: the common mode drifts -1.0 Hz over 8 weeks (temperature); the day adds
+    ±0.3 Hz. Without following it the absolute test warns all four tires; with it, none."""
+    rng = np.random.default_rng(5)
+    days = rng.uniform(-0.3, 0.3, 60)
+    cold = lambda day: -1.0 * day / 56 + days[int(day)]  # noqa: E731
+
+    def warned(states):
+        last = states[-1].assessment(nominal)
+        return {w for w, v in last.wheels.items() if v.status == WARNING}
+
+    fixed = season(nominal, 56, cold, config=DetectionConfig(seasonal_rate_hz_per_day=0))
+    assert warned(fixed) == set(WHEELS), "a reference that stays put warns the whole car"
+    followed = season(nominal, 56, cold)
+    assert warned(followed) == set(), [s.seasonal_hz for s in followed]
+    final = followed[-1].seasonal_hz
+    assert -1.0 <= final < -0.6, f"the allowance followed most of the season: {final}"
+    steps = np.diff([0.0] + [s.seasonal_hz for s in followed])
+    assert np.all(np.abs(steps) <= 0.05 * 2 + 1e-9), "never faster than 0.05 Hz a day"
+    again = type(followed[-1]).from_arrays(followed[-1].to_arrays())
+    assert (again.seasonal_hz, again.seasonal_day) == (final, followed[-1].seasonal_day)
+
+
+def test_a_loss_of_all_four_faster_than_a_season_is_warned_and_never_followed(nominal):
+    """A slow leak of all four (0.3 Hz, 3 % a day: six times the allowed rate) is warned
+    before 20 % is lost; once warned the allowance stops where it was."""
+    states = season(nominal, 20, lambda day: -0.3 * day, every=1.0)
+    first = next(k for k, s in enumerate(states) if s.assessment(nominal).status == WARNING)
+    lost_hz = 0.3 * first
+    # Followed at 0.05 Hz a day, it warns as the fixed reference would (~0.35 Hz allowance plus
+    # the day's step); a rate of 0.5 Hz a day would follow it to 1.8 Hz (18 %) first.
+    assert lost_hz <= 1.2, f"warned at {lost_hz:.1f} Hz (20 % is 2 Hz)"
+    after = [s.seasonal_hz for s in states[first:]]
+    assert after == [after[0]] * len(after), "a standing warning freezes the allowance"
+    assert after[0] > -0.05 * first - 1e-9
+
+
+def test_the_allowance_never_passes_its_cap_and_an_undated_drive_leaves_it(nominal):
+    """Weeks at -2 Hz (the diffusion test's 20 %, reached slower than the rate): the
+    allowance stops at 1 Hz, so the rest of the loss still warns."""
+    states = season(nominal, 120, lambda day: max(-2.0, -0.04 * day))
+    assert min(s.seasonal_hz for s in states) >= -1.0 - 1e-12
+    assert states[-1].assessment(nominal).status == WARNING, "1 Hz beyond the cap warns"
+    undated = states[10].after(drive(seed=999, drift=-0.5), nominal, DetectionConfig())
+    assert (undated.seasonal_hz, undated.seasonal_day) == (
+        states[10].seasonal_hz,
+        states[10].seasonal_day,
+    )

@@ -21,7 +21,7 @@ from app.core.config import Settings
 from app.core.db import Database
 from app.judgements import repository as stored
 from app.judgements import service as judgements
-from app.pipeline.detection import DetectorState
+from app.pipeline.detection import DetectorState, calendar_day
 from app.pipeline.scenarios import CALIBRATION, VEHICLES, Scenario
 from tests.service.conftest import settled_status, wait_for
 from tests.service.drive_files import scenario_parquet, vehicle_body
@@ -77,6 +77,7 @@ def assert_stored_equals_fresh(api, db, vehicle_id, what):
             {w: s.wheel_track() for w, s in tracks[ref.id].items()},
             record.learned_nominal(),
             judgements.DETECTION,
+            driven_day=calendar_day(ref.when),  # the seasonal allowance's clock
         )
     _assert_singles_equal_fresh(api, db, vehicle_id, what)
     want, got = folded.to_arrays(), last.to_arrays()
