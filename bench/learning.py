@@ -380,25 +380,13 @@ def main(argv: Sequence[str] | None = None) -> int:
         scenarios_s = time.perf_counter() - started
         fleet_rows, totals = fleet_season(api, args.fleet_hours)
     elapsed = time.perf_counter() - started
-    lines = [
-        "# Calibration without driver input",
+    fleet = [
+        "## 20 hours of a test fleet's autumn"
+        if not args.only_fleet
+        else "# A test fleet's autumn",
         "",
-        "`python -m bench.learning`: issue 24's scenarios on a running server, "
-        f"{scenarios_s:.0f} s. "
-        "Each is a fresh simulated V70 (nominals FL 45.2, FR 44.9, RL 45.5, RR 45.0 Hz) "
-        "calibrated from one 5-minute nominal drive, then 5-minute drives (50-110 km/h) as "
-        "its history goes; every figure is read from the REST API.",
-        "",
-        "| scenario | changes found | learned / proposed after | false warnings | and then |",
-        "|---|---|---|---|---|",
-        *(f"| {' | '.join(row)} |" for row in rows),
-        "",
-        "A swap of tires whose nominals differ by less than the day-to-day scatter of one wheel "
-        "against the others (0.08 Hz a drive) cannot be seen, and cannot warn either: "
-        "FL and RR are 0.2 Hz apart on this car.",
-        "",
-        "## 20 hours of a test fleet's autumn",
-        "",
+        f"`python -m bench.learning{' --only-fleet' if args.only_fleet else ''}"
+        f"{'' if args.fleet_hours == 20 else f' --fleet-hours {args.fleet_hours:g}'}`: "
         f"{totals['drives']} drives, {totals['hours']:.1f} h of driving, on 3 vehicles over "
         f"{SEASON_DAYS:.0f} days ({elapsed - scenarios_s:.0f} s): every tire at nominal pressure, "
         f"the common mode drifting {SEASON_HZ:+.1f} Hz by the last day (the season) plus a "
@@ -416,6 +404,28 @@ def main(argv: Sequence[str] | None = None) -> int:
         "The allowance at the end is the last record's: a record learned after new tires "
         "starts its own, with the season in its nominals.",
         "",
+    ]
+    if args.only_fleet:
+        emit("\n".join(fleet), args.output)
+        return 0
+    lines = [
+        "# Calibration without driver input",
+        "",
+        "`python -m bench.learning`: issue 24's scenarios on a running server, "
+        f"{scenarios_s:.0f} s. "
+        "Each is a fresh simulated V70 (nominals FL 45.2, FR 44.9, RL 45.5, RR 45.0 Hz) "
+        "calibrated from one 5-minute nominal drive, then 5-minute drives (50-110 km/h) as "
+        "its history goes; every figure is read from the REST API.",
+        "",
+        "| scenario | changes found | learned / proposed after | false warnings | and then |",
+        "|---|---|---|---|---|",
+        *(f"| {' | '.join(row)} |" for row in rows),
+        "",
+        "A swap of tires whose nominals differ by less than the day-to-day scatter of one wheel "
+        "against the others (0.08 Hz a drive) cannot be seen, and cannot warn either: "
+        "FL and RR are 0.2 Hz apart on this car.",
+        "",
+        *fleet,
     ]
     emit("\n".join(lines), args.output)
     return 0
