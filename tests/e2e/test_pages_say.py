@@ -4,15 +4,13 @@ widths, measured in the browser."""
 
 from __future__ import annotations
 
-import subprocess
-import sys
 from collections.abc import Iterator
 
 import pytest
 
 from bench.localserver import wait_for_js
 from tests.e2e.conftest import SCREENSHOTS, open_page
-from tests.service.conftest import REPO, Service, make_service
+from tests.service.conftest import Service, make_service
 
 # The boxes of a plot's parts, in page pixels: [left, top, right, bottom].
 BOXES = """(id) => {
@@ -46,14 +44,7 @@ def inside(a: list[float], b: list[float]) -> bool:
 def demo(tmp_path_factory) -> Iterator[tuple[Service, dict[str, int]]]:
     """The demo fleet, seeded by its own command, served; its drives by label."""
     svc = make_service(tmp_path_factory.mktemp("demo"))
-    subprocess.run(
-        [sys.executable, "-m", "app", "demo"],
-        cwd=REPO,
-        env=svc.env,
-        check=True,
-        capture_output=True,
-        timeout=600,
-    )
+    svc.command("demo")
     svc.start_server()
     with svc.client() as api:
         drives = {d["label"]: d["id"] for d in api.get("/api/drives?limit=1000").json()}

@@ -80,6 +80,18 @@ class Service:
             assert made.status_code == 201, made.text
             return made.json()["token"]
 
+    def command(self, *args: str, timeout: float = 600) -> subprocess.CompletedProcess:
+        """`python -m app ARGS...` in this service's environment, to its end (checked)."""
+        return subprocess.run(
+            [sys.executable, "-m", "app", *args],
+            cwd=REPO,
+            env=self.env,
+            check=True,
+            capture_output=True,
+            text=True,
+            timeout=timeout,
+        )
+
     def start_server(self, *, worker: bool = True, healthy: bool = True) -> None:
         """Start `serve` and wait until /healthz says ok (`healthy=False`: until it answers at
         all, for a server started on a fault)."""

@@ -21,15 +21,7 @@ pytestmark = pytest.mark.service
 @pytest.mark.parametrize("backend", [SQLITE], indirect=True)
 def test_demo_fleet_is_calibrated_and_warns_where_a_tire_is_soft(fresh_service):
     for _ in range(2):
-        again = subprocess.run(
-            [sys.executable, "-m", "app", "demo"],
-            cwd=REPO,
-            env=fresh_service.env,
-            check=True,
-            capture_output=True,
-            text=True,
-            timeout=600,
-        )
+        again = fresh_service.command("demo")
     assert "demo fleet stored: 17 drives, processed and calibrated" in again.stdout
     fresh_service.start_server()
     with fresh_service.client() as api:
@@ -135,14 +127,7 @@ def test_load_test_finds_no_errors_losses_or_duplicates():
 
 def test_migrations_are_idempotent_and_match_the_models(fresh_service, backend):
     for _ in range(2):
-        subprocess.run(
-            [sys.executable, "-m", "app", "migrate"],
-            cwd=REPO,
-            env=fresh_service.env,
-            check=True,
-            capture_output=True,
-            timeout=120,
-        )
+        fresh_service.command("migrate", timeout=120)
     on_sqlite = (fresh_service.data_dir / "tpms.sqlite3").exists()
     assert on_sqlite == (backend == SQLITE), "the schema is where TPMS_DATABASE_URL says"
     # alembic check fails if the models hold anything the migrations do not create.
