@@ -72,9 +72,9 @@ class History:
         self.settle()
         return drive_id
 
-    def reset(self) -> None:
-        """The reset button, pressed after the last drive (its drives are dated)."""
-        since = DAY0 + timedelta(days=self.drives, hours=12)
+    def reset(self, since: datetime | None = None) -> None:
+        """The reset button, pressed after the last drive (its drives are dated), or `since`."""
+        since = since or DAY0 + timedelta(days=self.drives, hours=12)
         self.api.post(
             f"/api/vehicles/{self.vehicle_id}/reset", json={"since": since.isoformat()}
         ).raise_for_status()
@@ -271,7 +271,9 @@ V40 = VEHICLES[1]
 V70_B = V70.with_tires(shifts_hz={"FL": -0.4, "FR": -0.3, "RL": -0.6, "RR": -0.2})
 
 
-def fleet_season(api: httpx.Client, hours: float) -> tuple[list[list[str]], dict[str, Any]]:
+def fleet_season(
+    api: httpx.Client, hours: float, *, press_reset: bool = True
+) -> tuple[list[list[str]], dict[str, Any]]:
     """Every drive judged as the product judges it; a false warning is any wheel a drive's own
     assessment or its vehicle's status warns (no tire is ever low here). A proposed swap is
     applied, as the engineer's click would."""
@@ -308,6 +310,10 @@ def fleet_season(api: httpx.Client, hours: float) -> tuple[list[list[str]], dict
                     if shifts is None
                     else tires.with_tires(shifts_hz=shifts)
                 )
+                if press_reset and shifts is not None and max(shifts.values()) < 0:
+                    # A set lower on all four reads as all four losing air, which must warn
+                    # (the diffusion test): the workshop presses reset, as in a car.
+                    h.reset(DAY0 + timedelta(days=day, minutes=-1))
             drift = SEASON_HZ * day / SEASON_DAYS + float(rng.uniform(-0.3, 0.3))
             scenario = replace(FIVE_MIN, name=f"day {day:.1f}", drift_hz=drift)
             drive_id = h.drive(tires, scenario, 1000 * (c + 1) + k, DAY0 + timedelta(days=day))
@@ -352,6 +358,9 @@ def main(argv: Sequence[str] | None = None) -> int:
     parser.add_argument("--output")
     parser.add_argument("--fleet-hours", type=float, default=20.0, help="the long run's driving")
     parser.add_argument("--only-fleet", action="store_true", help="the long run alone")
+    parser.add_argument(
+        "--no-reset", action="store_true", help="nobody presses reset after a lower set"
+    )
     args = parser.parse_args(argv)
     started = time.perf_counter()
     with (
@@ -378,7 +387,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                 reset_then_leak(api),
             ]
         scenarios_s = time.perf_counter() - started
-        fleet_rows, totals = fleet_season(api, args.fleet_hours)
+        fleet_rows, totals = fleet_season(api, args.fleet_hours, press_reset=not args.no_reset)
     elapsed = time.perf_counter() - started
     fleet = [
         "## 20 hours of a test fleet's autumn"
@@ -392,7 +401,13 @@ def main(argv: Sequence[str] | None = None) -> int:
         f"the common mode drifting {SEASON_HZ:+.1f} Hz by the last day (the season) plus a "
         "uniform ±0.3 Hz each drive (the day), while the fleet has its tires changed three "
         "times and swapped twice. A false warning is a drive whose own assessment, or whose "
-        "vehicle's status after it, warns any wheel. Proposed swaps are applied as they appear.",
+        "vehicle's status after it, warns any wheel. Proposed swaps are applied as they appear; "
+        + (
+            "nobody presses reset."
+            if args.no_reset
+            else "after a set lower on all four the workshop presses reset (without it, such a "
+            "set reads as all four tires losing air, and warns: `--no-reset`)."
+        ),
         "",
         f"**False warnings: {totals['false']}** (goal 0).",
         "",
