@@ -204,7 +204,10 @@ def series_response(
     if fmt == "json":
         # Arrays as they are; no validation pass.
         return ArrayJSONResponse({"wheels": wheels, "decimated": decimated})
-    columns = sorted({k for series in wheels.values() for k in series if k != "t_s"})
+    columns = sorted(
+        {k for series in wheels.values() for k in series if k != "t_s"},
+        key=lambda k: CSV_NAMES.get(k, k),
+    )
     lines = [",".join(["wheel", "t_s", *(CSV_NAMES.get(c, c) for c in columns)])]
     for wheel, series in wheels.items():
         as_lists = {k: np.asarray(v).tolist() for k, v in series.items()}
