@@ -5,8 +5,8 @@ from __future__ import annotations
 from collections.abc import Sequence
 from dataclasses import dataclass
 
-from sqlalchemy import delete, func, select
-from sqlalchemy.orm import Session
+from sqlalchemy import and_, delete, func, select
+from sqlalchemy.orm import Session, aliased
 
 from app.judgements.models import DriveJudgement, SingleJudgement
 from app.vehicles.models import Vehicle
@@ -82,6 +82,32 @@ def last_links(
         )
     )
     return {cid: (ChainLink(*link), digest) for cid, *link, digest in rows}
+
+
+def links_before(
+    session: Session, calibration_id: int, settings_key: str, drive_ids: Sequence[int]
+) -> dict[int, ChainLink]:
+    """Per drive of the chain: the row just before it (a drive first in it has none). One
+    query on the chain's (calibration, settings, position) key: the few rows asked for, not
+    the whole history."""
+    here, before = aliased(DriveJudgement), aliased(DriveJudgement)
+    rows = session.execute(
+        select(here.drive_id, before.id, before.position, before.drive_id, before.drive_generation)
+        .join(
+            before,
+            and_(
+                before.calibration_id == here.calibration_id,
+                before.settings_key == here.settings_key,
+                before.position == here.position - 1,
+            ),
+        )
+        .where(
+            here.calibration_id == calibration_id,
+            here.settings_key == settings_key,
+            here.drive_id.in_(list(drive_ids)),
+        )
+    )
+    return {drive_id: ChainLink(*link) for drive_id, *link in rows}
 
 
 def state_of(session: Session, link: ChainLink) -> bytes | None:

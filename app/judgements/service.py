@@ -253,9 +253,7 @@ def seasonal_before(
     """The seasonal allowance the vehicle's chain had reached just before each of these drives
     (those in it after its first): a drive judged on its own is judged with it, so its page
     does not warn of a season the vehicle's status follows."""
-    links = repository.chain(session, calibration_id, settings_key)
-    position = {link.drive_id: i for i, link in enumerate(links)}
-    before = {d: links[position[d] - 1] for d in drive_ids if position.get(d, 0) > 0}
+    before = repository.links_before(session, calibration_id, settings_key, drive_ids)
     blobs = repository.states_of(session, list(before.values()))
     return {
         d: state_from_blob(blobs[link.id]).seasonal_hz
