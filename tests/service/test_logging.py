@@ -1,6 +1,8 @@
 """One log format for every process the service runs, with the drive on every worker line."""
 
 import re
+import time
+from pathlib import Path
 
 from tests.service.conftest import wait_for
 from tests.service.drive_files import parquet_bytes, simulated, v70
@@ -9,6 +11,19 @@ LINE = re.compile(
     r"^\d{4}-\d\d-\d\d \d\d:\d\d:\d\d,\d{3} (?P<pid>\d+) "
     r"(?P<level>DEBUG|INFO|WARNING|ERROR|CRITICAL) (?P<logger>\S+?)(?: drive=(?P<drive>\d+))?: "
 )
+
+
+def _wait_for_lines(log: Path, drive_ids: list[int], timeout_s: float = 30.0) -> None:
+    deadline = time.monotonic() + timeout_s
+    while time.monotonic() < deadline:
+        logged = {
+            m["drive"]
+            for line in log.read_text().splitlines()
+            if (m := LINE.match(line)) and m["logger"] == "app.worker.runner"
+        }
+        if all(str(drive_id) in logged for drive_id in drive_ids):
+            return
+        time.sleep(0.1)
 
 
 def test_web_worker_and_job_lines_share_one_format_and_worker_lines_name_their_drive(
@@ -29,6 +44,10 @@ def test_web_worker_and_job_lines_share_one_format_and_worker_lines_name_their_d
             drive_ids.append(response.json()["id"])
         for drive_id in drive_ids:
             assert wait_for(api, drive_id)["status"] == "done"
+    # A drive reads "done" once its results are committed; the runner logs it after the
+    # vehicle's judgement is brought up to date. Stopping at once raced that line (a CI run
+    # lost drive 2's line to the SIGTERM).
+    _wait_for_lines(fresh_service.data_dir / "server.log", drive_ids)
     fresh_service.stop()
     lines = (fresh_service.data_dir / "server.log").read_text().splitlines()
     # A record may span lines (a traceback, huey's list of tasks); its first line is the header.
