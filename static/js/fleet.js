@@ -1,6 +1,6 @@
 import { api, apiPage, BASIS, el, fmt, formMessage, setMain, statusBadge, VEHICLE_LABELS, VEHICLE_LIMITS, VERDICT, WHEELS,
   when } from "./util.js";
-import { wheelChips } from "./pressure.js";
+import { basisLine, wheelChips } from "./pressure.js";
 
 // One request per page of vehicles, whatever the fleet's size (GET /api/fleet).
 const PAGE = 100;
@@ -93,16 +93,9 @@ function tireChips(status) {
   if (!status.drive_ids.length && status.basis !== BASIS.calibration) {
     return [el("span", { class: "muted" }, "no processed drive yet"), ...learning];
   }
-  // Without a calibration: the latest drive whose wheels could be compared, and when it was.
-  const evidence = status.drive_ids.length ? status.drive_ids[status.drive_ids.length - 1] : null;
-  const on = evidence ? [" on ", el("a", { href: `/drives/${evidence}` }, `drive ${evidence}`),
-    status.evidence_at ? ` of ${when(status.evidence_at)}` : ""] : [];
-  const basis = status.basis === BASIS.calibration
-    ? [`vs calibration #${status.calibration_id}, ${status.drive_ids.length} drive(s) since`]
-    : [status.learning ? "while learning: wheels vs each other" : "not calibrated: wheels vs each other", ...on];
   const rejudging = status.rejudging_drives
     ? [el("div", { class: "muted rejudging" }, `re-judging ${status.rejudging_drives} drive(s)…`)] : [];
-  return [...wheelChips(status), el("div", { class: "muted" }, ...basis), ...raisedLines(status),
+  return [...wheelChips(status), el("div", { class: "muted" }, ...basisLine(status)), ...raisedLines(status),
     ...learning, ...rejudging];
 }
 

@@ -1,7 +1,7 @@
 // How the pages show the server's verdict on a tire (GET /api/drives/{id}/assessment,
 // /api/vehicles/{id}/status): in words and colour. The verdict, its reasons and its summary are
 // the server's (app/pipeline/judgement.py); nothing here judges.
-import { BASIS, el, fmt, WHEELS } from "./util.js";
+import { BASIS, el, fmt, when, WHEELS } from "./util.js";
 
 // The assessment statuses, as the API names them, and what the pages call them.
 export const STATE_TEXT = { ok: "ok", warning: "low", unknown: "unknown", uncalibrated: "not calibrated" };
@@ -18,6 +18,18 @@ export function chipParts(wheel, verdict) {
 export function wheelChip(wheel, verdict) {
   const { state, text, title } = chipParts(wheel, verdict);
   return el("span", { class: `chip state-${state}`, title, "data-wheel": wheel, "data-state": state }, text);
+}
+
+// What a vehicle's verdict was judged against: its calibration and the drives since, or (without
+// one, or while learning) its wheels against each other on its latest comparable drive.
+export function basisLine(status) {
+  if (status.basis === BASIS.calibration) {
+    return [`vs calibration #${status.calibration_id}, ${status.drive_ids.length} drive(s) since`];
+  }
+  const evidence = status.drive_ids.length ? status.drive_ids[status.drive_ids.length - 1] : null;
+  const on = evidence ? [" on ", el("a", { href: `/drives/${evidence}` }, `drive ${evidence}`),
+    status.evidence_at ? ` of ${when(status.evidence_at)}` : ""] : [];
+  return [status.learning ? "while learning: wheels vs each other" : "not calibrated: wheels vs each other", ...on];
 }
 
 export function wheelChips(assessment) {

@@ -1,5 +1,5 @@
 import { api, CAMPAIGN_NAME_MAX_CHARS, CHANGE_STATUS, apiPage, BASIS, el, fmt, plot, plotText, setMain, STATUS, statusBadge, WHEELS, when } from "./util.js";
-import { calibrateHint, verdictTable, wheelChip } from "./pressure.js";
+import { basisLine, calibrateHint, verdictTable, wheelChip } from "./pressure.js";
 import { vehicleEditor } from "./manage.js";
 import { uploadBox } from "./upload.js";
 import { historyPanel } from "./history.js";
@@ -85,11 +85,18 @@ export async function vehiclePage(vehicleId) {
 
   async function renderStatus() {
     const status = await api(`/api/vehicles/${vehicleId}/status`);
-    const parts = [el("b", {}, "Tire pressure since the calibration"),
-      status.basis === BASIS.calibration
+    const calibrated = status.basis === BASIS.calibration;
+    const parts = [el("b", {}, calibrated ? "Tire pressure since the calibration" : "Tire pressure, wheels against each other"),
+      calibrated
         ? el("p", { class: `summary state-${status.status}`, id: "vehicle-summary" }, status.summary)
         : el("p", { class: "summary state-uncalibrated", id: "vehicle-summary" }, calibrateHint())];
-    if (status.basis === BASIS.calibration) {
+    // Without a calibration (or while learning) the server still compares the wheels of the
+    // latest drive that allows it, as the fleet page shows: a puncture is not hidden here.
+    if (!calibrated && status.drive_ids.length) {
+      parts.push(verdictTable(status, { driveLinks: true }),
+        el("p", { class: "muted", id: "vehicle-basis" }, ...basisLine(status)));
+    }
+    if (calibrated) {
       parts.push(verdictTable(status, { driveLinks: true }),
         el("p", { class: "muted" }, `Judged as one drive: ${status.drive_ids.length} drive(s) recorded after `,
           `the calibration's drives, in time order (${fmt(status.driving_s / 60, 0)} min of driving)`,

@@ -205,6 +205,7 @@ def test_a_zoom_reset_lines_the_time_panels_up_again(demo, page):
 SHOTS = {
     "fleet": "/",
     "vehicle": "/vehicles/{vehicle:Volvo V70 #1}",
+    "vehicle-not-calibrated": "/vehicles/{vehicle:Volvo V40 #4 (not calibrated)}",
     "drive-all-four-low": "/drives/{all four at 80 %}",
     "drive-with-a-stop": "/drives/{nominal, city with a stop}",
     "drive-crawl": "/drives/{stop and go in a car park, FL and RR only}",
@@ -258,6 +259,16 @@ def test_the_fleet_keeps_an_uncalibrated_low_tire_and_says_why_a_warning_stays(d
     text = raised.inner_text()
     assert text.startswith(f"RL low since drive {ids['RL at 80 %']},"), text
     assert "calibrated again" in page.locator(f"#fleet tr[data-vehicle='{v70}']").inner_text()
+    # Its own page said only "not calibrated yet": the same per-wheel verdict, and its drive.
+    open_page(page, svc.url + f"/vehicles/{v40}")
+    page.wait_for_selector("#vehicle-status tr[data-wheel]")
+    shown = {
+        r.get_attribute("data-wheel"): r.locator(".chip").get_attribute("data-state")
+        for r in page.locator("#vehicle-status tr[data-wheel]").all()
+    }
+    assert shown == {w: v["status"] for w, v in status["wheels"].items()}, shown
+    basis = page.inner_text("#vehicle-basis")
+    assert f"not calibrated: wheels vs each other on drive {ids['FL at 75 %']}" in basis, basis
 
 
 def test_times_are_shown_and_taken_on_the_browsers_clock_and_stored_in_utc(demo, browser):
