@@ -250,13 +250,20 @@ def reset_then_leak(api: httpx.Client) -> list[str]:
     drive_id = h.drive(V70, leak, 61)
     learned = [r for r in h.records() if r["source"] == "auto"]
     warned = h.warned(drive_id)
+    at_s = warned.get("RR")
+    start_s, end_s = leak.loss_s or (0.0, 0.0)
+    lost_pct = (
+        None if at_s is None else 40.0 * min(1.0, max(0.0, at_s - start_s) / (end_s - start_s))
+    )
     return [
         "reset, then RR leaks 100 -> 60 % over 20 min during learning",
         ", ".join(sorted({c["kind"] for c in h.changes()})) or "none",
         f"learned from {learned[0]['drive_ids']}" if learned else "never learned",
         "-",
-        f"RR warned: {'RR' in warned} (wheel against wheel judges a drive as a whole: no time "
-        "within it, so 'before 20 % lost' cannot be said; see the note)",
+        "RR not warned"
+        if at_s is None
+        else f"RR warned {at_s:.0f} s into the drive, {lost_pct:.0f} % lost (goal: before 20 %); "
+        "wheel against wheel times a warning by the wheel's mean so far",
     ]
 
 
@@ -318,7 +325,11 @@ def fleet_season(
             scenario = replace(FIVE_MIN, name=f"day {day:.1f}", drift_hz=drift)
             drive_id = h.drive(tires, scenario, 1000 * (c + 1) + k, DAY0 + timedelta(days=day))
             for change in h.changes():
-                label = f"{change['kind']} on drive {change['drive_id']}"
+                label = (  # a reset is pressed between drives: it belongs to none
+                    f"reset from {change['evidence']['since'][:10]}"
+                    if change["drive_id"] is None
+                    else f"{change['kind']} on drive {change['drive_id']}"
+                )
                 if label not in found:
                     found.append(label)
                 if change["kind"] == "swap" and change["status"] == "proposed":

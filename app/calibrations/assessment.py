@@ -50,7 +50,6 @@ from app.pipeline.judgement import (
     Judgement,
     WheelJudgement,
     judge_state,
-    judge_wheels_against_each_other,
     nothing_to_judge,
 )
 from app.pipeline.nominal import Nominal
@@ -67,7 +66,7 @@ def drive_assessment(*, db: Database, drive_id: int) -> AssessmentRead:
         vehicle = vehicles.get(session=session, vehicle_id=drive.vehicle_id)
         record = repository.active(session, vehicle.id)
         if record is None:
-            return _read(_wheel_against_wheel(drive), None, [drive.id])
+            return _read(_wheel_against_wheel(session, drive), None, [drive.id])
         active = detection_settings.active(session, vehicle.id)
         result = _against(session, record, vehicle, [drive], cumulative=False, active=active)
         swaps = repository.proposed_swaps(session, [vehicle.id]).get(vehicle.id, [])
@@ -143,16 +142,22 @@ def _statuses(
     latest_drives = drives_repository.get_many(
         session, [d for v_id, d in latest.items() if v_id not in evidence]
     )
+    shown = {
+        v_id: drive
+        for v_id in uncalibrated
+        if (drive := evidence.get(v_id) or latest_drives.get(latest.get(v_id, -1))) is not None
+    }
+    against = judgements.against_each_other(session, list(shown.values()))
     out = {}
     for vehicle in of:
         record = records.get(vehicle.id)
         if record is None:
-            drive = evidence.get(vehicle.id) or latest_drives.get(latest.get(vehicle.id, -1))
+            drive = shown.get(vehicle.id)
             if drive is None:
                 why = "no processed drive yet"
                 out[vehicle.id] = _read(nothing_to_judge(calibrated=False, why=why), None, [])
                 continue
-            result = _read(_wheel_against_wheel(drive), None, [drive.id])
+            result = _read(against[drive.id], None, [drive.id])
             result.evidence_at = drive.started_at or drive.created_at
             result.notes.insert(0, NO_CALIBRATION)
             later = [r.id for r in refs[vehicle.id] if r.status == DriveStatus.done]
@@ -343,7 +348,8 @@ def vehicle_drive_assessments(
         done = [d for d in page if d.status == DriveStatus.done]
         record = repository.active(session, vehicle_id)
         if record is None:
-            return {d.id: _read(_wheel_against_wheel(d), None, [d.id]) for d in done}, total
+            against = judgements.against_each_other(session, done)
+            return {d.id: _read(against[d.id], None, [d.id]) for d in done}, total
         refs = [
             DriveRef(
                 d.id, d.started_at or d.created_at, d.status, not d.warnings, d.claim_generation
@@ -383,9 +389,8 @@ def vehicle_drive_assessments(
     return verdicts, total
 
 
-def _wheel_against_wheel(drive: Drive) -> Judgement:
-    means = {w.wheel: w.resonance_hz_mean for w in drive.wheels}
-    return judge_wheels_against_each_other(means, spec_fits=not drive.warnings)
+def _wheel_against_wheel(session: Session, drive: Drive) -> Judgement:
+    return judgements.against_each_other(session, [drive])[drive.id]
 
 
 def _against(
@@ -483,11 +488,12 @@ def _read(
     record: Calibration | None,
     drive_ids: list[int],
     *,
-    alarm_ids: Sequence[int] = (),
+    alarm_ids: Sequence[int] | None = None,
 ) -> AssessmentRead:
+    """`alarm_ids`: the drives an alarm's index counts in (default `drive_ids`)."""
     wheels = {}
     for wheel, verdict in judgement.wheels.items():
-        warning = _alarm(verdict.warning, alarm_ids)
+        warning = _alarm(verdict.warning, drive_ids if alarm_ids is None else alarm_ids)
         wheels[wheel] = WheelAssessment(
             status=verdict.status,
             deviation_hz=verdict.deviation_hz,

@@ -41,7 +41,7 @@ from app.judgements import service as judgements
 from app.judgements import settings as detection_settings
 from app.markers import repository as markers
 from app.pipeline.detection import WARNING, DetectionConfig, DetectorState, first_warnings_s
-from app.pipeline.judgement import judge_state, judge_wheels_against_each_other
+from app.pipeline.judgement import judge_state
 from app.pipeline.nominal import Nominal
 from app.pipeline.outcomes import (
     DrivingClock,
@@ -211,8 +211,7 @@ def _warnings(
     for vehicle_id, its in by_vehicle.items():
         record = records.get(vehicle_id)
         if record is None:
-            for drive in its:
-                out[drive.id] = _wheel_against_wheel(drive)
+            out |= _wheels_against_each_other(session, its)
             continue
         refs = [
             DriveRef(d.id, d.started_at or d.created_at, d.status, True, d.claim_generation)
@@ -383,15 +382,15 @@ def operating_curve(
         calibrated = [d for d in loaded.done if d.vehicle_id in loaded.records]
         tracks = drives.stored_results(session, [d.id for d in calibrated])
         limits = [(p.name, p.time_limit_s) for p in repository.procedures(session)]
+        uncalibrated = _wheels_against_each_other(
+            session, [d for d in loaded.done if d.vehicle_id not in loaded.records]
+        )
     settings = list(settings or grid(fleet))
     # What each drive's tracks are, once; and the verdicts that do not depend on the settings.
     drive_tracks = {
         d.id: {w: s.wheel_track() for w, s in tracks.get(d.id, {}).items()} for d in calibrated
     }
     nominals = {vid: record.learned_nominal() for vid, record in loaded.records.items()}
-    uncalibrated = {
-        d.id: _wheel_against_wheel(d) for d in loaded.done if d.vehicle_id not in loaded.records
-    }
     # Each drive's warnings under every setting at once: its settings-free evidence is
     # worked out once (pipeline.detection.first_warnings_s).
     configs = [config for _, _, config in settings]
@@ -424,10 +423,16 @@ def operating_curve(
     return points, limits
 
 
-def _wheel_against_wheel(drive: Drive) -> dict[str, float | None]:
-    means = {w.wheel: w.resonance_hz_mean for w in drive.wheels}
-    verdict = judge_wheels_against_each_other(means, spec_fits=True)
+def _wheels_against_each_other(
+    session: Session, done: Sequence[Drive]
+) -> dict[int, dict[str, float | None]]:
+    """When each wheel of these drives (of vehicles without a calibration) first stood out
+    against the others, seconds into its drive."""
+    verdicts = judgements.against_each_other(session, done)
     return {
-        w: (drive.duration_s or 0.0) if v.status == WARNING else None
-        for w, v in verdict.wheels.items()
+        drive_id: {
+            w: None if v.status != WARNING or v.warning is None else v.warning.at_s
+            for w, v in verdict.wheels.items()
+        }
+        for drive_id, verdict in verdicts.items()
     }

@@ -34,11 +34,16 @@ from app.calibrations import repository as calibrations
 from app.calibrations.models import Calibration
 from app.core.db import Database
 from app.drives import repository as drives
-from app.drives.models import DriveStatus
+from app.drives.models import Drive, DriveStatus
 from app.drives.repository import DriveRef
 from app.judgements import repository, settings
 from app.judgements.repository import ChainLink
 from app.pipeline.detection import DetectionConfig, DetectorState, calendar_day
+from app.pipeline.judgement import (
+    Judgement,
+    judge_wheels_against_each_other,
+    time_relative_warnings,
+)
 
 log = logging.getLogger(__name__)
 
@@ -440,3 +445,24 @@ def _fold(
 
 def _order(ref: DriveRef) -> tuple[datetime, int]:
     return (ref.when, ref.id)
+
+
+def against_each_other(session: Session, done: Sequence[Drive]) -> dict[int, Judgement]:
+    """Each drive's wheels against each other (a vehicle without a calibration, or learning),
+    from their means; a warning is timed within its drive from the wheels' tracks, which are
+    read (one query) only for the drives that warn."""
+    verdicts = {
+        d.id: judge_wheels_against_each_other(
+            {w.wheel: w.resonance_hz_mean for w in d.wheels}, spec_fits=not d.warnings
+        )
+        for d in done
+    }
+    warned = [drive_id for drive_id, v in verdicts.items() if v.low_wheels]
+    stored = drives.stored_results(session, warned) if warned else {}
+    for drive_id in warned:
+        tracks = {
+            wheel: (part.track.resonance_t_s, part.track.resonance_hz)
+            for wheel, part in stored.get(drive_id, {}).items()
+        }
+        verdicts[drive_id] = time_relative_warnings(verdicts[drive_id], tracks)
+    return verdicts

@@ -13,8 +13,9 @@ result and the pages only display it.
 
 from __future__ import annotations
 
+import warnings
 from collections.abc import Mapping, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from enum import StrEnum
 
 import numpy as np
@@ -209,6 +210,69 @@ def judge_wheels_against_each_other(
             "all four would not show)."
         )
     return Judgement(status, Basis.OTHER_WHEELS, summary, wheels, notes)
+
+
+def time_relative_warnings(
+    judgement: Judgement, tracks_hz: Mapping[str, tuple[np.ndarray, np.ndarray]]
+) -> Judgement:
+    """`judgement` (against the other wheels) with a time for each warning: the first moment
+    the wheel's mean resonance so far sat more than `RELATIVE_LOW_HZ` below the median of the
+    other wheels' means so far, as a display in the car showing the drive's verdict as it goes
+    would have warned.
+
+    Parameters
+    ----------
+    judgement : Judgement
+        From `judge_wheels_against_each_other` on the same drive's means.
+    tracks_hz : dict wheel -> (t_s, resonance_hz)
+        Each wheel's resonance track (window centres in s, Hz), as its mean was taken from.
+
+    The means so far equal the drive's means at the drive's last estimate, where the drive's
+    verdict was taken, so every warning gets a time at or before it.
+
+    Examples
+    --------
+    >>> t = np.arange(0.0, 100.0, 10.0)
+    >>> tracks = {w: (t, np.full(10, 45.0)) for w in ("FL", "FR", "RL")}
+    >>> tracks["RR"] = (t, np.where(t < 50, 45.0, 40.0))  # a puncture at 50 s
+    >>> j = judge_wheels_against_each_other({w: float(f.mean()) for w, (_, f) in tracks.items()})
+    >>> time_relative_warnings(j, tracks).wheels["RR"].warning.at_s
+    70.0
+    """
+    if judgement.basis != Basis.OTHER_WHEELS or not judgement.low_wheels:
+        return judgement
+    present = {w: tracks_hz[w] for w in judgement.wheels if w in tracks_hz and tracks_hz[w][0].size}
+    for wheel, (t_s, f_hz) in present.items():
+        if np.shape(t_s) != np.shape(f_hz) or np.ndim(t_s) != 1:
+            raise ValueError(f"tracks_hz[{wheel!r}]: t_s and resonance_hz must be 1-D, one size")
+    grid_s = np.unique(np.concatenate([t for t, _ in present.values()]))
+    so_far = {}  # wheel -> its mean over the estimates up to each grid time (nan before any)
+    for wheel, (t_s, f_hz) in present.items():
+        order = np.argsort(t_s, kind="stable")
+        sums = np.concatenate([[0.0], np.cumsum(np.asarray(f_hz, dtype=float)[order])])
+        counts = np.searchsorted(np.asarray(t_s)[order], grid_s, side="right")
+        so_far[wheel] = np.where(counts > 0, sums[counts] / np.maximum(counts, 1), np.nan)
+    wheels = dict(judgement.wheels)
+    for wheel in judgement.low_wheels:
+        if wheel not in so_far:
+            continue
+        others = np.array([m for o, m in so_far.items() if o != wheel])
+        if not others.size:
+            continue
+        with warnings.catch_warnings():
+            # A time by which no other wheel has an estimate yet is all-nan: no warning there,
+            # which the comparison with nan says already.
+            warnings.simplefilter("ignore", RuntimeWarning)
+            median_hz = np.nanmedian(others, axis=0)
+        with np.errstate(invalid="ignore"):
+            below = (median_hz - so_far[wheel]) > RELATIVE_LOW_HZ
+        at = np.flatnonzero(below)
+        if at.size:
+            at_s = float(grid_s[at[0]])
+            wheels[wheel] = replace(
+                wheels[wheel], warning=Alarm(drive_index=0, at_s=at_s, cumulative_s=at_s)
+            )
+    return replace(judgement, wheels=wheels)
 
 
 def nothing_to_judge(*, calibrated: bool, why: str) -> Judgement:

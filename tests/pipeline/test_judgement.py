@@ -13,6 +13,7 @@ from app.pipeline.judgement import (
     judge_against_nominal,
     judge_wheels_against_each_other,
     nothing_to_judge,
+    time_relative_warnings,
 )
 from app.pipeline.vehicle import WHEELS
 from tests.pipeline.tracks_helpers import drive
@@ -166,3 +167,86 @@ def test_unjudged_drives_and_short_drives_say_why(nominal):
     assert (
         short.summary == "On this drive, not every wheel could be judged (see why on each wheel)."
     )
+
+
+def _tracks(rng, *, n=60, step_s=5.0, low=None, from_s=0.0, drop_hz=0.0):
+    """Four wheels' resonance tracks at 45 Hz with 0.3 Hz of scatter; `low` drops `drop_hz`
+    from `from_s` on."""
+    out = {}
+    for wheel in WHEELS:
+        t_s = np.arange(n) * step_s + rng.uniform(0, 1)  # each wheel on its own times
+        f_hz = 45.0 + rng.normal(0.0, 0.3, n)
+        if wheel == low:
+            f_hz = f_hz - np.where(t_s >= from_s, drop_hz, 0.0)
+        out[wheel] = (t_s, f_hz)
+    return out
+
+
+def _first_crossing_brute_force(tracks, wheel):
+    """The same definition, one time at a time: the wheel's mean so far against the median
+    of the other wheels' means so far."""
+    grid = sorted({float(t) for t_s, _ in tracks.values() for t in t_s})
+    for t in grid:
+        means = {w: f[t_s <= t].mean() for w, (t_s, f) in tracks.items() if (t_s <= t).any()}
+        if wheel in means and len(means) > 1:
+            others = [m for w, m in means.items() if w != wheel]
+            if np.median(others) - means[wheel] > RELATIVE_LOW_HZ:
+                return t
+    return None
+
+
+def test_a_puncture_within_a_drive_is_timed_after_it_starts_and_by_the_drive_end():
+    rng = np.random.default_rng(3)
+    tracks = _tracks(rng, low="RR", from_s=100.0, drop_hz=4.0)  # 300 s of estimates
+    means = {w: float(f.mean()) for w, (_, f) in tracks.items()}
+    judged = judge_wheels_against_each_other(means)
+    assert judged.low_wheels == ["RR"], judged.wheels
+    timed = time_relative_warnings(judged, tracks)
+    at_s = timed.wheels["RR"].warning.at_s
+    # Its mean so far falls 1.5 Hz below once 4 Hz has held for 3/5 of the time driven so
+    # far: about 100 s / (1 - 1.5 / 4) = 160 s.
+    np.testing.assert_allclose(at_s, 160.0, atol=15.0, err_msg="the puncture's warning time")
+    assert at_s == _first_crossing_brute_force(tracks, "RR"), "the definition, step by step"
+    assert timed.wheels["RR"].warning.drive_index == 0
+    for wheel in ("FL", "FR", "RL"):
+        assert timed.wheels[wheel].warning is None and timed.wheels[wheel] == judged.wheels[wheel]
+    assert (timed.status, timed.summary, timed.low_wheels) == (
+        judged.status,
+        judged.summary,
+        judged.low_wheels,
+    ), "timing a warning changes nothing else"
+
+
+@pytest.mark.parametrize("seed", range(20))
+def test_every_warning_of_a_drive_gets_a_time_no_later_than_its_last_estimate(seed):
+    rng = np.random.default_rng(seed)
+    low = WHEELS[seed % 4]
+    tracks = _tracks(
+        rng, n=int(rng.integers(3, 80)), low=low, from_s=rng.uniform(0, 200), drop_hz=5.0
+    )
+    means = {w: float(f.mean()) for w, (_, f) in tracks.items()}
+    judged = judge_wheels_against_each_other(means)
+    timed = time_relative_warnings(judged, tracks)
+    last_s = max(float(t.max()) for t, _ in tracks.values())
+    for wheel in judged.low_wheels:
+        warning = timed.wheels[wheel].warning
+        assert warning is not None, (seed, wheel)
+        assert warning.at_s <= last_s and warning.at_s == _first_crossing_brute_force(
+            tracks, wheel
+        ), (seed, wheel, warning)
+
+
+def test_a_drive_without_a_warning_is_returned_as_it_was():
+    rng = np.random.default_rng(1)
+    tracks = _tracks(rng)
+    judged = judge_wheels_against_each_other({w: float(f.mean()) for w, (_, f) in tracks.items()})
+    assert judged.status == OK and time_relative_warnings(judged, tracks) is judged
+
+
+def test_a_track_whose_times_and_values_differ_in_size_is_refused_by_name():
+    t_s = np.arange(10.0)
+    tracks = {w: (t_s, np.full(10, 45.0)) for w in ("FL", "FR", "RL")}
+    tracks["RR"] = (t_s, np.full(9, 40.0))
+    judged = judge_wheels_against_each_other({"FL": 45.0, "FR": 45.0, "RL": 45.0, "RR": 40.0})
+    with pytest.raises(ValueError, match=r"tracks_hz\['RR'\]"):
+        time_relative_warnings(judged, tracks)

@@ -12,7 +12,7 @@ import pytest
 from pypdf import PdfReader
 
 from app.pipeline.scenarios import CALIBRATION, VEHICLES, Scenario
-from tests.service.conftest import REPO
+from tests.service.conftest import REPO, settled_status
 from tests.service.drive_files import vehicle_body
 from tests.service.test_judgements import upload
 
@@ -37,6 +37,43 @@ def measured(api, drive_id, low: dict[str, float] | None = None, *, after_only=F
     }
     changed = api.patch(f"/api/drives/{drive_id}", json={"pressures_kpa": pressures})
     assert changed.status_code == 200, changed.text
+
+
+WHEEL_PUNCTURE = Scenario(
+    "puncture: FR 30 % in 10 s after 1 min", {"FR": 0.3}, duration_s=240.0, loss_s=(60.0, 70.0)
+)
+
+
+def test_without_a_calibration_a_puncture_is_timed_within_its_drive_on_every_view(api):
+    """Wheel against wheel judged a drive as a whole: a campaign counted each such warning at
+    the drive's end, and the pages showed no time for it."""
+    vid = api.post("/api/vehicles", json=vehicle_body(V70, name="uncalibrated V70")).json()["id"]
+    drive = upload(api, vid, WHEEL_PUNCTURE, 41, "2026-11-09T08:00:00")
+    measured(api, drive, {"FR": 0.3}, after_only=True)
+    for t_s, kpa in ((60.0, NOMINAL_KPA), (70.0, 0.7 * NOMINAL_KPA)):
+        made = api.post(
+            f"/api/drives/{drive}/markers",
+            json={"t_s": t_s, "kind": "pressure", "wheel": "FR", "pressure_kpa": kpa},
+        )
+        assert made.status_code == 201, made.text
+    said = api.get(f"/api/drives/{drive}/assessment").json()
+    assert said["basis"] == "other_wheels" and said["status"] == "warning", said
+    fr = said["wheels"]["FR"]
+    # Its mean so far sits 1.5 Hz below the others once ~3 Hz has held for half the time
+    # driven: near 130 s; never before the loss, never the drive's end.
+    assert fr["warning_drive_id"] == drive and 70.0 < fr["warning_at_s"] < 200.0, fr
+    assert all(said["wheels"][w]["warning_at_s"] is None for w in ("FL", "RL", "RR")), said
+    page = api.get(f"/api/vehicles/{vid}/assessments", params={"limit": 100}).json()
+    assert page[str(drive)]["wheels"] == said["wheels"], "the vehicle's drive list says the same"
+    assert settled_status(api, vid)["wheels"] == said["wheels"], "and so does its status"
+
+    made = api.post("/api/campaigns", json={"name": f"uncalibrated {vid}"})
+    assert made.status_code == 201, made.text
+    url = f"/api/campaigns/{made.json()['id']}"
+    assert api.post(f"{url}/drives", json={"drive_ids": [drive]}).status_code == 200
+    outcome = api.get(f"{url}/outcomes").json()["drives"][0]["wheels"]["FR"]
+    assert outcome["class"] == "hit" and outcome["warning_at_s"] == fr["warning_at_s"], outcome
+    assert outcome["detection_time_s"] == pytest.approx(fr["warning_at_s"] - 60.0, abs=1e-3)
 
 
 def test_a_campaign_of_known_truth_gives_the_outcomes_that_truth_implies(api, service, tmp_path):
