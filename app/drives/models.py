@@ -11,12 +11,14 @@ from sqlalchemy import (
     DateTime,
     Float,
     ForeignKey,
+    Index,
     Integer,
     LargeBinary,
     String,
     Text,
     UniqueConstraint,
 )
+from sqlalchemy import text as sql_text
 from sqlalchemy.orm import Mapped, mapped_column, relationship
 
 from app.core.db import Base, utcnow
@@ -40,6 +42,11 @@ class DriveStatus(StrEnum):
 STATUS_CHECK = "status IN ({})".format(", ".join(f"'{s}'" for s in DriveStatus))
 
 
+# When a drive was driven: its start, else its upload. Written as the index has it, so that a
+# query ordering by it reads the index (`Drive.driven`).
+DRIVEN = "coalesce(started_at, created_at)"
+
+
 class Drive(Base):
     """One uploaded test drive. Its job state lives here too, so nothing depends on the queue
     keeping a task: a worker claims the drive, refreshes `heartbeat_at`, and a drive whose
@@ -49,6 +56,9 @@ class Drive(Base):
     __table_args__ = (
         UniqueConstraint("vehicle_id", "content_sha256"),
         CheckConstraint(STATUS_CHECK, name="status_known"),
+        # A vehicle's drives newest first by when they were driven (`DRIVEN`): its latest
+        # drive of a kind is found at the index's end, whatever its history holds.
+        Index("ix_drive_vehicle_driven", "vehicle_id", sql_text(DRIVEN), "id"),
         {"sqlite_autoincrement": True},  # ids are never reused (calibrations name their drives)
     )
 

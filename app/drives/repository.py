@@ -124,35 +124,41 @@ def latest_judgeable(session: Session, vehicle_ids: Sequence[int]) -> dict[int, 
     """Per vehicle: its latest done drive (by when it was driven, then id) whose declared spec
     fits and that has resonance estimates on two or more wheels: the newest drive its wheels
     can be compared on. A crawl after it (no estimate) does not hide what it showed. One query
-    (with its wheels), whatever the number of vehicles."""
+    (and one for the wheels), whatever the number of vehicles; each vehicle's is read from the
+    newest end of `ix_drive_vehicle_driven`, so its history's length costs nothing."""
+    if not vehicle_ids:
+        return {}
     when = func.coalesce(Drive.started_at, Drive.created_at)
     no_warnings = or_(Drive.warnings.is_(None), cast(Drive.warnings, String).in_(("null", "[]")))
     estimated = (
-        select(DriveWheel.drive_id)
-        .where(DriveWheel.resonance_hz_mean.is_not(None))
-        .group_by(DriveWheel.drive_id)
-        .having(func.count() >= 2)
+        select(func.count())
+        .select_from(DriveWheel)
+        .where(DriveWheel.drive_id == Drive.id, DriveWheel.resonance_hz_mean.is_not(None))
+        .correlate(Drive)
+        .scalar_subquery()
     )
-    ranked = (
-        select(
-            Drive.id,
-            func.row_number()
-            .over(partition_by=Drive.vehicle_id, order_by=(when.desc(), Drive.id.desc()))
-            .label("rank"),
-        )
+    newest = (
+        select(Drive.id)
         .where(
-            Drive.vehicle_id.in_(list(vehicle_ids)),
+            Drive.vehicle_id == Vehicle.id,
             Drive.status == DriveStatus.done,
             no_warnings,
-            Drive.id.in_(estimated),
+            estimated >= 2,
         )
-        .subquery()
+        .order_by(when.desc(), Drive.id.desc())
+        .limit(1)
+        .correlate(Vehicle)
+        .scalar_subquery()
     )
+    drive_ids = [
+        drive_id
+        for drive_id in session.scalars(select(newest).where(Vehicle.id.in_(list(vehicle_ids))))
+        if drive_id is not None
+    ]
+    if not drive_ids:
+        return {}
     drives = session.scalars(
-        select(Drive)
-        .join(ranked, ranked.c.id == Drive.id)
-        .where(ranked.c.rank == 1)
-        .options(selectinload(Drive.wheels))
+        select(Drive).where(Drive.id.in_(drive_ids)).options(selectinload(Drive.wheels))
     )
     return {d.vehicle_id: d for d in drives}
 
