@@ -1,0 +1,137 @@
+"""Where a command's CPU goes, by kind of process: runs it (`make test` by default), samples
+every process started meanwhile from /proc twice a second, and sums each one's CPU by what it
+is (`python -m app serve`, the job server, Chromium, PostgreSQL, pytest's workers, ...).
+
+    python -m bench.suite_processes [--output docs/suite-cpu.md] [-- make test]
+
+`bench.suite_cpu` ranks tests by their process's CPU and its reaped children's, which charges
+the session's servers to whichever test ends last; this counts each process once, by itself.
+A process shorter than the sampling interval is missed, so the sum is a floor.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import subprocess
+import threading
+import time
+from collections import defaultdict
+from collections.abc import Sequence
+from pathlib import Path
+
+from app.pipeline._report import emit
+
+TICKS_S = os.sysconf("SC_CLK_TCK")
+INTERVAL_S = 0.5
+
+
+def _boot_time_s() -> float:
+    for line in Path("/proc/stat").read_text().splitlines():
+        if line.startswith("btime "):
+            return float(line.split()[1])
+    raise RuntimeError("no btime in /proc/stat")
+
+
+def _read(pid: str) -> tuple[float, float, list[str]] | None:
+    """(CPU s, start time s since boot, command line) of a process, None once it is gone."""
+    try:
+        stat = Path(f"/proc/{pid}/stat").read_text()
+        cmdline = Path(f"/proc/{pid}/cmdline").read_bytes().split(b"\0")
+    except OSError:
+        return None
+    fields = stat[stat.rindex(")") + 2 :].split()  # after "pid (comm)"
+    cpu_s = (int(fields[11]) + int(fields[12])) / TICKS_S  # utime, stime
+    started_s = int(fields[19]) / TICKS_S
+    return cpu_s, started_s, [a.decode(errors="replace") for a in cmdline if a]
+
+
+def kind(cmdline: list[str]) -> str:
+    """What a process is, from its command line."""
+    line = " ".join(cmdline)
+    if not cmdline:
+        return "(no command line)"
+    if "forkserver" in line:
+        return "job server and its jobs (forkserver)"
+    if "resource_tracker" in line:
+        return "multiprocessing resource tracker"
+    if "-m" in cmdline and cmdline[cmdline.index("-m") + 1 : cmdline.index("-m") + 2] == ["app"]:
+        sub = cmdline[cmdline.index("-m") + 2 : cmdline.index("-m") + 3] or ["?"]
+        return f"python -m app {sub[0]}"
+    if "execnet" in line or "exec(eval(sys.stdin.readline()))" in line:
+        return "pytest-xdist workers (the tests themselves)"
+    if "pytest" in line:
+        return "pytest"
+    if "multiprocessing" in line:
+        return "multiprocessing children"
+    name = os.path.basename(cmdline[0])
+    for known in ("postgres", "redis", "chrom", "node", "mypy", "ruff", "moto", "pip"):
+        if known in name or (name.startswith("python") and known in line):
+            return {"chrom": "chromium"}.get(known, known)
+    if name.startswith("python"):
+        return "python " + " ".join(" ".join(cmdline[1:3]).split())[:50]
+    return name
+
+
+def sample(stop: threading.Event, since_s: float) -> dict[tuple[str, float], tuple[str, float]]:
+    """(pid, start) -> (kind, CPU s) of every process started after `since_s` (since boot)."""
+    seen: dict[tuple[str, float], tuple[str, float]] = {}
+    own = str(os.getpid())
+    while not stop.is_set():
+        for pid in os.listdir("/proc"):
+            if not pid.isdigit() or pid == own:
+                continue
+            read = _read(pid)
+            if read is None or read[1] < since_s:
+                continue
+            cpu_s, started_s, cmdline = read
+            key = (pid, started_s)
+            previous = seen.get(key)
+            seen[key] = (previous[0] if previous else kind(cmdline), cpu_s)
+        stop.wait(INTERVAL_S)
+    return seen
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(prog="python -m bench.suite_processes", description=__doc__)
+    parser.add_argument("--output")
+    parser.add_argument("command", nargs="*", default=["make", "test"])
+    args = parser.parse_args(argv)
+    since_s = time.time() - _boot_time_s() - 1.0
+    stop = threading.Event()
+    result: dict = {}
+    sampler = threading.Thread(target=lambda: result.update(sample(stop, since_s)), daemon=True)
+    sampler.start()
+    started = time.monotonic()
+    code = subprocess.call(args.command)
+    wall_s = time.monotonic() - started
+    stop.set()
+    sampler.join()
+    by_kind: dict[str, list[float]] = defaultdict(lambda: [0.0, 0])
+    for what, cpu_s in result.values():
+        by_kind[what][0] += cpu_s
+        by_kind[what][1] += 1
+    total_s = sum(cpu for cpu, _ in by_kind.values())
+    lines = [
+        "# Where the test suite's CPU goes",
+        "",
+        f"`python -m bench.suite_processes -- {' '.join(args.command)}` on this 2-core machine: "
+        f"{wall_s / 60:.1f} min of wall time (exit {code}), **{total_s:.0f} CPU s** in the "
+        f"processes it started (at least {total_s / 2 / 60:.1f} min on 2 cores even with both "
+        "busy all the time).",
+        "",
+        "| CPU s | share | processes | kind |",
+        "|---:|---:|---:|---|",
+        *(
+            f"| {cpu:.0f} | {cpu / total_s:.1%} | {n:.0f} | {what} |"
+            for what, (cpu, n) in sorted(by_kind.items(), key=lambda kv: -kv[1][0])
+            if cpu >= 1.0
+        ),
+        "",
+    ]
+    emit("\n".join(lines), args.output)
+    return code
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
