@@ -22,6 +22,7 @@ import json
 import os
 import resource
 import shutil
+import tempfile
 import time
 from collections.abc import Iterator
 from pathlib import Path
@@ -128,6 +129,26 @@ def backend_env(backend, request) -> dict[str, str]:
     if backend == SQLITE:
         return {}
     return request.getfixturevalue("backends").env()
+
+
+# The simulated drives the run has made (tests/service/drive_files.scenario_parquet): one
+# directory for the whole run, made by the process that starts it (pytest-xdist's workers inherit
+# its environment) and removed by that process at the end.
+DRIVE_CACHE_ENV = "TPMS_TEST_DRIVE_CACHE"
+_drive_cache_made: Path | None = None
+
+
+def pytest_configure(config: pytest.Config) -> None:
+    global _drive_cache_made
+    if not os.environ.get(DRIVE_CACHE_ENV):
+        _drive_cache_made = Path(tempfile.mkdtemp(prefix="tpms-test-drives-"))
+        os.environ[DRIVE_CACHE_ENV] = str(_drive_cache_made)
+
+
+def pytest_unconfigure(config: pytest.Config) -> None:
+    if _drive_cache_made is not None:
+        shutil.rmtree(_drive_cache_made, ignore_errors=True)
+        os.environ.pop(DRIVE_CACHE_ENV, None)
 
 
 # `TPMS_SUITE_CPU=<file>`: one JSON line per test with the CPU seconds it cost, its own and its

@@ -2,16 +2,20 @@
 
 from __future__ import annotations
 
+import hashlib
 import io
 import itertools
+import os
 import uuid
 from collections.abc import Sequence
+from pathlib import Path
 
 import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
 from app.pipeline.simulate import DriveScenario, Leg, WheelSetup, simulate_drive
+from tests.conftest import DRIVE_CACHE_ENV
 
 V70 = {"name": "V70 test", "teeth": 48, "clock_period_s": 4e-7, "counter_bits": 16}
 _names = itertools.count(1)
@@ -162,10 +166,27 @@ def mdf_time_master_bytes(drive, tmp_path, *, version: str = "4.10") -> bytes:
 
 
 def scenario_parquet(vehicle, scenario, seed: int) -> bytes:
-    """A drive of `app.pipeline.scenarios` on a simulated vehicle, as a logger's Parquet."""
+    """Simulating a 5-minute drive costs about a second of CPU, and the suite asks for the same
+    drives again and again (each test on both backends, modules sharing scenarios and seeds):
+    each is made once per test run, in a directory the run's pytest-xdist workers share
+    (tests/conftest.py).
+
+    A drive of `app.pipeline.scenarios` on a simulated vehicle, as a logger's Parquet. The
+    simulation is seeded, so the same (vehicle, scenario, seed) is the same file: their reprs,
+    every field of each, name it in the cache."""
     from app.pipeline.scenarios import drive_scenario
 
-    return parquet_bytes(simulate_drive(drive_scenario(vehicle, scenario, seed), seed=seed))
+    cache = os.environ.get(DRIVE_CACHE_ENV)
+    key = hashlib.sha256(repr((vehicle, scenario, seed)).encode()).hexdigest()[:40]
+    path = Path(cache) / f"{key}.parquet" if cache else None
+    if path is not None and path.exists():
+        return path.read_bytes()
+    data = parquet_bytes(simulate_drive(drive_scenario(vehicle, scenario, seed), seed=seed))
+    if path is not None:  # whole or not at all: two workers may make the same one at once
+        partial = path.with_name(f"{path.name}.{os.getpid()}.partial")
+        partial.write_bytes(data)
+        os.replace(partial, path)
+    return data
 
 
 def vehicle_body(vehicle, **extra) -> dict:
