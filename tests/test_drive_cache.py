@@ -34,3 +34,19 @@ def test_a_cached_drive_is_the_fresh_one_and_each_input_names_its_own(tmp_path, 
     assert len(os.listdir(tmp_path)) == 4, sorted(os.listdir(tmp_path))
     assert all(other != first for other in others), "a seed, a loss or a tire each change it"
     assert not [n for n in os.listdir(tmp_path) if n.endswith(".partial")]
+
+
+@pytest.mark.slow
+def test_a_cached_simulated_drive_logs_the_events_a_fresh_one_does(tmp_path, monkeypatch):
+    monkeypatch.setenv(DRIVE_CACHE_ENV, str(tmp_path))
+    cached = [drive_files.simulated(seconds=5.0, seed=9) for _ in range(2)]
+    assert len(os.listdir(tmp_path)) == 1
+    monkeypatch.delenv(DRIVE_CACHE_ENV)
+    fresh = drive_files.simulated(seconds=5.0, seed=9)
+    for drive in cached:
+        assert drive is not fresh and drive_files.parquet_bytes(drive) == drive_files.parquet_bytes(
+            fresh
+        ), "each caller gets its own copy of the same drive"
+    monkeypatch.setenv(DRIVE_CACHE_ENV, str(tmp_path))
+    drive_files.simulated(seconds=5.0, seed=9, low_rr=False)
+    assert len(os.listdir(tmp_path)) == 2, "another setup, another file"

@@ -6,8 +6,9 @@ import hashlib
 import io
 import itertools
 import os
+import pickle
 import uuid
-from collections.abc import Sequence
+from collections.abc import Callable, Sequence
 from pathlib import Path
 
 import numpy as np
@@ -33,10 +34,15 @@ def simulated(
     low_rr: bool = True,
     speed_kmh: float = 80.0,
 ):
+    """A seeded simulated drive at one speed (made once per test run: `_made_once`)."""
     setups = {w: WheelSetup() for w in wheels}
     if low_rr and "RR" in setups:
         setups["RR"] = WheelSetup(start_pressure=0.7)
-    return simulate_drive(DriveScenario(legs=[Leg(seconds, speed_kmh)], wheels=setups), seed=seed)
+    scenario = DriveScenario(legs=[Leg(seconds, speed_kmh)], wheels=setups)
+    made = _made_once(
+        ("simulated", scenario, seed), lambda: pickle.dumps(simulate_drive(scenario, seed=seed))
+    )
+    return pickle.loads(made)
 
 
 def interleaved(drive, column: str):
@@ -166,26 +172,32 @@ def mdf_time_master_bytes(drive, tmp_path, *, version: str = "4.10") -> bytes:
 
 
 def scenario_parquet(vehicle, scenario, seed: int) -> bytes:
-    """Simulating a 5-minute drive costs about a second of CPU, and the suite asks for the same
-    drives again and again (each test on both backends, modules sharing scenarios and seeds):
-    each is made once per test run, in a directory the run's pytest-xdist workers share
-    (tests/conftest.py).
-
-    A drive of `app.pipeline.scenarios` on a simulated vehicle, as a logger's Parquet. The
-    simulation is seeded, so the same (vehicle, scenario, seed) is the same file: their reprs,
-    every field of each, name it in the cache."""
+    """A drive of `app.pipeline.scenarios` on a simulated vehicle, as a logger's Parquet (made
+    once per test run: `_made_once`)."""
     from app.pipeline.scenarios import drive_scenario
 
+    return _made_once(
+        ("scenario_parquet", vehicle, scenario, seed),
+        lambda: parquet_bytes(simulate_drive(drive_scenario(vehicle, scenario, seed), seed=seed)),
+    )
+
+
+def _made_once(inputs: tuple, make: Callable[[], bytes]) -> bytes:
+    """`make()`, or what it made before in this test run. Simulating a 5-minute drive costs
+    about a second of CPU, and the suite asks for the same drives again and again (each test
+    on both backends, modules sharing scenarios and seeds), so each is kept in a directory the
+    run's pytest-xdist workers share (tests/conftest.py). The simulation is seeded: the same
+    inputs make the same bytes, and their repr (every field of each) names the file."""
     cache = os.environ.get(DRIVE_CACHE_ENV)
-    key = hashlib.sha256(repr((vehicle, scenario, seed)).encode()).hexdigest()[:40]
-    path = Path(cache) / f"{key}.parquet" if cache else None
-    if path is not None and path.exists():
+    if not cache:
+        return make()
+    path = Path(cache) / hashlib.sha256(repr(inputs).encode()).hexdigest()[:40]
+    if path.exists():
         return path.read_bytes()
-    data = parquet_bytes(simulate_drive(drive_scenario(vehicle, scenario, seed), seed=seed))
-    if path is not None:  # whole or not at all: two workers may make the same one at once
-        partial = path.with_name(f"{path.name}.{os.getpid()}.partial")
-        partial.write_bytes(data)
-        os.replace(partial, path)
+    data = make()
+    partial = path.with_name(f"{path.name}.{os.getpid()}.partial")  # two workers may race
+    partial.write_bytes(data)
+    os.replace(partial, path)
     return data
 
 
