@@ -33,17 +33,24 @@ def _boot_time_s() -> float:
     raise RuntimeError("no btime in /proc/stat")
 
 
-def _read(pid: str) -> tuple[float, float, list[str]] | None:
-    """(CPU s, start time s since boot, command line) of a process, None once it is gone."""
+def _stat(pid: str) -> tuple[float, float] | None:
+    """(CPU s, start time s since boot) of a process, None once it is gone."""
     try:
         stat = Path(f"/proc/{pid}/stat").read_text()
-        cmdline = Path(f"/proc/{pid}/cmdline").read_bytes().split(b"\0")
     except OSError:
         return None
     fields = stat[stat.rindex(")") + 2 :].split()  # after "pid (comm)"
-    cpu_s = (int(fields[11]) + int(fields[12])) / TICKS_S  # utime, stime
-    started_s = int(fields[19]) / TICKS_S
-    return cpu_s, started_s, [a.decode(errors="replace") for a in cmdline if a]
+    return (int(fields[11]) + int(fields[12])) / TICKS_S, int(fields[19]) / TICKS_S
+
+
+def _cmdline(pid: str) -> list[str] | None:
+    # Read once per process: reading it takes the process's memory-map lock, which a busy
+    # multi-threaded process (Chromium, numba) then waits for.
+    try:
+        raw = Path(f"/proc/{pid}/cmdline").read_bytes()
+    except OSError:
+        return None
+    return [a.decode(errors="replace") for a in raw.split(b"\0") if a]
 
 
 def kind(cmdline: list[str]) -> str:
@@ -81,13 +88,15 @@ def sample(stop: threading.Event, since_s: float) -> dict[tuple[str, float], tup
         for pid in os.listdir("/proc"):
             if not pid.isdigit() or pid == own:
                 continue
-            read = _read(pid)
-            if read is None or read[1] < since_s:
+            stat = _stat(pid)
+            if stat is None or stat[1] < since_s:
                 continue
-            cpu_s, started_s, cmdline = read
+            cpu_s, started_s = stat
             key = (pid, started_s)
-            previous = seen.get(key)
-            seen[key] = (previous[0] if previous else kind(cmdline), cpu_s)
+            if key in seen:
+                seen[key] = (seen[key][0], cpu_s)
+            elif (cmdline := _cmdline(pid)) is not None:
+                seen[key] = (kind(cmdline), cpu_s)
         stop.wait(INTERVAL_S)
     return seen
 
