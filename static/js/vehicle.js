@@ -97,7 +97,9 @@ export async function vehiclePage(vehicleId) {
         el("p", { class: "muted", id: "vehicle-basis" }, ...basisLine(status)));
     }
     if (calibrated) {
-      parts.push(verdictTable(status, { driveLinks: true }),
+      // No drive since the calibration: the summary says so, and a table would have no rows.
+      if (Object.keys(status.wheels).length) parts.push(verdictTable(status, { driveLinks: true }));
+      parts.push(
         el("p", { class: "muted" }, `Judged as one drive: ${status.drive_ids.length} drive(s) recorded after `,
           `the calibration's drives, in time order (${fmt(status.driving_s / 60, 0)} min of driving)`,
           status.pending_drive_ids.length ? `; ${status.pending_drive_ids.length} still processing` : "", "."));

@@ -271,6 +271,20 @@ def test_the_fleet_keeps_an_uncalibrated_low_tire_and_says_why_a_warning_stays(d
     assert f"not calibrated: wheels vs each other on drive {ids['FL at 75 %']}" in basis, basis
 
 
+def test_a_calibration_with_no_drive_since_shows_no_empty_table(demo, page):
+    """V40 #6 learned its record from its last two drives: its page showed the verdict table's
+    header with no row under it."""
+    svc, ids = demo
+    v40 = ids["vehicle:Volvo V40 #6 (new tires)"]
+    with svc.client() as api:
+        status = api.get(f"/api/vehicles/{v40}/status").json()
+    assert status["basis"] == "calibration" and status["wheels"] == {}, status
+    open_page(page, svc.url + f"/vehicles/{v40}")
+    page.wait_for_selector("#vehicle-summary")
+    assert "No processed drive since the calibration" in page.inner_text("#vehicle-summary")
+    assert page.locator("#vehicle-status table").count() == 0, page.inner_text("#vehicle-status")
+
+
 def test_times_are_shown_and_taken_on_the_browsers_clock_and_stored_in_utc(demo, browser):
     """Friction 12: 10:00 entered in a Stockholm browser was stored as 10:00Z, and nothing said
     so; the drives' "Date" column mixed start and upload times."""
