@@ -29,6 +29,9 @@ from pathlib import Path
 
 import pytest
 
+from app.core import migrate
+from app.core.config import Settings
+from app.core.db import Database
 from bench.localbackends import Backends
 
 SQLITE = "sqlite"
@@ -129,6 +132,18 @@ def backend_env(backend, request) -> dict[str, str]:
     if backend == SQLITE:
         return {}
     return request.getfixturevalue("backends").env()
+
+
+@pytest.fixture
+def migrated_db(tmp_path, backend_env) -> Iterator[Database]:
+    """A database of the test's own on `backend` (a SQLite file in its tmp_path, or a fresh
+    PostgreSQL database), migrated to the newest schema: for tests of services and
+    repositories without a server."""
+    settings = Settings(data_dir=tmp_path, database_url=backend_env.get("TPMS_DATABASE_URL"))
+    migrate.upgrade(settings)
+    database = Database.from_settings(settings)
+    yield database
+    database.dispose()
 
 
 # The simulated drives the run has made (tests/service/drive_files.scenario_parquet): one

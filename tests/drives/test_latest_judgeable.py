@@ -11,8 +11,6 @@ from datetime import datetime, timedelta
 import pytest
 import sqlalchemy as sa
 
-from app.core import migrate
-from app.core.config import Settings
 from app.core.db import Database
 from app.drives import repository
 from app.drives.models import Drive, DriveStatus, DriveWheel
@@ -22,12 +20,8 @@ T0 = datetime(2026, 12, 1, 8)
 
 
 @pytest.fixture
-def db(tmp_path, backend_env):
-    config = Settings(data_dir=tmp_path, database_url=backend_env.get("TPMS_DATABASE_URL"))
-    migrate.upgrade(config)
-    database = Database.from_settings(config)
-    yield database
-    database.dispose()
+def db(migrated_db):
+    return migrated_db
 
 
 def add_vehicles(db: Database, n: int) -> list[int]:

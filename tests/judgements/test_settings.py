@@ -6,8 +6,6 @@ from __future__ import annotations
 import pytest
 
 from app.auth.roles import Actor, Via
-from app.core import migrate
-from app.core.config import Settings
 from app.core.db import Database
 from app.core.errors import BadInputError
 from app.judgements import settings as detection_settings
@@ -19,12 +17,8 @@ ADMIN = Actor.local("test", Via.system)
 
 
 @pytest.fixture
-def db(tmp_path, backend_env):
-    config = Settings(data_dir=tmp_path, database_url=backend_env.get("TPMS_DATABASE_URL"))
-    migrate.upgrade(config)
-    database = Database.from_settings(config)
-    yield database
-    database.dispose()
+def db(migrated_db):
+    return migrated_db
 
 
 def vehicle(db: Database, name: str) -> int:

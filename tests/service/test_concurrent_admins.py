@@ -11,9 +11,6 @@ import pytest
 from app.audit import repository as audit_rows
 from app.auth import service as auth
 from app.auth.roles import Actor, Role, Via
-from app.core import migrate
-from app.core.config import Settings
-from app.core.db import Database
 from app.core.errors import ConflictError
 from app.vehicles import service as vehicles
 from app.vehicles.schemas import VehicleCreate, VehicleUpdate
@@ -23,12 +20,8 @@ CLI = Actor.local("test", Via.cli)
 
 
 @pytest.fixture
-def db(tmp_path, backend_env):
-    settings = Settings(data_dir=tmp_path, database_url=backend_env.get("TPMS_DATABASE_URL"))
-    migrate.upgrade(settings)
-    database = Database.from_settings(settings)
-    yield database
-    database.dispose()
+def db(migrated_db):
+    return migrated_db
 
 
 def at_once(*calls) -> list[BaseException | None]:
