@@ -42,8 +42,8 @@ class DriveStatus(StrEnum):
 STATUS_CHECK = "status IN ({})".format(", ".join(f"'{s}'" for s in DriveStatus))
 
 
-# When a drive was driven: its start, else its upload. Written as the index has it, so that a
-# query ordering by it reads the index (`Drive.driven`).
+# When a drive was driven: its start, else its upload. A query ordering a vehicle's drives by
+# `func.coalesce(Drive.started_at, Drive.created_at)` reads them from `ix_drive_vehicle_driven`.
 DRIVEN = "coalesce(started_at, created_at)"
 
 
