@@ -282,10 +282,16 @@ def _judge_singles(db: Database, vehicle_id: int, config: DetectionConfig) -> in
                 if ref.status == DriveStatus.done and ref.spec_fits
             ]
             stored = repository.singles(session, record.id, config.key, [r.id for r in usable])
+            # A drive the chain has not judged yet would start from no season at all (its row
+            # before is not there): it waits for the chain, whose catching up wakes this again.
+            judged = judged_drives(session, record)
+            links = repository.chain(session, record.id, config.key)
+            behind = {ref.id for ref in judged.usable[valid_prefix(links, judged.usable) :]}
             batch = [
                 ref
                 for ref in usable
-                if ref.id not in stored or stored[ref.id].drive_generation != ref.generation
+                if ref.id not in behind
+                and (ref.id not in stored or stored[ref.id].drive_generation != ref.generation)
             ][:CHUNK_DRIVES]
             if not batch:
                 return judged_total
