@@ -135,7 +135,7 @@ def backend_env(backend, request) -> dict[str, str]:
 
 
 @pytest.fixture
-def migrated_db(tmp_path, backend_env) -> Iterator[Database]:
+def db(tmp_path, backend_env) -> Iterator[Database]:
     """A database of the test's own on `backend` (a SQLite file in its tmp_path, or a fresh
     PostgreSQL database), migrated to the newest schema: for tests of services and
     repositories without a server."""

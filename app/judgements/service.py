@@ -276,15 +276,12 @@ def _judge_singles(db: Database, vehicle_id: int, config: DetectionConfig) -> in
             record = calibrations.active(session, vehicle_id)
             if record is None:
                 return judged_total
-            usable = [
-                ref
-                for ref in drives.drive_refs(session, vehicle_id)
-                if ref.status == DriveStatus.done and ref.spec_fits
-            ]
+            refs = drives.drive_refs(session, vehicle_id)
+            usable = [ref for ref in refs if ref.status == DriveStatus.done and ref.spec_fits]
             stored = repository.singles(session, record.id, config.key, [r.id for r in usable])
             # A drive the chain has not judged yet would start from no season at all (its row
             # before is not there): it waits for the chain, whose catching up wakes this again.
-            judged = judged_drives(session, record)
+            judged = judged_drives(session, record, refs)
             links = repository.chain(session, record.id, config.key)
             behind = {ref.id for ref in judged.usable[valid_prefix(links, judged.usable) :]}
             batch = [

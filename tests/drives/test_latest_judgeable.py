@@ -19,11 +19,6 @@ from app.vehicles.models import Vehicle
 T0 = datetime(2026, 12, 1, 8)
 
 
-@pytest.fixture
-def db(migrated_db):
-    return migrated_db
-
-
 def add_vehicles(db: Database, n: int) -> list[int]:
     with db.write_session() as session:
         made = [Vehicle(name=f"v{k}", teeth=48, clock_period_s=4e-7) for k in range(n)]

@@ -16,11 +16,6 @@ from app.vehicles.schemas import VehicleCreate
 ADMIN = Actor.local("test", Via.system)
 
 
-@pytest.fixture
-def db(migrated_db):
-    return migrated_db
-
-
 def vehicle(db: Database, name: str) -> int:
     body = VehicleCreate(name=name, teeth=48, clock_period_s=4e-7, counter_bits=16)
     return vehicles.create(db=db, actor=ADMIN, data=body).id

@@ -19,11 +19,6 @@ from tests.service.drive_files import v70
 CLI = Actor.local("test", Via.cli)
 
 
-@pytest.fixture
-def db(migrated_db):
-    return migrated_db
-
-
 def at_once(*calls) -> list[BaseException | None]:
     """Run the calls in threads released together; what each raised (None: returned)."""
     start = threading.Barrier(len(calls))
