@@ -10,13 +10,17 @@ and start times. The worker judges the copies as it would real drives.
 
 1. **One vehicle's history**: its status (`GET /api/vehicles/{id}/status`, from the stored
    judgement) and the vehicle page's drive table (its newest page of drives and their
-   verdicts) at each size of `--drives`, median of `--rounds`, with the web process' RSS; and,
+   verdicts) at each size of `--drives`, and the vehicle page in headless Chromium until its
+   table, status and plot are drawn (with its requests), median of `--rounds`, with the web
+   process' RSS; and,
    in the same run, the detector run again over every track as every status request did
    before (`assessment.reference_status`, in this process): the baseline, as a ratio. Then
    the time the worker takes to judge the whole history again (its chain dropped).
 2. **A fleet** of each size of `--vehicles` x 20 five-minute drives: `GET /api/fleet` (a page
    of 100) and the fleet page in headless Chromium until its table is filled, with the number
-   of requests it made; and /compare's boxes over the whole fleet (`GET /api/fleet/spread`).
+   of requests it made; /compare's boxes over the whole fleet (`GET /api/fleet/spread`); and
+   /compare in Chromium until its boxes, picker and overlay are drawn, with its requests and
+   the web process' RSS after.
 """
 
 from __future__ import annotations
@@ -79,10 +83,18 @@ def _history(data_dir: Path, sizes: list[int], minutes: float, rounds: int) -> l
         f"## One vehicle's history ({minutes:g}-min drives)",
         "",
         "| drives | drive-hours | status (stored judgement) | the drive table's newest page "
-        "(drives + verdicts) | web RSS after | detector over every track (before) | ratio |",
-        "|---|---|---|---|---|---|---|",
+        "(drives + verdicts) | vehicle page, table, status and plot drawn | its requests | "
+        "web RSS after | detector over every track (before) | ratio |",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
-    with local_server(data_dir) as served, served.client(timeout=600) as api:
+    from playwright.sync_api import sync_playwright
+
+    with (
+        local_server(data_dir) as served,
+        served.client(timeout=600) as api,
+        sync_playwright() as p,
+    ):
+        browser = p.chromium.launch(executable_path=CHROMIUM, args=CHROMIUM_ARGS)
         vehicle_id, template = _calibrated_vehicle(api, data_dir, minutes)
         pid = int((data_dir / "server.pid").read_text())
         settings = Settings(data_dir=data_dir)
@@ -112,11 +124,16 @@ def _history(data_dir: Path, sizes: list[int], minutes: float, rounds: int) -> l
                     slow.append(
                         _timed(lambda: assessment.reference_status(db=db, vehicle_id=vehicle_id))
                     )
+            shown = [
+                _page(browser, served, f"/vehicles/{vehicle_id}", VEHICLE_READY)
+                for _ in range(rounds)
+            ]
             stored_s[size] = statistics.median(fast)
             base = statistics.median(slow)
             out.append(
                 f"| {size} | {size * minutes / 60:.0f} | {1000 * stored_s[size]:.1f} ms | "
                 f"{1000 * statistics.median(table):.0f} ms | "
+                f"{statistics.median(s for s, _ in shown):.2f} s | {max(n for _, n in shown)} | "
                 f"{_rss_mb(pid):.0f} MB | {base:.2f} s | {base / stored_s[size]:.0f}x |"
             )
         first, last = sizes[0], sizes[-1]
@@ -137,6 +154,7 @@ def _history(data_dir: Path, sizes: list[int], minutes: float, rounds: int) -> l
             f"a change of settings): **{took:.0f} s**, {1000 * took / last:.0f} ms per drive.",
             "",
         ]
+        browser.close()
         db.dispose()
     return out
 
@@ -148,11 +166,13 @@ def _fleet(data_dir: Path, sizes: list[int], rounds: int) -> list[str]:
         "## A fleet (vehicles x 20 five-minute drives)",
         "",
         "| vehicles | drives | `GET /api/fleet` (100 a page) | fleet page, table filled | "
-        "its requests | `GET /api/fleet/spread` (/compare's boxes) |",
-        "|---|---|---|---|---|---|",
+        "its requests | `GET /api/fleet/spread` (/compare's boxes) | /compare, boxes, picker "
+        "and overlay drawn | its requests | web RSS after |",
+        "|---|---|---|---|---|---|---|---|---|",
     ]
     with local_server(data_dir) as served, served.client(timeout=600) as api:
         vehicle_id, template = _calibrated_vehicle(api, data_dir, 5.0)
+        pid = int((data_dir / "server.pid").read_text())
         db = Database.from_settings(Settings(data_dir=data_dir))
         _copy_drives(db, template, vehicle_id, 19, start_index=1)
         have = 1
@@ -166,19 +186,18 @@ def _fleet(data_dir: Path, sizes: list[int], rounds: int) -> list[str]:
                     _timed(lambda: api.get("/api/fleet", params={"limit": 100}))
                     for _ in range(rounds)
                 ]
-                page_s, requests = [], []
-                for _ in range(rounds):
-                    seconds, n = _fleet_page(browser, served)
-                    page_s.append(seconds)
-                    requests.append(n)
+                fleet_page = [_page(browser, served, "/", FLEET_READY) for _ in range(rounds)]
                 spread_s = [
                     _timed(lambda: api.get("/api/fleet/spread", params={"group_by": "pressure"}))
                     for _ in range(rounds)
                 ]
+                compare = [_page(browser, served, "/compare", COMPARE_READY) for _ in range(rounds)]
                 out.append(
                     f"| {size} | {20 * size} | {statistics.median(api_s):.2f} s | "
-                    f"{statistics.median(page_s):.2f} s | {max(requests)} | "
-                    f"{statistics.median(spread_s):.2f} s |"
+                    f"{statistics.median(s for s, _ in fleet_page):.2f} s | "
+                    f"{max(n for _, n in fleet_page)} | {statistics.median(spread_s):.2f} s | "
+                    f"{statistics.median(s for s, _ in compare):.2f} s | "
+                    f"{max(n for _, n in compare)} | {_rss_mb(pid):.0f} MB |"
                 )
             browser.close()
         db.dispose()
@@ -192,14 +211,29 @@ def _fleet(data_dir: Path, sizes: list[int], rounds: int) -> list[str]:
     return out
 
 
-def _fleet_page(browser, served: Served) -> tuple[float, int]:
+# When each page a user waits for is ready: its tables filled and its plots drawn.
+FLEET_READY = "document.querySelectorAll('#fleet tbody tr').length > 0"
+VEHICLE_READY = (
+    "document.querySelectorAll('#drives-table tbody tr').length > 0"
+    " && document.getElementById('vehicle-summary')"
+    " && document.getElementById('vehicle-resonance').data"
+)
+COMPARE_READY = (
+    "document.getElementById('plot-spread').data"
+    " && document.querySelectorAll('#drive-picker option').length > 0"
+    " && document.getElementById('plot-overlay').data"
+)
+
+
+def _page(browser, served: Served, path: str, ready_js: str) -> tuple[float, int]:
+    """Seconds from navigation until `ready_js` holds, and the API requests it made."""
     context = browser.new_context(extra_http_headers=served.headers)
     page = context.new_page()
     seen: list[str] = []
     page.on("request", lambda request: seen.append(request.url))
     started = time.monotonic()
-    page.goto(served.url + "/")
-    wait_for_js(page, "document.querySelectorAll('#fleet tbody tr').length > 0", 120_000)
+    page.goto(served.url + path)
+    wait_for_js(page, ready_js, 120_000)
     seconds = time.monotonic() - started
     api_requests = sum("/api/" in url for url in seen)
     context.close()

@@ -35,11 +35,17 @@ def by_name(session: Session, name: str) -> Vehicle | None:
 
 
 def list_all(
-    session: Session, *, limit: int | None = None, offset: int = 0
+    session: Session,
+    *,
+    limit: int | None = None,
+    offset: int = 0,
+    ids: Sequence[int] | None = None,
 ) -> tuple[Sequence[Vehicle], int]:
-    """A page of vehicles, oldest first, and how many there are in all."""
-    total = session.scalar(select(func.count()).select_from(Vehicle)) or 0
-    query = select(Vehicle).order_by(Vehicle.id).offset(offset).limit(limit)
+    """A page of vehicles (of those `ids`, when given), oldest first, and how many there are
+    in all."""
+    where = [Vehicle.id.in_(ids)] if ids is not None else []
+    total = session.scalar(select(func.count()).select_from(Vehicle).where(*where)) or 0
+    query = select(Vehicle).where(*where).order_by(Vehicle.id).offset(offset).limit(limit)
     return session.scalars(query).all(), total
 
 

@@ -1,9 +1,12 @@
 from __future__ import annotations
 
-from fastapi import APIRouter, Response, status
+from typing import Annotated
+
+from fastapi import APIRouter, Query, Response, status
 
 from app.auth.deps import Admin, Viewer
-from app.core.deps import TOTAL_HEADER, Context, DefaultPaging, Id
+from app.core.db import MAX_ID
+from app.core.deps import MAX_PAGE, TOTAL_HEADER, Context, DefaultPaging, Id
 from app.vehicles import service
 from app.vehicles.schemas import VehicleCreate, VehicleRead, VehicleUpdate
 
@@ -17,10 +20,21 @@ def create_vehicle(data: VehicleCreate, ctx: Context, actor: Admin) -> VehicleRe
 
 @router.get("", response_model=list[VehicleRead], responses={200: {"headers": TOTAL_HEADER}})
 def list_vehicles(
-    ctx: Context, response: Response, page: DefaultPaging, _: Viewer
+    ctx: Context,
+    response: Response,
+    page: DefaultPaging,
+    _: Viewer,
+    id: Annotated[
+        list[Annotated[int, Query(ge=1, le=MAX_ID)]] | None,
+        Query(
+            max_length=MAX_PAGE,
+            description="only these vehicles (?id=3&id=9), e.g. to name the vehicles of a page "
+            "of drives without listing the fleet",
+        ),
+    ] = None,
 ) -> list[VehicleRead]:
     """Vehicles, oldest first; a page with `limit`/`offset` (100 unless asked)."""
-    found, total = service.list_all(db=ctx.db, limit=page.limit, offset=page.offset)
+    found, total = service.list_all(db=ctx.db, limit=page.limit, offset=page.offset, ids=id)
     response.headers["X-Total-Count"] = str(total)
     return [VehicleRead.of(v) for v in found]
 

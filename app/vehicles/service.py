@@ -56,11 +56,11 @@ def read(*, db: Database, vehicle_id: int) -> Vehicle:
 
 
 def list_all(
-    *, db: Database, limit: int | None = None, offset: int = 0
+    *, db: Database, limit: int | None = None, offset: int = 0, ids: Sequence[int] | None = None
 ) -> tuple[Sequence[Vehicle], int]:
-    """A page of vehicles, oldest first, and the total."""
+    """A page of vehicles (of those `ids`, when given), oldest first, and the total."""
     with db.read_session() as session:
-        return repository.list_all(session, limit=limit, offset=offset)
+        return repository.list_all(session, limit=limit, offset=offset, ids=ids)
 
 
 def update(*, db: Database, actor: Actor, vehicle_id: int, data: VehicleUpdate) -> Vehicle:

@@ -11,16 +11,20 @@ const PICK = 50;
 export async function comparePage() {
   document.title = "Compare · TPMS";
   // One request each, the same size at 5 vehicles and at 500: the server groups the drives.
-  const [first, vehiclePage] = await Promise.all([
-    api("/api/fleet/spread?group_by=vehicle&metric=deviation"),
-    api("/api/vehicles?limit=1000"),
-  ]);
+  const first = await api("/api/fleet/spread?group_by=vehicle&metric=deviation");
   if (!first.drives) {
     setMain(el("h1", {}, "Fleet comparison"),
       el("div", { class: "empty" }, "No processed drives yet: upload drives on a vehicle's page."));
     return;
   }
-  const vehicleById = new Map(vehiclePage.map((v) => [v.id, v]));
+  // Names of the vehicles the picker shows, asked for by id as rows arrive: not the whole fleet.
+  const vehicleById = new Map();
+  async function nameVehicles(drives) {
+    const ids = [...new Set(drives.map((d) => d.vehicle_id))].filter((id) => !vehicleById.has(id));
+    if (!ids.length) return;
+    const found = await api(`/api/vehicles?limit=${ids.length}&` + ids.map((id) => `id=${id}`).join("&"));
+    for (const v of found) vehicleById.set(v.id, v);
+  }
   const group = el("select", { id: "group-by" }, [["vehicle", "vehicle"], ["tire", "tire"],
     ["pressure", "pressure state"]].map(([v, t]) => el("option", { value: v }, t)));
   const metric = el("select", { id: "metric" }, [["deviation", "deviation from calibration"],
@@ -44,6 +48,7 @@ export async function comparePage() {
     const kept = [...[...picker.selectedOptions].map((o) => shownDrives.get(Number(o.value))).filter(Boolean),
       ...asked, ...items.filter((d) => also.includes(d.id))];
     const rows = [...kept, ...items.filter((d) => !kept.some((k) => k.id === d.id))];
+    await nameVehicles(rows);
     shownDrives = new Map(rows.map((d) => [d.id, d]));
     picker.replaceChildren(...rows.map((d) => el("option", { value: d.id, selected: kept.includes(d) }, describe(d))));
     if (selectFirst) for (const option of [...picker.options].slice(0, 2)) option.selected = true;

@@ -6,7 +6,7 @@ import pytest
 
 from bench.localserver import wait_for_js
 from tests.e2e.conftest import SCREENSHOTS, open_page, plot_data
-from tests.service.conftest import make_service
+from tests.service.conftest import make_service, wait_for
 from tests.service.drive_files import csv_bytes, simulated, v70
 
 
@@ -303,6 +303,44 @@ def test_the_fleet_page_asks_the_same_at_3_and_at_103_vehicles_and_pages_them(tm
         assert page.locator("#fleet tbody tr").count() == 3
         pages = page.locator("#fleet-pages").inner_text()
         assert pages == "« previous vehicles 101\u2013103 of 103", pages
+        assert page.console_errors == [], page.console_errors
+    finally:
+        svc.stop()
+
+
+def test_compare_asks_the_same_at_3_and_at_103_vehicles(tmp_path, page):
+    """Issue 21: /compare's requests and what they carry do not grow with the fleet. It named
+    the picker's drives from `GET /api/vehicles?limit=1000`, a list as long as the fleet; it
+    now asks for the vehicles of the drives it shows, by id."""
+    svc = make_service(tmp_path / "data")
+    svc.start_server()
+    try:
+        with svc.client() as api:
+            vehicle = api.post("/api/vehicles", json=v70()).json()
+            drive = api.post(
+                f"/api/vehicles/{vehicle['id']}/drives",
+                files={"file": ("c.csv", csv_bytes(simulated(seconds=10.0, seed=46)))},
+            ).json()
+            assert wait_for(api, drive["id"])["status"] == "done"
+            open_page(page, svc.url + "/")  # signed in before anything is counted
+            carried = {}
+            for size in (3, 103):
+                while int(api.get("/api/vehicles").headers["X-Total-Count"]) < size:
+                    assert api.post("/api/vehicles", json=v70()).status_code == 201
+                page.goto(svc.url + "/compare")
+                page.wait_for_selector("#drive-picker option")
+                page.wait_for_load_state("networkidle")
+                # What each API request carried, as the browser decoded it.
+                carried[size] = sorted(
+                    page.evaluate(
+                        "performance.getEntriesByType('resource')"
+                        ".filter(e => e.name.includes('/api/'))"
+                        ".map(e => [new URL(e.name).pathname, e.decodedBodySize])"
+                    )
+                )
+                picked = page.locator("#drive-picker option").first.inner_text()
+                assert picked.startswith(f"#{drive['id']} ") and "V70" in picked, picked
+        assert carried[3] == carried[103], carried
         assert page.console_errors == [], page.console_errors
     finally:
         svc.stop()

@@ -137,3 +137,20 @@ def test_names_are_trimmed_required_and_unique(api):
     assert api.get(f"/api/vehicles/{other['id']}").json()["name"] == other["name"], "unchanged"
     same = api.patch(f"/api/vehicles/{first['id']}", json={"name": "Unique V70"})
     assert same.status_code == 200, "keeping one's own name is no clash"
+
+
+def test_vehicles_are_listed_by_id_to_name_a_page_of_drives(api):
+    made = [api.post("/api/vehicles", json=v70()).json()["id"] for _ in range(3)]
+    asked = api.get("/api/vehicles", params=[("id", made[2]), ("id", made[0]), ("id", 999_999)])
+    assert asked.status_code == 200, asked.text
+    assert [v["id"] for v in asked.json()] == [made[0], made[2]], (
+        "those asked that exist, oldest first"
+    )
+    assert asked.headers["X-Total-Count"] == "2", "the total is of those asked"
+    paged = api.get("/api/vehicles", params=[("id", made[0]), ("id", made[1]), ("limit", 1)])
+    assert [v["id"] for v in paged.json()] == [made[0]] and paged.headers["X-Total-Count"] == "2"
+    for bad in ("0", "x"):
+        refused = api.get("/api/vehicles", params={"id": bad})
+        assert refused.status_code == 422 and "id" in refused.text, refused.text
+    too_many = api.get("/api/vehicles", params=[("id", n) for n in range(1, 1002)])
+    assert too_many.status_code == 422 and "id" in too_many.text, too_many.status_code
