@@ -216,12 +216,12 @@ FLEET_READY = "document.querySelectorAll('#fleet tbody tr').length > 0"
 VEHICLE_READY = (
     "document.querySelectorAll('#drives-table tbody tr').length > 0"
     " && document.getElementById('vehicle-summary')"
-    " && document.getElementById('vehicle-resonance').data"
+    " && document.getElementById('vehicle-resonance')?.data"
 )
 COMPARE_READY = (
-    "document.getElementById('plot-spread').data"
+    "document.getElementById('plot-spread')?.data"
     " && document.querySelectorAll('#drive-picker option').length > 0"
-    " && document.getElementById('plot-overlay').data"
+    " && document.getElementById('plot-overlay')?.data"
 )
 
 

@@ -9,6 +9,7 @@ from dataclasses import dataclass
 from typing import Literal
 
 from sqlalchemy import func, select
+from sqlalchemy import null as sql_null
 from sqlalchemy.orm import Session
 
 from app.calibrations.models import CalibrationActivation
@@ -91,11 +92,17 @@ class DriveWheelValue:
 
 
 def done_wheel_values(
-    session: Session, settings_keys: Mapping[int, str], default_key: str
+    session: Session,
+    settings_keys: Mapping[int, str],
+    default_key: str,
+    *,
+    with_pressures: bool = True,
 ) -> list[DriveWheelValue]:
-    """Every wheel of every done drive of the fleet, in three statements whatever its size: the
-    wheels, the vehicles' active calibrations and their stored single judgements (valid only
-    for the drive's current processing)."""
+    """Every wheel of every done drive of the fleet, in four statements whatever its size: the
+    drives, their wheels, the vehicles' active calibrations and their stored single judgements
+    (valid only for the drive's current processing). A drive's JSON columns are read once, not
+    once per wheel (they were most of the cost at 10,000 drives), and its measured pressures
+    only `with_pressures`."""
     latest = (
         select(
             CalibrationActivation.vehicle_id,
@@ -133,22 +140,27 @@ def done_wheel_values(
         if active.get(vehicle_id) == calibration_id
         and key == settings_keys.get(vehicle_id, default_key)
     }
-    rows = session.execute(
-        select(
-            Drive.id,
-            Drive.vehicle_id,
-            Drive.pressures_kpa,
-            Drive.warnings,
-            DriveWheel.wheel,
-            DriveWheel.resonance_hz_mean,
+    pressures_column = Drive.pressures_kpa if with_pressures else sql_null().label("pressures")
+    drives = {
+        drive_id: (vehicle_id, pressures, bool(warnings))
+        for drive_id, vehicle_id, pressures, warnings in session.execute(
+            select(Drive.id, Drive.vehicle_id, pressures_column, Drive.warnings).where(
+                Drive.status == DriveStatus.done
+            )
         )
-        .join(DriveWheel, DriveWheel.drive_id == Drive.id)
+    }
+    wheels = session.execute(
+        select(DriveWheel.drive_id, DriveWheel.wheel, DriveWheel.resonance_hz_mean)
+        .join(Drive, Drive.id == DriveWheel.drive_id)
         .where(Drive.status == DriveStatus.done)
-        .order_by(Drive.id, DriveWheel.wheel)
+        .order_by(DriveWheel.drive_id, DriveWheel.wheel)
     )
     out = []
-    for drive_id, vehicle_id, pressures, warnings, wheel, mean_hz in rows:
-        deviations = None if warnings else stored.get(drive_id)
+    for drive_id, wheel, mean_hz in wheels:
+        if drive_id not in drives:  # done since the drives were read
+            continue
+        vehicle_id, pressures, spec_warned = drives[drive_id]
+        deviations = None if spec_warned else stored.get(drive_id)
         out.append(
             DriveWheelValue(
                 drive_id=drive_id,

@@ -9,7 +9,7 @@ from app.core.deps import TOTAL_HEADER, Context, DefaultPaging
 from app.fleet import service
 from app.fleet.repository import FleetSort
 from app.fleet.schemas import FleetVehicleRead, SpreadRead
-from app.fleet.service import SpreadGroup, SpreadMetric
+from app.fleet.service import DEFAULT_MAX_GROUPS, MAX_GROUPS, SpreadGroup, SpreadMetric
 
 router = APIRouter(tags=["fleet"])
 
@@ -45,9 +45,22 @@ def fleet_spread(
         SpreadMetric,
         Query(description='"deviation" (from the calibration) or "resonance" (the mean)'),
     ] = "deviation",
+    max_groups: Annotated[
+        int,
+        Query(
+            ge=1,
+            le=MAX_GROUPS,
+            description="boxes of at most this many groups: of more, those whose lowest wheel "
+            "median sits lowest (`groups_total` says how many there are)",
+        ),
+    ] = DEFAULT_MAX_GROUPS,
 ) -> SpreadRead:
     """Every done drive of the fleet, per group and wheel, as box statistics (one request,
-    the same size at 5 vehicles and at 500)."""
+    of one size at 50 vehicles and at 500)."""
     return service.spread(
-        db=ctx.db, group_by=group_by, metric=metric, wake=ctx.queue.remind_rejudge
+        db=ctx.db,
+        group_by=group_by,
+        metric=metric,
+        max_groups=max_groups,
+        wake=ctx.queue.remind_rejudge,
     )

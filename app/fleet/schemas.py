@@ -59,7 +59,11 @@ class SpreadBox(BaseModel):
 class SpreadRead(BaseModel):
     group_by: str
     metric: str
-    boxes: list[SpreadBox]
+    boxes: list[SpreadBox] = Field(
+        description="of at most `max_groups` groups: of more, those whose lowest wheel median "
+        "sits lowest"
+    )
+    groups_total: int = Field(description="groups with any value, shown or not")
     drives: int = Field(description="done drives in the fleet")
     not_calibrated: int = Field(description="done drives of vehicles without a calibration")
     not_judged: int = Field(

@@ -64,6 +64,10 @@ SpreadMetric = Literal["deviation", "resonance"]
 # and after the drive: a leak ends lower) a wheel was under-inflated on that drive.
 UNDER_INFLATED_BELOW = 0.9
 MAX_OUTLIERS = 100
+# Boxes of this many groups (4 wheels each) at most unless asked: a plot of 40 vehicles is
+# still read, one of 500 is not, and draws for seconds.
+DEFAULT_MAX_GROUPS = 40
+MAX_GROUPS = 1000
 
 
 def pressure_state(pressures_kpa: dict | None, nominal_kpa: float | None, wheel: str) -> str:
@@ -87,15 +91,21 @@ def spread(
     db: Database,
     group_by: SpreadGroup,
     metric: SpreadMetric,
+    max_groups: int = DEFAULT_MAX_GROUPS,
     wake: Callable[[int], object] | None = None,
 ) -> SpreadRead:
     """Every done drive's wheels of the fleet, grouped, as box statistics: the page draws
-    boxes, not one point per drive, so its cost does not grow with the fleet."""
+    boxes, not one point per drive. Of more than `max_groups` groups (500 vehicles), those
+    whose lowest wheel median sits lowest are kept: the ones to look at first, and a plot
+    that stays readable and the same size at 50 vehicles and at 500."""
     with db.read_session() as session:
         vehicles = {v.id: v for v in vehicles_repository.list_all(session)[0]}
         active = detection_settings.active_for(session, list(vehicles))
         values = repository.done_wheel_values(
-            session, {v: a.config.key for v, a in active.items()}, DETECTION.key
+            session,
+            {v: a.config.key for v, a in active.items()},
+            DETECTION.key,
+            with_pressures=group_by == "pressure",
         )
     grouped: dict[tuple[str, str], list[float]] = {}
     for row in values:
@@ -104,6 +114,11 @@ def spread(
             continue
         key = (_group(row, vehicles.get(row.vehicle_id), group_by), row.wheel)
         grouped.setdefault(key, []).append(value)
+    lowest: dict[str, float] = {}  # group -> its lowest wheel median
+    for (group, _), group_values in grouped.items():
+        median = float(np.median(group_values))
+        lowest[group] = min(median, lowest.get(group, median))
+    kept = set(sorted(lowest, key=lambda g: (lowest[g], g))[:max_groups])
     drives = {row.drive_id: row for row in values}
     behind = {r.vehicle_id for r in drives.values() if r.calibrated and not r.judged}
     if wake is not None:
@@ -112,7 +127,8 @@ def spread(
     return SpreadRead(
         group_by=group_by,
         metric=metric,
-        boxes=[_box(g, w, v) for (g, w), v in sorted(grouped.items())],
+        boxes=[_box(g, w, v) for (g, w), v in sorted(grouped.items()) if g in kept],
+        groups_total=len(lowest),
         drives=len(drives),
         not_calibrated=sum(not r.calibrated for r in drives.values()),
         not_judged=sum(r.calibrated and not r.judged for r in drives.values()),

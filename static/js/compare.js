@@ -94,14 +94,18 @@ export async function comparePage() {
                text: boxes.map((b) => plotText(`${b.n} drive(s)`)), hoverinfo: "y+text" };
     });
     const left = [];
+    const shownGroups = new Set(body.boxes.map((b) => b.group)).size;
+    const cut = body.groups_total > shownGroups
+      ? ` Showing the ${shownGroups} of ${body.groups_total} ${group.options[group.selectedIndex].text} groups ` +
+        "whose lowest wheel sits lowest." : "";
     if (byDeviation && body.not_calibrated) left.push(`${body.not_calibrated} drive(s) of vehicles without a calibration are not shown.`);
     if (byDeviation && body.not_judged) left.push(`${body.not_judged} drive(s) not judged yet or not judged for their ABS spec.`);
     spreadNote.textContent = byDeviation
       ? "Deviation of each wheel's resonance from its vehicle's active calibration (recent driving of each drive): " +
         "below about -0.6 Hz a tire has lost pressure, and a vehicle with all four tires low stands out as a whole. " +
-        `Boxes over ${body.drives} drive(s): median, quartiles, whiskers to 1.5 interquartile ranges. ` + left.join(" ")
+        `Boxes over ${body.drives} drive(s): median, quartiles, whiskers to 1.5 interquartile ranges. ` + left.join(" ") + cut
       : `Mean resonance of each wheel over each of ${body.drives} drive(s); vehicles and tires differ by a few Hz ` +
-        "at nominal pressure.";
+        "at nominal pressure." + cut;
     plot(spread, traces, { title: { text: byDeviation ? "Deviation from calibration per drive, by group and wheel"
       : "Mean resonance per drive, by group and wheel" }, boxmode: "group",
       xaxis: { title: { text: group.options[group.selectedIndex].text, standoff: 14 }, automargin: true },

@@ -153,6 +153,40 @@ def test_drive_page_plots_hold_the_api_data_and_a_zoom_moves_every_time_panel(fl
     assert page.console_errors == [], page.console_errors
 
 
+def test_compare_keeps_the_groups_whose_wheels_sit_lowest_and_says_so(fleet, page):
+    """Issue 21: /compare at 500 vehicles drew 2000 boxes (338 kB, 2.9 s to draw, unreadable).
+    Of more than `max_groups` groups, the server keeps those whose lowest wheel median sits
+    lowest, and the page says how many it shows."""
+    svc, _ = fleet
+    with svc.client() as api:
+        every = api.get("/api/fleet/spread", params={"group_by": "vehicle", "metric": "resonance"})
+        assert every.status_code == 200, every.text
+        lowest: dict[str, float] = {}
+        for box in every.json()["boxes"]:
+            lowest[box["group"]] = min(box["median"], lowest.get(box["group"], box["median"]))
+        assert every.json()["groups_total"] == len(lowest) == 2, lowest
+        cut = api.get(
+            "/api/fleet/spread",
+            params={"group_by": "vehicle", "metric": "resonance", "max_groups": 1},
+        ).json()
+        assert {b["group"] for b in cut["boxes"]} == {min(lowest, key=lowest.get)}, cut["boxes"]
+        assert cut["groups_total"] == 2 and cut["drives"] == every.json()["drives"]
+        kept = [b for b in every.json()["boxes"] if b["group"] == min(lowest, key=lowest.get)]
+        assert cut["boxes"] == kept, "the kept group's boxes are the same as uncut"
+        for bad in (0, 1001, "x"):
+            refused = api.get("/api/fleet/spread", params={"max_groups": bad})
+            assert refused.status_code == 422 and "max_groups" in refused.text, refused.text
+    page.route(
+        "**/api/fleet/spread?*",
+        lambda route: route.continue_(url=route.request.url + "&max_groups=1"),
+    )
+    open_page(page, svc.url + "/compare?group_by=vehicle&metric=resonance")
+    wait_for_js(page, "document.getElementById('plot-spread')?.data")
+    note = page.inner_text("#spread-note")
+    assert "Showing the 1 of 2 vehicle groups whose lowest wheel sits lowest." in note, note
+    assert page.console_errors == [], page.console_errors
+
+
 def test_compare_page_groups_the_fleet_and_overlays_drives(fleet, page):
     svc, ids = fleet
     open_page(page, svc.url + "/compare")

@@ -161,7 +161,10 @@ def test_the_stored_judgement_equals_a_fresh_one_after_every_kind_of_change(api,
     assert status["calibration_id"] == first.json()["id"]
     assert status["drive_ids"] == [day[1], day[2], day[0], low]
 
-    spread = api.get("/api/fleet/spread", params={"group_by": "vehicle", "metric": "deviation"})
+    spread = api.get(
+        "/api/fleet/spread",
+        params={"group_by": "vehicle", "metric": "deviation", "max_groups": 1000},
+    )
     assert spread.status_code == 200, spread.text
     boxes = {b["wheel"]: b for b in spread.json()["boxes"] if b["group"] == f"judged V70 (#{vid})"}
     verdicts = api.get(f"/api/vehicles/{vid}/assessments").json()
