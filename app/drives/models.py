@@ -79,6 +79,11 @@ class Drive(Base):
     duration_s: Mapped[float | None] = mapped_column(Float, nullable=True)
     # Plain sentences for the user, e.g. that the declared ABS spec does not fit the data.
     warnings: Mapped[list[str] | None] = mapped_column(JSON, nullable=True)
+    # Wheel -> when (s into the drive) its mean resonance over 2 min of driving first sat too
+    # far below the other wheels' (`app.pipeline.judgement.recent_relative_lows`; {}: none
+    # did), for the verdicts without a calibration, which never read a track. NULL: processed
+    # before that test existed (pipeline < 1.2.0), judged on its mean alone until reprocessed.
+    recent_relative_lows: Mapped[dict[str, float] | None] = mapped_column(JSON, nullable=True)
     # The calibration whose tooth errors the last processing started from, if any.
     tooth_error_calibration_id: Mapped[int | None] = mapped_column(
         ForeignKey("calibration.id", ondelete="SET NULL"), nullable=True

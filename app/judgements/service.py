@@ -452,11 +452,13 @@ def _order(ref: DriveRef) -> tuple[datetime, int]:
 
 def against_each_other(session: Session, done: Sequence[Drive]) -> dict[int, Judgement]:
     """Each drive's wheels against each other (a vehicle without a calibration, or learning),
-    from their means; a warning is timed within its drive from the wheels' tracks, which are
-    read (one query) only for the drives that warn."""
+    from their means and the stretches the worker found too low; a warning is timed within its
+    drive from the wheels' tracks, which are read (one query) only for the drives that warn."""
     verdicts = {
         d.id: judge_wheels_against_each_other(
-            {w.wheel: w.resonance_hz_mean for w in d.wheels}, spec_fits=not d.warnings
+            {w.wheel: w.resonance_hz_mean for w in d.wheels},
+            spec_fits=not d.warnings,
+            recent_low_at_s=d.recent_relative_lows,
         )
         for d in done
     }

@@ -5,7 +5,8 @@ one sentence for the whole, on either of two bases.
   on the drives since the calibration, with its alarms and evidence turned into words.
 * **Against the other wheels** (`judge_wheels_against_each_other`): a vehicle without a
   calibration has no nominal, so each wheel's mean resonance on one drive is compared with the
-  median of the others. That finds one soft tire, never an equal loss on all four.
+  median of the others, over the whole drive and over each stretch of its recent driving
+  (`recent_relative_lows`). That finds one soft tire, never an equal loss on all four.
 
 Every threshold and every message of the verdict is written here once; the API serves the
 result and the pages only display it.
@@ -20,6 +21,7 @@ from enum import StrEnum
 
 import numpy as np
 
+from app.pipeline import _validation as check
 from app.pipeline.detection import (
     OK,
     UNCALIBRATED,
@@ -39,12 +41,25 @@ from app.pipeline.vehicle import WHEELS
 # stands out: about 15 % of pressure at -0.1 Hz / %, well beyond the 0.3-0.5 Hz that tires of
 # one set differ by at equal pressure (Table 5.3 and the demo's scatter).
 RELATIVE_LOW_HZ = 1.5
+# The same test over the last this-many seconds of estimates, at each estimate: a leak that
+# begins during a drive shows there about a minute late, where the drive's mean (or its mean
+# so far) shows it only once the loss is twice as deep. 120 s is steady enough: on the
+# simulated fleet's nominal drives (bench/window_noise.py, docs/window-noise.md) a wheel's
+# 120-s mean sat at most 0.78 Hz below the others' median, 0.5 Hz of it its tire's own offset
+# (0.93 Hz over 60 s), so the 1.5 Hz test keeps 0.7 Hz in hand; a 40 % leak over 20 min is
+# seen at 14-16 % lost, against 28 % by the mean so far.
+RECENT_RELATIVE_S = 120.0
+# A stretch counts with at least this many estimates on the wheel (2 s apart while driving: half
+# of 120 s), so a few estimates between stops never make a noisy mean.
+RECENT_MIN_ESTIMATES = 30
 
 SPEC_REASON = "not judged: the declared ABS spec does not fit this drive (see its warnings)"
 NO_CALIBRATION = "no calibration yet: calibrate the vehicle from drives at nominal pressure"
 RELATIVE_RULE = (
     "Until then a tire only stands out against the other wheels of the same drive: more than "
-    f"{RELATIVE_LOW_HZ:g} Hz below their median. A loss in all four tires cannot show this way."
+    f"{RELATIVE_LOW_HZ:g} Hz below their median, over the drive or over any "
+    f"{RECENT_RELATIVE_S / 60:g} minutes of its driving. A loss in all four tires cannot show "
+    "this way."
 )
 
 
@@ -148,10 +163,14 @@ def judge_state(
 
 
 def judge_wheels_against_each_other(
-    resonance_hz_means: Mapping[str, float | None], *, spec_fits: bool = True
+    resonance_hz_means: Mapping[str, float | None],
+    *,
+    spec_fits: bool = True,
+    recent_low_at_s: Mapping[str, float | None] | None = None,
 ) -> Judgement:
     """A drive without a calibration to judge by: each wheel's mean resonance against the
-    median of the other wheels' (`RELATIVE_LOW_HZ`).
+    median of the other wheels' (`RELATIVE_LOW_HZ`), over the drive and, where
+    `recent_low_at_s` says so, over a stretch of it.
 
     Parameters
     ----------
@@ -160,15 +179,24 @@ def judge_wheels_against_each_other(
     spec_fits : bool
         False when the declared ABS spec does not fit the drive: its numbers are not a tire's,
         so nothing is judged.
+    recent_low_at_s : dict wheel -> float or None, optional
+        `recent_relative_lows` of the drive's tracks: when a wheel first sat too low over
+        `RECENT_RELATIVE_S` of driving (None, or absent: never). Such a wheel warns from then,
+        whatever its mean over the drive.
 
     Examples
     --------
     >>> j = judge_wheels_against_each_other({"FL": 45.0, "FR": 45.2, "RL": 44.9, "RR": 43.1})
     >>> j.status.value, j.low_wheels, j.wheels["RR"].deviation_hz
     ('warning', ['RR'], -1.9)
+    >>> j = judge_wheels_against_each_other({"FL": 45.0, "FR": 45.2, "RL": 44.9, "RR": 44.0},
+    ...                                     recent_low_at_s={"RR": 480.0})
+    >>> j.low_wheels, j.wheels["RR"].warning.at_s
+    (['RR'], 480.0)
     """
     notes = [RELATIVE_RULE]
     present = _in_wheel_order(dict(resonance_hz_means))
+    recent = recent_low_at_s or {}
     if not spec_fits:
         wheels = {w: WheelJudgement(UNKNOWN, SPEC_REASON) for w in present}
         summary = "Not judged: the declared ABS spec does not fit this drive."
@@ -181,14 +209,30 @@ def judge_wheels_against_each_other(
             wheels[wheel] = WheelJudgement(UNKNOWN, why or "no other wheel to compare with")
             continue
         below_hz = float(np.median(others)) - mean_hz
-        low = below_hz > RELATIVE_LOW_HZ
+        recent_at_s = recent.get(wheel)
+        low = below_hz > RELATIVE_LOW_HZ or recent_at_s is not None
         reason = (
             f"{abs(below_hz):.2f} Hz {'below' if below_hz > 0 else 'above'} the median of the "
-            "other wheels" + (": probably lower pressure" if low else "")
+            "other wheels"
         )
+        if below_hz > RELATIVE_LOW_HZ:
+            reason += ": probably lower pressure"
+        elif recent_at_s is not None:
+            reason += (
+                f" over the drive, and more than {RELATIVE_LOW_HZ:g} Hz below them over "
+                f"{RECENT_RELATIVE_S:.0f} s of driving by {recent_at_s:.0f} s: probably losing "
+                "pressure"
+            )
         # To 1e-6 Hz: the pages show it to 0.01 Hz, as they did when they computed it.
         deviation_hz = round(-below_hz, 6)
-        wheels[wheel] = WheelJudgement(WARNING if low else OK, reason, deviation_hz=deviation_hz)
+        alarm = (
+            None
+            if recent_at_s is None
+            else Alarm(drive_index=0, at_s=float(recent_at_s), cumulative_s=float(recent_at_s))
+        )
+        wheels[wheel] = WheelJudgement(
+            WARNING if low else OK, reason, deviation_hz=deviation_hz, warning=alarm
+        )
     judged = [v for v in wheels.values() if v.status != UNKNOWN]
     lows = [w for w, v in wheels.items() if v.status == WARNING]
     if len(judged) < 2:
@@ -212,6 +256,92 @@ def judge_wheels_against_each_other(
     return Judgement(status, Basis.OTHER_WHEELS, summary, wheels, notes)
 
 
+def recent_relative_lows(
+    tracks_hz: Mapping[str, tuple[np.ndarray, np.ndarray]],
+) -> dict[str, float | None]:
+    """Per wheel, the first moment its mean resonance over the last `RECENT_RELATIVE_S` of
+    estimates sat more than `RELATIVE_LOW_HZ` below the median of the other wheels' means over
+    the same span (None: never); see `recent_relative_deviation`.
+
+    The worker computes it once per drive, from all its wheels' tracks, and stores it beside
+    each wheel's mean: the verdicts that read it never read a track.
+
+    Examples
+    --------
+    >>> t = np.arange(0.0, 600.0, 2.0)
+    >>> tracks = {w: (t, np.full(t.size, 45.0)) for w in ("FL", "FR", "RL")}
+    >>> tracks["RR"] = (t, 45.0 - 4.0 * t / 600.0)  # 4 Hz lost over 10 min
+    >>> lows = recent_relative_lows(tracks)
+    >>> lows["FL"], lows["RR"]
+    (None, 286.0)
+    """
+    grid_s, deviation_hz = recent_relative_deviation(tracks_hz)
+    lows: dict[str, float | None] = dict.fromkeys(tracks_hz)
+    for wheel, deviation in deviation_hz.items():
+        with np.errstate(invalid="ignore"):
+            at = np.flatnonzero(deviation < -RELATIVE_LOW_HZ)
+        lows[wheel] = float(grid_s[at[0]]) if at.size else None
+    return lows
+
+
+def recent_relative_deviation(
+    tracks_hz: Mapping[str, tuple[np.ndarray, np.ndarray]],
+    *,
+    span_s: float = RECENT_RELATIVE_S,
+    min_estimates: int = RECENT_MIN_ESTIMATES,
+) -> tuple[np.ndarray, dict[str, np.ndarray]]:
+    """At each estimate time of the drive, each wheel's mean resonance over the last `span_s`
+    of its estimates minus the median of the other wheels' means over the same span, Hz (nan
+    where the wheel, or every other wheel, has fewer than `min_estimates` estimates in it).
+
+    Parameters
+    ----------
+    tracks_hz : dict wheel -> (t_s, resonance_hz)
+        Each wheel's resonance track (window centres in s, Hz), 1-D arrays of one size.
+    span_s, min_estimates : float, int
+        The verdict's are `RECENT_RELATIVE_S` and `RECENT_MIN_ESTIMATES`; others are for
+        measuring what they trade (bench/window_noise.py).
+
+    Returns
+    -------
+    grid_s : ndarray
+        Every wheel's estimate times, sorted, once each.
+    deviation_hz : dict wheel -> ndarray
+        On `grid_s`, for each wheel with estimates, when there are two or more such wheels.
+    """
+    check.positive(span_s, "span_s")
+    present = {}
+    for wheel, (t_s, f_hz) in tracks_hz.items():
+        t_s, f_hz = np.asarray(t_s, dtype=float), np.asarray(f_hz, dtype=float)
+        if t_s.shape != f_hz.shape or t_s.ndim != 1:
+            raise ValueError(f"tracks_hz[{wheel!r}]: t_s and resonance_hz must be 1-D, one size")
+        if t_s.size:
+            order = np.argsort(t_s, kind="stable")
+            present[wheel] = (t_s[order], f_hz[order])
+    if len(present) < 2:
+        return np.zeros(0), {}
+    grid_s = np.unique(np.concatenate([t for t, _ in present.values()]))
+    recent = {}  # wheel -> its mean over the span ending at each grid time (nan: too few)
+    for wheel, (t_s, f_hz) in present.items():
+        sums = np.concatenate([[0.0], np.cumsum(f_hz)])
+        hi = np.searchsorted(t_s, grid_s, side="right")
+        lo = np.searchsorted(t_s, grid_s - span_s, side="right")
+        counts = hi - lo
+        with np.errstate(invalid="ignore", divide="ignore"):
+            recent[wheel] = np.where(
+                counts >= min_estimates, (sums[hi] - sums[lo]) / counts, np.nan
+            )
+    deviation_hz = {}
+    for wheel in present:
+        others = np.array([m for o, m in recent.items() if o != wheel])
+        with warnings.catch_warnings():
+            # A time where no other wheel has a full span is all-nan: nothing to compare with.
+            warnings.simplefilter("ignore", RuntimeWarning)
+            median_hz = np.nanmedian(others, axis=0)
+        deviation_hz[wheel] = recent[wheel] - median_hz
+    return grid_s, deviation_hz
+
+
 def time_relative_warnings(
     judgement: Judgement, tracks_hz: Mapping[str, tuple[np.ndarray, np.ndarray]]
 ) -> Judgement:
@@ -228,7 +358,8 @@ def time_relative_warnings(
         Each wheel's resonance track (window centres in s, Hz), as its mean was taken from.
 
     The means so far equal the drive's means at the drive's last estimate, where the drive's
-    verdict was taken, so every warning gets a time at or before it.
+    verdict was taken, so every warning of the drive's mean gets a time at or before it. A
+    warning already timed by a recent stretch (`recent_relative_lows`) keeps the earlier time.
 
     Examples
     --------
@@ -267,7 +398,8 @@ def time_relative_warnings(
         with np.errstate(invalid="ignore"):
             below = (median_hz - so_far[wheel]) > RELATIVE_LOW_HZ
         at = np.flatnonzero(below)
-        if at.size:
+        earlier = wheels[wheel].warning  # from a recent stretch (`recent_relative_lows`)
+        if at.size and (earlier is None or float(grid_s[at[0]]) < earlier.at_s):
             at_s = float(grid_s[at[0]])
             wheels[wheel] = replace(
                 wheels[wheel], warning=Alarm(drive_index=0, at_s=at_s, cumulative_s=at_s)

@@ -2,4 +2,4 @@
 chain (scipy.signal, numba's kernels)."""
 
 # Bumped whenever a change can alter any stored result, so the service knows what to reprocess.
-PIPELINE_VERSION = "1.1.1"
+PIPELINE_VERSION = "1.2.0"

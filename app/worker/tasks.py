@@ -27,6 +27,7 @@ from app.drives.models import DriveStatus
 from app.drives.references import references_locked
 from app.drives.results import WheelSummaryColumns
 from app.judgements import service as judgements
+from app.pipeline.judgement import recent_relative_lows
 from app.pipeline.tooth_errors import ToothErrorPrior
 from app.pipeline.vehicle import DEFAULT_ROLLING_RADIUS_M, KNOWN_SPECS, AbsSpec
 from app.pipeline.version import PIPELINE_VERSION
@@ -143,6 +144,9 @@ class Outcome:
     wheels: dict[str, WheelOutcome] = field(default_factory=dict)
     duration_s: float | None = None
     warnings: tuple[str, ...] = ()
+    # `app.pipeline.judgement.recent_relative_lows` of the processed wheels: only those that
+    # sat too low, and when.
+    recent_relative_lows: dict[str, float] = field(default_factory=dict)
 
     @classmethod
     def failed(cls, error: str) -> Outcome:
@@ -370,6 +374,7 @@ def store(
                     "error": outcome.error,
                     "duration_s": outcome.duration_s,
                     "warnings": list(outcome.warnings) or None,
+                    "recent_relative_lows": dict(outcome.recent_relative_lows) if done else None,
                     "tooth_error_calibration_id": claimed.calibration_id if done else None,
                     "pipeline_version": PIPELINE_VERSION,
                     "heartbeat_at": utcnow(),
@@ -467,7 +472,17 @@ def compute(db: Database, claimed: Claim, settings: Settings) -> Outcome:
         wheels[wheel] = replace(wheels[wheel], pattern_teeth=teeth)
     error = ("some wheels could not be processed: " + "; ".join(failures)) if failures else None
     duration = max(r.duration_s for r in processed.values())
-    return Outcome(DriveStatus.done, error, wheels, duration, tuple(check.warnings))
+    lows = recent_relative_lows(
+        {w: (r.resonance_t_s, r.resonance_hz) for w, r in processed.items()}
+    )
+    return Outcome(
+        DriveStatus.done,
+        error,
+        wheels,
+        duration,
+        tuple(check.warnings),
+        recent_relative_lows={w: at_s for w, at_s in lows.items() if at_s is not None},
+    )
 
 
 def _check_spec(

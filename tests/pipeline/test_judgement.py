@@ -6,6 +6,8 @@ import pytest
 from app.pipeline.detection import OK, UNCALIBRATED, UNKNOWN, WARNING, DetectionConfig
 from app.pipeline.judgement import (
     NO_CALIBRATION,
+    RECENT_MIN_ESTIMATES,
+    RECENT_RELATIVE_S,
     RELATIVE_LOW_HZ,
     RELATIVE_RULE,
     SPEC_REASON,
@@ -13,6 +15,7 @@ from app.pipeline.judgement import (
     judge_against_nominal,
     judge_wheels_against_each_other,
     nothing_to_judge,
+    recent_relative_lows,
     time_relative_warnings,
 )
 from app.pipeline.vehicle import WHEELS
@@ -250,3 +253,87 @@ def test_a_track_whose_times_and_values_differ_in_size_is_refused_by_name():
     judged = judge_wheels_against_each_other({"FL": 45.0, "FR": 45.0, "RL": 45.0, "RR": 40.0})
     with pytest.raises(ValueError, match=r"tracks_hz\['RR'\]"):
         time_relative_warnings(judged, tracks)
+
+
+def _first_recent_crossing_brute_force(tracks, wheel):
+    """`recent_relative_lows`' definition, one time at a time: each wheel's mean over
+    (t - RECENT_RELATIVE_S, t], where it has RECENT_MIN_ESTIMATES estimates there."""
+    grid = sorted({float(t) for t_s, _ in tracks.values() for t in t_s})
+    for t in grid:
+        means = {}
+        for w, (t_s, f) in tracks.items():
+            inside = (t_s > t - RECENT_RELATIVE_S) & (t_s <= t)
+            if inside.sum() >= RECENT_MIN_ESTIMATES:
+                means[w] = f[inside].mean()
+        others = [m for w, m in means.items() if w != wheel]
+        if wheel in means and others and np.median(others) - means[wheel] > RELATIVE_LOW_HZ:
+            return t
+    return None
+
+
+def test_a_leak_late_in_a_drive_is_found_over_its_recent_driving_where_the_mean_is_not():
+    rng = np.random.default_rng(5)
+    # 10 min at one estimate every 2 s; RR loses 3 Hz over 60 s from 400 s on.
+    tracks = {}
+    for wheel in WHEELS:
+        t_s = np.arange(300) * 2.0 + rng.uniform(0, 1)
+        f_hz = 45.0 + rng.normal(0.0, 0.3, t_s.size)
+        if wheel == "RR":
+            f_hz -= 3.0 * np.clip((t_s - 400.0) / 60.0, 0.0, 1.0)
+        tracks[wheel] = (t_s, f_hz)
+    means = {w: float(f.mean()) for w, (_, f) in tracks.items()}
+    assert judge_wheels_against_each_other(means).status == OK, "the drive's mean: within 1.5 Hz"
+    lows = recent_relative_lows(tracks)
+    assert [w for w, at in lows.items() if at is not None] == ["RR"], lows
+    # The 2-min mean is 1.5 Hz low once the ramp's area reaches 180 Hz s: 60 s of ramp (90)
+    # plus 30 s at 3 Hz, 490 s.
+    np.testing.assert_allclose(lows["RR"], 490.0, atol=8.0, err_msg="when the stretch is low")
+    assert lows["RR"] == _first_recent_crossing_brute_force(tracks, "RR"), "the definition"
+    judged = judge_wheels_against_each_other(means, recent_low_at_s=lows)
+    assert judged.status == WARNING and judged.low_wheels == ["RR"], judged.wheels
+    rr = judged.wheels["RR"]
+    assert rr.warning.at_s == lows["RR"] and rr.warning.drive_index == 0, rr
+    assert "over 120 s of driving by 4" in rr.reason and rr.deviation_hz > -RELATIVE_LOW_HZ, rr
+    timed = time_relative_warnings(judged, tracks)
+    assert timed.wheels["RR"].warning == rr.warning, "no mean so far crosses: the stretch's time"
+
+
+@pytest.mark.parametrize("seed", range(10))
+def test_nominal_scatter_never_makes_a_recent_stretch_low(seed):
+    rng = np.random.default_rng(seed)
+    tracks = _tracks(rng, n=400, step_s=2.0)
+    assert recent_relative_lows(tracks) == dict.fromkeys(WHEELS), seed
+
+
+def test_a_stretch_with_too_few_estimates_is_not_compared():
+    t_s = np.arange(0.0, 600.0, 2.0)
+    sparse = np.arange(0.0, 600.0, 5.0)  # 24 per 120 s
+    assert RECENT_MIN_ESTIMATES > 120.0 / 5.0
+    tracks = {w: (t_s, np.full(t_s.size, 45.0)) for w in ("FL", "FR", "RL")}
+    tracks["RR"] = (sparse, np.full(sparse.size, 40.0))
+    assert recent_relative_lows(tracks)["RR"] is None, "too few estimates on the wheel"
+    dense = {"RR": (t_s, np.full(t_s.size, 40.0)), "FL": (sparse, np.full(sparse.size, 45.0))}
+    assert recent_relative_lows(dense) == {"RR": None, "FL": None}, "none on the other wheel"
+    assert recent_relative_lows({"RR": (t_s, np.full(t_s.size, 40.0))}) == {"RR": None}
+    tracks["RR"] = (t_s, np.full(t_s.size, 40.0))
+    # The first full stretch: the 30th estimate, at 58 s.
+    assert recent_relative_lows(tracks)["RR"] == 2.0 * (RECENT_MIN_ESTIMATES - 1)
+
+
+def test_the_earlier_of_a_stretch_and_the_mean_so_far_times_a_warning():
+    t_s = np.arange(0.0, 300.0, 2.0)
+    tracks = {w: (t_s, np.full(t_s.size, 45.0)) for w in ("FL", "FR", "RL")}
+    tracks["RR"] = (t_s, np.where(t_s < 100.0, 45.0, 40.0))
+    means = {w: float(f.mean()) for w, (_, f) in tracks.items()}
+    so_far = time_relative_warnings(judge_wheels_against_each_other(means), tracks)
+    mean_at_s = so_far.wheels["RR"].warning.at_s
+    for recent_s, want in ((mean_at_s - 20.0, mean_at_s - 20.0), (mean_at_s + 20.0, mean_at_s)):
+        judged = judge_wheels_against_each_other(means, recent_low_at_s={"RR": recent_s})
+        timed = time_relative_warnings(judged, tracks)
+        assert timed.wheels["RR"].warning.at_s == want, (recent_s, timed.wheels["RR"].warning)
+
+
+def test_a_recent_track_whose_times_and_values_differ_in_size_is_refused_by_name():
+    t_s = np.arange(10.0)
+    with pytest.raises(ValueError, match=r"tracks_hz\['FR'\]"):
+        recent_relative_lows({"FL": (t_s, t_s), "FR": (t_s, t_s[:-1])})

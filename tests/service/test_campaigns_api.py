@@ -76,6 +76,34 @@ def test_without_a_calibration_a_puncture_is_timed_within_its_drive_on_every_vie
     assert outcome["detection_time_s"] == pytest.approx(fr["warning_at_s"] - 60.0, abs=1e-3)
 
 
+# A leak that begins in the drive's second half: 25 % (about 2.5 Hz) over 90 s from 4 min on.
+LEAK_IN_DRIVE = Scenario(
+    "RR leaks 25 % from 4 min on", {"RR": 0.25}, duration_s=480.0, loss_s=(240.0, 330.0)
+)
+
+
+def test_without_a_calibration_a_leak_late_in_a_drive_is_warned_from_its_recent_driving(api):
+    """Issue 24: wheel against wheel judged only the drive's mean, so a leak that began during
+    a drive warned once the loss was about twice the test's 1.5 Hz (a reset, then a slow leak:
+    28 % lost). Here the drive's mean sits about 1.2 Hz low, inside the test; its last two
+    minutes sit about 2.7 Hz low."""
+    vid = api.post("/api/vehicles", json=vehicle_body(V70, name="leaking V70")).json()["id"]
+    drive = upload(api, vid, LEAK_IN_DRIVE, 43, "2026-11-10T08:00:00")
+    said = api.get(f"/api/drives/{drive}/assessment").json()
+    assert said["basis"] == "other_wheels" and said["status"] == "warning", said
+    rr = said["wheels"]["RR"]
+    assert rr["status"] == "warning" and rr["deviation_hz"] > -1.5, (
+        "warned by a stretch of the drive, not its mean",
+        rr,
+    )
+    # The 2-min mean sits 1.5 Hz below the others ~1.5 min into the loss (about 345 s):
+    # never before it began, and well before the drive's end.
+    assert 300.0 < rr["warning_at_s"] < 420.0, rr
+    assert "over 120 s of driving" in rr["reason"], rr["reason"]
+    assert [w for w, v in said["wheels"].items() if v["status"] == "warning"] == ["RR"], said
+    assert settled_status(api, vid)["wheels"] == said["wheels"], "the vehicle's status says so"
+
+
 def test_a_campaign_of_known_truth_gives_the_outcomes_that_truth_implies(api, service, tmp_path):
     vehicle = api.post("/api/vehicles", json=vehicle_body(V70, name="campaign V70")).json()
     vid = vehicle["id"]
