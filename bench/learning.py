@@ -263,7 +263,7 @@ def reset_then_leak(api: httpx.Client) -> list[str]:
         "RR not warned"
         if at_s is None
         else f"RR warned {at_s:.0f} s into the drive, {lost_pct:.0f} % lost (goal: before 20 %); "
-        "wheel against wheel times a warning by the wheel's mean so far",
+        "wheel against wheel over each 2 minutes of driving (the mean so far: 28 %)",
     ]
 
 
