@@ -26,6 +26,7 @@ and start times. The worker judges the copies as it would real drives.
 from __future__ import annotations
 
 import argparse
+import os
 import secrets
 import statistics
 import tempfile
@@ -66,7 +67,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         f"`python -m bench.scale --drives {args.drives} --drive-minutes {args.drive_minutes:g} "
         f"--vehicles {args.vehicles} --rounds {args.rounds}` on this 2-core machine, "
         f"{datetime.now():%Y-%m-%d}. Medians of {args.rounds} rounds; the baseline in the same "
-        "run.",
+        "run. Every size is timed once the server and its worker have gone idle after the "
+        "copies (judging, change scans): timed before, /compare at 500 vehicles took 2.2 s of "
+        "contention.",
         "",
     ]
     with tempfile.TemporaryDirectory(prefix="tpms-scale-") as tmp:
@@ -105,6 +108,7 @@ def _history(data_dir: Path, sizes: list[int], minutes: float, rounds: int) -> l
             _copy_drives(db, template, vehicle_id, size - have, start_index=have)
             have = size
             _wait_judged(api, db, vehicle_id, size)
+            _wait_idle(pid)
             fast: list[float] = []
             slow: list[float] = []
             table: list[float] = []
@@ -182,6 +186,7 @@ def _fleet(data_dir: Path, sizes: list[int], rounds: int) -> list[str]:
                 _copy_vehicles(db, vehicle_id, size - have)
                 have = size
                 _wait_fleet_judged(api, db, size * 20)
+                _wait_idle(pid)
                 api_s = [
                     _timed(lambda: api.get("/api/fleet", params={"limit": 100}))
                     for _ in range(rounds)
@@ -399,6 +404,44 @@ def _wait_fleet_judged(api: httpx.Client, db: Database, drives: int) -> None:
         time.sleep(1.0)
         for vehicle in vehicles:  # a reminder per vehicle, throttled by the server
             api.get(f"/api/vehicles/{vehicle['id']}/status")
+
+
+def _cpu_s(root_pid: int) -> float:
+    """CPU seconds used so far by `root_pid` and every process below it (the web process, its
+    embedded worker and the worker's job processes)."""
+    parents: dict[int, int] = {}
+    ticks: dict[int, int] = {}
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+        except OSError:  # ended meanwhile
+            continue
+        pid = int(stat.parent.name)
+        parents[pid] = int(fields[1])
+        ticks[pid] = int(fields[11]) + int(fields[12])  # utime + stime
+    below = {root_pid}
+    grew = True
+    while grew:
+        grew = False
+        for pid, parent in parents.items():
+            if parent in below and pid not in below:
+                below.add(pid)
+                grew = True
+    return sum(ticks.get(pid, 0) for pid in below) / os.sysconf("SC_CLK_TCK")
+
+
+def _wait_idle(server_pid: int, *, quiet_s: float = 3.0, timeout_s: float = 600.0) -> None:
+    """Until the server and its worker have finished what the copies set off (judging, the
+    change scans, the blob sweep): a page timed meanwhile measures the contention for the
+    two cores, not the page. Idle: under 2 % of a core over `quiet_s`."""
+    deadline = time.monotonic() + timeout_s
+    before = _cpu_s(server_pid)
+    while time.monotonic() < deadline:
+        time.sleep(quiet_s)
+        now = _cpu_s(server_pid)
+        if now - before < 0.02 * quiet_s:
+            return
+        before = now
 
 
 def _insert(session, table: sa.Table, values: dict) -> int:
