@@ -336,15 +336,19 @@ def vehicle_drive_assessments(
     vehicle_id: int,
     limit: int,
     offset: int = 0,
+    which: drives_repository.DriveFilter | None = None,
     wake: Callable[[int], object] | None = None,
 ) -> tuple[dict[int, AssessmentRead], int]:
     """The done drives of a page of the vehicle's drives (oldest first, as `GET /api/drives`
-    pages them), each judged on its own, and how many drives the vehicle has. Against a
-    calibration each comes from its stored single judgement; one missing (just processed,
-    or the vehicle just recalibrated) is judged here, and `wake` asks a worker to store it."""
+    pages them, of those `which` lets through), each judged on its own, and how many drives
+    it lets through. Against a calibration each comes from its stored single judgement; one
+    missing (just processed, or the vehicle just recalibrated) is judged here, and `wake` asks
+    a worker to store it."""
     with db.read_session() as session:
         vehicle = vehicles.get(session=session, vehicle_id=vehicle_id)
-        page, total = drives_repository.list_drives(session, vehicle_id, limit=limit, offset=offset)
+        page, total = drives_repository.list_drives(
+            session, vehicle_id, limit=limit, offset=offset, which=which
+        )
         done = [d for d in page if d.status == DriveStatus.done]
         record = repository.active(session, vehicle_id)
         if record is None:

@@ -14,6 +14,7 @@ from app.calibrations.schemas import (
 )
 from app.core.db import as_stored_time
 from app.core.deps import TOTAL_HEADER, Context, DefaultPaging, Id
+from app.drives.params import DriveNarrowing
 
 router = APIRouter(tags=["calibrations"])
 
@@ -147,16 +148,22 @@ def get_vehicle_status(vehicle_id: Id, ctx: Context, _: Viewer) -> AssessmentRea
     responses={200: {"headers": TOTAL_HEADER}},
 )
 def list_drive_assessments(
-    vehicle_id: Id, ctx: Context, response: Response, page: DefaultPaging, _: Viewer
+    vehicle_id: Id,
+    ctx: Context,
+    response: Response,
+    page: DefaultPaging,
+    _: Viewer,
+    narrowed: DriveNarrowing,
 ) -> dict[int, AssessmentRead]:
     """The done drives among a page of the vehicle's drives (the page `GET /api/drives?
-    vehicle_id=` gives for the same limit and offset), each judged on its own, by drive id;
-    `X-Total-Count` counts all the vehicle's drives."""
+    vehicle_id=` gives for the same limit, offset, label and days), each judged on its own, by
+    drive id; `X-Total-Count` counts all the vehicle's drives those let through."""
     verdicts, total = assessment.vehicle_drive_assessments(
         db=ctx.db,
         vehicle_id=vehicle_id,
         limit=page.limit,
         offset=page.offset,
+        which=narrowed,
         wake=ctx.queue.remind_rejudge,
     )
     response.headers["X-Total-Count"] = str(total)

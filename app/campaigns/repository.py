@@ -16,7 +16,7 @@ def get(session: Session, campaign_id: int) -> Campaign | None:
 
 def by_name(session: Session, name: str) -> Campaign | None:
     return session.scalars(
-        select(Campaign).where(func.lower(Campaign.name) == name.lower()).limit(1)
+        select(Campaign).where(func.lower(Campaign.name) == func.lower(name)).limit(1)
     ).first()
 
 
@@ -25,7 +25,7 @@ def list_all(
 ) -> tuple[Sequence[Campaign], int]:
     """A page of campaigns, newest first, and how many there are; with `name`, the one so
     named (names are unique regardless of case)."""
-    where = [func.lower(Campaign.name) == name.strip().lower()] if name is not None else []
+    where = [func.lower(Campaign.name) == func.lower(name.strip())] if name is not None else []
     total = session.scalar(select(func.count()).select_from(Campaign).where(*where)) or 0
     page = select(Campaign).where(*where).order_by(Campaign.id.desc()).offset(offset).limit(limit)
     return session.scalars(page).all(), int(total)
@@ -88,5 +88,5 @@ def procedure(session: Session, procedure_id: int) -> TestProcedure | None:
 
 def procedure_by_name(session: Session, name: str) -> TestProcedure | None:
     return session.scalars(
-        select(TestProcedure).where(func.lower(TestProcedure.name) == name.lower()).limit(1)
+        select(TestProcedure).where(func.lower(TestProcedure.name) == func.lower(name)).limit(1)
     ).first()

@@ -3,8 +3,8 @@
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass
-from datetime import datetime, timedelta
+from dataclasses import dataclass, replace
+from datetime import date, datetime, timedelta
 from typing import Any
 
 from sqlalchemy import (
@@ -216,12 +216,16 @@ def by_hash(session: Session, vehicle_id: int, sha256: str) -> Drive | None:
 class DriveFilter:
     """Which drives a list shows: one vehicle's, in one status, matching a search (a day or
     month "2026-12-04" / "2026-12" of when it was driven, else a piece of its label or its
-    vehicle's name, in any case)."""
+    vehicle's name, in any case), with a piece of `label` (any case), driven on or after
+    `driven_from` and on or before `driven_to` (days, UTC)."""
 
     vehicle_id: int | None = None
     status: str | None = None
     search: str | None = None
     newest_first: bool = False
+    label: str | None = None
+    driven_from: date | None = None
+    driven_to: date | None = None
 
     def clauses(self) -> list[Any]:
         where: list[Any] = []
@@ -229,28 +233,39 @@ class DriveFilter:
             where.append(Drive.vehicle_id == self.vehicle_id)
         if self.status is not None:
             where.append(Drive.status == self.status)
+        if self.label and self.label.strip():
+            where.append(func.lower(Drive.label).like(func.lower(_like(self.label)), escape="\\"))
+        driven = func.coalesce(Drive.started_at, Drive.created_at)
+        if self.driven_from is not None:
+            where.append(driven >= datetime.combine(self.driven_from, datetime.min.time()))
+        if self.driven_to is not None:
+            end = datetime.combine(self.driven_to, datetime.min.time()) + timedelta(days=1)
+            where.append(driven < end)
         if self.search:
             text = self.search.strip()
             day = _as_period(text)
             if day is not None:
-                driven = func.coalesce(Drive.started_at, Drive.created_at)
                 where += [driven >= day[0], driven < day[1]]
             else:
-                pattern = (
-                    "%"
-                    + text.lower().replace("\\", "\\\\").replace("%", "\\%").replace("_", "\\_")
-                    + "%"
-                )
+                pattern = _like(text)
                 names = select(Vehicle.id).where(
-                    func.lower(Vehicle.name).like(pattern, escape="\\")
+                    func.lower(Vehicle.name).like(func.lower(pattern), escape="\\")
                 )
                 where.append(
                     or_(
-                        func.lower(Drive.label).like(pattern, escape="\\"),
+                        func.lower(Drive.label).like(func.lower(pattern), escape="\\"),
                         Drive.vehicle_id.in_(names),
                     )
                 )
         return where
+
+
+def _like(text: str) -> str:
+    """A LIKE pattern (escaped with a backslash) matching `text` anywhere. Its case is folded
+    in SQL, as the column's is: Python folds "Ä" and SQLite's lower() does not, so a pattern
+    folded here would not find the very label it was typed from."""
+    escaped = text.strip().replace("\\", "\\\\").replace("%", "\\%").replace("_", "\\_")
+    return f"%{escaped}%"
 
 
 def _as_period(text: str) -> tuple[datetime, datetime] | None:
@@ -278,7 +293,7 @@ def list_drives(
 ) -> tuple[Sequence[Drive], int]:
     """A page of drives, oldest first (or newest, as `which` says), and how many there are."""
     which = which or DriveFilter()
-    where = DriveFilter(vehicle_id, which.status, which.search).clauses()
+    where = replace(which, vehicle_id=vehicle_id).clauses()
     order = Drive.id.desc() if which.newest_first else Drive.id
     total = session.scalar(select(func.count()).select_from(Drive).where(*where)) or 0
     query = (

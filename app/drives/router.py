@@ -1,5 +1,6 @@
 from __future__ import annotations
 
+from dataclasses import replace
 from functools import partial
 from typing import Annotated, Any, Literal
 from urllib.parse import quote
@@ -14,7 +15,7 @@ from app.core.deps import TOTAL_HEADER, AppContext, Context, DefaultPaging, Id, 
 from app.core.responses import ArrayJSONResponse
 from app.drives import export, presenters, receive, service, spectrogram, storage, upload_form
 from app.drives.models import DriveStatus
-from app.drives.repository import DriveFilter
+from app.drives.params import DriveNarrowing
 from app.drives.schemas import DriveCreated, DriveRead, DriveUpdate, WheelSeries
 from app.pipeline.vehicle import WheelName
 
@@ -97,6 +98,7 @@ def list_drives(
     response: Response,
     page: DefaultPaging,
     _: Viewer,
+    narrowed: DriveNarrowing,
     vehicle_id: IdQuery = None,
     status: Annotated[DriveStatus | None, Query(description="only drives in this status")] = None,
     q: Annotated[
@@ -119,7 +121,7 @@ def list_drives(
         vehicle_id=vehicle_id,
         limit=page.limit,
         offset=page.offset,
-        which=DriveFilter(status=status, search=q, newest_first=order == "newest"),
+        which=replace(narrowed, status=status, search=q, newest_first=order == "newest"),
     )
     response.headers["X-Total-Count"] = str(total)
     return [presenters.drive_read(d) for d in drives]

@@ -30,7 +30,7 @@ def get_many(session: Session, vehicle_ids: Sequence[int]) -> list[Vehicle]:
 def by_name(session: Session, name: str) -> Vehicle | None:
     """The vehicle of that name, ignoring case."""
     return session.scalars(
-        select(Vehicle).where(func.lower(Vehicle.name) == name.lower()).limit(1)
+        select(Vehicle).where(func.lower(Vehicle.name) == func.lower(name)).limit(1)
     ).first()
 
 

@@ -43,23 +43,38 @@ export async function vehiclePage(vehicleId) {
   let assessments = {};
   let total = 0;
   let sort = { key: "id", dir: 1 };
-  const asked = new URLSearchParams(location.search).get("offset");
+  const url = new URLSearchParams(location.search);
+  const asked = url.get("offset");
   // null: the newest page, wherever it starts once the total is known.
   let offset = asked === null ? null : Math.max(0, Math.floor(Number(asked)) || 0);
+  // The narrowing lives in the URL too, so the pager's links and a reload keep it.
+  filter.value = url.get("label") || "";
+  from.value = url.get("driven_from") || "";
+  to.value = url.get("driven_to") || "";
   const pagerHolder = el("div", { id: "drive-pages" });
   // Read again with the drives (an upload or a calibration on this page is history at once).
   const history = historyPanel(`/api/vehicles/${vehicleId}/history`, { now: false });
 
+  // The label and the days narrow the vehicle's whole history on the server, not one page.
+  function narrowing() {
+    const asked = new URLSearchParams();
+    if (filter.value.trim()) asked.set("label", filter.value.trim());
+    if (from.value) asked.set("driven_from", from.value);
+    if (to.value && (!from.value || to.value >= from.value)) asked.set("driven_to", to.value);
+    return asked.toString();
+  }
+
   async function fetchPage(at) {
-    const range = `vehicle_id=${vehicleId}&limit=${PAGE}&offset=${at}`;
+    const narrowed = narrowing();
+    const range = `limit=${PAGE}&offset=${at}` + (narrowed ? `&${narrowed}` : "");
     const [page, verdicts] = await Promise.all([
-      apiPage(`/api/drives?${range}`),
-      api(`/api/vehicles/${vehicleId}/assessments?limit=${PAGE}&offset=${at}`),
+      apiPage(`/api/drives?vehicle_id=${vehicleId}&${range}`),
+      api(`/api/vehicles/${vehicleId}/assessments?${range}`),
     ]);
     return { page, verdicts };
   }
 
-  async function reload() {
+  async function reload({ tableOnly = false } = {}) {
     let at = offset ?? 0;
     let { page, verdicts } = await fetchPage(at);
     if (offset === null && page.total > PAGE) {  // land on the newest drives
@@ -71,15 +86,18 @@ export async function vehiclePage(vehicleId) {
     assessments = verdicts;
     pagerHolder.replaceChildren(drivePager(at, drives.length, total));
     render();
+    if (tableOnly) return;
     await Promise.all([renderStatus(), renderCalibrations(), renderChanges(), history.refresh()]);
   }
 
   function drivePager(at, shown, all) {
     if (all <= PAGE) return "";
-    const link = (to, text) => el("a", { href: `/vehicles/${vehicleId}?offset=${to}#drives` }, text);
+    const narrowed = narrowing();
+    const link = (start, text) => el("a", { href: `/vehicles/${vehicleId}?offset=${start}${narrowed ? `&${narrowed}` : ""}#drives` },
+      text);
     return el("p", { class: "muted" },
       at > 0 ? [link(Math.max(0, at - PAGE), "« older"), " "] : "",
-      `drives ${shown ? at + 1 : 0}–${at + shown} of ${all} (filter and sort apply to this page)`,
+      `drives ${shown ? at + 1 : 0}–${at + shown} of ${all}${narrowing() ? " matching" : ""} (sorting applies to this page)`,
       at + shown < all ? [" ", link(at + PAGE, "newer »")] : "");
   }
 
@@ -267,13 +285,9 @@ export async function vehiclePage(vehicleId) {
   }
   campaignButton.addEventListener("click", addToCampaign);
 
+  // The server sent only matching drives; an upload finished meanwhile is listed on reload.
   function visible() {
-    const text = filter.value.trim().toLowerCase();
-    return drives.filter((d) => {
-      const day = (d.started_at || d.created_at).slice(0, 10);
-      return (!text || (d.label || "").toLowerCase().includes(text))
-        && (!from.value || day >= from.value) && (!to.value || day <= to.value);
-    });
+    return [...drives];
   }
 
   function updateButton() {
@@ -288,7 +302,7 @@ export async function vehiclePage(vehicleId) {
       const va = sortValue(a, sort.key), vb = sortValue(b, sort.key);
       return (va > vb ? 1 : va < vb ? -1 : 0) * sort.dir;
     });
-    if (!total) {
+    if (!total && !narrowing()) {
       tableHolder.replaceChildren(el("div", { class: "empty" },
         "No drives yet: drop drive logs on the box above."));
     } else if (!shown.length) {
@@ -377,7 +391,20 @@ export async function vehiclePage(vehicleId) {
     }, {}, { vehicle: vehicle.name, plot: "resonance-per-drive" });
   }
 
-  for (const input of [filter, from, to]) input.addEventListener("input", render);
+  // A new narrowing starts again from its newest page; typing is let settle first.
+  let narrowingTimer;
+  for (const input of [filter, from, to]) {
+    input.addEventListener("input", () => {
+      clearTimeout(narrowingTimer);
+      narrowingTimer = setTimeout(() => {
+        offset = null;
+        const here = new URL(window.location.href);
+        here.search = narrowing();
+        window.history.replaceState(null, "", here);
+        reload({ tableOnly: true });
+      }, 250);
+    });
+  }
   setMain(
     el("a", { class: "skip-inline", href: "#drives" }, "Jump to the drives table"),
     el("h1", {}, vehicle.name),

@@ -52,10 +52,26 @@ def test_vehicle_page_plots_one_point_per_drive_and_wheel(fleet, page):
     low = next(d for d in drives if d["label"].startswith("70 %"))
     assert low["wheels"]["RR"]["resonance_hz_mean"] < low["wheels"]["FL"]["resonance_hz_mean"] - 2
     assert page.locator("#drives-table td", has_text="70 % RR <b>bold</b>").count() == 1
-    # Sorting and filtering.
+    # Filtering (on the server, over the whole history: issue 21) and sorting.
+    asked: list[str] = []
+    page.on("request", lambda r: "/api/drives?" in r.url and asked.append(r.url))
     page.fill("#label-filter", "nominal")
-    assert page.locator("#drives-table tbody tr").count() == 1
+    wait_for_js(page, "document.querySelectorAll('#drives-table tbody tr').length === 1")
+    assert any("label=nominal" in u for u in asked), asked
+    assert "label=nominal" in page.url, "kept in the URL, for the pager's links and a reload"
+    open_page(page, page.url)
+    wait_for_js(page, "document.querySelectorAll('#drives-table tbody tr').length === 1")
+    assert page.input_value("#label-filter") == "nominal"
+    page.fill("#date-from", "2001-01-01")
+    page.fill("#date-to", "2001-01-02")
+    page.wait_for_selector("#drives-table .empty, #drives-table:has-text('No drive matches')")
+    assert "No drive matches the filter." in page.inner_text("#drives-table")
+    page.fill("#date-from", "")
+    page.fill("#date-to", "")
     page.fill("#label-filter", "")
+    wait_for_js(
+        page, f"document.querySelectorAll('#drives-table tbody tr').length === {len(drives)}"
+    )
     rows = page.locator("#drives-table tbody tr")
     page.click("th[data-sort=id]")  # sorted by id already: a click reverses
     assert int(rows.first.get_attribute("data-drive")) == max(d["id"] for d in drives)

@@ -367,11 +367,36 @@ def test_drives_are_found_by_status_label_vehicle_name_and_day_newest_first(api)
     assert found(q="morning", order="newest") == [made["morning"], made["Morning 100%"]]
     assert found(q="morning", status="queued") == []
     assert found(q="morning", status="done", vehicle_id=other["id"]) == [made["morning"]]
+    # The vehicle page narrows a vehicle's whole history (issue 21: its filter applied to the
+    # page of 100 it had): the label alone (not the vehicle's name), and days driven, UTC.
+    mine = {"vehicle_id": vehicle["id"]}
+    assert found(label="falcon", **mine) == [], "the label only"
+    assert found(label="MORNING", **mine) == [made["Morning 100%"]]
+    assert found(driven_from="2026-12-01", **mine) == [made["evening 50_percent"]]
+    assert found(driven_to="2026-11-30", **mine) == [made["Morning 100%"]], "the whole last day"
+    both = {"driven_from": "2026-11-30", "driven_to": "2026-12-04"}
+    assert found(**both, **mine) == [made["Morning 100%"], made["evening 50_percent"]]
+    assert found(**both, label="50_", **mine) == [made["evening 50_percent"]]
+    assert found(driven_from="2026-12-04", driven_to="2026-12-01", **mine) == [], "no such days"
+    # One page of the verdicts holds the same drives as that page of the list.
+    for offset in (0, 1):
+        params = {"limit": 1, "offset": offset, **both}
+        listed = api.get("/api/drives", params=params | mine)
+        verdicts = api.get(f"/api/vehicles/{vehicle['id']}/assessments", params=params)
+        assert verdicts.status_code == 200, verdicts.text
+        assert [str(d["id"]) for d in listed.json()] == list(verdicts.json()), offset
+        assert listed.headers["X-Total-Count"] == verdicts.headers["X-Total-Count"] == "2"
     for bad, name in (
         ({"status": "finished"}, "status"),
         ({"q": "x" * 201}, "q"),
         ({"order": "up"}, "order"),
+        ({"label": "x" * 201}, "label"),
+        ({"driven_from": "04.12.2026"}, "driven_from"),
+        ({"driven_to": "0"}, "driven_to"),  # pydantic's Unix time, found by schemathesis
+        ({"driven_to": "2026-13-01"}, "driven_to"),
     ):
-        response = api.get("/api/drives", params=bad)
-        assert response.status_code == 422, (bad, response.text)
-        assert name in response.text
+        narrowing = set(bad) <= {"label", "driven_from", "driven_to"}
+        for url in ["/api/drives"] + [f"/api/vehicles/{vehicle['id']}/assessments"] * narrowing:
+            response = api.get(url, params=bad)
+            assert response.status_code == 422, (bad, url, response.text)
+            assert name in response.text, (bad, url)

@@ -1,5 +1,6 @@
 import hashlib
 import time
+import uuid
 
 import pytest
 
@@ -154,3 +155,33 @@ def test_vehicles_are_listed_by_id_to_name_a_page_of_drives(api):
         assert refused.status_code == 422 and "id" in refused.text, refused.text
     too_many = api.get("/api/vehicles", params=[("id", n) for n in range(1, 1002)])
     assert too_many.status_code == 422 and "id" in too_many.text, too_many.status_code
+
+
+def test_a_name_with_a_non_ascii_capital_is_a_clash_not_a_server_error(api):
+    """Schemathesis found POST /api/campaigns answer 500 for a name sent twice: the clash check
+    folded "Ä" in Python ("äpk") and compared it with SQLite's lower(), which keeps it
+    ("Äpk"), so it missed the clash and the unique index refused the insert. Vehicles and
+    procedures checked their names the same way."""
+    suffix = uuid.uuid4().hex[:6]
+    made = api.post("/api/vehicles", json=v70(name=f"Öland Ä {suffix}"))
+    assert made.status_code == 201, made.text
+    again = api.post("/api/vehicles", json=v70(name=f"Öland Ä {suffix}"))
+    assert again.status_code == 409, again.text
+    campaign = {"name": f"Ärger-Test {suffix}"}
+    assert api.post("/api/campaigns", json=campaign).status_code == 201
+    twice = api.post("/api/campaigns", json=campaign)
+    assert twice.status_code == 409, twice.text
+    found = api.get("/api/campaigns", params={"name": campaign["name"]})
+    assert [c["name"] for c in found.json()] == [campaign["name"]], found.text
+    procedure = {
+        "name": f"Prüfung Ü {suffix}",
+        "loss_pct": 20,
+        "tires_min": 1,
+        "tires_max": 1,
+        "time_limit_s": 600,
+        "speed_min_kmh": 40,
+        "speed_max_kmh": 120,
+    }
+    assert api.post("/api/procedures", json=procedure).status_code == 201
+    clash = api.post("/api/procedures", json=procedure)
+    assert clash.status_code == 409, clash.text
