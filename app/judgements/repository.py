@@ -5,9 +5,10 @@ from __future__ import annotations
 from collections.abc import Sequence
 from dataclasses import dataclass
 
-from sqlalchemy import and_, delete, func, select
+from sqlalchemy import and_, delete, func, or_, select
 from sqlalchemy.orm import Session, aliased
 
+from app.core.db import rows_changed
 from app.judgements.models import DriveJudgement, SingleJudgement
 from app.vehicles.models import Vehicle
 
@@ -203,6 +204,25 @@ def single_states(session: Session, single_ids: Sequence[int]) -> dict[int, byte
         )
     )
     return {row_id: state for row_id, state in rows}
+
+
+def forget_other_pairs(
+    session: Session, *, vehicle_id: int, calibration_id: int, settings_key: str
+) -> int:
+    """Drop the vehicle's chain rows and own judgements stored under any other calibration or
+    settings: only the active pair is ever read, and each pair's chain holds tens of kB per
+    drive, so a fleet that changed its settings kept a dead copy of every vehicle's history.
+    A rollback judges again in the worker (about 11 ms a drive). How many rows went."""
+    gone = 0
+    for table in (DriveJudgement, SingleJudgement):
+        gone += rows_changed(
+            session,
+            delete(table).where(
+                table.vehicle_id == vehicle_id,
+                or_(table.calibration_id != calibration_id, table.settings_key != settings_key),
+            ),
+        )
+    return gone
 
 
 def forget_singles(

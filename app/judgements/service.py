@@ -14,7 +14,9 @@ A row is valid while the drives before it, and it, are still the judged drives i
 each on the processing it was judged on. Any change (a new drive, one dated before others, a
 delete, a reprocess, a new start time, a recalibration, a rollback, new settings) therefore
 invalidates exactly the rows it affects, and nothing has to announce it: the next `standings`
-finds the chain behind, and the worker is woken to catch up.
+finds the chain behind, and the worker is woken to catch up. Only the active pair is kept:
+once its chain is written, the rows of the vehicle's other calibrations and settings go
+(`repository.forget_other_pairs`), so a rollback is judged again like a new calibration.
 """
 
 from __future__ import annotations
@@ -374,6 +376,15 @@ def _rejudge_chain(db: Database, vehicle_id: int, config: DetectionConfig) -> in
                     position=valid,
                     links=rows,
                 )
+                # Under the vehicle's lock, and only while these are still its settings: a
+                # pass of settings changed meanwhile must not drop the new ones' rows.
+                if settings.active(session, vehicle_id).config.key == config.key:
+                    repository.forget_other_pairs(
+                        session,
+                        vehicle_id=vehicle_id,
+                        calibration_id=record.id,
+                        settings_key=config.key,
+                    )
                 # Each drive judged on its own starts from the chain's state before it: after
                 # the first of the batch, that state is new.
                 repository.forget_singles(

@@ -14,6 +14,7 @@ import time
 
 import numpy as np
 import pytest
+from sqlalchemy import select
 
 from app.calibrations import assessment
 from app.calibrations import repository as calibrations
@@ -21,6 +22,7 @@ from app.core.config import Settings
 from app.core.db import Database
 from app.judgements import repository as stored
 from app.judgements import service as judgements
+from app.judgements.models import DriveJudgement, SingleJudgement
 from app.pipeline.detection import DetectorState, calendar_day
 from app.pipeline.scenarios import CALIBRATION, VEHICLES, Scenario
 from tests.service.conftest import settled_status, wait_for
@@ -118,6 +120,21 @@ def _assert_singles_equal_fresh(api, db, vehicle_id, what):
         assert kept[int(drive_id)].deviation_hz == deviations, f"{what}: drive {drive_id}"
 
 
+def stored_pairs(db, vehicle_id) -> set[tuple[int, str]]:
+    """The (calibration, settings key) pairs the vehicle's chain rows and own judgements are
+    stored under."""
+    with db.read_session() as session:
+        return {
+            (row.calibration_id, row.settings_key)
+            for table in (DriveJudgement, SingleJudgement)
+            for row in session.execute(
+                select(table.calibration_id, table.settings_key).where(
+                    table.vehicle_id == vehicle_id
+                )
+            )
+        }
+
+
 def test_the_stored_judgement_equals_a_fresh_one_after_every_kind_of_change(api, db):
     vehicle = api.post("/api/vehicles", json=vehicle_body(V70, name="judged V70")).json()
     vid = vehicle["id"]
@@ -155,11 +172,16 @@ def test_the_stored_judgement_equals_a_fresh_one_after_every_kind_of_change(api,
     status = assert_stored_equals_fresh(api, db, vid, "a recalibration")
     assert status["calibration_id"] == second.json()["id"]
     assert status["drive_ids"] == [day[0], low], "since the new calibration's drives"
+    # Only the active pair's rows are kept: a fleet that changed its settings kept a dead
+    # chain of every vehicle's history, tens of kB a drive.
+    default = judgements.DETECTION.key
+    assert stored_pairs(db, vid) == {(second.json()["id"], default)}, "the first's rows went"
 
     assert api.post(f"/api/calibrations/{first.json()['id']}/activate").status_code == 200
     status = assert_stored_equals_fresh(api, db, vid, "a rollback")
     assert status["calibration_id"] == first.json()["id"]
     assert status["drive_ids"] == [day[1], day[2], day[0], low]
+    assert stored_pairs(db, vid) == {(first.json()["id"], default)}, "judged again, alone"
 
     spread = api.get(
         "/api/fleet/spread",
