@@ -26,7 +26,6 @@ and start times. The worker judges the copies as it would real drives.
 from __future__ import annotations
 
 import argparse
-import os
 import secrets
 import statistics
 import tempfile
@@ -47,6 +46,7 @@ from app.pipeline._report import emit
 from bench.localserver import CHROMIUM, CHROMIUM_ARGS, Served, local_server, wait_for_js
 from bench.memory import _rss_mb
 from bench.service import write_drive_csv
+from bench.suite_processes import proc_stat
 
 T0 = datetime(2026, 1, 5, 8)
 
@@ -409,25 +409,20 @@ def _wait_fleet_judged(api: httpx.Client, db: Database, drives: int) -> None:
 def _cpu_s(root_pid: int) -> float:
     """CPU seconds used so far by `root_pid` and every process below it (the web process, its
     embedded worker and the worker's job processes)."""
-    parents: dict[int, int] = {}
-    ticks: dict[int, int] = {}
-    for stat in Path("/proc").glob("[0-9]*/stat"):
-        try:
-            fields = stat.read_text().rsplit(")", 1)[1].split()
-        except OSError:  # ended meanwhile
-            continue
-        pid = int(stat.parent.name)
-        parents[pid] = int(fields[1])
-        ticks[pid] = int(fields[11]) + int(fields[12])  # utime + stime
+    stats = {
+        int(path.parent.name): stat
+        for path in Path("/proc").glob("[0-9]*/stat")
+        if (stat := proc_stat(path.parent.name)) is not None
+    }
     below = {root_pid}
     grew = True
     while grew:
         grew = False
-        for pid, parent in parents.items():
+        for pid, (parent, _, _) in stats.items():
             if parent in below and pid not in below:
                 below.add(pid)
                 grew = True
-    return sum(ticks.get(pid, 0) for pid in below) / os.sysconf("SC_CLK_TCK")
+    return sum(stats[pid][1] for pid in below if pid in stats)
 
 
 def _wait_idle(server_pid: int, *, quiet_s: float = 3.0, timeout_s: float = 600.0) -> None:

@@ -33,14 +33,14 @@ def _boot_time_s() -> float:
     raise RuntimeError("no btime in /proc/stat")
 
 
-def _stat(pid: str) -> tuple[float, float] | None:
-    """(CPU s, start time s since boot) of a process, None once it is gone."""
+def proc_stat(pid: str) -> tuple[int, float, float] | None:
+    """(parent pid, CPU s, start time s since boot) of a process, None once it is gone."""
     try:
         stat = Path(f"/proc/{pid}/stat").read_text()
     except OSError:
         return None
     fields = stat[stat.rindex(")") + 2 :].split()  # after "pid (comm)"
-    return (int(fields[11]) + int(fields[12])) / TICKS_S, int(fields[19]) / TICKS_S
+    return int(fields[1]), (int(fields[11]) + int(fields[12])) / TICKS_S, int(fields[19]) / TICKS_S
 
 
 def _cmdline(pid: str) -> list[str] | None:
@@ -88,10 +88,10 @@ def sample(stop: threading.Event, since_s: float) -> dict[tuple[str, float], tup
         for pid in os.listdir("/proc"):
             if not pid.isdigit() or pid == own:
                 continue
-            stat = _stat(pid)
-            if stat is None or stat[1] < since_s:
+            stat = proc_stat(pid)
+            if stat is None or stat[2] < since_s:
                 continue
-            cpu_s, started_s = stat
+            _, cpu_s, started_s = stat
             key = (pid, started_s)
             if key in seen:
                 seen[key] = (seen[key][0], cpu_s)

@@ -21,7 +21,6 @@ from enum import StrEnum
 
 import numpy as np
 
-from app.pipeline import _validation as check
 from app.pipeline.detection import (
     OK,
     UNCALIBRATED,
@@ -299,8 +298,8 @@ def recent_relative_deviation(
     tracks_hz : dict wheel -> (t_s, resonance_hz)
         Each wheel's resonance track (window centres in s, Hz), 1-D arrays of one size.
     span_s, min_estimates : float, int
-        The verdict's are `RECENT_RELATIVE_S` and `RECENT_MIN_ESTIMATES`; others are for
-        measuring what they trade (bench/window_noise.py).
+        The verdict's are `RECENT_RELATIVE_S` and `RECENT_MIN_ESTIMATES`; inf and 1 give each
+        wheel's mean so far; others are for measuring what they trade (bench/window_noise.py).
 
     Returns
     -------
@@ -309,7 +308,8 @@ def recent_relative_deviation(
     deviation_hz : dict wheel -> ndarray
         On `grid_s`, for each wheel with estimates, when there are two or more such wheels.
     """
-    check.positive(span_s, "span_s")
+    if not span_s > 0:  # inf is allowed: the mean so far (`time_relative_warnings`)
+        raise ValueError(f"span_s must be > 0, got {span_s}")
     present = {}
     for wheel, (t_s, f_hz) in tracks_hz.items():
         t_s, f_hz = np.asarray(t_s, dtype=float), np.asarray(f_hz, dtype=float)
@@ -372,32 +372,18 @@ def time_relative_warnings(
     """
     if judgement.basis != Basis.OTHER_WHEELS or not judgement.low_wheels:
         return judgement
-    present = {w: tracks_hz[w] for w in judgement.wheels if w in tracks_hz and tracks_hz[w][0].size}
-    for wheel, (t_s, f_hz) in present.items():
-        if np.shape(t_s) != np.shape(f_hz) or np.ndim(t_s) != 1:
-            raise ValueError(f"tracks_hz[{wheel!r}]: t_s and resonance_hz must be 1-D, one size")
-    grid_s = np.unique(np.concatenate([t for t, _ in present.values()]))
-    so_far = {}  # wheel -> its mean over the estimates up to each grid time (nan before any)
-    for wheel, (t_s, f_hz) in present.items():
-        order = np.argsort(t_s, kind="stable")
-        sums = np.concatenate([[0.0], np.cumsum(np.asarray(f_hz, dtype=float)[order])])
-        counts = np.searchsorted(np.asarray(t_s)[order], grid_s, side="right")
-        so_far[wheel] = np.where(counts > 0, sums[counts] / np.maximum(counts, 1), np.nan)
+    # The mean so far is the mean over an unbounded span, from its first estimate on.
+    grid_s, deviation_hz = recent_relative_deviation(
+        {w: tracks_hz[w] for w in judgement.wheels if w in tracks_hz},
+        span_s=np.inf,
+        min_estimates=1,
+    )
     wheels = dict(judgement.wheels)
     for wheel in judgement.low_wheels:
-        if wheel not in so_far:
+        if wheel not in deviation_hz:
             continue
-        others = np.array([m for o, m in so_far.items() if o != wheel])
-        if not others.size:
-            continue
-        with warnings.catch_warnings():
-            # A time by which no other wheel has an estimate yet is all-nan: no warning there,
-            # which the comparison with nan says already.
-            warnings.simplefilter("ignore", RuntimeWarning)
-            median_hz = np.nanmedian(others, axis=0)
         with np.errstate(invalid="ignore"):
-            below = (median_hz - so_far[wheel]) > RELATIVE_LOW_HZ
-        at = np.flatnonzero(below)
+            at = np.flatnonzero(deviation_hz[wheel] < -RELATIVE_LOW_HZ)
         earlier = wheels[wheel].warning  # from a recent stretch (`recent_relative_lows`)
         if at.size and (earlier is None or float(grid_s[at[0]]) < earlier.at_s):
             at_s = float(grid_s[at[0]])

@@ -285,11 +285,6 @@ export async function vehiclePage(vehicleId) {
   }
   campaignButton.addEventListener("click", addToCampaign);
 
-  // The server sent only matching drives; an upload finished meanwhile is listed on reload.
-  function visible() {
-    return [...drives];
-  }
-
   function updateButton() {
     calibrateButton.disabled = selected.size === 0;
     campaignButton.disabled = selected.size === 0;
@@ -298,7 +293,8 @@ export async function vehiclePage(vehicleId) {
   }
 
   function render() {
-    const shown = visible().sort((a, b) => {
+    // The server sent only the drives the filter lets through (`narrowing`).
+    const shown = [...drives].sort((a, b) => {
       const va = sortValue(a, sort.key), vb = sortValue(b, sort.key);
       return (va > vb ? 1 : va < vb ? -1 : 0) * sort.dir;
     });
