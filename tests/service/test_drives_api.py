@@ -317,17 +317,20 @@ def test_lists_are_paginated_with_a_total(api, vehicle):
         "/api/users",
         json={"name": f"pager-{vehicle['id']}", "role": "viewer", "password": "a long password 1"},
     )
-    for path in (
-        "/api/users",
-        "/api/tokens?user_id=0",
-        f"/api/vehicles/{vehicle['id']}/calibrations",
-        "/api/audit",
+    # The query goes in `params` whole: httpx drops a URL's own query when `params` is given,
+    # so "/api/tokens?user_id=0" with {"limit": 1} asked for the bootstrap's own tokens (none),
+    # and the test failed whenever an earlier test on the same server had made a token.
+    for path, query in (
+        ("/api/users", {}),
+        ("/api/tokens", {"user_id": 0}),
+        (f"/api/vehicles/{vehicle['id']}/calibrations", {}),
+        ("/api/audit", {}),
     ):
-        listed = api.get(path)
+        listed = api.get(path, params=query)
         assert listed.status_code == 200, (path, listed.text)
         total = int(listed.headers["X-Total-Count"])
         assert len(listed.json()) == min(total, 100), path
-        one = api.get(path, params={"limit": 1})
+        one = api.get(path, params=query | {"limit": 1})
         assert len(one.json()) == min(total, 1) and one.headers["X-Total-Count"] == str(total), path
     for bad in ({"limit": 0}, {"limit": 1001}, {"offset": -1}):
         response = api.get("/api/drives", params=bad)
