@@ -83,6 +83,7 @@ def tracks_and_teeth(vehicle: SimVehicle, scenario, seed: int, priors=None):
             r.resonance_speed_rad_s,
             r.speed_t_s,
             r.speed_rad_s,
+            r.resonance_bandwidth_hz,
         )
         teeth[wheel] = (r.tooth_errors_rad, r.tooth_error_std_rad)
     return sim, tracks, teeth

@@ -131,11 +131,16 @@ def new_history(api: httpx.Client, name: str, car: SimVehicle = V70) -> History:
     return history
 
 
-def new_tires(api: httpx.Client) -> list[str]:
-    h = new_history(api, "new tires")
-    tires = V70.with_tires(shifts_hz=NEW_SET)
+def new_tires(
+    api: httpx.Client,
+    label: str = "new set, 0.8-1.2 Hz above the old",
+    tires: SimVehicle | None = None,
+    first_seed: int = 10,
+) -> list[str]:
+    tires = tires or V70.with_tires(shifts_hz=NEW_SET)
+    h = new_history(api, label)
     false_warnings, driven_min, learned = 0, 0.0, None
-    for seed in range(10, 14):
+    for seed in range(first_seed, first_seed + 4):
         drive_id = h.drive(tires, FIVE_MIN, seed)
         driven_min += FIVE_MIN.duration_s / 60
         false_warnings += len(h.warned(drive_id))
@@ -143,18 +148,60 @@ def new_tires(api: httpx.Client) -> list[str]:
         if auto:
             learned = driven_min
             break
+    return [
+        label,
+        ", ".join(sorted({c["kind"] for c in h.changes()})) or "none",
+        "-" if learned is None else f"{learned:.0f} min (goal <= 10)",
+        str(false_warnings),
+        _loss_after(h, tires),
+    ]
+
+
+def _loss_after(h: History, tires: SimVehicle) -> str:
+    """A 20 % loss of RL 60 s into the next drive: how soon it is warned."""
     loss = Scenario("RL 20 % at 60 s", {"RL": 0.2}, duration_s=300.0, loss_s=(60.0, 70.0))
     warned = h.warned(h.drive(tires, loss, 20))
     at = warned.get("RL")
     lost = "-" if at is None else f"{at - 60.0:.0f} s"
-    kinds = sorted({c["kind"] for c in h.changes()})
-    return [
-        "new set, 0.8-1.2 Hz above the old",
-        ", ".join(kinds) or "none",
-        "-" if learned is None else f"{learned:.0f} min (goal <= 10)",
-        str(false_warnings),
+    return (
         f"RL 20 % after it: warned {lost} after the loss (goal <= 60 s); "
-        f"other wheels warned: {sorted(set(warned) - {'RL'}) or 'none'}",
+        f"other wheels warned: {sorted(set(warned) - {'RL'}) or 'none'}"
+    )
+
+
+def lower_other_compound(api: httpx.Client) -> list[str]:
+    """A set 0.9-1.4 Hz lower and damped 40 % more: four tires ~10 % low look alike in
+    resonance, so the damping's finding waits for an engineer, and the calibration warns."""
+    label = "new set 0.9-1.4 Hz lower, damped 40 % more"
+    h = new_history(api, label)
+    tires = V70.with_tires(shifts_hz=LOWER_SET, damping_per_s=14.0)
+    first = h.drive(tires, FIVE_MIN, 16)
+    proposed = [c for c in h.changes() if c["kind"] == "new_tires" and c["status"] == "proposed"]
+    warned = sorted(h.warned(first))
+    driven_min, learned = 5.0, None
+    if proposed:
+        h.api.post(
+            f"/api/vehicles/{h.vehicle_id}/changes/{proposed[0]['id']}/apply"
+        ).raise_for_status()
+        h.settle()
+        for seed in range(17, 20):
+            if any(r["source"] == "auto" and r["active"] for r in h.records()):
+                learned = driven_min
+                break
+            h.drive(tires, FIVE_MIN, seed)
+            driven_min += FIVE_MIN.duration_s / 60
+        else:
+            if any(r["source"] == "auto" and r["active"] for r in h.records()):
+                learned = driven_min
+    return [
+        label,
+        f"new_tires proposed ({proposed[0]['evidence']['bandwidth_change']:+.0%} damping)"
+        if proposed
+        else "not proposed",
+        "-" if learned is None else f"{learned:.0f} min, applied after the first drive",
+        "-",
+        f"before it was applied, warned as a loss on all four: {', '.join(warned) or 'none'}; "
+        + _loss_after(h, tires),
     ]
 
 
@@ -381,7 +428,16 @@ def main(argv: Sequence[str] | None = None) -> int:
     ):
         rows = []
         if not args.only_fleet:
-            rows = [new_tires(api)]
+            rows = [
+                new_tires(api),
+                new_tires(
+                    api,
+                    "new set of another compound: resonances held, damped 30 % less",
+                    V70.with_tires(damping_per_s=7.0),
+                    first_seed=12,
+                ),
+                lower_other_compound(api),
+            ]
             rows += [
                 swapped(api, n)
                 for n in (

@@ -93,7 +93,8 @@ def scan(*, db: Database, settings: Settings, vehicle_id: int) -> int:
             drive = {w: s.wheel_track() for w, s in tracks.get(ref.id, {}).items()}
             levels = drive_levels(drive, nominal, min_speed_kmh=settings.calibration_min_speed_kmh)
             finding = find_change(levels, nominal)
-            if finding.kind == "swap" and not _known(session, record.id, finding.permutation):
+            swap = finding.permutation
+            if finding.kind == "swap" and not _known(session, record.id, "swap", swap):
                 session.add(
                     VehicleChange(
                         vehicle_id=vehicle_id,
@@ -106,6 +107,21 @@ def scan(*, db: Database, settings: Settings, vehicle_id: int) -> int:
                         status=PROPOSED,
                     )
                 )
+            elif finding.kind == "new_tires" and finding.confirm:
+                # Another type of tire, or four tires losing pressure: an engineer says which;
+                # meanwhile the calibration judges, and warns.
+                if not _known(session, record.id, "new_tires"):
+                    session.add(
+                        VehicleChange(
+                            vehicle_id=vehicle_id,
+                            calibration_id=record.id,
+                            drive_id=ref.id,
+                            kind="new_tires",
+                            name="new tires?",
+                            evidence=finding.evidence(),
+                            status=PROPOSED,
+                        )
+                    )
             elif finding.kind == "new_tires":
                 change = VehicleChange(
                     vehicle_id=vehicle_id,
@@ -265,11 +281,14 @@ def _new_since(drive: Drive | None, record: Calibration) -> bool:
     return drive is not None and drive.created_at > record.created_at
 
 
-def _known(session: Session, calibration_id: int, permutation: dict | None) -> bool:
-    """A swap already proposed, applied or dismissed against this calibration."""
+def _known(
+    session: Session, calibration_id: int, kind: str, permutation: dict | None = None
+) -> bool:
+    """A change of this kind (a swap: of this pattern) already proposed, applied or dismissed
+    against this calibration: an engineer is asked once."""
     rows = session.scalars(
         select(VehicleChange.permutation).where(
-            VehicleChange.calibration_id == calibration_id, VehicleChange.kind == "swap"
+            VehicleChange.calibration_id == calibration_id, VehicleChange.kind == kind
         )
     )
     return any(p == permutation for p in rows)
@@ -300,65 +319,110 @@ def apply(
     change_id: int,
     rejudge: Rejudge | None = None,
 ) -> VehicleChange:
-    """Apply a proposed swap: a new record of the permuted nominals, active at once."""
+    """Apply a proposed change: a swap is a new record of the permuted nominals, active at
+    once; new tires start learning from their drive on."""
     with db.write_session() as session:
         change = _proposed(session, vehicle_id, change_id, "applied")
-        if change.kind != "swap" or change.permutation is None:
-            raise ConflictError(f"change {change_id} is {change.kind}: only a swap is applied")
-        old_id = change.calibration_id or 0  # a swap is always found against a record
-        old = found(repository.get(session, old_id), "calibration", old_id)
-        if repository.active_id(session, vehicle_id) != old.id:
-            raise ConflictError(
-                f"change {change_id} was found against calibration {old.id}, which is no longer "
-                "active: dismiss it, or activate that record first"
-            )
-        evidence_drive = None if change.drive_id is None else drives.get(session, change.drive_id)
-        if evidence_drive is None:
-            raise ConflictError(f"the drive that showed change {change_id} was deleted")
-        nominal = permuted(old.learned_nominal(), change.permutation)
-        stored = drives.stored_results(session, [evidence_drive.id]).get(evidence_drive.id, {})
-        radius = learn_radius(
-            [{w: s.wheel_track() for w, s in stored.items()}],
-            old.rolling_radius_m,
-            NominalConfig(),
-        )
-        nominal = replace(nominal, radius=radius)
-        record = Calibration(
-            vehicle_id=vehicle_id,
-            note=f"{change.name} on drive {evidence_drive.id} (applied to calibration {old.id})",
-            drive_ids=[evidence_drive.id],
-            sources=[source_of(evidence_drive)],
-            teeth=old.teeth,
-            clock_period_s=old.clock_period_s,
-            rolling_radius_m=old.rolling_radius_m,
-            pipeline_version=PIPELINE_VERSION,
-            source=CalibrationOrigin.swap,
-            evidence={"change_id": change.id, "from_calibration_id": old.id}
-            | {"permutation": change.permutation},
-        )
-        record.nominal = nominal.to_dict()
-        record.tooth_errors = dict(old.tooth_errors)  # the rings stay on their hubs
-        repository.add(session, record)
-        repository.activate(session, record)
-        repository.end_learning(session, vehicle_id, calibration_id=record.id, at=utcnow())
-        change.status, change.decided_at = APPLIED, utcnow()
-        change.result_calibration_id = record.id
-        audit.record(
-            session,
-            actor,
-            "calibration.swap",
-            object_type="calibration",
-            object_id=record.id,
-            vehicle_id=vehicle_id,
-            details={
-                "change_id": change.id,
-                "permutation": change.permutation,
-                "active": [old.id, record.id],
-            },
-        )
+        if change.kind == "new_tires":
+            _learn_new_tires(session, actor, change)
+        else:
+            _apply_swap(session, actor, change)
     if rejudge is not None:
         rejudge(vehicle_id)
     return change
+
+
+def _learn_new_tires(session: Session, actor: Actor, change: VehicleChange) -> None:
+    """An engineer confirms the tires were changed: learning starts from the drive that showed
+    them (its refusals still hold: a low tire among them is not learned)."""
+    shown = None if change.drive_id is None else drives.get(session, change.drive_id)
+    if shown is None:
+        raise ConflictError(f"the drive that showed change {change.id} was deleted")
+    if repository.active_id(session, change.vehicle_id) != change.calibration_id:
+        raise ConflictError(
+            f"change {change.id} was found against calibration {change.calibration_id}, which "
+            "is no longer active: dismiss it"
+        )
+    learning.start(
+        session,
+        change.vehicle_id,
+        reason="new_tires",
+        since=shown.started_at or shown.created_at,
+        note=f"new tires on drive {shown.id} (confirmed)",
+        evidence={"change_id": change.id} | dict(change.evidence or {}),
+    )
+    change.status, change.decided_at = APPLIED, utcnow()
+    audit.record(
+        session,
+        actor,
+        "vehicle.new_tires",
+        object_type="vehicle",
+        object_id=change.vehicle_id,
+        vehicle_id=change.vehicle_id,
+        details={
+            "change_id": change.id,
+            "drive_id": shown.id,
+            "active": [change.calibration_id, None],
+        },
+    )
+
+
+def _apply_swap(session: Session, actor: Actor, change: VehicleChange) -> None:
+    """A new record of the permuted nominals, active at once."""
+    vehicle_id, change_id = change.vehicle_id, change.id
+    if change.permutation is None:
+        raise ConflictError(f"change {change_id} is {change.kind}: it cannot be applied")
+    old_id = change.calibration_id or 0  # a swap is always found against a record
+    old = found(repository.get(session, old_id), "calibration", old_id)
+    if repository.active_id(session, vehicle_id) != old.id:
+        raise ConflictError(
+            f"change {change_id} was found against calibration {old.id}, which is no longer "
+            "active: dismiss it, or activate that record first"
+        )
+    evidence_drive = None if change.drive_id is None else drives.get(session, change.drive_id)
+    if evidence_drive is None:
+        raise ConflictError(f"the drive that showed change {change_id} was deleted")
+    nominal = permuted(old.learned_nominal(), change.permutation)
+    stored = drives.stored_results(session, [evidence_drive.id]).get(evidence_drive.id, {})
+    radius = learn_radius(
+        [{w: s.wheel_track() for w, s in stored.items()}],
+        old.rolling_radius_m,
+        NominalConfig(),
+    )
+    nominal = replace(nominal, radius=radius)
+    record = Calibration(
+        vehicle_id=vehicle_id,
+        note=f"{change.name} on drive {evidence_drive.id} (applied to calibration {old.id})",
+        drive_ids=[evidence_drive.id],
+        sources=[source_of(evidence_drive)],
+        teeth=old.teeth,
+        clock_period_s=old.clock_period_s,
+        rolling_radius_m=old.rolling_radius_m,
+        pipeline_version=PIPELINE_VERSION,
+        source=CalibrationOrigin.swap,
+        evidence={"change_id": change.id, "from_calibration_id": old.id}
+        | {"permutation": change.permutation},
+    )
+    record.nominal = nominal.to_dict()
+    record.tooth_errors = dict(old.tooth_errors)  # the rings stay on their hubs
+    repository.add(session, record)
+    repository.activate(session, record)
+    repository.end_learning(session, vehicle_id, calibration_id=record.id, at=utcnow())
+    change.status, change.decided_at = APPLIED, utcnow()
+    change.result_calibration_id = record.id
+    audit.record(
+        session,
+        actor,
+        "calibration.swap",
+        object_type="calibration",
+        object_id=record.id,
+        vehicle_id=vehicle_id,
+        details={
+            "change_id": change.id,
+            "permutation": change.permutation,
+            "active": [old.id, record.id],
+        },
+    )
 
 
 def dismiss(*, db: Database, actor: Actor, vehicle_id: int, change_id: int) -> VehicleChange:

@@ -98,7 +98,8 @@ def list_changes(
     vehicle_id: Id, ctx: Context, response: Response, page: DefaultPaging, _: Viewer
 ) -> list[ChangeRead]:
     """What the vehicle's drives show changed since its calibrations, newest first: wheel
-    swaps (proposed until applied or dismissed) and new tires (learning started)."""
+    swaps and new tires that sit lower (proposed until applied or dismissed), other new tires
+    (learning started), re-inflations, ABS rings, resets."""
     found, total = changes.list_for_vehicle(
         db=ctx.db, vehicle_id=vehicle_id, limit=page.limit, offset=page.offset
     )
@@ -108,9 +109,10 @@ def list_changes(
 
 @router.post("/api/vehicles/{vehicle_id}/changes/{change_id}/apply", response_model=ChangeRead)
 def apply_change(vehicle_id: Id, change_id: Id, ctx: Context, actor: Engineer) -> ChangeRead:
-    """Apply a proposed swap: a new calibration record (source "swap") of the calibrated
-    nominals moved to the wheels their tires went to, active at once; the tooth errors stay
-    with their hubs."""
+    """Apply a proposed change. A swap: a new calibration record (source "swap") of the
+    calibrated nominals moved to the wheels their tires went to, active at once; the tooth
+    errors stay with their hubs. New tires (proposed where their damping says another type but
+    all four sit lower, as a loss on all four would): learning starts from their drive."""
     applied = changes.apply(
         db=ctx.db,
         actor=actor,

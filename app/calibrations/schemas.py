@@ -40,6 +40,11 @@ class CalibrationWheel(BaseModel):
     noise_scale: float
     driving_s: float
     n_estimates: int
+    bandwidth_hz: float | None = Field(
+        default=None,
+        description="median half-power bandwidth of its estimates (the tire's damping); null in "
+        "records learned before it was kept",
+    )
     tooth_errors_rad: list[float]
     tooth_error_std_rad: list[float]
 
@@ -118,7 +123,9 @@ class ChangeRead(BaseModel):
     )
     evidence: dict[str, Any] = Field(
         description="misfit_now / misfit_best: chi-square (3 degrees of freedom) of the drive "
-        "against the calibration as it is and under the best pattern; levels_hz, common_hz"
+        "against the calibration as it is and under the best pattern; levels_hz, common_hz; "
+        "bandwidth_change: the set's bandwidth against the record's, as a fraction (null where "
+        "either lacks one)"
     )
     status: Literal["proposed", "applied", "dismissed"]
     created_at: UtcDateTime

@@ -178,6 +178,7 @@ def to_read(record: Calibration, *, active_id: int | None) -> CalibrationRead:
             noise_scale=n.noise_scale,
             driving_s=n.driving_s,
             n_estimates=n.n_estimates,
+            bandwidth_hz=n.bandwidth_hz,
             tooth_errors_rad=[] if prior is None else prior.tooth_errors_rad.tolist(),
             tooth_error_std_rad=[] if prior is None else prior.tooth_error_std_rad.tolist(),
         )

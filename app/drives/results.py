@@ -200,6 +200,7 @@ class StoredWheel:
             speed_rad_s=track.resonance_speed_rad_s,
             profile_t_s=speed.speed_t_s,
             profile_speed_rad_s=speed.speed_rad_s,
+            bandwidth_hz=track.resonance_bandwidth_hz,
         )
 
 

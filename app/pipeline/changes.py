@@ -21,9 +21,14 @@ against the others (`wheel_scatter_hz`), which no drive averages away.
 * New tires: either all four rose together by more than twice the day's drift
   (`COMMON_RISE_HZ`), or the calibration misfits, no pattern fits, the change is not one wheel
   alone (a leak, which the detector judges) and some wheel rose beyond the noise. A pressure
-  loss never raises a resonance; a set that only fell cannot be told from four tires losing
-  pressure together, so it is left to the detector, which warns (an engineer's reset then
-  says it was new tires).
+  loss never raises a resonance.
+* New tires of another type: every wheel's bandwidth (the tire's damping, which the AR fit of
+  each window measures) moved the same way by `BANDWIDTH_CHANGE` or more. Where the resonances
+  held (within the day's drift, `DAY_DRIFT_HZ`) or rose, learning starts by itself. Where they
+  fell, it may as well be four tires losing pressure together, whose damping no one has shown
+  to stay put: the finding needs an engineer's word (`Finding.confirm`), and meanwhile the
+  detector judges, and warns, as before. A set that only fell with its damping unchanged is
+  left to the detector alone (an engineer's reset then says it was new tires).
 
 Pure numpy; the service stores what it finds and proposes it.
 """
@@ -31,7 +36,7 @@ Pure numpy; the service stores what it finds and proposes it.
 from __future__ import annotations
 
 from collections.abc import Mapping
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Literal
 
 import numpy as np
@@ -54,6 +59,14 @@ WHEEL_SCATTER_HZ = 0.08
 COMMON_RISE_HZ = 0.6
 # A wheel's estimates above the minimum speed a level needs (2-s blocks: 2 min).
 MIN_ESTIMATES = 60
+# Every wheel's median bandwidth this far (as a fraction) from the record's, the same way:
+# another type of tire. On the same tires a wheel's 5-minute median sits within ±10 % of a
+# 5-minute calibration's (docs/damping.md: -7 to +9 %), and the four do not all move one way;
+# a set damped 30 % otherwise moves its least moved wheel by 24 % or more.
+BANDWIDTH_CHANGE = 0.20
+# The day moves all four resonances together by up to this much (the absolute test's
+# allowance): a set of another type that sits lower than that may be a loss on all four.
+DAY_DRIFT_HZ = 0.35
 
 Permutation = Mapping[str, str]  # wheel -> the wheel its tire came from
 
@@ -78,6 +91,7 @@ class WheelLevel:
     hz: float
     se_hz: float
     n: int
+    bandwidth_hz: float | None = None  # median over the same estimates; None: the track had none
 
 
 @dataclass(frozen=True)
@@ -91,13 +105,19 @@ class Finding:
     misfit_best: float | None  # of the best pattern
     common_hz: float  # the drive's common shift under the calibration as it is
     levels_hz: dict[str, float]
+    bandwidth_change: float | None = None  # `bandwidth_change` of the drive
+    # New tires an engineer must confirm: their damping says another type, but their resonances
+    # fell as four tires losing pressure would.
+    confirm: bool = False
 
     def evidence(self) -> dict:
+        change = self.bandwidth_change
         return {
             "misfit_now": round(self.misfit_now, 2),
             "misfit_best": None if self.misfit_best is None else round(self.misfit_best, 2),
             "common_hz": round(self.common_hz, 3),
             "levels_hz": {w: round(v, 3) for w, v in self.levels_hz.items()},
+            "bandwidth_change": None if change is None else round(change, 3),
         }
 
 
@@ -121,8 +141,32 @@ def drive_levels(
             v[keep] - cal.reference_speed_kmh
         )
         spread = float(np.std(at_reference, ddof=1))
-        levels[wheel] = WheelLevel(float(np.mean(at_reference)), spread / np.sqrt(n / overlap), n)
+        bandwidth = None
+        if track.bandwidth_hz.size:
+            kept = track.bandwidth_hz[keep]
+            kept = kept[np.isfinite(kept)]
+            bandwidth = float(np.median(kept)) if kept.size else None
+        levels[wheel] = WheelLevel(
+            float(np.mean(at_reference)), spread / np.sqrt(n / overlap), n, bandwidth
+        )
     return levels
+
+
+def bandwidth_change(levels: Mapping[str, WheelLevel], nominal: Nominal) -> float | None:
+    """How far the set's damping moved from the record's, as a fraction: of the four wheels'
+    bandwidth ratios (drive / record), the one nearest 1, minus 1, when all four moved the same
+    way, else 0 (one tire is not a set). None unless every wheel has both bandwidths."""
+    moves = []
+    for wheel in WHEELS:
+        level, cal = levels.get(wheel), nominal.wheels.get(wheel)
+        if level is None or cal is None or not level.bandwidth_hz or not cal.bandwidth_hz:
+            return None
+        moves.append(level.bandwidth_hz / cal.bandwidth_hz - 1.0)
+    if all(m > 0 for m in moves):
+        return min(moves)
+    if all(m < 0 for m in moves):
+        return max(moves)
+    return 0.0
 
 
 def misfit(
@@ -162,23 +206,32 @@ def find_change(
     if len([w for w in levels if w in nominal.wheels]) < len(WHEELS):
         return Finding(None, None, None, 0.0, None, 0.0, levels_hz)
     now, common = misfit(levels, nominal, identity, wheel_scatter_hz=wheel_scatter_hz)
+    damping = bandwidth_change(levels, nominal)
+    other_type = damping is not None and abs(damping) >= BANDWIDTH_CHANGE
+
+    def found(kind: Literal["swap", "new_tires"] | None, best: float | None = None) -> Finding:
+        confirm = kind == "new_tires" and other_type and common < -DAY_DRIFT_HZ
+        return replace(
+            Finding(kind, None, None, now, best, common, levels_hz, damping), confirm=confirm
+        )
+
     if now <= DIFFERENT_CHI2:
-        if common > COMMON_RISE_HZ:
-            return Finding("new_tires", None, None, now, None, common, levels_hz)
-        return Finding(None, None, None, now, None, common, levels_hz)
+        return found("new_tires" if common > COMMON_RISE_HZ or other_type else None)
     fits = sorted(
         (misfit(levels, nominal, p, wheel_scatter_hz=wheel_scatter_hz)[0], name)
         for name, p in SWAP_PATTERNS.items()
     )
     best, name = fits[0]
     if best <= FITS_CHI2 and best * BETTER_BY <= now:
-        return Finding("swap", name, dict(SWAP_PATTERNS[name]), now, best, common, levels_hz)
+        return replace(found("swap", best), name=name, permutation=dict(SWAP_PATTERNS[name]))
     if common <= COMMON_RISE_HZ and (
         _one_wheel_alone(levels, nominal, wheel_scatter_hz)
         or not _some_wheel_rose(levels, nominal, wheel_scatter_hz)
     ):
-        return Finding(None, None, None, now, best, common, levels_hz)
-    return Finding("new_tires", None, None, now, best, common, levels_hz)
+        # Nothing rose: a loss, unless the damping says other tires (and then only an
+        # engineer may say which).
+        return replace(found("new_tires" if other_type else None, best), confirm=other_type)
+    return found("new_tires", best)
 
 
 def _one_wheel_alone(

@@ -21,7 +21,7 @@ What moves a wheel's resonance track, and how the nominal accounts for it:
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
-from dataclasses import asdict, dataclass
+from dataclasses import asdict, dataclass, replace
 from typing import Any
 
 import numpy as np
@@ -31,8 +31,14 @@ from app.pipeline import _validation as check
 from app.pipeline.tracks import DriveTracks, radius_epsilon
 from app.pipeline.vehicle import WHEELS, speed_kmh
 
-# Per wheel of one calibration drive: its resonance estimates (Hz), their std (Hz), speeds.
-_Selection = dict[str, tuple[NDArray[np.float64], NDArray[np.float64], NDArray[np.float64]]]
+# Per wheel of one calibration drive: its resonance estimates (Hz), their std (Hz), speeds
+# (km/h), and their bandwidths (Hz; None when the track has none).
+_Selection = dict[
+    str,
+    tuple[
+        NDArray[np.float64], NDArray[np.float64], NDArray[np.float64], NDArray[np.float64] | None
+    ],
+]
 
 
 @dataclass(frozen=True)
@@ -103,6 +109,10 @@ class WheelNominal:
         Driving behind the nominal (estimates above the minimum speed x block length).
     speed_range_kmh : (float, float)
         5th and 95th percentile of the speeds behind it.
+    bandwidth_hz : float or None
+        Median half-power bandwidth of its estimates, the tire's damping: None when its drives'
+        tracks had none, and in records learned before it was kept. A drive's median scatters
+        by up to 10 % (docs/damping.md); a set of another type of tire damps differently.
     """
 
     resonance_hz: float
@@ -115,6 +125,7 @@ class WheelNominal:
     driving_s: float
     n_estimates: int
     speed_range_kmh: tuple[float, float]
+    bandwidth_hz: float | None = None
 
 
 @dataclass(frozen=True)
@@ -212,7 +223,8 @@ def learn_nominal(
                     f"{config.min_driving_s:g} s",
                     index,
                 )
-            per_wheel[wheel] = (track.resonance_hz[keep], track.std_hz[keep], v[keep])
+            bandwidth = track.bandwidth_hz[keep] if track.bandwidth_hz.size else None
+            per_wheel[wheel] = (track.resonance_hz[keep], track.std_hz[keep], v[keep], bandwidth)
         selected.append(per_wheel)
 
     wheels = sorted({w for d in selected for w in d}, key=WHEELS.index)
@@ -222,12 +234,23 @@ def learn_nominal(
     slopes = _speed_slopes(data, config, overlap)
     for wheel in wheels:
         nominals[wheel], fits[wheel] = _fit_wheel(data[wheel], *slopes[wheel], config, overlap)
+        nominals[wheel] = replace(nominals[wheel], bandwidth_hz=_median_bandwidth(selected, wheel))
     _check_consistency(fits, names, config)
     return Nominal(
         wheels=nominals,
         radius=learn_radius(drives, rolling_radius_m, config),
         rolling_radius_m=rolling_radius_m,
     )
+
+
+def _median_bandwidth(selected: list[_Selection], wheel: str) -> float | None:
+    """The median bandwidth of the wheel's estimates over the drives, when each has them."""
+    parts = [per[wheel][3] for per in selected if wheel in per]
+    if not parts or any(p is None for p in parts):
+        return None
+    values = np.concatenate([p for p in parts if p is not None])
+    values = values[np.isfinite(values)]
+    return round(float(np.median(values)), 4) if values.size else None
 
 
 @dataclass(frozen=True)

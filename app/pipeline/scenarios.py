@@ -30,15 +30,18 @@ class SimVehicle:
     ring_seeds: dict[str, int]
     driven_axle: str = "front"
     wheel_radius_m: float = 0.31
+    damping_per_s: float = 10.0  # of its set of tires (one type): bandwidth ~ damping / pi
 
     def with_tires(
         self,
         came_from: dict[str, str] | None = None,
         shifts_hz: dict[str, float] | None = None,
+        damping_per_s: float | None = None,
     ) -> SimVehicle:
         """This car with its tires moved (wheel -> the wheel its tire came from: a tire's
         resonance and rolling radius go with it) and/or replaced by tires `shifts_hz` off the
-        ones they replace; its rings stay on their hubs."""
+        ones they replace, of a type damped at `damping_per_s` when given; its rings stay on
+        their hubs."""
         came_from = came_from or {w: w for w in WHEELS}
         if sorted(came_from) != sorted(WHEELS) or sorted(came_from.values()) != sorted(WHEELS):
             raise ValueError(f"came_from must map each of {WHEELS} to a distinct wheel")
@@ -47,6 +50,7 @@ class SimVehicle:
             self,
             nominal_hz={w: self.nominal_hz[came_from[w]] + shifts_hz.get(w, 0.0) for w in WHEELS},
             radius_offset={w: self.radius_offset[came_from[w]] for w in WHEELS},
+            damping_per_s=self.damping_per_s if damping_per_s is None else damping_per_s,
         )
 
     def wheels(
@@ -168,6 +172,7 @@ def drive_scenario(vehicle: SimVehicle, scenario: Scenario, seed: int) -> DriveS
         wheels=vehicle.wheels(scenario.losses, change_s=scenario.loss_s),
         abs_spec=vehicle.spec,
         wheel_radius_m=vehicle.wheel_radius_m,
+        damping_per_s=vehicle.damping_per_s,
         nuisances=Nuisances.realistic(resonance_drift_hz=drift, driven_axle=vehicle.driven_axle),
     )
 

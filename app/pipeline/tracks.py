@@ -30,6 +30,9 @@ class WheelTrack:
         standard errors and the mean wheel speed of each window.
     profile_t_s, profile_speed_rad_s : ndarray, shape (m,)
         The wheel's speed profile (10 Hz, valid driving only), for the wheel-radius indicator.
+    bandwidth_hz : ndarray, shape (n,) or (0,)
+        Each estimate's fitted half-power bandwidth, the tire's damping: a property of the tire
+        type, which the change finder compares (`app.pipeline.changes`); empty when unknown.
     """
 
     t_s: NDArray[np.float64]
@@ -38,12 +41,15 @@ class WheelTrack:
     speed_rad_s: NDArray[np.float64]
     profile_t_s: NDArray[np.float64] = field(default_factory=lambda: np.zeros(0))
     profile_speed_rad_s: NDArray[np.float64] = field(default_factory=lambda: np.zeros(0))
+    bandwidth_hz: NDArray[np.float64] = field(default_factory=lambda: np.zeros(0))
 
     def __post_init__(self) -> None:
         n = np.asarray(self.t_s).size
         for name in ("resonance_hz", "std_hz", "speed_rad_s"):
             if np.asarray(getattr(self, name)).size != n:
                 raise ValueError(f"WheelTrack.{name} must have as many entries as t_s ({n})")
+        if np.asarray(self.bandwidth_hz).size not in (0, n):
+            raise ValueError(f"WheelTrack.bandwidth_hz must be empty or have {n} entries")
         if np.asarray(self.profile_t_s).size != np.asarray(self.profile_speed_rad_s).size:
             raise ValueError("WheelTrack.profile_t_s and profile_speed_rad_s differ in length")
 

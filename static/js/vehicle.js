@@ -10,6 +10,9 @@ import { learningLine } from "./fleet.js";
 // Where a calibration record came from (app/calibrations/models.py CalibrationOrigin).
 const CHANGE_TEXT = { new_tires: "new tires: learning started", reinflation: "re-inflated",
   ring: "ABS ring or sensor changed", reset: "reset: learning started" };
+// A proposed change waits for an engineer: what it asks, and what applying it does.
+const PROPOSED_TEXT = { new_tires: "new tires? Or all four low" };
+const APPLY_TEXT = { swap: "Apply the swap", new_tires: "Learn the new tires" };
 const SOURCE_TEXT = { manual: "by hand", auto: "learned by itself", swap: "a wheel swap applied" };
 
 // The drive table shows a page of the vehicle's drives (oldest first, the newest page first).
@@ -135,7 +138,8 @@ export async function vehiclePage(vehicleId) {
   }
 
   // What the drives show changed since a calibration: a proposed swap is applied (a new
-  // record) or dismissed here; new tires started learning by themselves.
+  // record) or dismissed here, and so are new tires the worker would not learn by itself;
+  // other new tires started learning by themselves.
   async function renderChanges() {
     const { items } = await apiPage(`/api/vehicles/${vehicleId}/changes?limit=20`);
     changesCard.hidden = !items.length;
@@ -152,12 +156,14 @@ export async function vehiclePage(vehicleId) {
     };
     const rows = items.map((c) => el("tr", { "data-change": c.id, "data-status": c.status },
       el("td", {}, when(c.created_at)),
-      el("td", {}, c.kind === "swap" ? `${c.name}?` : CHANGE_TEXT[c.kind] || c.kind),
+      el("td", {}, c.kind === "swap" ? `${c.name}?`
+        : (c.status === CHANGE_STATUS.proposed && PROPOSED_TEXT[c.kind]) || CHANGE_TEXT[c.kind] || c.kind),
       el("td", {}, c.drive_id ? el("a", { href: `/drives/${c.drive_id}` }, `drive ${c.drive_id}`) : "—"),
       el("td", {}, c.calibration_id ? `against #${c.calibration_id}` : "—"),
       el("td", {}, c.status === CHANGE_STATUS.proposed
         ? el("span", { class: "inline needs-engineer" },
-          el("button", { type: "button", "data-apply": c.id, onclick: () => act(c, "apply") }, "Apply the swap"),
+          el("button", { type: "button", "data-apply": c.id, onclick: () => act(c, "apply") },
+            APPLY_TEXT[c.kind] || "Apply"),
           el("button", { type: "button", class: "secondary", "data-dismiss": c.id, onclick: () => act(c, "dismiss") },
             "Dismiss"))
         : [c.status, c.result_calibration_id ? ` (record #${c.result_calibration_id})` : ""])));
@@ -169,6 +175,11 @@ export async function vehiclePage(vehicleId) {
       items.some((c) => c.kind === "swap")
         ? el("p", { class: "muted" }, "A swap moves the calibrated tire values to the wheels the tires went to; ",
           "the tooth errors stay with their hubs. The new record becomes active, and every drive since is judged again.")
+        : "",
+      items.some((c) => c.kind === "new_tires" && c.status === CHANGE_STATUS.proposed)
+        ? el("p", { class: "muted" }, "The tires' damping says another type of tire, but all four sit lower than ",
+          "calibrated, as four tires losing pressure would, so the warnings stand until you decide. Check the ",
+          "pressures: learn the new tires if they are right (the vehicle learns from that drive on), dismiss if they are low.")
         : "",
       message);
   }

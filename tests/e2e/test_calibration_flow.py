@@ -319,3 +319,27 @@ def test_a_proposed_swap_is_applied_from_the_vehicle_page(calibrating, page):
     assert [(r["source"], r["active"]) for r in records] == [("swap", True), ("manual", False)]
     assert records[1]["id"] == manual_id
     assert page.console_errors == [], page.console_errors
+
+
+def test_new_tires_that_sit_lower_are_learned_from_the_vehicle_page_once_confirmed(
+    calibrating, page
+):
+    from tests.service.test_changes import changes_after, drive_on
+    from tests.service.test_learning import calibrated_vehicle
+
+    svc, _ = calibrating
+    lower = V70.with_tires(shifts_hz=dict.fromkeys(V70.nominal_hz, -1.0), damping_per_s=14.0)
+    with svc.client() as api:
+        vehicle_id, _ = calibrated_vehicle(api, "Lower-set V70")
+        drive_on(api, vehicle_id, lower, 88, 5)
+        (change,) = changes_after(api, vehicle_id, 1)
+    open_page(page, svc.url + f"/vehicles/{vehicle_id}")
+    row = page.locator(f"#change-list tr[data-change='{change['id']}']")
+    assert "new tires? Or all four low" in row.inner_text(), row.inner_text()
+    assert "Check the pressures" in page.inner_text("#changes"), "what to do, and why"
+    row.locator("[data-apply]", has_text="Learn the new tires").click()
+    page.wait_for_selector(f"#change-list tr[data-change='{change['id']}'][data-status=applied]")
+    page.wait_for_selector("#vehicle-status .learning")
+    line = page.inner_text("#vehicle-status .learning")
+    assert line.startswith("learning 4.0 of 5 min"), "learning from the drive that showed them"
+    assert page.console_errors == [], page.console_errors

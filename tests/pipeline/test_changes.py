@@ -1,11 +1,14 @@
 """What a drive says changed since the calibration (app/pipeline/changes.py): swaps found with
 their pattern, new tires, and nothing on nominal days, a leak or a set that only fell."""
 
+from dataclasses import replace
+
 import numpy as np
 import pytest
 
 from app.pipeline.changes import (
     SWAP_PATTERNS,
+    bandwidth_change,
     drive_levels,
     find_change,
     misfit,
@@ -129,3 +132,41 @@ def test_a_ring_that_lines_up_with_no_shift_of_the_calibrated_one_is_another_rin
     )
     with pytest.raises(ValueError, match="one pattern"):
         ring_changed(other, std[:10], ring)
+
+
+def test_another_type_of_tire_is_told_by_its_damping_and_a_fallen_set_needs_confirming():
+    # Held resonances, every wheel damped 36 % more (or 30 % less): a set of another compound.
+    for seed, bandwidth, drift in ((51, 4.5, 0.2), (52, 2.3, -0.3)):
+        found = find_change(
+            drive_levels(drive(seed=seed, drift=drift, bandwidth_hz=bandwidth), CALIBRATED),
+            CALIBRATED,
+        )
+        assert found.kind == "new_tires" and not found.confirm, (seed, found)
+        assert found.bandwidth_change == pytest.approx(bandwidth / 3.3 - 1, abs=0.06), found
+        assert found.evidence()["bandwidth_change"] == round(found.bandwidth_change, 3)
+    # The same, 1 Hz lower: four tires losing 10 % look alike in resonance; an engineer says.
+    fell = find_change(
+        drive_levels(drive(seed=53, drift=-1.0, bandwidth_hz=4.5), CALIBRATED), CALIBRATED
+    )
+    assert fell.kind == "new_tires" and fell.confirm, fell
+    one_low = drive_levels(drive(seed=54, shift={"RL": -2.0}, bandwidth_hz=4.5), CALIBRATED)
+    found = find_change(one_low, CALIBRATED)
+    assert found.kind == "new_tires" and found.confirm, "never learned by itself with one low"
+
+
+def test_one_wheels_damping_or_a_record_without_any_is_no_new_set():
+    for seed in range(60, 70):
+        levels = drive_levels(drive(seed=seed), CALIBRATED)
+        assert abs(bandwidth_change(levels, CALIBRATED)) < 0.05, seed
+    one = drive_levels(drive(seed=71, bandwidth_hz={"RL": 5.0}), CALIBRATED)
+    assert bandwidth_change(one, CALIBRATED) < 0.05, "one tire is not a set"
+    assert find_change(one, CALIBRATED).kind is None
+    old = replace(
+        CALIBRATED,
+        wheels={w: replace(n, bandwidth_hz=None) for w, n in CALIBRATED.wheels.items()},
+    )
+    levels = drive_levels(drive(seed=72, bandwidth_hz=4.5), old)
+    assert bandwidth_change(levels, old) is None
+    assert find_change(levels, old).kind is None, "without the record's damping: as before"
+    fell = drive_levels(drive(seed=73, drift=-1.0), CALIBRATED)
+    assert find_change(fell, CALIBRATED).kind is None, "fell, damping unchanged: a loss"

@@ -96,3 +96,15 @@ def test_detection_benchmark_finds_every_loss_and_raises_no_false_alarm(tmp_path
         assert float(row[7]) == 0.0, row
     nominal = next(r for r in rows if "all nominal" in r[1])
     assert nominal[4].strip() == "0", f"no false warning: {nominal}"
+
+
+def test_damping_benchmark_tells_another_compound_from_the_calibrated_set():
+    from bench.damping import CASES, _one
+
+    same = _one((0, 0, 31, *CASES[0][1:]))[3]
+    other = _one((0, 2, 31, *CASES[2][1:]))[3]
+    assert same["kind"] is None and abs(same["change"]) < 0.1, same
+    assert max(abs(m) for m in same["wheel_moves"]) < 0.12, same
+    assert other["kind"] == "new_tires" and not other["confirm"], other
+    assert other["change"] > 0.2, "damped 40 % more: every wheel's bandwidth 20 % up at least"
+    assert 0.1 < same["estimate_spread"] < 0.25, "a single estimate scatters by ~15 %"

@@ -1,5 +1,8 @@
 """Learning each tire's nominal (app/pipeline/nominal.py): spread, slope, refusals."""
 
+from dataclasses import replace
+
+import numpy as np
 import pytest
 
 from app.pipeline.nominal import Nominal, NominalError, learn_nominal
@@ -61,3 +64,23 @@ def test_two_days_calibrate_together_and_average_the_day(nominal):
 
 def test_nominal_round_trips_through_a_dict(nominal):
     assert Nominal.from_dict(nominal.to_dict()) == nominal
+
+
+def test_each_wheel_keeps_its_tires_damping_and_an_old_record_has_none(nominal):
+    # 150 estimates scattering by 15 % each: the median is good to about 1.5 %.
+    for wheel, cal in nominal.wheels.items():
+        assert cal.bandwidth_hz == pytest.approx(3.3, rel=0.05), (wheel, cal.bandwidth_hz)
+    damped = learn_nominal(
+        [drive(seed=4, bandwidth_hz={"RL": 4.5})], names=["d"], rolling_radius_m=RADIUS_M
+    )
+    assert damped.wheels["RL"].bandwidth_hz == pytest.approx(4.5, rel=0.05)
+    assert damped.wheels["FL"].bandwidth_hz == pytest.approx(3.3, rel=0.05)
+    without = {w: replace(t, bandwidth_hz=np.zeros(0)) for w, t in drive(seed=4).items()}
+    mixed = learn_nominal([without, drive(seed=5)], names=["a", "b"], rolling_radius_m=RADIUS_M)
+    assert all(c.bandwidth_hz is None for c in mixed.wheels.values()), (
+        "a drive without bandwidths: the record cannot say the tires' damping"
+    )
+    stored = nominal.to_dict()
+    for values in stored["wheels"].values():
+        del values["bandwidth_hz"]  # a record learned before the field was kept
+    assert all(c.bandwidth_hz is None for c in Nominal.from_dict(stored).wheels.values())

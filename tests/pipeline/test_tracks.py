@@ -26,3 +26,6 @@ def test_a_track_with_arrays_of_different_lengths_is_refused():
         WheelTrack(np.zeros(3), np.zeros(3), np.zeros(2), np.zeros(3))
     with pytest.raises(ValueError, match="profile_t_s and profile_speed_rad_s differ"):
         WheelTrack(np.zeros(1), np.zeros(1), np.zeros(1), np.zeros(1), np.zeros(2), np.zeros(3))
+    with pytest.raises(ValueError, match="bandwidth_hz must be empty or have 3 entries"):
+        WheelTrack(*[np.zeros(3)] * 4, bandwidth_hz=np.zeros(2))
+    assert WheelTrack(*[np.zeros(3)] * 4, bandwidth_hz=np.zeros(3)).bandwidth_hz.size == 3

@@ -7,6 +7,8 @@ from __future__ import annotations
 import time
 from dataclasses import replace
 
+import pytest
+
 from app.pipeline.changes import SWAP_PATTERNS
 from app.pipeline.scenarios import VEHICLES, Scenario
 from tests.service.conftest import wait_for
@@ -175,3 +177,59 @@ def test_a_changed_abs_ring_is_learned_again_and_the_tires_nominals_stay(api):
     assert new["drive_ids"] == old["drive_ids"], "judging goes on over the same drives"
     status = learning_after(api, vehicle_id, lambda s: s["calibration_id"] == new["id"])
     assert shown in status["drive_ids"] and status["status"] == "ok", status
+
+
+def test_tires_damped_otherwise_are_learned_and_a_lower_such_set_waits_for_an_engineer(
+    api, service
+):
+    # A set of another compound at the old resonances: learning starts by itself.
+    vehicle_id, _ = calibrated_vehicle(api, "softer-compound V70")
+    calm = drive_on(api, vehicle_id, V70.with_tires(damping_per_s=7.0), 87, 5)
+    (change,) = changes_after(api, vehicle_id, 1)
+    assert (change["kind"], change["status"], change["drive_id"]) == (
+        "new_tires",
+        "applied",
+        calm,
+    ), change
+    assert change["evidence"]["bandwidth_change"] < -0.2, change["evidence"]
+    status = learning_after(api, vehicle_id, lambda s: s["learning"] is not None)
+    assert status["learning"]["reason"] == "new_tires", status["learning"]
+
+    # Damped otherwise and all four 1 Hz lower: four tires 10 % low look alike in resonance.
+    vehicle_id, manual_id = calibrated_vehicle(api, "lower new set V70")
+    lower = V70.with_tires(shifts_hz=dict.fromkeys(V70.nominal_hz, -1.0), damping_per_s=14.0)
+    shown = drive_on(api, vehicle_id, lower, 88, 5)
+    (change,) = changes_after(api, vehicle_id, 1)
+    assert (change["kind"], change["status"], change["name"]) == (
+        "new_tires",
+        "proposed",
+        "new tires?",
+    ), change
+    assert change["evidence"]["bandwidth_change"] > 0.2, change["evidence"]
+    assert change["evidence"]["common_hz"] < -0.35, change["evidence"]
+    status = learning_after(api, vehicle_id, lambda s: shown in s["drive_ids"])
+    assert status["learning"] is None and status["calibration_id"] == manual_id, status
+    assert status["status"] == "warning", "until an engineer says new tires, it is a loss"
+    again = drive_on(api, vehicle_id, lower, 89, 6)
+    time.sleep(1.0)  # the worker's scan of that drive
+    assert len(api.get(f"/api/vehicles/{vehicle_id}/changes").json()) == 1, "asked once"
+
+    url = f"/api/vehicles/{vehicle_id}/changes/{change['id']}"
+    with service.client(service.token("viewer")) as viewer:
+        assert viewer.post(f"{url}/apply").status_code == 403
+    applied = api.post(f"{url}/apply")
+    assert applied.status_code == 200 and applied.json()["status"] == "applied", applied.text
+    # Its two drives hold the 5 minutes learning needs: the new record follows at once.
+    status = learning_after(api, vehicle_id, lambda s: s["calibration_id"] not in (None, manual_id))
+    record = api.get(f"/api/calibrations/{status['calibration_id']}").json()
+    old = api.get(f"/api/calibrations/{manual_id}").json()
+    assert record["source"] == "auto" and set(record["drive_ids"]) == {shown, again}, record
+    for wheel, learned in record["wheels"].items():
+        was = old["wheels"][wheel]
+        # -1 Hz, and the days' drift (±0.3 Hz) of the two drives it learned from
+        assert learned["resonance_hz"] - was["resonance_hz"] == pytest.approx(-1.0, abs=0.4)
+        assert learned["bandwidth_hz"] / was["bandwidth_hz"] > 1.2, (wheel, learned, was)
+    events = api.get("/api/audit", params={"action": "vehicle.new_tires"}).json()
+    (event,) = [e for e in events if e["object_id"] == vehicle_id]
+    assert event["details"]["active"] == [manual_id, None], event
+    assert api.post(f"{url}/apply").status_code == 409, "applied already"
