@@ -69,7 +69,7 @@ def drive_assessment(*, db: Database, drive_id: int) -> AssessmentRead:
             return _read(_wheel_against_wheel(session, drive), None, [drive.id])
         active = detection_settings.active(session, vehicle.id)
         result = _against(session, record, vehicle, [drive], cumulative=False, active=active)
-        swaps = repository.proposed_swaps(session, [vehicle.id]).get(vehicle.id, [])
+        swaps = repository.proposed(session, [vehicle.id]).get(vehicle.id, [])
         shown = [s for s in swaps if s.drive_id is not None and _not_before(session, drive, s)]
         return _held_for_swaps(result, shown)
 
@@ -197,7 +197,12 @@ def _statuses(
                 f"judged from drive {restart[0]} on: a tire was re-inflated there, which ended "
                 "the warning before (the calibration is kept)",
             )
-    for vehicle_id, swaps in repository.proposed_swaps(session, ids).items():
+    for vehicle_id, asked in repository.proposed(session, ids, "new_tires").items():
+        for change in asked:
+            if vehicle_id in out and change.calibration_id == out[vehicle_id].calibration_id:
+                # The warning stands: it may be the loss it looks like.
+                out[vehicle_id].notes.insert(0, _new_tires_question(change))
+    for vehicle_id, swaps in repository.proposed(session, ids).items():
         if vehicle_id in out:
             result = out[vehicle_id]
             order = {drive_id: k for k, drive_id in enumerate(result.drive_ids)}
@@ -216,6 +221,15 @@ def _statuses(
             if read.refusal:
                 out[vehicle_id].notes.insert(1, f"not learned yet: {read.refusal}")
     return out
+
+
+def _new_tires_question(change: VehicleChange) -> str:
+    return (
+        f"new tires on drive {change.drive_id}? Their damping says another type of tire, but "
+        "all four sit lower than calibrated, as four tires losing pressure would: check the "
+        "pressures, then learn them (the vehicle page, or POST /api/vehicles/"
+        f"{change.vehicle_id}/changes/{change.id}/apply) or dismiss the proposal"
+    )
 
 
 def _not_before(session: Session, drive: Drive, swap: VehicleChange) -> bool:
@@ -362,7 +376,7 @@ def vehicle_drive_assessments(
         ]
         active = detection_settings.active(session, vehicle_id)
         states, judged_now = judgements.single_states(session, record, refs, config=active.config)
-        swaps = repository.proposed_swaps(session, [vehicle_id]).get(vehicle_id, [])
+        swaps = repository.proposed(session, [vehicle_id]).get(vehicle_id, [])
         swap_when = {
             s.id: when
             for s in swaps

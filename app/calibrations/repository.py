@@ -94,12 +94,14 @@ def end_learning(
         session.flush()
 
 
-def proposed_swaps(session: Session, vehicle_ids: Sequence[int]) -> dict[int, list[VehicleChange]]:
-    """Each of these vehicles' swaps proposed and not yet decided (one query)."""
+def proposed(
+    session: Session, vehicle_ids: Sequence[int], kind: str = "swap"
+) -> dict[int, list[VehicleChange]]:
+    """Each of these vehicles' changes of this kind proposed and not yet decided (one query)."""
     rows = session.scalars(
         select(VehicleChange).where(
             VehicleChange.vehicle_id.in_(list(vehicle_ids)),
-            VehicleChange.kind == "swap",
+            VehicleChange.kind == kind,
             VehicleChange.status == "proposed",
         )
     )

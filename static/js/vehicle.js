@@ -176,11 +176,6 @@ export async function vehiclePage(vehicleId) {
         ? el("p", { class: "muted" }, "A swap moves the calibrated tire values to the wheels the tires went to; ",
           "the tooth errors stay with their hubs. The new record becomes active, and every drive since is judged again.")
         : "",
-      items.some((c) => c.kind === "new_tires" && c.status === CHANGE_STATUS.proposed)
-        ? el("p", { class: "muted" }, "The tires' damping says another type of tire, but all four sit lower than ",
-          "calibrated, as four tires losing pressure would, so the warnings stand until you decide. Check the ",
-          "pressures: learn the new tires if they are right (the vehicle learns from that drive on), dismiss if they are low.")
-        : "",
       message);
   }
 

@@ -336,10 +336,16 @@ def test_new_tires_that_sit_lower_are_learned_from_the_vehicle_page_once_confirm
     open_page(page, svc.url + f"/vehicles/{vehicle_id}")
     row = page.locator(f"#change-list tr[data-change='{change['id']}']")
     assert "new tires? Or all four low" in row.inner_text(), row.inner_text()
-    assert "Check the pressures" in page.inner_text("#changes"), "what to do, and why"
+    said = page.inner_text("#vehicle-status")
+    assert f"new tires on drive {change['drive_id']}? Their damping" in said, said
+    assert "check the pressures" in said, "what to do, and why the warning stands"
     row.locator("[data-apply]", has_text="Learn the new tires").click()
     page.wait_for_selector(f"#change-list tr[data-change='{change['id']}'][data-status=applied]")
-    page.wait_for_selector("#vehicle-status .learning")
-    line = page.inner_text("#vehicle-status .learning")
-    assert line.startswith("learning 4.0 of 5 min"), "learning from the drive that showed them"
+    # The page shows learning at once, and its progress once the worker has counted the drive
+    # that showed the tires (it polls every 10 s while learning).
+    wait_for_js(
+        page,
+        "(document.querySelector('#vehicle-status .learning') || {}).textContent"
+        "?.startsWith('learning 4.0 of 5 min')",
+    )
     assert page.console_errors == [], page.console_errors

@@ -210,6 +210,7 @@ def test_tires_damped_otherwise_are_learned_and_a_lower_such_set_waits_for_an_en
     status = learning_after(api, vehicle_id, lambda s: shown in s["drive_ids"])
     assert status["learning"] is None and status["calibration_id"] == manual_id, status
     assert status["status"] == "warning", "until an engineer says new tires, it is a loss"
+    assert status["notes"][0].startswith(f"new tires on drive {shown}? Their damping"), status
     again = drive_on(api, vehicle_id, lower, 89, 6)
     time.sleep(1.0)  # the worker's scan of that drive
     assert len(api.get(f"/api/vehicles/{vehicle_id}/changes").json()) == 1, "asked once"
