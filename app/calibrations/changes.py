@@ -1,6 +1,7 @@
 """What a vehicle's history shows changed since its calibration: wheel swaps (proposed, then
-applied or dismissed by an engineer), new tires (learning starts at once), and a tire
-re-inflated after a warning (judging starts again from that drive, the calibration kept).
+applied or dismissed by an engineer), new tires (learning starts at once, unless their damping
+alone says so while all four sit lower: proposed like a swap), and a tire re-inflated after a
+warning (judging starts again from that drive, the calibration kept).
 
 The worker scans each drive judged under the active calibration once (`DriveChangeScan`), after
 it learns and before it judges, so a new drive costs what one drive costs; the pure reading is
@@ -57,8 +58,8 @@ Rejudge = Callable[[int], object]
 
 def scan(*, db: Database, settings: Settings, vehicle_id: int) -> int:
     """Look at the drives since the active calibration not looked at yet (oldest first, a
-    pass's worth); record a swap as proposed, and start learning on new tires. How many
-    drives were looked at."""
+    pass's worth); record a swap (or new tires that sit lower) as proposed, and start
+    learning on other new tires. How many drives were looked at."""
     with db.write_session() as session:
         record = repository.active(session, vehicle_id)
         if record is None:
@@ -93,31 +94,18 @@ def scan(*, db: Database, settings: Settings, vehicle_id: int) -> int:
             drive = {w: s.wheel_track() for w, s in tracks.get(ref.id, {}).items()}
             levels = drive_levels(drive, nominal, min_speed_kmh=settings.calibration_min_speed_kmh)
             finding = find_change(levels, nominal)
-            swap = finding.permutation
-            if finding.kind == "swap" and not _known(session, record.id, "swap", swap):
-                session.add(
-                    VehicleChange(
-                        vehicle_id=vehicle_id,
-                        calibration_id=record.id,
-                        drive_id=ref.id,
-                        kind="swap",
-                        name=finding.name,
-                        permutation=finding.permutation,
-                        evidence=finding.evidence(),
-                        status=PROPOSED,
-                    )
-                )
-            elif finding.kind == "new_tires" and finding.confirm:
-                # Another type of tire, or four tires losing pressure: an engineer says which;
-                # meanwhile the calibration judges, and warns.
-                if not _known(session, record.id, "new_tires"):
+            if finding.kind == "swap" or finding.confirm:
+                # A swap, or new tires that sit lower (another type, or four tires losing
+                # pressure): an engineer says which, once; meanwhile the calibration judges.
+                if not _known(session, record.id, finding.kind, finding.permutation):
                     session.add(
                         VehicleChange(
                             vehicle_id=vehicle_id,
                             calibration_id=record.id,
                             drive_id=ref.id,
-                            kind="new_tires",
-                            name="new tires?",
+                            kind=finding.kind,
+                            name=finding.name or "new tires?",
+                            permutation=finding.permutation,
                             evidence=finding.evidence(),
                             status=PROPOSED,
                         )
@@ -282,7 +270,7 @@ def _new_since(drive: Drive | None, record: Calibration) -> bool:
 
 
 def _known(
-    session: Session, calibration_id: int, kind: str, permutation: dict | None = None
+    session: Session, calibration_id: int, kind: str | None, permutation: dict | None
 ) -> bool:
     """A change of this kind (a swap: of this pattern) already proposed, applied or dismissed
     against this calibration: an engineer is asked once."""
