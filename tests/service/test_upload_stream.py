@@ -5,11 +5,13 @@ paths. A start time with a zone is stored in UTC."""
 
 from __future__ import annotations
 
+import select
 import socket
 import time
 
 import pytest
 
+from app.core.lingering import DRAIN_BYTES
 from tests.service.conftest import make_service, stored_files, wait_for
 from tests.service.drive_files import csv_bytes, simulated, v70
 from tests.service.test_bad_input import parquet
@@ -81,11 +83,21 @@ def test_a_declared_length_over_the_limit_is_refused_before_the_body_is_read(sma
     assert stored_files(small) == [] and list(small.system_tmp.iterdir()) == []
 
 
+# How fast `stream_rows` sends: a fast link (80 Mbit/s), not loopback's gigabytes a second, so
+# that what the client has sent when the answer comes measures the server, not the race
+# between a parse thread and a memory copy.
+STREAM_BYTES_PER_S = 10 * 2**20
+
+
 def stream_rows(svc, vehicle_id: int, row: bytes, max_bytes: int) -> tuple[int, bytes, int]:
-    """POST a chunked CSV upload of `row` repeated until the server answers (or `max_bytes`
-    have been sent): (status, response, bytes of rows sent)."""
+    """POST a chunked CSV upload of `row` repeated, at `STREAM_BYTES_PER_S`, until the server
+    answers (or `max_bytes` have been sent): (status, response, bytes of rows sent)."""
     sent = 0
-    with socket.create_connection(("127.0.0.1", svc.port), timeout=10) as sock:
+    with socket.socket(socket.AF_INET, socket.SOCK_STREAM) as sock:
+        # A small send buffer: what `sent` counts beyond what the server took stays small.
+        sock.setsockopt(socket.SOL_SOCKET, socket.SO_SNDBUF, 256 * 2**10)
+        sock.settimeout(30)
+        sock.connect(("127.0.0.1", svc.port))
         head = multipart_head()
         sock.sendall(
             (
@@ -98,19 +110,22 @@ def stream_rows(svc, vehicle_id: int, row: bytes, max_bytes: int) -> tuple[int, 
             + head
             + b"\r\n"
         )
-        sock.settimeout(0.01)
+        # Each chunk goes whole (a send cut off part-way would break the chunked framing) as
+        # long as the server reads, until its answer is there to read. (Before: a send that
+        # stalled 10 ms ended the upload, and a busy server that had not yet decided then
+        # waited for bytes that never came.)
+        chunk = f"{len(row):x}\r\n".encode() + row + b"\r\n"
+        started = time.monotonic()
         while sent < max_bytes:
-            try:
-                sock.sendall(f"{len(row):x}\r\n".encode() + row + b"\r\n")
-                sent += len(row)
-            except (BrokenPipeError, ConnectionResetError, TimeoutError):
+            answered, writable, _ = select.select([sock], [sock], [], 30)
+            if answered or not writable:
                 break
             try:
-                if sock.recv(1, socket.MSG_PEEK):
-                    break
-            except (BlockingIOError, TimeoutError):
-                continue
-        sock.settimeout(30)
+                sock.sendall(chunk)
+            except (BrokenPipeError, ConnectionResetError, TimeoutError):
+                break
+            sent += len(row)
+            time.sleep(max(0.0, started + sent / STREAM_BYTES_PER_S - time.monotonic()))
         status, response = read_response(sock)
     return status, response, sent
 
@@ -121,8 +136,9 @@ def test_a_body_without_a_length_is_refused_as_soon_as_it_passes_the_limit(small
     row = b"FL,12345\r\n" * 6554  # 64 KiB a chunk
     status, response, sent = stream_rows(small, vehicle["id"], row, 300 * 2**20)
     assert status == 413, response
-    # The limit plus what sat in the loopback socket buffers when the answer came.
-    assert sent < 16 * 2**20, f"{sent / 2**20:.0f} MB sent before the refusal"
+    # The limit, the unread body drained before a refusal (so that a client still sending
+    # sees the answer, app.core.lingering), and what the loopback socket buffers hold (~7 MB).
+    assert sent < 2 * 2**20 + DRAIN_BYTES + 14 * 2**20, f"{sent / 2**20:.0f} MB sent first"
     assert stored_files(small) == [] and list(small.system_tmp.iterdir()) == []
 
 
@@ -137,7 +153,8 @@ def test_a_csv_over_the_event_limit_is_refused_while_it_streams_in(tmp_path):
         row = b"FL,12345\r\n" * 6554
         status, response, sent = stream_rows(svc, vehicle["id"], row, 200 * 2**20)
         assert status == 413 and b"TPMS_MAX_EVENTS_PER_WHEEL" in response, response
-        assert sent < 64 * 2**20, f"{sent / 2**20:.0f} MB sent before the refusal"
+        # Before: all of it. Now the first block (16 MB) and its parse, the drain and buffers.
+        assert sent < 100 * 2**20, f"{sent / 2**20:.0f} MB sent before the refusal"
         assert stored_files(svc) == []
     finally:
         svc.stop()
