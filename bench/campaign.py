@@ -29,7 +29,7 @@ import sqlalchemy as sa
 from app.core.config import Settings
 from app.core.db import Database
 from app.pipeline._report import emit
-from bench.localserver import local_server
+from bench.localserver import local_server, wait_idle
 from bench.scale import _calibrated_vehicle, _copy_drives, _timed, _wait_judged
 
 NOMINAL_KPA = 220.0
@@ -54,6 +54,7 @@ def main(argv: Sequence[str] | None = None) -> int:
                 _copy_drives(db, template, vehicle_id, drives - 1, start_index=1)
                 ids = _with_truth(api, db, vehicle_id)
                 _wait_judged(api, db, vehicle_id, len(ids), True, table="single_judgement")
+                wait_idle(int((data_dir / "server.pid").read_text()))  # the change scans too
             finally:
                 db.dispose()
             rows = []

@@ -17,6 +17,7 @@ import httpx
 
 from app.core.keepalive import CLIENT_LIMITS
 from bench.localbackends import free_port
+from bench.suite_processes import proc_stat
 
 # Headless Chromium as the benchmarks and end-to-end tests run it. Without the
 # background-networking flags it keeps dialling Google on this closed network.
@@ -122,3 +123,37 @@ def local_server(
             os.killpg(proc.pid, signal.SIGTERM)
         for proc in [server, *extra]:
             proc.wait(timeout=60)
+
+
+def _cpu_s(root_pid: int) -> float:
+    """CPU seconds used so far by `root_pid` and every process below it (the web process, its
+    embedded worker and the worker's job processes)."""
+    stats = {
+        int(path.parent.name): stat
+        for path in Path("/proc").glob("[0-9]*/stat")
+        if (stat := proc_stat(path.parent.name)) is not None
+    }
+    below = {root_pid}
+    grew = True
+    while grew:
+        grew = False
+        for pid, (parent, _, _) in stats.items():
+            if parent in below and pid not in below:
+                below.add(pid)
+                grew = True
+    return sum(stats[pid][1] for pid in below if pid in stats)
+
+
+def wait_idle(server_pid: int, *, quiet_s: float = 3.0, timeout_s: float = 600.0) -> None:
+    """Until the server and its worker have finished what a benchmark's set-up set off
+    (judging, the change scans, moving originals to their columns): a page timed meanwhile
+    measures the contention for the two cores, not the page. Idle: under 2 % of a core over
+    `quiet_s`. `server_pid`: the data directory's `server.pid` (`local_server` writes it)."""
+    deadline = time.monotonic() + timeout_s
+    before = _cpu_s(server_pid)
+    while time.monotonic() < deadline:
+        time.sleep(quiet_s)
+        now = _cpu_s(server_pid)
+        if now - before < 0.02 * quiet_s:
+            return
+        before = now

@@ -22,7 +22,7 @@ import numpy as np
 from playwright.sync_api import sync_playwright
 
 from app.pipeline._report import emit
-from bench.localserver import CHROMIUM, CHROMIUM_ARGS, local_server, wait_for_js
+from bench.localserver import CHROMIUM, CHROMIUM_ARGS, local_server, wait_for_js, wait_idle
 from bench.service import write_drive_csv
 
 PLOTS = ("plot-speed", "plot-resonance", "plot-spectrogram", "plot-periodogram", "plot-teeth")
@@ -51,6 +51,8 @@ def main(argv: Sequence[str] | None = None) -> int:
                 ).json()["id"]
             while client.get(f"/api/drives/{drive_id}").json()["status"] != "done":
                 time.sleep(0.2)
+            # "done" comes before the judging and the move of the original to its columns.
+            wait_idle(int((root / "data" / "server.pid").read_text()))
             renders, firsts, zooms, data_bytes, code_bytes, shells = [], [], [], [], [], []
             slowest: list[dict] = []
             drawn = "performance.getEntriesByName('plot-drawn:{}')"

@@ -43,10 +43,16 @@ from app.calibrations import assessment
 from app.core.config import Settings
 from app.core.db import Database
 from app.pipeline._report import emit
-from bench.localserver import CHROMIUM, CHROMIUM_ARGS, Served, local_server, wait_for_js
+from bench.localserver import (
+    CHROMIUM,
+    CHROMIUM_ARGS,
+    Served,
+    local_server,
+    wait_for_js,
+    wait_idle,
+)
 from bench.memory import _rss_mb
 from bench.service import write_drive_csv
-from bench.suite_processes import proc_stat
 
 T0 = datetime(2026, 1, 5, 8)
 
@@ -108,7 +114,7 @@ def _history(data_dir: Path, sizes: list[int], minutes: float, rounds: int) -> l
             _copy_drives(db, template, vehicle_id, size - have, start_index=have)
             have = size
             _wait_judged(api, db, vehicle_id, size)
-            _wait_idle(pid)
+            wait_idle(pid)
             fast: list[float] = []
             slow: list[float] = []
             table: list[float] = []
@@ -186,7 +192,7 @@ def _fleet(data_dir: Path, sizes: list[int], rounds: int) -> list[str]:
                 _copy_vehicles(db, vehicle_id, size - have)
                 have = size
                 _wait_fleet_judged(api, db, size * 20)
-                _wait_idle(pid)
+                wait_idle(pid)
                 api_s = [
                     _timed(lambda: api.get("/api/fleet", params={"limit": 100}))
                     for _ in range(rounds)
@@ -404,39 +410,6 @@ def _wait_fleet_judged(api: httpx.Client, db: Database, drives: int) -> None:
         time.sleep(1.0)
         for vehicle in vehicles:  # a reminder per vehicle, throttled by the server
             api.get(f"/api/vehicles/{vehicle['id']}/status")
-
-
-def _cpu_s(root_pid: int) -> float:
-    """CPU seconds used so far by `root_pid` and every process below it (the web process, its
-    embedded worker and the worker's job processes)."""
-    stats = {
-        int(path.parent.name): stat
-        for path in Path("/proc").glob("[0-9]*/stat")
-        if (stat := proc_stat(path.parent.name)) is not None
-    }
-    below = {root_pid}
-    grew = True
-    while grew:
-        grew = False
-        for pid, (parent, _, _) in stats.items():
-            if parent in below and pid not in below:
-                below.add(pid)
-                grew = True
-    return sum(stats[pid][1] for pid in below if pid in stats)
-
-
-def _wait_idle(server_pid: int, *, quiet_s: float = 3.0, timeout_s: float = 600.0) -> None:
-    """Until the server and its worker have finished what the copies set off (judging, the
-    change scans, the blob sweep): a page timed meanwhile measures the contention for the
-    two cores, not the page. Idle: under 2 % of a core over `quiet_s`."""
-    deadline = time.monotonic() + timeout_s
-    before = _cpu_s(server_pid)
-    while time.monotonic() < deadline:
-        time.sleep(quiet_s)
-        now = _cpu_s(server_pid)
-        if now - before < 0.02 * quiet_s:
-            return
-        before = now
 
 
 def _insert(session, table: sa.Table, values: dict) -> int:
