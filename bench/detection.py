@@ -89,6 +89,21 @@ def tracks_and_teeth(vehicle: SimVehicle, scenario, seed: int, priors=None):
     return sim, tracks, teeth
 
 
+# Issue 24's scenarios (tire changes, swaps, re-inflation, learning) run through the product,
+# with its worker and stored judgement, rather than this in-process detector.
+LEARNING_SECTION = [
+    "## Calibration without driver input",
+    "",
+    "Tire changes, swaps, re-inflation and learning are measured through the product (upload, "
+    "worker, change scan, learning, the REST API), not by this in-process detector: "
+    "`python -m bench.learning` ([learning.md](learning.md): each scenario and goal, and 20 h "
+    "of a fleet's autumn) and `python -m bench.damping` ([damping.md](damping.md): the tires' "
+    'damping as the cue for a set of another type). The rules are in the README, "Calibration '
+    'without driver input".',
+    "",
+]
+
+
 @functools.cache
 def calibrate(v_index: int, seed: int = 1):
     """The vehicle's calibration (once per process): its nominal and tooth-error priors."""
@@ -374,6 +389,7 @@ def main(argv: Sequence[str] | None = None) -> int:
             f"| ratio | {ms['assessment'] / ms['drive']:.1f}x |",
             "",
         ]
+    lines += LEARNING_SECTION
     emit("\n".join(lines), args.output)
     return 0
 
