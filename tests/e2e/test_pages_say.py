@@ -10,7 +10,7 @@ import pytest
 
 from bench.localserver import wait_for_js
 from tests.e2e.conftest import SCREENSHOTS, open_page
-from tests.service.conftest import Service, make_service
+from tests.service.conftest import Service, make_service, seeded_demo
 
 # The boxes of a plot's parts, in page pixels: [left, top, right, bottom].
 BOXES = """(id) => {
@@ -42,9 +42,10 @@ def inside(a: list[float], b: list[float]) -> bool:
 
 @pytest.fixture(scope="module")
 def demo(tmp_path_factory) -> Iterator[tuple[Service, dict[str, int]]]:
-    """The demo fleet, seeded by its own command, served; its drives by label."""
+    """The demo fleet, seeded by its own command (`seeded_demo`), served; its drives by
+    label."""
     svc = make_service(tmp_path_factory.mktemp("demo"))
-    svc.command("demo")
+    seeded_demo(svc)
     svc.start_server()
     with svc.client() as api:
         drives = {d["label"]: d["id"] for d in api.get("/api/drives?limit=1000").json()}

@@ -4,8 +4,10 @@ of their own (`tests/conftest.py`), talked to over real HTTP."""
 
 from __future__ import annotations
 
+import fcntl
 import os
 import secrets
+import shutil
 import signal
 import subprocess
 import sys
@@ -21,7 +23,7 @@ import pytest
 from app.core.blobs import BlobStore, LocalBlobs, S3Blobs
 from app.core.keepalive import CLIENT_LIMITS
 from bench.localbackends import free_port
-from tests.conftest import SQLITE
+from tests.conftest import DRIVE_CACHE_ENV, SQLITE
 
 REPO = Path(__file__).resolve().parents[2]
 
@@ -206,6 +208,33 @@ def fresh_service(tmp_path, backend_env) -> Iterator[Service]:
     svc = make_service(tmp_path / "data", **backend_env)
     yield svc
     svc.stop()
+
+
+def seeded_demo(svc: Service) -> None:
+    """Fill the service's data directory (not started yet, on SQLite) with the demo fleet of
+    `python -m app demo`. The command runs once per test run, into the directory the run's
+    pytest-xdist workers share (tests/conftest.py), under a lock; every caller gets a copy. It
+    costs about 100 CPU s, and the demo is seeded: every run of it stores the same fleet."""
+    cache = os.environ.get(DRIVE_CACHE_ENV)
+    if not cache:
+        svc.command("demo")
+        return
+    made = Path(cache) / "demo-data"
+    with (Path(cache) / "demo.lock").open("w") as lock:
+        fcntl.flock(lock, fcntl.LOCK_EX)  # the other workers wait for the one making it
+        if not made.exists():
+            building = Path(cache) / f"demo-data.{os.getpid()}.partial"
+            shutil.rmtree(building, ignore_errors=True)
+            subprocess.run(
+                [sys.executable, "-m", "app", "demo"],
+                cwd=REPO,
+                env=svc.env | {"TPMS_DATA_DIR": str(building)},
+                check=True,
+                capture_output=True,
+                timeout=900,
+            )
+            os.replace(building, made)
+    shutil.copytree(made, svc.data_dir, dirs_exist_ok=True)
 
 
 def blobs_of(service: Service) -> BlobStore:

@@ -10,7 +10,7 @@ import sqlalchemy
 from app.core.config import Settings
 from app.drives.models import DriveStatus
 from tests.conftest import SQLITE
-from tests.service.conftest import REPO, settled_status
+from tests.service.conftest import REPO, seeded_demo, settled_status
 
 # Each test runs the app's commands in processes of their own.
 pytestmark = pytest.mark.service
@@ -20,8 +20,10 @@ pytestmark = pytest.mark.service
 # runs it, so it is not run on PostgreSQL + Redis (the service tests cover that backend).
 @pytest.mark.parametrize("backend", [SQLITE], indirect=True)
 def test_demo_fleet_is_calibrated_and_warns_where_a_tire_is_soft(fresh_service):
-    for _ in range(2):
-        again = fresh_service.command("demo")
+    # The first run is the run's shared one (the browser tests read it too); the second, here,
+    # on its copy, must find the fleet there and store nothing twice.
+    seeded_demo(fresh_service)
+    again = fresh_service.command("demo")
     assert "demo fleet stored: 17 drives, processed and calibrated" in again.stdout
     fresh_service.start_server()
     with fresh_service.client() as api:
