@@ -296,6 +296,7 @@ def _judge_singles(db: Database, vehicle_id: int, config: DetectionConfig) -> in
                 return judged_total
             tracks = drives.stored_results(session, [ref.id for ref in batch])
             season = seasonal_before(session, record.id, config.key, [ref.id for ref in batch])
+            chain_read = [link.id for link in links]
         nominal = record.learned_nominal()
         rows = []
         for ref in batch:
@@ -310,6 +311,14 @@ def _judge_singles(db: Database, vehicle_id: int, config: DetectionConfig) -> in
             # Only drives still on the processing that was read, under the same calibration.
             still = [row for row, ref in zip(rows, batch, strict=True) if now.get(ref.id) == ref]
             if calibrations.active_id(session, vehicle_id) != record.id:
+                still = []
+            # Each start came from the chain as it was read. A worker that rewrote it since (a
+            # drive done out of order, before these in time) forgot these singles and judges
+            # them again from the new chain; writing ours now would put the old season back,
+            # and the drive's page would warn of a season its vehicle follows.
+            if [link.id for link in repository.chain(session, record.id, config.key)] != (
+                chain_read
+            ):
                 still = []
             if still:
                 repository.replace_singles(

@@ -103,8 +103,10 @@ def test_a_job_longer_than_stale_after_s_keeps_its_heartbeat_and_is_never_reaped
         job.join(60)
     assert requeued == [], f"reaped while its job ran: {requeued}"
     assert outcome == {"status": "done"}, outcome
+    # The heartbeat moved while the job was held. How often is the machine's to say: in a CI
+    # run on two busy cores this process got no time for 2.7 s, its reaper neither (3 beats).
     distinct = sorted(set(beats))
-    assert len(distinct) >= 5, f"heartbeat refreshed {len(distinct)} times in {3 * STALE_S} s"
+    assert len(distinct) >= 2, f"heartbeat refreshed {len(distinct)} times in {3 * STALE_S} s"
     assert drive_row(db, drive.id).attempts == 1
 
 
