@@ -42,6 +42,7 @@ from typing import Literal
 import numpy as np
 from numpy.typing import NDArray
 
+from app.pipeline.detection import DetectionConfig
 from app.pipeline.nominal import Nominal
 from app.pipeline.tracks import DriveTracks
 from app.pipeline.vehicle import WHEELS, speed_kmh
@@ -66,7 +67,7 @@ MIN_ESTIMATES = 60
 BANDWIDTH_CHANGE = 0.20
 # The day moves all four resonances together by up to this much (the absolute test's
 # allowance): a set of another type that sits lower than that may be a loss on all four.
-DAY_DRIFT_HZ = 0.35
+DAY_DRIFT_HZ = DetectionConfig().common_drift_hz
 
 Permutation = Mapping[str, str]  # wheel -> the wheel its tire came from
 
@@ -211,9 +212,7 @@ def find_change(
 
     def found(kind: Literal["swap", "new_tires"] | None, best: float | None = None) -> Finding:
         confirm = kind == "new_tires" and other_type and common < -DAY_DRIFT_HZ
-        return replace(
-            Finding(kind, None, None, now, best, common, levels_hz, damping), confirm=confirm
-        )
+        return Finding(kind, None, None, now, best, common, levels_hz, damping, confirm)
 
     if now <= DIFFERENT_CHI2:
         return found("new_tires" if common > COMMON_RISE_HZ or other_type else None)
@@ -264,7 +263,7 @@ def reinflated(
     levels: Mapping[str, WheelLevel],
     nominal: Nominal,
     *,
-    common_allowance_hz: float = 0.35,
+    common_allowance_hz: float = DAY_DRIFT_HZ,
     wheel_scatter_hz: float = WHEEL_SCATTER_HZ,
 ) -> bool:
     """Whether a drive shows the calibration's tires as calibrated again: all four wheels'
