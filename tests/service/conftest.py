@@ -260,8 +260,11 @@ def stored_files(service: Service) -> list[str]:
     """Every original the service keeps (by its final key, as packed or zstd, while an
     upload's zstd blob waits to move there) and every file in its uploads directory (uploads
     still arriving, and originals of the layout before the blob store)."""
-    # By the final key: a zstd original of an upload moves there once its drive is done.
-    originals = [f"blob:{k.removesuffix('.zst')}" for k in blobs_of(service).keys("originals/")]
+    # By the final key: a zstd original of an upload moves there once its drive is done, put
+    # whole before the zstd blob goes (Originals.compact), so for a moment it is under both.
+    originals = sorted(
+        {f"blob:{k.removesuffix('.zst')}" for k in blobs_of(service).keys("originals/")}
+    )
     uploads = service.data_dir / "uploads"
     return originals + sorted(str(p) for p in uploads.rglob("*") if p.is_file())
 

@@ -20,6 +20,7 @@ import pytest
 
 from app.auth.roles import Actor, Via
 from app.core import migrate
+from app.core.blobs import LocalBlobs
 from app.core.config import Settings
 from app.core.db import Database
 from app.drives import csvpack, ingest, layout, results, storage
@@ -31,7 +32,7 @@ from app.vehicles.schemas import VehicleCreate
 from app.worker import tasks
 from app.worker.queue import JobQueue
 from tests.conftest import SQLITE
-from tests.service.conftest import REPO, stored_files, wait_for
+from tests.service.conftest import REPO, make_service, stored_files, wait_for
 from tests.service.drive_files import csv_bytes, parquet_bytes, simulated, v70
 
 TESTER = Actor.local("test", Via.cli)
@@ -404,3 +405,15 @@ def test_a_delete_between_an_uploads_puts_and_its_commit_loses_nothing(world):
         "and every wheel's events"
     )
     assert list((settings.data_dir / "uploads").rglob("incoming-*")) == [], "no temp file left"
+
+
+def test_an_original_caught_between_its_two_keys_is_counted_once(tmp_path):
+    """`Originals.compact` puts the final blob whole before the zstd one goes, so a count taken
+    in between saw both keys. The tests' `stored_files` named that original twice, and a refused
+    upload on the shared server seemed to leave one behind (a fresh-clone run saw it)."""
+    svc = make_service(tmp_path / "data")
+    blobs = LocalBlobs(svc.data_dir / "blobs")
+    sha256 = "ab" * 32
+    for key in (zstd_key(sha256), original_key(sha256)):
+        blobs.put(key, b"the same original")
+    assert stored_files(svc) == [f"blob:{original_key(sha256)}"], "counted once"
