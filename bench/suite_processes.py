@@ -53,11 +53,25 @@ def _cmdline(pid: str) -> list[str] | None:
     return [a.decode(errors="replace") for a in raw.split(b"\0") if a]
 
 
-def kind(cmdline: list[str]) -> str:
-    """What a process is, from its command line."""
+PREFORK_SERVERS = "prefork servers (the tests')"
+
+
+def _comm(pid: str) -> str:
+    try:
+        return Path(f"/proc/{pid}/comm").read_text().strip()
+    except OSError:
+        return ""
+
+
+def kind(cmdline: list[str], comm: str = "") -> str:
+    """What a process is, from its command line (and its name, /proc/PID/comm: a command the
+    tests fork from their prefork server, tests/prefork.py, has that server's command line and
+    is named "app COMMAND")."""
     line = " ".join(cmdline)
     if not cmdline:
         return "(no command line)"
+    if "tests.prefork" in line:
+        return "python -m " + comm if comm.startswith("app ") else PREFORK_SERVERS
     if "forkserver" in line:
         return "job server and its jobs (forkserver)"
     if "resource_tracker" in line:
@@ -93,10 +107,12 @@ def sample(stop: threading.Event, since_s: float) -> dict[tuple[str, float], tup
                 continue
             _, cpu_s, started_s = stat
             key = (pid, started_s)
-            if key in seen:
+            if key in seen and seen[key][0] != PREFORK_SERVERS:
                 seen[key] = (seen[key][0], cpu_s)
+            elif key in seen:  # a fork seen before it named itself: its name, once it has one
+                seen[key] = (kind(["tests.prefork"], _comm(pid)), cpu_s)
             elif (cmdline := _cmdline(pid)) is not None:
-                seen[key] = (kind(cmdline), cpu_s)
+                seen[key] = (kind(cmdline, _comm(pid)), cpu_s)
         stop.wait(INTERVAL_S)
     return seen
 

@@ -31,6 +31,15 @@ def test_each_process_is_named_by_what_it_is(cmdline, expected):
     assert suite_processes.kind(cmdline) == expected
 
 
+@pytest.mark.parametrize(
+    ("comm", "expected"),
+    [("app serve", "python -m app serve"), ("python", "prefork servers (the tests')")],
+)
+def test_a_forked_command_is_named_by_its_name_not_its_servers_command_line(comm, expected):
+    cmdline = ["/v/bin/python", "-m", "tests.prefork", "/tmp/tpms-prefork-1/socket"]
+    assert suite_processes.kind(cmdline, comm) == expected
+
+
 @pytest.mark.slow
 def test_a_command_that_burns_a_second_is_counted_by_its_kind(tmp_path, capsys):
     burn = "import time\nt = time.process_time()\nwhile time.process_time() - t < 1.5: pass\n"

@@ -23,6 +23,7 @@ import pytest
 from app.core.blobs import BlobStore, LocalBlobs, S3Blobs
 from app.core.keepalive import CLIENT_LIMITS
 from bench.localbackends import free_port
+from tests import prefork
 from tests.conftest import DRIVE_CACHE_ENV, SQLITE
 
 REPO = Path(__file__).resolve().parents[2]
@@ -37,7 +38,7 @@ class Service:
     data_dir: Path
     env: dict[str, str]
     port: int = 0
-    procs: list[subprocess.Popen] = field(default_factory=list)
+    procs: list[subprocess.Popen | prefork.ForkedProcess] = field(default_factory=list)
     users: dict[str, tuple[str, str]] = field(default_factory=dict)
     # Put before each process's command line (e.g. setpriv, to run it with fewer privileges).
     launcher: list[str] = field(default_factory=list)
@@ -84,21 +85,13 @@ class Service:
 
     def command(self, *args: str, timeout: float = 600) -> subprocess.CompletedProcess:
         """`python -m app ARGS...` in this service's environment, to its end (checked)."""
-        return subprocess.run(
-            [sys.executable, "-m", "app", *args],
-            cwd=REPO,
-            env=self.env,
-            check=True,
-            capture_output=True,
-            text=True,
-            timeout=timeout,
-        )
+        return prefork.run(list(args), env=self.env, timeout=timeout)
 
     def start_server(self, *, worker: bool = True, healthy: bool = True) -> None:
         """Start `serve` and wait until /healthz says ok (`healthy=False`: until it answers at
         all, for a server started on a fault)."""
         self.port = free_port()
-        args = [sys.executable, "-m", "app", "serve", "--port", str(self.port)]
+        args = ["serve", "--port", str(self.port)]
         if not worker:
             args.append("--no-worker")
         self.procs.append(self._spawn(args, "server"))
@@ -116,15 +109,19 @@ class Service:
                 time.sleep(0.1)
         raise RuntimeError("server did not come up; see " + str(self.data_dir / "server.log"))
 
-    def start_worker(self) -> subprocess.Popen:
-        proc = self._spawn([sys.executable, "-m", "app", "worker"], "worker")
+    def start_worker(self) -> subprocess.Popen | prefork.ForkedProcess:
+        proc = self._spawn(["worker"], "worker")
         self.procs.append(proc)
         return proc
 
-    def _spawn(self, args: list[str], name: str) -> subprocess.Popen:
+    def _spawn(self, args: list[str], name: str) -> subprocess.Popen | prefork.ForkedProcess:
+        """`python -m app ARGS` in a session of its own, its output in NAME.log: forked from
+        the prefork server (tests/prefork.py), or exec'd under `launcher`."""
         with (self.data_dir / f"{name}.log").open("ab") as log:  # the child keeps its own copy
+            if prefork.enabled() and not self.launcher:
+                return prefork.popen(args, env=self.env, cwd=REPO, log=log)
             return subprocess.Popen(
-                [*self.launcher, *args],
+                [*self.launcher, sys.executable, "-m", "app", *args],
                 cwd=REPO,
                 env=self.env,
                 stdout=log,

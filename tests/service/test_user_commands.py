@@ -3,21 +3,12 @@
 from __future__ import annotations
 
 import subprocess
-import sys
 
-from tests.service.conftest import REPO
+from tests import prefork
 
 
 def users(svc, *args: str, stdin: str | None = None) -> subprocess.CompletedProcess:
-    return subprocess.run(
-        [sys.executable, "-m", "app", "users", *args],
-        cwd=REPO,
-        env=svc.env,
-        input=stdin,
-        capture_output=True,
-        text=True,
-        timeout=120,
-    )
+    return prefork.run(["users", *args], env=svc.env, input=stdin, check=False, timeout=120)
 
 
 def login(svc, name: str, password: str) -> int:

@@ -1,0 +1,72 @@
+"""tests/prefork.py: a command forked from the tests' prefork server is the command, as exec'd:
+its arguments, environment, working directory, input, output and exit status are its own."""
+
+from __future__ import annotations
+
+import contextlib
+import os
+import signal
+import subprocess
+import time
+from pathlib import Path
+
+import httpx
+import pytest
+
+from bench.localbackends import free_port
+from tests import prefork
+
+pytestmark = pytest.mark.service
+
+
+def test_a_forked_command_has_its_own_environment_and_exit_status(tmp_path):
+    env = os.environ | {"TPMS_DATA_DIR": str(tmp_path / "data")}
+    done = prefork.run(["migrate"], env=env, cwd=tmp_path, timeout=120)
+    assert done.returncode == 0, done.stderr
+    assert (tmp_path / "data" / "tpms.sqlite3").exists(), "migrated the data dir its env names"
+    refused = prefork.run(["users", "nonsense"], env=env, check=False, timeout=60)
+    assert refused.returncode == 2, refused
+    assert "invalid choice: 'nonsense'" in refused.stderr, refused.stderr
+    with pytest.raises(subprocess.CalledProcessError) as failed:
+        prefork.run(["users", "nonsense"], env=env, timeout=60)
+    assert failed.value.returncode == 2
+
+
+def test_a_forked_command_reads_its_input_and_runs_its_exit_handlers(tmp_path):
+    """`users create --password-stdin`-style input, and atexit (logging's flush) at its end."""
+    env = os.environ | {"TPMS_DATA_DIR": str(tmp_path / "data")}
+    prefork.run(["migrate"], env=env, timeout=120)
+    made = prefork.run(
+        ["users", "create", "dana", "--role", "viewer", "--password-stdin"],
+        env=env,
+        input="a-password-of-dana\n",
+        check=False,
+        timeout=60,
+    )
+    assert made.returncode == 0, made.stderr
+    listed = prefork.run(["users", "list"], env=env, timeout=60).stdout
+    assert "dana" in listed and "viewer" in listed, listed
+
+
+def test_a_forked_server_serves_is_named_leads_its_session_and_reports_its_signal(tmp_path):
+    port = free_port()
+    env = os.environ | {"TPMS_DATA_DIR": str(tmp_path / "data"), "PYTHONUNBUFFERED": "1"}
+    with (tmp_path / "serve.log").open("ab") as log:
+        proc = prefork.popen(
+            ["serve", "--no-worker", "--port", str(port)], env=env, cwd=prefork.REPO, log=log
+        )
+    try:
+        deadline = time.monotonic() + 120
+        while True:
+            assert proc.poll() is None, (tmp_path / "serve.log").read_text()
+            with contextlib.suppress(httpx.HTTPError):
+                if httpx.get(f"http://127.0.0.1:{port}/healthz", timeout=1).status_code == 200:
+                    break
+            assert time.monotonic() < deadline, "no answer from the forked server"
+            time.sleep(0.1)
+        assert Path(f"/proc/{proc.pid}/comm").read_text().strip() == "app serve"
+        assert os.getpgid(proc.pid) == proc.pid, "a session of its own, as start_new_session"
+        assert "Uvicorn running" in (tmp_path / "serve.log").read_text(), "its output in its log"
+    finally:
+        os.killpg(proc.pid, signal.SIGKILL)
+    assert proc.wait(timeout=30) == -signal.SIGKILL, "its status, as Popen gives it"
