@@ -431,7 +431,7 @@ def _against(
     state = DetectorState()
     if not cumulative and len(usable) == 1:
         # A drive on its own is judged with the season the vehicle's chain had followed.
-        season = judgements.seasonal_before(session, record.id, active.config.key, [usable[0].id])
+        season = judgements.seasonal_before(session, record, active.config, [usable[0].id])
         state = DetectorState(seasonal_hz=season.get(usable[0].id, 0.0))
     for d in usable:
         tracks = {w: s.wheel_track() for w, s in stored.get(d.id, {}).items()}

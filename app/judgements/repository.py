@@ -111,6 +111,20 @@ def links_before(
     return {drive_id: ChainLink(*link) for drive_id, *link in rows}
 
 
+def in_chain(
+    session: Session, calibration_id: int, settings_key: str, drive_ids: Sequence[int]
+) -> set[int]:
+    """Which of these drives have a row in the chain (at any position)."""
+    rows = session.execute(
+        select(DriveJudgement.drive_id).where(
+            DriveJudgement.calibration_id == calibration_id,
+            DriveJudgement.settings_key == settings_key,
+            DriveJudgement.drive_id.in_(list(drive_ids)),
+        )
+    )
+    return set(rows.scalars())
+
+
 def state_of(session: Session, link: ChainLink) -> bytes | None:
     """The stored state of the row `link` was read from; None once that row has been replaced."""
     return states_of(session, [link]).get(link.id)

@@ -246,7 +246,7 @@ def single_states(
     if missing:
         tracks = drives.stored_results(session, [ref.id for ref in missing])
         nominal = record.learned_nominal()
-        season = seasonal_before(session, record.id, config.key, [ref.id for ref in missing])
+        season = seasonal_before(session, record, config, [ref.id for ref in missing])
         for ref in missing:
             drive = {w: s.wheel_track() for w, s in tracks.get(ref.id, {}).items()}
             start = DetectorState(seasonal_hz=season.get(ref.id, 0.0))
@@ -255,18 +255,53 @@ def single_states(
 
 
 def seasonal_before(
-    session: Session, calibration_id: int, settings_key: str, drive_ids: Sequence[int]
+    session: Session, record: Calibration, config: DetectionConfig, drive_ids: Sequence[int]
 ) -> dict[int, float]:
     """The seasonal allowance the vehicle's chain had reached just before each of these drives
     (those in it after its first): a drive judged on its own is judged with it, so its page
-    does not warn of a season the vehicle's status follows."""
-    before = repository.links_before(session, calibration_id, settings_key, drive_ids)
+    does not warn of a season the vehicle's status follows. A drive done since the chain was
+    last stored (no row of its own yet) gets the season the status folds it with
+    (`_season_behind`)."""
+    before = repository.links_before(session, record.id, config.key, drive_ids)
     blobs = repository.states_of(session, list(before.values()))
-    return {
+    season = {
         d: state_from_blob(blobs[link.id]).seasonal_hz
         for d, link in before.items()
         if link.id in blobs
     }
+    unlinked = set(drive_ids) - set(before)
+    if unlinked:
+        unlinked -= repository.in_chain(session, record.id, config.key, list(unlinked))
+    if unlinked:
+        season |= _season_behind(session, record, config, unlinked)
+    return season
+
+
+def _season_behind(
+    session: Session, record: Calibration, config: DetectionConfig, drive_ids: set[int]
+) -> dict[int, float]:
+    """For drives with no row in the chain yet: the season after the chain's last valid row
+    and the drives between it and each (at most `INLINE_DRIVES`, as `standings` folds them).
+    The worker stores their rows a moment later; until then the drive's page and the
+    vehicle's status judge it from the same season (a fresh-clone run read a drive's page in
+    between, judged with no season, and it warned of one its vehicle followed)."""
+    judged = judged_drives(session, record)
+    links = repository.chain(session, record.id, config.key)
+    valid = valid_prefix(links, judged.usable)
+    state = DetectorState()
+    if valid:
+        blob = repository.state_of(session, links[valid - 1])
+        if blob is None:  # replaced since it was read: the worker is writing the chain now
+            return {}
+        state = state_from_blob(blob)
+    out: dict[int, float] = {}
+    for ref in judged.usable[valid : valid + INLINE_DRIVES + 1]:
+        if ref.id in drive_ids:
+            out[ref.id] = state.seasonal_hz
+            if len(out) == len(drive_ids):
+                break
+        state = _fold(session, record, state, [ref], config)
+    return out
 
 
 def _judge_singles(db: Database, vehicle_id: int, config: DetectionConfig) -> int:
@@ -295,7 +330,7 @@ def _judge_singles(db: Database, vehicle_id: int, config: DetectionConfig) -> in
             if not batch:
                 return judged_total
             tracks = drives.stored_results(session, [ref.id for ref in batch])
-            season = seasonal_before(session, record.id, config.key, [ref.id for ref in batch])
+            season = seasonal_before(session, record, config, [ref.id for ref in batch])
             chain_read = [link.id for link in links]
         nominal = record.learned_nominal()
         rows = []

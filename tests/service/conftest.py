@@ -21,6 +21,8 @@ import httpx
 import pytest
 
 from app.core.blobs import BlobStore, LocalBlobs, S3Blobs
+from app.core.config import Settings
+from app.core.db import Database
 from app.core.keepalive import CLIENT_LIMITS
 from bench.localbackends import free_port
 from tests import prefork
@@ -194,6 +196,17 @@ def service(backend, request) -> Service:
 
 
 @pytest.fixture
+def service_db(service: Service) -> Iterator[Database]:
+    """The session server's database, opened from the test (to read what it stored, or to
+    put it in a state a race leaves it in)."""
+    database = Database.from_settings(
+        Settings(data_dir=service.data_dir, database_url=service.env.get("TPMS_DATABASE_URL"))
+    )
+    yield database
+    database.dispose()
+
+
+@pytest.fixture
 def api(service: Service) -> Iterator[httpx.Client]:
     with service.client() as client:
         yield client
@@ -264,6 +277,13 @@ def stored_files(service: Service) -> list[str]:
     )
     uploads = service.data_dir / "uploads"
     return originals + sorted(str(p) for p in uploads.rglob("*") if p.is_file())
+
+
+def left_behind(service: Service, before: list[str]) -> list[str]:
+    """What `stored_files` holds now that it did not hold `before`: what a refused upload
+    left. Not `== before`: on the session's server an earlier test's drive may be deleted or
+    its original moved meanwhile (a fresh-clone run saw one go), and that is not this test's."""
+    return sorted(set(stored_files(service)) - set(before))
 
 
 def settled_status(client: httpx.Client, vehicle_id: int, timeout=120.0) -> dict:

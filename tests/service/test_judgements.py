@@ -13,13 +13,10 @@ import json
 import time
 
 import numpy as np
-import pytest
 from sqlalchemy import select
 
 from app.calibrations import assessment
 from app.calibrations import repository as calibrations
-from app.core.config import Settings
-from app.core.db import Database
 from app.judgements import repository as stored
 from app.judgements import service as judgements
 from app.judgements.models import DriveJudgement, SingleJudgement
@@ -43,15 +40,6 @@ def upload(api, vehicle_id, scenario, seed, started_at):
     drive_id = response.json()["id"]
     assert wait_for(api, drive_id)["status"] == "done"
     return drive_id
-
-
-@pytest.fixture
-def db(service):
-    database = Database.from_settings(
-        Settings(data_dir=service.data_dir, database_url=service.env.get("TPMS_DATABASE_URL"))
-    )
-    yield database
-    database.dispose()
 
 
 def assert_stored_equals_fresh(api, db, vehicle_id, what):
@@ -135,7 +123,8 @@ def stored_pairs(db, vehicle_id) -> set[tuple[int, str]]:
         }
 
 
-def test_the_stored_judgement_equals_a_fresh_one_after_every_kind_of_change(api, db):
+def test_the_stored_judgement_equals_a_fresh_one_after_every_kind_of_change(api, service_db):
+    db = service_db
     vehicle = api.post("/api/vehicles", json=vehicle_body(V70, name="judged V70")).json()
     vid = vehicle["id"]
     cal = [upload(api, vid, CALIBRATION, seed, f"2026-12-01T0{seed}:00:00") for seed in (1, 2)]

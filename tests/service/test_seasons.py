@@ -7,7 +7,9 @@ from __future__ import annotations
 from datetime import datetime, timedelta
 
 import pytest
+from sqlalchemy import delete
 
+from app.judgements.models import DriveJudgement, SingleJudgement
 from app.pipeline.scenarios import Scenario
 from tests.conftest import SQLITE
 from tests.service.conftest import settled_status
@@ -31,7 +33,7 @@ def cold_season(api, vehicle_id: int) -> list[int]:
     return drive_ids
 
 
-def test_a_cold_season_is_followed_slowly_and_warns_of_nothing(api):
+def test_a_cold_season_is_followed_slowly_and_warns_of_nothing(api, service_db):
     vehicle_id, _ = calibrated_vehicle(api, "winter V70")
     drive_ids = cold_season(api, vehicle_id)
     status = settled_status(api, vehicle_id)
@@ -46,6 +48,18 @@ def test_a_cold_season_is_followed_slowly_and_warns_of_nothing(api):
         last["wheels"],
     )
     assert last["wheels"]["FL"]["deviation_hz"] < -0.6, "deviations stay from the calibration"
+
+    # The moment after the last drive is done and before the worker has stored its row in the
+    # chain (and its own judgement): the status folds it in memory, and its page must judge it
+    # from the same season, not from none (a fresh-clone run read the page then, and it warned).
+    with service_db.write_session() as session:
+        for table in (DriveJudgement, SingleJudgement):
+            session.execute(delete(table).where(table.drive_id == drive_ids[-1]))
+    alone = api.get(f"/api/drives/{drive_ids[-1]}/assessment").json()
+    assert alone["status"] != "warning", ("judged with no season", alone["wheels"])
+    assert alone == last, "the same verdict as once the worker has stored it"
+    listed = api.get(f"/api/vehicles/{vehicle_id}/assessments").json()[str(drive_ids[-1])]
+    assert listed["status"] != "warning", ("the drives' table, with no season", listed["wheels"])
 
 
 def test_settings_that_follow_no_season_warn_of_it(api):
