@@ -15,7 +15,7 @@ import pyarrow.parquet as pq
 import pytest
 
 from app.core.db import MAX_ID
-from tests.service.conftest import make_service, stored_files, wait_for
+from tests.service.conftest import left_behind, make_service, stored_files, wait_for
 from tests.service.drive_files import csv_bytes, simulated, v70
 
 # Hostile requests to a real server.
@@ -112,7 +112,7 @@ def test_bad_upload_is_rejected_cleanly(api, service, case):
     assert response.status_code == status, response.text
     assert message in response.json()["detail"], response.json()["detail"]
     assert api.get("/api/drives", params={"vehicle_id": vehicle["id"]}).json() == []
-    assert stored_files(service) == before, "nothing left behind"
+    assert left_behind(service, before) == [], "nothing left behind"
 
 
 @pytest.mark.parametrize(
@@ -133,7 +133,7 @@ def test_bad_pressures(api, service, good_csv, pressures, message):
         data={"pressures_kpa": pressures},
     )
     assert response.status_code == 422 and message in response.json()["detail"], response.text
-    assert stored_files(service) == before
+    assert left_behind(service, before) == [], "nothing left behind"
 
 
 def test_unknown_vehicle_and_missing_file(api, good_csv):
@@ -183,7 +183,7 @@ def test_a_nul_in_the_file_name_is_422_and_stores_nothing(api, service, good_csv
     response = post_file_part(api, vehicle["id"], disposition, good_csv)
     assert response.status_code == 422, response.text
     assert response.json()["detail"] == "the file name contains a NUL character"
-    assert stored_files(service) == before, "nothing left behind"
+    assert left_behind(service, before) == [], "nothing left behind"
 
 
 def test_counter_beyond_this_vehicles_bits(api):
