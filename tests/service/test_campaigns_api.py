@@ -5,14 +5,13 @@ from __future__ import annotations
 
 import io
 import re
-import subprocess
-import sys
 
 import pytest
 from pypdf import PdfReader
 
 from app.pipeline.scenarios import CALIBRATION, VEHICLES, Scenario
-from tests.service.conftest import REPO, settled_status
+from tests import prefork
+from tests.service.conftest import settled_status
 from tests.service.drive_files import vehicle_body
 from tests.service.test_judgements import upload
 
@@ -254,31 +253,18 @@ def test_a_campaign_of_known_truth_gives_the_outcomes_that_truth_implies(api, se
     ):
         assert title in text, f"the PDF has {title!r}"
     written = tmp_path / "report.pdf"
-    cli = subprocess.run(
-        [
-            sys.executable,
-            "-m",
-            "app",
-            "campaign",
-            "report",
-            str(campaign["id"]),
-            "--out",
-            str(written),
-        ],
-        cwd=REPO,
+    cli = prefork.run(
+        ["campaign", "report", str(campaign["id"]), "--out", str(written)],
         env=service.env,
-        capture_output=True,
-        text=True,
-        timeout=300,
+        check=False,
+        timeout=120,
     )
     assert cli.returncode == 0, cli.stderr
     assert written.read_bytes().startswith(b"%PDF"), "the command writes the same report"
-    missing = subprocess.run(
-        [sys.executable, "-m", "app", "campaign", "report", "999999", "--out", str(written)],
-        cwd=REPO,
+    missing = prefork.run(
+        ["campaign", "report", "999999", "--out", str(written)],
         env=service.env,
-        capture_output=True,
-        text=True,
+        check=False,
         timeout=120,
     )
     assert missing.returncode == 1 and "campaign 999999 does not exist" in missing.stderr

@@ -9,6 +9,7 @@ import sqlalchemy
 
 from app.core.config import Settings
 from app.drives.models import DriveStatus
+from tests import prefork
 from tests.conftest import SQLITE
 from tests.service.conftest import REPO, seeded_demo, settled_status
 
@@ -145,14 +146,7 @@ def test_migrations_are_idempotent_and_match_the_models(fresh_service, backend):
 
 
 def test_the_database_refuses_a_drive_status_the_code_does_not_know(fresh_service, monkeypatch):
-    subprocess.run(
-        [sys.executable, "-m", "app", "migrate"],
-        cwd=REPO,
-        env=fresh_service.env,
-        check=True,
-        capture_output=True,
-        timeout=120,
-    )
+    prefork.run(["migrate"], env=fresh_service.env, timeout=120)
     for name, value in fresh_service.env.items():
         if name.startswith("TPMS_"):
             monkeypatch.setenv(name, value)

@@ -9,8 +9,6 @@ from __future__ import annotations
 
 import contextlib
 import secrets
-import subprocess
-import sys
 import time
 from concurrent.futures import ThreadPoolExecutor
 from io import BytesIO
@@ -31,8 +29,9 @@ from app.vehicles import service as vehicles
 from app.vehicles.schemas import VehicleCreate
 from app.worker import tasks
 from app.worker.queue import JobQueue
+from tests import prefork
 from tests.conftest import SQLITE
-from tests.service.conftest import REPO, make_service, stored_files, wait_for
+from tests.service.conftest import make_service, stored_files, wait_for
 from tests.service.drive_files import csv_bytes, parquet_bytes, simulated, v70
 
 TESTER = Actor.local("test", Via.cli)
@@ -227,14 +226,7 @@ def test_migrate_moves_a_data_dir_of_the_old_layout_forward_and_the_server_serve
     finally:
         db.dispose()
     assert stored_files(svc) == [str(legacy)], "today's layout: the file, no blob"
-    moved = subprocess.run(
-        [sys.executable, "-m", "app", "migrate"],
-        cwd=REPO,
-        env=svc.env,
-        capture_output=True,
-        text=True,
-        timeout=120,
-    )
+    moved = prefork.run(["migrate"], env=svc.env, check=False, timeout=120)
     assert moved.returncode == 0, moved.stderr
     assert (
         "moved to the blob store: 1 original upload(s), 2 wheel row(s)' events and speed"

@@ -6,8 +6,6 @@ from __future__ import annotations
 
 import re
 import signal
-import subprocess
-import sys
 import time
 from io import BytesIO
 
@@ -27,6 +25,7 @@ from app.reprocessing.models import RunScope
 from app.vehicles import service as vehicles
 from app.vehicles.schemas import VehicleCreate
 from app.worker import tasks
+from tests import prefork
 from tests.conftest import SQLITE
 from tests.service.conftest import settled_status, wait_for
 from tests.service.drive_files import parquet_bytes, simulated, v70
@@ -265,12 +264,8 @@ def test_a_run_over_the_api_survives_its_worker_killed_mid_run_and_the_cli_reads
         after = {i: api.get(f"/api/drives/{i}").json() for i in ids}
         assert all(d["status"] == "done" for d in after.values()), after
         assert settled_status(api, car)["rejudging_drives"] == 0
-    cli = subprocess.run(
-        [sys.executable, "-m", "app", "reprocess", "--status", str(run["id"])],
-        env=fresh_service.env,
-        capture_output=True,
-        text=True,
-        timeout=120,
+    cli = prefork.run(
+        ["reprocess", "--status", str(run["id"])], env=fresh_service.env, check=False, timeout=120
     )
     assert cli.returncode == 0, cli.stderr
     assert f"run {run['id']} (vehicle {car}) done: 6/6 done, 0 failed" in cli.stdout, cli.stdout

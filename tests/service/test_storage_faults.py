@@ -18,6 +18,7 @@ from pathlib import Path
 import pytest
 
 from bench.localbackends import S3Server, TcpGate
+from tests import prefork
 from tests.conftest import SQLITE
 from tests.service.conftest import REPO, make_service, wait_for
 from tests.service.drive_files import csv_bytes, simulated, v70
@@ -203,9 +204,7 @@ def test_a_database_read_only_at_start_is_reported_refused_as_503_and_recovers_b
     hard part: SQLite shares a read-only -shm mapping with every connection its process opens
     while one is open; dropping the pools while a session was out recovered 1 run in 4.)"""
     svc = make_service(tmp_path / "data")
-    made = subprocess.run(
-        [sys.executable, "-m", "app", "migrate"], cwd=REPO, env=svc.env, capture_output=True
-    )
+    made = prefork.run(["migrate"], env=svc.env, check=False, timeout=120)
     assert made.returncode == 0, made.stderr
     hand_to_another_user(svc.data_dir)
     svc.launcher = AS_SERVICE_USER
@@ -320,9 +319,7 @@ def test_a_session_out_while_the_file_is_fixed_does_not_keep_the_process_read_on
     open, and with it SQLite's read-only -shm mapping for every later connection: writes
     stayed refused. The pools must be dropped once no session is out."""
     svc = make_service(tmp_path / "data")
-    made = subprocess.run(
-        [sys.executable, "-m", "app", "migrate"], cwd=REPO, env=svc.env, capture_output=True
-    )
+    made = prefork.run(["migrate"], env=svc.env, check=False, timeout=120)
     assert made.returncode == 0, made.stderr
     hand_to_another_user(svc.data_dir)
     ran = subprocess.run(

@@ -4,12 +4,11 @@ from __future__ import annotations
 
 import os
 import subprocess
-import sys
 import zipfile
 
 import pytest
 
-from tests.service.conftest import REPO
+from tests import prefork
 from tests.service.drive_files import compressed, csv_bytes, parquet_bytes, simulated, v70
 
 # python -m app upload against a real server.
@@ -17,11 +16,8 @@ pytestmark = pytest.mark.service
 
 
 def upload(service, vehicle_id: int, *paths, options=()) -> subprocess.CompletedProcess:
-    return subprocess.run(
+    return prefork.run(
         [
-            sys.executable,
-            "-m",
-            "app",
             "upload",
             "--vehicle",
             str(vehicle_id),
@@ -31,10 +27,8 @@ def upload(service, vehicle_id: int, *paths, options=()) -> subprocess.Completed
             *options,
             *map(str, paths),
         ],
-        cwd=REPO,
         env=os.environ | {"TPMS_TOKEN": service.token("engineer")},
-        capture_output=True,
-        text=True,
+        check=False,
         timeout=300,
     )
 
@@ -168,12 +162,10 @@ def test_a_campaign_the_server_refuses_stops_the_upload_before_any_file(fresh_se
 
 
 def test_without_a_token_it_says_what_is_missing(tmp_path):
-    done = subprocess.run(
-        [sys.executable, "-m", "app", "upload", "--vehicle", "1", str(tmp_path)],
-        cwd=REPO,
+    done = prefork.run(
+        ["upload", "--vehicle", "1", str(tmp_path)],
         env={k: v for k, v in os.environ.items() if k != "TPMS_TOKEN"},
-        capture_output=True,
-        text=True,
+        check=False,
         timeout=60,
     )
     assert done.returncode == 2 and "a token is needed: --token or TPMS_TOKEN" in done.stderr
