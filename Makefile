@@ -6,10 +6,12 @@ STAMP := $(VENV)/.installed
 
 .PHONY: run test test-fast test-js lint reproduce bench clean browser backends vendor
 
+# uv installs what pip would (the same resolution of pyproject.toml, from PyPI) in seconds, not
+# the minute pip takes: a fresh clone's `make test` starts with it.
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
-	$(PY) -m pip install --quiet --upgrade pip
-	$(PY) -m pip install --quiet -e '.[dev,postgres,redis,s3]'
+	$(PY) -m pip install --quiet --disable-pip-version-check uv
+	$(VENV)/bin/uv pip install --quiet --python $(PY) -e '.[dev,postgres,redis,s3]'
 	touch $(STAMP)
 
 # `make run PORT=8001` serves elsewhere (the same as TPMS_PORT=8001).
