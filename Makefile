@@ -4,19 +4,27 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 
-.PHONY: run test test-fast test-js lint reproduce bench clean browser backends vendor
+.PHONY: run test test-fast test-js lint reproduce bench clean browser backends vendor bytecode
 
-# uv installs what pip would (the same resolution of pyproject.toml, from PyPI) in seconds, not
-# the minute pip takes: a fresh clone's `make test` starts with it.
+# uv installs what pip would (the same resolution of pyproject.toml, from PyPI) in a third of
+# the time pip takes. --compile-bytecode, as pip does by itself: where PYTHONDONTWRITEBYTECODE is
+# set (this machine sets it), an interpreter never writes the .pyc it compiles, and every process
+# of the suite compiled numpy, scipy and pandas again (`import app.worker.warm`: 7.2 CPU s, not
+# 2.7).
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
 	$(PY) -m pip install --quiet --disable-pip-version-check uv
-	$(VENV)/bin/uv pip install --quiet --python $(PY) -e '.[dev,postgres,redis,s3]'
+	$(VENV)/bin/uv pip install --quiet --compile-bytecode --python $(PY) -e '.[dev,postgres,redis,s3]'
 	touch $(STAMP)
+
+# The project's own bytecode, for the same reason (a few hundred processes import app/): cheap
+# when it is up to date, and a .pyc older than its source is ignored, never used.
+bytecode: $(STAMP)
+	@$(PY) -m compileall -q app bench tests migrations >/dev/null
 
 # `make run PORT=8001` serves elsewhere (the same as TPMS_PORT=8001).
 PORT ?= 8000
-run: $(STAMP)
+run: $(STAMP) bytecode
 	TPMS_PORT=$(PORT) $(PY) -m app demo
 	TPMS_PORT=$(PORT) $(PY) -m app serve
 
@@ -31,14 +39,14 @@ run: $(STAMP)
 TEST_WORKERS ?= 4
 # numba's cache is filled first (python -m app.pipeline.warmup): in a fresh clone every server's
 # worker would otherwise compile the kernels itself, a dozen at once.
-test: lint browser backends test-js
+test: lint browser backends test-js bytecode
 	$(PY) -m app.pipeline.warmup >/dev/null
 	TPMS_REQUIRE_BACKENDS=1 $(PY) -m pytest -n $(TEST_WORKERS) --dist loadfile --no-loadscope-reorder \
 		--durations=25
 
 # The inner loop: pure and in-process tests only (no e2e, service, postgres or slow marker),
 # under a minute; the PostgreSQL tests skip, saying why, where the backends are not installed.
-test-fast: $(STAMP) test-js
+test-fast: $(STAMP) test-js bytecode
 	$(PY) -m pytest -n 2 -m "not (e2e or service or postgres or slow)"
 
 # The browser modules' pure functions, with node's own test runner.

@@ -148,7 +148,7 @@ def test_a_campaign_upload_makes_its_campaign_once_and_puts_every_drive_in_it(
 
 
 def test_a_campaign_the_server_refuses_stops_the_upload_before_any_file(fresh_service, tmp_path):
-    fresh_service.start_server()
+    fresh_service.start_server(worker=False)  # nothing is uploaded, so nothing to process
     with fresh_service.client() as api:
         vehicle_id = api.post("/api/vehicles", json=v70()).json()["id"]
     drive = tmp_path / "a.csv"
