@@ -61,10 +61,6 @@ def enabled() -> bool:
 # --- the prefork server (python -m tests.prefork SOCKET) ---------------------------------------
 
 
-def _exit_status(status: int) -> int:
-    return -os.WTERMSIG(status) if os.WIFSIGNALED(status) else os.WEXITSTATUS(status)
-
-
 def _run_child(request: dict, fds: list[int], keep_closed: list[socket.socket]) -> None:
     """In the forked child: become the command, then end as its interpreter would."""
     for sock in keep_closed:
@@ -119,11 +115,20 @@ def serve_forever(socket_path: str) -> None:
     listener.bind(socket_path)
     listener.listen(64)
     print("ready", flush=True)
-    waiting: dict[int, socket.socket] = {}  # child pid -> the connection that asked for it
+    running: dict[int, socket.socket] = {}  # child pid -> the connection that asked for it
+    # Told of its end, and left a zombie until its client has read that and hung up: as with
+    # Popen, whose caller reaps, a process its client still thinks alive keeps its /proc entry.
+    ended: dict[socket.socket, int] = {}
     selector = selectors.DefaultSelector()
     selector.register(listener, selectors.EVENT_READ)
     while True:
-        for _key, _ in selector.select(timeout=0.05):
+        for key, _ in selector.select(timeout=0.05):
+            if key.fileobj is not listener:  # a client hung up after reading an end: reap
+                conn = key.fileobj
+                selector.unregister(conn)
+                os.waitpid(ended.pop(conn), 0)
+                conn.close()
+                continue
             conn, _ = listener.accept()
             try:
                 data, fds, _flags, _addr = socket.recv_fds(conn, MAX_REQUEST_BYTES, 3)
@@ -134,23 +139,25 @@ def serve_forever(socket_path: str) -> None:
             pid = os.fork()
             if pid == 0:
                 selector.close()
-                _run_child(request, fds, [listener, conn, *waiting.values()])
+                _run_child(request, fds, [listener, conn, *running.values(), *ended])
             for fd in fds:
                 os.close(fd)
             conn.sendall(STATUS.pack(pid))
-            waiting[pid] = conn
-        while waiting:
+            running[pid] = conn
+        for pid in list(running):
+            info = os.waitid(os.P_PID, pid, os.WEXITED | os.WNOHANG | os.WNOWAIT)
+            if info is None:
+                continue
+            conn = running.pop(pid)
+            code = -info.si_status if info.si_code != os.CLD_EXITED else info.si_status
             try:
-                pid, status = os.waitpid(-1, os.WNOHANG)
-            except ChildProcessError:
-                break
-            if pid == 0:
-                break
-            conn = waiting.pop(pid, None)
-            if conn is not None:
-                with contextlib.suppress(OSError):
-                    conn.sendall(STATUS.pack(_exit_status(status)))
+                conn.sendall(STATUS.pack(code))
+            except OSError:  # its client is gone
+                os.waitpid(pid, 0)
                 conn.close()
+                continue
+            ended[conn] = pid
+            selector.register(conn, selectors.EVENT_READ)
 
 
 # --- the client (in the tests' process) ----------------------------------------------------------

@@ -70,3 +70,20 @@ def test_a_forked_server_serves_is_named_leads_its_session_and_reports_its_signa
     finally:
         os.killpg(proc.pid, signal.SIGKILL)
     assert proc.wait(timeout=30) == -signal.SIGKILL, "its status, as Popen gives it"
+
+
+def test_an_ended_command_stays_in_proc_until_its_client_has_seen_it_end(tmp_path):
+    """As with Popen, whose caller reaps: a test that polls, then reads /proc/PID, must not find
+    the process gone in between (a fresh-clone run lost test_worker's give-up test so)."""
+    with (tmp_path / "out.log").open("ab") as log:
+        proc = prefork.popen(["users", "nonsense"], env=dict(os.environ), cwd=prefork.REPO, log=log)
+    deadline = time.monotonic() + 60
+    while (state := Path(f"/proc/{proc.pid}/stat").read_text().rsplit(")", 1)[1].split()[0]) != "Z":
+        assert time.monotonic() < deadline, f"still {state}"
+        time.sleep(0.02)
+    time.sleep(0.2)  # the prefork server's loop has looked at it a few times by now
+    assert Path(f"/proc/{proc.pid}").exists(), "ended, but not reaped before its client knows"
+    assert proc.wait(timeout=10) == 2, "argparse's status"
+    while Path(f"/proc/{proc.pid}").exists():  # reaped once its client has read the end
+        assert time.monotonic() < deadline, "never reaped"
+        time.sleep(0.02)
