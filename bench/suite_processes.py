@@ -86,8 +86,11 @@ def kind(cmdline: list[str], comm: str = "") -> str:
     if "multiprocessing" in line:
         return "multiprocessing children"
     name = os.path.basename(cmdline[0])
+    # `python -m MODULE`: by the module's package, not by a word in the line ("pip" is in
+    # "app.pipeline.warmup").
+    module = cmdline[cmdline.index("-m") + 1].split(".")[0] if "-m" in cmdline[:-1] else ""
     for known in ("postgres", "redis", "chrom", "node", "mypy", "ruff", "moto", "pip"):
-        if known in name or (name.startswith("python") and known in line):
+        if known in name or (name.startswith("python") and module == known):
             return {"chrom": "chromium"}.get(known, known)
     if name.startswith("python"):
         return "python " + " ".join(" ".join(cmdline[1:3]).split())[:50]
