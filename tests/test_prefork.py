@@ -32,8 +32,8 @@ def test_a_forked_command_has_its_own_environment_and_exit_status(tmp_path):
     assert failed.value.returncode == 2
 
 
-def test_a_forked_command_reads_its_input_and_runs_its_exit_handlers(tmp_path):
-    """`users create --password-stdin`-style input, and atexit (logging's flush) at its end."""
+def test_a_forked_command_reads_its_input(tmp_path):
+    """`users create --password-stdin`: the password comes from the stdin it was given."""
     env = os.environ | {"TPMS_DATA_DIR": str(tmp_path / "data")}
     prefork.run(["migrate"], env=env, timeout=120)
     made = prefork.run(
