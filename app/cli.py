@@ -166,6 +166,11 @@ def serve(host: str, port: int, with_worker: bool) -> int:
     limit_malloc_arenas()
     settings = Settings()
     migrate.upgrade(settings)
+    # Started now, before the web server's socket and threads exist: the worker is a fork of
+    # this process (app.worker.supervisor) and must inherit neither.
+    worker = EmbeddedWorker(on_give_up=lambda: give_up()) if with_worker else None
+    if worker is not None:
+        worker.start()
     config = uvicorn.Config(
         "app.main:create_app",
         factory=True,
@@ -193,9 +198,6 @@ def serve(host: str, port: int, with_worker: bool) -> int:
 
         run, give_up = server.run, stop_serving
 
-    worker = EmbeddedWorker(on_give_up=give_up) if with_worker else None
-    if worker is not None:
-        worker.start()
     try:
         run()
     finally:

@@ -63,17 +63,26 @@ def _comm(pid: str) -> str:
         return ""
 
 
+JOB_SERVERS = "job server and its jobs (forkserver)"
+
+
 def kind(cmdline: list[str], comm: str = "") -> str:
-    """What a process is, from its command line (and its name, /proc/PID/comm: a command the
-    tests fork from their prefork server, tests/prefork.py, has that server's command line and
-    is named "app COMMAND")."""
+    """What a process is, from its command line and its name (/proc/PID/comm). A fork keeps
+    its parent's command line and names itself "app COMMAND" (app.core.forking): the commands
+    the tests fork from their prefork server (tests/prefork.py), the worker `serve` forks,
+    and the job server ("app jobs") a worker forks."""
     line = " ".join(cmdline)
     if not cmdline:
         return "(no command line)"
+    forked_from_app = "tests.prefork" in line or cmdline[1:3] == ["-m", "app"]
+    if comm == "app jobs" and forked_from_app:
+        return JOB_SERVERS
+    if comm.startswith("app ") and forked_from_app:
+        return "python -m " + comm
     if "tests.prefork" in line:
-        return "python -m " + comm if comm.startswith("app ") else PREFORK_SERVERS
+        return PREFORK_SERVERS
     if "forkserver" in line:
-        return "job server and its jobs (forkserver)"
+        return JOB_SERVERS
     if "resource_tracker" in line:
         return "multiprocessing resource tracker"
     if "-m" in cmdline and cmdline[cmdline.index("-m") + 1 : cmdline.index("-m") + 2] == ["app"]:
@@ -100,6 +109,7 @@ def kind(cmdline: list[str], comm: str = "") -> str:
 def sample(stop: threading.Event, since_s: float) -> dict[tuple[str, float], tuple[str, float]]:
     """(pid, start) -> (kind, CPU s) of every process started after `since_s` (since boot)."""
     seen: dict[tuple[str, float], tuple[str, float]] = {}
+    cmdlines: dict[tuple[str, float], list[str]] = {}
     own = str(os.getpid())
     while not stop.is_set():
         for pid in os.listdir("/proc"):
@@ -110,11 +120,10 @@ def sample(stop: threading.Event, since_s: float) -> dict[tuple[str, float], tup
                 continue
             _, cpu_s, started_s = stat
             key = (pid, started_s)
-            if key in seen and seen[key][0] != PREFORK_SERVERS:
-                seen[key] = (seen[key][0], cpu_s)
-            elif key in seen:  # a fork seen before it named itself: its name, once it has one
-                seen[key] = (kind(["tests.prefork"], _comm(pid)), cpu_s)
+            if key in cmdlines:  # named again: a fork seen before it named itself
+                seen[key] = (kind(cmdlines[key], _comm(pid)), cpu_s)
             elif (cmdline := _cmdline(pid)) is not None:
+                cmdlines[key] = cmdline
                 seen[key] = (kind(cmdline, _comm(pid)), cpu_s)
         stop.wait(INTERVAL_S)
     return seen

@@ -33,7 +33,9 @@ import tempfile
 import threading
 import time
 from pathlib import Path
-from typing import IO
+from typing import IO, NoReturn
+
+from app.core import forking
 
 REPO = Path(__file__).resolve().parents[1]
 ENABLED_ENV = "TPMS_TEST_PREFORK"
@@ -45,13 +47,15 @@ PRELOAD = (
     "app.worker.runner",
     "app.worker.tasks",
     "app.demo",
+    "app.drives.ingest",
+    "app.pipeline.speccheck",
     "app.pipeline.simulate",
     "uvicorn",
     "httpx",
 )
 STATUS = struct.Struct("!i")  # the child's return code, as Popen gives it (-N: signal N)
 MAX_REQUEST_BYTES = 1 << 20
-PR_SET_PDEATHSIG, PR_SET_NAME = 1, 15  # linux/prctl.h
+PR_SET_PDEATHSIG = 1  # linux/prctl.h
 
 
 def enabled() -> bool:
@@ -61,16 +65,16 @@ def enabled() -> bool:
 # --- the prefork server (python -m tests.prefork SOCKET) ---------------------------------------
 
 
-def _run_child(request: dict, fds: list[int], keep_closed: list[socket.socket]) -> None:
+def _run_child(request: dict, fds: list[int], keep_closed: list[socket.socket]) -> NoReturn:
     """In the forked child: become the command, then end as its interpreter would."""
-    for sock in keep_closed:
-        sock.close()
-    code = 1
-    try:
+
+    def become_the_command() -> None:
+        for sock in keep_closed:
+            sock.close()
         os.setsid()
         # Named by its command ("app serve" in ps and bench.suite_processes), since its command
         # line stays the prefork server's.
-        ctypes.CDLL(None).prctl(PR_SET_NAME, f"app {request['args'][0]}".encode()[:15])
+        forking.name_process(f"app {request['args'][0]}")
         for target, fd in enumerate(fds):
             os.dup2(fd, target)
             os.close(fd)
@@ -78,26 +82,9 @@ def _run_child(request: dict, fds: list[int], keep_closed: list[socket.socket]) 
         os.environ.clear()
         os.environ.update(request["env"])
         sys.argv = [str(REPO / "app" / "__main__.py"), *request["args"]]
-        try:
-            runpy.run_module("app", run_name="__main__", alter_sys=True)
-            code = 0
-        except SystemExit as stop:
-            if stop.code is None or isinstance(stop.code, int):
-                code = stop.code or 0
-            else:
-                print(stop.code, file=sys.stderr)
-        except BaseException:
-            import traceback
+        runpy.run_module("app", run_name="__main__", alter_sys=True)
 
-            traceback.print_exc()
-        # What Py_FinalizeEx does before it exits: wait for non-daemon threads, run atexit.
-        threading._shutdown()  # type: ignore[attr-defined]
-        atexit._run_exitfuncs()
-    finally:
-        with contextlib.suppress(Exception):
-            sys.stdout.flush()
-            sys.stderr.flush()
-        os._exit(code)
+    forking.run_as_child(become_the_command)
 
 
 def serve_forever(socket_path: str) -> None:
@@ -105,11 +92,13 @@ def serve_forever(socket_path: str) -> None:
     ctypes.CDLL(None).prctl(PR_SET_PDEATHSIG, signal.SIGKILL)
     for module in PRELOAD:
         __import__(module)
-    # A fork copies only the thread that forks: a Python thread an import started would be
-    # missing in every child, holding whatever lock it held. (The native pools these imports
-    # start, OpenBLAS's and pyarrow's jemalloc's, mend themselves at fork; the job server
-    # forks every drive's process from the same imports, app.worker.isolation.)
-    if threading.active_count() != 1:
+    # The numba kernels loaded too: a worker's job server (a fork of a fork of this) and the
+    # pipeline commands start with them, as each job starts from its warmed job server.
+    from app.pipeline.warmup import warm_up
+
+    warm_up()
+    # A Python thread an import started would be missing in every child (app.core.forking).
+    if not forking.can_fork():
         raise RuntimeError("an import started a thread: the prefork server cannot fork safely")
     listener = socket.socket(socket.AF_UNIX, socket.SOCK_SEQPACKET)
     listener.bind(socket_path)

@@ -34,13 +34,26 @@ def test_each_process_is_named_by_what_it_is(cmdline, expected):
     assert suite_processes.kind(cmdline) == expected
 
 
+PREFORK = ["/v/bin/python", "-m", "tests.prefork", "/tmp/tpms-prefork-1/socket"]
+SERVE = ["/v/bin/python", "-m", "app", "serve", "--port", "8001"]
+
+
 @pytest.mark.parametrize(
-    ("comm", "expected"),
-    [("app serve", "python -m app serve"), ("python", "prefork servers (the tests')")],
+    ("cmdline", "comm", "expected"),
+    [
+        (PREFORK, "app serve", "python -m app serve"),
+        (PREFORK, "python", "prefork servers (the tests')"),
+        (PREFORK, "app worker", "python -m app worker"),  # serve's worker, serve forked
+        (SERVE, "app worker", "python -m app worker"),  # serve's worker, serve exec'd
+        (SERVE, "python", "python -m app serve"),
+        (SERVE, "app jobs", "job server and its jobs (forkserver)"),
+        (PREFORK, "app jobs", "job server and its jobs (forkserver)"),
+    ],
 )
-def test_a_forked_command_is_named_by_its_name_not_its_servers_command_line(comm, expected):
-    cmdline = ["/v/bin/python", "-m", "tests.prefork", "/tmp/tpms-prefork-1/socket"]
-    assert suite_processes.kind(cmdline, comm) == expected
+def test_a_forked_command_is_named_by_its_name_not_its_parents_command_line(
+    cmdline, comm, expected
+):
+    assert suite_processes.kind(cmdline, comm) == expected, (cmdline, comm)
 
 
 @pytest.mark.slow

@@ -7,7 +7,10 @@ same drive again. So the work runs in a child under ``RLIMIT_AS`` (an allocation
 `MemoryError` there, not the OOM killer here) and is killed when it runs out of time.
 
 Children fork from a forkserver that has imported and warmed the pipeline (numba kernels
-loaded), so a job starts in milliseconds, not the second a fresh interpreter needs.
+loaded), so a job starts in milliseconds, not the second a fresh interpreter needs. The
+forkserver itself is a fork of the worker where that is safe (`prepare`, at the worker's start,
+while it has one thread): it begins with the worker's imports loaded and adds the pipeline's,
+instead of a new interpreter's ~3 CPU s.
 
 The limit is what a job may add to the address space it is born with. That inherited space is
 mostly reservations, not memory: pyarrow's mimalloc reserves 1 GiB at its first allocation, and
@@ -21,15 +24,22 @@ import multiprocessing
 import os
 import resource
 import signal
+import socket
+import sys
 import threading
 from collections.abc import Callable
 from typing import Any
 
+from app.core import forking
 from app.core.errors import ServiceUnavailableError
 from app.worker.supervisor import describe_exit, exit_with_parent
 
 _context_lock = threading.Lock()
 _context: Any = None
+
+
+# What `ps` calls the job server and each job: a fork keeps its parent's command line.
+JOB_SERVER_NAME, JOB_NAME = "app jobs", "app job"
 
 
 class JobLimitError(Exception):
@@ -52,6 +62,7 @@ def _child(conn: Any, memory_bytes: int, target: Callable, args: tuple) -> None:
     # a terminal sends to the whole process group, because its worker decides what to do with
     # a stopped job (hand it back) and must not find it dead first.
     exit_with_parent(os.getppid(), signal.SIGKILL)
+    forking.name_process(JOB_NAME)
     limit = address_space_bytes() + memory_bytes
     resource.setrlimit(resource.RLIMIT_AS, (limit, limit))
     # Each outcome is decided inside a handler but sent after it: out of memory, the frames the
@@ -83,9 +94,54 @@ def address_space_bytes() -> int:
     return pages * resource.getpagesize()
 
 
+def _fork_job_server() -> bool:
+    """Start multiprocessing's forkserver as a fork of this process; whether it did.
+
+    What `ForkServer.ensure_running` does, with `os.fork` in place of its exec of a new
+    interpreter, and its state filled in so that it finds the server running. That state is
+    private: this knows its form up to Python 3.12 (3.13 adds an authentication key), and
+    elsewhere, or with other threads running, lets multiprocessing exec its server as before.
+    """
+    from multiprocessing import connection, forkserver, resource_tracker, util
+
+    server: Any = forkserver._forkserver
+    if sys.version_info >= (3, 13) or not forking.can_fork():
+        return False
+    with server._lock:
+        if server._forkserver_pid is not None:
+            return True
+        resource_tracker.ensure_running()  # its fd is handed to each job, as multiprocessing does
+        with socket.socket(socket.AF_UNIX) as listener:
+            address = connection.arbitrary_address("AF_UNIX")  # type: ignore[attr-defined]
+            listener.bind(address)
+            if not util.is_abstract_socket_namespace(address):
+                os.chmod(address, 0o600)
+            listener.listen()
+            # Every client holds the write end: the server ends at EOF, when its worker has.
+            alive_r, alive_w = os.pipe()
+            pid = os.fork()
+            if pid == 0:
+                os.close(alive_w)
+                forking.name_process(JOB_SERVER_NAME)
+                # Not the worker's exit handlers: they are for the worker's own resources
+                # (and in-process callers, a test run's). A job server ends at its worker's EOF.
+                forking.run_as_child(
+                    lambda: forkserver.main(listener.fileno(), alive_r, ["app.worker.warm"]),
+                    exit_handlers=False,
+                )
+            os.close(alive_r)
+        server._forkserver_address = address
+        server._forkserver_alive_fd = alive_w
+        server._forkserver_pid = pid
+    return True
+
+
 def prepare(memory_mb: int) -> None:
     """Start the forkserver now (it imports and warms the pipeline, about a second), not
-    when the first drive arrives."""
+    when the first drive arrives. Called first thing in the worker, to fork it while that is
+    safe; the worker's later threads and connections are not in it."""
+    _get_context()
+    _fork_job_server()
     run_limited(os.getpid, (), timeout_s=120, memory_mb=memory_mb)
 
 

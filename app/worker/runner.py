@@ -37,13 +37,15 @@ def run_worker(settings: Settings, *, parent_pid: int | None = None) -> None:
     if parent_pid is not None:
         exit_with_parent(parent_pid)
     limit_malloc_arenas()  # before the consumer's threads; the job processes inherit it
+    # First: the job server is a fork of this process while it has one thread and no database
+    # connection (app.worker.isolation).
+    isolation.prepare(settings.job_memory_mb)
     migrate.upgrade(settings)
     # A data directory of the layout before the blob store is moved forward in the background:
     # its originals are read where they are meanwhile.
     threading.Thread(
         target=_migrate_layout, args=(settings,), name="blob-layout", daemon=True
     ).start()
-    isolation.prepare(settings.job_memory_mb)
     db = Database.from_settings(settings)
 
     def handle(drive_id: int) -> None:

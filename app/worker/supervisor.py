@@ -21,6 +21,8 @@ import time
 from collections import deque
 from collections.abc import Callable
 
+from app.core import forking
+
 log = logging.getLogger(__name__)
 PR_SET_PDEATHSIG = 1
 
@@ -49,6 +51,11 @@ def describe_exit(returncode: int) -> str:
 class EmbeddedWorker:
     """Runs `python -m app worker` and keeps it running until `stop()`.
 
+    The first worker is a fork of `serve`, started before serve has other threads: it begins
+    with serve's imports loaded instead of a new interpreter's ~3 CPU s. A worker started
+    after a death is a new interpreter (serve has threads by then), as is every worker where
+    fork is not safe (`app.core.forking`).
+
     After `max_crashes` deaths within `window_s` it gives up and calls `on_give_up`."""
 
     def __init__(
@@ -58,7 +65,8 @@ class EmbeddedWorker:
         max_crashes: int = 5,
         window_s: float = 60.0,
     ) -> None:
-        self.command = [sys.executable, "-m", "app", "worker", "--parent-pid", str(os.getpid())]
+        self._serve_pid = os.getpid()
+        self.command = [sys.executable, "-m", "app", "worker", "--parent-pid", str(self._serve_pid)]
         self.on_give_up = on_give_up
         self.max_crashes = max_crashes
         self.window_s = window_s
@@ -66,11 +74,27 @@ class EmbeddedWorker:
         self._crashes: deque[float] = deque()
         self._stopping = threading.Event()
         self._lock = threading.Lock()
-        self._proc: subprocess.Popen | None = None
+        self._proc: subprocess.Popen | forking.ForkedChild | None = None
         self._thread = threading.Thread(target=self._watch, name="worker-supervisor", daemon=True)
 
     def start(self) -> None:
+        """Call from serve's main thread, which lives as long as serve: the worker's PDEATHSIG
+        (exit_with_parent) follows the thread that forked it."""
+        if forking.can_fork():
+            self._proc = forking.fork(self._run_forked, name="app worker", args=self.command)
+            log.info("embedded worker started (pid %d, forked)", self._proc.pid)
         self._thread.start()
+
+    def _run_forked(self) -> int:
+        # What `python -m app worker --parent-pid SERVE` does, in this copy of serve: the
+        # default handlers a new interpreter has, not serve's.
+        signal.signal(signal.SIGTERM, signal.SIG_DFL)
+        signal.signal(signal.SIGINT, signal.default_int_handler)
+        from app.core.config import Settings
+        from app.worker.runner import run_worker
+
+        run_worker(Settings(), parent_pid=self._serve_pid)
+        return 0
 
     def _spawn(self) -> subprocess.Popen:
         # Spawned by the watching thread, which lives as long as serve: the worker's
@@ -82,8 +106,9 @@ class EmbeddedWorker:
             with self._lock:
                 if self._stopping.is_set():
                     return
-                self._proc = self._spawn()
-            log.info("embedded worker started (pid %d)", self._proc.pid)
+                if self._proc is None or self._proc.returncode is not None:
+                    self._proc = self._spawn()
+                    log.info("embedded worker started (pid %d)", self._proc.pid)
             returncode = self._proc.wait()
             if self._stopping.is_set():
                 return

@@ -10,11 +10,13 @@ import io
 import os
 import signal
 import time
+from pathlib import Path
 
 import pyarrow as pa
 import pyarrow.parquet as pq
 import pytest
 
+from app.worker import isolation
 from tests.service.conftest import make_service, stored_files, wait_for
 from tests.service.drive_files import parquet_bytes, simulated, v70
 from tests.service.test_bad_input import lines
@@ -148,26 +150,31 @@ def descendants(pid: int) -> list[int]:
     return children + [d for c in children for d in descendants(c)]
 
 
+def is_job_server(pid: int) -> bool:
+    """A worker's job forkserver: a fork of the worker named so (app.worker.isolation), or
+    where the worker could not fork it, multiprocessing's exec'd one."""
+    with contextlib.suppress(FileNotFoundError):
+        if Path(f"/proc/{pid}/comm").read_text().strip() == isolation.JOB_SERVER_NAME:
+            return True
+        return b"multiprocessing.forkserver" in Path(f"/proc/{pid}/cmdline").read_bytes()
+    return False
+
+
 def job_server(server_pid: int, timeout_s: float = 60.0) -> int:
     """The worker's job forkserver under `server_pid` (started with the worker)."""
     deadline = time.monotonic() + timeout_s
     while True:
         for pid in descendants(server_pid):
-            with contextlib.suppress(FileNotFoundError), open(f"/proc/{pid}/cmdline", "rb") as fh:
-                if b"multiprocessing.forkserver" in fh.read():
-                    return pid
+            if is_job_server(pid):
+                return pid
         assert time.monotonic() < deadline, "the worker's job server never started"
         time.sleep(0.05)
 
 
 def job_children(server_pid: int) -> list[int]:
     """The per-drive job processes: children of the worker's job forkserver."""
-    found = []
-    for pid in descendants(server_pid):
-        with open(f"/proc/{pid}/cmdline", "rb") as fh:
-            if b"multiprocessing.forkserver" in fh.read():
-                found += descendants(pid)
-    return found
+    servers = [pid for pid in descendants(server_pid) if is_job_server(pid)]
+    return [job for pid in servers for job in descendants(pid)]
 
 
 def test_a_drive_over_the_memory_limit_fails_once_and_the_worker_goes_on(tmp_path):

@@ -4,12 +4,14 @@ import contextlib
 import os
 import signal
 import time
+from pathlib import Path
 
 import pytest
 
 from tests.conftest import SQLITE
 from tests.service.conftest import make_service, wait_for
 from tests.service.drive_files import parquet_bytes, simulated, v70
+from tests.service.test_limits import job_server
 
 # Each test starts servers and workers, and kills some.
 pytestmark = pytest.mark.service
@@ -188,9 +190,14 @@ def test_serve_runs_several_web_processes_and_they_all_end_with_it(tmp_path, how
         wait_until(lambda: len(web_processes(server.pid)) == 2, what="two web processes")
         web = web_processes(server.pid)
         worker = next(p for p in children(server.pid) if p not in web)
-        for pid in [*web, worker]:  # app.core.memory: capped in serve, inherited at exec
+        for pid in web:  # app.core.memory: capped in serve, inherited at exec
             with open(f"/proc/{pid}/environ", "rb") as fh:
                 assert b"MALLOC_ARENA_MAX=2" in fh.read().split(b"\0"), f"process {pid}"
+        # The worker is a fork of serve (its environ file is serve's at exec, so it says
+        # nothing of the cap): it caps itself first thing (app.worker.runner).
+        assert Path(f"/proc/{worker}/comm").read_text().strip() == "app worker", worker
+        jobs = job_server(worker)  # and its job server a fork of it, not a new interpreter
+        assert Path(f"/proc/{jobs}/comm").read_text().strip() == "app jobs", jobs
         with svc.client() as api:  # every request answered, whichever process takes it
             vehicle = api.post("/api/vehicles", json=v70()).json()
             drive_id = upload(api, vehicle["id"], parquet_bytes(simulated(seconds=12.0, seed=25)))
