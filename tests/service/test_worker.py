@@ -217,3 +217,28 @@ def test_serve_runs_several_web_processes_and_they_all_end_with_it(tmp_path, how
         )
     finally:
         svc.stop()
+
+
+def test_an_execd_serve_forks_its_worker_and_the_worker_its_job_server(tmp_path):
+    """As `make run` and the container start it: serve a new interpreter (here its worker has
+    to import what it needs itself, which a serve forked from the tests' prefork server has
+    already), its worker a fork of it, the job server a fork of the worker."""
+    svc = make_service(tmp_path / "data")
+    svc.launcher = ["env"]  # exec'd, not forked from the tests' prefork server
+    svc.start_server()
+    try:
+        server = svc.procs[0]
+        worker = embedded_worker(server.pid)
+        assert Path(f"/proc/{worker}/comm").read_text().strip() == "app worker", worker
+        assert b"-m\0app\0serve" in Path(f"/proc/{worker}/cmdline").read_bytes(), "a fork"
+        jobs = job_server(worker)
+        assert Path(f"/proc/{jobs}/comm").read_text().strip() == "app jobs", jobs
+        with svc.client() as api:
+            vehicle = api.post("/api/vehicles", json=v70()).json()
+            drive_id = upload(api, vehicle["id"], parquet_bytes(simulated(seconds=12.0, seed=26)))
+            done = wait_for(api, drive_id)
+            assert done["status"] == "done", done
+        log = (svc.data_dir / "server.log").read_text()
+        assert f"embedded worker started (pid {worker}, forked)" in log, log[-2000:]
+    finally:
+        svc.stop()
