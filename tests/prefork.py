@@ -72,6 +72,10 @@ def _run_child(request: dict, fds: list[int], keep_closed: list[socket.socket]) 
         for sock in keep_closed:
             sock.close()
         os.setsid()
+        # Ends with the prefork server, which ends with its pytest process: a pytest worker
+        # killed (-x, Ctrl-C, a crash) must not leave its servers running on the machine. An
+        # exec'd command would outlive it; nothing tests that.
+        ctypes.CDLL(None).prctl(PR_SET_PDEATHSIG, signal.SIGKILL)
         # Named by its command ("app serve" in ps and bench.suite_processes), since its command
         # line stays the prefork server's.
         forking.name_process(f"app {request['args'][0]}")

@@ -87,3 +87,35 @@ def test_an_ended_command_stays_in_proc_until_its_client_has_seen_it_end(tmp_pat
     while Path(f"/proc/{proc.pid}").exists():  # reaped once its client has read the end
         assert time.monotonic() < deadline, "never reaped"
         time.sleep(0.02)
+
+
+def test_a_forked_command_ends_with_its_prefork_server(tmp_path):
+    """A pytest worker killed (by -x, Ctrl-C or a crash) takes its prefork server down: the
+    servers forked from it must not run on (one was found an hour later, with its worker)."""
+    server = prefork.PreforkServer()  # of its own: the shared one serves the other tests
+    env = os.environ | {"TPMS_DATA_DIR": str(tmp_path / "data")}
+    with (tmp_path / "serve.log").open("ab") as log, open(os.devnull, "rb") as devnull:
+        proc = server.spawn(
+            ["serve", "--no-worker", "--port", str(free_port())],
+            env=env,
+            stdin=devnull.fileno(),
+            stdout=log.fileno(),
+            stderr=log.fileno(),
+        )
+    try:
+        assert proc.poll() is None, (tmp_path / "serve.log").read_text()
+        server.close()  # SIGKILL, as its pytest process's death gives it (PDEATHSIG)
+        deadline = time.monotonic() + 30
+        while Path(f"/proc/{proc.pid}").exists() and "Z" not in state(proc.pid):
+            assert time.monotonic() < deadline, "the forked server outlived its prefork server"
+            time.sleep(0.05)
+        assert proc.wait(timeout=10) == -signal.SIGKILL, "its server gone, its end unknown"
+    finally:
+        with contextlib.suppress(ProcessLookupError):
+            os.kill(proc.pid, signal.SIGKILL)
+
+
+def state(pid: int) -> str:
+    with contextlib.suppress(FileNotFoundError):
+        return Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()[0]
+    return "gone"
