@@ -21,6 +21,7 @@ from collections.abc import Sequence
 from pathlib import Path
 
 from app.pipeline._report import emit
+from app.worker.isolation import JOB_NAME, JOB_SERVER_NAME
 
 TICKS_S = os.sysconf("SC_CLK_TCK")
 INTERVAL_S = 0.5
@@ -66,6 +67,12 @@ def _comm(pid: str) -> str:
 JOB_SERVERS = "job server and its jobs (forkserver)"
 
 
+def may_be_a_fork(cmdline: list[str]) -> bool:
+    """A process whose name may tell more than its command line: a fork of the tests' prefork
+    server or of a `python -m app` process."""
+    return "tests.prefork" in " ".join(cmdline) or cmdline[1:3] == ["-m", "app"]
+
+
 def kind(cmdline: list[str], comm: str = "") -> str:
     """What a process is, from its command line and its name (/proc/PID/comm). A fork keeps
     its parent's command line and names itself "app COMMAND" (app.core.forking): the commands
@@ -74,11 +81,8 @@ def kind(cmdline: list[str], comm: str = "") -> str:
     line = " ".join(cmdline)
     if not cmdline:
         return "(no command line)"
-    forked_from_app = "tests.prefork" in line or cmdline[1:3] == ["-m", "app"]
-    if comm == "app jobs" and forked_from_app:
-        return JOB_SERVERS
-    if comm.startswith("app ") and forked_from_app:
-        return "python -m " + comm
+    if comm.startswith("app ") and may_be_a_fork(cmdline):
+        return JOB_SERVERS if comm in (JOB_SERVER_NAME, JOB_NAME) else "python -m " + comm
     if "tests.prefork" in line:
         return PREFORK_SERVERS
     if "forkserver" in line:
@@ -109,7 +113,7 @@ def kind(cmdline: list[str], comm: str = "") -> str:
 def sample(stop: threading.Event, since_s: float) -> dict[tuple[str, float], tuple[str, float]]:
     """(pid, start) -> (kind, CPU s) of every process started after `since_s` (since boot)."""
     seen: dict[tuple[str, float], tuple[str, float]] = {}
-    cmdlines: dict[tuple[str, float], list[str]] = {}
+    forks: dict[tuple[str, float], list[str]] = {}  # their command lines
     own = str(os.getpid())
     while not stop.is_set():
         for pid in os.listdir("/proc"):
@@ -120,10 +124,13 @@ def sample(stop: threading.Event, since_s: float) -> dict[tuple[str, float], tup
                 continue
             _, cpu_s, started_s = stat
             key = (pid, started_s)
-            if key in cmdlines:  # named again: a fork seen before it named itself
-                seen[key] = (kind(cmdlines[key], _comm(pid)), cpu_s)
+            if key in forks:  # named again: a fork may be seen before it names itself
+                seen[key] = (kind(forks[key], _comm(pid)), cpu_s)
+            elif key in seen:
+                seen[key] = (seen[key][0], cpu_s)
             elif (cmdline := _cmdline(pid)) is not None:
-                cmdlines[key] = cmdline
+                if may_be_a_fork(cmdline):
+                    forks[key] = cmdline
                 seen[key] = (kind(cmdline, _comm(pid)), cpu_s)
         stop.wait(INTERVAL_S)
     return seen

@@ -48,6 +48,7 @@ SERVE = ["/v/bin/python", "-m", "app", "serve", "--port", "8001"]
         (SERVE, "python", "python -m app serve"),
         (SERVE, "app jobs", "job server and its jobs (forkserver)"),
         (PREFORK, "app jobs", "job server and its jobs (forkserver)"),
+        (SERVE, "app job", "job server and its jobs (forkserver)"),  # a drive's job
     ],
 )
 def test_a_forked_command_is_named_by_its_name_not_its_parents_command_line(

@@ -40,6 +40,8 @@ _context: Any = None
 
 # What `ps` calls the job server and each job: a fork keeps its parent's command line.
 JOB_SERVER_NAME, JOB_NAME = "app jobs", "app job"
+# What the job server imports (and so warms) before its first job, forked or exec'd.
+JOB_SERVER_PRELOAD = ["app.worker.warm"]
 
 
 class JobLimitError(Exception):
@@ -51,7 +53,7 @@ def _get_context() -> Any:
     with _context_lock:
         if _context is None:
             ctx = multiprocessing.get_context("forkserver")
-            ctx.set_forkserver_preload(["app.worker.warm"])
+            ctx.set_forkserver_preload(JOB_SERVER_PRELOAD)
             _context = ctx
         return _context
 
@@ -94,8 +96,8 @@ def address_space_bytes() -> int:
     return pages * resource.getpagesize()
 
 
-def _fork_job_server() -> bool:
-    """Start multiprocessing's forkserver as a fork of this process; whether it did.
+def _fork_job_server() -> None:
+    """Start multiprocessing's forkserver as a fork of this process, where it can.
 
     What `ForkServer.ensure_running` does, with `os.fork` in place of its exec of a new
     interpreter, and its state filled in so that it finds the server running. That state is
@@ -106,10 +108,10 @@ def _fork_job_server() -> bool:
 
     server: Any = forkserver._forkserver
     if sys.version_info >= (3, 13) or not forking.can_fork():
-        return False
+        return
     with server._lock:
         if server._forkserver_pid is not None:
-            return True
+            return
         resource_tracker.ensure_running()  # its fd is handed to each job, as multiprocessing does
         with socket.socket(socket.AF_UNIX) as listener:
             address = connection.arbitrary_address("AF_UNIX")  # type: ignore[attr-defined]
@@ -126,14 +128,13 @@ def _fork_job_server() -> bool:
                 # Not the worker's exit handlers: they are for the worker's own resources
                 # (and in-process callers, a test run's). A job server ends at its worker's EOF.
                 forking.run_as_child(
-                    lambda: forkserver.main(listener.fileno(), alive_r, ["app.worker.warm"]),
+                    lambda: forkserver.main(listener.fileno(), alive_r, JOB_SERVER_PRELOAD),
                     exit_handlers=False,
                 )
             os.close(alive_r)
         server._forkserver_address = address
         server._forkserver_alive_fd = alive_w
         server._forkserver_pid = pid
-    return True
 
 
 def prepare(memory_mb: int) -> None:
